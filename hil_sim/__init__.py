@@ -1,0 +1,1 @@
+"""Closes the loop: firmware nodes, the plant and the host tools run together."""

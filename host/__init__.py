@@ -1,0 +1,1 @@
+"""Host side of SoftArm-CAN: what is not a module (float reference, plant, tools)."""
