@@ -1,0 +1,405 @@
+"""Exact on-the-wire length of CAN frames: the ONE frame-bit-length function of the project.
+
+The simulated bus, the log report and the static schedulability analysis all use this module, so
+that "bus load" means the same thing everywhere.
+
+Classic CAN (ISO 11898-1, CAN 2.0A/B data and remote frames). The transmitted bits are built
+exactly, SOF to IFS:
+
+    base (11-bit ID):  SOF ID[11] RTR IDE r0 DLC[4] DATA[8n] CRC[15] | TAIL
+    extended (29-bit): SOF ID[11] SRR IDE ID[18] RTR r1 r0 DLC[4] DATA[8n] CRC[15] | TAIL
+    TAIL:              CRCdel ACK ACKdel EOF[7] IFS[3]  (13 bits)
+
+The CRC-15 (polynomial 0x4599, initial value 0) is computed over the unstuffed bits SOF..DATA.
+Bit stuffing (after five equal consecutive bits, insert one complementary bit, which itself starts
+the next run) applies from SOF to the last CRC bit; the 13-bit tail (CRC delimiter to the end of
+the 3-bit intermission) is never stuffed. The worst case over all identifiers and payloads is
+``g + 8n + 13 + floor((g + 8n - 1) / 4)`` bits with g = 34 (base) or 54 (extended), i.e.
+55 + 10n and 80 + 10n (Davis et al. 2007, Tindell & Burns 1994).
+
+CAN FD (ISO 11898-1:2015 FD frames, FDF = 1):
+
+    base:     SOF ID[11] RRS IDE FDF res BRS ESI DLC[4] DATA[8n] | SBC[4] CRC[17|21] | TAIL
+    extended: SOF ID[11] SRR IDE ID[18] RRS FDF res BRS ESI DLC[4] DATA[8n] | SBC CRC | TAIL
+
+Dynamic stuffing applies from SOF to the last data bit; a stuff condition reached on the last data
+bit is served by the first fixed stuff bit (no extra dynamic bit). The stuff-count field (3-bit Gray
+code of the dynamic stuff count mod 8 plus parity) and the CRC (CRC-17 up to 16 data bytes, CRC-21
+above) carry fixed stuff bits: one before the stuff count and one after every 4 bits thereafter,
+6 bits with CRC-17 and 7 with CRC-21. The length of an FD frame therefore does not depend on the
+CRC value, which is not computed here.
+
+Bit-rate switch: with BRS = 1 the bits from ESI to the last CRC bit (stuff bits included) are sent
+at the data bitrate, everything else at the arbitration (nominal) bitrate. The real switch happens
+at the sample points of BRS and of the CRC delimiter; counting both of those bits wholly at the
+(slower) nominal rate makes the duration a bound that is tight to within one data bit.
+
+Units: lengths in bits (int), durations in seconds (float), bitrates in bit/s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+#: CAN FD payload lengths that a DLC can express [bytes].
+FD_LENGTHS: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+#: Fixed (never stuffed) tail of every frame: CRC delimiter, ACK slot, ACK delimiter, 7 EOF, 3 IFS.
+TAIL_BITS: int = 13
+
+CRC15_POLY: int = 0x4599
+STUFF_RUN: int = 5
+
+_CLASSIC_CTRL_BITS = {False: 34, True: 54}  # g: SOF..DLC + CRC-15 bits, before data and stuffing
+
+
+@dataclass(frozen=True)
+class FrameLength:
+    """Bit count of one frame, split by bitrate phase.
+
+    ``nominal_bits`` are sent at the arbitration bitrate, ``data_bits`` at the data bitrate (always
+    0 for classic frames and FD frames without BRS). ``stuff_bits`` counts the dynamic stuff bits
+    (for FD frames the fixed stuff bits are in the totals but not in ``stuff_bits``).
+    """
+
+    nominal_bits: int
+    data_bits: int
+    stuff_bits: int
+
+    @property
+    def total_bits(self) -> int:
+        """All bits of the frame, SOF to the end of the intermission."""
+        return self.nominal_bits + self.data_bits
+
+    def duration(self, bitrate: float, data_bitrate: float | None = None) -> float:
+        """Time on the wire [s] at ``bitrate`` (and ``data_bitrate`` for the BRS phase) [bit/s]."""
+        _check_rate("bitrate", bitrate)
+        if self.data_bits == 0:
+            return self.nominal_bits / bitrate
+        if data_bitrate is None:
+            raise ValueError("data_bitrate: required for a CAN FD frame with bit-rate switch")
+        _check_rate("data_bitrate", data_bitrate)
+        return self.nominal_bits / bitrate + self.data_bits / data_bitrate
+
+
+def _check_rate(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name}: must be > 0 bit/s, got {value!r}")
+
+
+def _bits(value: int, width: int) -> list[int]:
+    """``value`` as ``width`` bits, most significant first."""
+    return [(value >> (width - 1 - i)) & 1 for i in range(width)]
+
+
+def crc15(bits: Iterable[int]) -> int:
+    """CAN CRC-15 (poly 0x4599, init 0) of a bit sequence, MSB-first shift register."""
+    reg = 0
+    for bit in bits:
+        feedback = bit ^ ((reg >> 14) & 1)
+        reg = (reg << 1) & 0x7FFF
+        if feedback:
+            reg ^= CRC15_POLY
+    return reg
+
+
+def _check_id(can_id: int, extended: bool) -> None:
+    limit = 1 << (29 if extended else 11)
+    if not 0 <= can_id < limit:
+        kind = "29-bit" if extended else "11-bit"
+        raise ValueError(f"can_id: 0x{can_id:X} does not fit a {kind} identifier")
+
+
+def _head_bits(
+    can_id: int, dlc_code: int, *, extended: bool, fd: bool, brs: bool, remote: bool
+) -> list[int]:
+    """Unstuffed bits SOF..last DLC bit (19 base / 39 extended classic, 22 / 41 FD)."""
+    _check_id(can_id, extended)
+    rtr = 1 if remote else 0  # classic RTR; in FD this position is RRS, always 0
+    bits = [0]  # SOF
+    if extended:
+        # base ID = 11 most significant bits, SRR = 1, IDE = 1, ID extension = 18 low bits
+        bits += _bits(can_id >> 18, 11) + [1, 1] + _bits(can_id & 0x3FFFF, 18) + [rtr]
+        bits += [1, 0] if fd else [0, 0]  # FDF res | r1 r0
+    else:
+        bits += _bits(can_id, 11) + [rtr, 0]  # RTR/RRS, IDE = 0
+        bits += [1, 0] if fd else [0]  # FDF res | r0
+    if fd:
+        bits += [1 if brs else 0, 0]  # BRS, ESI (error active)
+    return bits + _bits(dlc_code, 4)
+
+
+def classic_bits(
+    can_id: int,
+    data: bytes,
+    *,
+    extended: bool = False,
+    remote: bool = False,
+    dlc: int | None = None,
+) -> list[int]:
+    """Unstuffed bits SOF..last CRC bit of a classic data/remote frame (the stuffed region).
+
+    ``dlc`` is only needed for remote frames (which carry no data); for data frames it is
+    ``len(data)`` (0..8).
+    """
+    if remote:
+        if data:
+            raise ValueError("data: a remote frame carries no data")
+        code = 0 if dlc is None else dlc
+    else:
+        if len(data) > 8:
+            raise ValueError(f"data: classic CAN carries at most 8 bytes, got {len(data)}")
+        code = len(data)
+    if not 0 <= code <= 15:
+        raise ValueError(f"dlc: must be 0..15, got {code}")
+    bits = _head_bits(can_id, code, extended=extended, fd=False, brs=False, remote=remote)
+    for byte in data:
+        bits += _bits(byte, 8)
+    return bits + _bits(crc15(bits), 15)
+
+
+def fd_bits(can_id: int, data: bytes, *, extended: bool = False, brs: bool = True) -> list[int]:
+    """Unstuffed bits SOF..last data bit of a CAN FD data frame (the dynamically stuffed region)."""
+    if len(data) not in FD_LENGTHS:
+        raise ValueError(f"data: {len(data)} bytes is not a CAN FD length {FD_LENGTHS}")
+    code = FD_LENGTHS.index(len(data))
+    bits = _head_bits(can_id, code, extended=extended, fd=True, brs=brs, remote=False)
+    for byte in data:
+        bits += _bits(byte, 8)
+    return bits
+
+
+def stuff(bits: Sequence[int], *, stuff_at_end: bool = True) -> list[int]:
+    """Apply CAN bit stuffing: after 5 equal bits insert their complement (it starts a new run).
+
+    ``stuff_at_end=False`` omits a stuff bit due after the very last input bit (CAN FD, where the
+    first fixed stuff bit takes its place).
+    """
+    out: list[int] = []
+    run_bit = -1
+    run = 0
+    last = len(bits) - 1
+    for i, bit in enumerate(bits):
+        out.append(bit)
+        if bit == run_bit:
+            run += 1
+        else:
+            run_bit, run = bit, 1
+        if run == STUFF_RUN and (stuff_at_end or i < last):
+            run_bit, run = 1 - bit, 1
+            out.append(run_bit)
+    return out
+
+
+def count_stuff_bits(bits: Sequence[int], *, stuff_at_end: bool = True) -> int:
+    """Number of stuff bits :func:`stuff` would insert into ``bits``."""
+    return len(stuff(bits, stuff_at_end=stuff_at_end)) - len(bits)
+
+
+def fd_crc_width(n_bytes: int) -> int:
+    """CRC width of a CAN FD frame: 17 bits up to 16 data bytes, 21 above."""
+    return 17 if n_bytes <= 16 else 21
+
+
+def fd_fixed_field_bits(n_bytes: int) -> int:
+    """Stuff-count field + CRC + fixed stuff bits of a CAN FD frame (27 or 32 bits)."""
+    field = 4 + fd_crc_width(n_bytes)
+    return field + 1 + (field - 1) // 4
+
+
+def _brs_split(extended: bool) -> int:
+    """Number of unstuffed bits SOF..BRS (sent at the nominal rate) in an FD frame."""
+    return 35 if extended else 17
+
+
+def frame_length(
+    can_id: int,
+    data: bytes,
+    *,
+    extended: bool = False,
+    fd: bool = False,
+    brs: bool = False,
+    remote: bool = False,
+    dlc: int | None = None,
+) -> FrameLength:
+    """Exact length of one frame as transmitted, SOF to the end of IFS, stuff bits included."""
+    if not fd:
+        if brs:
+            raise ValueError("brs: bit-rate switch exists only in CAN FD frames")
+        raw = classic_bits(can_id, data, extended=extended, remote=remote, dlc=dlc)
+        stuffed = stuff(raw)
+        return FrameLength(len(stuffed) + TAIL_BITS, 0, len(stuffed) - len(raw))
+    if remote:
+        raise ValueError("remote: CAN FD has no remote frames")
+    raw = fd_bits(can_id, data, extended=extended, brs=brs)
+    stuffed_flags = _stuff_with_positions(raw)
+    n_stuff = len(stuffed_flags) - len(raw)
+    fixed = fd_fixed_field_bits(len(data))
+    if not brs:
+        return FrameLength(len(stuffed_flags) + fixed + TAIL_BITS, 0, n_stuff)
+    split = _brs_split(extended)
+    nominal = sum(1 for src in stuffed_flags if src < split)  # bits up to and including BRS
+    data_phase = len(stuffed_flags) - nominal + fixed
+    return FrameLength(nominal + TAIL_BITS, data_phase, n_stuff)
+
+
+def _stuff_with_positions(raw: Sequence[int]) -> list[int]:
+    """Stuffed FD region as a list of source indices (a stuff bit carries its preceding bit's
+    index, so it is sent in the same bitrate phase as the bit that triggered it)."""
+    out: list[int] = []
+    run_bit = -1
+    run = 0
+    last = len(raw) - 1
+    for i, bit in enumerate(raw):
+        out.append(i)
+        if bit == run_bit:
+            run += 1
+        else:
+            run_bit, run = bit, 1
+        if run == STUFF_RUN and i < last:
+            run_bit, run = 1 - bit, 1
+            out.append(i)
+    return out
+
+
+def frame_bits(
+    can_id: int,
+    data: bytes,
+    *,
+    extended: bool = False,
+    fd: bool = False,
+    brs: bool = False,
+    remote: bool = False,
+    dlc: int | None = None,
+) -> int:
+    """Exact total bit count of one frame (see :func:`frame_length`)."""
+    return frame_length(
+        can_id, data, extended=extended, fd=fd, brs=brs, remote=remote, dlc=dlc
+    ).total_bits
+
+
+def frame_duration(
+    can_id: int,
+    data: bytes,
+    *,
+    bitrate: float,
+    data_bitrate: float | None = None,
+    extended: bool = False,
+    fd: bool = False,
+    brs: bool = False,
+    remote: bool = False,
+    dlc: int | None = None,
+) -> float:
+    """Exact time on the wire [s] of one frame at the given bitrates [bit/s]."""
+    length = frame_length(can_id, data, extended=extended, fd=fd, brs=brs, remote=remote, dlc=dlc)
+    return length.duration(bitrate, data_bitrate)
+
+
+def message_length(msg: object) -> FrameLength:
+    """Exact length of a ``can.Message`` (duck-typed: arbitration_id, data, is_extended_id,
+    is_fd, bitrate_switch, is_remote_frame, dlc)."""
+    return frame_length(
+        int(msg.arbitration_id),  # type: ignore[attr-defined]
+        bytes(msg.data or b""),  # type: ignore[attr-defined]
+        extended=bool(msg.is_extended_id),  # type: ignore[attr-defined]
+        fd=bool(msg.is_fd),  # type: ignore[attr-defined]
+        brs=bool(msg.bitrate_switch),  # type: ignore[attr-defined]
+        remote=bool(msg.is_remote_frame),  # type: ignore[attr-defined]
+        dlc=int(msg.dlc),  # type: ignore[attr-defined]
+    )
+
+
+def worst_case_bits(n_bytes: int, *, extended: bool = False) -> int:
+    """Upper bound on the length of a classic frame with ``n_bytes`` data bytes [bits].
+
+    ``g + 8n + 13 + floor((g + 8n - 1) / 4)``, g = 34 (11-bit ID) or 54 (29-bit ID).
+    """
+    if not 0 <= n_bytes <= 8:
+        raise ValueError(f"n_bytes: classic CAN carries 0..8 bytes, got {n_bytes}")
+    g = _CLASSIC_CTRL_BITS[extended]
+    return g + 8 * n_bytes + TAIL_BITS + (g + 8 * n_bytes - 1) // 4
+
+
+def fd_padded_length(n_bytes: int) -> int:
+    """Smallest CAN FD payload length that holds ``n_bytes`` bytes."""
+    for length in FD_LENGTHS:
+        if length >= n_bytes:
+            return length
+    raise ValueError(f"n_bytes: CAN FD carries at most 64 bytes, got {n_bytes}")
+
+
+def worst_case_length(
+    n_bytes: int, *, extended: bool = False, fd: bool = False, brs: bool = False
+) -> FrameLength:
+    """Upper bound on the length of any frame with this format and payload size, by phase.
+
+    Classic: :func:`worst_case_bits`. FD: the dynamically stuffed region SOF..DATA (L bits) gets
+    at most floor((L - 1) / 4) stuff bits, counted in the nominal phase up to BRS (its own bound)
+    and the rest in the data phase; the fixed-stuffed CRC field and the tail are added exactly.
+    """
+    if not fd:
+        if brs:
+            raise ValueError("brs: bit-rate switch exists only in CAN FD frames")
+        return FrameLength(worst_case_bits(n_bytes, extended=extended), 0, 0)
+    n = fd_padded_length(n_bytes)
+    region = len(fd_bits(0, bytes(n), extended=extended, brs=brs))
+    stuff_total = (region - 1) // 4
+    fixed = fd_fixed_field_bits(n)
+    if not brs:
+        return FrameLength(region + stuff_total + fixed + TAIL_BITS, 0, stuff_total)
+    split = _brs_split(extended)
+    stuff_nominal = (split - 1) // 4
+    nominal = split + stuff_nominal + TAIL_BITS
+    data_phase = (region - split) + (stuff_total - stuff_nominal) + fixed
+    return FrameLength(nominal, data_phase, stuff_total)
+
+
+def expected_length(
+    can_id: int,
+    n_bytes: int,
+    *,
+    extended: bool = False,
+    fd: bool = False,
+    brs: bool = False,
+) -> float:
+    """Expected total bit count when payload bits (and, classic, CRC bits) are fair coin flips.
+
+    Exact expectation by dynamic programming over the stuffing state (last bit, run length) with
+    the identifier and control bits fixed. For payloads of 2 bytes or more the CRC-15 of random
+    data is uniformly distributed, so this is the mean length over uniformly random payloads.
+    """
+    if fd:
+        n = fd_padded_length(n_bytes)
+        head = _head_bits(
+            can_id, FD_LENGTHS.index(n), extended=extended, fd=True, brs=brs, remote=False
+        )
+        pattern: list[int | None] = [*head, *([None] * (8 * n))]
+        tail = fd_fixed_field_bits(n) + TAIL_BITS
+        return len(pattern) + _expected_stuff(pattern, stuff_at_end=False) + tail
+    if not 0 <= n_bytes <= 8:
+        raise ValueError(f"n_bytes: classic CAN carries 0..8 bytes, got {n_bytes}")
+    head = _head_bits(can_id, n_bytes, extended=extended, fd=False, brs=False, remote=False)
+    pattern = [*head, *([None] * (8 * n_bytes + 15))]
+    return len(pattern) + _expected_stuff(pattern, stuff_at_end=True) + TAIL_BITS
+
+
+def _expected_stuff(pattern: Sequence[int | None], *, stuff_at_end: bool) -> float:
+    """Expected stuff-bit count over a pattern of fixed bits (0/1) and fair random bits (None)."""
+    # state: (run_bit, run_length) -> probability; run_bit -1 before the first bit
+    states: dict[tuple[int, int], float] = {(-1, 0): 1.0}
+    expected = 0.0
+    last = len(pattern) - 1
+    for i, fixed in enumerate(pattern):
+        choices = ((fixed, 1.0),) if fixed is not None else ((0, 0.5), (1, 0.5))
+        nxt: dict[tuple[int, int], float] = {}
+        for (run_bit, run), p in states.items():
+            for bit, pb in choices:
+                run_new = run + 1 if bit == run_bit else 1
+                key = (bit, run_new)
+                if run_new == STUFF_RUN and (stuff_at_end or i < last):
+                    expected += p * pb
+                    key = (1 - bit, 1)
+                nxt[key] = nxt.get(key, 0.0) + p * pb
+        states = nxt
+    return expected
