@@ -15,7 +15,9 @@ Q24 (Q7.24)   24    lengths, positions [m], curvature [1/m],      +-128         
 Q30 (Q1.30)   30    sin, cos, rotation-matrix entries, unit       +-2             9.31e-10
                     vectors, normalised intermediates
 Q29 (Q2.29)   29    angles inside atan2 (+-pi)                     +-4             1.86e-9
-Q16 (Q15.16)  16    pressures [kPa], forces [N], moments [N m]    +-32768         1.53e-5
+Q16 (Q15.16)  16    pressures [kPa]                               +-32768         1.53e-5
+Q12 (Q19.12)  12    loads: forces [N], moments [N m], and the     +-524288        2.44e-4
+                    dynamic controller's gains
 ==========  ======  ============================================  ==============  ============
 
 Rounding: every right shift by n > 0 that drops bits rounds half up, ``(x + (1 << (n-1))) >> n``
@@ -378,6 +380,16 @@ def q30_from_float(value: float, name: str) -> int:
 def q16_from_float(value: float, name: str) -> int:
     """Convert a configuration float to Q16 at init; ValueError names the field."""
     return _from_float(value, 16, name)
+
+
+def q8_from_float(value: float, name: str) -> int:
+    """Convert a configuration float to Q8 at init; ValueError names the field."""
+    return _from_float(value, 8, name)
+
+
+def q12_from_float(value: float, name: str) -> int:
+    """Convert a configuration float to Q12 at init; ValueError names the field."""
+    return _from_float(value, 12, name)
 
 
 def _from_float(value: float, frac_bits: int, name: str) -> int:
