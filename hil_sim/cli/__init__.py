@@ -14,6 +14,7 @@ import sys
 #: subcommand name -> (module path, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("hil_sim.cli.demo", "kinematic-only demo: N firmware agents, ideal communication"),
+    "dbc": ("hil_sim.cli.dbc", "regenerate or --check the DBC files and docs/protocol.md"),
 }
 
 
