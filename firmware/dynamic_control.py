@@ -48,6 +48,7 @@ from firmware.fixmath import (
 _R30 = 536870912
 _R24 = 8388608
 _R12 = 2048
+_R36 = 34359738368
 
 
 class DynamicConfig:
@@ -55,8 +56,8 @@ class DynamicConfig:
 
     __slots__ = (
         "inv_length_q24", "length_q24", "ei_q12", "ea_q12", "kp_q12", "kd_q12", "gamma_ki_q8",
-        "gamma", "dt_q24", "deriv_alpha_q24", "integral_limit_q30", "mgs_6l_q12",
-        "mg_half_q12", "p_min_q16", "p_max_q16", "p_bias_q16", "a_inv_f_q16",
+        "gamma", "dt_q24", "deriv_alpha_q24", "integral_limit_q30", "mgs_6l_q24",
+        "mg_half_q24", "p_min_q16", "p_max_q16", "p_bias_q16", "a_inv_f_q16",
         "a_inv_my1_q16", "a_inv_my23_q16", "a_inv_mx_q16",
     )
 
@@ -123,8 +124,8 @@ class DynamicConfig:
             )
         ]
         # Self-weight compensation coefficients (G): m / (6 L) [kg/m] and m / 2 [kg].
-        self.mgs_6l_q12 = q12_from_float(mass / (6.0 * length_m), "dynamic.mass")
-        self.mg_half_q12 = q12_from_float(mass / 2.0, "dynamic.mass")
+        self.mgs_6l_q24 = q24_from_float(mass / (6.0 * length_m), "dynamic.mass")
+        self.mg_half_q24 = q24_from_float(mass / 2.0, "dynamic.mass")
         kpa = 1.0e-3
         self.p_min_q16 = q16_from_float(params.P_MIN_PA * kpa, "P_MIN")
         self.p_max_q16 = q16_from_float(params.P_MAX_PA * kpa, "P_MAX")
@@ -195,15 +196,15 @@ def dyn_step(
     # Feed-forward K(q_bar) + G(q_bar) into st.load_q12 (Q12 N m, N m, N).
     s_ref = cfg.length_q24 + ((cfg.length_q24 * u_ref_q24[2] + _R24) >> 24)  # Q24 m
     s2 = (s_ref * s_ref + _R24) >> 24  # Q24 m^2
-    g_coef = (cfg.mgs_6l_q12 * s2 + _R24) >> 24  # Q12 kg m
+    g_coef = (cfg.mgs_6l_q24 * s2 + _R24) >> 24  # Q24 kg m
     st.load_q12[0] = ((cfg.ei_q12 * u_ref_q24[0] + _R24) >> 24) + (
-        (g_coef * g_base_q24[1] + _R24) >> 24
+        (g_coef * g_base_q24[1] + _R36) >> 36
     )
     st.load_q12[1] = ((cfg.ei_q12 * u_ref_q24[1] + _R24) >> 24) - (
-        (g_coef * g_base_q24[0] + _R24) >> 24
+        (g_coef * g_base_q24[0] + _R36) >> 36
     )
     st.load_q12[2] = ((cfg.ea_q12 * u_ref_q24[2] + _R24) >> 24) - (
-        (cfg.mg_half_q12 * g_base_q24[2] + _R24) >> 24
+        (cfg.mg_half_q24 * g_base_q24[2] + _R36) >> 36
     )
     # PID per axis: P and I on the error, D on the measurement.
     i = 0
