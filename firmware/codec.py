@@ -274,3 +274,29 @@ class FrameCodec:
             else:
                 fx[k] = round_shift(raw[k], -self.shift[k])
             k += 1
+
+
+class TxFrame:
+    """One transmitted frame: its codec, preallocated buffer and alive counter state.
+
+    ``encode(fx)`` / ``pack(raw)`` advance the counter (the first frame sent has counter 0),
+    pack into ``buf`` and return the number of saturated signals; send ``buf[:length]``
+    (``buf`` is exactly ``length`` bytes) with ID ``can_id``.
+    """
+
+    def __init__(self, frame: Frame) -> None:
+        self.codec: FrameCodec = FrameCodec(frame)
+        self.can_id: int = frame.can_id
+        self.length: int = frame.length
+        self.buf: bytearray = bytearray(frame.length)
+        self.counter: int = e2e.COUNTER_MAX
+
+    def encode(self, fx: list[int]) -> int:
+        """Send-ready ``buf`` from firmware fixed-point values; returns saturated count."""
+        self.counter = e2e.next_counter(self.counter)
+        return self.codec.encode(fx, self.buf, self.counter)
+
+    def pack(self, raw: list[int]) -> int:
+        """Send-ready ``buf`` from raw signal values; returns saturated count."""
+        self.counter = e2e.next_counter(self.counter)
+        return self.codec.pack(raw, self.buf, self.counter)

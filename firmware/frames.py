@@ -215,6 +215,7 @@ class Bus:
 HOST: str = "HOST"
 TRACKER: str = "TRACKER"
 PLANT: str = "PLANT"
+HIL_BUS_NAME: str = "hil_io"
 
 
 def module_node(i: int) -> str:
@@ -419,7 +420,7 @@ def hil_bus(n_modules: int = DEFAULT_MODULES) -> Bus:
                            f"gravity vector in the base frame of module {i} (IMU)"),
             f"IMU of module {i}: gravity in its base frame."))
     frames.sort(key=lambda f: f.can_id)
-    return Bus("hil_io", n_modules, False, (PLANT,) + _modules(n_modules), tuple(frames),
+    return Bus(HIL_BUS_NAME, n_modules, False, (PLANT,) + _modules(n_modules), tuple(frames),
                f"SoftArm-CAN simulator plant I/O bus, {n_modules} modules")
 
 
