@@ -16,11 +16,12 @@ otherwise. Position Jacobian J_p = dp/dq (columns dk, dphi, ds):
     dp/ds   =     [sn sin(theta), -c sin(theta), cos(theta)]
 
 so J_p = Rz(phi) B with B = [[0, s f1, 0], [-s^2 f1', 0, -sin], [s^2 f2', 0, cos]]: phi is decoupled
-from (k, s). The damped least-squares pseudo-inverse J^T (J J^T + lambda^2 I)^-1 is orthogonally
-invariant, so it splits into a scalar DLS for phi (b = s f1 is 0 at the straight configuration,
-where phi_dot is then exactly 0: bounded) and a 2x2 DLS for (k, s) whose determinant
--s^2 (1 - cos theta) / theta^2 never vanishes for |theta| < 2 pi. This is the same operator as
-the 3x3 DLS, computed without an ill-conditioned 3x3 solve.
+from (k, s). The damped least-squares solution (J^T J + Lambda)^-1 J^T v with a diagonal
+damping Lambda (lambda^2 I is the classic J^T (J J^T + lambda^2 I)^-1) is invariant under the
+rotation Rz(phi), so it splits into a scalar DLS for phi (b = s f1 is 0 at the straight
+configuration, where phi_dot is then exactly 0: bounded) and a 2x2 DLS for (k, s) whose
+determinant -s^2 (1 - cos theta) / theta^2 never vanishes for |theta| < 2 pi. This is the same
+operator as the 3x3 DLS, computed without an ill-conditioned 3x3 solve.
 
 Formats: inputs/outputs Q24 unless named _q30 (Q30). Outputs go into caller-preallocated lists.
 """
@@ -156,14 +157,16 @@ def cc_jacobian_q24(k: int, phi: int, s: int, out9: list[int]) -> None:
     out9[8] = sat32((ct + 32) >> 6)
 
 
-def cc_dls_solve_q24(
-    k: int, phi: int, s: int, lambda_sq_q30: int, v3: list[int], out3: list[int]
-) -> None:
-    """Damped least squares q_dot = J_p^T (J_p J_p^T + lambda^2 I)^-1 v -> out3 (Q24).
+def cc_dls_solve_q24(k: int, phi: int, s: int, damp3_q30: list[int], v3: list[int],
+                     out3: list[int]) -> None:
+    """Damped least squares q_dot = (J_p^T J_p + Lambda)^-1 J_p^T v -> out3 (Q24).
 
-    v3: a tip velocity in the module's base frame [m/s] Q24; lambda_sq_q30: lambda^2 in Q30
-    (units of J^2). s must be > 0 (the node keeps s >= s_min). Bounded everywhere: at the
-    straight configuration phi_dot = 0 and (k_dot, s_dot) solve a well-conditioned 2x2.
+    v3: a tip velocity in the module's base frame [m/s] Q24. damp3_q30: the diagonal damping
+    Lambda = diag(d_k [m^4], d_phi [m^2], d_s [1]) in Q30. With Lambda = lambda^2 I this is the
+    classic J^T (J J^T + lambda^2 I)^-1; a column-scaled (dimensionless) DLS with columns
+    scaled by D is Lambda = lambda^2 D^-2. s must be > 0 (the node keeps s >= s_min).
+    Bounded everywhere: at the straight configuration phi_dot = 0 and (k_dot, s_dot) solve a
+    well-conditioned 2x2.
     """
     theta = cc_theta_q24(k, s)
     st = q24_sin_q30(theta)
@@ -178,17 +181,17 @@ def cc_dls_solve_q24(
     vx = (c * v3[0] + sn * v3[1] + _R) >> 30
     vy = (c * v3[1] - sn * v3[0] + _R) >> 30
     vz = v3[2]
-    # phi: scalar DLS phi_dot = b v'x / (b^2 + lambda^2), b = s f1 in Q30 (it is ~1e-6 m
-    # near the straight start); Q54 numerator over Q60 denominator -> Q24.
+    # phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 (it is ~1e-6 m near
+    # the straight start); Q54 numerator over Q60 denominator -> Q24.
     b = (s * f1 + 8388608) >> 24
-    out3[1] = div_wide_q(b * vx, b * b + (lambda_sq_q30 << 30), 30)
+    out3[1] = div_wide_q(b * vx, b * b + (damp3_q30[1] << 30), 30)
     # (k, s): 2x2 DLS on the column-scaled block C~ = [[-f1', -st], [f2', ct]] (Q30),
-    # unknowns (s^2 k_dot, s_dot), damping diag(lambda^2 / s^4, lambda^2).
+    # unknowns (s^2 k_dot, s_dot), damping diag(d_k / s^4, d_s).
     s2 = (s * s + 8388608) >> 24
     s4 = (s2 * s2 + 8388608) >> 24
-    m11 = ((f1p * f1p + f2p * f2p + _R) >> 30) + div_q(lambda_sq_q30, s4, 24)
+    m11 = ((f1p * f1p + f2p * f2p + _R) >> 30) + div_q(damp3_q30[0], s4, 24)
     m12 = (f1p * st + f2p * ct + _R) >> 30
-    m22 = ((st * st + ct * ct + _R) >> 30) + lambda_sq_q30
+    m22 = ((st * st + ct * ct + _R) >> 30) + damp3_q30[2]
     r1 = (f2p * vz - f1p * vy + _R) >> 30  # Q24
     r2 = (ct * vz - st * vy + _R) >> 30  # Q24
     det = (m11 * m22 - m12 * m12 + _R) >> 30  # Q30, > 0.04 for |theta| <= pi

@@ -131,7 +131,7 @@ def test_inverse_kinematics_keeps_the_hint_when_straight_and_picks_the_nearest_b
 def test_dls_matches_reference_operator_and_is_bounded_at_straight(sampled):
     raw, q_exact, (_, _, j_ref), _ = sampled
     lam = 1e-3
-    lam_sq_q30 = round(lam * lam * Q30)
+    damp = [round(lam * lam * Q30)] * 3
     rng = np.random.default_rng(5)
     out3 = [0, 0, 0]
     worst = 0.0
@@ -139,7 +139,7 @@ def test_dls_matches_reference_operator_and_is_bounded_at_straight(sampled):
         v = rng.uniform(-0.1, 0.1, 3)
         v_raw = np.round(v * Q24).astype(int).tolist()
         k, phi, s = raw[n].tolist()
-        ck.cc_dls_solve_q24(k, phi, s, lam_sq_q30, v_raw, out3)
+        ck.cc_dls_solve_q24(k, phi, s, damp, v_raw, out3)
         expected = ref.dls_pinv(j_ref[n], lam) @ (np.array(v_raw) / Q24)
         got = np.array(out3) / Q24
         worst = max(worst, float(np.abs(got - expected).max() / np.abs(expected).max()))
