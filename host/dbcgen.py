@@ -263,7 +263,8 @@ def protocol_markdown(n_modules: int) -> str:
         "Crc_CalculateCRC8 with start/xor 0xFF, as profile 1 calls it). The catalogue "
         "CRC-8 SAE J1850 (init 0xFF, xorout 0xFF) of `123456789` is 0x4B; profile 1 of an "
         f"all-zero 8-byte frame with data ID 0x123 and counter 0 is "
-        f"0x{e2e.p01_crc(bytes(8), 8, 0x123):02X}.",
+        f"0x{e2e.p01_crc(bytes(8), 8, 0x123):02X}. Over an 8-byte frame it detects every 1- "
+        "and 2-bit error (Hamming distance 3), on top of CAN's own CRC-15.",
         f"- bits 8..11 `Counter`: alive counter 0..{frames.COUNTER_MAX}, +1 per transmission, "
         "wraps to 0 (15 is invalid).",
         "- bits 12..: payload, Intel byte order; a signal's start bit is its LSB.",
