@@ -122,3 +122,14 @@ def test_bad_module_count_names_the_field(n: int) -> None:
         dbc_cli.run(_args("--modules", str(n)))
     with pytest.raises(ValueError, match="n_modules"):
         frames.arm_bus(n)
+
+
+def test_registered_in_the_softarm_dispatcher(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``softarm dbc`` through hil_sim.cli.main (other subcommands masked: they may not exist
+    yet in this tree, and the dispatcher imports every registered module)."""
+    import hil_sim.cli as cli
+
+    assert cli.SUBCOMMANDS["dbc"][0] == "hil_sim.cli.dbc"
+    monkeypatch.setattr(cli, "SUBCOMMANDS", {"dbc": cli.SUBCOMMANDS["dbc"]})
+    assert cli.main(["dbc", "--check"]) == 0
+    assert cli.main(["dbc", "--modules", "0", "--check"]) == 2
