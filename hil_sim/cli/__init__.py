@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("hil_sim.cli.demo", "kinematic-only demo: N firmware agents, ideal communication"),
     "dbc": ("hil_sim.cli.dbc", "regenerate or --check the DBC files and docs/protocol.md"),
     "report": ("hil_sim.cli.report", "check a bus log's periods, E2E, load and budgets"),
+    "budget": ("hil_sim.cli.budget", "static bus load and CAN schedulability of a DBC"),
 }
 
 
