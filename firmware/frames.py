@@ -266,8 +266,8 @@ def _uint_signal(name: str, start: int, size: int, comment: str, minimum: int = 
 # Position scalings (factor exponent) and the firmware formats they come from.
 TIP_FRAC_BITS: int = 17  #: local positions: 2**-17 m LSB, +-0.5 m
 WORLD_FRAC_BITS: int = 13  #: positions in {S_0}: 2**-13 m = 122 um LSB, +-8 m (64 x 0.23 m)
-QUAT_FRAC_BITS: int = 16  #: quaternion components: 2**-16, range -1 .. 1 - 2**-16
-GRAVITY_FRAC_BITS: int = 12  #: m/s^2: 2**-12 LSB, +-32 m/s^2
+QUAT_FRAC_BITS: int = 16  #: quaternion x, y, z: 17-bit, 2**-16 LSB, -1 .. 1 - 2**-16
+GRAVITY_FRAC_BITS: int = 12  #: m/s^2: 2**-12 LSB, +-16 m/s^2 (1.6 g)
 PRESSURE_FRAC_BITS: int = 4  #: kPa: 2**-4 kPa = 62.5 Pa LSB
 Q24: int = 24
 Q30: int = 30

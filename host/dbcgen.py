@@ -85,6 +85,7 @@ def dbc_text(bus: Bus) -> str:
         out.append('BA_DEF_  "BaudrateCANFD" INT 1 16000000;')
         out.append('BA_DEF_ BO_  "VFrameFormat" ENUM  '
                    + ",".join(f'"{v}"' for v in _VFRAMEFORMAT) + ";")
+        out.append('BA_DEF_ BO_  "CANFD_BRS" ENUM  "0","1";')
     out += [
         'BA_DEF_DEF_  "BusType" "CAN";',
         'BA_DEF_DEF_  "DBName" "";',
@@ -95,6 +96,7 @@ def dbc_text(bus: Bus) -> str:
     if bus.fd:
         out.append(f'BA_DEF_DEF_  "BaudrateCANFD" {FD_DATA_BITRATE_BPS};')
         out.append('BA_DEF_DEF_  "VFrameFormat" "StandardCAN";')
+        out.append('BA_DEF_DEF_  "CANFD_BRS" "1";')
     out.append(f'BA_ "BusType" "{"CAN FD" if bus.fd else "CAN"}";')
     out.append(f'BA_ "DBName" "{bus.name}";')
     out.append(f'BA_ "Baudrate" {BITRATE_BPS};')
@@ -198,6 +200,15 @@ def _range_text(sig: Signal) -> str:
     return f"{_num(sig.minimum)} .. {_num(sig.maximum)}"
 
 
+def _generic(text: str, fr: Frame) -> str:
+    """Text of a per-module frame with its index written as i (module 1 stands for all)."""
+    if not fr.module:
+        return text
+    m = fr.module
+    return (text.replace(f"module {m}", "module i").replace(f"p_{m},", "p_i,")
+            .replace(f"_{m:02d}", "_i"))
+
+
 def _signal_table(fr: Frame) -> list[str]:
     rows = ["| signal | bits | type | factor | unit | range | firmware | meaning |",
             "|---|---|---|---|---|---|---|---|"]
@@ -206,7 +217,7 @@ def _signal_table(fr: Frame) -> list[str]:
         kind += f"{sig.size}" if not sig.is_float else ""
         if sig.wraps:
             kind += " rolling"
-        meaning = sig.comment
+        meaning = _generic(sig.comment, fr)
         if sig.choices:
             meaning += " (" + ", ".join(f"{v} {label}" for v, label in sig.choices) + ")"
         factor = "1" if sig.frac_bits == 0 else f"2^-{sig.frac_bits}"
@@ -226,8 +237,7 @@ def _frames_section(bus: Bus, title: str) -> list[str]:
                    f"{_receivers_text(fr, bus.n_modules)} |")
     out.append("")
     for fr in _per_kind(bus):
-        out += [f"### {_kind_name(fr)}", "", fr.comment.replace(" 1,", " i,")
-                .replace("module 1", "module i"), ""]
+        out += [f"### {_kind_name(fr)}", "", _generic(fr.comment, fr), ""]
         out += _signal_table(fr)
         out.append("")
     return out
@@ -323,6 +333,22 @@ def protocol_markdown(n_modules: int) -> str:
     out += _signal_table(fd_tip)
     out.append("")
     out += _frames_section(hil, "HIL plant I/O bus frames (dbc/hil_io.dbc)")
+    out += [
+        "## Firmware API",
+        "",
+        "- `firmware.frames`: `arm_bus(n, fd=False)`, `hil_bus(n)` -> `Bus` with `Frame`s and "
+        "`Signal`s (plain data), `KIND_*`, `ID_*`, enumerations, `FAULT_BITS`.",
+        "- `firmware.codec.TxFrame(frame)`: `encode(fx)` packs firmware fixed-point values "
+        "(index = signal index; 0 and 1 are Crc/Counter and ignored), advances the counter, "
+        "writes the CRC into `buf` and returns how many signals saturated; `pack(raw)` does "
+        "the same from raw signal integers.",
+        "- `firmware.rx_check.RxChecker(bus, node, timeouts_us=None, max_delta=7)`: "
+        "`receive(can_id, dlc, data, now_us)` returns the kind (> 0, data in "
+        "`raw[last_slot]`), `IGNORED` (0) or a `REJ_*` code (< 0); `counts[reason]`, `lost`, "
+        "`fresh(slot, now_us)`, `slot_of(kind, module)` (init time), "
+        "`codecs[slot].to_fixed(raw, fx)`.",
+        "- `firmware.e2e`: `protect`, `crc_ok`, `p01_crc`, `crc8_sae_j1850`, `next_counter`.",
+    ]
     return "\n".join(out)
 
 
