@@ -87,7 +87,7 @@ def read_log(path: str | Path) -> Log:
         raise UnreadableLog(f"log: cannot parse {p}: {type(exc).__name__}: {exc}") from exc
     if not messages:
         raise EmptyLog(f"log: {p} holds no frames")
-    t0 = messages[0].timestamp
+    t0_us = round(messages[0].timestamp * 1e6)
     frames: list[LoggedFrame] = []
     errors = 0
     for msg in messages:
@@ -96,7 +96,7 @@ def read_log(path: str | Path) -> Log:
             continue
         frames.append(
             LoggedFrame(
-                t=round(msg.timestamp - t0, 6),
+                t=(round(msg.timestamp * 1e6) - t0_us) / 1e6,
                 can_id=int(msg.arbitration_id),
                 extended=bool(msg.is_extended_id),
                 fd=bool(msg.is_fd),
@@ -111,4 +111,4 @@ def read_log(path: str | Path) -> Log:
     if not frames:
         raise EmptyLog(f"log: {p} holds no data frames ({errors} error frames)")
     frames.sort(key=lambda f: f.t)
-    return Log(str(p), frames, errors, float(t0))
+    return Log(str(p), frames, errors, t0_us / 1e6)

@@ -1,0 +1,224 @@
+"""Bus logger: record any python-can bus into candump ``-l`` .log, .asc and .blf files.
+
+Attaches to any ``can.BusABC`` (virtual, socketcan/vcan, udp_multicast, the simulated bus,
+hardware) and writes every received frame to each output file, chosen by suffix: ``.log``
+(python-can ``CanutilsLogWriter``, the candump ``-l`` format), ``.asc`` (``ASCWriter``),
+``.blf`` (``BLFWriter``). Live counters (frames, error frames, frames per identifier, exact
+stuffed bits from :mod:`host.bitlen`) are kept in :class:`Counters`; a progress line on stderr
+is refreshed every ``interval_s`` seconds.
+
+Command line (any python-can interface)::
+
+    python -m host.buslogger --interface socketcan --channel vcan0 --bitrate 1000000 \
+        --duration 10 run.log run.asc run.blf
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from can.util import channel2int
+
+from host import bitlen
+
+_WRITERS = {".log": "CanutilsLogWriter", ".asc": "ASCWriter", ".blf": "BLFWriter"}
+
+
+@dataclass
+class Counters:
+    """Live counts since the logger started; bits are exact stuffed frame lengths."""
+
+    frames: int = 0
+    error_frames: int = 0
+    bits: int = 0
+    busy_s: float = 0.0
+    per_id: dict[int, int] = field(default_factory=dict)
+
+
+def open_writer(path: str | Path) -> Any:
+    """The python-can writer for ``path``'s suffix; ValueError names an unsupported suffix."""
+    import can
+
+    p = Path(path)
+    name = _WRITERS.get(p.suffix.lower())
+    if name is None:
+        raise ValueError(f"out: {p} must end in one of {sorted(_WRITERS)}")
+    return getattr(can, name)(str(p))
+
+
+class BusLogger:
+    """Receive from ``bus`` and write every frame to ``paths``.
+
+    ``bitrate`` / ``data_bitrate`` [bit/s] enable the live bus-load figure; ``progress`` is the
+    stream of the progress line (None: the current ``sys.stderr``; ``quiet``: no progress line);
+    ``clock`` returns seconds (monotonic).
+    """
+
+    def __init__(
+        self,
+        bus: Any,
+        paths: Sequence[str | Path],
+        *,
+        bitrate: float | None = None,
+        data_bitrate: float | None = None,
+        progress: TextIO | None = None,
+        quiet: bool = False,
+        interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not paths:
+            raise ValueError("out: give at least one .log/.asc/.blf file")
+        if bitrate is not None and not bitrate > 0:
+            raise ValueError(f"bitrate: must be > 0 bit/s, got {bitrate!r}")
+        self.bus = bus
+        self.writers = [open_writer(p) for p in paths]
+        self.bitrate = bitrate
+        self.data_bitrate = data_bitrate
+        self.progress = progress
+        self.quiet = quiet
+        self.interval_s = interval_s
+        self.clock = clock
+        self.counters = Counters()
+        self._start = clock()
+        self._last_print = self._start
+        self._last_busy = 0.0
+
+    def handle(self, msg: Any) -> None:
+        """Write one received message and count it.
+
+        The timestamp is rounded to 1 us (the candump format's resolution) so that the three
+        files hold the same times. A channel that is not a number 0..255 and does not end in
+        one (``vcan0`` is fine, the virtual bus's free-form names are not) is cleared, so that
+        the .log, .asc and .blf files, which store channels as numbers, all record the
+        writers' default channel 0.
+        """
+        msg.timestamp = round(msg.timestamp * 1e6) / 1e6
+        if msg.channel is not None:
+            number = channel2int(msg.channel)
+            if number is None or not 0 <= number <= 255:
+                msg.channel = None
+        for writer in self.writers:
+            writer.on_message_received(msg)
+        c = self.counters
+        if msg.is_error_frame:
+            c.error_frames += 1
+            return
+        c.frames += 1
+        c.per_id[msg.arbitration_id] = c.per_id.get(msg.arbitration_id, 0) + 1
+        length = bitlen.message_length(msg)
+        c.bits += length.total_bits
+        if self.bitrate is not None and (length.data_bits == 0 or self.data_bitrate):
+            c.busy_s += length.duration(self.bitrate, self.data_bitrate)
+
+    def progress_line(self) -> str:
+        """One status line: elapsed time, frames, rate, load over the last interval, errors."""
+        now = self.clock()
+        elapsed = max(now - self._start, 1e-9)
+        c = self.counters
+        line = (
+            f"buslog {elapsed:8.1f} s  {c.frames:9d} frames  {c.frames / elapsed:8.1f} fr/s"
+            f"  ids {len(c.per_id):4d}  errors {c.error_frames}"
+        )
+        if self.bitrate is not None:
+            window = max(now - self._last_print, 1e-9)
+            line += f"  load {100 * (c.busy_s - self._last_busy) / window:5.1f} %"
+            self._last_busy = c.busy_s
+        self._last_print = now
+        return line
+
+    def _show(self, final: bool = False) -> None:
+        if not self.quiet:
+            stream = self.progress if self.progress is not None else sys.stderr
+            stream.write("\r" + self.progress_line() + ("\n" if final else ""))
+            stream.flush()
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        max_frames: int | None = None,
+        stop: threading.Event | None = None,
+        poll_s: float = 0.1,
+    ) -> Counters:
+        """Log until ``duration_s`` elapsed, ``max_frames`` frames, or ``stop`` is set."""
+        end = None if duration_s is None else self._start + duration_s
+        while True:
+            if stop is not None and stop.is_set():
+                break
+            if max_frames is not None and self.counters.frames >= max_frames:
+                break
+            now = self.clock()
+            if end is not None and now >= end:
+                break
+            timeout = poll_s if end is None else max(0.0, min(poll_s, end - now))
+            msg = self.bus.recv(timeout=timeout)
+            if msg is not None:
+                self.handle(msg)
+            if self.clock() - self._last_print >= self.interval_s:
+                self._show()
+        self._show(final=True)
+        return self.counters
+
+    def close(self) -> None:
+        """Flush and close every output file (the bus stays open: it belongs to the caller)."""
+        for writer in self.writers:
+            writer.stop()
+
+    def __enter__(self) -> BusLogger:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: open a python-can bus, log it, print the final counters."""
+    parser = argparse.ArgumentParser(
+        prog="python -m host.buslogger", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("out", nargs="+", help="output files (.log, .asc, .blf)")
+    parser.add_argument("--interface", default="socketcan", help="python-can interface")
+    parser.add_argument("--channel", default="vcan0", help="python-can channel")
+    parser.add_argument(
+        "--bitrate",
+        type=float,
+        default=1_000_000,
+        help="bitrate [bit/s] for the load figure (and the bus, if it sets it)",
+    )
+    parser.add_argument("--data-bitrate", type=float, default=None, help="CAN FD data bitrate")
+    parser.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
+    parser.add_argument("--duration", type=float, default=None, help="seconds to log")
+    parser.add_argument("--max-frames", type=int, default=None, help="frames to log")
+    args = parser.parse_args(argv)
+    import can
+
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel, fd=args.fd)
+    except Exception as exc:  # python-can raises interface-specific errors
+        print(
+            f"buslogger: error: cannot open {args.interface}:{args.channel}: {exc}", file=sys.stderr
+        )
+        return 2
+    try:
+        with BusLogger(
+            bus, args.out, bitrate=args.bitrate, data_bitrate=args.data_bitrate
+        ) as logger:
+            logger.run(args.duration, args.max_frames)
+    except KeyboardInterrupt:
+        pass
+    except ValueError as exc:
+        print(f"buslogger: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        bus.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
