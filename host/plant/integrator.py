@@ -1,0 +1,131 @@
+"""Fixed-step, linearly implicit midpoint integrator for M(q) q'' = F(q, q') - K q - D q' + f.
+
+The stiff parts of the arm (elasticity K and Kelvin-Voigt damping D) are linear and constant in
+the strain coordinates, so they are treated implicitly; the soft nonlinear parts (inertia M(q),
+Coriolis/centrifugal and gravity forces F) are evaluated at a predicted midpoint. One step of
+size h from (q, v), generalised actuation force f held over the step:
+
+    q_m = q + h v / 2,  v_m = v                     (predictor; corrector: q_m = (q + q1) / 2,
+                                                      v_m = (v + v1) / 2, repeated n times)
+    M(q_m) (v1 - v) = h [F(q_m, v_m) + f - K (q + q1) / 2 - D ((1 - th) v + th v1)]
+    q1 = q + h (v + v1) / 2
+
+one linear solve (M + h^2 K / 4 + th h D) v1 = rhs per pass. With th = 1/2 and converged
+correctors this is the implicit midpoint rule; th = 1 (default) treats damping by backward
+Euler, which damps the overdamped stiff modes (L-stable there) instead of letting them ring.
+
+Order and error: second order in q for the position-dependent forces (gravity, M(q)); the
+velocity-dependent inertial terms (C q') use v at the start of the step, an O(h^2) local error
+(first order globally, in a term that is small at the arm's speeds); with th = 1 the damping is
+first order (relative frequency shift ~ h eta / (2 E) omega^2 h: 4e-4 for the first mode at
+1 ms). Undamped linear modes are integrated by the trapezoidal rule: no amplitude error at any h,
+phase error (omega h)^2 / 12. Unconditionally stable in the linear stiff part; each pass checks
+for non-finite or non-physical values and raises DivergenceError with the step's time, leaving
+the caller's state untouched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from host.plant.rod import ArmModel
+
+F64 = NDArray[np.float64]
+
+
+class DivergenceError(RuntimeError):
+    """The integration produced a non-finite or non-physical state; the step was rejected."""
+
+
+@dataclass(frozen=True)
+class IntegratorParams:
+    """dt [s]; corrector passes (0 = one evaluation per step); damping weight th in [0.5, 1]."""
+
+    dt_s: float = 1.0e-3
+    correctors: int = 0
+    damping_theta: float = 1.0
+    #: a strain coordinate beyond this (|bend angle| rad, |stretch|, |shear|) means divergence
+    strain_limit: float = 50.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt_s) and 0.0 < self.dt_s <= 0.1):
+            raise ValueError(f"IntegratorParams.dt_s must be in (0, 0.1] s, got {self.dt_s!r}")
+        if int(self.correctors) != self.correctors or not 0 <= self.correctors <= 10:
+            raise ValueError(
+                f"IntegratorParams.correctors must be an integer in [0, 10], got {self.correctors}"
+            )
+        if not 0.5 <= self.damping_theta <= 1.0:
+            raise ValueError(
+                f"IntegratorParams.damping_theta must be in [0.5, 1], got {self.damping_theta!r}"
+            )
+        if not self.strain_limit > 0.0:
+            raise ValueError(
+                f"IntegratorParams.strain_limit must be > 0, got {self.strain_limit!r}"
+            )
+
+
+class MidpointIntegrator:
+    """Steps an ArmModel; holds the constant matrices for its step size."""
+
+    def __init__(self, model: ArmModel, params: IntegratorParams | None = None) -> None:
+        self.model = model
+        self.params = params if params is not None else IntegratorParams()
+        h = self.params.dt_s
+        th = self.params.damping_theta
+        k, d = model.stiffness, model.damping
+        self._implicit_diag = h * h / 4.0 * k + th * h * d  # added to M's diagonal
+        self._k = k
+        self._d_explicit = (1.0 - th) * d
+        # |strain| scale per coordinate: bending/torsion coordinates are curvatures [1/m]
+        comps = np.tile(model.basis.components(), model.n_modules)
+        self._limit = np.where(comps < 3, self.params.strain_limit / model.rod.length_m, 1.0)
+        self._limit = np.where(comps < 3, self._limit, min(self.params.strain_limit, 0.95))
+        self.last_mass: F64 | None = None
+        self._accel: F64 | None = None
+
+    def _pass(self, q: F64, v: F64, qm: F64, vm: F64, f: F64) -> tuple[F64, F64]:
+        h = self.params.dt_s
+        ev = self.model.evaluate(qm, vm)
+        mass = ev.mass
+        self.last_mass = mass
+        k = self._k
+        rhs = mass @ v + h * (ev.force + f - k * (q + 0.25 * h * v) - self._d_explicit * v)
+        a = mass.copy()
+        a.flat[:: a.shape[0] + 1] += self._implicit_diag
+        v1 = np.linalg.solve(a, rhs)
+        q1 = q + 0.5 * h * (v + v1)
+        return q1, v1
+
+    def step(self, q: F64, v: F64, f: F64, time_s: float = 0.0) -> tuple[F64, F64]:
+        """(q1, v1) after one step from (q, v) with generalised actuation force f (n,)."""
+        h = self.params.dt_s
+        vm = v if self._accel is None else v + 0.5 * h * self._accel
+        q1, v1 = self._pass(q, v, q + 0.5 * h * v, vm, f)
+        self._check(q1, v1, time_s)
+        for _ in range(self.params.correctors):
+            q1, v1 = self._pass(q, v, 0.5 * (q + q1), 0.5 * (v + v1), f)
+            self._check(q1, v1, time_s)
+        self._accel = (v1 - v) / h
+        return q1, v1
+
+    def reset(self) -> None:
+        """Forget the previous step's acceleration (call when the state is set from outside)."""
+        self._accel = None
+
+    def _check(self, q1: F64, v1: F64, time_s: float) -> None:
+        if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(v1))):
+            raise DivergenceError(
+                f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
+                "non-finite state; step rejected, state left at the last good step"
+            )
+        over = np.abs(q1) > self._limit
+        if np.any(over):
+            i = int(np.argmax(over))
+            raise DivergenceError(
+                f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
+                f"strain coordinate {i} = {q1[i]:.4g} beyond the limit {self._limit[i]:.4g}; "
+                "step rejected, state left at the last good step"
+            )
