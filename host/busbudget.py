@@ -45,10 +45,8 @@ class Config:
 
 
 def flows(spec: BusSpec, config: Config) -> list[schedulability.Flow]:
-    """The periodic flows of this configuration (BRS on when a data bitrate is given)."""
-    selected = busdbc.select_flows(
-        spec, config.modules, config.rates, brs=config.data_bitrate is not None
-    )
+    """The periodic flows of this configuration (bit-rate switch as the DBC's CANFD_BRS)."""
+    selected = busdbc.select_flows(spec, config.modules, config.rates)
     if not selected:
         raise ValueError(f"dbc: {spec.path} has no periodic frame (GenMsgCycleTime) to analyse")
     if config.jitter_s:

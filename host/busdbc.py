@@ -10,7 +10,9 @@ DBC, never from the firmware's frame table, so the tools work on any DBC with th
   ``COUNTER_BYTE``); the CRC and the counter's range (0..COUNTER_MAX) are checked with
   :mod:`firmware.e2e` itself, with the frame's ID as the data ID;
 - per-module frames end in ``_<index>`` (``ModuleTip_03``); other frames are global;
-- the sender is the DBC transmitter node (``BO_ ... : <len> <sender>``).
+- the sender is the DBC transmitter node (``BO_ ... : <len> <sender>``);
+- optional Vector attributes: ``Baudrate`` and ``BaudrateCANFD`` (database) give the default
+  bitrates, ``CANFD_BRS`` (frame, or its default) whether an FD frame switches bitrate.
 """
 
 from __future__ import annotations
@@ -50,8 +52,9 @@ class FrameSpec:
     sender: str
     module: int
     e2e: bool
+    brs: bool = False
 
-    def flow(self, period_s: Fraction | None = None, brs: bool = True) -> Flow:
+    def flow(self, period_s: Fraction | None = None) -> Flow:
         """This frame as a periodic flow (period = DBC cycle time unless ``period_s`` given)."""
         if period_s is None:
             if self.cycle_ms is None:
@@ -64,7 +67,7 @@ class FrameSpec:
             period_s,
             extended=self.extended,
             fd=self.fd,
-            brs=self.fd and brs,
+            brs=self.brs,
             sender=self.sender,
         )
 
@@ -75,6 +78,8 @@ class BusSpec:
 
     path: str
     frames: dict[tuple[int, bool], FrameSpec]
+    bitrate: float | None = None
+    data_bitrate: float | None = None
 
     def lookup(self, can_id: int, extended: bool) -> FrameSpec | None:
         """The frame with this identifier, or None when the DBC does not define it."""
@@ -113,6 +118,7 @@ def load(path: str | Path) -> BusSpec:
     except Exception as exc:  # cantools raises many parser exception types
         raise DbcError(f"dbc: cannot parse {path}: {exc}") from exc
     frames: dict[tuple[int, bool], FrameSpec] = {}
+    brs_default = _attribute_default(db, "CANFD_BRS")
     for msg in db.messages:
         match = _MODULE_SUFFIX.search(msg.name)
         spec = FrameSpec(
@@ -125,11 +131,35 @@ def load(path: str | Path) -> BusSpec:
             sender=msg.senders[0] if msg.senders else "",
             module=int(match.group(1)) if match else 0,
             e2e=_is_e2e(msg),
+            brs=bool(msg.is_fd) and str(_attribute(msg, "CANFD_BRS", brs_default)) == "1",
         )
         frames[(spec.can_id, spec.extended)] = spec
     if not frames:
         raise DbcError(f"dbc: {path} defines no frames")
-    return BusSpec(str(path), frames)
+    bitrate = _attribute(db, "Baudrate", _attribute_default(db, "Baudrate"))
+    data_bitrate = _attribute(db, "BaudrateCANFD", _attribute_default(db, "BaudrateCANFD"))
+    return BusSpec(
+        str(path),
+        frames,
+        bitrate=float(bitrate) if bitrate else None,
+        data_bitrate=float(data_bitrate)
+        if data_bitrate and any(f.brs for f in frames.values())
+        else None,
+    )
+
+
+def _attribute(owner: object, name: str, default: object = None) -> object:
+    """Value of a DBC attribute set on ``owner`` (database or message), else ``default``."""
+    specifics = getattr(owner, "dbc", None)
+    attrs = getattr(specifics, "attributes", None) or {}
+    return attrs[name].value if name in attrs else default
+
+
+def _attribute_default(db: object, name: str) -> object:
+    """Default value (BA_DEF_DEF_) of a DBC attribute, or None."""
+    specifics = getattr(db, "dbc", None)
+    definitions = getattr(specifics, "attribute_definitions", None) or {}
+    return definitions[name].default_value if name in definitions else None
 
 
 def parse_rates(items: list[str] | None) -> dict[str, float]:
@@ -149,10 +179,7 @@ def parse_rates(items: list[str] | None) -> dict[str, float]:
 
 
 def select_flows(
-    spec: BusSpec,
-    modules: int | None = None,
-    rates: Mapping[str, float] | None = None,
-    brs: bool = True,
+    spec: BusSpec, modules: int | None = None, rates: Mapping[str, float] | None = None
 ) -> list[Flow]:
     """Periodic flows of modules 1..``modules`` (all when None) plus every global frame.
 
@@ -182,7 +209,7 @@ def select_flows(
             )
             if hit:
                 period = 1 / Fraction(repr(hz))
-        flows.append(frame.flow(period, brs=brs))
+        flows.append(frame.flow(period))
     unused = [
         p
         for p in rates

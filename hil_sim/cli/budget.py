@@ -31,14 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bitrate",
         type=float,
-        default=1_000_000,
-        help="(arbitration) bitrate [bit/s], default 1000000",
+        default=None,
+        help="(arbitration) bitrate [bit/s]; default the DBC's Baudrate, else 1000000",
     )
     parser.add_argument(
         "--data-bitrate",
         type=float,
         default=None,
-        help="CAN FD data bitrate [bit/s]; given = bit-rate switch on",
+        help="CAN FD data bitrate [bit/s] (frames with CANFD_BRS); default the DBC's BaudrateCANFD",
     )
     parser.add_argument(
         "--load-ceiling",
@@ -64,11 +64,13 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.jitter_ms < 0:
         raise ValueError(f"jitter-ms: must be >= 0, got {args.jitter_ms}")
+    bitrate = args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000)
+    data_bitrate = args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate
     config = busbudget.Config(
         modules=args.modules,
         rates=busdbc.parse_rates(args.rates),
-        bitrate=args.bitrate,
-        data_bitrate=args.data_bitrate,
+        bitrate=bitrate,
+        data_bitrate=data_bitrate,
         jitter_s=args.jitter_ms / 1000,
         load_ceiling=args.load_ceiling,
     )
@@ -76,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
     out: dict[str, Any] = {
         "dbc": spec.path,
         "modules": args.modules,
-        "bitrate": args.bitrate,
-        "data_bitrate": args.data_bitrate,
+        "bitrate": bitrate,
+        "data_bitrate": data_bitrate,
         "load_ceiling": args.load_ceiling,
         "expected_load": verdict.expected_load,
         "worst_case_load": verdict.worst_case_load,

@@ -25,14 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bitrate",
         type=float,
-        default=1_000_000,
-        help="(arbitration) bitrate [bit/s], default 1000000",
+        default=None,
+        help="(arbitration) bitrate [bit/s]; default the DBC's Baudrate, else 1000000",
     )
     parser.add_argument(
         "--data-bitrate",
         type=float,
         default=None,
-        help="CAN FD data-phase bitrate [bit/s] (frames with bit-rate switch)",
+        help="CAN FD data-phase bitrate [bit/s]; default the DBC's BaudrateCANFD",
     )
     parser.add_argument("--budget", help="TOML budget file (bus ceilings, per-node limits)")
     parser.add_argument("--json", dest="json_out", help="write the full report as JSON here")
@@ -87,8 +87,8 @@ def run(args: argparse.Namespace) -> int:
     budget = busreport.load_budget(args.budget) if args.budget else None
     ignore = frozenset(c for item in args.ignore for c in item.split(",") if c)
     options = busreport.Options(
-        bitrate=args.bitrate,
-        data_bitrate=args.data_bitrate,
+        bitrate=args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000),
+        data_bitrate=args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate,
         gap_tolerance=args.gap_tolerance,
         period_tolerance=args.period_tolerance,
         window_s=args.window_ms / 1000,
