@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from host.plant.rod import ArmModel
+from host.plant.rod import ArmModel, Evaluation
 
 F64 = NDArray[np.float64]
 
@@ -76,44 +76,60 @@ class MidpointIntegrator:
         h = self.params.dt_s
         th = self.params.damping_theta
         k, d = model.stiffness, model.damping
-        self._implicit_diag = h * h / 4.0 * k + th * h * d  # added to M's diagonal
+        self._implicit = np.diag(h * h / 4.0 * k + th * h * d)  # added to M
         self._k = k
         self._d_explicit = (1.0 - th) * d
         # |strain| scale per coordinate: bending/torsion coordinates are curvatures [1/m]
         comps = np.tile(model.basis.components(), model.n_modules)
         self._limit = np.where(comps < 3, self.params.strain_limit / model.rod.length_m, 1.0)
         self._limit = np.where(comps < 3, self._limit, min(self.params.strain_limit, 0.95))
-        self.last_mass: F64 | None = None
-        self._accel: F64 | None = None
+        self._now: tuple[F64, F64, Evaluation] | None = None
+        self._prev: Evaluation | None = None
 
-    def _pass(self, q: F64, v: F64, qm: F64, vm: F64, f: F64) -> tuple[F64, F64]:
+    def _solve(self, q: F64, v: F64, mass: F64, force: F64, f: F64) -> tuple[F64, F64]:
         h = self.params.dt_s
-        ev = self.model.evaluate(qm, vm)
-        mass = ev.mass
-        self.last_mass = mass
-        k = self._k
-        rhs = mass @ v + h * (ev.force + f - k * (q + 0.25 * h * v) - self._d_explicit * v)
-        a = mass.copy()
-        a.flat[:: a.shape[0] + 1] += self._implicit_diag
-        v1 = np.linalg.solve(a, rhs)
-        q1 = q + 0.5 * h * (v + v1)
-        return q1, v1
+        rhs = mass @ v + h * (force + f - self._k * (q + 0.25 * h * v) - self._d_explicit * v)
+        v1 = np.linalg.solve(mass + self._implicit, rhs)
+        return q + 0.5 * h * (v + v1), v1
+
+    def evaluation_at(self, q: F64, v: F64) -> Evaluation:
+        """The model at the current state (cached: the step's own end-state evaluation)."""
+        if self._now is None or self._now[0] is not q or self._now[1] is not v:
+            self._now = (q, v, self.model.evaluate(q, v))
+            self._prev = None
+        return self._now[2]
 
     def step(self, q: F64, v: F64, f: F64, time_s: float = 0.0) -> tuple[F64, F64]:
-        """(q1, v1) after one step from (q, v) with generalised actuation force f (n,)."""
-        h = self.params.dt_s
-        vm = v if self._accel is None else v + 0.5 * h * self._accel
-        q1, v1 = self._pass(q, v, q + 0.5 * h * v, vm, f)
+        """(q1, v1) after one step from (q, v) with generalised actuation force f (n,).
+
+        Midpoint M and F are extrapolated from the evaluations at the last two step ends,
+        1.5 X_n - 0.5 X_(n-1) (X_n alone on the first step); the end state is evaluated once,
+        and that evaluation serves the next step and the sensors (evaluation_at).
+        """
+        now = self.evaluation_at(q, v)
+        assert now.mass is not None and now.force is not None
+        if self._prev is None:
+            mass, force = now.mass, now.force
+        else:
+            assert self._prev.mass is not None and self._prev.force is not None
+            mass = 1.5 * now.mass - 0.5 * self._prev.mass
+            force = 1.5 * now.force - 0.5 * self._prev.force
+        q1, v1 = self._solve(q, v, mass, force, f)
         self._check(q1, v1, time_s)
         for _ in range(self.params.correctors):
-            q1, v1 = self._pass(q, v, 0.5 * (q + q1), 0.5 * (v + v1), f)
+            mid = self.model.evaluate(0.5 * (q + q1), 0.5 * (v + v1))
+            assert mid.mass is not None and mid.force is not None
+            q1, v1 = self._solve(q, v, mid.mass, mid.force, f)
             self._check(q1, v1, time_s)
-        self._accel = (v1 - v) / h
+        end = self.model.evaluate(q1, v1)
+        self._prev = now
+        self._now = (q1, v1, end)
         return q1, v1
 
     def reset(self) -> None:
-        """Forget the previous step's acceleration (call when the state is set from outside)."""
-        self._accel = None
+        """Forget cached evaluations (call when the state is set from outside)."""
+        self._now = None
+        self._prev = None
 
     def _check(self, q1: F64, v1: F64, time_s: float) -> None:
         if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(v1))):
