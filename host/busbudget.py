@@ -60,9 +60,27 @@ def budget(spec: BusSpec, config: Config) -> Verdict:
     return schedulability.verdict(flows(spec, config), config.bus, config.load_ceiling)
 
 
-def static_expected_load(spec: BusSpec, config: Config) -> float:
-    """Expected load (fraction of 1) with random-payload stuffing, for comparison with a log."""
-    return schedulability.expected_load(flows(spec, config), config.bus)
+def static_expected_load(
+    spec: BusSpec, config: Config, frame_seconds: Mapping[int, float] | None = None
+) -> float:
+    """Expected load (fraction of 1) of the configuration, for comparison with a log.
+
+    Each frame's time on the wire is its expectation with random payload bits, or, for the IDs
+    in ``frame_seconds``, the given mean duration [s] (e.g. a report's ``mean_duration_s``): that
+    isolates the rates from the payload-stuffing model, which is off by up to a few percent for
+    payloads far from random (mostly-zero status frames).
+    """
+    selected = flows(spec, config)
+    bus = config.bus
+    seconds = dict(frame_seconds or {})
+    total = Fraction(0)
+    for flow in selected:
+        if flow.can_id in seconds:
+            c = Fraction(repr(float(seconds[flow.can_id])))
+        else:
+            c = schedulability.expected_transmission_time(flow, bus)
+        total += c / schedulability.as_fraction(flow.period, f"{flow.name}.period")
+    return float(total)
 
 
 def _kinematic_config(config: Config, hz: int) -> Config:

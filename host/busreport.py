@@ -23,6 +23,8 @@ Definitions (times in seconds unless a field name says ``_ms``):
 - Latency (only when the log has transmit-request entries, ``tx_channel``): each entry on that
   channel is matched with the next bus entry of the same ID and data; latency = difference.
   It is checked against the worst-case response time of the static analysis of the same frames.
+- ``mean_bits`` / ``mean_duration_s`` per identifier: mean exact length of its frames seen
+  (feed ``mean_duration_s`` to :func:`host.busbudget.static_expected_load` to compare rates).
 - Senders (DBC transmitter of each frame): frames/s, bits/s (exact stuffed bits), ``load``
   (its busy time over the log's duration) and ``share`` (of all bits seen), checked against a
   budget file.
@@ -363,7 +365,10 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
         bits_by_id[key] = bits_by_id.get(key, 0) + n.total_bits
         busy_by_id[key] = busy_by_id.get(key, 0.0) + d
     for key in sorted(stats, key=lambda k: (k[1], k[0])):
-        ids.append(_id_row(key, stats[key], options, bounds, fail))
+        row = _id_row(key, stats[key], options, bounds, fail)
+        row["mean_bits"] = bits_by_id[key] / row["count"]
+        row["mean_duration_s"] = busy_by_id[key] / row["count"]
+        ids.append(row)
     senders = _sender_rows(stats, bits_by_id, busy_by_id, span, options, fail)
     budget = options.budget
     mean = sum(exact) / span

@@ -238,16 +238,6 @@ def expected_load(flows: Sequence[Flow], bus: Bus) -> float:
     )
 
 
-def nominal_load(flows: Sequence[Flow], bus: Bus, lengths: dict[int, int]) -> float:
-    """Bus utilisation for given exact frame lengths [bits] per identifier (classic frames)."""
-    total = Fraction(0)
-    for f in flows:
-        if f.can_id not in lengths:
-            raise ValueError(f"lengths: no frame length for {f.name} (0x{f.can_id:X})")
-        total += lengths[f.can_id] * bus.tau_bit / as_fraction(f.period, "period")
-    return float(total)
-
-
 @dataclass(frozen=True)
 class Verdict:
     """Schedulability of one configuration under a load ceiling."""

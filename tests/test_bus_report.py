@@ -354,3 +354,24 @@ def test_checked_in_dbc_is_usable() -> None:
     assert spec.kinematic_ms == 10 and spec.modules >= 3
     assert all(f.e2e for f in spec.frames.values())
     assert cantools.database.load_file(str(path)).get_message_by_frame_id(0x101)
+
+
+def test_cosimulation_api_measured_vs_static_load(tmp_path: Path, dbc: Path) -> None:
+    """The comparison the co-simulation test makes: measured mean load of a log against the
+    static expectation of the same configuration (here: exactly periodic synthetic traffic)."""
+    from host import busbudget
+
+    entries = (
+        _stream(TIP1, 10_000, 400)
+        + _stream(TIP2, 10_000, 400, offset_us=300)
+        + _stream(STATUS1, 100_000, 40, offset_us=9_650)
+    )
+    rep = _analyse(_write_log(tmp_path / "cosim.log", entries), dbc)
+    spec = busdbc.load(dbc)
+    config = busbudget.Config(modules=2, bitrate=1_000_000)
+    measured = rep["load"]["measured_mean"]
+    seconds = {r["can_id"]: r["mean_duration_s"] for r in rep["ids"]}
+    exact_rates = busbudget.static_expected_load(spec, config, frame_seconds=seconds)
+    assert measured == pytest.approx(exact_rates, rel=0.01)  # 400 frames over 399 periods
+    assert measured == pytest.approx(busbudget.static_expected_load(spec, config), rel=0.02)
+    assert measured < busbudget.budget(spec, config).worst_case_load
