@@ -46,7 +46,7 @@ class IntegratorParams:
 
     dt_s: float = 1.0e-3
     correctors: int = 0
-    damping_theta: float = 1.0
+    damping_theta: float = 0.5
     #: a strain coordinate beyond this (|bend angle| rad, |stretch|, |shear|) means divergence
     strain_limit: float = 50.0
 
