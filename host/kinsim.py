@@ -16,7 +16,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from host.reference import F64, chain, chain_frames, kinematics, position, wrap_angle
-from host.reference_laws import LawConfig, clamp_configuration, law_rates, paper_config
+from host.reference_laws import (
+    LawConfig,
+    clamp_configuration,
+    default_config,
+    law_rates,
+    paper_config,
+)
 
 
 @dataclass
@@ -85,7 +91,10 @@ def simulate_kinematic(
         raise ValueError(f"loss must be in [0, 1), got {loss}")
     if lag_tau < 0.0:
         raise ValueError(f"lag_tau must be >= 0, got {lag_tau}")
-    base = cfg if cfg is not None else (paper_config() if law == "paper" else LawConfig())
+    if law not in ("default", "paper"):
+        raise ValueError(f"law must be 'default' or 'paper', got {law!r}")
+    base = cfg if cfg is not None else (
+        paper_config(strategy) if law == "paper" else default_config(strategy))
     config = replace(base, strategy=strategy)
     tgt = np.asarray(target, dtype=np.float64)
     if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
@@ -110,6 +119,7 @@ def simulate_kinematic(
     t_hist = np.empty(steps + 1)
     e_hist = np.empty(steps + 1)
     q_hist = np.empty((steps + 1, n, 3)) if record_q else None
+    phi_model = np.zeros(n - 1)  # the leader's formation-model memory
     hold = int(round(1.0 / dt))
     last = steps
     for step in range(steps + 1):
@@ -126,7 +136,7 @@ def simulate_kinematic(
             break
         fresh = rng.random((n, n)) >= loss if loss > 0.0 else np.ones((n, n), dtype=bool)
         p_rx[fresh] = np.broadcast_to(p_now, (n, n, 3))[fresh]
-        qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z)
+        qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z, phi_model)
         q_cmd = clamp_configuration(config, q_cmd + dt * qdot)
         diff = q_cmd - q_act
         diff[:, 1] = wrap_angle(diff[:, 1])

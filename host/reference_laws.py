@@ -20,13 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from host.reference import F64, dls_pinv, kinematics
+from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics
 
 STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
 GRAPHS: tuple[str, ...] = ("path", "all", "star")
 LAWS: tuple[str, ...] = ("default", "paper")
 #: bipartite edge weight of DESIGN.md: (k, phi) -> (-k, -phi) maps p to W * p
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
+#: a coordinate this close to its bound counts as on it (active-set rule)
+BOUND_TOL: float = 1e-9
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,8 @@ class LawConfig:
     k_max: float = 8.0
     s_min: float = 0.7 * 0.205
     s_max: float = 1.3 * 0.205
+    phi_max: float = np.pi
+    formation_model: str = "exact"
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -62,8 +66,11 @@ class LawConfig:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
         if self.graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, got {self.graph!r}")
+        if self.formation_model not in ("exact", "copies"):
+            raise ValueError(f"formation_model must be 'exact' or 'copies', got "
+                             f"{self.formation_model!r}")
         for name in ("module_length", "coupling", "leader_gain", "damping", "leader_damping",
-                     "k_max", "s_min"):
+                     "k_max", "phi_max", "s_min"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
@@ -73,11 +80,17 @@ class LawConfig:
             raise ValueError(f"rate_max must be 3 finite values >= 0, got {self.rate_max}")
 
 
+def default_config(strategy: str = "consensus") -> LawConfig:
+    """The default law for a strategy: star graph, or all-to-all for formation (measured best)."""
+    return LawConfig(strategy=strategy, graph="all" if strategy == "formation" else "star")
+
+
 def paper_config(strategy: str = "consensus") -> LawConfig:
     """The laws exactly as printed: path graph, c = 1, K_p = 0.2, metric DLS lambda = 1e-3."""
     return LawConfig(law="paper", strategy=strategy, graph="path", coupling=1.0,
                      leader_gain=0.2, damping=1e-3, leader_damping=1e-3,
-                     rate_max=(0.0, 0.0, 0.0), k_max=1e9, s_min=1e-6, s_max=1e9)
+                     rate_max=(0.0, 0.0, 0.0), k_max=1e9, phi_max=1e9, s_min=1e-6,
+                     s_max=1e9)
 
 
 def adjacency(n: int, graph: str) -> F64:
@@ -121,8 +134,8 @@ def family_signs(n: int, strategy: str) -> F64:
     return np.ones(n)
 
 
-def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> F64:
-    """World tip Jacobian d tip / d q (3, 3) of the N-module arm in the strategy's family.
+def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> tuple[F64, F64]:
+    """World tip Jacobian d tip / d q (3, 3) and tip [m] of the N-module arm in the family.
 
     The family has module i = [sigma_i k, sigma_i phi, s] for the leader's q = [k, phi, s]
     (sigma = 1 for consensus and formation, alternating for bipartite), base at the world
@@ -148,7 +161,47 @@ def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> F64
         m[:, 2] = ki * rxt
         d = (j2[m_idx] + m) * sign_cols[m_idx] + r @ d
         t = p2[m_idx] + rt
-    return d
+    return d, t
+
+
+def formation_family_jacobian(q_leader: F64, z_leader: F64, module_length: float,
+                              damping: float, phi_model: F64 | None = None
+                              ) -> tuple[F64, F64]:
+    """World tip Jacobian d tip / d q_N (3, 3) and tip [m] of the formation family.
+
+    Built from the leader's data only.
+    The family is the set of shapes with p_j = p_N - z_Nj for every module j (all gamma_j equal),
+    z_leader[j] = z_Nj = p_ref_N - p_ref_j [m] (the leader's own references, z_NN = 0). The
+    leader rebuilds each module j < N by position IK and runs the
+    backward recursion in the common offset c = p_N: D <- I, then for j = N-1..1
+    D <- I + M_j J_p,j^+ + R_j D, t <- p_j + R_j t (M_j as in ``family_jacobian``,
+    J_p,j^+ the scaled DLS inverse, bounded at straight modules); finally J = D J_p,N.
+    phi_model (N-1,) [rad]: the leader's memory of each rebuilt module's phi; the IK takes the
+    branch nearest it (continuity, like the real module's) and it is updated in place
+    (None: nearest 0).
+    """
+    n = z_leader.shape[0]
+    p_n, _, j_n = kinematics(q_leader)
+    p_f = p_n - z_leader[: n - 1]
+    q_f = inverse_kinematics_position(p_f, np.zeros(n - 1) if phi_model is None else phi_model)
+    if phi_model is not None:
+        phi_model[:] = q_f[:, 1]
+    p_f, r_f, j_f = kinematics(q_f)
+    scale = np.array([1.0 / module_length, 1.0, module_length])
+    jinv = scale[:, None] * dls_pinv(j_f * scale / module_length, damping) / module_length
+    t = p_n.copy()
+    d = np.eye(3)
+    for j in range(n - 2, -1, -1):
+        r = r_f[j]
+        rt = r @ t
+        rxt = r @ np.array([0.0, -t[2], t[1]])
+        m = np.empty((3, 3))
+        m[:, 0] = q_f[j, 2] * rxt
+        m[:, 1] = (-rt[1], rt[0], 0.0)
+        m[:, 2] = q_f[j, 0] * rxt
+        d = np.eye(3) + m @ jinv[j] + r @ d
+        t = p_f[j] + rt
+    return d @ j_n, t
 
 
 def scaled_dls(jac: F64, vel: F64, length: float, module_length: float, damping: float) -> F64:
@@ -187,13 +240,14 @@ def saturate_rates(qdot: F64, rate_max: tuple[float, float, float]) -> F64:
 
 
 def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target: F64,
-              z: F64 | None = None) -> F64:
+              z: F64 | None = None, phi_model: F64 | None = None) -> F64:
     """qdot (N, 3) of every module for one kinematic period.
 
     q (N, 3): each module's own measured configuration. p_rx (N, N, 3): p_rx[i, j] is the
     last local tip position of module j that module i received [m] (rows of non-neighbours
     are ignored). tip [m], rot_tip: the tracker's world tip pose (leader only). target [m]
     in {S_0}. z (N, N, 3): z_ij = p_ref_i - p_ref_j [m] for formation, else None.
+    phi_model (N-1,): the leader's formation-model memory (see formation_family_jacobian).
     """
     n = q.shape[0]
     if cfg.strategy == "formation" and z is None:
@@ -207,18 +261,45 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
         r_base = rot_tip @ r_own[-1].T  # orientation of {S_N-1} in {S_0}
         v[-1] -= cfg.leader_gain * (r_base.T @ err)
         return np.einsum("nij,nj->ni", dls_pinv(j_own, cfg.damping), v)
-    qdot = scaled_dls(j_own, v, cfg.module_length, cfg.module_length, cfg.damping)
     gain = 1.0 if cfg.graph == "star" else float(n)  # consensus averages the leader's input
-    j_fam = family_jacobian(q[-1], n, cfg.strategy)
-    qdot[-1] -= cfg.leader_gain * gain * scaled_dls(
-        j_fam, err, n * cfg.module_length, cfg.module_length, cfg.leader_damping)
+    if cfg.strategy == "formation" and cfg.formation_model == "exact":
+        j_fam, _ = formation_family_jacobian(q[-1], z[-1], cfg.module_length, cfg.damping,
+                                             phi_model)
+    else:
+        j_fam, _ = family_jacobian(q[-1], n, cfg.strategy)
+    free = np.ones((n, 3))
+    qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
+    # active set: a coordinate at its bound that would be pushed further out is frozen and
+    # the DLS is solved again without it, so the other two take over (no stall at a limit)
+    lo, hi = bounds(cfg)
+    pushed = ((q >= hi - BOUND_TOL) & (qdot > 0.0)) | ((q <= lo + BOUND_TOL) & (qdot < 0.0))
+    if np.any(pushed):
+        free = np.where(pushed, 0.0, 1.0)
+        qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
     return saturate_rates(qdot, cfg.rate_max)
 
 
+def _masked_rates(cfg: LawConfig, j_own: F64, v: F64, j_fam: F64, err: F64, gain: float,
+                  free: F64) -> F64:
+    """Default-law qdot (N, 3) with the Jacobian columns of frozen coordinates zeroed."""
+    n = j_own.shape[0]
+    qdot = scaled_dls(j_own * free[:, None, :], v, cfg.module_length, cfg.module_length,
+                      cfg.damping)
+    qdot[-1] -= cfg.leader_gain * gain * scaled_dls(
+        j_fam * free[-1], err, n * cfg.module_length, cfg.module_length, cfg.leader_damping)
+    return qdot * free
+
+
+def bounds(cfg: LawConfig) -> tuple[F64, F64]:
+    """Lower and upper corners of the configuration box [k 1/m, phi rad, s m]."""
+    return (np.array([-cfg.k_max, -cfg.phi_max, cfg.s_min]),
+            np.array([cfg.k_max, cfg.phi_max, cfg.s_max]))
+
+
 def clamp_configuration(cfg: LawConfig, q: F64) -> F64:
-    """Commanded q (N, 3) clamped to the box: |k| <= k_max, s in [s_min, s_max], phi wrapped."""
-    out = np.array(q, dtype=np.float64)
-    out[:, 0] = np.clip(out[:, 0], -cfg.k_max, cfg.k_max)
-    out[:, 1] = (out[:, 1] + np.pi) % (2.0 * np.pi) - np.pi
-    out[:, 2] = np.clip(out[:, 2], cfg.s_min, cfg.s_max)
+    """Commanded q (N, 3) clamped to the box (phi wrapped to [-pi, pi) if phi_max >= pi)."""
+    lo, hi = bounds(cfg)
+    out = np.clip(np.asarray(q, dtype=np.float64), lo, hi)
+    if cfg.phi_max >= np.pi:
+        out[:, 1] = (out[:, 1] + np.pi) % (2.0 * np.pi) - np.pi
     return out
