@@ -213,7 +213,7 @@ def _brs_split(extended: bool) -> int:
     return 35 if extended else 17
 
 
-def frame_length(
+def frame_length_reference(
     can_id: int,
     data: bytes,
     *,
@@ -223,7 +223,10 @@ def frame_length(
     remote: bool = False,
     dlc: int | None = None,
 ) -> FrameLength:
-    """Exact length of one frame as transmitted, SOF to the end of IFS, stuff bits included."""
+    """:func:`frame_length` the slow, literal way: the list of bits, stuffed bit by bit.
+
+    The tests check :func:`frame_length` (strings, a CRC table and run lengths) against it.
+    """
     if not fd:
         if brs:
             raise ValueError("brs: bit-rate switch exists only in CAN FD frames")
@@ -242,6 +245,140 @@ def frame_length(
     nominal = sum(1 for src in stuffed_flags if src < split)  # bits up to and including BRS
     data_phase = len(stuffed_flags) - nominal + fixed
     return FrameLength(nominal + TAIL_BITS, data_phase, n_stuff)
+
+
+def _crc15_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        reg = byte << 7
+        for _ in range(8):
+            reg = ((reg << 1) ^ CRC15_POLY) if reg & 0x4000 else reg << 1
+            reg &= 0x7FFF
+        table.append(reg)
+    return tuple(table)
+
+
+#: CRC-15 register after shifting one byte into a zero register (MSB first)
+_CRC15_TABLE: tuple[int, ...] = _crc15_table()
+
+
+def _crc15_bytes(message: bytes) -> int:
+    """CRC-15 of whole bytes (with init 0, leading zero bits do not change a CRC)."""
+    reg = 0
+    for byte in message:
+        reg = ((reg << 8) & 0x7FFF) ^ _CRC15_TABLE[((reg >> 7) ^ byte) & 0xFF]
+    return reg
+
+
+def _stuff_step(state: int, bit: int) -> tuple[int, int]:
+    """One bit through the stuffing state machine; state = 4 * last_bit + (run_length - 1)
+    with run_length 1..4 (the stuffed stream's last bit and how often it repeats)."""
+    last, run = state >> 2, (state & 3) + 1
+    run = run + 1 if bit == last else 1
+    if run == STUFF_RUN:
+        return 4 * (1 - bit), 1  # the stuff bit, complement of ``bit``, starts a run of 1
+    return 4 * bit + run - 1, 0
+
+
+def _stuff_byte_table() -> tuple[tuple[int, int], ...]:
+    """(state after, stuff bits inserted) for each (state, byte) = state * 256 + byte."""
+    table = []
+    for state in range(8):
+        for byte in range(256):
+            st, count = state, 0
+            for k in range(7, -1, -1):
+                st, inserted = _stuff_step(st, (byte >> k) & 1)
+                count += inserted
+            table.append((st, count))
+    return tuple(table)
+
+
+_STUFF_TABLE: tuple[tuple[int, int], ...] = _stuff_byte_table()
+
+
+def _count_stuff(value: int, nbits: int, stuff_at_end: bool) -> int:
+    """Stuff bits of the ``nbits``-bit sequence ``value`` (MSB first, ``nbits`` >= 2; its first
+    bit is SOF). ``stuff_at_end=False``: no stuff bit after the last bit (CAN FD)."""
+    state = 4 * (value >> (nbits - 1))  # after SOF: a run of 1
+    count = 0
+    body = nbits - 2  # bits between SOF and the last bit
+    lead = body % 8
+    for shift in range(nbits - 2, nbits - 2 - lead, -1):
+        state, inserted = _stuff_step(state, (value >> shift) & 1)
+        count += inserted
+    whole = (body - lead) // 8
+    for byte in ((value >> 1) & ((1 << (8 * whole)) - 1)).to_bytes(whole, "big"):
+        state, inserted = _STUFF_TABLE[state * 256 + byte]
+        count += inserted
+    state, inserted = _stuff_step(state, value & 1)
+    return count + inserted if stuff_at_end else count
+
+
+def _head_value(
+    can_id: int, dlc_code: int, extended: bool, fd: bool, brs: bool, remote: bool
+) -> tuple[int, int]:
+    """:func:`_head_bits` as (value, number of bits), MSB first."""
+    _check_id(can_id, extended)
+    rtr = 1 if remote else 0
+    if extended:
+        value = ((can_id >> 18) << 21) | (0b11 << 19) | ((can_id & 0x3FFFF) << 1) | rtr
+        value, nbits = (value << 2) | (0b10 if fd else 0), 1 + 11 + 2 + 18 + 1 + 2
+    else:
+        value, nbits = (can_id << 2) | (rtr << 1), 1 + 11 + 2
+        value, nbits = ((value << 2) | 0b10, nbits + 2) if fd else (value << 1, nbits + 1)
+    if fd:
+        value, nbits = (value << 2) | (0b10 if brs else 0), nbits + 2
+    return (value << 4) | dlc_code, nbits + 4
+
+
+def frame_length(
+    can_id: int,
+    data: bytes,
+    *,
+    extended: bool = False,
+    fd: bool = False,
+    brs: bool = False,
+    remote: bool = False,
+    dlc: int | None = None,
+) -> FrameLength:
+    """Exact length of one frame as transmitted, SOF to the end of IFS, stuff bits included.
+
+    ``dlc`` only for remote frames (the requested length code). Integer arithmetic with a CRC
+    table and a stuffing state table, several times faster than :func:`frame_length_reference`,
+    which it equals.
+    """
+    n = len(data)
+    if not fd:
+        if brs:
+            raise ValueError("brs: bit-rate switch exists only in CAN FD frames")
+        if remote and data:
+            raise ValueError("data: a remote frame carries no data")
+        if n > 8:
+            raise ValueError(f"data: classic CAN carries at most 8 bytes, got {n}")
+        code = (0 if dlc is None else dlc) if remote else n
+        if not 0 <= code <= 15:
+            raise ValueError(f"dlc: must be 0..15, got {code}")
+        head, head_bits = _head_value(can_id, code, extended, False, False, remote)
+        nbits = head_bits + 8 * n
+        value = (head << (8 * n)) | int.from_bytes(data, "big")
+        crc = _crc15_bytes(value.to_bytes((nbits + 7) // 8, "big"))
+        stuff_bits = _count_stuff((value << 15) | crc, nbits + 15, True)
+        return FrameLength(nbits + 15 + stuff_bits + TAIL_BITS, 0, stuff_bits)
+    if remote:
+        raise ValueError("remote: CAN FD has no remote frames")
+    if n not in FD_LENGTHS:
+        raise ValueError(f"data: {n} bytes is not a CAN FD length {FD_LENGTHS}")
+    head, head_bits = _head_value(can_id, FD_LENGTHS.index(n), extended, True, brs, False)
+    nbits = head_bits + 8 * n
+    value = (head << (8 * n)) | int.from_bytes(data, "big")
+    stuff_bits = _count_stuff(value, nbits, False)
+    fixed = fd_fixed_field_bits(n)
+    if not brs:
+        return FrameLength(nbits + stuff_bits + fixed + TAIL_BITS, 0, stuff_bits)
+    split = _brs_split(extended)
+    nominal_stuff = _count_stuff(value >> (nbits - split), split, True)  # incl. one after BRS
+    data_phase = nbits - split + stuff_bits - nominal_stuff + fixed
+    return FrameLength(split + nominal_stuff + TAIL_BITS, data_phase, stuff_bits)
 
 
 def _stuff_with_positions(raw: Sequence[int]) -> list[int]:

@@ -164,3 +164,33 @@ def test_message_length_reads_python_can_messages() -> None:
         is_extended_id=False,
     )
     assert bitlen.message_length(fd).data_bits == 5 + 64 + 27
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    fd=st.booleans(),
+    extended=st.booleans(),
+    ident=st.integers(0, (1 << 29) - 1),
+    n_index=st.integers(0, len(bitlen.FD_LENGTHS) - 1),
+    fill=st.sampled_from([None, 0x00, 0xFF, 0x0F, 0x1F, 0xE0]),
+    seed=st.integers(0, 2**32 - 1),
+    brs=st.booleans(),
+)
+def test_fast_length_equals_bit_by_bit_reference(
+    fd: bool, extended: bool, ident: int, n_index: int, fill: int | None, seed: int, brs: bool
+) -> None:
+    cid = ident if extended else ident & 0x7FF
+    n = bitlen.FD_LENGTHS[n_index] if fd else n_index % 9
+    data = random.Random(seed).randbytes(n) if fill is None else bytes([fill] * n)
+    brs = brs and fd
+    kwargs = {"extended": extended, "fd": fd, "brs": brs}
+    assert bitlen.frame_length(cid, data, **kwargs) == bitlen.frame_length_reference(
+        cid, data, **kwargs
+    )
+
+
+@pytest.mark.parametrize("dlc", range(16))
+def test_remote_frames_fast_equals_reference(dlc: int) -> None:
+    for cid in (0x000, 0x555, 0x7FF):
+        fast = bitlen.frame_length(cid, b"", remote=True, dlc=dlc)
+        assert fast == bitlen.frame_length_reference(cid, b"", remote=True, dlc=dlc)
