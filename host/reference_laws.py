@@ -81,8 +81,8 @@ class LawConfig:
 
 
 def default_config(strategy: str = "consensus") -> LawConfig:
-    """The default law for a strategy: star graph, or all-to-all for formation (measured best)."""
-    return LawConfig(strategy=strategy, graph="all" if strategy == "formation" else "star")
+    """The default law for a strategy (star graph, gains of LawConfig's defaults)."""
+    return LawConfig(strategy=strategy)
 
 
 def paper_config(strategy: str = "consensus") -> LawConfig:
