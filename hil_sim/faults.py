@@ -203,7 +203,8 @@ class BitCorruption(Scope):
 
     ``mode="receiver"``: the corrupted payload is delivered (corruption the CAN CRC-15 did not
     see: after the controller, in a gateway, or a CRC-15 miss); the E2E CRC-8 rejects it (it
-    detects every 1..3-bit error of an 8-byte frame). ``per_receiver`` draws per receiver.
+    detects every 1- and 2-bit error of an 8-byte frame, and all but about 1/256 of the
+    patterns with more bits). ``per_receiver`` draws per receiver.
     ``mode="bus"``: corruption on the wire: every receiver's CRC-15 check fails, they send an
     error frame, nobody takes the frame and the transmitter retransmits it (simulated bus only).
     """

@@ -242,6 +242,7 @@ class SimBus:
         self.error_frames = 0
         self.per_id: dict[int, int] = {}
         self.ports: list[SimNodeBus] = []  #: every port, in attach order (babblers included)
+        self._node_stats: dict[str, NodeStats] = {}  # kept after a port's shutdown
         self._listeners: list[SimNodeBus] = []
         self._busy = False
         self._arb_scheduled = False
@@ -291,6 +292,8 @@ class SimBus:
         node.on_up.insert(0, port._on_up)
         self.ports.append(port)
         self._listeners.append(port)
+        # a node that re-attaches after shutdown keeps counting in the same NodeStats
+        port.stats = self._node_stats.setdefault(port.name, port.stats)
         return port
 
     def _detach(self, port: SimNodeBus) -> None:
@@ -546,12 +549,13 @@ class SimBus:
         if not self.arbitration:
             raise ValueError(f"faults: Babbler needs an arbitrated bus; channel "
                              f"{self.channel!r} is ideal")
-        if any(p.name == b.node for p in self.ports):
+        if b.node in self._node_stats:
             raise ValueError(f"faults: Babbler node name {b.node!r} is used twice")
         port = SimNodeBus(self, b.node, None, tx_queue="priority", tx_queue_size=None,
                           rx_queue_size=None, receive_own_messages=False, rx_callback=None,
                           can_filters=None, listens=False)
         self.ports.append(port)
+        self._node_stats[port.name] = port.stats
         period = max(1, round(NS_PER_S / b.rate_hz))
         start = max(s_to_ns(b.start_s, "start_s"), self.sched.now)
         end = None if b.end_s == float("inf") else s_to_ns(b.end_s, "end_s")
@@ -579,7 +583,7 @@ class SimBus:
         return BusStats(self.channel, elapsed / NS_PER_S, self.busy_ns / NS_PER_S,
                         self.busy_ns / elapsed if elapsed > 0 else 0.0, self.frames,
                         self.error_frames, dict(self.per_id),
-                        {p.name: p.stats.as_dict() for p in self.ports})
+                        {name: st.as_dict() for name, st in self._node_stats.items()})
 
 
 def _copy(m: can.Message, data: bytes | bytearray, timestamp: float) -> can.Message:
