@@ -16,6 +16,7 @@ Command line (any python-can interface)::
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import threading
 import time
@@ -91,18 +92,21 @@ class BusLogger:
         self._last_busy = 0.0
 
     def handle(self, msg: Any) -> None:
-        """Write one received message and count it.
+        """Write one received message and count it (usable as a simulated bus's tap).
 
-        The timestamp is rounded to 1 us (the candump format's resolution) so that the three
-        files hold the same times. A channel that is not a number 0..255 and does not end in
-        one (``vcan0`` is fine, the virtual bus's free-form names are not) is cleared, so that
-        the .log, .asc and .blf files, which store channels as numbers, all record the
-        writers' default channel 0.
+        The files get the timestamp rounded to 1 us (the candump format's resolution) so that
+        the three hold the same times, and no channel when it is not a number 0..255 and does
+        not end in one (``vcan0`` is fine, the virtual bus's free-form names are not): the .asc
+        and .blf files store channels as numbers, and all three then record channel 0. Such a
+        message is copied first; ``msg`` itself is never modified (receivers may share it).
         """
-        msg.timestamp = round(msg.timestamp * 1e6) / 1e6
-        if msg.channel is not None:
-            number = channel2int(msg.channel)
-            if number is None or not 0 <= number <= 255:
+        stamp = round(msg.timestamp * 1e6) / 1e6
+        number = None if msg.channel is None else channel2int(msg.channel)
+        bad_channel = msg.channel is not None and (number is None or not 0 <= number <= 255)
+        if stamp != msg.timestamp or bad_channel:
+            msg = copy.copy(msg)
+            msg.timestamp = stamp
+            if bad_channel:
                 msg.channel = None
         for writer in self.writers:
             writer.on_message_received(msg)

@@ -88,3 +88,12 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["--interface", "no_such_interface", "--duration", "0.1", str(out)]) == 2
     assert "cannot open" in capsys.readouterr().err
     assert main(["--interface", "virtual", "--duration", "0.1", str(tmp_path / "x.csv")]) == 2
+
+
+def test_handle_never_modifies_the_message(tmp_path: Path) -> None:
+    msg = can.Message(timestamp=12.0000004, arbitration_id=0x10, data=b"\x01", channel="arm")
+    with BusLogger(None, [tmp_path / "h.log", tmp_path / "h.blf"], quiet=True) as logger:
+        logger.handle(msg)
+    assert (msg.timestamp, msg.channel) == (12.0000004, "arm")
+    assert read_log(tmp_path / "h.log").frames == read_log(tmp_path / "h.blf").frames
+    assert read_log(tmp_path / "h.log").start_timestamp == 12.0
