@@ -126,7 +126,7 @@ def load(path: str | Path) -> BusSpec:
             can_id=msg.frame_id,
             extended=bool(msg.is_extended_frame),
             length=msg.length,
-            fd=bool(msg.is_fd),
+            fd=bool(msg.is_fd) or msg.length > 8,  # no VFrameFormat: > 8 bytes is FD
             cycle_ms=int(msg.cycle_time) if msg.cycle_time else None,
             sender=msg.senders[0] if msg.senders else "",
             module=int(match.group(1)) if match else 0,

@@ -375,3 +375,51 @@ def test_cosimulation_api_measured_vs_static_load(tmp_path: Path, dbc: Path) -> 
     assert measured == pytest.approx(exact_rates, rel=0.01)  # 400 frames over 399 periods
     assert measured == pytest.approx(busbudget.static_expected_load(spec, config), rel=0.02)
     assert measured < busbudget.budget(spec, config).worst_case_load
+
+
+def test_fd_log_uses_both_bitrates(tmp_path: Path) -> None:
+    messages = [
+        Message(0x120, "FdTip_01", 16, _signals(), senders=["MODULE_01"], cycle_time=10, is_fd=True)
+    ]
+    dbc = tmp_path / "fd.dbc"
+    dbc.write_text(Database(messages=messages, nodes=[Node("MODULE_01")]).as_dbc_string())
+    frames = []
+    for k in range(50):
+        buf = bytearray(16)
+        buf[4:8] = (k * 2654435761 & 0xFFFFFFFF).to_bytes(4, "little")
+        e2e.protect(buf, 16, 0x120, k % 15)
+        frames.append(
+            can.Message(
+                timestamp=T0 + k * 0.01,
+                arbitration_id=0x120,
+                data=bytes(buf),
+                is_extended_id=False,
+                is_fd=True,
+                bitrate_switch=True,
+                channel=0,
+            )
+        )
+    logs = []
+    for ext in ("log", "asc", "blf"):
+        path = tmp_path / f"fd.{ext}"
+        with can.Logger(str(path)) as logger:
+            for msg in frames:
+                logger.on_message_received(msg)
+        logs.append(read_log(path))
+    assert logs[0].frames == logs[1].frames == logs[2].frames
+    assert all(f.fd and f.brs for f in logs[0].frames)
+    spec = busdbc.load(dbc)
+    rep = busreport.analyse(
+        logs[0], spec, busreport.Options(bitrate=500_000, data_bitrate=2_000_000)
+    )
+    assert rep["failed"] == []
+    busy = sum(
+        bitlen.frame_length(0x120, bytes(f.data), fd=True, brs=True).duration(500_000, 2_000_000)
+        for f in frames
+    )
+    first = bitlen.frame_length(0x120, bytes(frames[0].data), fd=True, brs=True).duration(
+        500_000, 2_000_000
+    )
+    assert rep["load"]["measured_mean"] == pytest.approx(busy / (0.49 + first), rel=1e-9)
+    with pytest.raises(ValueError, match="data_bitrate"):
+        busreport.analyse(logs[0], spec, busreport.Options(bitrate=500_000))
