@@ -110,8 +110,9 @@ class FaultyBus(can.BusABC):
             msg = _copy(msg, payload if payload is not None else msg.data)
             if msg.timestamp:
                 msg.timestamp += (release - now) / NS_PER_S
-        return [(release, msg)] * copies if copies == 1 else \
-            [(release, msg), (release, _copy(msg, msg.data))]
+        if copies == 1:
+            return [(release, msg)]
+        return [(release, msg), (release, _copy(msg, msg.data))]
 
     # --- receive --------------------------------------------------------------------------
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
