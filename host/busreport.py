@@ -297,6 +297,12 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
     bus = [f for f in frames if options.tx_channel is None or f.channel != options.tx_channel]
     if not bus:
         raise ValueError(f"channel: no bus frames in {log.path} on the selected channel(s)")
+    channels = sorted({f.channel for f in bus})
+    if len(channels) > 1:
+        raise ValueError(
+            f"channel: {log.path} holds several buses (channels {channels}); "
+            "choose one with --channel (and --tx-channel for transmit requests)"
+        )
     unknown = sorted(
         {(f.can_id, f.extended) for f in bus if spec.lookup(f.can_id, f.extended) is None}
     )
@@ -324,24 +330,13 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
 
     lengths = [_length(f, worst=False) for f in bus]
     exact = [_seconds(n, options) for n in lengths]
-    worst = [_seconds(_length(f, worst=True), options) for f in bus]
-    start = min(f.t - d for f, d in zip(bus, exact, strict=True))
-    end = max(f.t for f in bus)
-    span = max(end - start, 1e-9)
     window = options.window_s
     if options.budget is not None and options.budget.window_ms is not None:
         window = options.budget.window_ms / 1000
-    busy = _windows(((f.t - d, f.t) for f, d in zip(bus, exact, strict=True)), start, end, window)
-    busy_w = _windows(((f.t - d, f.t) for f, d in zip(bus, worst, strict=True)), start, end, window)
-    loads = _window_loads(busy, start, end, window)
-    loads_w = _window_loads(busy_w, start, end, window)
-    peak, peak_at = _peak(loads, start, end, window)
-    peak_w, _ = _peak(loads_w, start, end, window)
-    overlaps = sum(
-        1
-        for k in range(1, len(bus))
-        if bus[k].t - exact[k] < bus[k - 1].t - 1e-6 and bus[k].channel == bus[k - 1].channel
+    load = _load_section(
+        bus, exact, [_seconds(_length(f, worst=True), options) for f in bus], window
     )
+    span = load.pop("duration_s")
 
     periodic = {key: st.spec for key, st in stats.items() if st.spec and st.spec.cycle_ms}
     jitter = Fraction(repr(options.jitter_s))
@@ -371,11 +366,13 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
         ids.append(row)
     senders = _sender_rows(stats, bits_by_id, busy_by_id, span, options, fail)
     budget = options.budget
-    mean = sum(exact) / span
+    mean, peak = load["measured_mean"], load["measured_peak"]
     if budget is not None and budget.max_load is not None and mean > budget.max_load:
         fail("load", f"mean load {mean:.4f} > {budget.max_load}")
     if budget is not None and budget.max_peak_load is not None and peak > budget.max_peak_load:
-        fail("load", f"peak load {peak:.4f} at {peak_at:.3f} s > {budget.max_peak_load}")
+        fail("load", f"peak load {peak:.4f} at {load['peak_at_s']:.3f} s > {budget.max_peak_load}")
+    load["static_expected"] = schedulability.expected_load(flows, sbus) if flows else 0.0
+    load["static_worst_case"] = schedulability.worst_case_load(flows, sbus) if flows else 0.0
     report: dict[str, Any] = {
         "log": log.path,
         "dbc": spec.path,
@@ -386,20 +383,7 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
         "duration_s": span,
         "ids": ids,
         "senders": senders,
-        "load": {
-            "window_s": window,
-            "measured_mean": mean,
-            "measured_peak": peak,
-            "peak_at_s": peak_at,
-            "worst_case_mean": sum(worst) / span,
-            "worst_case_peak": peak_w,
-            "static_expected": schedulability.expected_load(flows, sbus) if flows else 0.0,
-            "static_worst_case": schedulability.worst_case_load(flows, sbus) if flows else 0.0,
-            "overlapping_frames": overlaps,
-            "window_start_s": start,
-            "windows": loads,
-            "windows_worst_case": loads_w,
-        },
+        "load": load,
         "latency": {
             "pairs": sum(len(st.latencies) for st in stats.values()),
             "max_s": max(
@@ -410,6 +394,46 @@ def analyse(log: Log, spec: BusSpec, options: Options) -> dict[str, Any]:
         "failures": {c: failed[c] for c in CHECKS if c in failed},
     }
     return report
+
+
+def _load_section(
+    bus: list[LoggedFrame], exact: list[float], worst: list[float], window: float
+) -> dict[str, Any]:
+    """Bus load of frames occupying [t - duration, t]: per window, peak, mean, worst case."""
+    start = min(f.t - d for f, d in zip(bus, exact, strict=True))
+    end = max(f.t for f in bus)
+    span = max(end - start, 1e-9)
+    loads = _window_loads(
+        _windows(((f.t - d, f.t) for f, d in zip(bus, exact, strict=True)), start, end, window),
+        start,
+        end,
+        window,
+    )
+    loads_w = _window_loads(
+        _windows(((f.t - d, f.t) for f, d in zip(bus, worst, strict=True)), start, end, window),
+        start,
+        end,
+        window,
+    )
+    peak, peak_at = _peak(loads, start, end, window)
+    overlaps = sum(
+        1
+        for k in range(1, len(bus))
+        if bus[k].t - exact[k] < bus[k - 1].t - 1e-6 and bus[k].channel == bus[k - 1].channel
+    )
+    return {
+        "duration_s": span,
+        "window_s": window,
+        "measured_mean": sum(exact) / span,
+        "measured_peak": peak,
+        "peak_at_s": peak_at,
+        "worst_case_mean": sum(worst) / span,
+        "worst_case_peak": _peak(loads_w, start, end, window)[0],
+        "overlapping_frames": overlaps,
+        "window_start_s": start,
+        "windows": loads,
+        "windows_worst_case": loads_w,
+    }
 
 
 def _id_text(can_id: int, extended: bool) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -22,7 +23,8 @@ def main(argv: list[str]) -> int:
     budget_cli.add_arguments(parser)
     try:
         return budget_cli.run(parser.parse_args(argv))
-    except ValueError:
+    except ValueError as exc:
+        print(f"softarm budget: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import can
@@ -29,7 +30,8 @@ def main(argv: list[str]) -> int:
     report_cli.add_arguments(parser)
     try:
         return report_cli.run(parser.parse_args(argv[1:]))
-    except ValueError:
+    except ValueError as exc:
+        print(f"softarm report: error: {exc}", file=sys.stderr)
         return 2
 
 
@@ -344,6 +346,13 @@ def test_bad_input_distinct_exit_codes(
     assert main(["report", str(stray), "--dbc", str(bad_dbc)]) == busreport.EXIT_BAD_INPUT
     assert main(["report", str(stray), "--dbc", str(tmp_path / "no.dbc")]) == 2
     assert main(["report", str(stray), "--dbc", str(dbc), "--ignore", "nonsense"]) == 2
+    two = _write_log(
+        tmp_path / "two.log",
+        _stream(TIP1, 10_000, 20) + [[e[0] + 50, e[1], e[2], 2] for e in _stream(TIP2, 10_000, 20)],
+    )
+    assert main(["report", str(two), "--dbc", str(dbc)]) == 2  # two buses in one log
+    assert "several buses" in capsys.readouterr().err
+    assert main(["report", str(two), "--dbc", str(dbc), "--channel", "can2"]) == 0
 
 
 def test_checked_in_dbc_is_usable() -> None:
