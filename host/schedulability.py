@@ -15,12 +15,14 @@ base-ID bits first, then IDE, which this module implements as the arbitration-fi
 C of CAN FD frames is the worst-case length of :mod:`host.bitlen` with its two bitrate phases;
 tau_bit is always the nominal (arbitration) bit time.
 
-Everything is computed in exact rational seconds (:class:`fractions.Fraction`) so that the
-ceilings of the worked examples are exact; results are returned as floats in seconds.
+Inputs are exact rational seconds (:class:`fractions.Fraction`; floats via their repr); the
+iterations run on integers scaled by the common denominator, so the ceilings of the worked
+examples are exact. Results are returned as floats in seconds.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
@@ -153,57 +155,64 @@ def expected_transmission_time(flow: Flow, bus: Bus) -> Fraction:
     return bus.split_seconds(Fraction(nominal), mean_bits - nominal)
 
 
-def _ceil(x: Fraction) -> int:
-    return -((-x.numerator) // x.denominator)
-
-
 def analyse(flows: Sequence[Flow], bus: Bus) -> list[FlowResult]:
-    """Response-time analysis of every flow, in priority order (highest first)."""
+    """Response-time analysis of every flow, in priority order (highest first).
+
+    Exact: all times are scaled to integers on the common denominator of every C, T, J, D and
+    tau_bit (same results as rational arithmetic, many times faster).
+    """
     ordered = sorted(flows, key=lambda f: f.priority_key)
     keys = [f.priority_key for f in ordered]
     if len(set(keys)) != len(keys):
         dup = sorted({f.can_id for f, k in zip(ordered, keys, strict=True) if keys.count(k) > 1})
         raise ValueError(f"can_id: identifiers used by more than one flow: {[hex(i) for i in dup]}")
-    tau = bus.tau_bit
-    cost = [transmission_time(f, bus) for f in ordered]
-    period = [as_fraction(f.period, f"{f.name}.period") for f in ordered]
-    jitter = [as_fraction(f.jitter, f"{f.name}.jitter") for f in ordered]
+    cost_f = [transmission_time(f, bus) for f in ordered]
+    period_f = [as_fraction(f.period, f"{f.name}.period") for f in ordered]
+    jitter_f = [as_fraction(f.jitter, f"{f.name}.jitter") for f in ordered]
+    deadline_f = [
+        period_f[m] if f.deadline is None else as_fraction(f.deadline, f"{f.name}.deadline")
+        for m, f in enumerate(ordered)
+    ]
+    every = [bus.tau_bit, *cost_f, *period_f, *jitter_f, *deadline_f]
+    scale = math.lcm(*(x.denominator for x in every))
+    tau = int(bus.tau_bit * scale)
+    cost = [int(x * scale) for x in cost_f]
+    period = [int(x * scale) for x in period_f]
+    jitter = [int(x * scale) for x in jitter_f]
     results: list[FlowResult] = []
+    utilisation = Fraction(0)
     for m, flow in enumerate(ordered):
-        deadline = period[m] if flow.deadline is None else as_fraction(flow.deadline, "deadline")
-        blocking = max(cost[m + 1 :], default=Fraction(0))
-        hep = range(m + 1)
-        utilisation = sum(cost[k] / period[k] for k in hep)
+        blocking = max(cost[m + 1 :], default=0)
+        utilisation += cost_f[m] / period_f[m]  # of hep(m)
         if utilisation >= 1:
             results.append(
                 FlowResult(
                     flow,
-                    float(cost[m]),
-                    float(blocking),
-                    float("inf"),
+                    float(cost_f[m]),
+                    blocking / scale,
+                    math.inf,
                     0,
-                    float("inf"),
-                    float(deadline),
+                    math.inf,
+                    float(deadline_f[m]),
                     False,
                 )
             )
             continue
         busy = cost[m]
         while True:
-            nxt = blocking + sum(_ceil((busy + jitter[k]) / period[k]) * cost[k] for k in hep)
+            nxt = blocking + sum(
+                -(-(busy + jitter[k]) // period[k]) * cost[k] for k in range(m + 1)
+            )
             if nxt == busy:
                 break
             busy = nxt
-        q_count = _ceil((busy + jitter[m]) / period[m])
-        worst = Fraction(0)
+        q_count = -(-(busy + jitter[m]) // period[m])
+        worst = 0
         for q in range(q_count):
-            w = blocking + q * cost[m]
+            own = blocking + q * cost[m]
+            w = own
             while True:
-                nxt = (
-                    blocking
-                    + q * cost[m]
-                    + sum(_ceil((w + jitter[k] + tau) / period[k]) * cost[k] for k in range(m))
-                )
+                nxt = own + sum(-(-(w + jitter[k] + tau) // period[k]) * cost[k] for k in range(m))
                 if nxt == w:
                     break
                 w = nxt
@@ -211,13 +220,13 @@ def analyse(flows: Sequence[Flow], bus: Bus) -> list[FlowResult]:
         results.append(
             FlowResult(
                 flow,
-                float(cost[m]),
-                float(blocking),
-                float(busy),
+                float(cost_f[m]),
+                blocking / scale,
+                busy / scale,
                 q_count,
-                float(worst),
-                float(deadline),
-                worst <= deadline,
+                worst / scale,
+                float(deadline_f[m]),
+                Fraction(worst, scale) <= deadline_f[m],
             )
         )
     return results
