@@ -32,7 +32,7 @@ def _dexp_series(om: np.ndarray) -> np.ndarray:
     return sum(np.linalg.matrix_power(x, k) * (-1) ** k / math.factorial(k + 1) for k in range(30))
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-7, 1e-3, 0.049, 0.051, 0.7, 2.5])
+@pytest.mark.parametrize("angle", [0.0, 1e-7, 1e-3, 0.7, 2.49, 2.51, 3.1])
 def test_exp_matches_matrix_exponential_both_branches(angle: float) -> None:
     rng = np.random.default_rng(1)
     axis = rng.normal(size=3)
@@ -43,7 +43,7 @@ def test_exp_matches_matrix_exponential_both_branches(angle: float) -> None:
     assert np.allclose(p, ref[:3, 3], atol=1e-13)
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-5, 0.03, 0.049, 0.051, 0.6, 2.0])
+@pytest.mark.parametrize("angle", [0.0, 1e-5, 0.03, 0.6, 2.0, 2.49, 2.51, 3.0])
 def test_dexp_closed_form_equals_series_and_body_velocity(angle: float) -> None:
     rng = np.random.default_rng(2)
     axis = rng.normal(size=3)
@@ -61,7 +61,7 @@ def test_dexp_closed_form_equals_series_and_body_velocity(angle: float) -> None:
     assert np.allclose(body, t @ dom, atol=1e-7)
 
 
-@pytest.mark.parametrize("angle", [0.0, 0.02, 0.049, 0.051, 0.4, 1.5])
+@pytest.mark.parametrize("angle", [0.0, 0.02, 0.4, 1.5, 2.49, 2.51, 3.0])
 def test_dexp_rate_equals_finite_difference(angle: float) -> None:
     rng = np.random.default_rng(3)
     axis = rng.normal(size=3)
@@ -103,3 +103,10 @@ def test_legendre_integral_and_basis_layout() -> None:
         StrainBasis({"twist": 1})
     with pytest.raises(ValueError, match="at least one"):
         StrainBasis({"bend": -1})
+
+
+def test_series_and_closed_coefficients_agree() -> None:
+    t = np.linspace(1.0, lie.SERIES_LIMIT - 1e-9, 50)  # closed forms cancel below 1 rad
+    w = np.stack([t, np.zeros_like(t), np.zeros_like(t)], axis=-1)
+    _, series = lie.coefficients(w)
+    assert np.allclose(series, lie._closed_coefficients(t), rtol=1e-9, atol=1e-13)

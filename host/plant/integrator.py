@@ -47,7 +47,12 @@ class IntegratorParams:
     dt_s: float = 1.0e-3
     correctors: int = 0
     damping_theta: float = 0.5
-    #: a strain coordinate beyond this (|bend angle| rad, |stretch|, |shear|) means divergence
+    #: full evaluations of M(q), F(q, v) every this many steps (1: every step); in between
+    #: they are extrapolated linearly in time (multirate: the stiff linear part is still
+    #: implicit at every step, the soft nonlinear part is sampled at dt * evaluate_every)
+    evaluate_every: int = 1
+    #: a bending/torsion coordinate beyond strain_limit / L [1/m] (a 50 rad bend) or a stretch or
+    #: shear coordinate beyond 0.95 means divergence
     strain_limit: float = 50.0
 
     def __post_init__(self) -> None:
@@ -56,6 +61,11 @@ class IntegratorParams:
         if int(self.correctors) != self.correctors or not 0 <= self.correctors <= 10:
             raise ValueError(
                 f"IntegratorParams.correctors must be an integer in [0, 10], got {self.correctors}"
+            )
+        if int(self.evaluate_every) != self.evaluate_every or not 1 <= self.evaluate_every <= 100:
+            raise ValueError(
+                f"IntegratorParams.evaluate_every must be an integer in [1, 100], "
+                f"got {self.evaluate_every}"
             )
         if not 0.5 <= self.damping_theta <= 1.0:
             raise ValueError(
@@ -81,10 +91,9 @@ class MidpointIntegrator:
         self._d_explicit = (1.0 - th) * d
         # |strain| scale per coordinate: bending/torsion coordinates are curvatures [1/m]
         comps = np.tile(model.basis.components(), model.n_modules)
-        self._limit = np.where(comps < 3, self.params.strain_limit / model.rod.length_m, 1.0)
-        self._limit = np.where(comps < 3, self._limit, min(self.params.strain_limit, 0.95))
-        self._now: tuple[F64, F64, Evaluation] | None = None
-        self._prev: Evaluation | None = None
+        self._limit = np.where(comps < 3, self.params.strain_limit / model.rod.length_m, 0.95)
+        self._cache: tuple[F64, F64, Evaluation] | None = None
+        self._hist: list[tuple[float, Evaluation]] = []
 
     def _solve(self, q: F64, v: F64, mass: F64, force: F64, f: F64) -> tuple[F64, F64]:
         h = self.params.dt_s
@@ -92,28 +101,48 @@ class MidpointIntegrator:
         v1 = np.linalg.solve(mass + self._implicit, rhs)
         return q + 0.5 * h * (v + v1), v1
 
-    def evaluation_at(self, q: F64, v: F64) -> Evaluation:
-        """The model at the current state (cached: the step's own end-state evaluation)."""
-        if self._now is None or self._now[0] is not q or self._now[1] is not v:
-            self._now = (q, v, self.model.evaluate(q, v))
-            self._prev = None
-        return self._now[2]
+    def frames_at(self, q: F64, v: F64) -> Evaluation:
+        """Frames at the current state (the step's own evaluation when it made one)."""
+        if self._cache is None or self._cache[0] is not q or self._cache[1] is not v:
+            self._cache = (q, v, self.model.evaluate(q, v, dynamics=False))
+        return self._cache[2]
+
+    def dynamics_at(self, q: F64, v: F64) -> Evaluation:
+        """Full evaluation (M, F) at the current state (cached)."""
+        ev = self.frames_at(q, v)
+        if ev.mass is None:
+            ev = self.model.evaluate(q, v)
+            self._cache = (q, v, ev)
+        return ev
+
+    def _midpoint_dynamics(self, time_s: float) -> tuple[F64, F64]:
+        """M, F at time_s + dt/2, extrapolated linearly from the last two full evaluations."""
+        (tb, eb) = self._hist[-1]
+        assert eb.mass is not None and eb.force is not None
+        if len(self._hist) < 2:
+            return eb.mass, eb.force
+        (ta, ea) = self._hist[0]
+        assert ea.mass is not None and ea.force is not None
+        c = (time_s + 0.5 * self.params.dt_s - tb) / (tb - ta)
+        return eb.mass + c * (eb.mass - ea.mass), eb.force + c * (eb.force - ea.force)
+
+    def _record(self, time_s: float, ev: Evaluation) -> None:
+        self._hist = [*self._hist[-1:], (time_s, ev)]
+
+    def _due(self, time_s: float) -> bool:
+        every = self.params.evaluate_every * self.params.dt_s
+        return not self._hist or time_s - self._hist[-1][0] >= every - 1e-9 * self.params.dt_s
 
     def step(self, q: F64, v: F64, f: F64, time_s: float = 0.0) -> tuple[F64, F64]:
-        """(q1, v1) after one step from (q, v) with generalised actuation force f (n,).
+        """(q1, v1) after one step from (q, v) at time_s [s], actuation force f (n,) held.
 
-        Midpoint M and F are extrapolated from the evaluations at the last two step ends,
-        1.5 X_n - 0.5 X_(n-1) (X_n alone on the first step); the end state is evaluated once,
-        and that evaluation serves the next step and the sensors (evaluation_at).
+        Midpoint M and F are extrapolated linearly in time from the last two full evaluations
+        (made every evaluate_every steps, at step ends; the first step uses its start alone).
+        An end-of-step evaluation also serves the sensors (frames_at).
         """
-        now = self.evaluation_at(q, v)
-        assert now.mass is not None and now.force is not None
-        if self._prev is None:
-            mass, force = now.mass, now.force
-        else:
-            assert self._prev.mass is not None and self._prev.force is not None
-            mass = 1.5 * now.mass - 0.5 * self._prev.mass
-            force = 1.5 * now.force - 0.5 * self._prev.force
+        if self._due(time_s):
+            self._record(time_s, self.dynamics_at(q, v))
+        mass, force = self._midpoint_dynamics(time_s)
         q1, v1 = self._solve(q, v, mass, force, f)
         self._check(q1, v1, time_s)
         for _ in range(self.params.correctors):
@@ -121,27 +150,29 @@ class MidpointIntegrator:
             assert mid.mass is not None and mid.force is not None
             q1, v1 = self._solve(q, v, mid.mass, mid.force, f)
             self._check(q1, v1, time_s)
-        end = self.model.evaluate(q1, v1)
-        self._prev = now
-        self._now = (q1, v1, end)
+        t1 = time_s + self.params.dt_s
+        if self._due(t1):
+            ev = self.model.evaluate(q1, v1)
+            self._cache = (q1, v1, ev)
+            self._record(t1, ev)
         return q1, v1
 
     def reset(self) -> None:
         """Forget cached evaluations (call when the state is set from outside)."""
-        self._now = None
-        self._prev = None
+        self._cache = None
+        self._hist = []
 
     def _check(self, q1: F64, v1: F64, time_s: float) -> None:
-        if not (np.all(np.isfinite(q1)) and np.all(np.isfinite(v1))):
-            raise DivergenceError(
-                f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
-                "non-finite state; step rejected, state left at the last good step"
-            )
-        over = np.abs(q1) > self._limit
-        if np.any(over):
-            i = int(np.argmax(over))
-            raise DivergenceError(
-                f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
-                f"strain coordinate {i} = {q1[i]:.4g} beyond the limit {self._limit[i]:.4g}; "
-                "step rejected, state left at the last good step"
-            )
+        ok = np.abs(q1) <= self._limit  # False for NaN too
+        if ok.all() and np.isfinite(v1).all():
+            return
+        where = f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
+        keep = "; step rejected, state left at the last good step"
+        if not (np.isfinite(q1).all() and np.isfinite(v1).all()):
+            raise DivergenceError(where + "non-finite state" + keep)
+        i = int(np.argmin(ok))
+        raise DivergenceError(
+            where
+            + f"strain coordinate {i} = {q1[i]:.4g} beyond the limit {self._limit[i]:.4g}"
+            + keep
+        )

@@ -4,24 +4,24 @@ Twist order INSIDE host/plant is [w; v] (angular first, as in SoRoSim): a twist 
 xi = [w_x, w_y, w_z, v_x, v_y, v_z] with w [rad/m or rad/s] and v [1 or m/s]. (DESIGN.md's
 [v; w] order belongs to the firmware's eq. (1); no plant interface exposes twists.)
 
-- ``exp_se3``: closed-form exponential with a series branch for |w| < SMALL_ANGLE.
+- ``exp_se3``: closed-form exponential; its coefficient functions use their Taylor series
+  (the small-angle branch) below SERIES_LIMIT and the closed forms above (coefficients()).
 - ``dexp_se3``: tangent operator T(Omega) = sum_k (-1)^k ad^k / (k+1)! such that for
   E = exp(Omega(t)) the body velocity is E^-1 dE/dt = T(Omega) dOmega/dt; closed form
   I + c1 ad + c2 ad^2 + c3 ad^3 + c4 ad^4 (Hermite interpolation on the spectrum {0, +-i th}),
-  series coefficients for th < SMALL_ANGLE; optionally also its exact time derivative.
+  same branches; optionally also its exact time derivative.
 - ``adjoint``/``adjoint_inv``: Ad_g and Ad_g^-1 (6x6) of g = (R, p).
 - ``ad_apply``: ad_a b (the Lie bracket) for vectors, without building matrices.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
-
-#: below this rotation angle [rad] the series branches are used (truncation < 1e-13)
-SMALL_ANGLE: float = 0.05
 
 
 def _skew_map() -> F64:
@@ -45,6 +45,87 @@ def _ad_map() -> F64:
 
 _SKEW = _skew_map()
 _AD = _ad_map()
+_EYE6 = np.eye(6)
+
+#: below this rotation angle [rad] all coefficient functions use their Taylor series in t^2
+#: (degree SERIES_TERMS - 1: truncation < 1e-20 at the limit); closed forms above it
+SERIES_LIMIT: float = 2.5
+SERIES_TERMS: int = 17
+
+
+def _series_table() -> F64:
+    """(SERIES_TERMS, 11) Taylor coefficients in u = t^2 of A, B, C (exp) and c1..c4, d1..d4.
+
+    T = sum_m (-1)^m ad^m / (m+1)! is reduced to I, ad, .., ad^4 with the minimal polynomial
+    ad^5 = -2 t^2 ad^3 - t^4 ad; d_i = (dc_i/dt) / t = 2 dc_i/du.
+    """
+    k = SERIES_TERMS
+    out = np.zeros((k, 11))
+    for j in range(k):
+        sign = (-1.0) ** j
+        out[j, 0] = sign / math.factorial(2 * j + 1)
+        out[j, 1] = sign / math.factorial(2 * j + 2)
+        out[j, 2] = sign / math.factorial(2 * j + 3)
+    c = np.zeros((5, k + 2))
+    cur = np.zeros((5, k + 2))  # ad^m as polynomials in u (rows: I, ad, .., ad^4)
+    cur[0, 0] = 1.0
+    for m in range(4 * k + 8):
+        c += ((-1.0) ** m / math.factorial(m + 1)) * cur
+        nxt = np.zeros_like(cur)
+        nxt[1:5] = cur[0:4]
+        nxt[3, 1:] += -2.0 * cur[4, :-1]
+        nxt[1, 2:] += -cur[4, :-2]
+        cur = nxt
+    out[:, 3:7] = c[1:5, :k].T
+    deriv = c[1:5, 1 : k + 1].T * (2.0 * np.arange(1, k + 1))[:, None]
+    out[:, 7:11] = deriv
+    return out
+
+
+_SERIES = _series_table()
+_POWERS = np.arange(SERIES_TERMS)
+
+
+def _closed_coefficients(t: F64) -> F64:
+    """(n, 11) closed-form A, B, C, c1..c4, d1..d4 at angles t (n,) >= SERIES_LIMIT."""
+    s, c = np.sin(t), np.cos(t)
+    t2 = t * t
+    t4 = t2 * t2
+    n1 = 4.0 - 4.0 * c - t * s
+    n2 = 4.0 * t - 5.0 * s + t * c
+    n3 = 2.0 - 2.0 * c - t * s
+    n4 = 2.0 * t - 3.0 * s + t * c
+    return np.stack(
+        [
+            s / t,
+            (1.0 - c) / t2,
+            (t - s) / (t2 * t),
+            -n1 / (2.0 * t2),
+            n2 / (2.0 * t2 * t),
+            -n3 / (2.0 * t4),
+            n4 / (2.0 * t4 * t),
+            -(t * (3.0 * s - t * c) - 2.0 * n1) / (2.0 * t4),
+            (t * n1 - 3.0 * n2) / (2.0 * t4 * t),
+            -(t * (s - t * c) - 4.0 * n3) / (2.0 * t4 * t2),
+            (t * n3 - 5.0 * n4) / (2.0 * t4 * t2 * t),
+        ],
+        axis=-1,
+    )
+
+
+def coefficients(w: F64) -> tuple[F64, F64]:
+    """(t^2 (...,), coefficient table (..., 11)) for rotation vectors w (..., 3).
+
+    Columns: A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3 (exp), c1..c4
+    (T = I + sum c_i ad^i), d_i = (dc_i/dt) / t. Series branch (one matrix product) for
+    t < SERIES_LIMIT, closed forms above.
+    """
+    th2 = np.einsum("...i,...i->...", w, w)
+    coef = (th2[..., None] ** _POWERS) @ _SERIES
+    big = th2 >= SERIES_LIMIT * SERIES_LIMIT
+    if big.any():
+        coef[big] = _closed_coefficients(np.sqrt(th2[big]))
+    return th2, coef
 
 
 def skew(w: F64) -> F64:
@@ -52,35 +133,24 @@ def skew(w: F64) -> F64:
     return (w @ _SKEW).reshape(w.shape[:-1] + (3, 3))
 
 
-def _angle(w: F64) -> tuple[F64, F64, F64]:
-    """(theta, theta^2, safe theta) with safe theta = 1 where the series branch applies."""
-    th2 = np.einsum("...i,...i->...", w, w)
-    th = np.sqrt(th2)
-    small = th < SMALL_ANGLE
-    return th, th2, np.where(small, 1.0, th)
-
-
-def exp_se3(omega: F64) -> tuple[F64, F64]:
+def exp_se3(omega: F64, coef: tuple[F64, F64] | None = None) -> tuple[F64, F64]:
     """Exponential of twists omega (..., 6) = [th; rho] -> (R (..., 3, 3), p (..., 3)).
 
-    R = I + A W + B W^2, p = rho + B (th x rho) + C th x (th x rho), W = skew(th),
-    A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, t = |th| (series if t small).
+    R = (1 - B t^2) I + A W + B th th^T, p = rho + B (th x rho) + C th x (th x rho),
+    W = skew(th), A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, t = |th|
+    (coefficients(): Taylor series below SERIES_LIMIT, closed form above). coef: the result
+    of coefficients(omega[..., :3]) if already computed.
     """
     w = omega[..., :3]
     rho = omega[..., 3:]
-    th, th2, ts = _angle(w)
-    small = th < SMALL_ANGLE
-    s, c = np.sin(ts), np.cos(ts)
-    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, s / ts)
-    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - c) / (ts * ts))
-    cc = np.where(small, 1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0, (ts - s) / ts**3)
-    wm = skew(w)
-    rot = (
-        np.eye(3)
-        + a[..., None, None] * wm
-        + b[..., None, None]
-        * (w[..., :, None] * w[..., None, :] - th2[..., None, None] * np.eye(3))
-    )
+    th2, cf = coefficients(w) if coef is None else coef
+    a, b, cc = cf[..., 0], cf[..., 1], cf[..., 2]
+    rot = (w @ _SKEW).reshape(w.shape[:-1] + (3, 3)) * a[..., None, None]
+    rot += (b[..., None] * w)[..., :, None] * w[..., None, :]
+    diag = 1.0 - b * th2
+    rot[..., 0, 0] += diag
+    rot[..., 1, 1] += diag
+    rot[..., 2, 2] += diag
     wr = cross(w, rho)
     p = rho + b[..., None] * wr + cc[..., None] * cross(w, wr)
     return rot, p
@@ -110,71 +180,42 @@ def ad_apply(a: F64, b: F64) -> F64:
     return matvec(ad_matrix(a), b)
 
 
-def dexp_coefficients(th: F64, th2: F64, ts: F64) -> tuple[F64, ...]:
-    """c1..c4 of T = I + sum c_i ad^i and d_i = (dc_i/dt) / t, t = |th| (series if t small).
-
-    c1 = -(4 - 4 cos t - t sin t) / (2 t^2), c2 = (4 t - 5 sin t + t cos t) / (2 t^3),
-    c3 = -(2 - 2 cos t - t sin t) / (2 t^4), c4 = (2 t - 3 sin t + t cos t) / (2 t^5).
-    """
-    small = th < SMALL_ANGLE
-    s, c = np.sin(ts), np.cos(ts)
-    t2 = ts * ts
-    n1 = 4.0 - 4.0 * c - ts * s
-    n2 = 4.0 * ts - 5.0 * s + ts * c
-    n3 = 2.0 - 2.0 * c - ts * s
-    n4 = 2.0 * ts - 3.0 * s + ts * c
-    t4 = t2 * t2
-    c1 = np.where(small, -0.5 + th2 * th2 / 720.0, -n1 / (2.0 * t2))
-    c2 = np.where(small, 1.0 / 6.0 - th2 * th2 / 5040.0, n2 / (2.0 * t2 * ts))
-    c3 = np.where(small, -1.0 / 24.0 + th2 / 360.0 - th2 * th2 / 13440.0, -n3 / (2.0 * t4))
-    c4 = np.where(small, 1.0 / 120.0 - th2 / 2520.0 + th2 * th2 / 120960.0, n4 / (2.0 * t4 * ts))
-    # derivatives: n1' = 3 sin t - t cos t, n2' = n1, n3' = sin t - t cos t, n4' = n3
-    d1 = np.where(small, th2 / 180.0, -(ts * (3.0 * s - ts * c) - 2.0 * n1) / (2.0 * t4))
-    d2 = np.where(small, -th2 / 1260.0, (ts * n1 - 3.0 * n2) / (2.0 * t4 * ts))
-    d3 = np.where(
-        small, 1.0 / 180.0 - th2 / 3360.0, -(ts * (s - ts * c) - 4.0 * n3) / (2.0 * t4 * t2)
-    )
-    d4 = np.where(small, -1.0 / 1260.0 + th2 / 30240.0, (ts * n3 - 5.0 * n4) / (2.0 * t4 * t2 * ts))
-    return c1, c2, c3, c4, d1, d2, d3, d4
-
-
-def dexp_se3(omega: F64, omega_dot: F64 | None = None) -> tuple[F64, F64, F64 | None]:
+def dexp_se3(
+    omega: F64, omega_dot: F64 | None = None, coef: tuple[F64, F64] | None = None
+) -> tuple[F64, F64, F64 | None]:
     """Tangent operator T(omega) = sum_k (-1)^k ad^k / (k+1)! (..., 6, 6) in closed form.
 
-    Returns (T, ad_omega, rate) with rate = (d/dt T(omega)) omega_dot (..., 6) when omega_dot
-    is given (None otherwise): exact, from the derivatives of the closed-form coefficients,
+    T = I + c1 ad + c2 ad^2 + c3 ad^3 + c4 ad^4 with (Hermite interpolation on the spectrum
+    {0, +-i t} of ad) c1 = -(4 - 4 cos t - t sin t) / (2 t^2), c2 = (4 t - 5 sin t + t cos t)
+    / (2 t^3), c3 = -(2 - 2 cos t - t sin t) / (2 t^4), c4 = (2 t - 3 sin t + t cos t) / (2 t^5)
+    (series below SERIES_LIMIT, see coefficients()). Returns (T, ad_omega, rate) with
+    rate = (d/dt T(omega)) omega_dot (..., 6) when omega_dot is given (None otherwise), exact:
     rate = sum_i (d_i th . th_dot) ad^i omega_dot
          + sum_i c_i sum_j ad^j ad_(omega_dot) ad^(i-1-j) omega_dot.
     """
-    th, th2, ts = _angle(omega[..., :3])
-    c1, c2, c3, c4, d1, d2, d3, d4 = dexp_coefficients(th, th2, ts)
+    _, cf = coefficients(omega[..., :3]) if coef is None else coef
     x1 = ad_matrix(omega)
     x2 = x1 @ x1
     x3 = x2 @ x1
     x4 = x2 @ x2
-    t = (
-        np.eye(6)
-        + c1[..., None, None] * x1
-        + c2[..., None, None] * x2
-        + c3[..., None, None] * x3
-        + c4[..., None, None] * x4
-    )
+    c1, c2, c3, c4 = (cf[..., i, None, None] for i in range(3, 7))
+    t = c1 * x1
+    t += c2 * x2
+    t += c3 * x3
+    t += c4 * x4
+    t += _EYE6
     if omega_dot is None:
         return t, x1, None
+    c = cf[..., 3:7]
+    d = cf[..., 7:11]
     y = ad_matrix(omega_dot)
-    u1 = matvec(x1, omega_dot)
-    u2 = matvec(x2, omega_dot)
-    u3 = matvec(x3, omega_dot)
-    u4 = matvec(x4, omega_dot)
-    yu1 = matvec(y, u1)
-    yu2 = matvec(y, u2)
-    xyu1 = matvec(x1, yu1)
-    tdot = np.einsum("...i,...i->...", omega[..., :3], omega_dot[..., :3])[..., None]
-    rate = tdot * (
-        d1[..., None] * u1 + d2[..., None] * u2 + d3[..., None] * u3 + d4[..., None] * u4
-    )
-    rate = rate + c2[..., None] * yu1 + c3[..., None] * (xyu1 + yu2)
-    rate = rate + c4[..., None] * (matvec(x1, xyu1) + matvec(x1, yu2) + matvec(y, u3))
+    u = matvec(np.stack([x1, x2, x3, x4], axis=-3), omega_dot[..., None, :])  # (..., 4, 6)
+    yu = matvec(y[..., None, :, :], u[..., :2, :])  # Y u1, Y u2
+    xyu1 = matvec(x1, yu[..., 0, :])
+    tdot = np.einsum("...i,...i->...", omega[..., :3], omega_dot[..., :3])
+    rate = np.einsum("...k,...kj->...j", d, u) * tdot[..., None]
+    rate += c[..., 1, None] * yu[..., 0, :] + c[..., 2, None] * (xyu1 + yu[..., 1, :])
+    rate += c[..., 3, None] * (matvec(x1, xyu1 + yu[..., 1, :]) + matvec(y, u[..., 2, :]))
     return t, x1, rate
 
 

@@ -205,7 +205,7 @@ class Plant:
     def _material_frames(self) -> tuple[F64, F64]:
         """Material frames {S_0..S_N} (rot (N+1, 3, 3), pos (N+1, 3)) and caches the nodes."""
         if self._frames is None:
-            ev = self.integrator.evaluation_at(self.q, self.v)
+            ev = self.integrator.frames_at(self.q, self.v)
             tips = self.model.tip_nodes
             rot = np.concatenate([np.eye(3)[None], ev.rot[tips]])
             pos = np.concatenate([np.zeros((1, 3)), ev.pos[tips]])
@@ -222,7 +222,7 @@ class Plant:
     def energy(self) -> Energy:
         """Energies of the current state [J] (gravity energy: 0 with all mass at the base)."""
         self._material_frames()
-        mass = self.integrator.evaluation_at(self.q, self.v).mass
+        mass = self.integrator.dynamics_at(self.q, self.v).mass
         assert mass is not None
         return Energy(
             kinetic=0.5 * float(self.v @ mass @ self.v),

@@ -204,21 +204,23 @@ class ArmModel:
         return module * self.nm + self.basis.index(component, degree)
 
     # --- evaluation -----------------------------------------------------------------------
-    def frames(self, q: F64) -> tuple[F64, F64, F64, F64, F64]:
-        """(xi1, xi2 (P, 6) interval Gauss-point strains, Omega (P, 6), node rot, node pos).
+    def frames(self, q: F64) -> tuple[F64, F64, F64, tuple[F64, F64], F64, F64]:
+        """(xi1, xi2 (P, 6) interval Gauss-point strains, Omega (P, 6), its lie.coefficients,
+        node rotations (P, 3, 3), node positions (P, 3)).
 
         Omega = h/2 (xi1 + xi2) + sqrt(3)/12 h^2 [xi1, xi2] (4th-order Magnus for g' = g xi^).
         """
         xi1 = (self._phi1_g @ q).reshape(self.n_nodes, 6) + self._xi_ref
         xi2 = (self._phi2_g @ q).reshape(self.n_nodes, 6) + self._xi_ref
         omega = self._half_h * (xi1 + xi2) + self._c_h2[:, :, 0] * lie.ad_apply(xi1, xi2)
-        erot, epos = lie.exp_se3(omega)
+        coef = lie.coefficients(omega[:, :3])
+        erot, epos = lie.exp_se3(omega, coef)
         g = lie.prefix_products(lie.homogeneous(erot, epos))
-        return xi1, xi2, omega, g[:, :3, :3], g[:, :3, 3]
+        return xi1, xi2, omega, coef, g[:, :3, :3], g[:, :3, 3]
 
     def evaluate(self, q: F64, v: F64 | None = None, dynamics: bool = True) -> Evaluation:
         """Frames, and with dynamics=True M(q) and F(q, v) (v None or zero: no velocity terms)."""
-        xi1, xi2, omega, rot, pos = self.frames(q)
+        xi1, xi2, omega, coef, rot, pos = self.frames(q)
         out = Evaluation(rot=rot, pos=pos)
         if not dynamics:
             return out
@@ -235,7 +237,7 @@ class ArmModel:
             xi1_dot = lie.matvec(self._phi1, vloc)
             xi2_dot = lie.matvec(self._phi2, vloc)
             omega_ddot = 2.0 * self._c_h2[:, :, 0] * lie.ad_apply(xi1_dot, xi2_dot)  # at q'' = 0
-        tmat, _, rate = lie.dexp_se3(omega, omega_dot)  # (P, 6, 6)
+        tmat, _, rate = lie.dexp_se3(omega, omega_dot, coef)  # (P, 6, 6)
         ad_nodes = lie.adjoint(rot, pos)  # Ad_{g_{j+1}}
         at = ad_nodes @ tmat
         wloc = at @ domega  # (P, 6, nm)

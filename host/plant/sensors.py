@@ -117,6 +117,14 @@ class ChannelSpec:
     rot_bias_rad: float = 0.0
     rot_quantum: float = 0.0
 
+    @property
+    def ideal(self) -> bool:
+        """No noise, bias or quantisation."""
+        return (
+            not (self.noise or self.bias or self.quantum or self.rot_noise_rad or self.rot_bias_rad)
+            and not self.rot_quantum
+        )
+
     def __post_init__(self) -> None:
         for name in ("noise", "bias", "quantum", "rot_noise_rad", "rot_bias_rad", "rot_quantum"):
             value = getattr(self, name)
@@ -161,7 +169,8 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class SensorReadings:
-    """What the modules and the tracker see at time_s (copies; shapes for N modules).
+    """What the modules and the tracker see at time_s (shapes for N modules; do not modify the
+    arrays in place: a held sample is shared between readings).
 
     module_rot (N, 3, 3), module_pos (N, 3) [m]: pose of {S_i} in {S_i-1};
     imu_gravity (N, 3) [m/s^2]: gravity vector in each module's base frame {S_i-1};
@@ -259,6 +268,8 @@ class SensorSuite:
         return due
 
     def _noisy_pose(self, spec: ChannelSpec, rot: F64, pos: F64, key: str) -> tuple[F64, F64]:
+        if spec.ideal:
+            return rot, pos
         p = pos + self._bias[key + "_pos"]
         if spec.noise:
             p = p + self.rng.normal(0.0, spec.noise, p.shape)
@@ -288,7 +299,9 @@ class SensorSuite:
             self._last["module"] = self._noisy_pose(c.module, rel_r, rel_p, "module")
             fresh["module"] = True
         if self._due("imu", c.imu, t, dt) or "imu" not in self._last:
-            gl = base_t @ gravity + self._bias["imu"]
+            gl = base_t @ gravity
+            if c.imu.bias:
+                gl = gl + self._bias["imu"]
             if c.imu.noise:
                 gl = gl + self.rng.normal(0.0, c.imu.noise, gl.shape)
             if c.imu.quantum:
@@ -308,11 +321,11 @@ class SensorSuite:
         tt, tr, tp = self._last["tracker"]  # type: ignore[misc]
         return SensorReadings(
             time_s=t,
-            module_rot=mr.copy(),
-            module_pos=mp.copy(),
-            imu_gravity=np.array(self._last["imu"]),
-            tracker_rot=tr.copy(),
-            tracker_pos=tp.copy(),
+            module_rot=mr,
+            module_pos=mp,
+            imu_gravity=self._last["imu"],  # type: ignore[arg-type]
+            tracker_rot=tr,
+            tracker_pos=tp,
             tracker_time_s=float(tt),
             module_fresh=bool(fresh.get("module", False)),
             imu_fresh=bool(fresh.get("imu", False)),
