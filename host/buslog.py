@@ -72,6 +72,14 @@ def normalise_channel(channel: object) -> str:
     return str(int(match.group(1))) if match else str(channel)
 
 
+def _has_asc_header(path: Path) -> bool:
+    """True when an ASC file (whose frames python-can skips silently when unparsable) starts
+    with its header; an empty file counts as a header-less empty log."""
+    with open(path, errors="replace") as fh:
+        lines = [line.strip().lower() for line in fh.readlines(4096) if line.strip()]
+    return not lines or any(line.startswith(("date", "base")) for line in lines[:5])
+
+
 def read_log(path: str | Path) -> Log:
     """Read a .log/.asc/.blf file; raises :class:`UnreadableLog` or :class:`EmptyLog`."""
     import can  # runtime dependency, imported only when a log is read
@@ -86,6 +94,8 @@ def read_log(path: str | Path) -> Log:
     except Exception as exc:  # python-can's readers raise ValueError, struct.error, ...
         raise UnreadableLog(f"log: cannot parse {p}: {type(exc).__name__}: {exc}") from exc
     if not messages:
+        if p.suffix.lower() == ".asc" and not _has_asc_header(p):
+            raise UnreadableLog(f"log: {p} is not an ASC file (no 'date'/'base' header)")
         raise EmptyLog(f"log: {p} holds no frames")
     t0_us = round(messages[0].timestamp * 1e6)
     frames: list[LoggedFrame] = []

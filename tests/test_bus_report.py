@@ -332,6 +332,13 @@ def test_bad_input_distinct_exit_codes(
     wrong = tmp_path / "x.txt"
     wrong.write_text("hi")
     assert main(["report", str(wrong), "--dbc", str(dbc)]) == 3
+    not_asc = tmp_path / "garbage.asc"
+    not_asc.write_text("garbage\nmore garbage\n")
+    assert main(["report", str(not_asc), "--dbc", str(dbc)]) == 3
+    assert "not an ASC file" in capsys.readouterr().err
+    text = tmp_path / "garbage.log"
+    text.write_text("hello world\n")
+    assert main(["report", str(text), "--dbc", str(dbc)]) == 3
     empty = tmp_path / "empty.log"
     empty.write_text("")
     assert main(["report", str(empty), "--dbc", str(dbc)]) == busreport.EXIT_EMPTY_LOG
