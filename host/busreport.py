@@ -35,7 +35,7 @@ from __future__ import annotations
 import fnmatch
 import math
 import tomllib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
@@ -457,7 +457,11 @@ def _match_latency(
 
 
 def _id_row(
-    key: tuple[int, bool], st: _IdStats, options: Options, bounds: dict[str, float], fail: Any
+    key: tuple[int, bool],
+    st: _IdStats,
+    options: Options,
+    bounds: dict[str, float],
+    fail: Callable[[str, str], None],
 ) -> dict[str, Any]:
     spec = st.spec
     name = spec.name if spec else "?"
@@ -531,7 +535,7 @@ def _sender_rows(
     busy_by_id: dict[tuple[int, bool], float],
     span: float,
     options: Options,
-    fail: Any,
+    fail: Callable[[str, str], None],
 ) -> list[dict[str, Any]]:
     frames: dict[str, int] = {}
     bits: dict[str, int] = {}
