@@ -20,7 +20,7 @@ import copy
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -59,7 +59,9 @@ class BusLogger:
 
     ``bitrate`` / ``data_bitrate`` [bit/s] enable the live bus-load figure; ``progress`` is the
     stream of the progress line (None: the current ``sys.stderr``; ``quiet``: no progress line);
-    ``clock`` returns seconds (monotonic).
+    ``clock`` returns seconds (monotonic). ``channel_map`` numbers named channels (the .asc and
+    .blf formats store channel numbers): e.g. ``{"arm": 0, "hil": 1}``; a name that is not in
+    it and is not itself a number (``can1``, ``vcan0``) gets the next free number.
     """
 
     def __init__(
@@ -73,6 +75,7 @@ class BusLogger:
         quiet: bool = False,
         interval_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        channel_map: Mapping[str, int] | None = None,
     ) -> None:
         if not paths:
             raise ValueError("out: give at least one .log/.asc/.blf file")
@@ -86,28 +89,43 @@ class BusLogger:
         self.quiet = quiet
         self.interval_s = interval_s
         self.clock = clock
+        self.channel_map = dict(channel_map or {})
+        for name, number in self.channel_map.items():
+            if not isinstance(number, int) or not 0 <= number <= 255:
+                raise ValueError(f"channel_map: {name!r} must map to 0..255, got {number!r}")
         self.counters = Counters()
         self._start = clock()
         self._last_print = self._start
         self._last_busy = 0.0
 
+    def _number(self, channel: object) -> int | None:
+        """The channel number to write for a named channel, None to keep ``channel``."""
+        if channel is None or isinstance(channel, int):
+            return None
+        if channel in self.channel_map:
+            return self.channel_map[channel]
+        number = channel2int(channel)
+        if number is not None and 0 <= number <= 255:
+            return None
+        number = max(self.channel_map.values(), default=-1) + 1
+        self.channel_map[str(channel)] = number
+        return number
+
     def handle(self, msg: Any) -> None:
         """Write one received message and count it (usable as a simulated bus's tap).
 
         The files get the timestamp rounded to 1 us (the candump format's resolution) so that
-        the three hold the same times, and no channel when it is not a number 0..255 and does
-        not end in one (``vcan0`` is fine, the virtual bus's free-form names are not): the .asc
-        and .blf files store channels as numbers, and all three then record channel 0. Such a
-        message is copied first; ``msg`` itself is never modified (receivers may share it).
+        the three hold the same times, and a named channel as its number (``channel_map``).
+        Such a message is copied first; ``msg`` itself is never modified (receivers may share
+        it).
         """
         stamp = round(msg.timestamp * 1e6) / 1e6
-        number = None if msg.channel is None else channel2int(msg.channel)
-        bad_channel = msg.channel is not None and (number is None or not 0 <= number <= 255)
-        if stamp != msg.timestamp or bad_channel:
+        number = self._number(msg.channel)
+        if stamp != msg.timestamp or number is not None:
             msg = copy.copy(msg)
             msg.timestamp = stamp
-            if bad_channel:
-                msg.channel = None
+            if number is not None:
+                msg.channel = number
         for writer in self.writers:
             writer.on_message_received(msg)
         c = self.counters

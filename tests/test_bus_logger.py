@@ -90,10 +90,19 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["--interface", "virtual", "--duration", "0.1", str(tmp_path / "x.csv")]) == 2
 
 
-def test_handle_never_modifies_the_message(tmp_path: Path) -> None:
+def test_handle_never_modifies_the_message_and_numbers_channels(tmp_path: Path) -> None:
     msg = can.Message(timestamp=12.0000004, arbitration_id=0x10, data=b"\x01", channel="arm")
-    with BusLogger(None, [tmp_path / "h.log", tmp_path / "h.blf"], quiet=True) as logger:
-        logger.handle(msg)
+    hil = can.Message(timestamp=12.5, arbitration_id=0x10, data=b"\x02", channel="hil")
+    own = can.Message(timestamp=12.6, arbitration_id=0x11, data=b"\x03", channel="can5")
+    paths = [tmp_path / "h.log", tmp_path / "h.asc", tmp_path / "h.blf"]
+    with BusLogger(None, paths, quiet=True, channel_map={"hil": 2}) as logger:
+        for m in (msg, hil, own):
+            logger.handle(m)
     assert (msg.timestamp, msg.channel) == (12.0000004, "arm")
-    assert read_log(tmp_path / "h.log").frames == read_log(tmp_path / "h.blf").frames
-    assert read_log(tmp_path / "h.log").start_timestamp == 12.0
+    assert logger.channel_map == {"hil": 2, "arm": 3}
+    logs = [read_log(p) for p in paths]
+    assert logs[0].frames == logs[1].frames == logs[2].frames
+    assert [f.channel for f in logs[0].frames] == ["3", "2", "5"]
+    assert logs[0].start_timestamp == 12.0
+    with pytest.raises(ValueError, match="channel_map"):
+        BusLogger(None, paths[:1], channel_map={"arm": 300})
