@@ -1,0 +1,231 @@
+"""Benchmark of the plant simulator (host/plant) with PyElastica side by side.
+
+    python3 bench/bench_plant.py            # full run (~2-4 min on 2 cores)
+    python3 bench/bench_plant.py --quick    # shorter runs, same tables
+
+Prints: (1) static accuracy of the 3-module clamped cantilever vs the basis order (reference
+85.08 mm); (2) integrator error vs step size; (3) simulated seconds per wall second of 3- and
+5-module hanging arms driven by time-varying pressures at the default settings; (4) the step
+cost for N = 2, 4, 8, 16, 32; (5) PyElastica (optional extra `[peers]`; skipped cleanly if not
+installed) on the same cantilever: its static error and its speed at the time step its
+explicit integrator needs, and the speed ratio at equal or better static accuracy.
+Wall times are measured here and now; the machine may be shared, so the ratio in one run is
+what counts (both are timed in the same run, one after the other).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import time
+
+import numpy as np
+
+from firmware import params
+from host.plant import IntegratorParams, Plant, PlantConfig, RodParams
+
+REFERENCE_MM = 85.08
+HORIZONTAL_G = (params.GRAVITY_M_S2, 0.0, 0.0)
+BIAS = params.P_BIAS_PA
+
+
+def cantilever_mm(orders: dict[str, int] | None, n_gauss: int) -> float:
+    """Static tip deflection [mm] of the horizontal 3-module cantilever (Newton solve)."""
+    kw = {} if orders is None else {"orders": orders}
+    plant = Plant(
+        PlantConfig(n_modules=3, rod=RodParams(gravity_m_s2=HORIZONTAL_G), n_gauss=n_gauss, **kw)
+    )
+    plant.reset(equilibrium=True)
+    return float(plant.ground_truth().frame_pos[-1, 0] * 1e3)
+
+
+def table_basis_order() -> float:
+    """Print the deflection vs order table; return the default settings' deflection [mm]."""
+    print("\n(1) Cantilever static deflection vs basis order (reference 85.08 mm)")
+    print(f"{'strains':<34}{'order':>6}{'coords':>8}{'tip [mm]':>11}{'error':>9}")
+    default = cantilever_mm(None, 2)
+    print(
+        f"{'default: bend 1, stretch 0':<34}{'-':>6}{5 * 3:>8}{default:>11.3f}"
+        f"{(default - REFERENCE_MM) / REFERENCE_MM:>9.2%}"
+    )
+    for label, groups in (
+        ("bend+stretch", ("bend", "stretch")),
+        ("bend+stretch+shear+torsion", ("bend", "stretch", "shear", "torsion")),
+    ):
+        for order in (0, 1, 2, 3):
+            orders = {g: order for g in groups}
+            ng = order + 2
+            mm = cantilever_mm(orders, ng)
+            n = Plant(PlantConfig(n_modules=3, orders=orders)).model.n
+            print(
+                f"{label:<34}{order:>6}{n:>8}{mm:>11.3f}{(mm - REFERENCE_MM) / REFERENCE_MM:>9.2%}"
+            )
+    return default
+
+
+def table_step_error(quick: bool) -> None:
+    """Tip error after 0.3 s of a damped swing vs step size (reference dt = 0.125 ms)."""
+    print("\n(2) Integrator error vs step (2 modules, damped swing under gravity, 0.3 s)")
+
+    def tip(dt: float) -> np.ndarray:
+        plant = Plant(PlantConfig(n_modules=2, integrator=IntegratorParams(dt_s=dt)))
+        plant.reset(cc=np.array([[2.0, 0.3, 0.205], [1.0, 0.0, 0.205]]))
+        for _ in range(round(0.3 / dt)):
+            r = plant.step(np.full((2, 3), BIAS))
+        return r.tracker_pos
+
+    ref = tip(0.125e-3)
+    prev = None
+    for dt in (8e-3, 4e-3, 2e-3, 1e-3) if not quick else (4e-3, 2e-3, 1e-3):
+        err = float(np.linalg.norm(tip(dt) - ref))
+        ratio = "" if prev is None else f"  ratio {prev / err:.2f}"
+        print(f"  dt = {dt * 1e3:5.1f} ms: tip error {err * 1e3:9.5f} mm{ratio}")
+        prev = err
+
+
+def run_arm(n_modules: int, sim_s: float, dt: float = 1e-3, every: int = 1) -> tuple[float, float]:
+    """(simulated s per wall s, wall us per step) of a hanging arm under varying pressures."""
+    integ = IntegratorParams(dt_s=dt, evaluate_every=every)
+    plant = Plant(PlantConfig(n_modules=n_modules, integrator=integ))
+    plant.reset()
+    act = plant.actuation
+    steps = round(sim_s / dt)
+    wr = np.zeros((n_modules, 3))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        t = k * dt
+        wr[:, 0] = 5.0 * np.sin(2 * np.pi * 0.5 * t + np.arange(n_modules))
+        wr[:, 1] = 3.0 * np.cos(2 * np.pi * 0.3 * t)
+        plant.step(act.pressures_for(wr))
+    wall = time.perf_counter() - t0
+    return sim_s / wall, wall / steps * 1e6
+
+
+def table_speed(quick: bool) -> dict[int, float]:
+    print("\n(3) Speed at the default settings (dt = 1 ms, bend order 1 + stretch, 2 Gauss points)")
+    out = {}
+    for n in (3, 5):
+        rt, us = run_arm(n, 2.0 if quick else 5.0)
+        out[n] = rt
+        print(f"  {n} modules: {rt:6.2f} simulated s per wall s ({us:7.1f} us per step)")
+    for dt, every in ((1e-3, 5), (2e-3, 1), (2e-3, 2)):
+        rt, us = run_arm(5, 2.0 if quick else 5.0, dt=dt, every=every)
+        print(
+            f"  5 modules, dt = {dt * 1e3:.0f} ms, evaluate_every = {every}: {rt:6.2f} simulated s"
+            f" per wall s ({us:7.1f} us per step)"
+        )
+    print("\n(4) Step cost vs N (dt = 1 ms)")
+    base = None
+    for n in (2, 4, 8, 16, 32):
+        _, us = run_arm(n, 0.3 if quick else 1.0)
+        base = base or us
+        print(f"  N = {n:2d}: {us:8.1f} us per step ({us / base:5.2f} x N = 2)")
+    return out
+
+
+def plant_cantilever_speed(sim_s: float) -> float:
+    """Simulated s per wall s of our 3-module cantilever (horizontal, self-weight, damped)."""
+    plant = Plant(PlantConfig(n_modules=3, rod=RodParams(gravity_m_s2=HORIZONTAL_G)))
+    plant.reset()
+    p = np.full((3, 3), BIAS)
+    steps = round(sim_s / plant.dt_s)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        plant.step(p)
+    return sim_s / (time.perf_counter() - t0)
+
+
+def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, float]:
+    """(tip deflection [mm] after sim_s of damped settling, simulated s per wall s)."""
+    import elastica as ea
+
+    class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+        pass
+
+    sim = Sim()
+    rod = ea.CosseratRod.straight_rod(
+        n_elem,
+        np.zeros(3),
+        np.array([1.0, 0.0, 0.0]),
+        np.array([0.0, 1.0, 0.0]),
+        3 * params.MODULE_LENGTH_M,
+        params.MODULE_DIAMETER_M / 2,
+        params.DENSITY_KG_M3,
+        youngs_modulus=params.YOUNG_MODULUS_PA,
+        shear_modulus=params.YOUNG_MODULUS_PA / 3.0,
+    )
+    sim.append(rod)
+    sim.constrain(rod).using(
+        ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
+    )
+    sim.add_forcing_to(rod).using(
+        ea.GravityForces, acc_gravity=np.array([0.0, -params.GRAVITY_M_S2, 0.0])
+    )
+    sim.dampen(rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=8.0, time_step=dt)
+    sim.finalize()
+    stepper = ea.PositionVerlet()
+    warm = 0.05
+    ea.integrate(stepper, sim, warm, round(warm / dt), progress_bar=False)  # JIT compile
+    t0 = time.perf_counter()
+    ea.integrate(
+        stepper,
+        sim,
+        sim_s - warm,
+        round((sim_s - warm) / dt),
+        restart_time=warm,
+        progress_bar=False,
+    )
+    wall = time.perf_counter() - t0
+    return float(-rod.position_collection[1, -1] * 1e3), (sim_s - warm) / wall
+
+
+def table_peer(quick: bool, ours_mm: float) -> None:
+    print("\n(5) PyElastica on the same cantilever (self-weight, clamped, damped to rest)")
+    if importlib.util.find_spec("elastica") is None:
+        print("  PyElastica not installed (pip install '.[peers]'): skipped")
+        return
+    sim_s = 3.0
+    ours_rt = plant_cantilever_speed(sim_s)
+    ours_err = abs(ours_mm - REFERENCE_MM) / REFERENCE_MM
+    print(f"  ours (default): {ours_mm:8.3f} mm, error {ours_err:6.2%}, {ours_rt:7.2f} x real time")
+    # dt: PyElastica 1.0's stability limit 1.2e-4 s at 50 elements (DESIGN.md), ~ element length
+    rows = ((50, 1.2e-4), (100, 0.6e-4), (200, 0.3e-4), (400, 0.15e-4))
+    if quick:
+        rows = rows[:2]
+    best = None
+    for n_elem, dt in rows:
+        mm, rt = pyelastica_cantilever(n_elem, dt, sim_s)
+        err = abs(mm - REFERENCE_MM) / REFERENCE_MM
+        print(
+            f"  PyElastica {n_elem:3d} elements, dt {dt:.1e} s: {mm:8.3f} mm, error {err:6.2%}, "
+            f"{rt:7.2f} x real time -> ours is {ours_rt / rt:6.1f} x faster"
+        )
+        if err <= ours_err and best is None:
+            best = (n_elem, ours_rt / rt)
+    if best is None:
+        print(
+            f"  no PyElastica run reached our {ours_err:.2%} error: the ratio to its most accurate"
+            " run is a lower bound"
+        )
+    else:
+        print(
+            f"  at equal or better accuracy (PyElastica {best[0]} elements): "
+            f"ours {best[1]:.1f} x faster"
+        )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    parser.add_argument("--skip-peer", action="store_true", help="do not run PyElastica")
+    args = parser.parse_args()
+    ours_mm = table_basis_order()
+    table_step_error(args.quick)
+    table_speed(args.quick)
+    if not args.skip_peer:
+        table_peer(args.quick, ours_mm)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
