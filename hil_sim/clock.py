@@ -39,7 +39,7 @@ def s_to_ns(seconds: float, name: str = "time") -> int:
 class NodeClock:
     """Local clock of one node (see module doc). Immutable apart from its jitter RNG."""
 
-    __slots__ = ("offset_ns", "drift_ppb", "jitter_ns", "seed", "_rate", "_rng")
+    __slots__ = ("offset_ns", "drift_ppb", "jitter_ns", "seed", "_rate", "_rng", "_span")
 
     def __init__(self, offset_s: float = 0.0, drift_ppm: float = 0.0, jitter_s: float = 0.0,
                  seed: int = 0) -> None:
@@ -55,6 +55,7 @@ class NodeClock:
         self.seed: int = seed
         self._rate: int = PPB + self.drift_ppb
         self._rng = random.Random(seed)
+        self._span = self.jitter_ns + 1
 
     def to_local(self, global_ns: int) -> int:
         """Local time [ns] shown by this clock at global time ``global_ns`` [ns]."""
@@ -66,7 +67,7 @@ class NodeClock:
 
     def jitter(self) -> int:
         """One activation delay [ns], uniform in [0, jitter_ns] (0 without jitter)."""
-        return self._rng.randint(0, self.jitter_ns) if self.jitter_ns else 0
+        return int(self._rng.random() * self._span) if self.jitter_ns else 0
 
     def __repr__(self) -> str:
         return (f"NodeClock(offset_ns={self.offset_ns}, drift_ppb={self.drift_ppb}, "

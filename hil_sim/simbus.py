@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -125,7 +125,8 @@ class SimNodeBus(can.BusABC):
     def __init__(self, medium: SimBus, name: str, node: SimNode | None, *, tx_queue: str,
                  tx_queue_size: int | None, rx_queue_size: int | None,
                  receive_own_messages: bool, rx_callback: Callable[[can.Message], Any] | None,
-                 can_filters: CanFilters | None, listens: bool = True) -> None:
+                 can_filters: CanFilters | None, accept_ids: frozenset[int] | None = None
+                 ) -> None:
         self._medium = medium
         self.name: str = name
         self.node: SimNode | None = node
@@ -138,7 +139,7 @@ class SimNodeBus(can.BusABC):
         self._rx: deque[can.Message] = deque()
         self._rx_limit = rx_queue_size or 0
         self._rx_callback = rx_callback
-        self._listens = listens
+        self._accept = accept_ids
         self._up = node.up if node is not None else True
         super().__init__(channel=medium.channel, can_filters=can_filters)
         self._can_protocol = can.CanProtocol.CAN_FD if medium.fd else can.CanProtocol.CAN_20
@@ -205,13 +206,16 @@ class SimBus:
                  data_bitrate: int | None = None, fd: bool = False, arbitration: bool = True,
                  latency_s: float = 0.0, faults: FaultPlan | None = None,
                  tap: Callable[[can.Message], Any] | None = None,
-                 tap_error_frames: bool = False) -> None:
+                 tap_error_frames: bool = False, copy_on_send: bool = True) -> None:
         """``sched``: the run's scheduler. ``channel``: name (Message.channel, fault scope).
         ``bitrate`` [bit/s] nominal; ``data_bitrate`` [bit/s] for CAN FD BRS frames; ``fd``:
         the bus accepts CAN FD frames. ``arbitration`` False: ideal point-to-point channel with
         delivery after ``latency_s`` [s]. ``faults``: the run's FaultPlan (frame faults and
         babblers scoped to this channel act here). ``tap(msg)``: sees every completed frame
-        (and, with ``tap_error_frames``, an ``is_error_frame`` message per error frame)."""
+        (and, with ``tap_error_frames``, an ``is_error_frame`` message per error frame).
+        ``copy_on_send`` False: ``send`` takes ownership of the caller's Message instead of
+        copying it (saves ~1 us per frame; the caller must not touch a sent Message again, the
+        bus sets its timestamp, channel and is_rx)."""
         if not isinstance(bitrate, int) or bitrate <= 0:
             raise ValueError(f"bitrate: must be a positive int [bit/s], got {bitrate!r}")
         if data_bitrate is not None:
@@ -236,6 +240,7 @@ class SimBus:
             raise ValueError(f"latency_s: must be >= 0, got {latency_s!r}")
         self.tap = tap
         self.tap_error_frames = tap_error_frames
+        self.copy_on_send = copy_on_send
         self.t0 = sched.now
         self.busy_ns = 0  #: wire time of frames and error frames [ns]
         self.frames = 0
@@ -244,6 +249,7 @@ class SimBus:
         self.ports: list[SimNodeBus] = []  #: every port, in attach order (babblers included)
         self._node_stats: dict[str, NodeStats] = {}  # kept after a port's shutdown
         self._listeners: list[SimNodeBus] = []
+        self._routes: dict[int, tuple[SimNodeBus, ...]] = {}  # ID -> accepting listeners
         self._busy = False
         self._arb_scheduled = False
         self._cur: tuple[Any, ...] | None = None
@@ -271,10 +277,15 @@ class SimBus:
                tx_queue_size: int | None = None, rx_queue_size: int | None = None,
                receive_own_messages: bool = False,
                rx_callback: Callable[[can.Message], Any] | None = None,
-               can_filters: CanFilters | None = None) -> SimNodeBus:
+               can_filters: CanFilters | None = None,
+               accept_ids: Iterable[int] | None = None) -> SimNodeBus:
         """A ``can.BusABC`` port for ``node`` (a SimNode, or a name: the node is created on the
         scheduler if it does not exist). ``tx_queue``: "priority" or "fifo"; sizes: None =
-        unbounded (a full receive queue drops the new frame and counts rx_overflow)."""
+        unbounded (a full receive queue drops the new frame and counts rx_overflow).
+        ``accept_ids``: the controller's hardware acceptance filter: only frames with these
+        IDs reach the node (None = all); frames filtered out are not counted, cost nothing,
+        and are not seen by loss faults. ``can_filters``: python-can software filters applied
+        in ``recv`` (the node still counts the frame as received)."""
         if isinstance(node, str):
             node = self.sched.nodes.get(node) or self.sched.add_node(node)
         if tx_queue not in TX_QUEUE_KINDS:
@@ -285,13 +296,15 @@ class SimBus:
         if any(p.name == node.name for p in self.ports):
             raise ValueError(f"node: {node.name!r} is already attached to channel "
                              f"{self.channel!r} (or a Babbler fault uses that name)")
+        accept = None if accept_ids is None else frozenset(accept_ids)
         port = SimNodeBus(self, node.name, node, tx_queue=tx_queue, tx_queue_size=tx_queue_size,
                           rx_queue_size=rx_queue_size, receive_own_messages=receive_own_messages,
-                          rx_callback=rx_callback, can_filters=can_filters)
+                          rx_callback=rx_callback, can_filters=can_filters, accept_ids=accept)
         node.on_down.insert(0, port._on_down)
         node.on_up.insert(0, port._on_up)
         self.ports.append(port)
         self._listeners.append(port)
+        self._routes.clear()
         # a node that re-attaches after shutdown keeps counting in the same NodeStats
         port.stats = self._node_stats.setdefault(port.name, port.stats)
         return port
@@ -301,6 +314,7 @@ class SimBus:
             self.ports.remove(port)
         if port in self._listeners:
             self._listeners.remove(port)
+        self._routes.clear()
         port._txq.clear()
         if port.node is not None:
             port.node.on_down.remove(port._on_down)
@@ -347,9 +361,14 @@ class SimBus:
         if not port._up:
             port.stats.tx_dropped += 1
             return
-        m = can.Message(0.0, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
-                        False, self.channel, msg.dlc, bytearray(msg.data), msg.is_fd, True,
-                        msg.bitrate_switch, msg.error_state_indicator)
+        if self.copy_on_send:
+            m = can.Message(0.0, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
+                            False, self.channel, msg.dlc, bytearray(msg.data), msg.is_fd, True,
+                            msg.bitrate_switch, msg.error_state_indicator)
+        else:
+            m = msg
+            m.channel = self.channel
+            m.is_rx = True
         if not self.arbitration:
             if msg.is_fd and not self.fd:
                 raise ValueError(f"msg.is_fd: channel {self.channel!r} is a classic CAN bus")
@@ -481,14 +500,18 @@ class SimBus:
     # --- receive path ---------------------------------------------------------------------------
     def _deliver(self, m: can.Message, sender: SimNodeBus, now: int) -> None:
         ff = self._faults
+        can_id = m.arbitration_id
         if ff is not None and ff.routes:
-            rx = [p for p in self._listeners if p is not sender and p._up]
-            plan = ff.route(now, m.arbitration_id, sender.name, m.data, [p.name for p in rx])
+            rx = [p for p in self._receivers(can_id) if p is not sender and p._up]
+            plan = ff.route(now, can_id, sender.name, m.data, [p.name for p in rx])
             if plan is not None:
                 self._deliver_planned(m, rx, plan, now)
                 self._finish(m, sender)
                 return
-        for p in self._listeners:
+        ports = self._routes.get(can_id)
+        if ports is None:
+            ports = self._receivers(can_id)
+        for p in ports:
             if p is sender or not p._up:
                 continue
             cb = p._rx_callback
@@ -501,6 +524,12 @@ class SimBus:
                 p.stats.rx_frames += 1
                 p._rx.append(m)
         self._finish(m, sender)
+
+    def _receivers(self, can_id: int) -> tuple[SimNodeBus, ...]:
+        """Listeners whose acceptance filter passes ``can_id`` (cached per ID)."""
+        ports = self._routes[can_id] = tuple(
+            p for p in self._listeners if p._accept is None or can_id in p._accept)
+        return ports
 
     def _finish(self, m: can.Message, sender: SimNodeBus) -> None:
         if sender.receive_own_messages and sender._up:
@@ -553,7 +582,7 @@ class SimBus:
             raise ValueError(f"faults: Babbler node name {b.node!r} is used twice")
         port = SimNodeBus(self, b.node, None, tx_queue="priority", tx_queue_size=None,
                           rx_queue_size=None, receive_own_messages=False, rx_callback=None,
-                          can_filters=None, listens=False)
+                          can_filters=None)  # transmits only: not in _listeners
         self.ports.append(port)
         self._node_stats[port.name] = port.stats
         period = max(1, round(NS_PER_S / b.rate_hz))

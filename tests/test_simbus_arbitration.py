@@ -189,3 +189,23 @@ def test_dropout_suspends_tasks_clears_queues_and_restarts() -> None:
     assert bus.error_frames == 1
     a.shutdown()
     rx.shutdown()
+
+
+def test_acceptance_filter_and_ownership_taking_send() -> None:
+    sched = Scheduler()
+    bus = SimBus(sched, "hil", arbitration=False, copy_on_send=False)
+    plant = bus.attach("PLANT", accept_ids=range(0x101, 0x106))
+    m1 = bus.attach("M1", accept_ids=(0x201,))
+    m2 = bus.attach("M2", accept_ids=(0x202,))
+    out = _msg(0x201)
+    plant.send(out)
+    plant.send(_msg(0x202))
+    m1.send(_msg(0x101))
+    sched.run_until(1000)
+    got = list(m1)
+    assert [m.arbitration_id for m in got] == [0x201] and got[0] is out  # no copy
+    assert [m.arbitration_id for m in m2] == [0x202]
+    assert [m.arbitration_id for m in plant] == [0x101]
+    assert bus.stats().nodes["M2"]["rx_frames"] == 1  # filtered frames are not counted
+    for p in (plant, m1, m2):
+        p.shutdown()
