@@ -592,13 +592,18 @@ class SimBus:
 
         def tick() -> None:
             now = self.sched.now
-            if end is not None and now >= end:
+            if (end is not None and now >= end) or port._is_shutdown:
                 return
             if not port._txq:  # at most one pending (plus the one on the wire)
                 self._send(port, msg)
             self.sched.post(now + period, tick, (), ORDER_BUS - 1)
 
         self.sched.post(start, tick, (), ORDER_BUS - 1)
+
+    def shutdown(self) -> None:
+        """Shut down every port (attached nodes and babblers); statistics stay readable."""
+        for p in list(self.ports):
+            p.shutdown()
 
     # --- statistics -------------------------------------------------------------------------
     @property

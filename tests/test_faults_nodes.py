@@ -55,7 +55,9 @@ def test_babbling_node_starves_lower_priority_ids_as_on_a_real_bus() -> None:
         assert _eofs(log, can_id, 0.5, 1.0) == 80  # the 30 starved frames drain, then on time
     busy_in_window = _eofs(log, 0x050, 0.2, 0.5)
     assert busy_in_window > 0.95 * 0.3 / (bus.frame_timing(log[-1])[0] / NS_PER_S)
+    bus.shutdown()
     assert bus.stats().nodes["BABBLER"]["tx_frames"] == _eofs(log, 0x050, 0, 1)
+    assert not bus.ports
 
 
 def test_low_priority_babbler_only_fills_idle_time() -> None:
