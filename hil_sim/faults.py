@@ -50,8 +50,8 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 from hil_sim.clock import NS_PER_S
@@ -313,8 +313,60 @@ class TrackerDropout(Scope):
 
 
 FRAME_FAULTS = (IidLoss, GilbertElliottLoss, Latency, BitCorruption, ErrorFrames, Duplicate)
+ALL_FAULTS: tuple[type[Scope], ...] = (*FRAME_FAULTS, Babbler, NodeDropout, StuckSensor,
+                                       NoiseBurst, TrackerDropout)
+#: config ``type`` names: the class name or its snake_case form ("iid_loss", "node_dropout")
+FAULT_TYPES: dict[str, type[Scope]] = {
+    **{cls.__name__: cls for cls in ALL_FAULTS},
+    **{"".join(f"_{c.lower()}" if c.isupper() else c for c in cls.__name__).lstrip("_"): cls
+       for cls in ALL_FAULTS},
+}
 SIM_ONLY_FAULTS = (ErrorFrames, Babbler)
 Fault = Scope
+
+
+def fault_from_dict(config: Mapping[str, Any], where: str = "fault") -> Scope:
+    """A fault from a config table (e.g. a scenario TOML ``[[faults]]`` entry): ``type`` names
+    the class (``"IidLoss"`` or ``"iid_loss"``), the other keys are its fields; lists become
+    frozensets (``ids``, ``senders``, ``receivers``) or a tuple (``frames``), ``data`` may be a
+    list of byte values. A Gilbert-Elliott loss may give ``loss`` and ``mean_burst`` instead of
+    its transition probabilities (:meth:`GilbertElliottLoss.from_rate`). ValueError names
+    ``where`` and the field."""
+    if not isinstance(config, Mapping):
+        raise ValueError(f"{where}: must be a table of fault fields, got {config!r}")
+    kind = config.get("type")
+    cls = FAULT_TYPES.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        names = sorted(k for k in FAULT_TYPES if k[0].islower())
+        raise ValueError(f"{where}.type: unknown fault {kind!r} (one of {names})")
+    known = {f.name for f in fields(cls)}
+    rate_form = cls is GilbertElliottLoss and ("loss" in config or "mean_burst" in config)
+    if rate_form:
+        known = (known - {"p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad"}) | {
+            "loss", "mean_burst"}
+    kwargs: dict[str, Any] = {}
+    for key, value in config.items():
+        if key == "type":
+            continue
+        if key not in known:
+            raise ValueError(f"{where}.{key}: not a field of {cls.__name__} "
+                             f"(fields: {sorted(known)})")
+        if key in ("ids", "senders", "receivers") and isinstance(value, (list, tuple, set)):
+            value = frozenset(value)
+        elif key == "frames" and isinstance(value, list):
+            value = tuple(value)
+        elif key == "data" and isinstance(value, list):
+            value = bytes(value)
+        kwargs[key] = value
+    try:
+        if rate_form:
+            return GilbertElliottLoss.from_rate(kwargs.pop("loss", None),  # type: ignore
+                                                kwargs.pop("mean_burst", None), **kwargs)
+        return cls(**kwargs)
+    except TypeError as exc:  # a required field is missing
+        raise ValueError(f"{where}: {cls.__name__}: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"{where}.{exc}") from None
 
 
 def _stream(seed: int, index: int, stream: str) -> random.Random:
@@ -532,6 +584,14 @@ class FaultPlan:
         for k, f in enumerate(self.faults):
             if not isinstance(f, Scope):
                 raise ValueError(f"faults[{k}]: {f!r} is not a fault of hil_sim.faults")
+
+    @classmethod
+    def from_config(cls, entries: Sequence[Mapping[str, Any]], seed: int = 0,
+                    where: str = "faults") -> FaultPlan:
+        """A plan from a list of config tables (see :func:`fault_from_dict`)."""
+        if not isinstance(entries, Sequence) or isinstance(entries, (str, bytes)):
+            raise ValueError(f"{where}: must be a list of fault tables, got {entries!r}")
+        return cls([fault_from_dict(e, f"{where}[{k}]") for k, e in enumerate(entries)], seed)
 
     def _of(self, kinds: tuple[type, ...]) -> list[tuple[int, Any]]:
         return [(i, f) for i, f in enumerate(self.faults) if isinstance(f, kinds)]
