@@ -63,6 +63,7 @@ INF: float = math.inf
 ERROR_FRAME_BITS: int = 17  #: error flag 6 + error delimiter 8 + intermission 3 [bit times]
 CRC_ERROR_TAIL_BITS: int = 10  #: a CRC error is flagged after the ACK delimiter: EOF 7 + IFS 3
 #: bits of the frame not sent before the CRC error flag
+_LOSS, _CORRUPT, _LATENCY = 0, 1, 2  # _Bound.kind of the delivery faults
 
 
 def _prob(name: str, value: float) -> None:
@@ -377,7 +378,7 @@ class _Bound:
     """One frame fault bound to a channel: window in ns, RNG, per-frame counter, chain state."""
 
     __slots__ = ("fault", "start", "end", "ids", "senders", "receivers", "first", "stop",
-                 "count", "rng", "state", "per_receiver")
+                 "count", "rng", "state", "per_receiver", "kind", "latency_ns", "jitter_ns")
 
     def __init__(self, fault: Scope, rng: random.Random) -> None:
         self.fault = fault
@@ -391,6 +392,10 @@ class _Bound:
         self.rng = rng
         self.state: dict[str | None, bool] = {}  # Gilbert-Elliott: receiver -> in Bad state
         self.per_receiver = bool(getattr(fault, "per_receiver", False))
+        self.kind = (_LATENCY if isinstance(fault, Latency) else
+                     _CORRUPT if isinstance(fault, BitCorruption) else _LOSS)
+        self.latency_ns = _to_ns(getattr(fault, "latency_s", 0.0))
+        self.jitter_ns = _to_ns(getattr(fault, "jitter_s", 0.0))
 
     def matches(self, t_ns: int, can_id: int, sender: str | None) -> bool:
         """Scope test for one frame; advances the per-frame counter of matching frames."""
@@ -462,20 +467,23 @@ class FrameFaults:
         unchanged payload or a corrupted copy.
         """
         active = [b for b in self._rx if b.matches(t_ns, can_id, sender)]
+        last_release = self._last_release
         if not active:
             if self._ordered_until <= t_ns:
                 return None
-            return [(max(t_ns, self._last_release.get(r, 0)), None) for r in receivers]
+            return [(max(t_ns, last_release.get(r, 0)), None) for r in receivers]
         # whole-bus faults: one draw per frame, shared by every receiver in scope
         shared: list[Any] = []
         for b in active:
-            f = b.fault
-            if b.per_receiver or isinstance(f, Latency):
+            kind = b.kind
+            if b.per_receiver or kind == _LATENCY:
                 shared.append(None)
-            elif isinstance(f, BitCorruption):
-                shared.append(_corrupt_draw(b.rng, f.p, f.n_bits, len(data)))
+            elif kind == _CORRUPT:
+                f = b.fault
+                shared.append(_corrupt_draw(b.rng, f.p, f.n_bits, len(data)))  # type: ignore
             else:
                 shared.append(_loss_draw(b, None))
+        keep_order = self._keep_order
         out: list[tuple[int, bytearray | None] | None] = []
         for r in receivers:
             lost = False
@@ -484,15 +492,18 @@ class FrameFaults:
             for b, common in zip(active, shared, strict=True):
                 if b.receivers is not None and r not in b.receivers:
                     continue
-                f = b.fault
-                if isinstance(f, Latency):
-                    d = f.latency_s
-                    if f.jitter_s:
-                        d += b.rng.uniform(-f.jitter_s, f.jitter_s)
-                    delay += int(round(max(d, 0.0) * NS_PER_S))
-                elif isinstance(f, BitCorruption):
-                    flips = common if common is not None else _corrupt_draw(
-                        b.rng, f.p, f.n_bits, len(data))
+                kind = b.kind
+                if kind == _LATENCY:
+                    d = b.latency_ns
+                    if b.jitter_ns:
+                        d += int((2.0 * b.rng.random() - 1.0) * b.jitter_ns)
+                    if d > 0:
+                        delay += d
+                elif kind == _CORRUPT:
+                    flips = common
+                    if flips is None:
+                        f = b.fault
+                        flips = _corrupt_draw(b.rng, f.p, f.n_bits, len(data))  # type: ignore
                     if flips:
                         payload = bytearray(data) if payload is None else payload
                         for bit in flips:
@@ -503,13 +514,14 @@ class FrameFaults:
                 out.append(None)
                 continue
             release = t_ns + delay
-            last = self._last_release.get(r, 0)
-            if release < last and self._keep_order:
-                release = last
-            if release > t_ns and self._keep_order:
-                self._last_release[r] = release
-                if release > self._ordered_until:
-                    self._ordered_until = release
+            if keep_order:
+                last = last_release.get(r, 0)
+                if release < last:
+                    release = last
+                if release > t_ns:
+                    last_release[r] = release
+                    if release > self._ordered_until:
+                        self._ordered_until = release
             out.append((release, payload))
         return out
 

@@ -502,7 +502,8 @@ class SimBus:
         ff = self._faults
         can_id = m.arbitration_id
         if ff is not None and ff.routes:
-            rx = [p for p in self._receivers(can_id) if p is not sender and p._up]
+            ports = self._routes.get(can_id) or self._receivers(can_id)
+            rx = [p for p in ports if p is not sender and p._up]
             plan = ff.route(now, can_id, sender.name, m.data, [p.name for p in rx])
             if plan is not None:
                 self._deliver_planned(m, rx, plan, now)
