@@ -61,8 +61,9 @@ if TYPE_CHECKING:
 
 INF: float = math.inf
 ERROR_FRAME_BITS: int = 17  #: error flag 6 + error delimiter 8 + intermission 3 [bit times]
-CRC_ERROR_TAIL_BITS: int = 10  #: a CRC error is flagged after the ACK delimiter: EOF 7 + IFS 3
-#: bits of the frame not sent before the CRC error flag
+#: bits of a frame not sent before a CRC error flag (it starts after the ACK delimiter): EOF 7 +
+#: IFS 3
+CRC_ERROR_TAIL_BITS: int = 10
 _LOSS, _CORRUPT, _LATENCY = 0, 1, 2  # _Bound.kind of the delivery faults
 
 
