@@ -15,14 +15,20 @@ what counts (both are timed in the same run, one after the other).
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
-import time
+import os
 
-import numpy as np
+# one BLAS thread: with several, the n x n solve of N >= 16 modules spends most of its time in
+# thread contention on this shared 2-core machine (set before numpy loads OpenBLAS)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from firmware import params
-from host.plant import IntegratorParams, Plant, PlantConfig, RodParams
+import argparse  # noqa: E402
+import importlib.util  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from firmware import params  # noqa: E402
+from host.plant import IntegratorParams, Plant, PlantConfig, RodParams  # noqa: E402
 
 REFERENCE_MM = 85.08
 HORIZONTAL_G = (params.GRAVITY_M_S2, 0.0, 0.0)
@@ -188,16 +194,25 @@ def table_peer(quick: bool, ours_mm: float) -> None:
     ours_rt = plant_cantilever_speed(sim_s)
     ours_err = abs(ours_mm - REFERENCE_MM) / REFERENCE_MM
     print(f"  ours (default): {ours_mm:8.3f} mm, error {ours_err:6.2%}, {ours_rt:7.2f} x real time")
-    # dt: PyElastica 1.0's stability limit 1.2e-4 s at 50 elements (DESIGN.md), ~ element length
-    rows = ((50, 1.2e-4), (100, 0.6e-4), (200, 0.3e-4), (400, 0.15e-4))
+    # dt: PyElastica 1.0's stability limit is 1.2e-4 s at 50 elements (DESIGN.md); finer rods
+    # start at dt ~ element length and halve dt until the run stays bounded
+    rows = (50, 100, 200, 300)
     if quick:
         rows = rows[:2]
     best = None
-    for n_elem, dt in rows:
-        mm, rt = pyelastica_cantilever(n_elem, dt, sim_s)
+    for n_elem in rows:
+        dt = 1.2e-4 * 50 / n_elem
+        while True:
+            mm, rt = pyelastica_cantilever(n_elem, dt, sim_s)
+            if abs(mm - REFERENCE_MM) < 0.5 * REFERENCE_MM:
+                break
+            print(
+                f"  PyElastica {n_elem:3d} elements, dt {dt:.2e} s: unstable ({mm:.0f} mm), dt / 2"
+            )
+            dt /= 2.0
         err = abs(mm - REFERENCE_MM) / REFERENCE_MM
         print(
-            f"  PyElastica {n_elem:3d} elements, dt {dt:.1e} s: {mm:8.3f} mm, error {err:6.2%}, "
+            f"  PyElastica {n_elem:3d} elements, dt {dt:.2e} s: {mm:8.3f} mm, error {err:6.2%}, "
             f"{rt:7.2f} x real time -> ours is {ours_rt / rt:6.1f} x faster"
         )
         if err <= ours_err and best is None:

@@ -17,7 +17,7 @@ Equations of motion (generalised coordinates q, all modules stacked):
 
     M(q) q'' = F(q, q') - K q - D q' + B u,
     M = sum_k w_k J_k^T Ms J_k,
-    F = sum_k w_k J_k^T ( -Ms Jdot_k q' + [w x (I w); m w x v] ... sign below ... + [0; m R_k^T g] )
+    F = sum_k w_k J_k^T ( -Ms Jdot_k q' - [w x (I w); m w x v] + [0; m R_k^T g] )
 
 with Ms = rho diag(I, I, 2I, A, A, A) per unit length, (w, v) = J_k q' the body twist, g the
 gravity vector in {S_0}. F holds the Coriolis/centrifugal and gravity forces (C q' and -G).
