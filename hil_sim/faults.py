@@ -184,7 +184,8 @@ class Latency(Scope):
     """Added delivery delay per receiver, uniform in ``[latency_s - jitter_s, latency_s +
     jitter_s]`` (clamped at 0) [s], drawn per frame and receiver. ``keep_order``: a receiver's
     frames keep their order (a FIFO delay line; a frame waits for its predecessor), else
-    they may overtake each other."""
+    they may overtake each other. Per channel: if any Latency fault of a channel keeps order,
+    all deliveries on that channel do."""
 
     latency_s: float
     jitter_s: float = 0.0
