@@ -167,7 +167,7 @@ _I2 = np.array([2, 0, 1])
 
 def cross(a: F64, b: F64) -> F64:
     """a x b for vectors (..., 3) (np.cross without its per-call overhead)."""
-    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
+    return a.take(_I1, axis=-1) * b.take(_I2, axis=-1) - a.take(_I2, axis=-1) * b.take(_I1, axis=-1)
 
 
 def matvec(m: F64, x: F64) -> F64:
