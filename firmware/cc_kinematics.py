@@ -158,8 +158,11 @@ def cc_jacobian_q24(k: int, phi: int, s: int, out9: list[int]) -> None:
 
 
 def cc_dls_solve_q24(k: int, phi: int, s: int, damp3_q30: list[int], v3: list[int],
-                     out3: list[int]) -> None:
+                     out3: list[int], free3: list[int]) -> None:
     """Damped least squares q_dot = (J_p^T J_p + Lambda)^-1 J_p^T v -> out3 (Q24).
+
+    free3: 1 per coordinate (k, phi, s) that may move, 0 to freeze it (its Jacobian column
+    is taken as zero and its rate is 0: the active set of the laws at a box limit).
 
     v3: a tip velocity in the module's base frame [m/s] Q24. damp3_q30: the diagonal damping
     Lambda = diag(d_k [m^4], d_phi [m^2], d_s [1]) in Q30. With Lambda = lambda^2 I this is the
@@ -175,25 +178,27 @@ def cc_dls_solve_q24(k: int, phi: int, s: int, damp3_q30: list[int], v3: list[in
     c = q24_cos_q30(phi)
     f1 = cc_f1_q30(theta, st, ct)
     f2 = cc_f2_q30(theta, st, ct)
-    f1p = cc_f1p_q30(theta, st, f1)
-    f2p = cc_f2p_q30(theta, ct, f2)
+    f1p = cc_f1p_q30(theta, st, f1) * free3[0]
+    f2p = cc_f2p_q30(theta, ct, f2) * free3[0]
+    st_col = st * free3[2]
+    ct_col = ct * free3[2]
     # v' = Rz(-phi) v (Q24)
     vx = (c * v3[0] + sn * v3[1] + _R) >> 30
     vy = (c * v3[1] - sn * v3[0] + _R) >> 30
     vz = v3[2]
     # phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 (it is ~1e-6 m near
     # the straight start); Q54 numerator over Q60 denominator -> Q24.
-    b = (s * f1 + 8388608) >> 24
+    b = ((s * f1 + 8388608) >> 24) * free3[1]
     out3[1] = div_wide_q(b * vx, b * b + (damp3_q30[1] << 30), 30)
     # (k, s): 2x2 DLS on the column-scaled block C~ = [[-f1', -st], [f2', ct]] (Q30),
     # unknowns (s^2 k_dot, s_dot), damping diag(d_k / s^4, d_s).
     s2 = (s * s + 8388608) >> 24
     s4 = (s2 * s2 + 8388608) >> 24
     m11 = ((f1p * f1p + f2p * f2p + _R) >> 30) + div_q(damp3_q30[0], s4, 24)
-    m12 = (f1p * st + f2p * ct + _R) >> 30
-    m22 = ((st * st + ct * ct + _R) >> 30) + damp3_q30[2]
+    m12 = (f1p * st_col + f2p * ct_col + _R) >> 30
+    m22 = ((st_col * st_col + ct_col * ct_col + _R) >> 30) + damp3_q30[2]
     r1 = (f2p * vz - f1p * vy + _R) >> 30  # Q24
-    r2 = (ct * vz - st * vy + _R) >> 30  # Q24
+    r2 = (ct_col * vz - st_col * vy + _R) >> 30  # Q24
     det = (m11 * m22 - m12 * m12 + _R) >> 30  # Q30, > 0.04 for |theta| <= pi
     x1 = div_q((m22 * r1 - m12 * r2 + _R) >> 30, det, 30)  # s^2 k_dot, Q24
     out3[2] = div_q((m11 * r2 - m12 * r1 + _R) >> 30, det, 30)

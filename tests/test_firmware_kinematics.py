@@ -139,7 +139,7 @@ def test_dls_matches_reference_operator_and_is_bounded_at_straight(sampled):
         v = rng.uniform(-0.1, 0.1, 3)
         v_raw = np.round(v * Q24).astype(int).tolist()
         k, phi, s = raw[n].tolist()
-        ck.cc_dls_solve_q24(k, phi, s, damp, v_raw, out3)
+        ck.cc_dls_solve_q24(k, phi, s, damp, v_raw, out3, [1, 1, 1])
         expected = ref.dls_pinv(j_ref[n], lam) @ (np.array(v_raw) / Q24)
         got = np.array(out3) / Q24
         worst = max(worst, float(np.abs(got - expected).max() / np.abs(expected).max()))

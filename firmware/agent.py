@@ -1,0 +1,403 @@
+"""The kinematic agent A_i of one module: the distributed laws (4), (9), (10) in fixed point.
+
+One call of ``agent_step`` per kinematic period (100 Hz default) turns what module i knows —
+its own measured q_i, the last local tip positions p_j received from its graph neighbours, and
+for the leader (i = N) the tracker's world tip position and the target — into a new commanded
+configuration q_cmd. The same code runs for any N and any index; strategy and graph change at
+run time. The exact law, step by step, is in docs/control_laws.md; the float64 reference is
+host/reference_laws.py.
+
+Default law (``LAW_DEFAULT``):
+  1. p_i = p(q_i); collaborative velocity v_i = -c sum_j a_ij (p_i - w_ij * p_j - z_ij) over the
+     neighbours whose data is fresh (w_ij = [1, -1, 1] at odd graph distance for Bipartite,
+     z_ij = p_ref_i - p_ref_j for Formation, else w = 1, z = 0).
+  2. q_dot = scaled DLS of J_p(q_i) applied to v_i (column scaling D = diag(1/L, 1, L) / L,
+     damping lambda: the diagonal damping lambda^2 diag(L^4, L^2, 1)).
+  3. Leader only: q_dot -= K g J_fam^+ E with E = tip - target in {S_0}, J_fam the world tip
+     Jacobian of the whole arm in the strategy's family at the leader's own q
+     (firmware/family_jacobian.py), scaled DLS with length N L, and g = N on a graph where the
+     leader takes part in the consensus (the group moves at 1/N of its input), 1 on the
+     leader-star graph.
+  4. Active set: a coordinate at its box limit that q_dot pushes further out is frozen and
+     steps 2-3 are solved again without it, so the other coordinates take over (no stall).
+  5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
+  6. q_cmd <- clamp(q_cmd + dt q_dot) to |k| <= k_max, |phi| wrapped to (-pi, pi], s in
+     [s_min, s_max].
+Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
+-K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
+no active set and no rate limit (the box still bounds q).
+
+Formats: q, p, v, rates Q24; rotations Q30; damping terms Q30; gains Q24.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware import params
+from firmware.cc_kinematics import cc_dls_solve_q24, cc_rotation_q30, cc_tip_q24
+from firmware.family_jacobian import FamilyScratch, family_jacobian_q24
+from firmware.fixmath import (
+    PI_Q24,
+    abs_sat,
+    clamp,
+    div_q,
+    q24_from_float,
+    q30_from_float,
+    sat32,
+)
+from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30, mat3t_vec_q30_q24
+
+STRATEGY_CONSENSUS: int = 0
+STRATEGY_BIPARTITE: int = 1
+STRATEGY_FORMATION: int = 2
+STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
+GRAPH_PATH: int = 0
+GRAPH_ALL: int = 1
+GRAPH_STAR: int = 2
+GRAPHS: tuple[str, ...] = ("path", "all", "star")
+LAW_DEFAULT: int = 0
+LAW_PAPER: int = 1
+LAWS: tuple[str, ...] = ("default", "paper")
+
+_R24 = 8388608
+
+
+class AgentConfig:
+    """Integer configuration of one kinematic agent, converted and checked at init.
+
+    Floats are given in SI units ([1/m], [rad], [m], [s], [1/s]); every bad field raises a
+    ValueError that names it.
+    """
+
+    __slots__ = (
+        "modules", "index", "is_leader", "law", "dt_q24", "coupling_q24", "leader_gain_q24",
+        "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
+        "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
+        "phi_max_q24",
+    )
+
+    def __init__(
+        self,
+        *,
+        modules: int,
+        index: int,
+        law: str = "default",
+        rate_hz: float = 100.0,
+        module_length_m: float = params.MODULE_LENGTH_M,
+        coupling: float = 5.0,
+        leader_gain: float = 1.0,
+        damping: float = 0.05,
+        leader_damping: float = 0.05,
+        rate_max: tuple[float, float, float] = (10.0, 10.0, 0.2),
+        k_max: float = 8.0,
+        s_min_m: float = 0.7 * params.MODULE_LENGTH_M,
+        s_max_m: float = 1.3 * params.MODULE_LENGTH_M,
+    ) -> None:
+        if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
+            raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
+        if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= modules:
+            raise ValueError(f"index: must be an integer in 1..{modules}, got {index!r}")
+        if law not in LAWS:
+            raise ValueError(f"law: must be one of {LAWS}, got {law!r}")
+        for name, value in (
+            ("rate_hz", rate_hz), ("module_length_m", module_length_m), ("coupling", coupling),
+            ("leader_gain", leader_gain), ("damping", damping),
+            ("leader_damping", leader_damping), ("k_max", k_max), ("s_min_m", s_min_m),
+            ("s_max_m", s_max_m),
+        ):
+            _check_positive(name, value)
+        if not s_max_m > s_min_m:
+            raise ValueError(f"s_max_m: must be > s_min_m={s_min_m}, got {s_max_m}")
+        if len(rate_max) != 3:
+            raise ValueError(f"rate_max: expected 3 limits, got {rate_max!r}")
+        for n, value in enumerate(rate_max):
+            _check_positive(f"rate_max[{n}]", value)
+        self.modules = modules
+        self.index = index
+        self.is_leader = 1 if index == modules else 0
+        self.law = LAW_DEFAULT if law == "default" else LAW_PAPER
+        length = module_length_m
+        self.dt_q24 = q24_from_float(1.0 / rate_hz, "rate_hz")
+        self.coupling_q24 = q24_from_float(coupling, "coupling")
+        self.leader_gain_q24 = q24_from_float(leader_gain, "leader_gain")
+        lam2 = damping * damping
+        if self.law == LAW_DEFAULT:
+            damp = (lam2 * length**4, lam2 * length**2, lam2)  # lambda^2 (L^2 D)^-2
+        else:
+            damp = (lam2, lam2, lam2)
+        self.damp_own_q30 = [q30_from_float(d, "damping") for d in damp]
+        arm = modules * length
+        self.leader_lam_sq_q30 = q30_from_float(leader_damping * leader_damping, "leader_damping")
+        # Jn = J_fam diag(1/arm^2, 1/arm, L/arm); q_dot = diag(1/arm, 1, L) y
+        self.leader_col_q24 = [
+            q24_from_float(1.0 / arm**2, "module_length_m"),
+            q24_from_float(1.0 / arm, "module_length_m"),
+            q24_from_float(length / arm, "module_length_m"),
+        ]
+        self.leader_out_q24 = [
+            q24_from_float(1.0 / arm, "module_length_m"),
+            q24_from_float(1.0, "module_length_m"),
+            q24_from_float(length, "module_length_m"),
+        ]
+        self.leader_inv_len_q24 = q24_from_float(1.0 / arm, "module_length_m")
+        self.rate_max_q24 = [q24_from_float(r, "rate_max") for r in rate_max]
+        if self.law == LAW_PAPER:  # the paper's law has no limits: keep only a safety box
+            k_max, s_min_m, s_max_m = 100.0, 1e-3, 100.0
+        self.k_max_q24 = q24_from_float(k_max, "k_max")
+        self.s_min_q24 = q24_from_float(s_min_m, "s_min_m")
+        self.s_max_q24 = q24_from_float(s_max_m, "s_max_m")
+        self.phi_max_q24 = PI_Q24
+
+
+class AgentState:
+    """Preallocated state of one agent: inputs written by the node, outputs read by it.
+
+    Inputs: q_meas (own measured q), nbr_p[3 j .. 3 j + 2] and nbr_fresh[j] for module j + 1
+    (0-based slots, own slot unused), p_ref (formation references of every module, with
+    p_ref_fresh), tip (tracker world tip position), tip_rot (tracker world orientation, Q30),
+    tip_fresh, target, target_fresh, strategy, graph. Output: q_cmd, and q_dot of the step.
+    """
+
+    __slots__ = (
+        "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
+        "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
+        "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
+        "rot_base", "family", "used_neighbours", "leader_active", "saturated",
+    )
+
+    def __init__(self, modules: int) -> None:
+        self.strategy = STRATEGY_CONSENSUS
+        self.graph = GRAPH_STAR
+        self.q_cmd = [0, 0, q24_from_float(params.MODULE_LENGTH_M, "length")]
+        self.q_meas = [0, 0, self.q_cmd[2]]
+        self.nbr_p = [0] * (3 * modules)
+        self.nbr_fresh = [0] * modules
+        self.p_ref = [0] * (3 * modules)
+        self.p_ref_fresh = [0] * modules
+        self.tip = [0, 0, 0]
+        self.tip_rot = [1 << 30, 0, 0, 0, 1 << 30, 0, 0, 0, 1 << 30]
+        self.tip_fresh = 0
+        self.target = [0, 0, 0]
+        self.target_fresh = 0
+        self.p_own = [0, 0, 0]
+        self.v = [0, 0, 0]
+        self.q_dot = [0, 0, 0]
+        self.q_dot_lead = [0, 0, 0]
+        self.free = [1, 1, 1]
+        self.err = [0, 0, 0]
+        self.w = [0, 0, 0]
+        self.y = [0, 0, 0]
+        self.jfam = [0] * 9
+        self.jn = [0] * 9
+        self.tip_model = [0, 0, 0]
+        self.rot_own = [0] * 9
+        self.rot_base = [0] * 9
+        self.family = FamilyScratch()
+        self.used_neighbours = 0  # neighbours whose data entered the last step
+        self.leader_active = 0  # 1 if the leader term entered the last step
+        self.saturated = 0  # 1 if the rate limit scaled the last step
+
+
+def edge_weight_q24(cfg: AgentConfig, graph: int, j: int) -> int:
+    """a_ij in Q24 for this agent (index i = cfg.index) and module j (1-based)."""
+    i = cfg.index
+    n = cfg.modules
+    if j == i or n < 2:
+        return 0
+    if graph == GRAPH_PATH:
+        if j == i - 1 or j == i + 1:
+            return 1 << 24
+        return 0
+    if graph == GRAPH_ALL:
+        return div_q(1, n - 1, 24)
+    if i != n and j == n:  # star: followers hear the leader only
+        return 1 << 24
+    return 0
+
+
+def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
+    """st.v = -c sum_j a_ij (p_i - w_ij * p_j - z_ij) over fresh neighbours (Q24 m/s)."""
+    vx = 0
+    vy = 0
+    vz = 0
+    used = 0
+    i = cfg.index
+    formation = st.strategy == STRATEGY_FORMATION
+    j = 1
+    while j <= cfg.modules:
+        a = edge_weight_q24(cfg, st.graph, j)
+        slot = j - 1
+        if a != 0 and st.nbr_fresh[slot]:
+            ex = st.p_own[0] - st.nbr_p[3 * slot]
+            ey = st.p_own[1]
+            if st.strategy == STRATEGY_BIPARTITE and ((i - j) & 1):
+                ey = ey + st.nbr_p[3 * slot + 1]
+            else:
+                ey = ey - st.nbr_p[3 * slot + 1]
+            ez = st.p_own[2] - st.nbr_p[3 * slot + 2]
+            if formation:
+                me = i - 1
+                ex = ex - (st.p_ref[3 * me] - st.p_ref[3 * slot])
+                ey = ey - (st.p_ref[3 * me + 1] - st.p_ref[3 * slot + 1])
+                ez = ez - (st.p_ref[3 * me + 2] - st.p_ref[3 * slot + 2])
+            vx = vx - ((a * ex + _R24) >> 24)
+            vy = vy - ((a * ey + _R24) >> 24)
+            vz = vz - ((a * ez + _R24) >> 24)
+            used += 1
+        j += 1
+    c = cfg.coupling_q24
+    st.v[0] = sat32((c * vx + _R24) >> 24)
+    st.v[1] = sat32((c * vy + _R24) >> 24)
+    st.v[2] = sat32((c * vz + _R24) >> 24)
+    st.used_neighbours = used
+
+
+def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
+    q = st.q_meas
+    family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
+                        1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                        st.jfam, st.tip_model)
+    row = 0
+    while row < 3:
+        col = 0
+        while col < 3:
+            m = st.jfam[3 * row + col] * st.free[col]
+            st.jn[3 * row + col] = sat32((m * cfg.leader_col_q24[col] + _R24) >> 24)
+            col += 1
+        st.err[row] = st.tip[row] - st.target[row]
+        st.w[row] = sat32((st.err[row] * cfg.leader_inv_len_q24 + _R24) >> 24)
+        row += 1
+    dls3_solve_q24(st.jn, cfg.leader_lam_sq_q30, st.w, st.y)
+    row = 0
+    while row < 3:
+        rate = sat32((st.y[row] * cfg.leader_out_q24[row] + _R24) >> 24)
+        st.q_dot_lead[row] = rate * st.free[row]
+        row += 1
+
+
+def default_rates(cfg: AgentConfig, st: AgentState, leader: int) -> None:
+    """Steps 2-3 of the default law into st.q_dot (masked by st.free)."""
+    q = st.q_meas
+    cc_dls_solve_q24(q[0], q[1], q[2], cfg.damp_own_q30, st.v, st.q_dot, st.free)
+    if leader:
+        leader_rates(cfg, st)
+        gain = cfg.leader_gain_q24
+        if st.graph != GRAPH_STAR:
+            gain = gain * cfg.modules
+        c = 0
+        while c < 3:
+            st.q_dot[c] = sat32(st.q_dot[c] - ((gain * st.q_dot_lead[c] + _R24) >> 24))
+            c += 1
+
+
+def _pushed_out(cfg: AgentConfig, st: AgentState) -> int:
+    """Freeze (st.free[c] = 0) every coordinate at its limit that q_dot pushes outwards."""
+    frozen = 0
+    q = st.q_meas
+    if (q[0] >= cfg.k_max_q24 and st.q_dot[0] > 0) or (q[0] <= -cfg.k_max_q24 and st.q_dot[0] < 0):
+        st.free[0] = 0
+        frozen = 1
+    if (q[2] >= cfg.s_max_q24 and st.q_dot[2] > 0) or (q[2] <= cfg.s_min_q24 and st.q_dot[2] < 0):
+        st.free[2] = 0
+        frozen = 1
+    return frozen
+
+
+def limit_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """Scale st.q_dot uniformly so that every |component| <= rate_max (cross-multiplied)."""
+    worst = -1
+    c = 0
+    while c < 3:
+        mag = abs_sat(st.q_dot[c])
+        if mag > cfg.rate_max_q24[c]:
+            # compare mag / limit with the current worst ratio without dividing
+            if worst < 0:
+                worst = c
+            elif mag * cfg.rate_max_q24[worst] > abs_sat(st.q_dot[worst]) * cfg.rate_max_q24[c]:
+                worst = c
+        c += 1
+    st.saturated = 0
+    if worst >= 0:
+        factor = div_q(cfg.rate_max_q24[worst], abs_sat(st.q_dot[worst]), 30)  # Q30, < 1
+        c = 0
+        while c < 3:
+            st.q_dot[c] = (st.q_dot[c] * factor + 536870912) >> 30
+            c += 1
+        st.saturated = 1
+
+
+def integrate(cfg: AgentConfig, st: AgentState) -> None:
+    """q_cmd <- clamp(q_cmd + dt q_dot) to the configuration box; phi wrapped."""
+    dt = cfg.dt_q24
+    k = st.q_cmd[0] + ((dt * st.q_dot[0] + _R24) >> 24)
+    phi = st.q_cmd[1] + ((dt * st.q_dot[1] + _R24) >> 24)
+    s = st.q_cmd[2] + ((dt * st.q_dot[2] + _R24) >> 24)
+    if phi > PI_Q24:
+        phi -= 2 * PI_Q24
+    elif phi <= -PI_Q24:
+        phi += 2 * PI_Q24
+    st.q_cmd[0] = clamp(k, -cfg.k_max_q24, cfg.k_max_q24)
+    st.q_cmd[1] = phi
+    st.q_cmd[2] = clamp(s, cfg.s_min_q24, cfg.s_max_q24)
+
+
+def paper_rates(cfg: AgentConfig, st: AgentState, leader: int) -> None:
+    """Eq. (4)/(9)/(10) as printed: v_N -= K_p R^T E, R = R_tip R(q_N)^T; metric DLS."""
+    q = st.q_meas
+    if leader:
+        cc_rotation_q30(q[0], q[1], q[2], st.rot_own)
+        _transpose_in_place(st.rot_own)
+        mat3_mul_q30(st.tip_rot, st.rot_own, st.rot_base)
+        st.err[0] = st.tip[0] - st.target[0]
+        st.err[1] = st.tip[1] - st.target[1]
+        st.err[2] = st.tip[2] - st.target[2]
+        mat3t_vec_q30_q24(st.rot_base, st.err, st.w)
+        c = 0
+        while c < 3:
+            st.v[c] = sat32(st.v[c] - ((cfg.leader_gain_q24 * st.w[c] + _R24) >> 24))
+            c += 1
+    cc_dls_solve_q24(q[0], q[1], q[2], cfg.damp_own_q30, st.v, st.q_dot, st.free)
+
+
+def _transpose_in_place(m9: list[int]) -> None:
+    t = m9[1]
+    m9[1] = m9[3]
+    m9[3] = t
+    t = m9[2]
+    m9[2] = m9[6]
+    m9[6] = t
+    t = m9[5]
+    m9[5] = m9[7]
+    m9[7] = t
+
+
+def agent_step(cfg: AgentConfig, st: AgentState) -> None:
+    """One kinematic period: st.q_meas and received data -> st.q_dot, st.q_cmd (module doc).
+
+    The leader term enters only while the tracker and the target are fresh; without them the
+    leader keeps following the consensus (it 'holds' its correction).
+    """
+    cc_tip_q24(st.q_meas[0], st.q_meas[1], st.q_meas[2], st.p_own)
+    collaborative_velocity(cfg, st)
+    leader = 1 if (cfg.is_leader and st.tip_fresh and st.target_fresh) else 0
+    st.leader_active = leader
+    st.free[0] = 1
+    st.free[1] = 1
+    st.free[2] = 1
+    if cfg.law == LAW_PAPER:
+        paper_rates(cfg, st, leader)
+    else:
+        default_rates(cfg, st, leader)
+        if _pushed_out(cfg, st):
+            default_rates(cfg, st, leader)
+        limit_rates(cfg, st)
+    integrate(cfg, st)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}: expected a number, got {value!r}")
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
