@@ -141,8 +141,9 @@ def plant_cantilever_speed(sim_s: float) -> float:
     return sim_s / (time.perf_counter() - t0)
 
 
-def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, float]:
-    """(tip deflection [mm] after sim_s of damped settling, simulated s per wall s)."""
+def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, float, float]:
+    """(tip deflection [mm] after sim_s of damped settling, simulated s per wall s, largest
+    node speed at the end [m/s]: > 1e-3 means not settled or unstable)."""
     import elastica as ea
 
     class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
@@ -182,7 +183,8 @@ def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, 
         progress_bar=False,
     )
     wall = time.perf_counter() - t0
-    return float(-rod.position_collection[1, -1] * 1e3), (sim_s - warm) / wall
+    speed = float(np.max(np.abs(rod.velocity_collection)))
+    return float(-rod.position_collection[1, -1] * 1e3), (sim_s - warm) / wall, speed
 
 
 def table_peer(quick: bool, ours_mm: float) -> None:
@@ -203,11 +205,12 @@ def table_peer(quick: bool, ours_mm: float) -> None:
     for n_elem in rows:
         dt = 1.2e-4 * 50 / n_elem
         while True:
-            mm, rt = pyelastica_cantilever(n_elem, dt, sim_s)
-            if abs(mm - REFERENCE_MM) < 0.5 * REFERENCE_MM:
+            mm, rt, speed = pyelastica_cantilever(n_elem, dt, sim_s)
+            if speed < 1e-3 and abs(mm - REFERENCE_MM) < 0.5 * REFERENCE_MM:
                 break
             print(
-                f"  PyElastica {n_elem:3d} elements, dt {dt:.2e} s: unstable ({mm:.0f} mm), dt / 2"
+                f"  PyElastica {n_elem:3d} elements, dt {dt:.2e} s: not settled or unstable "
+                f"({mm:.1f} mm, speed {speed:.2g} m/s): dt / 2"
             )
             dt /= 2.0
         err = abs(mm - REFERENCE_MM) / REFERENCE_MM

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from host.plant.actuation import ChamberActuation, ChamberParams
 from host.plant.basis import DEFAULT_ORDERS, StrainBasis
-from host.plant.integrator import IntegratorParams, MidpointIntegrator
+from host.plant.integrator import DivergenceError, IntegratorParams, MidpointIntegrator
 from host.plant.rod import ArmModel, RodParams
 from host.plant.sensors import SensorConfig, SensorReadings, SensorSuite, fit_cc
 
@@ -233,11 +233,7 @@ class Plant:
     def ground_truth(self) -> GroundTruth:
         """The exact state now (convention frames as the sensors use them)."""
         mrot, pos = self._material_frames()
-        srot, spos = (
-            self.sensors.sensor_frames(mrot, pos)
-            if self.config.sensors.frames == "convention"
-            else (mrot, pos)
-        )
+        srot, spos = self.sensors.sensor_frames(mrot, pos)
         base_t = np.swapaxes(srot[:-1], -1, -2)
         rel_r = base_t @ srot[1:]
         rel_p = (base_t @ (spos[1:] - spos[:-1])[..., None])[..., 0]
@@ -264,8 +260,6 @@ class Plant:
         pressures_Pa (N, 3) held [Pa]; q0 the start (default straight). Raises DivergenceError
         (from the integrator module) if Newton fails to converge in 50 iterations.
         """
-        from host.plant.integrator import DivergenceError
-
         p, _ = self.actuation.check(pressures_Pa)
         f = self._force_map @ (p - self.config.chambers.p_bias_pa).reshape(-1)
         m = self.model
