@@ -8,6 +8,7 @@ neighbour frames (hold last value).
 
     python3 bench/sweep_laws.py                 # full table (a few minutes on one core)
     python3 bench/sweep_laws.py --n 3 5 --trials 2 --robust
+    python3 bench/sweep_laws.py --n 12 16 --plan --no-paper
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def main() -> int:
     ap.add_argument("--graph", default="star", choices=["star", "all", "path"])
     ap.add_argument("--robust", action="store_true", help="add lag 0.2 s and 30 %% loss runs")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's law")
+    ap.add_argument("--plan", action="store_true", help="default law with the planned leader")
     args = ap.parse_args()
     head = f"{'N':>3} {'strategy':10} {'target':8} {'default [mm]  t1mm[s]':>24}"
     if not args.no_paper:
@@ -56,7 +58,7 @@ def main() -> int:
             for trial in range(args.trials):
                 case = random_case(n, strategy, rng)
                 cases.append((f"rand{trial}", case.target, case.p_ref))
-            cfg = replace(default_config(strategy), graph=args.graph)
+            cfg = replace(default_config(strategy), graph=args.graph, plan=args.plan)
             for label, tgt, p_ref in cases:
                 kw = dict(p_ref=p_ref, t_max=args.t_max, stop_error=1e-5)
                 r = simulate_kinematic(n, strategy, tgt, cfg=cfg, **kw)

@@ -22,6 +22,9 @@ from host.reference_laws import (
     default_config,
     law_rates,
     paper_config,
+    plan_leader,
+    planned_leader_rate,
+    saturate_rates,
 )
 
 
@@ -120,6 +123,10 @@ def simulate_kinematic(
     e_hist = np.empty(steps + 1)
     q_hist = np.empty((steps + 1, n, 3)) if record_q else None
     phi_model = np.zeros(n - 1)  # the leader's formation-model memory
+    q_plan = None
+    if config.plan:
+        q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1], None if z is None else z[-1],
+                                phi_model if strategy == "formation" else None)
     hold = int(round(1.0 / dt))
     last = steps
     for step in range(steps + 1):
@@ -137,6 +144,12 @@ def simulate_kinematic(
         fresh = rng.random((n, n)) >= loss if loss > 0.0 else np.ones((n, n), dtype=bool)
         p_rx[fresh] = np.broadcast_to(p_now, (n, n, 3))[fresh]
         qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z, phi_model)
+        if q_plan is not None:
+            rate = planned_leader_rate(config, q_act[-1], q_plan, n)
+            if rate is None:
+                q_plan = None
+            else:
+                qdot[-1] = saturate_rates(rate[None], config.rate_max)[0]
         q_cmd = clamp_configuration(config, q_cmd + dt * qdot)
         diff = q_cmd - q_act
         diff[:, 1] = wrap_angle(diff[:, 1])

@@ -27,6 +27,8 @@ GRAPHS: tuple[str, ...] = ("path", "all", "star")
 LAWS: tuple[str, ...] = ("default", "paper")
 #: bipartite edge weight of DESIGN.md: (k, phi) -> (-k, -phi) maps p to W * p
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
+#: phase 1 of the planned leader ends within this normalised distance of q*
+PLAN_DONE: float = 0.05
 #: a coordinate this close to its bound counts as on it (active-set rule)
 BOUND_TOL: float = 1e-9
 
@@ -41,7 +43,11 @@ class LawConfig:
     leader_damping: DLS lambda of the leader's family Jacobian (dimensionless).
     rate_max: |kdot| [1/(m s)], |phidot| [rad/s], |sdot| [m/s] limits; the whole qdot vector of
     a module is scaled down uniformly when one component exceeds its limit (0 disables).
-    k_max [1/m], s_min, s_max [m]: configuration box the commanded q is clamped to.
+    k_max [1/m], phi_max [rad], s_min, s_max [m]: the box the commanded q is clamped to
+    (phi_max >= pi: phi is wrapped to [-pi, pi) instead of clipped).
+    plan: the leader first solves its family model for q* (``plan_leader``) and drives
+    q_N -> q* (``planned_leader_rate``) before switching to the E-feedback term; it picks the
+    right basin for long arms (N >= 10). Off by default (not needed for N <= 8).
     """
 
     law: str = "default"
@@ -57,7 +63,7 @@ class LawConfig:
     s_min: float = 0.7 * 0.205
     s_max: float = 1.3 * 0.205
     phi_max: float = np.pi
-    formation_model: str = "exact"
+    plan: bool = False
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -66,9 +72,6 @@ class LawConfig:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
         if self.graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, got {self.graph!r}")
-        if self.formation_model not in ("exact", "copies"):
-            raise ValueError(f"formation_model must be 'exact' or 'copies', got "
-                             f"{self.formation_model!r}")
         for name in ("module_length", "coupling", "leader_gain", "damping", "leader_damping",
                      "k_max", "phi_max", "s_min"):
             value = getattr(self, name)
@@ -262,11 +265,7 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
         v[-1] -= cfg.leader_gain * (r_base.T @ err)
         return np.einsum("nij,nj->ni", dls_pinv(j_own, cfg.damping), v)
     gain = 1.0 if cfg.graph == "star" else float(n)  # consensus averages the leader's input
-    if cfg.strategy == "formation" and cfg.formation_model == "exact":
-        j_fam, _ = formation_family_jacobian(q[-1], z[-1], cfg.module_length, cfg.damping,
-                                             phi_model)
-    else:
-        j_fam, _ = family_jacobian(q[-1], n, cfg.strategy)
+    j_fam, _ = family_model(cfg, q[-1], n, None if z is None else z[-1], phi_model)
     free = np.ones((n, 3))
     qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
     # active set: a coordinate at its bound that would be pushed further out is frozen and
@@ -303,3 +302,60 @@ def clamp_configuration(cfg: LawConfig, q: F64) -> F64:
     if cfg.phi_max >= np.pi:
         out[:, 1] = (out[:, 1] + np.pi) % (2.0 * np.pi) - np.pi
     return out
+
+
+def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
+                 phi_model: F64 | None) -> tuple[F64, F64]:
+    """(J, tip) of the leader's model of its strategy's family at q_leader.
+
+    Consensus/bipartite: ``family_jacobian``; formation: ``formation_family_jacobian`` with
+    the leader's z_Nj (z_leader) and branch memory phi_model (updated in place).
+    """
+    if cfg.strategy == "formation":
+        return formation_family_jacobian(q_leader, z_leader, cfg.module_length, cfg.damping,
+                                         phi_model)
+    return family_jacobian(q_leader, n, cfg.strategy)
+
+
+def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64 | None = None,
+                phi_model: F64 | None = None, starts: int = 8, iters: int = 60
+                ) -> tuple[F64, float]:
+    """Leader's model-only solve of tip_family(q) = target: (q*, model residual [m]).
+
+    Multi-start damped Gauss-Newton in the leader's own family model (no motion): from q_start
+    and from ``starts`` bends k = 1/(N L) at phi = 2 pi m / starts, each iterated
+    q <- clamp(q - Jn^+ (tip - target)) (scaled DLS, step <= 0.2 normalised).
+    """
+    lo, hi = bounds(cfg)
+    seeds = [np.array(q_start, dtype=np.float64)]
+    for m in range(starts):
+        seeds.append(np.array([1.0 / (n * cfg.module_length), 2 * np.pi * m / starts - np.pi,
+                               cfg.module_length]))
+    best_q, best_r = seeds[0], np.inf
+    for q in seeds:
+        hint = None if phi_model is None else np.zeros_like(phi_model)
+        for _ in range(iters):
+            jac, tip = family_model(cfg, q, n, z_leader, hint)
+            step = scaled_dls(jac, tip - target, n * cfg.module_length, cfg.module_length,
+                              cfg.leader_damping)
+            norm = np.linalg.norm(step * [n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
+            q = np.clip(q - step * min(1.0, 0.2 / max(norm, 1e-300)), lo, hi)
+        _, tip = family_model(cfg, q, n, z_leader, hint)
+        res = float(np.linalg.norm(tip - target))
+        if res < best_r:
+            best_q, best_r = q, res
+    return best_q, best_r
+
+
+def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int) -> F64 | None:
+    """Phase-1 leader rate K (q* - q_N) [per s], or None once q_N is within 0.05 of q*.
+
+    The distance is measured in normalised units (k N L, phi, s / L), phi difference wrapped.
+    Used only with cfg.plan; afterwards the leader runs the default E-feedback term.
+    """
+    dq = np.asarray(q_plan, dtype=np.float64) - q_leader
+    dq[1] = (dq[1] + np.pi) % (2.0 * np.pi) - np.pi
+    scale = np.array([n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
+    if np.linalg.norm(dq * scale) <= PLAN_DONE:
+        return None
+    return cfg.leader_gain * dq

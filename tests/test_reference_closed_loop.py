@@ -103,3 +103,14 @@ def test_simulator_rejects_bad_input() -> None:
         simulate_kinematic(3, "consensus", [0, np.inf, 0.6])
     with pytest.raises(ValueError, match="law"):
         simulate_kinematic(3, "consensus", [0, 0, 0.6], law="fast")
+
+
+def test_planned_leader_reaches_a_twelve_module_helix() -> None:
+    from dataclasses import replace
+
+    case = random_case(12, "consensus", np.random.default_rng(112))
+    cfg = replace(default_config("consensus"), plan=True)
+    res = simulate_kinematic(12, "consensus", case.target, cfg=cfg, t_max=T_MAX,
+                             stop_error=1e-5)
+    assert res.final_error < TOL_TIP
+    assert_shape_property("consensus", res.q, None)
