@@ -143,3 +143,16 @@ def test_module_sensor_rate_holds_samples() -> None:
     for _ in range(12):
         fresh.append(plant.step(np.full((1, 3), BIAS)).module_fresh)
     assert fresh == [False, False, False, True] * 3
+
+
+def test_material_frames_option_and_realistic_preset() -> None:
+    cc = np.array([[2.0, 0.7, 0.205]])
+    mat = Plant(PlantConfig(n_modules=1, sensors=SensorConfig(frames="material"))).reset(cc=cc)
+    conv = Plant(PlantConfig(n_modules=1)).reset(cc=cc)
+    rz = np.array([[np.cos(0.7), -np.sin(0.7), 0.0], [np.sin(0.7), np.cos(0.7), 0.0], [0, 0, 1]])
+    assert np.allclose(mat.module_rot[0], conv.module_rot[0] @ rz.T, atol=1e-12)  # torsion-free
+    assert np.allclose(mat.module_pos, conv.module_pos)
+    plant = Plant(PlantConfig(n_modules=3, sensors=SensorConfig.realistic(), seed=3))
+    plant.reset()
+    fresh = [plant.step(np.full((3, 3), BIAS)).tracker_fresh for _ in range(40)]
+    assert sum(fresh) == 4  # samples at 0, 10, 20, 30 ms delivered 10 ms late, up to t = 40 ms
