@@ -15,7 +15,9 @@ Default law (``LAW_DEFAULT``):
      damping lambda: the diagonal damping lambda^2 diag(L^4, L^2, 1)).
   3. Leader only: q_dot -= K g J_fam^+ E with E = tip - target in {S_0}, J_fam the world tip
      Jacobian of the whole arm in the strategy's family at the leader's own q
-     (firmware/family_jacobian.py), scaled DLS with length N L, and g = N on a graph where the
+     (firmware/family_jacobian.py: all modules equal to the leader, or alternating with its
+     mirror for Bipartite; for Formation the shape that holds the references p_ref, rebuilt
+     by the leader from its own tip), scaled DLS with length N L, and g = N on a graph where the
      leader takes part in the consensus (the group moves at 1/N of its input), 1 on the
      leader-star graph.
   4. Active set: a coordinate at its box limit that q_dot pushes further out is frozen and
@@ -36,7 +38,12 @@ import math
 
 from firmware import params
 from firmware.cc_kinematics import cc_dls_solve_q24, cc_rotation_q30, cc_tip_q24
-from firmware.family_jacobian import FamilyScratch, family_jacobian_q24
+from firmware.family_jacobian import (
+    FamilyScratch,
+    FormationScratch,
+    family_jacobian_q24,
+    formation_family_jacobian_q24,
+)
 from firmware.fixmath import (
     PI_Q24,
     abs_sat,
@@ -163,7 +170,8 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "used_neighbours", "leader_active", "saturated",
+        "rot_base", "family", "formation", "phi_model", "used_neighbours", "leader_active",
+        "saturated",
     )
 
     def __init__(self, modules: int) -> None:
@@ -194,6 +202,8 @@ class AgentState:
         self.rot_own = [0] * 9
         self.rot_base = [0] * 9
         self.family = FamilyScratch()
+        self.formation = FormationScratch(modules)
+        self.phi_model = [0] * modules  # leader: its model of the modules' bending planes
         self.used_neighbours = 0  # neighbours whose data entered the last step
         self.leader_active = 0  # 1 if the leader term entered the last step
         self.saturated = 0  # 1 if the rate limit scaled the last step
@@ -256,9 +266,13 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
     q = st.q_meas
-    family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
-                        1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
-                        st.jfam, st.tip_model)
+    if st.strategy == STRATEGY_FORMATION:
+        formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref, st.phi_model,
+                                      cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
+    else:
+        family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
+                            1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                            st.jfam, st.tip_model)
     row = 0
     while row < 3:
         col = 0

@@ -240,3 +240,36 @@ def cc_ik_q24(p3: list[int], r9: list[int], phi_hint: int, out3: list[int]) -> i
     out3[1] = phi
     out3[2] = s
     return status
+
+
+STRAIGHT_RADIAL_Q24: int = 16  # |p_xy| below ~1 um: the bending plane is taken from the hint
+
+
+def cc_ik_position_q24(p3: list[int], phi_hint: int, out3: list[int]) -> int:
+    """Inverse kinematics from the tip position alone (Q24 m) -> q = out3 (Q24).
+
+    theta = 2 atan2(|p_xy|, p_z) (|k s| < 2 pi), the bending plane from the direction of
+    p_xy = s f1 (sin phi, -cos phi), s from the chord. Of (k, phi) and (-k, phi + pi) the branch
+    with phi nearest phi_hint is returned; when straight (|p_xy| < 1 um) phi = phi_hint and
+    IK_STRAIGHT is returned, else IK_OK.
+    """
+    radial = isqrt_u64(p3[0] * p3[0] + p3[1] * p3[1])
+    theta = atan2_q24(radial, p3[2]) << 1
+    status = IK_OK
+    if radial < STRAIGHT_RADIAL_Q24:
+        phi = wrap_angle_q24(phi_hint)
+        status = IK_STRAIGHT
+    else:
+        phi = atan2_q24(p3[0], -p3[1])
+        delta = wrap_angle_q24(phi - phi_hint)
+        if delta > (PI_Q24 >> 1) or delta < -(PI_Q24 >> 1):
+            phi = wrap_angle_q24(phi + PI_Q24)
+            theta = -theta
+    half = theta >> 1
+    g = cc_f2_q30(half, q24_sin_q30(half), q24_cos_q30(half))
+    chord = isqrt_u64(p3[0] * p3[0] + p3[1] * p3[1] + p3[2] * p3[2])
+    s = div_q(chord, g, 30)
+    out3[0] = div_q(theta, s, 24)
+    out3[1] = phi
+    out3[2] = s
+    return status

@@ -19,7 +19,13 @@ caller (FamilyScratch).
 
 from __future__ import annotations
 
-from firmware.cc_kinematics import cc_jacobian_q24, cc_rotation_q30, cc_tip_q24
+from firmware.cc_kinematics import (
+    cc_dls_solve_q24,
+    cc_ik_position_q24,
+    cc_jacobian_q24,
+    cc_rotation_q30,
+    cc_tip_q24,
+)
 from firmware.fixmath import sat32
 from firmware.linalg3 import mat3_mul_q30_q24, mat3_vec_q30_q24
 
@@ -105,6 +111,125 @@ def family_jacobian_q24(
     while i < 9:
         out9[i] = d[i]
         i += 1
+    tip3[0] = t[0]
+    tip3[1] = t[1]
+    tip3[2] = t[2]
+
+
+class FormationScratch:
+    """Preallocated work space of formation_family_jacobian_q24 for up to `modules` modules."""
+
+    __slots__ = ("p_n", "j_n", "p_f", "q_f", "r_f", "t", "rt", "rxt", "d", "d_next", "unit",
+                 "x", "tmp3", "free")
+
+    def __init__(self, modules: int) -> None:
+        self.p_n = [0, 0, 0]
+        self.j_n = [0] * 9
+        self.p_f = [0, 0, 0]
+        self.q_f = [0, 0, 0]
+        self.r_f = [0] * 9
+        self.t = [0, 0, 0]
+        self.rt = [0, 0, 0]
+        self.rxt = [0, 0, 0]
+        self.d = [0] * 9
+        self.d_next = [0] * 9
+        self.unit = [0, 0, 0]
+        self.x = [0, 0, 0]
+        self.tmp3 = [0, 0, 0]
+        self.free = [1, 1, 1]
+
+
+def formation_family_jacobian_q24(
+    k: int, phi: int, s: int, modules: int, p_ref: list[int], phi_model: list[int],
+    damp3_q30: list[int], sc: FormationScratch, out9: list[int], tip3: list[int],
+) -> None:
+    """World tip Jacobian d tip / d q_N of the FORMATION family -> out9 (Q24), tip -> tip3.
+
+    The family is every shape with p_j = p_N - (p_ref_N - p_ref_j) for all modules j (the
+    formation holds, the common offset moves with the leader's own tip p_N). The leader
+    rebuilds module j (j = N-1 .. 1) by position IK (branch nearest phi_model[j - 1], which it
+    updates: the leader's memory of the modules' bending planes) and runs the backward
+    recursion in the offset c = p_N:
+
+        D <- I + M_j J_p,j^+ + R_j D,   t <- p_j + R_j t     (from D = I, t = p_N)
+
+    with M_j = [s_j R_j (x cross t), z cross (R_j t), k_j R_j (x cross t)] and J_p,j^+ the
+    module's damped pseudo-inverse (damp3_q30, the same as the agent's own DLS); finally
+    J = D J_p,N(q_N). p_ref: 3 N Q24 reference local tips; phi_model: N - 1 Q24 angles.
+    """
+    cc_tip_q24(k, phi, s, sc.p_n)
+    cc_jacobian_q24(k, phi, s, sc.j_n)
+    leader = 3 * (modules - 1)
+    t = sc.t
+    d = sc.d
+    t[0] = sc.p_n[0]
+    t[1] = sc.p_n[1]
+    t[2] = sc.p_n[2]
+    i = 0
+    while i < 9:
+        d[i] = (1 << 24) if (i & 3) == 0 else 0
+        i += 1
+    j = modules - 2
+    while j >= 0:
+        c = 0
+        while c < 3:
+            sc.p_f[c] = sat32(sc.p_n[c] - p_ref[leader + c] + p_ref[3 * j + c])
+            c += 1
+        cc_ik_position_q24(sc.p_f, phi_model[j], sc.q_f)
+        phi_model[j] = sc.q_f[1]
+        kj = sc.q_f[0]
+        sj = sc.q_f[2]
+        cc_tip_q24(kj, sc.q_f[1], sj, sc.p_f)
+        cc_rotation_q30(kj, sc.q_f[1], sj, sc.r_f)
+        mat3_vec_q30_q24(sc.r_f, t, sc.rt)
+        sc.tmp3[0] = 0
+        sc.tmp3[1] = -t[2]
+        sc.tmp3[2] = t[1]
+        mat3_vec_q30_q24(sc.r_f, sc.tmp3, sc.rxt)
+        mat3_mul_q30_q24(sc.r_f, d, sc.d_next)  # R_j D
+        # column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range)
+        e = 0
+        while e < 3:
+            sc.unit[0] = 0
+            sc.unit[1] = 0
+            sc.unit[2] = 0
+            sc.unit[e] = 1 << 23
+            cc_dls_solve_q24(kj, sc.q_f[1], sj, damp3_q30, sc.unit, sc.x, sc.free)
+            xk = sc.x[0]
+            xphi = sc.x[1]
+            xs = sc.x[2]
+            row = 0
+            while row < 3:
+                rxt = sc.rxt[row]
+                if row == 0:
+                    zrt = -sc.rt[1]
+                elif row == 1:
+                    zrt = sc.rt[0]
+                else:
+                    zrt = 0
+                mx = (((sj * rxt + _R24) >> 24) * xk + zrt * xphi
+                      + ((kj * rxt + _R24) >> 24) * xs + 4194304) >> 23  # x 2: half unit
+                ident = (1 << 24) if row == e else 0
+                d[3 * row + e] = sat32(ident + mx + sc.d_next[3 * row + e])
+                row += 1
+            e += 1
+        t[0] = sat32(sc.p_f[0] + sc.rt[0])
+        t[1] = sat32(sc.p_f[1] + sc.rt[1])
+        t[2] = sat32(sc.p_f[2] + sc.rt[2])
+        j -= 1
+    # J = D J_p,N (Q24 x Q24)
+    row = 0
+    while row < 3:
+        a0 = d[3 * row]
+        a1 = d[3 * row + 1]
+        a2 = d[3 * row + 2]
+        c = 0
+        while c < 3:
+            out9[3 * row + c] = sat32(
+                (a0 * sc.j_n[c] + a1 * sc.j_n[3 + c] + a2 * sc.j_n[6 + c] + _R24) >> 24
+            )
+            c += 1
+        row += 1
     tip3[0] = t[0]
     tip3[1] = t[1]
     tip3[2] = t[2]
