@@ -1,0 +1,62 @@
+"""``softarm demo``: N firmware agents reach a tip target, ideal communication, no plant."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from hil_sim.kinematic_loop import run_kinematic
+from host.shapes import PAPER_TARGETS, formation_for_target
+
+
+def parse_vector(text: str, name: str) -> np.ndarray:
+    """'x,y,z' -> array of 3 finite floats; ValueError naming the option otherwise."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise ValueError(f"{name}: expected three numbers x,y,z, got {text!r}") from None
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise ValueError(f"{name}: expected three finite numbers x,y,z, got {text!r}")
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--modules", type=int, default=3, help="N modules (default 3)")
+    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
+                        default="consensus")
+    parser.add_argument("--target", default=None,
+                        help="tip target x,y,z in {S_0} [m] (default: the paper's for N=3, 5)")
+    parser.add_argument("--law", choices=("default", "paper"), default="default")
+    parser.add_argument("--graph", choices=("path", "all", "star"), default=None)
+    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the formation reference")
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.modules <= 64:
+        raise ValueError(f"--modules: must be in 1..64, got {args.modules}")
+    if not args.duration > 0:
+        raise ValueError(f"--duration: must be > 0, got {args.duration}")
+    if args.target is None:
+        if args.modules not in PAPER_TARGETS:
+            raise ValueError(f"--target: required for {args.modules} modules")
+        target = np.array(PAPER_TARGETS[args.modules])
+    else:
+        target = parse_vector(args.target, "--target")
+    p_ref = None
+    if args.strategy == "formation":
+        p_ref = formation_for_target(target, args.modules, np.random.default_rng(args.seed)).p_ref
+    result = run_kinematic(args.modules, args.strategy, target, law=args.law, graph=args.graph,
+                           duration_s=args.duration, p_ref=p_ref)
+    print(f"softarm demo: {args.modules} firmware agents, {args.strategy}, {args.law} law, "
+          f"target {np.round(target, 4).tolist()} m")
+    step = max(1, len(result.t) // 10)
+    for t, e in zip(result.t[::step], result.err[::step], strict=True):
+        print(f"  t = {t:6.2f} s   tip error = {e * 1e3:10.4f} mm")
+    print(f"final tip error {result.final_error * 1e3:.4f} mm; "
+          f"time to 1 mm {result.time_to(1e-3):.2f} s")
+    print("final q_i = [k 1/m, phi rad, s m]:")
+    for i, q in enumerate(result.q, start=1):
+        print(f"  module {i}: [{q[0]: .4f}, {q[1]: .4f}, {q[2]: .4f}]")
+    return 0 if result.final_error < 1e-3 else 1
