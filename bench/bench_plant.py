@@ -89,61 +89,68 @@ def table_step_error(quick: bool) -> None:
         prev = err
 
 
-def run_arm(n_modules: int, sim_s: float, dt: float = 1e-3, every: int = 1) -> tuple[float, float]:
-    """(simulated s per wall s, wall us per step) of a hanging arm under varying pressures."""
+def run_arm(
+    n_modules: int, sim_s: float, dt: float = 1e-3, every: int = 1
+) -> tuple[float, float, float]:
+    """(simulated s per wall s, wall and CPU us per step) of a hanging arm, varying pressures."""
     integ = IntegratorParams(dt_s=dt, evaluate_every=every)
     plant = Plant(PlantConfig(n_modules=n_modules, integrator=integ))
     plant.reset()
     act = plant.actuation
     steps = round(sim_s / dt)
     wr = np.zeros((n_modules, 3))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         t = k * dt
         wr[:, 0] = 5.0 * np.sin(2 * np.pi * 0.5 * t + np.arange(n_modules))
         wr[:, 1] = 3.0 * np.cos(2 * np.pi * 0.3 * t)
         plant.step(act.pressures_for(wr))
-    wall = time.perf_counter() - t0
-    return sim_s / wall, wall / steps * 1e6
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return sim_s / wall, wall / steps * 1e6, cpu / steps * 1e6
 
 
 def table_speed(quick: bool) -> dict[int, float]:
     print("\n(3) Speed at the default settings (dt = 1 ms, bend order 1 + stretch, 2 Gauss points)")
     out = {}
     for n in (3, 5):
-        rt, us = run_arm(n, 2.0 if quick else 5.0)
+        rt, us, cpu = run_arm(n, 2.0 if quick else 5.0)
         out[n] = rt
-        print(f"  {n} modules: {rt:6.2f} simulated s per wall s ({us:7.1f} us per step)")
+        print(
+            f"  {n} modules: {rt:6.2f} simulated s per wall s ({us:6.1f} us per step, "
+            f"CPU {cpu:6.1f} us)"
+        )
     for dt, every in ((1e-3, 5), (2e-3, 1), (2e-3, 2)):
-        rt, us = run_arm(5, 2.0 if quick else 5.0, dt=dt, every=every)
+        rt, us, cpu = run_arm(5, 2.0 if quick else 5.0, dt=dt, every=every)
         print(
             f"  5 modules, dt = {dt * 1e3:.0f} ms, evaluate_every = {every}: {rt:6.2f} simulated s"
-            f" per wall s ({us:7.1f} us per step)"
+            f" per wall s ({us:6.1f} us per step, CPU {cpu:6.1f} us)"
         )
     print("\n(4) Step cost vs N (dt = 1 ms)")
     base = None
     for n in (2, 4, 8, 16, 32):
-        _, us = run_arm(n, 0.3 if quick else 1.0)
-        base = base or us
-        print(f"  N = {n:2d}: {us:8.1f} us per step ({us / base:5.2f} x N = 2)")
+        _, us, cpu = run_arm(n, 0.3 if quick else 1.0)
+        base = base or cpu
+        print(f"  N = {n:2d}: {us:8.1f} us per step, CPU {cpu:8.1f} us ({cpu / base:5.2f} x N = 2)")
     return out
 
 
-def plant_cantilever_speed(sim_s: float) -> float:
-    """Simulated s per wall s of our 3-module cantilever (horizontal, self-weight, damped)."""
+def plant_cantilever_speed(sim_s: float) -> tuple[float, float]:
+    """Simulated s per wall s and per CPU s of our 3-module cantilever (self-weight, damped)."""
     plant = Plant(PlantConfig(n_modules=3, rod=RodParams(gravity_m_s2=HORIZONTAL_G)))
     plant.reset()
     p = np.full((3, 3), BIAS)
     steps = round(sim_s / plant.dt_s)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         plant.step(p)
-    return sim_s / (time.perf_counter() - t0)
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
-def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, float, float]:
-    """(tip deflection [mm] after sim_s of damped settling, simulated s per wall s, largest
-    node speed at the end [m/s]: > 1e-3 means not settled or unstable)."""
+def pyelastica_cantilever(
+    n_elem: int, dt: float, sim_s: float
+) -> tuple[float, float, float, float]:
+    """(tip deflection [mm] after sim_s of damped settling, simulated s per wall s, per CPU s,
+    largest node speed at the end [m/s]: > 1e-3 means not settled or unstable)."""
     import elastica as ea
 
     class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
@@ -173,7 +180,7 @@ def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, 
     stepper = ea.PositionVerlet()
     warm = 0.05
     ea.integrate(stepper, sim, warm, round(warm / dt), progress_bar=False)  # JIT compile
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ea.integrate(
         stepper,
         sim,
@@ -182,9 +189,10 @@ def pyelastica_cantilever(n_elem: int, dt: float, sim_s: float) -> tuple[float, 
         restart_time=warm,
         progress_bar=False,
     )
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     speed = float(np.max(np.abs(rod.velocity_collection)))
-    return float(-rod.position_collection[1, -1] * 1e3), (sim_s - warm) / wall, speed
+    mm = float(-rod.position_collection[1, -1] * 1e3)
+    return mm, (sim_s - warm) / wall, (sim_s - warm) / cpu, speed
 
 
 def table_peer(quick: bool, ours_mm: float) -> None:
@@ -193,11 +201,11 @@ def table_peer(quick: bool, ours_mm: float) -> None:
         print("  PyElastica not installed (pip install '.[peers]'): skipped")
         return
     sim_s = 3.0
-    ours_rt = plant_cantilever_speed(sim_s)
     ours_err = abs(ours_mm - REFERENCE_MM) / REFERENCE_MM
-    print(f"  ours (default): {ours_mm:8.3f} mm, error {ours_err:6.2%}, {ours_rt:7.2f} x real time")
+    print(f"  ours (default settings): {ours_mm:.3f} mm, error {ours_err:.2%}; speeds are")
+    print("  simulated s per wall s (per CPU s); ours is re-timed before each PyElastica run")
     # dt: PyElastica 1.0's stability limit is 1.2e-4 s at 50 elements (DESIGN.md); finer rods
-    # start at dt ~ element length and halve dt until the run stays bounded
+    # start at dt ~ element length and halve dt until the run settles
     rows = (50, 100, 200, 300)
     if quick:
         rows = rows[:2]
@@ -205,7 +213,7 @@ def table_peer(quick: bool, ours_mm: float) -> None:
     for n_elem in rows:
         dt = 1.2e-4 * 50 / n_elem
         while True:
-            mm, rt, speed = pyelastica_cantilever(n_elem, dt, sim_s)
+            mm, rt, rt_cpu, speed = pyelastica_cantilever(n_elem, dt, sim_s)
             if speed < 1e-3 and abs(mm - REFERENCE_MM) < 0.5 * REFERENCE_MM:
                 break
             print(
@@ -213,13 +221,15 @@ def table_peer(quick: bool, ours_mm: float) -> None:
                 f"({mm:.1f} mm, speed {speed:.2g} m/s): dt / 2"
             )
             dt /= 2.0
+        ours_rt, ours_cpu = plant_cantilever_speed(1.5)
         err = abs(mm - REFERENCE_MM) / REFERENCE_MM
         print(
-            f"  PyElastica {n_elem:3d} elements, dt {dt:.2e} s: {mm:8.3f} mm, error {err:6.2%}, "
-            f"{rt:7.2f} x real time -> ours is {ours_rt / rt:6.1f} x faster"
+            f"  PyElastica {n_elem:3d} el., dt {dt:.2e} s: {mm:7.3f} mm, error {err:5.2%}, "
+            f"{rt:5.2f} ({rt_cpu:5.2f}) x RT; ours {ours_rt:5.2f} ({ours_cpu:5.2f}) x RT: "
+            f"ratio {ours_rt / rt:5.1f} ({ours_cpu / rt_cpu:5.1f})"
         )
         if err <= ours_err and best is None:
-            best = (n_elem, ours_rt / rt)
+            best = (n_elem, ours_rt / rt, ours_cpu / rt_cpu)
     if best is None:
         print(
             f"  no PyElastica run reached our {ours_err:.2%} error: the ratio to its most accurate"
@@ -227,8 +237,8 @@ def table_peer(quick: bool, ours_mm: float) -> None:
         )
     else:
         print(
-            f"  at equal or better accuracy (PyElastica {best[0]} elements): "
-            f"ours {best[1]:.1f} x faster"
+            f"  at equal or better static accuracy (PyElastica {best[0]} elements): ours is "
+            f"{best[1]:.1f} x faster in wall time ({best[2]:.1f} x in CPU time)"
         )
 
 
