@@ -7,7 +7,7 @@ Q24 vector, and so on. Intermediates are int64 in the C port.
 
 from __future__ import annotations
 
-from firmware.fixmath import div_wide_q, sat32
+from firmware.fixmath import div_wide_q, q30_sqrt, sat32
 
 _R30 = 536870912
 _R24 = 8388608
@@ -117,3 +117,36 @@ def dls3_solve_q24(jn9: list[int], lam_sq_q30: int, w3: list[int], out3: list[in
     out3[0] = sat32(y0)
     out3[1] = sat32(y1)
     out3[2] = sat32(y2)
+
+
+def quat_xyz_to_rot_q30(x: int, y: int, z: int, out9: list[int]) -> int:
+    """Rotation matrix (row-major, Q30) of the unit quaternion (w, x, y, z), w >= 0 implied.
+
+    x, y, z in Q30; w = sqrt(1 - x^2 - y^2 - z^2). Returns 0, or 1 if |(x, y, z)| > 1 by more
+    than 2**-14 (not a unit quaternion: out9 is left untouched).
+    """
+    n2 = (x * x + y * y + z * z + _R30) >> 30  # Q30
+    if n2 > (1 << 30) + (1 << 16):
+        return 1
+    rest = (1 << 30) - n2
+    w = q30_sqrt(rest) if rest > 0 else 0
+    xx = (x * x + _R30) >> 30
+    yy = (y * y + _R30) >> 30
+    zz = (z * z + _R30) >> 30
+    xy = (x * y + _R30) >> 30
+    xz = (x * z + _R30) >> 30
+    yz = (y * z + _R30) >> 30
+    wx = (w * x + _R30) >> 30
+    wy = (w * y + _R30) >> 30
+    wz = (w * z + _R30) >> 30
+    one = 1 << 30
+    out9[0] = sat32(one - 2 * (yy + zz))
+    out9[1] = sat32(2 * (xy - wz))
+    out9[2] = sat32(2 * (xz + wy))
+    out9[3] = sat32(2 * (xy + wz))
+    out9[4] = sat32(one - 2 * (xx + zz))
+    out9[5] = sat32(2 * (yz - wx))
+    out9[6] = sat32(2 * (xz - wy))
+    out9[7] = sat32(2 * (yz + wx))
+    out9[8] = sat32(one - 2 * (xx + yy))
+    return 0

@@ -1,0 +1,355 @@
+"""One module's firmware: receive checks, the kinematic agent, the dynamic controller, frames.
+
+The node is driven from outside, exactly as an MCU's interrupts and timers drive it:
+
+    node = ModuleNode(NodeConfig(modules=5, index=2), arm_port, hil_port)
+    node.on_arm_frame(can_id, dlc, data, now_us)   # CAN receive interrupt, arm bus
+    node.on_hil_frame(can_id, dlc, data, now_us)   # sensor ADC / HIL channel
+    node.kinematic_task(now_us)                    # 100 Hz timer: tip frame + agent step
+    node.dynamic_task(now_us)                      # 1 kHz timer: IK + PID -> pressures
+    node.status_task(now_us)                       # 10 Hz timer: heartbeat
+
+``now_us`` is the node's own monotonic clock [us] (int). Every task allocates nothing.
+
+States (firmware/frames.py STATE_*): INIT until the first valid sensor sample (then the
+command is resynchronised to the measured configuration: a restarted node rejoins without a
+jump); STOPPED (host mode STOP or no host command yet: chambers at the bias pressure);
+RUNNING (mode START: the laws run); HOLD (mode HOLD, or the host command went stale: the
+configuration reference is frozen, the dynamic loop keeps holding it); FAULT (the sensor went
+stale: the last pressure command is kept, nothing integrates, until fresh samples return).
+A leader whose tracker or target is stale leaves its correction out (it holds the tip where
+the consensus takes it) and raises TRACKER_STALE; a stale neighbour is left out of the law and
+counted in the status frame. Sensor samples that fail a plausibility check (quaternion not of
+unit norm, chord beyond 2 s_max) are rejected and counted like malformed frames.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware import frames, params
+from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
+from firmware.cc_kinematics import cc_ik_q24
+from firmware.codec import TxFrame
+from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
+from firmware.fixmath import isqrt_u64
+from firmware.linalg3 import quat_xyz_to_rot_q30
+from firmware.port import TxPort
+from firmware.rx_check import RxChecker
+
+FAULT_NEIGHBOUR_STALE = 1 << 0
+FAULT_TRACKER_STALE = 1 << 1
+FAULT_COMMAND_STALE = 1 << 2
+FAULT_LOOP_OVERRUN = 1 << 3
+FAULT_PRESSURE_SATURATED = 1 << 4
+FAULT_TIP_SATURATED = 1 << 5
+FAULT_SENSOR = 1 << 6
+FAULT_CONFIG = 1 << 7
+
+
+class NodeConfig:
+    """Configuration of one module's firmware (floats converted by the parts at init)."""
+
+    def __init__(
+        self,
+        *,
+        modules: int,
+        index: int,
+        fd: bool = False,
+        kinematic_hz: float = 100.0,
+        agent: dict | None = None,
+        dynamic: dict | None = None,
+        timeouts_us: dict[int, int] | None = None,
+    ) -> None:
+        self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
+                                 **(agent or {}))
+        self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
+        _check_positive("kinematic_hz", kinematic_hz)
+        self.modules = modules
+        self.index = index
+        self.fd = fd
+        self.timeouts_us = dict(timeouts_us or {})
+        self.chord_max_q24 = 2 * self.agent.s_max_q24
+
+
+class ModuleNode:
+    """The firmware of module ``cfg.index`` (see the module docstring)."""
+
+    def __init__(self, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort) -> None:
+        n = cfg.modules
+        i = cfg.index
+        me = frames.module_node(i)
+        self.cfg = cfg
+        self.arm_port = arm_port
+        self.hil_port = hil_port
+        arm = frames.arm_bus(n, fd=cfg.fd)
+        hil = frames.hil_bus(n)
+        self.arm_rx = RxChecker(arm, me, timeouts_us=cfg.timeouts_us)
+        self.hil_rx = RxChecker(hil, me, timeouts_us=cfg.timeouts_us)
+        by_name = {f.name: f for f in arm.frames}
+        hil_by_name = {f.name: f for f in hil.frames}
+        self.tx_tip = TxFrame(by_name[f"ModuleTip_{i:02d}"])
+        self.tx_status = TxFrame(by_name[f"ModuleStatus_{i:02d}"])
+        self.tx_pressure = TxFrame(hil_by_name[f"HilPressureCmd_{i:02d}"])
+        self.tip_fx = [0] * self.tx_tip.codec.n_signals
+        self.status_raw = [0] * self.tx_status.codec.n_signals
+        self.pressure_fx = [0] * self.tx_pressure.codec.n_signals
+        self.fx = [0] * 8  # decoded fixed-point values of one received frame
+        # receive slots (-1: this node does not receive that frame)
+        self.slot_command = self.arm_rx.slot_of(frames.KIND_HOST_COMMAND)
+        self.slot_target = self.arm_rx.slot_of(frames.KIND_HOST_TARGET)
+        self.slot_tracker_pos = self.arm_rx.slot_of(frames.KIND_TRACKER_POSITION)
+        self.slot_tracker_rot = self.arm_rx.slot_of(frames.KIND_TRACKER_ORIENTATION)
+        self.slot_tip = [self.arm_rx.slot_of(frames.KIND_MODULE_TIP, j) for j in range(1, n + 1)]
+        self.slot_ref = [self.arm_rx.slot_of(frames.KIND_FORMATION_REF, j)
+                         for j in range(1, n + 1)]
+        self.slot_pose_pos = self.hil_rx.slot_of(frames.KIND_HIL_TIP_POSITION, i)
+        self.slot_pose_rot = self.hil_rx.slot_of(frames.KIND_HIL_TIP_ORIENTATION, i)
+        self.slot_gravity = self.hil_rx.slot_of(frames.KIND_HIL_GRAVITY, i)
+        # module -> slot of its tip frame, in agent order (0-based module j - 1)
+        self.agent = AgentState(n)
+        self.dyn = DynamicState()
+        self.state = frames.STATE_INIT
+        self.mode = frames.MODE_STOP
+        self.fault_flags = 0
+        self.sensor_rejected = 0
+        self.overruns = 0
+        self.stale_neighbours = 0
+        self.phi_hint = 0
+        self.pose_p = [0, 0, 0]
+        self.pose_rot = [1 << 30, 0, 0, 0, 1 << 30, 0, 0, 0, 1 << 30]
+        self.pose_counter = -1  # counter of the last sample turned into q_meas
+        self.gravity = [0, 0, round(params.GRAVITY_M_S2 * (1 << 24))]
+        self.q_meas = [0, 0, 0]
+        self.u_meas = [0, 0, 0]
+        self.u_ref = [0, 0, 0]
+        self.tracker_counter = -1
+        self.synced = 0  # 1 once q_cmd has been set from a measurement
+
+    # --- receive ---------------------------------------------------------------------------
+    def on_arm_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
+        """Check and store one arm-bus frame; returns the rx_check code."""
+        code = self.arm_rx.receive(can_id, dlc, data, now_us)
+        if code == frames.KIND_HOST_COMMAND:
+            raw = self.arm_rx.raw[self.slot_command]
+            self.mode = raw[2]
+            self.agent.strategy = raw[3]
+            self.agent.graph = raw[4]
+            if raw[5] != self.cfg.modules:
+                self.fault_flags |= FAULT_CONFIG
+            else:
+                self.fault_flags &= ~FAULT_CONFIG
+        return code
+
+    def on_hil_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
+        """Check and store one sensor (HIL channel) frame; returns the rx_check code."""
+        return self.hil_rx.receive(can_id, dlc, data, now_us)
+
+    # --- measurement -----------------------------------------------------------------------
+    def _measure(self, now_us: int) -> int:
+        """Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now."""
+        rx = self.hil_rx
+        pos = self.slot_pose_pos
+        rot = self.slot_pose_rot
+        if not (rx.fresh(pos, now_us) and rx.fresh(rot, now_us)):
+            self.fault_flags |= FAULT_SENSOR
+            return 0
+        counter = rx.slot_counter[pos]
+        if counter != rx.slot_counter[rot]:  # halves of different samples: wait
+            return 0
+        if counter == self.pose_counter:
+            return 1  # already measured this sample
+        rx.codecs[pos].to_fixed(rx.raw[pos], self.fx)
+        self.pose_p[0] = self.fx[2]
+        self.pose_p[1] = self.fx[3]
+        self.pose_p[2] = self.fx[4]
+        rx.codecs[rot].to_fixed(rx.raw[rot], self.fx)
+        bad = quat_xyz_to_rot_q30(self.fx[2], self.fx[3], self.fx[4], self.pose_rot)
+        p = self.pose_p
+        chord = isqrt_u64(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
+        if bad or chord > self.cfg.chord_max_q24 or p[2] <= 0:
+            self.sensor_rejected += 1
+            self.pose_counter = counter
+            self.fault_flags |= FAULT_SENSOR
+            return 0
+        cc_ik_q24(p, self.pose_rot, self.phi_hint, self.q_meas)
+        self.phi_hint = self.q_meas[1]
+        cc_strain_q24(self.q_meas[0], self.q_meas[1], self.q_meas[2],
+                      self.cfg.dynamic.inv_length_q24, self.u_meas)
+        self.pose_counter = counter
+        self.fault_flags &= ~FAULT_SENSOR
+        if not self.synced:
+            self._resync()
+        return 1
+
+    def _resync(self) -> None:
+        """Command := measurement (start and restart), integrators cleared."""
+        st = self.agent
+        st.q_cmd[0] = self.q_meas[0]
+        st.q_cmd[1] = self.q_meas[1]
+        st.q_cmd[2] = self.q_meas[2]
+        self._update_reference()
+        self.dyn.reset()
+        self.synced = 1
+
+    def _update_reference(self) -> None:
+        q = self.agent.q_cmd
+        cc_strain_q24(q[0], q[1], q[2], self.cfg.dynamic.inv_length_q24, self.u_ref)
+
+    # --- tasks ----------------------------------------------------------------------------
+    def kinematic_task(self, now_us: int) -> None:
+        """Kinematic period: measure, send the local tip frame, run the agent."""
+        measured = self._measure(now_us)
+        if not self.synced:
+            self.state = frames.STATE_INIT
+            return
+        if measured:
+            st = self.agent
+            st.q_meas[0] = self.q_meas[0]
+            st.q_meas[1] = self.q_meas[1]
+            st.q_meas[2] = self.q_meas[2]
+            fx = self.tip_fx
+            fx[2] = self.pose_p[0]
+            fx[3] = self.pose_p[1]
+            fx[4] = self.pose_p[2]
+            if self.tx_tip.encode(fx):
+                self.fault_flags |= FAULT_TIP_SATURATED
+            self.arm_port.send(self.tx_tip.can_id, self.tx_tip.buf, self.tx_tip.length)
+        self._gather(now_us)
+        command_fresh = self.slot_command >= 0 and self.arm_rx.fresh(self.slot_command, now_us)
+        if not command_fresh:
+            self.fault_flags |= FAULT_COMMAND_STALE
+        else:
+            self.fault_flags &= ~FAULT_COMMAND_STALE
+        if not measured or self.fault_flags & FAULT_CONFIG:
+            self.state = frames.STATE_FAULT
+        elif not command_fresh:
+            self.state = frames.STATE_HOLD if self.mode == frames.MODE_START else self.state
+            if self.state == frames.STATE_INIT:
+                self.state = frames.STATE_STOPPED
+        elif self.mode == frames.MODE_START:
+            self.state = frames.STATE_RUNNING
+            agent_step(self.cfg.agent, self.agent)
+            self._update_reference()
+        elif self.mode == frames.MODE_HOLD:
+            self.state = frames.STATE_HOLD
+        else:
+            self.state = frames.STATE_STOPPED
+
+    def _gather(self, now_us: int) -> None:
+        """Copy fresh neighbour tips, references, tracker and target into the agent."""
+        rx = self.arm_rx
+        st = self.agent
+        cfg = self.cfg
+        fx = self.fx
+        stale = 0
+        j = 0
+        while j < cfg.modules:
+            slot = self.slot_tip[j]
+            fresh = 0
+            if slot >= 0 and rx.fresh(slot, now_us):
+                rx.codecs[slot].to_fixed(rx.raw[slot], fx)
+                st.nbr_p[3 * j] = fx[2]
+                st.nbr_p[3 * j + 1] = fx[3]
+                st.nbr_p[3 * j + 2] = fx[4]
+                fresh = 1
+            elif slot >= 0 and edge_weight_q24(cfg.agent, st.graph, j + 1) != 0:
+                stale += 1
+            st.nbr_fresh[j] = fresh
+            slot = self.slot_ref[j]
+            if slot >= 0 and rx.fresh(slot, now_us):
+                rx.codecs[slot].to_fixed(rx.raw[slot], fx)
+                st.p_ref[3 * j] = fx[2]
+                st.p_ref[3 * j + 1] = fx[3]
+                st.p_ref[3 * j + 2] = fx[4]
+                st.p_ref_fresh[j] = 1
+            j += 1
+        self.stale_neighbours = stale
+        if stale:
+            self.fault_flags |= FAULT_NEIGHBOUR_STALE
+        else:
+            self.fault_flags &= ~FAULT_NEIGHBOUR_STALE
+        if not cfg.agent.is_leader:
+            return
+        st.target_fresh = 0
+        if self.slot_target >= 0 and rx.fresh(self.slot_target, now_us):
+            rx.codecs[self.slot_target].to_fixed(rx.raw[self.slot_target], fx)
+            st.target[0] = fx[2]
+            st.target[1] = fx[3]
+            st.target[2] = fx[4]
+            st.target_fresh = 1
+        pos = self.slot_tracker_pos
+        rot = self.slot_tracker_rot
+        st.tip_fresh = 0
+        if rx.fresh(pos, now_us) and rx.fresh(rot, now_us):
+            if rx.slot_counter[pos] == rx.slot_counter[rot]:
+                self.tracker_counter = rx.slot_counter[pos]
+                rx.codecs[pos].to_fixed(rx.raw[pos], fx)
+                st.tip[0] = fx[2]
+                st.tip[1] = fx[3]
+                st.tip[2] = fx[4]
+                rx.codecs[rot].to_fixed(rx.raw[rot], fx)
+                if quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st.tip_rot) == 0:
+                    st.tip_fresh = 1
+            elif self.tracker_counter >= 0:
+                st.tip_fresh = 1  # halves of different samples: the last matched pair holds
+        if st.tip_fresh:
+            self.fault_flags &= ~FAULT_TRACKER_STALE
+        else:
+            self.fault_flags |= FAULT_TRACKER_STALE
+
+    def dynamic_task(self, now_us: int) -> None:
+        """Dynamic period: measure, PID (14) -> chamber pressures on the HIL/DAC channel."""
+        if self.slot_gravity >= 0 and self.hil_rx.fresh(self.slot_gravity, now_us):
+            self.hil_rx.codecs[self.slot_gravity].to_fixed(
+                self.hil_rx.raw[self.slot_gravity], self.fx)
+            self.gravity[0] = self.fx[2]
+            self.gravity[1] = self.fx[3]
+            self.gravity[2] = self.fx[4]
+        measured = self._measure(now_us)
+        fx = self.pressure_fx
+        if not self.synced:
+            return
+        if self.state == frames.STATE_STOPPED or self.state == frames.STATE_INIT:
+            bias = self.cfg.dynamic.p_bias_q16
+            fx[2] = bias
+            fx[3] = bias
+            fx[4] = bias
+            self.dyn.reset()
+        elif measured:
+            dyn_step(self.cfg.dynamic, self.dyn, self.u_ref, self.u_meas, self.gravity)
+            fx[2] = self.dyn.pressure_kpa_q16[0]
+            fx[3] = self.dyn.pressure_kpa_q16[1]
+            fx[4] = self.dyn.pressure_kpa_q16[2]
+            if self.dyn.saturated_steps:
+                self.fault_flags |= FAULT_PRESSURE_SATURATED
+        # no fresh measurement: the last command is repeated (nothing integrates)
+        self.tx_pressure.encode(fx)
+        self.hil_port.send(self.tx_pressure.can_id, self.tx_pressure.buf, self.tx_pressure.length)
+
+    def status_task(self, now_us: int) -> None:
+        """Heartbeat: state, fault flags, stale neighbours, rejected / lost / overruns."""
+        raw = self.status_raw
+        raw[2] = self.state
+        raw[3] = self.fault_flags & 0xFF
+        raw[4] = self.stale_neighbours
+        raw[5] = self.arm_rx.rejected() + self.hil_rx.rejected() + self.sensor_rejected
+        raw[6] = self.arm_rx.lost + self.hil_rx.lost
+        raw[7] = self.overruns
+        self.tx_status.pack(raw)
+        self.arm_port.send(self.tx_status.can_id, self.tx_status.buf, self.tx_status.length)
+        self.fault_flags &= ~(FAULT_LOOP_OVERRUN | FAULT_PRESSURE_SATURATED | FAULT_TIP_SATURATED)
+        self.dyn.saturated_steps = 0
+
+    def note_overrun(self) -> None:
+        """Called by the runtime when a task started after its deadline."""
+        self.overruns += 1
+        self.fault_flags |= FAULT_LOOP_OVERRUN
+
+
+def _check_positive(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}: expected a number, got {value!r}")
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+
