@@ -20,6 +20,7 @@ from host.reference_laws import (
     LawConfig,
     clamp_configuration,
     default_config,
+    family_model,
     law_rates,
     paper_config,
     plan_leader,
@@ -145,7 +146,10 @@ def simulate_kinematic(
         p_rx[fresh] = np.broadcast_to(p_now, (n, n, 3))[fresh]
         qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z, phi_model)
         if q_plan is not None:
-            rate = planned_leader_rate(config, q_act[-1], q_plan, n)
+            _, tip_model = family_model(config, q_act[-1], n, None if z is None else z[-1],
+                                        phi_model.copy())
+            miss = float(np.linalg.norm(origins[-1] - tip_model))
+            rate = planned_leader_rate(config, q_act[-1], q_plan, n, miss, step * dt)
             if rate is None:
                 q_plan = None
             else:

@@ -29,6 +29,10 @@ LAWS: tuple[str, ...] = ("default", "paper")
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
 #: phase 1 of the planned leader ends within this normalised distance of q*
 PLAN_DONE: float = 0.05
+#: ... and the tracker tip within this of the model's tip [m] (followers settled) ...
+PLAN_SETTLE: float = 2e-3
+#: ... or this much time has passed [s]
+PLAN_TIMEOUT: float = 10.0
 #: a coordinate this close to its bound counts as on it (active-set rule)
 BOUND_TOL: float = 1e-9
 
@@ -272,6 +276,8 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
     # the DLS is solved again without it, so the other two take over (no stall at a limit)
     lo, hi = bounds(cfg)
     pushed = ((q >= hi - BOUND_TOL) & (qdot > 0.0)) | ((q <= lo + BOUND_TOL) & (qdot < 0.0))
+    if cfg.phi_max >= np.pi:
+        pushed[:, 1] = False  # a wrapped phi has no bound
     if np.any(pushed):
         free = np.where(pushed, 0.0, 1.0)
         qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
@@ -347,15 +353,18 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
     return best_q, best_r
 
 
-def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int) -> F64 | None:
-    """Phase-1 leader rate K (q* - q_N) [per s], or None once q_N is within 0.05 of q*.
+def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int, miss: float,
+                        t: float) -> F64 | None:
+    """Phase-1 leader rate K (q* - q_N) [per s], or None when phase 2 starts.
 
-    The distance is measured in normalised units (k N L, phi, s / L), phi difference wrapped.
-    Used only with cfg.plan; afterwards the leader runs the default E-feedback term.
+    Phase 2 starts once q_N is within PLAN_DONE of q* (normalised units k N L, phi, s / L,
+    phi difference wrapped) and the arm has settled into the family: miss = |tip_tracker -
+    tip_model(q_N)| <= PLAN_SETTLE [m], or t [s] >= PLAN_TIMEOUT. Used only with cfg.plan.
     """
     dq = np.asarray(q_plan, dtype=np.float64) - q_leader
     dq[1] = (dq[1] + np.pi) % (2.0 * np.pi) - np.pi
     scale = np.array([n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
-    if np.linalg.norm(dq * scale) <= PLAN_DONE:
+    if np.linalg.norm(dq * scale) <= PLAN_DONE and (miss <= PLAN_SETTLE or t >= PLAN_TIMEOUT):
         return None
     return cfg.leader_gain * dq
+
