@@ -120,11 +120,12 @@ def test_upright_arm_is_supported() -> None:
     assert np.hypot(*r.tracker_pos[:2]) < 5e-3
 
 
-def test_integrator_is_second_order_in_position() -> None:
+def test_integrator_is_second_order_with_mass_extrapolation() -> None:
     """Tip error after 0.3 s of a damped swing under gravity vs a 0.125 ms reference."""
 
-    def tip(dt: float) -> np.ndarray:
-        cfg = PlantConfig(n_modules=2, integrator=IntegratorParams(dt_s=dt))
+    def tip(dt: float, extrapolate: bool = True) -> np.ndarray:
+        integ = IntegratorParams(dt_s=dt, extrapolate_mass=extrapolate)
+        cfg = PlantConfig(n_modules=2, integrator=integ)
         plant = Plant(cfg)
         plant.reset(cc=np.array([[2.0, 0.3, 0.205], [1.0, 0.0, 0.205]]))
         for _ in range(round(0.3 / dt)):
@@ -135,3 +136,18 @@ def test_integrator_is_second_order_in_position() -> None:
     e4, e2 = (np.linalg.norm(tip(dt) - ref) for dt in (4e-3, 2e-3))
     assert e2 < 1e-4
     assert e4 / e2 > 3.5  # 4 for second order
+    # the default holds M over the step: first order in M's variation, still small
+    assert np.linalg.norm(tip(1e-3, extrapolate=False) - ref) < 3e-5
+
+
+def test_violent_actuation_stays_bounded_at_1_ms() -> None:
+    """8 modules, random full-range pressure steps every 0.25 s, default settings."""
+    plant = Plant(PlantConfig(n_modules=8))
+    plant.reset()
+    rng = np.random.default_rng(0)
+    for i in range(1500):
+        if i % 250 == 0:
+            p = rng.uniform(params.P_MIN_PA, params.P_MAX_PA, (8, 3))
+        r = plant.step(p)
+    assert np.all(np.isfinite(plant.q)) and np.max(np.abs(plant.q)) < 10.0
+    assert np.linalg.norm(r.tracker_pos) < 8 * params.MODULE_LENGTH_M * 1.2

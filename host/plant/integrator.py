@@ -2,26 +2,26 @@
 
 The stiff parts of the arm (elasticity K and Kelvin-Voigt damping D) are linear and constant in
 the strain coordinates, so they are treated implicitly; the soft nonlinear parts (inertia M(q),
-Coriolis/centrifugal and gravity forces F) are evaluated at a predicted midpoint. One step of
-size h from (q, v), generalised actuation force f held over the step:
+Coriolis/centrifugal and gravity forces F(q, v)) are explicit. One step of size h from (q, v)
+at time t, generalised actuation force f held over the step:
 
-    q_m = q + h v / 2,  v_m = v                     (predictor; corrector: q_m = (q + q1) / 2,
-                                                      v_m = (v + v1) / 2, repeated n times)
-    M(q_m) (v1 - v) = h [F(q_m, v_m) + f - K (q + q1) / 2 - D ((1 - th) v + th v1)]
-    q1 = q + h (v + v1) / 2
+    M_m (v1 - v) = h [F_m + f - K (q + q1) / 2 - D ((1 - th) v + th v1)],
+    q1 = q + h (v + v1) / 2,
 
-one linear solve (M + h^2 K / 4 + th h D) v1 = rhs per pass. With th = 1/2 and converged
-correctors this is the implicit midpoint rule; th = 1 (default) treats damping by backward
-Euler, which damps the overdamped stiff modes (L-stable there) instead of letting them ring.
+one linear solve (M_m + h^2 K / 4 + th h D) v1 = rhs. F_m = F at t + h/2, extrapolated linearly
+in time from the last two full evaluations of the model (made at step ends, every
+evaluate_every steps); M_m = M of the last evaluation (or extrapolated like F with
+extrapolate_mass). Optional corrector passes re-evaluate M and F at ((q + q1)/2, (v + v1)/2)
+(converged: the implicit midpoint rule). th = damping_theta: 1/2 (default) trapezoidal damping,
+1 backward Euler (L-stable for the overdamped stiff modes, first order).
 
-Order and error: second order in q for the position-dependent forces (gravity, M(q)); the
-velocity-dependent inertial terms (C q') use v at the start of the step, an O(h^2) local error
-(first order globally, in a term that is small at the arm's speeds); with th = 1 the damping is
-first order (relative frequency shift ~ h eta / (2 E) omega^2 h: 4e-4 for the first mode at
-1 ms). Undamped linear modes are integrated by the trapezoidal rule: no amplitude error at any h,
-phase error (omega h)^2 / 12. Unconditionally stable in the linear stiff part; each pass checks
-for non-finite or non-physical values and raises DivergenceError with the step's time, leaving
-the caller's state untouched.
+Order and error: second order in F (gravity, Coriolis); holding M is first order in the
+variation of M only (tip error ~0.01 mm after a violent 0.3 s swing at dt = 1 ms, see
+bench/bench_plant.py); with extrapolate_mass the scheme is second order (0.0074 mm at 1 ms,
+ratio 4 per halving). Undamped linear modes are integrated by the trapezoidal rule: no
+amplitude error at any h, phase error (omega h)^2 / 12. Unconditionally stable in the linear
+stiff part; each step checks for non-finite or non-physical values and raises DivergenceError
+with the step's time, leaving the caller's state untouched.
 """
 
 from __future__ import annotations
@@ -51,6 +51,10 @@ class IntegratorParams:
     #: they are extrapolated linearly in time (multirate: the stiff linear part is still
     #: implicit at every step, the soft nonlinear part is sampled at dt * evaluate_every)
     evaluate_every: int = 1
+    #: also extrapolate M(q) to the midpoint: second order throughout, but the extrapolation
+    #: amplifies stiff-mode content of M, and violent actuation can then diverge; the default
+    #: holds M from the last evaluation (first order in the variation of M only)
+    extrapolate_mass: bool = False
     #: a bending/torsion coordinate beyond strain_limit / L [1/m] (a 50 rad bend) or a stretch or
     #: shear coordinate beyond 0.95 means divergence
     strain_limit: float = 50.0
@@ -116,7 +120,8 @@ class MidpointIntegrator:
         return ev
 
     def _midpoint_dynamics(self, time_s: float) -> tuple[F64, F64]:
-        """M, F at time_s + dt/2, extrapolated linearly from the last two full evaluations."""
+        """M, F at time_s + dt/2: F extrapolated linearly from the last two full evaluations,
+        M held from the last one (or extrapolated too with extrapolate_mass)."""
         (tb, eb) = self._hist[-1]
         assert eb.mass is not None and eb.force is not None
         if len(self._hist) < 2:
@@ -124,7 +129,10 @@ class MidpointIntegrator:
         (ta, ea) = self._hist[0]
         assert ea.mass is not None and ea.force is not None
         c = (time_s + 0.5 * self.params.dt_s - tb) / (tb - ta)
-        return eb.mass + c * (eb.mass - ea.mass), eb.force + c * (eb.force - ea.force)
+        force = eb.force + c * (eb.force - ea.force)
+        if not self.params.extrapolate_mass:
+            return eb.mass, force
+        return eb.mass + c * (eb.mass - ea.mass), force
 
     def _record(self, time_s: float, ev: Evaluation) -> None:
         self._hist = [*self._hist[-1:], (time_s, ev)]
