@@ -72,15 +72,18 @@ class DynamicConfig:
         young_pa: float = params.YOUNG_MODULUS_PA,
         density: float = params.DENSITY_KG_M3,
         kp_scale: float = 1.0,
-        kd_scale_s: float = 0.02,
+        kd_scale_s: float = 0.05,
         ki_scale_per_s: float = 2.0,
+        kd_axial_s: float = 0.002,
         derivative_cutoff_hz: float = 50.0,
         integral_limit_nm: float = 20.0,
         integral_limit_n: float = 2000.0,
     ) -> None:
         """Gains are given relative to the stiffness (the paper: 'the same order of magnitude
-        as the stiffness matrix'): K_P = kp_scale diag(EI, EI, EA), K_D = kd_scale_s K_P-like,
-        K_I = ki_scale_per_s diag(EI, EI, EA). The integral term Gamma K_I int(e) is bounded by
+        as the stiffness matrix'): K_P = kp_scale diag(EI, EI, EA), K_D = diag(kd_scale_s EI,
+        kd_scale_s EI, kd_axial_s EA), K_I = ki_scale_per_s diag(EI, EI, EA). The bending K_D
+        must exceed K_P times the valve time constant, or the valves' lag undamps the arm's
+        bending modes (docs/dynamic_control.md). The integral term Gamma K_I int(e) is bounded by
         integral_limit_nm (bending) and integral_limit_n (axial). index is 1-based (1 = base)."""
         _check_positive_int("modules", modules)
         if not isinstance(index, int) or not 1 <= index <= modules:
@@ -92,7 +95,8 @@ class DynamicConfig:
             ("integral_limit_nm", integral_limit_nm), ("integral_limit_n", integral_limit_n),
         ):
             _check_positive("dynamic." + name, value)
-        for name, value in (("kd_scale_s", kd_scale_s), ("ki_scale_per_s", ki_scale_per_s)):
+        for name, value in (("kd_scale_s", kd_scale_s), ("ki_scale_per_s", ki_scale_per_s),
+                            ("kd_axial_s", kd_axial_s)):
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"dynamic.{name}: must be finite and >= 0, got {value!r}")
         area = math.pi * diameter_m**2 / 4.0
@@ -107,7 +111,9 @@ class DynamicConfig:
         self.ea_q12 = q12_from_float(ea, "dynamic.EA")
         # Gains per axis (kappa_x, kappa_y, eps), N m^2 (bending) and N (axial).
         self.kp_q12 = [q12_from_float(kp_scale * g, "dynamic.kp_scale") for g in (ei, ei, ea)]
-        self.kd_q12 = [q12_from_float(kd_scale_s * g, "dynamic.kd_scale_s") for g in (ei, ei, ea)]
+        self.kd_q12 = [q12_from_float(kd_scale_s * ei, "dynamic.kd_scale_s"),
+                       q12_from_float(kd_scale_s * ei, "dynamic.kd_scale_s"),
+                       q12_from_float(kd_axial_s * ea, "dynamic.kd_axial_s")]
         self.gamma = modules - index
         self.gamma_ki_q8 = [
             q8_from_float(self.gamma * ki_scale_per_s * g, "dynamic.ki_scale_per_s")

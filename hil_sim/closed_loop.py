@@ -1,0 +1,383 @@
+"""The whole arm in the loop, in deterministic simulated time: the engine of ``softarm run``.
+
+Parts (each its own module): N firmware nodes (firmware/node.py) on their own drifting,
+jittery clocks (hil_sim/clock.py); the arm bus, a modelled CAN bus with arbitration and exact
+frame durations (hil_sim/simbus.py), and the HIL I/O channel, an ideal point-to-point channel
+(sensors and pressures, dbc/hil_io.dbc); the plant (host/plant), stepped every plant dt in
+global time; the tip tracker (host/tracker.py) and the host commander (host/commander.py) as
+nodes on the arm bus; faults from one seeded plan (hil_sim/faults.py); a tap that logs the
+arm bus. Everything is driven by one Scheduler (hil_sim/scheduler.py), so a run is a pure
+function of its configuration and seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from firmware import frames
+from firmware.node import ModuleNode, NodeConfig
+from hil_sim.clock import NodeClock
+from hil_sim.faults import FaultPlan, IidLoss, Latency, Scope
+from hil_sim.plant_io import PlantIO
+from hil_sim.scheduler import NS_PER_S, Scheduler
+from hil_sim.simbus import SimBus, SimNodeBus
+from host.commander import HostCommander
+from host.plant.integrator import IntegratorParams
+from host.plant.plant import Plant, PlantConfig
+from host.plant.sensors import SensorConfig
+from host.tracker import TipTracker
+
+MS = 1_000_000  # ns
+
+
+@dataclass
+class LoopConfig:
+    """One closed-loop run (SI units; periods in ms). Validated by ``check``."""
+
+    modules: int = 3
+    strategy: str = "consensus"
+    graph: str = "star"
+    law: str = "default"
+    target: tuple[float, float, float] = (0.0723, -0.175, 0.574)
+    p_ref: np.ndarray | None = None
+    duration_s: float = 20.0
+    seed: int = 0
+    bitrate: int = 1_000_000
+    fd: bool = False
+    data_bitrate: int | None = None
+    kinematic_period_ms: int = 10
+    dynamic_period_ms: int = 1
+    status_period_ms: int = 100
+    tracker_period_ms: int = 10
+    host_period_ms: int = 100
+    plant_dt_ms: int = 1
+    start_delay_s: float = 0.2  # host sends START after this (modules boot, sensors settle)
+    loss: float = 0.0
+    latency_ms: float = 0.0
+    jitter_ms: float = 0.0
+    faults: list[Scope] = field(default_factory=list)
+    clock_drift_ppm: float = 50.0  # module i drifts by +-clock_drift_ppm * i / N (seeded sign)
+    clock_jitter_us: float = 20.0
+    record_period_ms: int = 20
+    gravity: str = "hanging"
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    agent: dict = field(default_factory=dict)
+    dynamic: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        """ValueError naming the first bad field."""
+        if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
+            raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
+                             f"got {self.modules!r}")
+        if self.strategy not in ("consensus", "bipartite", "formation"):
+            raise ValueError(f"strategy: must be consensus, bipartite or formation, "
+                             f"got {self.strategy!r}")
+        if self.graph not in ("path", "all", "star"):
+            raise ValueError(f"graph: must be path, all or star, got {self.graph!r}")
+        if self.law not in ("default", "paper"):
+            raise ValueError(f"law: must be default or paper, got {self.law!r}")
+        t = np.asarray(self.target, dtype=float)
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise ValueError(f"target: expected three finite numbers, got {self.target!r}")
+        if self.strategy == "formation" and self.p_ref is None:
+            raise ValueError("p_ref: the formation strategy needs reference local tips")
+        for name in ("duration_s", "start_delay_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")
+        if not self.duration_s > 0:
+            raise ValueError(f"duration_s: must be > 0, got {self.duration_s!r}")
+        if self.bitrate not in (125_000, 250_000, 500_000, 1_000_000):
+            raise ValueError(f"bitrate: must be 125000, 250000, 500000 or 1000000, "
+                             f"got {self.bitrate!r}")
+        for name in ("kinematic_period_ms", "dynamic_period_ms", "status_period_ms",
+                     "tracker_period_ms", "host_period_ms", "plant_dt_ms", "record_period_ms"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
+        if not 0.0 <= self.loss < 1.0:
+            raise ValueError(f"loss: must be in [0, 1), got {self.loss!r}")
+        for name in ("latency_ms", "jitter_ms", "clock_jitter_us"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {value!r}")
+        if self.jitter_ms > self.latency_ms and self.jitter_ms > 0:
+            raise ValueError(f"jitter_ms: must be <= latency_ms={self.latency_ms}, "
+                             f"got {self.jitter_ms!r}")
+        if self.gravity not in ("hanging", "upright", "none"):
+            raise ValueError(f"gravity: must be hanging, upright or none, got {self.gravity!r}")
+
+
+@dataclass
+class LoopResult:
+    """Histories (every record period) and end-of-run statistics of one run."""
+
+    config: LoopConfig
+    t: np.ndarray  # [s]
+    tip_error: np.ndarray  # [m], ground truth
+    q: np.ndarray  # (T, N, 3) ground-truth CC fit of every module
+    q_cmd: np.ndarray  # (T, N, 3) each node's commanded configuration
+    pressures_kpa: np.ndarray  # (T, N, 3)
+    states: np.ndarray  # (T, N) node states
+    stale: np.ndarray  # (T, N) stale neighbours each node reports
+    backbone: np.ndarray  # final backbone points (P, 3) [m]
+    frame_pos: np.ndarray  # final convention frame origins (N+1, 3) [m]
+    tip: np.ndarray  # final tip [m]
+    arm_stats: dict
+    node_stats: dict[str, dict]
+    rx_counts: dict[str, dict[str, int]]
+    wall_s: float
+    start_time_s: float
+
+    @property
+    def final_error(self) -> float:
+        """Tip error [m] at the end of the run."""
+        return float(self.tip_error[-1])
+
+    def time_to(self, tol: float) -> float:
+        """Time [s] after START from which the error stays below tol [m]; inf if never."""
+        above = np.nonzero(self.tip_error >= tol)[0]
+        if above.size == 0:
+            return 0.0
+        last = int(above[-1])
+        if last + 1 >= self.t.size:
+            return math.inf
+        return float(self.t[last + 1]) - self.start_time_s
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.config.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+class ModuleSlot:
+    """One module's hardware: its firmware (replaced on restart), clock node and ports."""
+
+    def __init__(self, loop: ClosedLoop, index: int, sim_node, arm_port: SimNodeBus,
+                 hil_port: SimNodeBus) -> None:
+        self.loop = loop
+        self.index = index
+        self.sim_node = sim_node
+        self.arm = BusTxPort(arm_port, loop.config.fd)
+        self.hil = BusTxPort(hil_port, False)
+        self.firmware = self.boot()
+
+    def boot(self) -> ModuleNode:
+        """Power-on: fresh RAM, fresh state (a restarted node resynchronises from sensors)."""
+        cfg = self.loop.config
+        node_cfg = NodeConfig(modules=cfg.modules, index=self.index, fd=cfg.fd,
+                              kinematic_hz=1000.0 / cfg.kinematic_period_ms,
+                              agent=dict(cfg.agent, law=cfg.law),
+                              dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms))
+        return ModuleNode(node_cfg, self.arm, self.hil)
+
+    def on_arm(self, msg: can.Message) -> None:
+        self.firmware.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data,
+                                   self.sim_node.local_us())
+
+    def on_hil(self, msg: can.Message) -> None:
+        self.firmware.on_hil_frame(msg.arbitration_id, msg.dlc, msg.data,
+                                   self.sim_node.local_us())
+
+    def kinematic(self) -> None:
+        self.firmware.kinematic_task(self.sim_node.local_us())
+
+    def dynamic(self) -> None:
+        self.firmware.dynamic_task(self.sim_node.local_us())
+
+    def status(self) -> None:
+        self.firmware.status_task(self.sim_node.local_us())
+
+    def restart(self, _node=None) -> None:
+        self.firmware = self.boot()
+
+
+class BusTxPort:
+    """firmware.port.TxPort on a python-can bus: one can.Message per frame."""
+
+    def __init__(self, bus: can.BusABC, fd: bool) -> None:
+        self.bus = bus
+        self.fd = fd
+
+    def send(self, can_id: int, data: bytearray, length: int) -> bool:
+        msg = can.Message(arbitration_id=can_id, is_extended_id=False, data=bytes(data[:length]),
+                          is_fd=self.fd and length > 8, bitrate_switch=self.fd and length > 8)
+        self.bus.send(msg)
+        return True
+
+
+class ClosedLoop:
+    """Builds and runs one closed-loop simulation (see the module docstring)."""
+
+    def __init__(self, config: LoopConfig, tap: Callable[[can.Message], None] | None = None
+                 ) -> None:
+        config.check()
+        self.config = config
+        cfg = config
+        n = cfg.modules
+        self.sched = Scheduler()
+        fault_list = list(cfg.faults)
+        if cfg.loss > 0.0:
+            fault_list.append(IidLoss(p=cfg.loss, per_receiver=True, channel="arm"))
+        if cfg.latency_ms > 0.0:
+            fault_list.append(Latency(latency_s=cfg.latency_ms / 1e3,
+                                      jitter_s=cfg.jitter_ms / 1e3, channel="arm"))
+        self.plan = FaultPlan(fault_list, seed=cfg.seed)
+        self.arm = SimBus(self.sched, "arm", bitrate=cfg.bitrate, fd=cfg.fd,
+                          data_bitrate=cfg.data_bitrate, faults=self.plan, tap=tap)
+        self.hil = SimBus(self.sched, "hil", arbitration=False, faults=self.plan)
+        rng = np.random.default_rng(cfg.seed)
+        self.slots: list[ModuleSlot] = []
+        for i in range(1, n + 1):
+            clock = NodeClock(offset_s=float(rng.uniform(0.0, 2e-3)),
+                              drift_ppm=float(rng.uniform(-1.0, 1.0)) * cfg.clock_drift_ppm,
+                              jitter_s=cfg.clock_jitter_us * 1e-6, seed=cfg.seed * 1000 + i)
+            sim_node = self.sched.add_node(frames.module_node(i), clock)
+            arm_port = self.arm.attach(sim_node, rx_callback=self._arm_receiver(i))
+            hil_ids = (frames.ID_BASE_HIL_TIP_POSITION + i, frames.ID_BASE_HIL_TIP_ORIENTATION + i,
+                       frames.ID_BASE_HIL_GRAVITY + i)
+            hil_port = self.hil.attach(sim_node, accept_ids=hil_ids,
+                                       rx_callback=self._hil_receiver(i))
+            slot = ModuleSlot(self, i, sim_node, arm_port, hil_port)
+            sim_node.on_up.append(slot.restart)
+            self.slots.append(slot)
+        self.plant_io = PlantIO(n)
+        plant_node = self.sched.add_node(frames.PLANT)
+        self.plant_hil = self.hil.attach(
+            plant_node, accept_ids=[frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, n + 1)],
+            rx_callback=self._on_pressure)
+        self.tracker = TipTracker(n, fd=cfg.fd)
+        self.tracker_port = BusTxPort(self.arm.attach(self.sched.add_node(frames.TRACKER)), cfg.fd)
+        self.commander = HostCommander(n, fd=cfg.fd)
+        self.commander.set(mode="stop", strategy=cfg.strategy, graph=cfg.graph)
+        self.commander.set_target(np.asarray(cfg.target, dtype=float))
+        if cfg.p_ref is not None:
+            self.commander.set_references(np.asarray(cfg.p_ref, dtype=float))
+        self.host_port = BusTxPort(self.arm.attach(self.sched.add_node(frames.HOST)), cfg.fd)
+        self.plant = Plant(self._plant_config())
+        self.readings = self.plant.reset(equilibrium=cfg.gravity != "none")
+        self.sensor_filter = self.plan.sensor_filter()
+        self._records: list[tuple] = []
+
+    def _plant_config(self) -> PlantConfig:
+        from host.plant.rod import HANGING, UPRIGHT, RodParams
+
+        cfg = self.config
+        gravity = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}[cfg.gravity]
+        return PlantConfig(n_modules=cfg.modules, rod=RodParams(gravity_m_s2=gravity),
+                           integrator=IntegratorParams(dt_s=cfg.plant_dt_ms / 1e3),
+                           sensors=cfg.sensors, seed=cfg.seed)
+
+    def _arm_receiver(self, index: int) -> Callable[[can.Message], None]:
+        return lambda msg: self.slots[index - 1].on_arm(msg)
+
+    def _hil_receiver(self, index: int) -> Callable[[can.Message], None]:
+        return lambda msg: self.slots[index - 1].on_hil(msg)
+
+    # --- plant side ------------------------------------------------------------------------
+    def _on_pressure(self, msg: can.Message) -> None:
+        self.plant_io.on_frame(msg.arbitration_id, msg.dlc, msg.data, self.sched.now // 1000)
+
+    def _plant_step(self) -> None:
+        self.readings = self.plant.step(self.plant_io.pressure_cmd_pa)
+        r = self.readings
+        if self.plan.faults:
+            r = self._apply_sensor_faults(r)
+        for frame in self.plant_io.pose_frames(r):
+            self.plant_hil.send(_message(frame))
+        if self.plant.steps % 10 == 0:
+            for frame in self.plant_io.gravity_frames(r):
+                self.plant_hil.send(_message(frame))
+
+    def _apply_sensor_faults(self, r):
+        t = self.sched.now_s
+        pos = r.module_pos.copy()
+        for i in range(self.config.modules):
+            pos[i] = np.asarray(self.sensor_filter.apply(t, i + 1, "tip_position", pos[i]))
+        return _replace_pos(r, pos)
+
+    def _tracker(self) -> None:
+        if not self.plan.tracker_available(self.sched.now_s):
+            return
+        r = self.readings
+        for frame in self.tracker.encode(r.tracker_pos, r.tracker_rot):
+            self.tracker_port.send(frame.can_id, frame.buf, frame.length)
+
+    def _host(self) -> None:
+        if self.sched.now_s >= self.config.start_delay_s:
+            self.commander.set(mode="start")
+        for frame in self.commander.frames():
+            self.host_port.send(frame.can_id, frame.buf, frame.length)
+
+    def _record(self) -> None:
+        gt = self.plant.ground_truth()
+        tip = gt.frame_pos[-1]
+        err = float(np.linalg.norm(tip - np.asarray(self.config.target)))
+        q_cmd = [np.array(s.firmware.agent.q_cmd) / 2.0**24 for s in self.slots]
+        states = [s.firmware.state for s in self.slots]
+        stale = [s.firmware.stale_neighbours for s in self.slots]
+        self._records.append((self.sched.now_s, err, gt.cc.copy(), np.array(q_cmd),
+                              self.plant.pressures_Pa / 1e3, states, stale))
+
+    # --- run -------------------------------------------------------------------------------
+    def run(self, progress: Callable[[float, float], None] | None = None) -> LoopResult:
+        """Run for duration_s; progress(t_s, tip_error_m) is called every simulated 0.5 s."""
+        cfg = self.config
+        sched = self.sched
+        for slot in self.slots:
+            node = slot.sim_node
+            sched.every(cfg.dynamic_period_ms * MS, slot.dynamic, node=node, phase_ns=0)
+            sched.every(cfg.kinematic_period_ms * MS, slot.kinematic, node=node,
+                        phase_ns=MS // 2)
+            sched.every(cfg.status_period_ms * MS, slot.status, node=node, phase_ns=MS // 4)
+        sched.every(cfg.plant_dt_ms * MS, self._plant_step)
+        sched.every(cfg.tracker_period_ms * MS, self._tracker, phase_ns=MS // 3)
+        sched.every(cfg.host_period_ms * MS, self._host)
+        sched.every(cfg.record_period_ms * MS, self._record)
+        self.plan.install(sched)
+        if progress is not None:
+            sched.every(NS_PER_S // 2, lambda: progress(sched.now_s, self._records[-1][1]
+                                                        if self._records else math.nan))
+        wall0 = time.perf_counter()
+        sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
+        wall = time.perf_counter() - wall0
+        self.arm.shutdown()
+        self.hil.shutdown()
+        return self._result(wall)
+
+    def _result(self, wall: float) -> LoopResult:
+        rec = self._records
+        gt = self.plant.ground_truth()
+        node_stats = {p.name: p.stats.as_dict() for p in self.arm.ports}
+        rx_counts = {}
+        for s in self.slots:
+            counts = s.firmware.arm_rx.counts
+            rx_counts[frames.module_node(s.index)] = {
+                "accepted": s.firmware.arm_rx.accepted, "lost": s.firmware.arm_rx.lost,
+                "ignored": counts[0], "rejected": s.firmware.arm_rx.rejected(),
+                "sensor_rejected": s.firmware.sensor_rejected}
+        return LoopResult(
+            config=self.config,
+            t=np.array([r[0] for r in rec]), tip_error=np.array([r[1] for r in rec]),
+            q=np.array([r[2] for r in rec]), q_cmd=np.array([r[3] for r in rec]),
+            pressures_kpa=np.array([r[4] for r in rec]), states=np.array([r[5] for r in rec]),
+            stale=np.array([r[6] for r in rec]), backbone=gt.backbone, frame_pos=gt.frame_pos,
+            tip=gt.frame_pos[-1], arm_stats=self.arm.stats().to_dict(), node_stats=node_stats,
+            rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s)
+
+
+def _message(frame) -> can.Message:
+    return can.Message(arbitration_id=frame.can_id, is_extended_id=False,
+                       data=bytes(frame.buf[:frame.length]))
+
+
+def _replace_pos(r, pos):
+    from dataclasses import replace
+
+    return replace(r, module_pos=pos)

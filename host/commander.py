@@ -1,0 +1,83 @@
+"""The host's command sender: mode, strategy, graph, target and formation references.
+
+Every frame repeats at its 100 ms cycle, so a module that (re)starts gets the whole command
+within one cycle. Values are validated here, before anything reaches the bus.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware import frames
+from firmware.codec import TxFrame
+from host.frame_util import frame_by_name, to_q24
+
+MODES = {"stop": frames.MODE_STOP, "start": frames.MODE_START, "hold": frames.MODE_HOLD}
+STRATEGIES = {"consensus": frames.STRATEGY_CONSENSUS, "bipartite": frames.STRATEGY_BIPARTITE,
+              "formation": frames.STRATEGY_FORMATION}
+GRAPHS = {"path": frames.GRAPH_PATH, "all": frames.GRAPH_ALL_TO_ALL,
+          "star": frames.GRAPH_LEADER_STAR}
+
+
+class HostCommander:
+    """Holds the commanded state and packs its frames (see frames.arm_bus)."""
+
+    def __init__(self, modules: int, fd: bool = False) -> None:
+        bus = frames.arm_bus(modules, fd=fd)
+        self.modules = modules
+        self.command: TxFrame = frame_by_name(bus, "HostCommand")
+        self.target_frame: TxFrame = frame_by_name(bus, "HostTarget")
+        self.ref_frames: list[TxFrame] = [frame_by_name(bus, f"FormationRef_{i:02d}")
+                                          for i in range(1, modules + 1)]
+        self.mode = frames.MODE_STOP
+        self.strategy = frames.STRATEGY_CONSENSUS
+        self.graph = frames.GRAPH_LEADER_STAR
+        self.target = np.zeros(3)
+        self.p_ref: np.ndarray | None = None
+
+    def set(self, *, mode: str | None = None, strategy: str | None = None,
+            graph: str | None = None) -> None:
+        """Change mode ('stop'|'start'|'hold'), strategy or graph by name."""
+        if mode is not None:
+            self.mode = _lookup(MODES, mode, "mode")
+        if strategy is not None:
+            self.strategy = _lookup(STRATEGIES, strategy, "strategy")
+        if graph is not None:
+            self.graph = _lookup(GRAPHS, graph, "graph")
+
+    def set_target(self, target_m: np.ndarray) -> None:
+        """Target tip position p_d in {S_0} [m] (3 finite values within +-8 m)."""
+        t = np.asarray(target_m, dtype=np.float64)
+        if t.shape != (3,) or not np.all(np.isfinite(t)) or np.abs(t).max() >= 8.0:
+            raise ValueError(f"target: expected 3 finite values within +-8 m, got {target_m!r}")
+        self.target = t
+
+    def set_references(self, p_ref: np.ndarray) -> None:
+        """Formation reference local tips p_i,ref (N, 3) [m], each within +-0.5 m."""
+        p = np.asarray(p_ref, dtype=np.float64)
+        if p.shape != (self.modules, 3) or not np.all(np.isfinite(p)) or np.abs(p).max() >= 0.5:
+            raise ValueError(f"p_ref: expected ({self.modules}, 3) finite values within "
+                             f"+-0.5 m, got shape {p.shape}")
+        self.p_ref = p
+
+    def frames(self) -> list[TxFrame]:
+        """Pack every host frame of one 100 ms cycle (command, target, references)."""
+        raw = [0] * self.command.codec.n_signals
+        raw[2:6] = [self.mode, self.strategy, self.graph, self.modules]
+        self.command.pack(raw)
+        fx = [0] * 5
+        fx[2:5] = to_q24(self.target)
+        self.target_frame.encode(fx)
+        out = [self.command, self.target_frame]
+        if self.p_ref is not None:
+            for frame, p in zip(self.ref_frames, self.p_ref, strict=True):
+                fx[2:5] = to_q24(p)
+                frame.encode(fx)
+                out.append(frame)
+        return out
+
+
+def _lookup(table: dict[str, int], name: str, field: str) -> int:
+    if name not in table:
+        raise ValueError(f"{field}: must be one of {sorted(table)}, got {name!r}")
+    return table[name]
