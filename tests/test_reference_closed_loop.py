@@ -114,3 +114,12 @@ def test_planned_leader_reaches_a_twelve_module_helix() -> None:
                              stop_error=1e-5)
     assert res.final_error < TOL_TIP
     assert_shape_property("consensus", res.q, None)
+
+
+def test_float_demo_prints_error_and_every_module(capsys: pytest.CaptureFixture[str]) -> None:
+    from host.kinsim import main
+
+    assert main(["--n", "3", "--strategy", "consensus", "--t-max", "10"]) == 0
+    out = capsys.readouterr().out
+    err_mm = float(out.split("tip error ")[1].split(" mm")[0])
+    assert err_mm < 0.5 and out.count("q_") == 3
