@@ -70,23 +70,31 @@ def table_basis_order() -> float:
 
 
 def table_step_error(quick: bool) -> None:
-    """Tip error after 0.3 s of a damped swing vs step size (reference dt = 0.125 ms)."""
+    """Tip error after 0.3 s of a damped swing vs step size (reference dt = 0.0625 ms)."""
     print("\n(2) Integrator error vs step (2 modules, damped swing under gravity, 0.3 s)")
 
-    def tip(dt: float) -> np.ndarray:
-        plant = Plant(PlantConfig(n_modules=2, integrator=IntegratorParams(dt_s=dt)))
+    def tip(dt: float, every: int = 1, extrapolate: bool = False) -> np.ndarray:
+        integ = IntegratorParams(dt_s=dt, evaluate_every=every, extrapolate_mass=extrapolate)
+        plant = Plant(PlantConfig(n_modules=2, integrator=integ))
         plant.reset(cc=np.array([[2.0, 0.3, 0.205], [1.0, 0.0, 0.205]]))
         for _ in range(round(0.3 / dt)):
             r = plant.step(np.full((2, 3), BIAS))
         return r.tracker_pos
 
-    ref = tip(0.125e-3)
-    prev = None
-    for dt in (8e-3, 4e-3, 2e-3, 1e-3) if not quick else (4e-3, 2e-3, 1e-3):
-        err = float(np.linalg.norm(tip(dt) - ref))
-        ratio = "" if prev is None else f"  ratio {prev / err:.2f}"
-        print(f"  dt = {dt * 1e3:5.1f} ms: tip error {err * 1e3:9.5f} mm{ratio}")
-        prev = err
+    ref = tip(0.0625e-3, extrapolate=True)
+    steps = (8e-3, 4e-3, 2e-3, 1e-3) if not quick else (4e-3, 2e-3, 1e-3)
+    for label, extrapolate in (("default (M held)", False), ("extrapolate_mass", True)):
+        errs = [float(np.linalg.norm(tip(dt, extrapolate=extrapolate) - ref)) for dt in steps]
+        cells = "  ".join(
+            f"{dt * 1e3:.0f} ms: {e * 1e3:.4f}" for dt, e in zip(steps, errs, strict=True)
+        )
+        print(f"  {label:<18} tip error [mm] at {cells}")
+    errs = [float(np.linalg.norm(tip(1e-3, every=k) - ref)) for k in (2, 3, 5)]
+    print(
+        "  default, dt 1 ms, evaluate_every 2 / 3 / 5: "
+        + " / ".join(f"{e * 1e3:.4f}" for e in errs)
+        + " mm"
+    )
 
 
 def run_arm(
