@@ -438,11 +438,13 @@ def run(argv: Sequence[str], *, out_dir: Path | str | None = None,
     for name in interfaces:
         if not name or len(name) > 15 or any(c in name for c in " ,/\t\n"):
             raise ValueError(f"interfaces: bad interface name {name!r}")
+    out_path = Path(out_dir).resolve() if out_dir is not None else None
+    if out_path is not None:
+        _check_path("out_dir", out_path)
     kernel = kernel or find_kernel()
     if kernel is None:
         raise GuestError("; ".join(unavailable()))
     workdir = Path(cwd or os.getcwd()).resolve()
-    out_path = Path(out_dir).resolve() if out_dir is not None else None
     if out_path is not None:
         out_path.mkdir(parents=True, exist_ok=True)
     job = Path(tempfile.mkdtemp(prefix="softarm-vcan-job-"))

@@ -1,0 +1,192 @@
+"""End to end on a real Linux vcan0/vcan1: a Debian kernel under QEMU (tests/vcan/guest.py).
+
+Inside the guest, python-can's ``socketcan`` interface sends firmware-packed SoftArm frames
+on vcan0 (arm bus) and vcan1 (HIL bus) from one process and receives them in another while
+``candump -l vcan0`` records; on the host the log must hold exactly the arm frames and decode
+completely with ``python3 -m cantools decode dbc/softarm.dbc``. Skipped, with the reason,
+where the guest cannot run (not root, no QEMU, kernel not prepared: see docs/vcan.md).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from vcan import guest, traffic
+
+from firmware import frames
+
+ROOT = Path(__file__).resolve().parents[1]
+MODULES = 3
+ROUNDS = 4
+SEED = 7
+GUEST_TIMEOUT_S = 420.0
+CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) (\w+) ([0-9A-F]{3})#([0-9A-F]*)$")
+DECODED_LINE = re.compile(r"^\(\d+\.\d{6}\) vcan0 ([0-9A-F]{3})#[0-9A-F]* :: (\w+)\((.*)\)$")
+
+
+def _reasons() -> list[str]:
+    reasons = guest.unavailable()
+    if shutil.which("candump") is None:
+        reasons.insert(0, "no candump (Debian package can-utils)")
+    return reasons
+
+
+REASONS = _reasons()
+needs_guest = pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS))
+
+
+@pytest.fixture(scope="module")
+def roundtrip(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestResult, Path]:
+    """One guest boot running ``python3 -m tests.vcan.traffic roundtrip``; its result."""
+    out = tmp_path_factory.mktemp("vcan-roundtrip")
+    cmd = [sys.executable, "-m", "tests.vcan.traffic", "roundtrip", "--out", str(out),
+           "--modules", str(MODULES), "--rounds", str(ROUNDS), "--seed", str(SEED)]
+    res = guest.run(cmd, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S)
+    print(f"guest: boot {res.boot_s:.1f} s, total {res.wall_s:.1f} s\n{res.stdout}")
+    assert res.returncode == 0, f"guest run failed:\n{res.stdout}\n{res.stderr}"
+    return res, out
+
+
+def _candump_log(out: Path) -> list[str]:
+    logs = sorted(out.glob("candump-*.log"))
+    assert len(logs) == 1, f"expected one candump -l log, found {logs}"
+    return logs[0].read_text().splitlines()
+
+
+@needs_guest
+def test_vcan_interfaces_are_up(roundtrip: tuple[guest.GuestResult, Path]) -> None:
+    _, out = roundtrip
+    states = json.loads((out / "interfaces.json").read_text())
+    assert [(s["name"], s["exists"], s["is_can"], s["up"]) for s in states] == [
+        ("vcan0", True, True, True), ("vcan1", True, True, True)]
+
+
+@needs_guest
+def test_socketcan_frames_arrive_in_another_process(
+        roundtrip: tuple[guest.GuestResult, Path]) -> None:
+    """Every frame, byte for byte and in order, on its own interface only."""
+    _, out = roundtrip
+    got = json.loads((out / "received.json").read_text())
+    for channel, sent in (("vcan0", traffic.arm_traffic(MODULES, ROUNDS, SEED)),
+                          ("vcan1", traffic.hil_traffic(MODULES, ROUNDS, SEED))):
+        assert [(m["id"], bytes.fromhex(m["data"])) for m in got[channel]] == [
+            (s.can_id, s.data) for s in sent], channel
+        stamps = [m["timestamp"] for m in got[channel]]
+        assert stamps == sorted(stamps) and stamps[0] > 0
+
+
+@needs_guest
+def test_candump_log_holds_every_arm_frame(roundtrip: tuple[guest.GuestResult, Path]) -> None:
+    _, out = roundtrip
+    sent = traffic.arm_traffic(MODULES, ROUNDS, SEED)
+    rows = [CANDUMP_LINE.match(line) for line in _candump_log(out)]
+    assert all(rows), "unparsable candump line"
+    assert [(m.group(2), int(m.group(3), 16), bytes.fromhex(m.group(4))) for m in rows] == [
+        ("vcan0", s.can_id, s.data) for s in sent]
+    assert {s.name for s in sent} == {fr.name for fr in frames.arm_bus(MODULES).frames}
+
+
+@needs_guest
+def test_candump_log_decodes_with_cantools(roundtrip: tuple[guest.GuestResult, Path]) -> None:
+    """``python3 -m cantools decode --single-line dbc/softarm.dbc < candump log``: every line
+    names its frame and carries the E2E counter the firmware codec wrote."""
+    _, out = roundtrip
+    log = sorted(out.glob("candump-*.log"))[0]
+    with log.open() as stdin:
+        proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                               str(ROOT / "dbc" / "softarm.dbc")], stdin=stdin,
+                              capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    decoded = proc.stdout.splitlines()
+    sent = traffic.arm_traffic(MODULES, ROUNDS, SEED)
+    assert len(decoded) == len(sent)
+    for line, s in zip(decoded, sent, strict=True):
+        m = DECODED_LINE.match(line)
+        assert m, f"undecoded line: {line}"
+        assert (int(m.group(1), 16), m.group(2)) == (s.can_id, s.name)
+        assert f"Counter: {s.counter}," in m.group(3)
+
+
+@needs_guest
+def test_cli_returns_exit_code_output_and_files(tmp_path: Path) -> None:
+    """``python3 -m tests.vcan.guest run --out DIR -- CMD``: the command's exit code, stdout,
+    stderr and the files it wrote to DIR come back; the guest has only lo, vcan0, vcan1."""
+    script = (f"ls /sys/class/net; echo to-stderr >&2; pwd > {tmp_path}/pwd.txt; "
+              f"touch /work-is-read-only 2>/dev/null && echo root-writable; exit 3")
+    proc = subprocess.run([sys.executable, "-m", "tests.vcan.guest", "run", "--out",
+                           str(tmp_path), "--cpus", "1", "--", "sh", "-c", script], cwd=ROOT,
+                          capture_output=True, text=True, timeout=GUEST_TIMEOUT_S, check=False)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stdout.split() == ["lo", "vcan0", "vcan1"]
+    assert "to-stderr" in proc.stderr and "vcan guest: exit 3" in proc.stderr
+    assert (tmp_path / "pwd.txt").read_text().strip() == str(ROOT)
+
+
+def _qemu_pids() -> set[int]:
+    pids = set()
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmdline = (d / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"softarm_job=" in cmdline:
+                pids.add(int(d.name))
+    return pids
+
+
+@needs_guest
+def test_hard_timeout_kills_qemu() -> None:
+    before = _qemu_pids()
+    with pytest.raises(guest.GuestError, match="timed out") as err:
+        guest.run(["sleep", "600"], timeout=2.0, cpus=1)
+    assert err.value.timed_out and err.value.result is not None
+    assert err.value.result.wall_s < 2.0 + 20.0
+    assert _qemu_pids() <= before
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"argv": []}, "argv"),
+    ({"argv": ["true"], "interfaces": ["vcan 0"]}, "interfaces"),
+    ({"argv": ["true"], "cpus": 0}, "cpus"),
+    ({"argv": ["true"], "out_dir": "/tmp/a b"}, "out_dir"),
+])
+def test_bad_arguments_name_the_field(kwargs: dict[str, object], field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        guest.run(**kwargs)  # type: ignore[arg-type]
+
+
+def test_unprepared_cache_is_a_skip_reason(tmp_path: Path) -> None:
+    reasons = guest.unavailable(tmp_path)
+    assert any(f"no prepared guest kernel in {tmp_path}" in r for r in reasons)
+    assert "tests.vcan.guest prepare" in reasons[-1]
+    assert guest.find_kernel(tmp_path) is None
+
+
+def test_module_order_puts_dependencies_first(tmp_path: Path) -> None:
+    moddir = tmp_path / "lib" / "modules" / "9.9"
+    moddir.mkdir(parents=True)
+    (moddir / "modules.dep").write_text(
+        "kernel/fs/9p/9p.ko: kernel/net/9p/9pnet.ko kernel/fs/netfs/netfs.ko\n"
+        "kernel/net/9p/9pnet.ko:\nkernel/fs/netfs/netfs.ko:\n"
+        "kernel/net/9p/9pnet_virtio.ko: kernel/net/9p/9pnet.ko\n")
+    (moddir / "modules.builtin").write_text("kernel/fs/overlayfs/overlay.ko\n")
+    order = [p.name for p in guest._module_order(moddir, ["9pnet_virtio", "9p", "overlay"])]
+    assert order == ["9pnet.ko", "9pnet_virtio.ko", "netfs.ko", "9p.ko"]
+    with pytest.raises(guest.GuestError, match="vcan"):
+        guest._module_order(moddir, ["vcan"])
+
+
+def test_guest_env_puts_this_python_first() -> None:
+    k = guest.GuestKernel("9.9", Path("/k"), Path("/k/boot/vmlinuz-9.9"), Path("/k/i"))
+    env = guest.guest_env(k, {"EXTRA": "1"})
+    assert env["PATH"].split(":")[0] == os.path.dirname(sys.executable)
+    assert "/usr/sbin" in env["PATH"].split(":")
+    assert env["SOFTARM_GUEST_MODULES"] == "/k" and env["EXTRA"] == "1"
