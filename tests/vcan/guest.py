@@ -53,6 +53,8 @@ DEFAULT_CACHE: Path = Path.home() / ".cache" / "softarm-vcan"
 PACKAGES: tuple[str, ...] = ("qemu-system-x86", "can-utils", "kmod", "iproute2",
                              "busybox-static")
 KERNEL_META_PACKAGE: str = "linux-image-amd64"
+#: Wait for a dpkg lock held by another apt run instead of failing at once.
+APT_LOCK_WAIT: tuple[str, ...] = ("-o", "DPkg::Lock::Timeout=300")
 #: Modules the initramfs loads (with their dependencies) to mount the host root.
 INITRD_MODULES: tuple[str, ...] = ("virtio_pci", "9pnet_virtio", "9p", "overlay")
 #: Bump when the initramfs layout changes: prepare then rebuilds it (not the kernel tree).
@@ -332,10 +334,11 @@ def prepare(cache: Path | str | None = None, install: bool = True,
             raise GuestError(f"missing: packages {pkgs or 'none'}, kernel "
                              f"{'ok' if kernel else 'not prepared'} (run prepare to install)")
         log("apt-get update")
-        _sh(["apt-get", "update", "-q"])
+        _sh(["apt-get", *APT_LOCK_WAIT, "update", "-q"])
         if pkgs:
             log(f"apt-get install {' '.join(pkgs)}")
-            _sh(["apt-get", "install", "-y", "-q", "--no-install-recommends", *pkgs])
+            _sh(["apt-get", *APT_LOCK_WAIT, "install", "-y", "-q", "--no-install-recommends",
+                 *pkgs])
         if kernel is not None:
             return kernel
         for meta in root.glob("*/root/boot/vmlinuz-*"):  # unpacked, older initramfs format
