@@ -116,17 +116,23 @@ def test_candump_log_decodes_with_cantools(roundtrip: tuple[guest.GuestResult, P
 
 @needs_guest
 def test_cli_returns_exit_code_output_and_files(tmp_path: Path) -> None:
-    """``python3 -m tests.vcan.guest run --out DIR -- CMD``: the command's exit code, stdout,
-    stderr and the files it wrote to DIR come back; the guest has only lo, vcan0, vcan1."""
+    """``python3 -m tests.vcan.guest run --out DIR -- python3 -m tests.vcan.record --out DIR --
+    CMD``: CMD's exit code, stdout, stderr and the files it and candump wrote to DIR come back;
+    the guest has only lo, vcan0 and vcan1; the host root is read-only in it."""
     script = (f"ls /sys/class/net; echo to-stderr >&2; pwd > {tmp_path}/pwd.txt; "
-              f"touch /work-is-read-only 2>/dev/null && echo root-writable; exit 3")
+              "cansend vcan0 123#DEADBEEF && cansend vcan1 456#01; "
+              "touch /read-only-root 2>/dev/null && echo root-writable; exit 3")
     proc = subprocess.run([sys.executable, "-m", "tests.vcan.guest", "run", "--out",
-                           str(tmp_path), "--cpus", "1", "--", "sh", "-c", script], cwd=ROOT,
-                          capture_output=True, text=True, timeout=GUEST_TIMEOUT_S, check=False)
+                           str(tmp_path), "--cpus", "1", "--", sys.executable, "-m",
+                           "tests.vcan.record", "--out", str(tmp_path), "--", "sh", "-c", script],
+                          cwd=ROOT, capture_output=True, text=True, timeout=GUEST_TIMEOUT_S,
+                          check=False)
     assert proc.returncode == 3, proc.stderr
     assert proc.stdout.split() == ["lo", "vcan0", "vcan1"]
     assert "to-stderr" in proc.stderr and "vcan guest: exit 3" in proc.stderr
     assert (tmp_path / "pwd.txt").read_text().strip() == str(ROOT)
+    rows = [CANDUMP_LINE.match(line) for line in _candump_log(tmp_path)]
+    assert [m.group(2, 3, 4) for m in rows if m] == [("vcan0", "123", "DEADBEEF")]
 
 
 def _qemu_pids() -> set[int]:

@@ -8,12 +8,12 @@ CLI (run inside the vcan guest, from the repository root)::
 
     python3 -m tests.vcan.traffic roundtrip --out DIR [--modules 3] [--rounds 4] [--seed 1]
 
-checks that vcan0 and vcan1 are up CAN interfaces (DIR/interfaces.json), starts
-``candump -l vcan0`` in DIR, opens python-can ``socketcan`` buses on vcan0 and vcan1 in this
-process, then starts a sender process (``send``) that sends the arm bus (frames.arm_bus) on
-vcan0 and the HIL bus (frames.hil_bus) on vcan1, and receives everything here
-(DIR/received.json). Every child is bounded by a timeout and ended before this exits. Exit 0
-if every frame arrived.
+checks that vcan0 and vcan1 are up CAN interfaces (DIR/interfaces.json), records vcan0 with
+``candump -l vcan0`` in DIR (tests/vcan/record.py), opens python-can ``socketcan`` buses on
+vcan0 and vcan1 in this process, then starts a sender process (``send``) that sends the arm
+bus (frames.arm_bus) on vcan0 and the HIL bus (frames.hil_bus) on vcan1, and receives it all
+here (DIR/received.json). Every child is bounded by a timeout and ended before this exits.
+Exit 0 if every frame arrived.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +33,8 @@ import can
 
 from firmware import frames
 from firmware.codec import TxFrame
+
+from .record import recording, stop
 
 ARPHRD_CAN: int = 280  #: /sys/class/net/<if>/type of a CAN interface
 IFF_UP: int = 0x1
@@ -91,20 +93,6 @@ def interface_state(name: str) -> dict[str, object]:
             "up": bool(flags & IFF_UP)}
 
 
-def raw_receivers(name: str) -> int:
-    """Unfiltered CAN_RAW sockets bound to interface ``name`` (/proc/net/can/rcvlist_all)."""
-    text = Path("/proc/net/can/rcvlist_all").read_text()
-    return sum(1 for line in text.splitlines() if line.split()[:1] == [name])
-
-
-def _wait(what: str, ok: Callable[[], bool], timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while not ok():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"{what}: not ready after {timeout:.0f} s")
-        time.sleep(0.05)
-
-
 def send(modules: int, rounds: int, seed: int) -> int:
     """Send the arm traffic on vcan0 and the HIL traffic on vcan1, interleaved."""
     arm = arm_traffic(modules, rounds, seed)
@@ -137,18 +125,6 @@ def receive(buses: dict[str, can.BusABC], counts: dict[str, int],
     return got
 
 
-def _end(proc: subprocess.Popen[bytes], sig: int = signal.SIGINT) -> int:
-    """Stop a child (``sig``, then SIGKILL after 10 s); its exit code."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
-
-
 def roundtrip(out: Path, modules: int, rounds: int, seed: int) -> int:
     """The end-to-end run of the module docstring: this process receives, a child process
     sends. Writes DIR/interfaces.json, DIR/received.json, DIR/summary.json; 0 on success."""
@@ -161,25 +137,25 @@ def roundtrip(out: Path, modules: int, rounds: int, seed: int) -> int:
     counts = {ARM_CHANNEL: len(arm_traffic(modules, rounds, seed)),
               HIL_CHANNEL: len(hil_traffic(modules, rounds, seed))}
     t0 = time.monotonic()
-    dump = subprocess.Popen(["candump", "-l", ARM_CHANNEL], cwd=out)
-    procs = [dump]
     buses = {ch: can.Bus(interface="socketcan", channel=ch) for ch in counts}
     try:
-        _wait("candump", lambda: raw_receivers(ARM_CHANNEL) >= 2, PROC_TIMEOUT_S)
-        t_ready = time.monotonic()
-        procs.append(subprocess.Popen([sys.executable, "-m", "tests.vcan.traffic", "send",
+        with recording(out, [ARM_CHANNEL]):
+            t_ready = time.monotonic()
+            sender = subprocess.Popen([sys.executable, "-m", "tests.vcan.traffic", "send",
                                        "--modules", str(modules), "--rounds", str(rounds),
-                                       "--seed", str(seed)]))
-        got = receive(buses, counts, PROC_TIMEOUT_S)
-        send_rc = procs[1].wait(timeout=PROC_TIMEOUT_S)
+                                       "--seed", str(seed)])
+            try:
+                got = receive(buses, counts, PROC_TIMEOUT_S)
+                send_rc = sender.wait(timeout=PROC_TIMEOUT_S)
+            finally:
+                stop(sender, signal.SIGTERM)
     finally:
         for bus in buses.values():
             bus.shutdown()
-        codes = [_end(p) for p in procs]
     (out / "received.json").write_text(json.dumps(got, indent=1) + "\n")
     complete = all(len(got[ch]) == n for ch, n in counts.items())
     summary = {"frames": counts, "received": {ch: len(v) for ch, v in got.items()},
-               "send_rc": send_rc, "candump_rc": codes[0], "ready_s": t_ready - t0,
+               "send_rc": send_rc, "ready_s": t_ready - t0,
                "total_s": time.monotonic() - t0,
                "candump_logs": sorted(p.name for p in out.glob("candump-*.log"))}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -188,7 +164,7 @@ def roundtrip(out: Path, modules: int, rounds: int, seed: int) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI: ``roundtrip`` (the whole run), or its parts ``send`` and ``receive``."""
+    """CLI: ``roundtrip`` (the whole run), or its sending part ``send``."""
     p = argparse.ArgumentParser(prog="python3 -m tests.vcan.traffic", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("cmd", choices=("roundtrip", "send"))
