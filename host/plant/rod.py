@@ -132,7 +132,7 @@ class ArmModel:
         n_modules: int,
         rod: RodParams | None = None,
         basis: StrainBasis | None = None,
-        n_gauss: int = 3,
+        n_gauss: int = 2,
     ) -> None:
         if int(n_modules) != n_modules or n_modules < 1:
             raise ValueError(f"n_modules must be an integer >= 1, got {n_modules!r}")
