@@ -35,7 +35,7 @@ class PlantConfig:
     n_modules: int = 3
     rod: RodParams = field(default_factory=RodParams)
     orders: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_ORDERS))
-    n_gauss: int = 3
+    n_gauss: int = 2
     integrator: IntegratorParams = field(default_factory=IntegratorParams)
     chambers: ChamberParams = field(default_factory=ChamberParams)
     sensors: SensorConfig = field(default_factory=SensorConfig)
