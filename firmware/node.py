@@ -29,7 +29,7 @@ import math
 
 from firmware import frames, params
 from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
-from firmware.cc_kinematics import cc_ik_q24
+from firmware.cc_kinematics import cc_ik_q24, cc_tip_q24
 from firmware.codec import TxFrame
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
 from firmware.fixmath import isqrt_u64
@@ -60,7 +60,16 @@ class NodeConfig:
         agent: dict | None = None,
         dynamic: dict | None = None,
         timeouts_us: dict[int, int] | None = None,
+        feedback: str = "planned",
     ) -> None:
+        """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
+        the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
+        validation, and shares p(q_bar); only the leader's tracker error closes the loop
+        through the real arm. "measured" runs them on the sensed q and shares the measured
+        local tip (the consensus then sees the dynamic layer's lag)."""
+        if feedback not in ("planned", "measured"):
+            raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
+        self.planned = feedback == "planned"
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
                                  **(agent or {}))
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
@@ -117,6 +126,7 @@ class ModuleNode:
         self.stale_neighbours = 0
         self.phi_hint = 0
         self.pose_p = [0, 0, 0]
+        self.tip_p = [0, 0, 0]  # planned local tip (feedback "planned")
         self.pose_rot = [1 << 30, 0, 0, 0, 1 << 30, 0, 0, 0, 1 << 30]
         self.pose_counter = -1  # counter of the last sample turned into q_meas
         self.gravity = [0, 0, round(params.GRAVITY_M_S2 * (1 << 24))]
@@ -172,7 +182,10 @@ class ModuleNode:
             self.pose_counter = counter
             self.fault_flags |= FAULT_SENSOR
             return 0
-        cc_ik_q24(p, self.pose_rot, self.phi_hint, self.q_meas)
+        # the branch (k, phi) / (-k, phi + pi) nearest the command, so that the agent's rates
+        # (computed at q_meas) and its integrated command share one representation
+        hint = self.agent.q_cmd[1] if self.synced else self.phi_hint
+        cc_ik_q24(p, self.pose_rot, hint, self.q_meas)
         self.phi_hint = self.q_meas[1]
         cc_strain_q24(self.q_meas[0], self.q_meas[1], self.q_meas[2],
                       self.cfg.dynamic.inv_length_q24, self.u_meas)
@@ -203,15 +216,26 @@ class ModuleNode:
         if not self.synced:
             self.state = frames.STATE_INIT
             return
+        st = self.agent
+        if measured and (self.state != frames.STATE_RUNNING and self.state != frames.STATE_HOLD):
+            self._resync()  # stopped: the plan starts from where the module really is
         if measured:
-            st = self.agent
-            st.q_meas[0] = self.q_meas[0]
-            st.q_meas[1] = self.q_meas[1]
-            st.q_meas[2] = self.q_meas[2]
             fx = self.tip_fx
-            fx[2] = self.pose_p[0]
-            fx[3] = self.pose_p[1]
-            fx[4] = self.pose_p[2]
+            if self.cfg.planned:
+                st.q_meas[0] = st.q_cmd[0]
+                st.q_meas[1] = st.q_cmd[1]
+                st.q_meas[2] = st.q_cmd[2]
+                cc_tip_q24(st.q_cmd[0], st.q_cmd[1], st.q_cmd[2], self.tip_p)
+                fx[2] = self.tip_p[0]
+                fx[3] = self.tip_p[1]
+                fx[4] = self.tip_p[2]
+            else:
+                st.q_meas[0] = self.q_meas[0]
+                st.q_meas[1] = self.q_meas[1]
+                st.q_meas[2] = self.q_meas[2]
+                fx[2] = self.pose_p[0]
+                fx[3] = self.pose_p[1]
+                fx[4] = self.pose_p[2]
             if self.tx_tip.encode(fx):
                 self.fault_flags |= FAULT_TIP_SATURATED
             self.arm_port.send(self.tx_tip.can_id, self.tx_tip.buf, self.tx_tip.length)
