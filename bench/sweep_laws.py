@@ -37,6 +37,7 @@ def main() -> int:
     ap.add_argument("--robust", action="store_true", help="add lag 0.2 s and 30 %% loss runs")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's law")
     ap.add_argument("--plan", action="store_true", help="default law with the planned leader")
+    ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
     args = ap.parse_args()
     head = f"{'N':>3} {'strategy':10} {'target':8} {'default [mm]  t1mm[s]':>24}"
     if not args.no_paper:
@@ -59,6 +60,8 @@ def main() -> int:
                 case = random_case(n, strategy, rng)
                 cases.append((f"rand{trial}", case.target, case.p_ref))
             cfg = replace(default_config(strategy), graph=args.graph, plan=args.plan)
+            if args.leader_gain is not None:
+                cfg = replace(cfg, leader_gain=args.leader_gain)
             for label, tgt, p_ref in cases:
                 kw = dict(p_ref=p_ref, t_max=args.t_max, stop_error=1e-5)
                 r = simulate_kinematic(n, strategy, tgt, cfg=cfg, **kw)
