@@ -135,27 +135,27 @@ def test_cli_returns_exit_code_output_and_files(tmp_path: Path) -> None:
     assert [m.group(2, 3, 4) for m in rows if m] == [("vcan0", "123", "DEADBEEF")]
 
 
-def _qemu_pids() -> set[int]:
-    pids = set()
+def _orphan_qemus() -> list[int]:
+    """QEMU processes of guest runs whose job folder is gone: leaked by a finished run."""
+    pids = []
     for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmdline = (d / "cmdline").read_bytes()
-            except OSError:
-                continue
-            if b"softarm_job=" in cmdline:
-                pids.add(int(d.name))
+        try:
+            args = (d / "cmdline").read_bytes().split(b"\0") if d.name.isdigit() else []
+        except OSError:
+            continue
+        for word in b" ".join(args).split():
+            if word.startswith(b"softarm_job=") and not Path(word[12:].decode()).exists():
+                pids.append(int(d.name))
     return pids
 
 
 @needs_guest
 def test_hard_timeout_kills_qemu() -> None:
-    before = _qemu_pids()
     with pytest.raises(guest.GuestError, match="timed out") as err:
         guest.run(["sleep", "600"], timeout=2.0, cpus=1)
     assert err.value.timed_out and err.value.result is not None
     assert err.value.result.wall_s < 2.0 + 20.0
-    assert _qemu_pids() <= before
+    assert _orphan_qemus() == []
 
 
 @pytest.mark.parametrize(("kwargs", "field"), [
