@@ -20,10 +20,14 @@ phi = 0, k > 0, i.e. towards -y, as in DESIGN.md's convention R = Rz(phi) Rx(k s
 moment vector M = E I kappa with kappa = k (cos phi, sin phi, 0).
 
 Sizing: E I = 6.36 N m^2 for the 60 mm module, so k = 3 1/m needs M = 19.1 N m. With the
-pattern dp_j = dp cos(theta_j - psi), |M| = 1.5 A_c r_c dp, so the 3000 kPa of modulation around
-the bias gives 28.8 N m (k up to 4.5 1/m at rest length without gravity) and +-3600 N axially
-(+-12.7 % strain). These pressures are high for a pneumatic soft arm because the paper's module
-is stiff (E = 10 MPa); the design scales linearly to softer materials.
+pattern dp_j = dp cos(theta_j - psi), |M| = 1.5 A_c r_c dp, so the 4000 kPa of modulation around
+the bias gives 45.9 N m (k up to 7.2 1/m at rest length without gravity) and +-5400 N axially
+(+-19 % strain). The hardest paper case, 5-module Bipartite Consensus at the SoRoSim target,
+needs k = 3.2 1/m at s = 1.07 L: 20.4 N m and 1980 N together, about 7.2 MPa in one chamber
+before gravity, so the limits leave ~10 % margin. The chambers (12 mm bore at 17 mm) fit the
+30 mm radius section with 5 mm walls. These pressures are hydraulic-level, far beyond a real
+pneumatic soft arm, because the paper's module is stiff (E = 10 MPa); the design scales
+linearly to softer materials (pressures scale with E).
 """
 
 from __future__ import annotations
@@ -42,11 +46,11 @@ GRAVITY_M_S2: float = 9.81
 # --- Chamber geometry (this project's design) ----------------------------------------------
 CHAMBER_COUNT: int = 3
 CHAMBER_ANGLES_RAD: tuple[float, float, float] = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
-CHAMBER_AREA_M2: float = 4.0e-4  # each chamber, circular bore of 11.3 mm radius
-CHAMBER_RADIUS_M: float = 0.016  # centroid distance from the module axis
+CHAMBER_AREA_M2: float = 4.5e-4  # each chamber, circular bore of 12.0 mm radius
+CHAMBER_RADIUS_M: float = 0.017  # centroid distance from the module axis
 P_MIN_PA: float = 0.0  # absolute chamber pressure limits (gauge)
-P_MAX_PA: float = 6.0e6
-P_BIAS_PA: float = 3.0e6  # all chambers at this pressure: rest length L, straight
+P_MAX_PA: float = 8.0e6
+P_BIAS_PA: float = 4.0e6  # all chambers at this pressure: rest length L, straight
 VALVE_TIME_CONSTANT_S: float = 0.02  # first-order pressure dynamics
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import cantools
 import pytest
 
-from firmware import codec, e2e, frames, rx_check
+from firmware import codec, e2e, frames, params, rx_check
 from firmware.codec import FrameCodec, TxFrame
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,13 +135,14 @@ def test_pressure_and_quaternion_conversions() -> None:
     hil = frames.hil_bus(2)
     press = TxFrame(next(f for f in hil.frames if f.name == "HilPressureCmd_02"))
     kpa = 1 << 16
-    assert press.encode([0, 0, 3000 * kpa, 6500 * kpa, -5 * kpa]) == 2  # 6500 and -5 clip
+    p_max = round(params.P_MAX_PA / 1000)
+    assert press.encode([0, 0, 3000 * kpa, (p_max + 500) * kpa, -5 * kpa]) == 2  # both clip
     out = [0] * 5
     press.codec.unpack(press.buf, out)
-    assert out[2:] == [48000, 96000, 0]
+    assert out[2:] == [3000 * 16, p_max * 16, 0]
     fx = [0] * 5
     press.codec.to_fixed(out, fx)
-    assert fx[2:] == [3000 * kpa, 6000 * kpa, 0]
+    assert fx[2:] == [3000 * kpa, p_max * kpa, 0]
     quat = TxFrame(next(f for f in hil.frames if f.name == "HilTipOrientation_01"))
     one = 1 << 30
     assert quat.encode([0, 0, one, -one, one // 2]) == 1  # +1.0 saturates to 1 - 2**-16
