@@ -191,21 +191,19 @@ def q24_div(a: int, b: int) -> int:
 
 
 def isqrt_u64(x: int) -> int:
-    """floor(sqrt(x)) for 0 <= x < 2**64 by the bitwise (digit-by-digit) method; x < 0 -> 0."""
+    """floor(sqrt(x)) for 0 <= x < 2**64 by Newton's iteration; x <= 0 -> 0.
+
+    The start 2**ceil(bits / 2) lies above the root, so the iterates decrease monotonically to
+    floor(sqrt(x)) (C: the bit count is 64 - __builtin_clzll(x); at most 6 iterations).
+    """
     if x <= 0:
         return 0
-    result = 0
-    bit = 1 << 62
-    while bit > x:
-        bit >>= 2
-    while bit != 0:
-        if x >= result + bit:
-            x -= result + bit
-            result = (result >> 1) + bit
-        else:
-            result >>= 1
-        bit >>= 2
-    return result
+    r = 1 << ((x.bit_length() + 1) >> 1)
+    while True:
+        nxt = (r + x // r) >> 1
+        if nxt >= r:
+            return r
+        r = nxt
 
 
 def q24_sqrt(x: int) -> int:

@@ -162,3 +162,8 @@ def test_config_conversion_names_the_bad_field():
             assert "kp_gain" in str(exc)
         else:
             raise AssertionError(f"{bad!r} accepted")
+
+
+@given(st.integers(min_value=0, max_value=2**64 - 1))
+def test_integer_square_root_is_exact_over_the_uint64_domain(x: int):
+    assert fm.isqrt_u64(x) == math.isqrt(x)
