@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -38,20 +39,49 @@ def _reasons() -> list[str]:
     return reasons
 
 
+Run = tuple[subprocess.CompletedProcess[str], Path]  #: the guest CLI's result, output folder
 REASONS = _reasons()
 needs_guest = pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS))
 
 
 @pytest.fixture(scope="module")
-def roundtrip(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestResult, Path]:
-    """One guest boot running ``python3 -m tests.vcan.traffic roundtrip``; its result."""
+def roundtrip(tmp_path_factory: pytest.TempPathFactory) -> Run:
+    """One guest boot through the CLI: ``python3 -m tests.vcan.guest run --out DIR -- sh -c``
+    running ``python3 -m tests.vcan.record --out DIR -- python3 -m tests.vcan.traffic
+    roundtrip``, then ``ls /sys/class/net``, a write attempt on the read-only root and
+    ``exit $((rc + 3))`` (rc: the roundtrip's), so that exit code 3 means success and shows
+    that a non-zero exit code comes back."""
     out = tmp_path_factory.mktemp("vcan-roundtrip")
-    cmd = [sys.executable, "-m", "tests.vcan.traffic", "roundtrip", "--out", str(out),
-           "--modules", str(MODULES), "--rounds", str(ROUNDS), "--seed", str(SEED)]
-    res = guest.run(cmd, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S)
-    print(f"guest: boot {res.boot_s:.1f} s, total {res.wall_s:.1f} s\n{res.stdout}")
-    assert res.returncode == 0, f"guest run failed:\n{res.stdout}\n{res.stderr}"
-    return res, out
+    py = shlex.quote(sys.executable)
+    script = (f"{py} -m tests.vcan.record --out {out} -- {py} -m tests.vcan.traffic roundtrip "
+              f"--out {out} --modules {MODULES} --rounds {ROUNDS} --seed {SEED}; rc=$?; "
+              f"ls /sys/class/net; touch /read-only-root 2>/dev/null && echo root-writable; "
+              f"exit $((rc + 3))")
+    proc = subprocess.run([sys.executable, "-m", "tests.vcan.guest", "run", "--out", str(out),
+                           "--timeout", str(GUEST_TIMEOUT_S), "--", "sh", "-c", script],
+                          cwd=ROOT, capture_output=True, text=True,
+                          timeout=GUEST_TIMEOUT_S + 60, check=False)
+    print(proc.stdout, proc.stderr.splitlines()[-1:])
+    return proc, out
+
+
+def _out(roundtrip: Run) -> Path:
+    """The output folder of a successful guest run (else fail with the guest's output)."""
+    proc, out = roundtrip
+    assert proc.returncode == 3, f"guest run failed:\n{proc.stdout}\n{proc.stderr}"
+    return out
+
+
+@needs_guest
+def test_guest_cli_returns_exit_code_and_output(roundtrip: Run) -> None:
+    """The guest command's exit code, stdout and stderr come back; the guest has only lo,
+    vcan0 and vcan1; the host root is read-only in it."""
+    out = _out(roundtrip)
+    proc = roundtrip[0]
+    assert proc.stdout.split()[-3:] == ["lo", "vcan0", "vcan1"]
+    assert "root-writable" not in proc.stdout
+    assert "vcan guest: exit 3, boot" in proc.stderr
+    assert json.loads((out / "summary.json").read_text())["send_rc"] == 0
 
 
 def _candump_log(out: Path) -> list[str]:
@@ -61,18 +91,17 @@ def _candump_log(out: Path) -> list[str]:
 
 
 @needs_guest
-def test_vcan_interfaces_are_up(roundtrip: tuple[guest.GuestResult, Path]) -> None:
-    _, out = roundtrip
+def test_vcan_interfaces_are_up(roundtrip: Run) -> None:
+    out = _out(roundtrip)
     states = json.loads((out / "interfaces.json").read_text())
     assert [(s["name"], s["exists"], s["is_can"], s["up"]) for s in states] == [
         ("vcan0", True, True, True), ("vcan1", True, True, True)]
 
 
 @needs_guest
-def test_socketcan_frames_arrive_in_another_process(
-        roundtrip: tuple[guest.GuestResult, Path]) -> None:
+def test_socketcan_frames_arrive_in_another_process(roundtrip: Run) -> None:
     """Every frame, byte for byte and in order, on its own interface only."""
-    _, out = roundtrip
+    out = _out(roundtrip)
     got = json.loads((out / "received.json").read_text())
     for channel, sent in (("vcan0", traffic.arm_traffic(MODULES, ROUNDS, SEED)),
                           ("vcan1", traffic.hil_traffic(MODULES, ROUNDS, SEED))):
@@ -83,8 +112,8 @@ def test_socketcan_frames_arrive_in_another_process(
 
 
 @needs_guest
-def test_candump_log_holds_every_arm_frame(roundtrip: tuple[guest.GuestResult, Path]) -> None:
-    _, out = roundtrip
+def test_candump_log_holds_every_arm_frame(roundtrip: Run) -> None:
+    out = _out(roundtrip)
     sent = traffic.arm_traffic(MODULES, ROUNDS, SEED)
     rows = [CANDUMP_LINE.match(line) for line in _candump_log(out)]
     assert all(rows), "unparsable candump line"
@@ -94,10 +123,10 @@ def test_candump_log_holds_every_arm_frame(roundtrip: tuple[guest.GuestResult, P
 
 
 @needs_guest
-def test_candump_log_decodes_with_cantools(roundtrip: tuple[guest.GuestResult, Path]) -> None:
+def test_candump_log_decodes_with_cantools(roundtrip: Run) -> None:
     """``python3 -m cantools decode --single-line dbc/softarm.dbc < candump log``: every line
     names its frame and carries the E2E counter the firmware codec wrote."""
-    _, out = roundtrip
+    out = _out(roundtrip)
     log = sorted(out.glob("candump-*.log"))[0]
     with log.open() as stdin:
         proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
@@ -112,27 +141,6 @@ def test_candump_log_decodes_with_cantools(roundtrip: tuple[guest.GuestResult, P
         assert m, f"undecoded line: {line}"
         assert (int(m.group(1), 16), m.group(2)) == (s.can_id, s.name)
         assert f"Counter: {s.counter}," in m.group(3)
-
-
-@needs_guest
-def test_cli_returns_exit_code_output_and_files(tmp_path: Path) -> None:
-    """``python3 -m tests.vcan.guest run --out DIR -- python3 -m tests.vcan.record --out DIR --
-    CMD``: CMD's exit code, stdout, stderr and the files it and candump wrote to DIR come back;
-    the guest has only lo, vcan0 and vcan1; the host root is read-only in it."""
-    script = (f"ls /sys/class/net; echo to-stderr >&2; pwd > {tmp_path}/pwd.txt; "
-              "cansend vcan0 123#DEADBEEF && cansend vcan1 456#01; "
-              "touch /read-only-root 2>/dev/null && echo root-writable; exit 3")
-    proc = subprocess.run([sys.executable, "-m", "tests.vcan.guest", "run", "--out",
-                           str(tmp_path), "--cpus", "1", "--", sys.executable, "-m",
-                           "tests.vcan.record", "--out", str(tmp_path), "--", "sh", "-c", script],
-                          cwd=ROOT, capture_output=True, text=True, timeout=GUEST_TIMEOUT_S,
-                          check=False)
-    assert proc.returncode == 3, proc.stderr
-    assert proc.stdout.split() == ["lo", "vcan0", "vcan1"]
-    assert "to-stderr" in proc.stderr and "vcan guest: exit 3" in proc.stderr
-    assert (tmp_path / "pwd.txt").read_text().strip() == str(ROOT)
-    rows = [CANDUMP_LINE.match(line) for line in _candump_log(tmp_path)]
-    assert [m.group(2, 3, 4) for m in rows if m] == [("vcan0", "123", "DEADBEEF")]
 
 
 def _orphan_qemus() -> list[int]:

@@ -4,16 +4,16 @@
 round, packed by the firmware codec (firmware.codec.TxFrame: E2E counter and CRC) from seeded
 random in-range fixed-point values, so host and guest compute the same bytes independently.
 
-CLI (run inside the vcan guest, from the repository root)::
+CLI (run inside the vcan guest, from the repository root; tests/test_vcan_guest.py wraps it in
+``python3 -m tests.vcan.record --out DIR --`` so that candump -l records vcan0 meanwhile)::
 
     python3 -m tests.vcan.traffic roundtrip --out DIR [--modules 3] [--rounds 4] [--seed 1]
 
-checks that vcan0 and vcan1 are up CAN interfaces (DIR/interfaces.json), records vcan0 with
-``candump -l vcan0`` in DIR (tests/vcan/record.py), opens python-can ``socketcan`` buses on
-vcan0 and vcan1 in this process, then starts a sender process (``send``) that sends the arm
-bus (frames.arm_bus) on vcan0 and the HIL bus (frames.hil_bus) on vcan1, and receives it all
-here (DIR/received.json). Every child is bounded by a timeout and ended before this exits.
-Exit 0 if every frame arrived.
+checks that vcan0 and vcan1 are up CAN interfaces (DIR/interfaces.json), opens python-can
+``socketcan`` buses on vcan0 and vcan1 in this process, then starts a sender process
+(``send``) that sends the arm bus (frames.arm_bus) on vcan0 and the HIL bus (frames.hil_bus)
+on vcan1, and receives it all here (DIR/received.json, DIR/summary.json). The sender is
+bounded by a timeout and ended before this exits. Exit 0 if every frame arrived.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import can
 from firmware import frames
 from firmware.codec import TxFrame
 
-from .record import recording, stop
+from .record import stop
 
 ARPHRD_CAN: int = 280  #: /sys/class/net/<if>/type of a CAN interface
 IFF_UP: int = 0x1
@@ -139,25 +139,21 @@ def roundtrip(out: Path, modules: int, rounds: int, seed: int) -> int:
     t0 = time.monotonic()
     buses = {ch: can.Bus(interface="socketcan", channel=ch) for ch in counts}
     try:
-        with recording(out, [ARM_CHANNEL]):
-            t_ready = time.monotonic()
-            sender = subprocess.Popen([sys.executable, "-m", "tests.vcan.traffic", "send",
-                                       "--modules", str(modules), "--rounds", str(rounds),
-                                       "--seed", str(seed)])
-            try:
-                got = receive(buses, counts, PROC_TIMEOUT_S)
-                send_rc = sender.wait(timeout=PROC_TIMEOUT_S)
-            finally:
-                stop(sender, signal.SIGTERM)
+        sender = subprocess.Popen([sys.executable, "-m", "tests.vcan.traffic", "send",
+                                   "--modules", str(modules), "--rounds", str(rounds),
+                                   "--seed", str(seed)])
+        try:
+            got = receive(buses, counts, PROC_TIMEOUT_S)
+            send_rc = sender.wait(timeout=PROC_TIMEOUT_S)
+        finally:
+            stop(sender, signal.SIGTERM)
     finally:
         for bus in buses.values():
             bus.shutdown()
     (out / "received.json").write_text(json.dumps(got, indent=1) + "\n")
     complete = all(len(got[ch]) == n for ch, n in counts.items())
     summary = {"frames": counts, "received": {ch: len(v) for ch, v in got.items()},
-               "send_rc": send_rc, "ready_s": t_ready - t0,
-               "total_s": time.monotonic() - t0,
-               "candump_logs": sorted(p.name for p in out.glob("candump-*.log"))}
+               "send_rc": send_rc, "total_s": time.monotonic() - t0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps(summary))
     return 0 if send_rc == 0 and complete else 1
