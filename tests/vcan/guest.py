@@ -502,8 +502,8 @@ def _parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("run", help="run a command in the guest (after --)")
     pr.add_argument("--out", type=Path, default=None, help="output folder shared read-write")
     pr.add_argument("--timeout", type=float, default=600.0, help="whole run [s] (default 600)")
-    pr.add_argument("--cpus", type=int, default=2)
-    pr.add_argument("--memory", type=int, default=2048, help="guest memory [MiB]")
+    pr.add_argument("--cpus", type=int, default=2, help="guest vCPUs (default 2)")
+    pr.add_argument("--memory", type=int, default=2048, help="guest memory [MiB] (default 2048)")
     pr.add_argument("--interfaces", default=",".join(DEFAULT_INTERFACES),
                     help="comma-separated vcan interfaces (default vcan0,vcan1)")
     pr.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARGS...]")
@@ -522,7 +522,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.cmd == "status":
             reasons = unavailable(args.cache)
-            print("\n".join(reasons) if reasons else f"ready: {find_kernel(args.cache)}")
+            k = find_kernel(args.cache)
+            print("\n".join(reasons) if reasons or k is None else
+                  f"ready: kernel {k.version} in {k.root.parent}")
             return 1 if reasons else 0
         command = args.command[1:] if args.command[:1] == ["--"] else args.command
         kernel = find_kernel(args.cache)
