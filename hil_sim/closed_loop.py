@@ -66,7 +66,9 @@ class LoopConfig:
     clock_jitter_us: float = 20.0
     record_period_ms: int = 20
     gravity: str = "hanging"
-    sensors: SensorConfig = field(default_factory=SensorConfig)
+    # the modules' pose sensors measure in their physical (material, torsion-free) flange
+    # frames, where the chambers are: see docs/closed_loop.md, "Frames"
+    sensors: SensorConfig = field(default_factory=lambda: SensorConfig(frames="material"))
     agent: dict = field(default_factory=dict)
     dynamic: dict = field(default_factory=dict)
 
@@ -354,7 +356,8 @@ class ClosedLoop:
     def _result(self, wall: float) -> LoopResult:
         rec = self._records
         gt = self.plant.ground_truth()
-        node_stats = {p.name: p.stats.as_dict() for p in self.arm.ports}
+        arm_stats = self.arm.stats().to_dict()
+        node_stats = arm_stats["nodes"]
         rx_counts = {}
         for s in self.slots:
             counts = s.firmware.arm_rx.counts
@@ -368,7 +371,7 @@ class ClosedLoop:
             q=np.array([r[2] for r in rec]), q_cmd=np.array([r[3] for r in rec]),
             pressures_kpa=np.array([r[4] for r in rec]), states=np.array([r[5] for r in rec]),
             stale=np.array([r[6] for r in rec]), backbone=gt.backbone, frame_pos=gt.frame_pos,
-            tip=gt.frame_pos[-1], arm_stats=self.arm.stats().to_dict(), node_stats=node_stats,
+            tip=gt.frame_pos[-1], arm_stats=arm_stats, node_stats=node_stats,
             rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s)
 
 

@@ -13,6 +13,7 @@ import sys
 
 #: subcommand name -> (module path, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("hil_sim.cli.run", "closed loop in simulated time: firmware, plant, modelled CAN bus"),
     "demo": ("hil_sim.cli.demo", "kinematic-only demo: N firmware agents, ideal communication"),
     "dbc": ("hil_sim.cli.dbc", "regenerate or --check the DBC files and docs/protocol.md"),
     "report": ("hil_sim.cli.report", "check a bus log's periods, E2E, load and budgets"),

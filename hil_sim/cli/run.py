@@ -1,0 +1,83 @@
+"""``softarm run [SCENARIO] [options]``: the whole arm in the loop in simulated time."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from hil_sim.closed_loop import ClosedLoop
+from hil_sim.scenario import config_from_tables, load_scenario
+from hil_sim.summary import summarize, table
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_consensus.toml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help="scenario TOML (default: the paper's 3-module Consensus case)")
+    parser.add_argument("--modules", type=int)
+    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"))
+    parser.add_argument("--graph", choices=("path", "all", "star"))
+    parser.add_argument("--law", choices=("default", "paper"))
+    parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
+    parser.add_argument("--duration", type=float, help="simulated seconds")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
+    parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
+    parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
+    parser.add_argument("--bitrate", type=int, help="arm bus bitrate [bit/s]")
+    parser.add_argument("--out", default="out/run", help="output folder (default out/run)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    _, tables = load_scenario(path)
+    overrides = {"modules": args.modules, "strategy": args.strategy, "graph": args.graph,
+                 "law": args.law, "target": args.target, "duration_s": args.duration,
+                 "seed": args.seed, "loss": args.loss, "latency_ms": args.latency_ms,
+                 "jitter_ms": args.jitter_ms, "bitrate": args.bitrate}
+    cfg = config_from_tables(tables, path.name, overrides)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from host.buslogger import BusLogger
+
+    logs = [out / "arm.log", out / "arm.blf", out / "arm.asc"]
+    logger = BusLogger(None, logs, quiet=True, channel_map={"arm": 0})
+    loop = ClosedLoop(cfg, tap=logger.handle)
+    progress = None if args.quiet else _progress_bar(cfg.duration_s)
+    try:
+        result = loop.run(progress)
+    finally:
+        logger.close()
+    if progress is not None:
+        print(file=sys.stderr)
+    summary = summarize(result)
+    summary["scenario"] = str(path)
+    summary["logs"] = [str(p) for p in logs]
+    if not args.no_figures:
+        from hil_sim.figures import write_figures
+
+        summary["figures"] = [str(p) for p in write_figures(result, out)]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(table(summary))
+    print(f"wrote {out / 'summary.json'}, {len(logs)} bus logs"
+          + ("" if args.no_figures else ", figures"))
+    return 0 if result.final_error < 1e-3 else 1
+
+
+def _progress_bar(duration_s: float):
+    width = 30
+
+    def show(t_s: float, err_m: float) -> None:
+        done = min(1.0, t_s / duration_s)
+        bar = "#" * int(done * width) + "-" * (width - int(done * width))
+        err = "" if math.isnan(err_m) else f"tip error {err_m * 1e3:9.3f} mm"
+        print(f"\r[{bar}] {t_s:6.1f}/{duration_s:.1f} s  {err}", end="", file=sys.stderr,
+              flush=True)
+
+    return show
