@@ -77,7 +77,10 @@ class NodeConfig:
         self.modules = modules
         self.index = index
         self.fd = fd
-        self.timeouts_us = dict(timeouts_us or {})
+        # a neighbour's tip is stale after two missed kinematic periods (one lost frame is
+        # tolerated; a dropped node is flagged within three periods)
+        tip_timeout = int(2_000_000 / kinematic_hz)
+        self.timeouts_us = {frames.KIND_MODULE_TIP: tip_timeout, **(timeouts_us or {})}
         self.chord_max_q24 = 2 * self.agent.s_max_q24
 
 
