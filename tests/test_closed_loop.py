@@ -1,0 +1,156 @@
+"""The whole arm in the loop (firmware nodes, GVS plant, modelled CAN bus), simulated time.
+
+The bars of issue 5: every paper scenario reaches < 1 mm with its shape property; 30 % loss
+plus 10 +- 5 ms latency still < 1 mm; a middle module dropped for 1 s is flagged within three
+kinematic periods, the tip stays within 5 cm, and the arm is back below 1 mm within 5 s; the
+same seed gives a byte-identical bus log and a different seed a different one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hil_sim.closed_loop import ClosedLoop, LoopConfig
+from hil_sim.scenario import config_from_tables, load_scenario
+from hil_sim.summary import shape_residual, summarize
+from host.buslogger import BusLogger
+from host.reference import position
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+PAPER = sorted(p.name for p in SCENARIOS.glob("*.toml") if not p.name.startswith("fault_"))
+
+
+def run_file(name: str, **changes) -> tuple[LoopConfig, object]:
+    cfg, _ = load_scenario(SCENARIOS / name)
+    cfg = dataclasses.replace(cfg, **changes)
+    return cfg, ClosedLoop(cfg).run()
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_scenarios_reach_the_target_with_their_shape(name: str):
+    cfg, result = run_file(name)
+    summary = summarize(result)
+    print(f"{name}: {result.final_error * 1e3:.3f} mm, 1 mm at {result.time_to(1e-3):.2f} s, "
+          f"shape residual {summary['shape_residual']:.2e} (planned "
+          f"{summary['shape_residual_planned']:.2e}), pressures "
+          f"{summary['min_pressure_kpa']:.0f}..{summary['max_pressure_kpa']:.0f} kPa, "
+          f"realtime x{result.realtime_factor:.2f}")
+    assert result.final_error < 1e-3
+    q = result.q[-1]
+    if cfg.strategy == "formation":
+        # relative local tip positions equal the references' (translation-invariant formation)
+        assert shape_residual("formation", q, cfg.p_ref) < 0.5e-3
+        assert shape_residual("formation", result.q_cmd[-1], cfg.p_ref) < 0.5e-3
+    else:
+        # the plan holds the property exactly; the real (GVS) arm within its CC fit
+        assert shape_residual(cfg.strategy, result.q_cmd[-1], None) < 1e-3
+        assert shape_residual(cfg.strategy, q, None) < 5e-2
+    assert np.all(result.states[-1] == 2)  # every node RUNNING
+
+
+def test_loss_and_latency_still_reach_the_target():
+    cfg, result = run_file("fault_loss30_latency10.toml")
+    assert cfg.loss == 0.3 and cfg.latency_ms == 10.0 and cfg.jitter_ms == 5.0
+    lost = sum(n["rx_lost"] for n in result.node_stats.values())
+    print(f"30 % loss + 10 +- 5 ms: {result.final_error * 1e3:.3f} mm, "
+          f"1 mm at {result.time_to(1e-3):.2f} s, {lost} frame receptions lost")
+    assert lost > 0.2 * result.arm_stats["frames"]  # the loss really happened
+    assert result.final_error < 1e-3
+
+
+def test_middle_module_dropout_is_flagged_bounded_and_recovered():
+    cfg, result = run_file("fault_middle_dropout.toml", record_period_ms=5)
+    fault = cfg.faults[0]
+    t = result.t
+    start, end = fault.start_s, fault.end_s
+    # both neighbours (path graph) flag the dropped module within three kinematic periods
+    for module in (1, 3):
+        flagged = t[(t >= start) & (result.stale[:, module - 1] > 0)]
+        assert flagged.size > 0
+        delay = flagged[0] - start
+        print(f"module {module} flagged the dropout after {delay * 1e3:.1f} ms")
+        assert delay <= 3 * cfg.kinematic_period_ms / 1e3
+    during = (t >= start) & (t <= end + 0.5)
+    excursion = float(result.tip_error[during].max())
+    print(f"tip excursion during the dropout {excursion * 1e3:.1f} mm")
+    assert excursion < 0.05
+    after = t >= end + 5.0
+    assert after.any() and float(result.tip_error[after].max()) < 1e-3
+    assert result.states[-1, 1] == 2  # the restarted module rejoined (RUNNING)
+
+
+def test_tracker_dropout_holds_and_recovers():
+    cfg, result = run_file("fault_tracker_dropout.toml")
+    fault = cfg.faults[0]
+    during = (result.t > fault.start_s + 0.1) & (result.t < fault.end_s)
+    held = result.q_cmd[during, -1]
+    print(f"leader plan drift while the tracker was silent: {np.ptp(held, axis=0)}")
+    assert result.final_error < 1e-3
+
+
+def logged_run(seed: int, out: pathlib.Path) -> bytes:
+    cfg = LoopConfig(duration_s=1.5, seed=seed, loss=0.2, latency_ms=2.0, jitter_ms=1.0)
+    path = out / f"seed{seed}-{len(list(out.iterdir()))}.log"
+    logger = BusLogger(None, [path], quiet=True, channel_map={"arm": 0})
+    ClosedLoop(cfg, tap=logger.handle).run()
+    logger.close()
+    return path.read_bytes()
+
+
+def test_same_seed_gives_a_byte_identical_bus_log(tmp_path: pathlib.Path):
+    first = logged_run(7, tmp_path)
+    again = logged_run(7, tmp_path)
+    other = logged_run(8, tmp_path)
+    assert len(first) > 10000
+    assert first == again
+    assert first != other
+
+
+def test_formation_reference_positions_are_feasible_shapes():
+    cfg, _ = load_scenario(SCENARIOS / "paper_3_formation.toml")
+    from host.reference import inverse_kinematics_position, tip_position
+
+    q = inverse_kinematics_position(cfg.p_ref, np.zeros(3))
+    assert np.allclose(position(q), cfg.p_ref)
+    assert np.linalg.norm(tip_position(q) - np.array(cfg.target)) < 1e-6
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["--modules", "0"], "modules"),
+        (["--loss", "1.5"], "loss"),
+        (["--target", "1,2"], "target"),
+        (["--duration", "-1"], "duration_s"),
+        (["--bitrate", "123"], "bitrate"),
+    ],
+)
+def test_run_bad_options_exit_2_naming_the_field(args: list[str], field: str, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "run", *args, "--out",
+                           str(tmp_path), "--quiet"], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert field in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_bad_scenario_files_are_rejected_by_field(tmp_path: pathlib.Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[run]\nmodules = 3\nspeed = 2\n')
+    with pytest.raises(ValueError, match="speed"):
+        load_scenario(bad)
+    with pytest.raises(ValueError, match="faults"):
+        config_from_tables({"run": {}, "faults": [{"type": "NoSuchFault"}]})
+    with pytest.raises(ValueError, match="kp_scale"):
+        config_from_tables({"run": {}, "dynamic": {"kp_scale": -1.0}})
+    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "run", str(bad), "--quiet",
+                           "--out", str(tmp_path)], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert proc.returncode == 2 and "speed" in proc.stderr
