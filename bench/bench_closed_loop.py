@@ -1,0 +1,44 @@
+"""Realtime factor (simulated seconds per wall second) of the closed loop in simulated time,
+for 3, 5, 10 and 20 modules at the default rates (kinematic 100 Hz, dynamic 1 kHz, plant 1 ms,
+arm bus 1 Mbit/s), one run per size in the same process.
+
+    python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20]
+
+Each run starts straight, hanging, and drives to a reachable Consensus target; the figure
+includes the firmware of every node, both channels, the plant, the tracker and the host.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
+from host.reference import tip_position  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per run")
+    parser.add_argument("--modules", type=int, nargs="+", default=[3, 5, 10, 20])
+    args = parser.parse_args()
+    print(f"{'modules':>7s} {'simulated s':>12s} {'wall s':>8s} {'realtime x':>11s} "
+          f"{'ms wall per sim ms':>19s}")
+    for n in args.modules:
+        target = tip_position(np.tile([0.3, 0.2, 0.205], (n, 1)))
+        cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds)
+        loop = ClosedLoop(cfg)
+        t0 = time.perf_counter()
+        result = loop.run()
+        wall = time.perf_counter() - t0
+        print(f"{n:7d} {args.seconds:12.1f} {wall:8.2f} {result.realtime_factor:11.2f} "
+              f"{wall / args.seconds:19.3f}")
+
+
+if __name__ == "__main__":
+    main()

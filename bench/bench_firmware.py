@@ -1,0 +1,130 @@
+"""Microseconds per kinematic and dynamic step of the Python firmware, beside the float64
+reference, in one run (ratios side by side: this machine is noisy).
+
+    python3 bench/bench_firmware.py [--repeat 2000]
+
+Kinematic step: firmware.agent.agent_step of one module (a follower, and the leader with its
+family Jacobian, for each strategy) against host.reference_laws.law_rates for the whole arm
+divided by N (the reference is vectorised over modules). Dynamic step: the node's IK from the
+sensed pose + strain + firmware.dynamic_control.dyn_step, against the float equivalent
+(host.plant.sensors.fit_cc + numpy PID).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from firmware import agent as ag
+from firmware.cc_kinematics import cc_ik_q24, cc_rotation_q30, cc_tip_q24
+from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
+from host.reference import position
+from host.reference_laws import LawConfig, law_rates
+from host.shapes import random_case
+
+Q24 = 1 << 24
+
+
+def per_call_us(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best * 1e6
+
+
+def firmware_agent(n: int, strategy: str, index: int):
+    case = random_case(n, strategy, np.random.default_rng(1))
+    cfg = ag.AgentConfig(modules=n, index=index)
+    st = ag.AgentState(n)
+    st.strategy = ag.STRATEGIES.index(strategy)
+    st.graph = ag.GRAPH_STAR
+    q = case.q[index - 1] * 0.9
+    st.q_meas[:] = [int(v * Q24) for v in q]
+    st.q_cmd[:] = st.q_meas
+    st.nbr_p[:] = [int(v * Q24) for v in position(case.q * 0.9).ravel()]
+    st.nbr_fresh[:] = [1] * n
+    st.p_ref[:] = [int(v * Q24) for v in case.p_ref.ravel()]
+    st.tip[:] = [int(v * Q24) for v in case.target * 0.98]
+    st.target[:] = [int(v * Q24) for v in case.target]
+    st.tip_fresh = st.target_fresh = 1
+    return lambda: ag.agent_step(cfg, st)
+
+
+def reference_law(n: int, strategy: str):
+    case = random_case(n, strategy, np.random.default_rng(1))
+    cfg = LawConfig(strategy=strategy)
+    q = case.q * 0.9
+    p_rx = np.broadcast_to(position(q), (n, n, 3)).copy()
+    z = case.p_ref[:, None, :] - case.p_ref[None, :, :]
+    tip = case.target * 0.98
+    phi_model = np.zeros(n - 1)
+    return lambda: law_rates(cfg, q, p_rx, tip, np.eye(3), case.target, z, phi_model)
+
+
+def firmware_dynamic():
+    cfg = DynamicConfig(modules=3, index=1)
+    st = DynamicState()
+    q = [int(0.9 * Q24), int(0.3 * Q24), int(0.21 * Q24)]
+    p = [0, 0, 0]
+    rot = [0] * 9
+    cc_tip_q24(q[0], q[1], q[2], p)
+    cc_rotation_q30(q[0], q[1], q[2], rot)
+    q_meas = [0, 0, 0]
+    u_meas = [0, 0, 0]
+    u_ref = [int(0.85 * Q24), int(0.2 * Q24), int(0.02 * Q24)]
+    grav = [0, 0, int(9.81 * Q24)]
+
+    def step() -> None:
+        cc_ik_q24(p, rot, q[1], q_meas)
+        cc_strain_q24(q_meas[0], q_meas[1], q_meas[2], cfg.inv_length_q24, u_meas)
+        dyn_step(cfg, st, u_ref, u_meas, grav)
+
+    return step
+
+
+def reference_dynamic():
+    from host.plant.sensors import cc_pose, fit_cc
+
+    rot, pos = cc_pose(np.array([0.9, 0.3, 0.21]))
+    kp = np.array([6.36, 6.36, 28274.0])
+    integ = np.zeros(3)
+    u_ref = np.array([0.85, 0.2, 0.02])
+    a_inv = np.linalg.inv(np.array([[0.0, 1.0, -1.0], [-1.0, 0.5, 0.5], [1.0, 1.0, 1.0]]))
+
+    def step() -> None:
+        q = fit_cc(rot, pos, 0.3)
+        u = np.array([q[0] * np.cos(q[1]), q[0] * np.sin(q[1]), q[2] / 0.205 - 1.0])
+        e = u_ref - u
+        integ[:] += e * 1e-3
+        a_inv @ (kp * e + integ)
+
+    return step
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=500)
+    args = parser.parse_args()
+    r = args.repeat
+    print(f"{'step':44s} {'firmware us':>12s} {'float ref us':>13s} {'ratio':>7s}")
+    for n in (3, 5, 8):
+        for strategy in ("consensus", "bipartite", "formation"):
+            ref_us = per_call_us(reference_law(n, strategy), max(20, r // 10)) / n
+            follower = per_call_us(firmware_agent(n, strategy, 1), r)
+            leader = per_call_us(firmware_agent(n, strategy, n), max(20, r // 5))
+            print(f"kinematic N={n} {strategy:10s} follower        {follower:12.1f} "
+                  f"{ref_us:13.1f} {follower / ref_us:7.2f}")
+            print(f"kinematic N={n} {strategy:10s} leader          {leader:12.1f} "
+                  f"{ref_us:13.1f} {leader / ref_us:7.2f}")
+    fw = per_call_us(firmware_dynamic(), r * 4)
+    ref = per_call_us(reference_dynamic(), r * 4)
+    print(f"{'dynamic (IK + strain + PID + A^-1)':44s} {fw:12.1f} {ref:13.1f} {fw / ref:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
