@@ -10,26 +10,26 @@ import numpy as np
 from hil_sim.closed_loop import LoopResult
 from host.reference import position
 
-MIRROR = np.array([-1.0, -1.0, 1.0])
+W = np.array([1.0, -1.0, 1.0])  # bipartite weight: p(-k, -phi, s) = W * p(k, phi, s)
 
 
 def shape_residual(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> float:
-    """How far the shape is from its strategy's property (0 = exact).
+    """How far the shape is from its strategy's property [m] (0 = exact), on the local tip
+    positions the laws act on (p_i = p(q_i), each in its module's base frame).
 
-    consensus: max |q_i - q_j| / max |q| per component; bipartite: the same for q_{i+1} against
-    the mirror (-k, -phi, s) of q_i; formation: max |(p_i - p_j) - (p_i,ref - p_j,ref)| [m].
+    consensus: max_i |p_i - mean p|; bipartite: max_i |p_{i+1} - w * p_i| with w = [1, -1, 1]
+    (the mirror (k, phi) -> (-k, -phi)); formation: max_ij |(p_i - p_j) - (p_i,ref - p_j,ref)|.
     """
+    p = position(q)
     if strategy == "formation":
-        p = position(q)
         rel = p[:, None, :] - p[None, :, :]
         ref = p_ref[:, None, :] - p_ref[None, :, :]
-        return float(np.abs(rel - ref).max())
-    scale = np.maximum(np.abs(q).max(axis=0), 1e-9)
+        return float(np.linalg.norm(rel - ref, axis=-1).max())
     if strategy == "bipartite":
         if len(q) < 2:
             return 0.0
-        return float((np.abs(q[1:] * MIRROR - q[:-1]) / scale).max())
-    return float((np.abs(q - q.mean(axis=0)) / scale).max())
+        return float(np.linalg.norm(p[1:] - W * p[:-1], axis=-1).max())
+    return float(np.linalg.norm(p - p.mean(axis=0), axis=-1).max())
 
 
 def summarize(result: LoopResult) -> dict[str, Any]:
@@ -57,7 +57,6 @@ def summarize(result: LoopResult) -> dict[str, Any]:
         "final_q_planned": result.q_cmd[-1].tolist(),
         "shape_residual": shape_residual(cfg.strategy, result.q[-1], cfg.p_ref),
         "shape_residual_planned": shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref),
-        "shape_residual_unit": "m" if cfg.strategy == "formation" else "relative",
         "final_pressures_kpa": result.pressures_kpa[-1].tolist(),
         "max_pressure_kpa": float(result.pressures_kpa.max()),
         "min_pressure_kpa": float(result.pressures_kpa.min()),
@@ -74,15 +73,13 @@ def table(summary: dict[str, Any]) -> str:
     """A human-readable summary table."""
     t1 = summary["time_to_1mm_s"]
     t1_text = f"{t1:.2f} s" if t1 is not None else "never"
-    unit = "mm" if summary["shape_residual_unit"] == "m" else ""
-    scale = 1e3 if unit else 1.0
     lines = [
         f"{summary['modules']} modules, {summary['strategy']}, {summary['law']} law, "
         f"{summary['graph']} graph, seed {summary['seed']}",
         f"  final tip error     {summary['final_tip_error_m'] * 1e3:10.4f} mm",
         f"  time to 1 mm        {t1_text:>13}",
-        f"  shape residual      {summary['shape_residual'] * scale:10.4g} {unit} (measured), "
-        f"{summary['shape_residual_planned'] * scale:.4g} {unit} (planned)",
+        f"  shape residual      {summary['shape_residual'] * 1e3:10.4f} mm (measured), "
+        f"{summary['shape_residual_planned'] * 1e3:.4f} mm (planned)",
         f"  pressures           {summary['min_pressure_kpa']:.0f} .. "
         f"{summary['max_pressure_kpa']:.0f} kPa",
         f"  arm bus load        {summary['bus_load'] * 100:10.2f} %  "

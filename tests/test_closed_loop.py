@@ -44,14 +44,10 @@ def test_paper_scenarios_reach_the_target_with_their_shape(name: str):
           f"realtime x{result.realtime_factor:.2f}")
     assert result.final_error < 1e-3
     q = result.q[-1]
-    if cfg.strategy == "formation":
-        # relative local tip positions equal the references' (translation-invariant formation)
-        assert shape_residual("formation", q, cfg.p_ref) < 0.5e-3
-        assert shape_residual("formation", result.q_cmd[-1], cfg.p_ref) < 0.5e-3
-    else:
-        # the plan holds the property exactly; the real (GVS) arm within its CC fit
-        assert shape_residual(cfg.strategy, result.q_cmd[-1], None) < 1e-3
-        assert shape_residual(cfg.strategy, q, None) < 5e-2
+    # the property on the local tip positions: the plan holds it exactly, the real (GVS) arm
+    # within 0.5 mm (Formation: relative positions equal the references')
+    assert shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref) < 0.1e-3
+    assert shape_residual(cfg.strategy, q, cfg.p_ref) < 0.5e-3
     assert np.all(result.states[-1] == 2)  # every node RUNNING
 
 
@@ -119,7 +115,7 @@ def test_formation_reference_positions_are_feasible_shapes():
 
     q = inverse_kinematics_position(cfg.p_ref, np.zeros(3))
     assert np.allclose(position(q), cfg.p_ref)
-    assert np.linalg.norm(tip_position(q) - np.array(cfg.target)) < 1e-6
+    assert np.linalg.norm(tip_position(q) - np.array(cfg.target)) < 2e-5  # p_ref rounded to 1 um
 
 
 @pytest.mark.parametrize(
