@@ -9,6 +9,7 @@ same seed gives a byte-identical bus log and a different seed a different one.
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 import subprocess
 import sys
@@ -150,3 +151,21 @@ def test_bad_scenario_files_are_rejected_by_field(tmp_path: pathlib.Path):
                            "--out", str(tmp_path)], capture_output=True, text=True,
                           timeout=120, cwd=ROOT)
     assert proc.returncode == 2 and "speed" in proc.stderr
+
+
+def test_run_writes_logs_that_the_report_passes(tmp_path: pathlib.Path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "run", "--duration", "2",
+                           "--quiet", "--no-figures", "--out", str(out)], capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+    assert proc.returncode in (0, 1), proc.stderr  # 2 s is too short to reach 1 mm
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("final_tip_error_m", "time_to_1mm_s", "final_q", "shape_residual", "bus_load",
+                "nodes", "realtime_factor"):
+        assert key in summary
+    assert {p.name for p in out.iterdir()} >= {"arm.log", "arm.blf", "arm.asc", "summary.json"}
+    report = subprocess.run([sys.executable, "-m", "hil_sim.cli", "report", str(out / "arm.log"),
+                             "--dbc", str(ROOT / "dbc" / "softarm.dbc")], capture_output=True,
+                            text=True, timeout=300, cwd=ROOT)
+    print(report.stdout[-1500:])
+    assert report.returncode == 0, report.stdout + report.stderr
