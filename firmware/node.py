@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 from firmware import frames, params
-from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
+from firmware.agent import GRAPH_STAR, AgentConfig, AgentState, agent_step, edge_weight_q24
 from firmware.cc_kinematics import cc_ik_q24, cc_tip_q24
 from firmware.codec import TxFrame
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
@@ -228,14 +228,16 @@ class ModuleNode:
                 st.q_meas[0] = st.q_cmd[0]
                 st.q_meas[1] = st.q_cmd[1]
                 st.q_meas[2] = st.q_cmd[2]
+            if self.cfg.planned and not (self.cfg.agent.is_leader and st.graph == GRAPH_STAR):
                 cc_tip_q24(st.q_cmd[0], st.q_cmd[1], st.q_cmd[2], self.tip_p)
                 fx[2] = self.tip_p[0]
                 fx[3] = self.tip_p[1]
                 fx[4] = self.tip_p[2]
             else:
-                st.q_meas[0] = self.q_meas[0]
-                st.q_meas[1] = self.q_meas[1]
-                st.q_meas[2] = self.q_meas[2]
+                if not self.cfg.planned:
+                    st.q_meas[0] = self.q_meas[0]
+                    st.q_meas[1] = self.q_meas[1]
+                    st.q_meas[2] = self.q_meas[2]
                 fx[2] = self.pose_p[0]
                 fx[3] = self.pose_p[1]
                 fx[4] = self.pose_p[2]

@@ -45,9 +45,8 @@ def test_paper_scenarios_reach_the_target_with_their_shape(name: str):
           f"realtime x{result.realtime_factor:.2f}")
     assert result.final_error < 1e-3
     q = result.q[-1]
-    # the property on the local tip positions: the plan holds it exactly, the real (GVS) arm
-    # within 0.5 mm (Formation: relative positions equal the references')
-    assert shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref) < 0.1e-3
+    # the property on the real (GVS) arm's local tip positions, within 0.5 mm (Formation:
+    # relative positions equal the references'); the followers copy the leader's measured tip
     assert shape_residual(cfg.strategy, q, cfg.p_ref) < 0.5e-3
     assert np.all(result.states[-1] == 2)  # every node RUNNING
 
