@@ -59,7 +59,7 @@ class LawConfig:
     graph: str = "star"
     module_length: float = 0.205
     coupling: float = 5.0
-    leader_gain: float = 0.5
+    leader_gain: float = 1.0
     damping: float = 0.05
     leader_damping: float = 0.05
     rate_max: tuple[float, float, float] = (10.0, 10.0, 0.2)
