@@ -70,10 +70,10 @@ class NodeConfig:
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
+        _check_positive("kinematic_hz", kinematic_hz)
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
                                  **(agent or {}))
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
-        _check_positive("kinematic_hz", kinematic_hz)
         self.modules = modules
         self.index = index
         self.fd = fd
