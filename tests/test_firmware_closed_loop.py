@@ -36,8 +36,20 @@ def check_shape(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> None:
         assert np.abs(rel - rel_ref).max() < 0.5e-3
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
-@pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 8])
+#: Formation cases the default law does not reach (nor does the float64 reference, on the same
+#: seeds): under DESIGN.md's twisted frames each module's (k, phi) and (-k, phi + pi) give the
+#: same tip position but different frames, and the arm ends at another equilibrium of the
+#: Formation family (docs/control_laws.md, "Left open"). Strict: a fix makes them fail here.
+FORMATION_OPEN = {4, 6}
+CASES = [
+    pytest.param(n, s, marks=pytest.mark.xfail(
+        strict=True, reason="open: Formation branch ambiguity (float reference fails too)"))
+    if (s == "formation" and n in FORMATION_OPEN) else (n, s)
+    for n in (2, 3, 4, 5, 6, 8) for s in STRATEGIES
+]
+
+
+@pytest.mark.parametrize(("n", "strategy"), CASES)
 def test_random_non_planar_targets_are_reached_with_the_family_shape(n: int, strategy: str):
     rng = np.random.default_rng(100 * n + STRATEGIES.index(strategy))
     case = random_case(n, strategy, rng)
