@@ -1,0 +1,76 @@
+"""``softarm node --index I --modules N --interface IF --channel CH ...``: one module's
+firmware in wall-clock time (runs until SIGINT/SIGTERM or --duration; exit 0)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
+from hil_sim.runtime.options import add_bus_arguments, bus_spec, open_pair, stop_on_signals
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--index", type=int, required=True, help="module index 1..N")
+    parser.add_argument("--modules", type=int, required=True, help="number of modules N")
+    add_bus_arguments(parser)
+    parser.add_argument("--kinematic-hz", type=float, default=100.0)
+    parser.add_argument("--dynamic-hz", type=float, default=1000.0)
+    parser.add_argument("--plant-dt-ms", type=float, default=1.0,
+                        help="the plant's step (sets the sensor frames' receive timeouts)")
+    parser.add_argument("--timeout-cycles", type=int, default=3,
+                        help="receive timeout in cycles of each frame (default 3)")
+    parser.add_argument("--trigger", choices=("timer", "sensor"), default="timer",
+                        help="dynamic task on its timer, or on each sensor sample (timer as "
+                             "a watchdog)")
+    parser.add_argument("--fault-loss", type=float, default=0.0,
+                        help="i.i.d. loss of received arm-bus frames, 0..1")
+    parser.add_argument("--fault-latency-ms", type=float, default=0.0)
+    parser.add_argument("--fault-jitter-ms", type=float, default=0.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--agent-json", default="{}", help="firmware [agent] options (JSON)")
+    parser.add_argument("--dynamic-json", default="{}", help="firmware [dynamic] options (JSON)")
+    parser.add_argument("--duration", type=float, default=None, help="seconds (default: "
+                        "until SIGINT/SIGTERM)")
+    parser.add_argument("--out", default=None,
+                        help="folder for node_II.npz (history) and node_II.json (statistics)")
+    parser.add_argument("--quiet", action="store_true", help="no loop statistics at exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    opts = NodeOptions(index=args.index, modules=args.modules, kinematic_hz=args.kinematic_hz,
+                       dynamic_hz=args.dynamic_hz, plant_dt_ms=args.plant_dt_ms,
+                       timeout_cycles=args.timeout_cycles, agent=_json(args.agent_json, "agent"),
+                       dynamic=_json(args.dynamic_json, "dynamic"), loss=args.fault_loss,
+                       latency_ms=args.fault_latency_ms, jitter_ms=args.fault_jitter_ms,
+                       seed=args.seed, trigger=args.trigger)
+    opts.check()
+    stop = stop_on_signals()
+    interface, channel, io, options = bus_spec(args)
+    arm, hil = open_pair(interface, channel, io, options, args.bitrate)
+    try:
+        runtime = NodeRuntime(opts, arm, hil)
+    except Exception:
+        arm.shutdown()
+        hil.shutdown()
+        raise
+    try:
+        runtime.run(stop, args.duration)
+    finally:
+        runtime.close()
+    if args.out:
+        runtime.write(Path(args.out))
+    if not args.quiet:
+        print(format_loop_stats(runtime.stats()), flush=True)
+    return 0
+
+
+def _json(text: str, name: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{name}_json: not valid JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{name}_json: must be a JSON object, got {text!r}")
+    return value

@@ -1,0 +1,134 @@
+"""Monotonic-deadline periodic loops: no drift, overrun counting, period and jitter statistics.
+
+One :class:`DeadlineLoop` runs several :class:`Periodic` tasks in one thread, like an MCU main
+loop with timers: each task's deadlines lie on a fixed grid ``t_k = t_0 + phase + k * period``
+(monotonic clock, integer nanoseconds), so late starts never shift later deadlines (no drift).
+Between deadlines the loop calls ``wait(timeout_s)``, which is where received frames are handled.
+
+A task that starts one or more whole periods after its deadline has missed deadlines: they are
+counted as overruns (``on_overrun`` is called once per late start) and skipped, except for a
+``catch_up`` task (the plant), which runs once per missed deadline, at most ``catch_up`` times
+in a row, and counts those runs as late steps.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from array import array
+from collections.abc import Callable
+
+NS_PER_S: int = 1_000_000_000
+
+
+class LoopStats:
+    """Start times of one task and what went wrong; figures in microseconds."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.starts = array("q")  # monotonic ns of every start
+        self.lateness = array("q")  # start - deadline [ns]
+        self.runs = 0
+        self.overruns = 0  # late starts that missed at least one whole deadline
+        self.skipped = 0  # deadlines skipped (not run)
+        self.late_steps = 0  # catch-up runs (catch_up tasks only)
+
+    def record(self, start_ns: int, deadline_ns: int) -> None:
+        """One start of the task."""
+        self.runs += 1
+        self.starts.append(start_ns)
+        self.lateness.append(start_ns - deadline_ns)
+
+    def summary(self) -> dict[str, float | int]:
+        """period_us (nominal), runs, overruns, skipped, late_steps, and p50/p99/max of the
+        period jitter |achieved period - nominal| and of the lateness, in us."""
+        out: dict[str, float | int] = {
+            "period_us": self.period_ns / 1e3, "runs": self.runs, "overruns": self.overruns,
+            "skipped": self.skipped, "late_steps": self.late_steps}
+        s = self.starts
+        jitter = sorted(abs(s[k] - s[k - 1] - self.period_ns) for k in range(1, len(s)))
+        late = sorted(self.lateness)
+        for name, values in (("jitter", jitter), ("late", late)):
+            out[f"{name}_p50_us"] = _percentile(values, 0.50) / 1e3
+            out[f"{name}_p99_us"] = _percentile(values, 0.99) / 1e3
+            out[f"{name}_max_us"] = (values[-1] if values else 0) / 1e3
+        return out
+
+
+def _percentile(sorted_values: list[int], q: float) -> float:
+    if not sorted_values:
+        return 0.0
+    return float(sorted_values[min(len(sorted_values) - 1, int(q * len(sorted_values)))])
+
+
+class Periodic:
+    """One periodic task: ``callback(now_ns)`` every ``period_ns`` from ``phase_ns``."""
+
+    def __init__(self, name: str, period_ns: int, callback: Callable[[int], None], *,
+                 phase_ns: int = 0, catch_up: int = 0,
+                 on_overrun: Callable[[], None] | None = None) -> None:
+        if not isinstance(period_ns, int) or period_ns <= 0:
+            raise ValueError(f"{name}: period must be a positive integer [ns], got {period_ns!r}")
+        self.name = name
+        self.period_ns = period_ns
+        self.callback = callback
+        self.phase_ns = phase_ns
+        self.catch_up = catch_up
+        self.on_overrun = on_overrun
+        self.next_ns = 0
+        self.stats = LoopStats(period_ns)
+
+
+class DeadlineLoop:
+    """Runs :class:`Periodic` tasks on their deadlines until ``stop`` is set (see module doc)."""
+
+    def __init__(self, tasks: list[Periodic], wait: Callable[[float], None],
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+        if not tasks:
+            raise ValueError("tasks: need at least one periodic task")
+        self.tasks = tasks
+        self.wait = wait
+        self.clock = clock
+
+    def run(self, stop: threading.Event, until_ns: int | None = None) -> None:
+        """Run until ``stop`` is set or the clock reaches ``until_ns``."""
+        t0 = self.clock()
+        for task in self.tasks:
+            task.next_ns = t0 + task.phase_ns
+        while not stop.is_set():
+            now = self.clock()
+            if until_ns is not None and now >= until_ns:
+                return
+            task = min(self.tasks, key=_next)
+            if now < task.next_ns:
+                wait_ns = task.next_ns - now
+                if until_ns is not None:
+                    wait_ns = min(wait_ns, until_ns - now)
+                self.wait(wait_ns / NS_PER_S)
+                continue
+            self._start(task, now)
+
+    def _start(self, task: Periodic, now: int) -> None:
+        stats = task.stats
+        missed = (now - task.next_ns) // task.period_ns  # whole deadlines passed since
+        stats.record(now, task.next_ns)
+        task.callback(now)
+        if missed <= 0:
+            task.next_ns += task.period_ns
+            return
+        if task.catch_up:
+            runs = min(missed, task.catch_up)
+            for _ in range(runs):
+                task.callback(self.clock())
+            stats.late_steps += runs
+            stats.skipped += missed - runs
+        else:
+            stats.skipped += missed
+        stats.overruns += 1
+        if task.on_overrun is not None:
+            task.on_overrun()
+        task.next_ns += (missed + 1) * task.period_ns
+
+
+def _next(task: Periodic) -> int:
+    return task.next_ns

@@ -1,0 +1,393 @@
+"""The whole arm in wall-clock time (``softarm launch``): N nodes, the plant + tracker, the host
+commander and a bus logger on one python-can arm bus and one HIL I/O bus.
+
+Parts: the nodes and the plant run as threads of this process for the ``virtual`` interface
+(every thread with its own bus instance on the channel: a virtual bus instance does not receive
+its own frames), else as one OS process each (``python3 -m hil_sim.cli node|plant ...``). The
+host commander and the logger (BusLogger: DIR/arm.log, .blf, .asc) always run here. Sequence:
+start the plant, then the nodes; wait until every module's status frame has been seen (the
+nodes are up; t = 0); send STOP until ``start_delay_s``, then START; run until
+``duration_s``; stop everything (threads: stop events; processes: SIGTERM, then SIGKILL
+after ``stop_timeout_s``). ``kill`` / ``restart`` events ((module, t_s) pairs) power a node
+off (SIGKILL, or its thread stopped without clean-up) and on again, for the dropout tests.
+
+Results: the plant writes its ground truth to DIR/plant_history.npz and every node its history
+to DIR/node_II.npz (see plant_process / node_process); :func:`collect` turns them into a
+:class:`hil_sim.closed_loop.LoopResult` for ``summarize`` and ``write_figures``, on the
+plant's time grid (t = 0 when the nodes were up).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware import frames
+from firmware.codec import FrameCodec
+from hil_sim.closed_loop import LoopConfig, LoopResult
+from hil_sim.runtime.interfaces import check_channel, open_bus
+from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
+from hil_sim.runtime.options import open_pair
+from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
+from hil_sim.runtime.pump import SafeTxPort
+from host.buslogger import BusLogger
+from host.commander import HostCommander
+
+ROOT = Path(__file__).resolve().parents[2]
+#: GIL switch interval while the parts run as threads (Python's default 5 ms is longer than a
+#: dynamic period)
+SWITCH_INTERVAL_S = 2e-4
+
+
+@dataclass
+class LaunchOptions:
+    """Bus, rates and process layout of one launch (the arm itself is the LoopConfig)."""
+
+    interface: str = "virtual"
+    channel: str = "softarm"
+    io_channel: str = "softarm_io"
+    bus_options: dict[str, Any] = field(default_factory=dict)
+    bitrate: int | None = None
+    processes: bool = False
+    kinematic_hz: float = 100.0
+    dynamic_hz: float = 1000.0
+    plant_dt_ms: float = 1.0
+    timeout_cycles: int = 3
+    trigger: str = "sensor"
+    ready_timeout_s: float = 30.0
+    stop_timeout_s: float = 5.0
+    kill: list[tuple[int, float]] = field(default_factory=list)
+    restart: list[tuple[int, float]] = field(default_factory=list)
+    quiet: bool = True
+
+
+class StatusMonitor:
+    """Decodes ModuleStatus frames seen by the logger: last state per module, and a record."""
+
+    def __init__(self, modules: int) -> None:
+        bus = frames.arm_bus(modules)
+        self.codecs = {f.can_id: (f.module, FrameCodec(f)) for f in bus.frames
+                       if f.kind == frames.KIND_MODULE_STATUS}
+        self.raw = [0] * 8
+        self.seen: dict[int, int] = {}
+        self.records: list[tuple[float, int, int, int, int]] = []  # t, module, state, flags, stale
+
+    def on(self, msg) -> None:
+        entry = self.codecs.get(msg.arbitration_id)
+        if entry is None or len(msg.data) != 8:
+            return
+        module, codec = entry
+        codec.unpack(msg.data, self.raw)
+        self.seen[module] = self.raw[2]
+        self.records.append((time.monotonic(), module, self.raw[2], self.raw[3], self.raw[4]))
+
+
+class Launch:
+    """One launch (see the module doc); ``run()`` returns the LoopResult."""
+
+    def __init__(self, cfg: LoopConfig, opts: LaunchOptions, out: Path) -> None:
+        cfg.check()
+        if cfg.faults:
+            raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
+                             "--latency-ms and --jitter-ms (live arm-bus faults)")
+        check_channel(opts.interface, opts.channel)
+        check_channel(opts.interface, opts.io_channel, "io_channel")
+        for module, _ in opts.kill + opts.restart:
+            if not 1 <= module <= cfg.modules:
+                raise ValueError(f"kill/restart: module must be in 1..{cfg.modules}, "
+                                 f"got {module}")
+        self.cfg = cfg
+        self.opts = opts
+        self.out = out
+        self.processes = opts.processes or opts.interface != "virtual"
+        self.stop_all = threading.Event()
+        self.monitor = StatusMonitor(cfg.modules)
+        self.children: dict[str, subprocess.Popen] = {}
+        self.threads: dict[str, tuple[threading.Thread, threading.Event, Any]] = {}
+        self.t0 = 0.0
+        self.events: list[tuple[float, str]] = []
+
+    # --- parts ----------------------------------------------------------------------------
+    def _node_options(self, index: int) -> NodeOptions:
+        cfg, o = self.cfg, self.opts
+        return NodeOptions(index=index, modules=cfg.modules, kinematic_hz=o.kinematic_hz,
+                           dynamic_hz=o.dynamic_hz, plant_dt_ms=o.plant_dt_ms,
+                           timeout_cycles=o.timeout_cycles, fd=cfg.fd,
+                           agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
+                           loss=cfg.loss, latency_ms=cfg.latency_ms, jitter_ms=cfg.jitter_ms,
+                           seed=cfg.seed, trigger=o.trigger)
+
+    def _plant_options(self) -> PlantOptions:
+        cfg, o = self.cfg, self.opts
+        return PlantOptions(modules=cfg.modules, plant_dt_ms=o.plant_dt_ms,
+                            tracker_period_ms=1000.0 / o.kinematic_hz,
+                            target=tuple(cfg.target), gravity=cfg.gravity, seed=cfg.seed,
+                            fd=cfg.fd)
+
+    def _bus_args(self) -> list[str]:
+        o = self.opts
+        args = ["--interface", o.interface, "--channel", o.channel, "--io-channel", o.io_channel]
+        for key, value in o.bus_options.items():
+            args += ["--bus-option", f"{key}={value}"]
+        if o.bitrate is not None:
+            args += ["--bitrate", str(o.bitrate)]
+        return args
+
+    def _spawn(self, name: str, argv: list[str]) -> None:
+        log = open(self.out / f"{name}.out", "ab")  # noqa: SIM115 (closed with the process)
+        cmd = [sys.executable, "-m", "hil_sim.cli", *argv, *self._bus_args(),
+               "--out", str(self.out)]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+        self.children[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                               cwd=ROOT, env=env)
+        log.close()
+
+    def _start_node(self, index: int) -> None:
+        name = frames.module_node(index)
+        if self.processes:
+            n = self._node_options(index)
+            self._spawn(name, ["node", "--index", str(index), "--modules", str(n.modules),
+                               "--kinematic-hz", str(n.kinematic_hz),
+                               "--dynamic-hz", str(n.dynamic_hz),
+                               "--plant-dt-ms", str(n.plant_dt_ms),
+                               "--timeout-cycles", str(n.timeout_cycles),
+                               "--trigger", n.trigger,
+                               "--fault-loss", str(n.loss),
+                               "--fault-latency-ms", str(n.latency_ms),
+                               "--fault-jitter-ms", str(n.jitter_ms), "--seed", str(n.seed),
+                               "--agent-json", json.dumps(n.agent),
+                               "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
+        else:
+            arm, hil = self._pair()
+            self._thread(name, NodeRuntime(self._node_options(index), arm, hil))
+
+    def _start_plant(self) -> None:
+        if self.processes:
+            p = self._plant_options()
+            self._spawn("PLANT", ["plant", "--modules", str(p.modules),
+                                  "--plant-dt-ms", str(p.plant_dt_ms),
+                                  "--tracker-period-ms", str(p.tracker_period_ms),
+                                  "--target", ",".join(str(v) for v in p.target),
+                                  "--gravity", p.gravity, "--seed", str(p.seed), "--quiet"])
+        else:
+            arm, hil = self._pair()
+            self._thread("PLANT", PlantRuntime(self._plant_options(), arm, hil))
+
+    def _pair(self):
+        o = self.opts
+        return open_pair(o.interface, o.channel, o.io_channel, o.bus_options, o.bitrate)
+
+    def _thread(self, name: str, runtime: Any) -> None:
+        stop = threading.Event()
+
+        def body() -> None:
+            try:
+                runtime.run(stop)
+            finally:
+                runtime.close()
+                if not getattr(runtime, "killed", False):
+                    runtime.write(self.out)
+
+        thread = threading.Thread(target=body, name=name, daemon=True)
+        self.threads[name] = (thread, stop, runtime)
+        thread.start()
+
+    def _kill_node(self, index: int) -> None:
+        name = frames.module_node(index)
+        self.events.append((self._t(), f"kill {name}"))
+        if name in self.children:
+            self.children.pop(name).kill()
+        elif name in self.threads:
+            thread, stop, runtime = self.threads.pop(name)
+            runtime.killed = True
+            stop.set()
+            thread.join(timeout=self.opts.stop_timeout_s)
+
+    def _t(self) -> float:
+        return time.monotonic() - self.t0
+
+    # --- run -------------------------------------------------------------------------------
+    def run(self) -> LoopResult:
+        cfg, o = self.cfg, self.opts
+        self.out.mkdir(parents=True, exist_ok=True)
+        for stale in self.out.glob("node_*.npz"):
+            stale.unlink()
+        logs = [self.out / "arm.log", self.out / "arm.blf", self.out / "arm.asc"]
+        log_bus = open_bus(o.interface, o.channel, options=o.bus_options, bitrate=o.bitrate)
+        host_bus = open_bus(o.interface, o.channel, options=o.bus_options, bitrate=o.bitrate)
+        logger = BusLogger(log_bus, logs, quiet=True, bitrate=cfg.bitrate,
+                           channel_map={o.channel: 0})
+        log_stop = threading.Event()
+        log_thread = threading.Thread(target=self._log, args=(logger, log_stop), daemon=True)
+        log_thread.start()
+        host = HostCommander(cfg.modules, fd=cfg.fd)
+        host.set(mode="stop", strategy=cfg.strategy, graph=cfg.graph)
+        host.set_target(np.asarray(cfg.target, dtype=float))
+        if cfg.p_ref is not None:
+            host.set_references(np.asarray(cfg.p_ref, dtype=float))
+        host_port = SafeTxPort(host_bus, cfg.fd)
+        wall0 = time.monotonic()
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)  # threads: hand the GIL over sooner
+        try:
+            self._start_plant()
+            for i in range(1, cfg.modules + 1):
+                self._start_node(i)
+            self._wait_ready(host, host_port)
+            self.t0 = time.monotonic()
+            self._drive(host, host_port)
+        finally:
+            self._stop_everything()
+            log_stop.set()
+            log_thread.join(timeout=o.stop_timeout_s)
+            logger.close()
+            log_bus.shutdown()
+            host_bus.shutdown()
+            sys.setswitchinterval(switch)
+        wall = time.monotonic() - wall0
+        return collect(self, logger, wall)
+
+    def _log(self, logger: BusLogger, stop: threading.Event) -> None:
+        while not stop.is_set():
+            msg = logger.bus.recv(timeout=0.05)
+            if msg is not None:
+                logger.handle(msg)
+                self.monitor.on(msg)
+
+    def _send_host(self, host: HostCommander, port: SafeTxPort) -> None:
+        for frame in host.frames():
+            port.send(frame.can_id, frame.buf, frame.length)
+
+    def _wait_ready(self, host: HostCommander, port: SafeTxPort) -> None:
+        """STOP every 100 ms until every module sent a status frame past INIT."""
+        deadline = time.monotonic() + self.opts.ready_timeout_s
+        n = self.cfg.modules
+        while True:
+            self._check_children()
+            up = [m for m, state in self.monitor.seen.items() if state != frames.STATE_INIT]
+            if len(up) == n:
+                return
+            if time.monotonic() > deadline:
+                missing = sorted(set(range(1, n + 1)) - set(up))
+                raise RuntimeError(f"launch: modules {missing} not up after "
+                                   f"{self.opts.ready_timeout_s:.0f} s (see {self.out}/*.out)")
+            self._send_host(host, port)
+            time.sleep(0.1)
+
+    def _check_children(self) -> None:
+        for name, child in self.children.items():
+            if child.poll() is not None:
+                text = (self.out / f"{name}.out").read_text(errors="replace").strip()
+                last = text.splitlines()[-1] if text else "no output"
+                raise RuntimeError(f"launch: {name} exited with code {child.returncode}: {last}")
+
+    def _drive(self, host: HostCommander, port: SafeTxPort) -> None:
+        """The host's 100 ms cycle until the end; kills and restarts on time."""
+        cfg = self.cfg
+        schedule = sorted([(t, "kill", m) for m, t in self.opts.kill]
+                          + [(t, "restart", m) for m, t in self.opts.restart])
+        period = cfg.host_period_ms / 1e3
+        k = 0
+        while True:
+            t = self._t()
+            if t >= cfg.duration_s:
+                return
+            while schedule and schedule[0][0] <= t:
+                _, what, module = schedule.pop(0)
+                if what == "kill":
+                    self._kill_node(module)
+                else:
+                    self.events.append((t, f"restart {frames.module_node(module)}"))
+                    self._start_node(module)
+            if t >= cfg.start_delay_s:
+                host.set(mode="start")
+            self._send_host(host, port)
+            k += 1
+            time.sleep(max(0.0, min(k * period, cfg.duration_s) - self._t()))
+
+    def _stop_everything(self) -> None:
+        """Threads: stop events; processes: SIGTERM, then SIGKILL after stop_timeout_s."""
+        for _, stop, _ in self.threads.values():
+            stop.set()
+        for child in self.children.values():
+            if child.poll() is None:
+                child.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + self.opts.stop_timeout_s
+        for name, child in self.children.items():
+            try:
+                child.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait(timeout=2.0)
+                self.events.append((self._t(), f"SIGKILL {name} (no exit after SIGTERM)"))
+        for thread, _, _ in self.threads.values():
+            thread.join(timeout=max(0.1, deadline - time.monotonic()))
+
+
+def _at(times: np.ndarray, values: np.ndarray, t: np.ndarray, fill: Any) -> np.ndarray:
+    """values at times t (the last record at or before each t; fill before the first)."""
+    idx = np.searchsorted(times, t, side="right") - 1
+    out = np.empty((len(t), *values.shape[1:]), dtype=values.dtype)
+    ok = idx >= 0
+    out[ok] = values[idx[ok]] if len(values) else fill
+    out[~ok] = fill
+    return out
+
+
+def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
+    """Build the LoopResult of a finished launch from the files the parts wrote."""
+    cfg, out, t0 = launch.cfg, launch.out, launch.t0
+    path = out / "plant_history.npz"
+    if not path.exists():
+        raise RuntimeError(f"launch: the plant wrote no {path} (see {out}/PLANT.out)")
+    plant = np.load(path)
+    t_abs = plant["t"]
+    keep = t_abs >= t0
+    t = t_abs[keep] - t0
+    n = cfg.modules
+    q_cmd = np.full((len(t), n, 3), np.nan)
+    states = np.full((len(t), n), -1, dtype=int)
+    stale = np.zeros((len(t), n), dtype=int)
+    rx_counts: dict[str, dict] = {}
+    node_stats: dict[str, dict] = {}
+    for i in range(1, n + 1):
+        name = frames.module_node(i)
+        f = out / f"node_{i:02d}.npz"
+        if f.exists():
+            h = np.load(f)
+            q_cmd[:, i - 1] = _at(h["t"] - t0, h["q_cmd"], t, np.nan)
+            states[:, i - 1] = _at(h["t"] - t0, h["state"], t, -1)
+            stale[:, i - 1] = _at(h["t"] - t0, h["stale"], t, 0)
+        js = out / f"node_{i:02d}.json"
+        if js.exists():
+            s = json.loads(js.read_text())
+            rx_counts[name] = s["rx"]
+            node_stats[name] = {"loops": s["loops"], "overruns": s["overruns"]}
+    c = logger.counters
+    per_sender: dict[str, dict] = {}
+    senders = {fr.can_id: fr.sender for fr in frames.arm_bus(n, fd=cfg.fd).frames}
+    for can_id, count in c.per_id.items():
+        who = senders.get(can_id, f"0x{can_id:03x}")
+        entry = per_sender.setdefault(who, {"tx_frames": 0, "rx_lost": 0, "rx_corrupted": 0})
+        entry["tx_frames"] += count
+    elapsed = max(wall_s, 1e-9)
+    arm_stats = {"load": c.busy_s / elapsed, "frames": c.frames, "error_frames": c.error_frames,
+                 "nodes": per_sender}
+    result = LoopResult(config=cfg, t=t, tip_error=plant["tip_error"][keep], q=plant["q"][keep],
+                        q_cmd=q_cmd, pressures_kpa=plant["pressures_kpa"][keep], states=states,
+                        stale=stale, backbone=plant["backbone"], frame_pos=plant["frame_pos"],
+                        tip=plant["tip"], arm_stats=arm_stats, node_stats=per_sender,
+                        rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s)
+    result.loop_stats = node_stats  # type: ignore[attr-defined]
+    return result

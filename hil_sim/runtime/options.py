@@ -1,0 +1,70 @@
+"""Command-line options shared by ``softarm node``, ``plant`` and ``launch``, and the
+SIGINT/SIGTERM handling of a wall-clock process."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from typing import Any
+
+import can
+
+from hil_sim.runtime.interfaces import default_io_channel, io_options, open_bus, parse_options
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False) -> None:
+    """--interface, --channel, --io-channel, --bitrate, --bus-option KEY=VALUE (repeatable)."""
+    parser.add_argument("--interface", default="virtual",
+                        help="python-can interface: virtual, socketcan, udp_multicast, or any "
+                             "other python-can interface name (default virtual)")
+    parser.add_argument("--channel", default=None,
+                        help="arm bus channel (default: vcan0 for socketcan, 239.74.163.2 for "
+                             "udp_multicast, softarm for virtual)")
+    parser.add_argument("--io-channel", required=io_required, default=None,
+                        help="HIL I/O channel (default: the next one: vcan0 -> vcan1, "
+                             "239.74.163.2 -> 239.74.163.3, softarm -> softarm_io)")
+    parser.add_argument("--bitrate", type=int, default=None,
+                        help="bitrate [bit/s], passed to interfaces that set one")
+    parser.add_argument("--bus-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="extra python-can option for both buses (udp_multicast: the I/O "
+                             "bus uses port + 1)")
+
+
+DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virtual": "softarm"}
+
+
+def bus_spec(args: argparse.Namespace) -> tuple[str, str, str, dict[str, Any]]:
+    """(interface, channel, io_channel, options) from the parsed options."""
+    channel = args.channel or DEFAULT_CHANNELS.get(args.interface)
+    if not channel:
+        raise ValueError(f"channel: --channel is required for interface {args.interface!r}")
+    io = args.io_channel or default_io_channel(args.interface, channel)
+    if io == channel:
+        raise ValueError(f"io_channel: must differ from the arm bus channel {channel!r}")
+    return args.interface, channel, io, parse_options(args.bus_option)
+
+
+def open_pair(interface: str, channel: str, io_channel: str, options: dict[str, Any],
+              bitrate: int | None = None, fd: bool = False) -> tuple[can.BusABC, can.BusABC]:
+    """Open the arm bus and the HIL I/O bus (ValueError naming channel / io_channel)."""
+    arm = open_bus(interface, channel, options=options, bitrate=bitrate, fd=fd)
+    try:
+        hil = open_bus(interface, io_channel, options=io_options(interface, options),
+                       bitrate=bitrate, field="io_channel")
+    except ValueError:
+        arm.shutdown()
+        raise
+    return arm, hil
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM (main thread only)."""
+    stop = threading.Event()
+
+    def handler(_sig: int, _frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop

@@ -1,0 +1,175 @@
+"""The plant in real time on the HIL I/O channel, and the tip tracker on the arm bus
+(``softarm plant``).
+
+The same parts as the simulated-time loop: :class:`host.plant.plant.Plant` (the sensors in
+the modules' material frames, as ``LoopConfig`` has them), :class:`hil_sim.plant_io.PlantIO`
+(pressure commands in, pose frames every step and gravity frames every 10 steps out) and
+:class:`host.tracker.TipTracker`. A :class:`~hil_sim.runtime.deadline.DeadlineLoop` steps the
+plant every ``plant_dt_ms`` of wall clock; when it is late it catches up with several steps
+(at most ``catch_up`` in a row, counted as late steps; deadlines beyond that are skipped and
+counted), so plant time keeps up with wall time. The ground truth is recorded every
+``record_ms`` and written to ``plant_history.npz`` at exit.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from firmware import frames
+from hil_sim.closed_loop import _message
+from hil_sim.plant_io import PlantIO
+from hil_sim.runtime.deadline import NS_PER_S, DeadlineLoop, Periodic
+from hil_sim.runtime.pump import RxPump, SafeTxPort
+from host.plant.integrator import IntegratorParams
+from host.plant.plant import Plant, PlantConfig
+from host.plant.rod import HANGING, UPRIGHT, RodParams
+from host.plant.sensors import SensorConfig
+from host.tracker import TipTracker
+
+GRAVITY = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}
+
+
+@dataclass
+class PlantOptions:
+    """The plant's run: module count, steps [ms], tracker period [ms], target [m] (for the
+    recorded error), gravity case and seed."""
+
+    modules: int
+    plant_dt_ms: float = 1.0
+    tracker_period_ms: float = 10.0
+    record_ms: float = 20.0
+    target: tuple[float, float, float] = (0.0723, -0.175, 0.574)
+    gravity: str = "hanging"
+    seed: int = 0
+    catch_up: int = 5
+    fd: bool = False
+
+    def check(self) -> None:
+        """ValueError naming the first bad field."""
+        if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
+            raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
+                             f"got {self.modules!r}")
+        for name in ("plant_dt_ms", "tracker_period_ms", "record_ms"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value <= 100):
+                raise ValueError(f"{name}: must be in (0, 100] ms, got {value!r}")
+        if self.gravity not in GRAVITY:
+            raise ValueError(f"gravity: must be one of {sorted(GRAVITY)}, got {self.gravity!r}")
+
+
+class PlantRuntime:
+    """Plant + PlantIO on ``hil``, tracker on ``arm``; ``run(stop)`` (see module doc)."""
+
+    def __init__(self, opts: PlantOptions, arm: can.BusABC, hil: can.BusABC) -> None:
+        opts.check()
+        self.opts = opts
+        self.arm = arm
+        self.hil = hil
+        n = opts.modules
+        self.plant = Plant(PlantConfig(
+            n_modules=n, rod=RodParams(gravity_m_s2=GRAVITY[opts.gravity]),
+            integrator=IntegratorParams(dt_s=opts.plant_dt_ms / 1e3),
+            sensors=SensorConfig(frames="material"), seed=opts.seed))
+        self.readings = self.plant.reset(equilibrium=opts.gravity != "none")
+        self.io = PlantIO(n)
+        self.tracker = TipTracker(n, fd=opts.fd)
+        self.tracker_port = SafeTxPort(arm, opts.fd)
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
+                                            frames.ID_BASE_HIL_TIP_ORIENTATION,
+                                            frames.ID_BASE_HIL_GRAVITY) for i in range(1, n + 1))
+        self.pumps = [RxPump(hil, self.queue, "hil", own_hil), RxPump(arm, None, None)]
+        self.t0_ns = time.monotonic_ns()
+        self.target = np.asarray(opts.target, dtype=float)
+        self.tasks = {
+            "plant": Periodic("plant", round(opts.plant_dt_ms * 1e6), self._step,
+                              catch_up=opts.catch_up),
+            "tracker": Periodic("tracker", round(opts.tracker_period_ms * 1e6), self._track,
+                                phase_ns=333_000),
+            "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
+        }
+        self.loop = DeadlineLoop(list(self.tasks.values()), self._wait)
+        self.history: list[tuple] = []
+        self.hil_errors = 0
+
+    def _wait(self, timeout_s: float) -> None:
+        try:
+            _, msg = self.queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return
+        while True:
+            self.io.on_frame(msg.arbitration_id, msg.dlc, msg.data,
+                             (time.monotonic_ns() - self.t0_ns) // 1000)
+            try:
+                _, msg = self.queue.get_nowait()
+            except queue.Empty:
+                return
+
+    def _send_hil(self, frame) -> None:
+        try:
+            self.hil.send(_message(frame))
+        except (can.CanError, OSError):
+            self.hil_errors += 1
+
+    def _step(self, _now_ns: int) -> None:
+        self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
+        for frame in self.io.pose_frames(r):
+            self._send_hil(frame)
+        if self.plant.steps % 10 == 0:
+            for frame in self.io.gravity_frames(r):
+                self._send_hil(frame)
+
+    def _track(self, _now_ns: int) -> None:
+        r = self.readings
+        for frame in self.tracker.encode(r.tracker_pos, r.tracker_rot):
+            self.tracker_port.send(frame.can_id, frame.buf, frame.length)
+
+    def _record(self, now_ns: int) -> None:
+        gt = self.plant.ground_truth()
+        err = float(np.linalg.norm(gt.frame_pos[-1] - self.target))
+        self.history.append((now_ns / NS_PER_S, err, gt.cc.copy(),
+                             self.plant.pressures_Pa / 1e3))
+
+    def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
+        """Run until ``stop`` is set (or ``duration_s`` elapsed)."""
+        until = None if duration_s is None else time.monotonic_ns() + int(duration_s * NS_PER_S)
+        self.loop.run(stop, until)
+
+    def close(self) -> None:
+        """Stop the receive threads and shut both buses down."""
+        for pump in self.pumps:
+            pump.stop()
+        for bus in (self.arm, self.hil):
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass
+
+    def stats(self) -> dict[str, Any]:
+        """Loop statistics (late and skipped plant steps), steps, send errors (JSON-ready)."""
+        return {"loops": {k: t.stats.summary() for k, t in self.tasks.items()},
+                "steps": self.plant.steps, "plant_time_s": self.plant.time_s,
+                "tx_errors": self.hil_errors + self.tracker_port.errors}
+
+    def write(self, out_dir: Path) -> None:
+        """DIR/plant_history.npz (t [s, monotonic], tip_error [m], q (T, N, 3) CC fit,
+        pressures_kpa (T, N, 3), final backbone, frame_pos, tip) and plant.json."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        h = self.history
+        gt = self.plant.ground_truth()
+        n = self.opts.modules
+        np.savez(out_dir / "plant_history.npz", t=np.array([r[0] for r in h]),
+                 tip_error=np.array([r[1] for r in h]),
+                 q=np.array([r[2] for r in h]).reshape(len(h), n, 3),
+                 pressures_kpa=np.array([r[3] for r in h]).reshape(len(h), n, 3),
+                 backbone=gt.backbone, frame_pos=gt.frame_pos, tip=gt.frame_pos[-1])
+        (out_dir / "plant.json").write_text(json.dumps(self.stats(), indent=2) + "\n")
