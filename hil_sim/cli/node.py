@@ -5,10 +5,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
+from hil_sim.runtime.launch import SWITCH_INTERVAL_S
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
-from hil_sim.runtime.options import add_bus_arguments, bus_spec, open_pair, stop_on_signals
+from hil_sim.runtime.options import (
+    add_bus_arguments,
+    bus_spec,
+    node_io_ids,
+    open_pair,
+    stop_on_signals,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,8 +55,10 @@ def run(args: argparse.Namespace) -> int:
                        seed=args.seed, trigger=args.trigger)
     opts.check()
     stop = stop_on_signals()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     interface, channel, io, options = bus_spec(args)
-    arm, hil = open_pair(interface, channel, io, options, args.bitrate)
+    arm, hil = open_pair(interface, channel, io, options, args.bitrate,
+                         io_ids=node_io_ids(opts.index))
     try:
         runtime = NodeRuntime(opts, arm, hil)
     except Exception:

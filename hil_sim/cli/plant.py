@@ -5,9 +5,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
-from hil_sim.runtime.options import add_bus_arguments, bus_spec, open_pair, stop_on_signals
+from hil_sim.runtime.launch import SWITCH_INTERVAL_S
+from hil_sim.runtime.options import (
+    add_bus_arguments,
+    bus_spec,
+    open_pair,
+    plant_io_ids,
+    stop_on_signals,
+)
 from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
 from hil_sim.scenario import _vector
 
@@ -33,8 +41,10 @@ def run(args: argparse.Namespace) -> int:
                         seed=args.seed)
     opts.check()
     stop = stop_on_signals()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     interface, channel, io, options = bus_spec(args)
-    arm, hil = open_pair(interface, channel, io, options, args.bitrate)
+    arm, hil = open_pair(interface, channel, io, options, args.bitrate,
+                         io_ids=plant_io_ids(opts.modules))
     try:
         runtime = PlantRuntime(opts, arm, hil)
     except Exception:

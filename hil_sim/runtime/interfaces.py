@@ -18,6 +18,8 @@ from typing import Any
 import can
 
 IFF_UP = 0x1
+ARPHRD_CAN = 280  # /sys/class/net/<if>/type of a CAN interface
+SYSFS_NET = Path("/sys/class/net")
 UDP_DEFAULT_PORT = 43113  # python-can's udp_multicast default port
 
 
@@ -68,18 +70,28 @@ def io_options(interface: str, options: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def check_channel(interface: str, channel: str, field: str = "channel") -> None:
-    """ValueError naming ``field`` if the interface or channel cannot work (before opening)."""
+def check_interface(interface: str) -> None:
+    """ValueError if python-can has no interface of that name."""
     if interface not in can.interfaces.VALID_INTERFACES:
         raise ValueError(f"interface: unknown python-can interface {interface!r} (known: "
                          f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))})")
+
+
+def check_channel(interface: str, channel: str, field: str = "channel",
+                  sysfs: Path = SYSFS_NET) -> None:
+    """ValueError naming ``field`` if the interface or channel cannot work (before opening):
+    unknown interface; SocketCAN: no such network interface, not a CAN interface, not up;
+    udp_multicast: not a multicast group address."""
+    check_interface(interface)
     if not channel:
         raise ValueError(f"{field}: empty channel name")
     if interface == "socketcan":
-        net = Path("/sys/class/net") / channel
+        net = sysfs / channel
         if not net.exists():
             raise ValueError(f"{field}: no network interface {channel!r} (create it: "
                              f"ip link add dev {channel} type vcan)")
+        if int((net / "type").read_text().strip()) != ARPHRD_CAN:
+            raise ValueError(f"{field}: {channel} is not a CAN interface")
         flags = int((net / "flags").read_text().strip(), 16)
         if not flags & IFF_UP:
             raise ValueError(f"{field}: {channel} is not up (ip link set up {channel})")

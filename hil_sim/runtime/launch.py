@@ -37,7 +37,7 @@ from firmware.codec import FrameCodec
 from hil_sim.closed_loop import LoopConfig, LoopResult
 from hil_sim.runtime.interfaces import check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
-from hil_sim.runtime.options import open_pair
+from hil_sim.runtime.options import node_io_ids, open_pair, plant_io_ids
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import SafeTxPort
 from host.buslogger import BusLogger
@@ -69,6 +69,7 @@ class LaunchOptions:
     kill: list[tuple[int, float]] = field(default_factory=list)
     restart: list[tuple[int, float]] = field(default_factory=list)
     quiet: bool = True
+    nice: int = -10
 
 
 class StatusMonitor:
@@ -149,9 +150,14 @@ class Launch:
                "--out", str(self.out)]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
-        self.children[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               cwd=ROOT, env=env)
+        child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
         log.close()
+        self.children[name] = child
+        if self.opts.nice:
+            try:  # the real-time parts ahead of other work on the machine (needs privilege)
+                os.setpriority(os.PRIO_PROCESS, child.pid, self.opts.nice)
+            except OSError:
+                pass
 
     def _start_node(self, index: int) -> None:
         name = frames.module_node(index)
@@ -169,7 +175,7 @@ class Launch:
                                "--agent-json", json.dumps(n.agent),
                                "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
         else:
-            arm, hil = self._pair()
+            arm, hil = self._pair(node_io_ids(index))
             self._thread(name, NodeRuntime(self._node_options(index), arm, hil))
 
     def _start_plant(self) -> None:
@@ -181,12 +187,13 @@ class Launch:
                                   "--target", ",".join(str(v) for v in p.target),
                                   "--gravity", p.gravity, "--seed", str(p.seed), "--quiet"])
         else:
-            arm, hil = self._pair()
+            arm, hil = self._pair(plant_io_ids(self.cfg.modules))
             self._thread("PLANT", PlantRuntime(self._plant_options(), arm, hil))
 
-    def _pair(self):
+    def _pair(self, io_ids: list[int]):
         o = self.opts
-        return open_pair(o.interface, o.channel, o.io_channel, o.bus_options, o.bitrate)
+        return open_pair(o.interface, o.channel, o.io_channel, o.bus_options, o.bitrate,
+                         io_ids=io_ids)
 
     def _thread(self, name: str, runtime: Any) -> None:
         stop = threading.Event()

@@ -10,7 +10,15 @@ from typing import Any
 
 import can
 
-from hil_sim.runtime.interfaces import default_io_channel, io_options, open_bus, parse_options
+from firmware import frames
+from hil_sim.runtime.interfaces import (
+    check_channel,
+    check_interface,
+    default_io_channel,
+    io_options,
+    open_bus,
+    parse_options,
+)
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False) -> None:
@@ -36,22 +44,32 @@ DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virt
 
 def bus_spec(args: argparse.Namespace) -> tuple[str, str, str, dict[str, Any]]:
     """(interface, channel, io_channel, options) from the parsed options."""
+    check_interface(args.interface)
     channel = args.channel or DEFAULT_CHANNELS.get(args.interface)
     if not channel:
         raise ValueError(f"channel: --channel is required for interface {args.interface!r}")
     io = args.io_channel or default_io_channel(args.interface, channel)
     if io == channel:
         raise ValueError(f"io_channel: must differ from the arm bus channel {channel!r}")
+    check_channel(args.interface, channel)
+    check_channel(args.interface, io, "io_channel")
     return args.interface, channel, io, parse_options(args.bus_option)
 
 
 def open_pair(interface: str, channel: str, io_channel: str, options: dict[str, Any],
-              bitrate: int | None = None, fd: bool = False) -> tuple[can.BusABC, can.BusABC]:
-    """Open the arm bus and the HIL I/O bus (ValueError naming channel / io_channel)."""
+              bitrate: int | None = None, fd: bool = False, io_ids: list[int] | None = None
+              ) -> tuple[can.BusABC, can.BusABC]:
+    """Open the arm bus and the HIL I/O bus (ValueError naming channel / io_channel);
+    ``io_ids``: receive only these IDs on the I/O bus (SocketCAN filters them in the kernel,
+    other interfaces in python-can)."""
     arm = open_bus(interface, channel, options=options, bitrate=bitrate, fd=fd)
+    hil_options = io_options(interface, options)
+    if io_ids:
+        hil_options["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                      for i in io_ids]
     try:
-        hil = open_bus(interface, io_channel, options=io_options(interface, options),
-                       bitrate=bitrate, field="io_channel")
+        hil = open_bus(interface, io_channel, options=hil_options, bitrate=bitrate,
+                       field="io_channel")
     except ValueError:
         arm.shutdown()
         raise
@@ -68,3 +86,14 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+def node_io_ids(index: int) -> list[int]:
+    """The HIL frames module ``index`` receives (its pose halves and gravity)."""
+    return [frames.ID_BASE_HIL_TIP_POSITION + index, frames.ID_BASE_HIL_TIP_ORIENTATION + index,
+            frames.ID_BASE_HIL_GRAVITY + index]
+
+
+def plant_io_ids(modules: int) -> list[int]:
+    """The HIL frames the plant receives (every module's pressure command)."""
+    return [frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, modules + 1)]
