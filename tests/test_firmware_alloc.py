@@ -40,22 +40,25 @@ def control_steps(count: int, cfg, st, dcfg, dst, u_ref, u_meas, grav) -> None:
 
 
 def measure(count: int, strategy: int) -> tuple[int, int]:
+    """(change of sys.getallocatedblocks(), tracemalloc peak [B]) over ``count`` steps, each
+    measured on its own (tracemalloc allocates for itself while it traces)."""
     cfg, st = make_leader(strategy)
     dcfg = DynamicConfig(modules=3, index=3)
     dst = DynamicState()
     u_ref = [0, 0, 0]
     u_meas = [int(0.1 * Q24), 0, int(0.01 * Q24)]
     grav = [0, 0, int(9.81 * Q24)]
-    control_steps(200, cfg, st, dcfg, dst, u_ref, u_meas, grav)  # warm-up
+    control_steps(2000, cfg, st, dcfg, dst, u_ref, u_meas, grav)  # warm-up
     gc.collect()
     gc.disable()
     try:
         before = sys.getallocatedblocks()
+        control_steps(count, cfg, st, dcfg, dst, u_ref, u_meas, grav)
+        after = sys.getallocatedblocks()
         tracemalloc.start()
         control_steps(count, cfg, st, dcfg, dst, u_ref, u_meas, grav)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        after = sys.getallocatedblocks()
     finally:
         gc.enable()
     return after - before, peak
