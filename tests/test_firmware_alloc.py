@@ -76,3 +76,90 @@ def test_tracemalloc_peak_is_bounded_and_independent_of_the_step_count():
     print(f"tracemalloc peak: {peak_short} B over 1,000 steps, {peak_long} B over 10,000")
     assert peak_long < 16384  # transient int objects only, never a growing structure
     assert peak_long <= peak_short + 512
+
+
+class CountingPort:
+    """A TxPort that only counts (allocates nothing)."""
+
+    def __init__(self) -> None:
+        self.frames = 0
+
+    def send(self, can_id: int, data: bytearray, length: int) -> bool:
+        self.frames += 1
+        return True
+
+
+def node_rig():
+    """A 3-module leader node and 15 frames of every kind it receives (counters 0..14)."""
+    import numpy as np
+
+    from firmware import frames
+    from firmware.codec import TxFrame
+    from firmware.node import ModuleNode, NodeConfig
+    from hil_sim.plant_io import PlantIO
+    from host.commander import HostCommander
+    from host.plant.sensors import SensorReadings, cc_pose
+    from host.tracker import TipTracker
+
+    n = 3
+    node = ModuleNode(NodeConfig(modules=n, index=n), CountingPort(), CountingPort())
+    rot, pos = cc_pose(np.tile([0.5, 0.3, 0.21], (n, 1)))
+    r = SensorReadings(0.0, rot, pos, np.tile([0.0, 0.0, 9.81], (n, 1)), np.eye(3),
+                       np.array([0.0, 0.0, 0.6]), 0.0, True, True, True, np.zeros((n, 3)), False)
+    io, host, tracker = PlantIO(n), HostCommander(n), TipTracker(n)
+    host.set(mode="start")
+    host.set_target(np.array([0.05, -0.1, 0.6]))
+    bus = frames.arm_bus(n)
+    tips = [TxFrame(next(f for f in bus.frames if f.name == f"ModuleTip_{j:02d}"))
+            for j in (1, 2)]
+    hil, arm_fast, arm_slow = [], [], []
+    for _ in range(15):
+        hil.append([(f.can_id, bytes(f.buf)) for f in io.pose_frames(r) + io.gravity_frames(r)
+                    if f.can_id & 0xFF == n])
+        fast = [(f.can_id, bytes(f.buf)) for f in tracker.encode(np.array([0.0, 0.0, 0.6]),
+                                                                  np.eye(3))]
+        for tx in tips:
+            tx.encode([0, 0, 100000, -200000, 3400000])
+            fast.append((tx.can_id, bytes(tx.buf)))
+        arm_fast.append(fast)
+        arm_slow.append([(f.can_id, bytes(f.buf)) for f in host.frames()])
+    return node, hil, arm_fast, arm_slow
+
+
+def node_steps(node, hil, arm_fast, arm_slow, start_ms: int, count: int) -> None:
+    """count ms of one node: sensor frames + dynamic task every ms, arm frames + kinematic task
+    every 10 ms, host frames + status every 100 ms."""
+    ms = start_ms
+    while ms < start_ms + count:
+        now = ms * 1000
+        for can_id, data in hil[ms % 15]:
+            node.on_hil_frame(can_id, 8, data, now)
+        node.dynamic_task(now)
+        if ms % 10 == 0:
+            for can_id, data in arm_fast[(ms // 10) % 15]:
+                node.on_arm_frame(can_id, 8, data, now)
+            node.kinematic_task(now)
+        if ms % 100 == 0:
+            for can_id, data in arm_slow[(ms // 100) % 15]:
+                node.on_arm_frame(can_id, 8, data, now)
+            node.status_task(now)
+        ms += 1
+
+
+def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up():
+    from firmware import frames
+
+    node, hil, arm_fast, arm_slow = node_rig()
+    node_steps(node, hil, arm_fast, arm_slow, 0, 3000)  # warm-up: synced and RUNNING
+    assert node.state == frames.STATE_RUNNING
+    assert node.arm_rx.rejected() == 0 and node.hil_rx.rejected() == 0
+    gc.collect()
+    gc.disable()
+    try:
+        before = sys.getallocatedblocks()
+        node_steps(node, hil, arm_fast, arm_slow, 3000, 10000)
+        after = sys.getallocatedblocks()
+    finally:
+        gc.enable()
+    assert node.arm_rx.rejected() == 0 and node.hil_rx.rejected() == 0
+    assert abs(after - before) <= 2
