@@ -4,6 +4,7 @@ firmware in wall-clock time (runs until SIGINT/SIGTERM or --duration; exit 0).""
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 from pathlib import Path
@@ -56,9 +57,11 @@ def run(args: argparse.Namespace) -> int:
     opts.check()
     stop = stop_on_signals()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    gc.freeze()  # no collector pauses in the loops (they free by reference counting)
+    gc.disable()
     interface, channel, io, options = bus_spec(args)
-    arm, hil = open_pair(interface, channel, io, options, args.bitrate,
-                         io_ids=node_io_ids(opts.index))
+    arm, (hil,) = open_pair(interface, channel, io, options, args.bitrate,
+                            io_ids=node_io_ids(opts.index), modules=[opts.index])
     try:
         runtime = NodeRuntime(opts, arm, hil)
     except Exception:

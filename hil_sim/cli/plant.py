@@ -4,6 +4,7 @@ real time on the HIL I/O channel and the tip tracker on the arm bus (until SIGIN
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 from pathlib import Path
@@ -42,14 +43,18 @@ def run(args: argparse.Namespace) -> int:
     opts.check()
     stop = stop_on_signals()
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    gc.freeze()  # no collector pauses in the loops (they free by reference counting)
+    gc.disable()
     interface, channel, io, options = bus_spec(args)
     arm, hil = open_pair(interface, channel, io, options, args.bitrate,
-                         io_ids=plant_io_ids(opts.modules))
+                         io_ids=plant_io_ids(opts.modules),
+                         modules=list(range(1, opts.modules + 1)))
     try:
         runtime = PlantRuntime(opts, arm, hil)
     except Exception:
         arm.shutdown()
-        hil.shutdown()
+        for bus in hil:
+            bus.shutdown()
         raise
     try:
         runtime.run(stop, args.duration)

@@ -59,15 +59,21 @@ def default_io_channel(interface: str, channel: str) -> str:
     return f"{channel}_io"
 
 
-def io_options(interface: str, options: dict[str, Any]) -> dict[str, Any]:
-    """Options of the I/O bus: udp_multicast gets the next port (a socket bound to a port gets
-    every group joined on the host, so the two buses must not share one)."""
+def io_options(interface: str, options: dict[str, Any], module: int = 0) -> dict[str, Any]:
+    """Options of the I/O bus. udp_multicast has no receive filters in the kernel (every
+    socket decodes every datagram), so there each module's I/O link gets its own port,
+    ``port + 1 + module`` (port: the arm bus's), as a module's sensors and valves are its own
+    wires on a real arm; a socket bound to a port gets every group joined on the host, so the
+    ports (not the groups) keep the links apart."""
     out = dict(options)
-    if interface == "udp_multicast" and "port" not in out:
-        out["port"] = UDP_DEFAULT_PORT + 1
-    elif interface == "udp_multicast":
-        out["port"] = int(out["port"]) + 1
+    if interface == "udp_multicast":
+        out["port"] = int(out.get("port", UDP_DEFAULT_PORT)) + 1 + module
     return out
+
+
+def per_module_io(interface: str) -> bool:
+    """True if every module has its own I/O link (udp_multicast, see io_options)."""
+    return interface == "udp_multicast"
 
 
 def check_interface(interface: str) -> None:

@@ -175,7 +175,7 @@ class Launch:
                                "--agent-json", json.dumps(n.agent),
                                "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
         else:
-            arm, hil = self._pair(node_io_ids(index))
+            arm, (hil,) = self._pair(node_io_ids(index), [index])
             self._thread(name, NodeRuntime(self._node_options(index), arm, hil))
 
     def _start_plant(self) -> None:
@@ -187,13 +187,14 @@ class Launch:
                                   "--target", ",".join(str(v) for v in p.target),
                                   "--gravity", p.gravity, "--seed", str(p.seed), "--quiet"])
         else:
-            arm, hil = self._pair(plant_io_ids(self.cfg.modules))
+            arm, hil = self._pair(plant_io_ids(self.cfg.modules),
+                                  list(range(1, self.cfg.modules + 1)))
             self._thread("PLANT", PlantRuntime(self._plant_options(), arm, hil))
 
-    def _pair(self, io_ids: list[int]):
+    def _pair(self, io_ids: list[int], modules: list[int]):
         o = self.opts
         return open_pair(o.interface, o.channel, o.io_channel, o.bus_options, o.bitrate,
-                         io_ids=io_ids)
+                         io_ids=io_ids, modules=modules)
 
     def _thread(self, name: str, runtime: Any) -> None:
         stop = threading.Event()

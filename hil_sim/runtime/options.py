@@ -18,6 +18,7 @@ from hil_sim.runtime.interfaces import (
     io_options,
     open_bus,
     parse_options,
+    per_module_io,
 )
 
 
@@ -57,23 +58,29 @@ def bus_spec(args: argparse.Namespace) -> tuple[str, str, str, dict[str, Any]]:
 
 
 def open_pair(interface: str, channel: str, io_channel: str, options: dict[str, Any],
-              bitrate: int | None = None, fd: bool = False, io_ids: list[int] | None = None
-              ) -> tuple[can.BusABC, can.BusABC]:
-    """Open the arm bus and the HIL I/O bus (ValueError naming channel / io_channel);
+              bitrate: int | None = None, fd: bool = False, io_ids: list[int] | None = None,
+              modules: list[int] | None = None) -> tuple[can.BusABC, list[can.BusABC]]:
+    """Open the arm bus and the HIL I/O bus(es) (ValueError naming channel / io_channel);
     ``io_ids``: receive only these IDs on the I/O bus (SocketCAN filters them in the kernel,
-    other interfaces in python-can)."""
+    other interfaces in python-can); ``modules``: the modules whose I/O links this process
+    serves (udp_multicast: one bus each, see interfaces.io_options; else one shared bus)."""
     arm = open_bus(interface, channel, options=options, bitrate=bitrate, fd=fd)
-    hil_options = io_options(interface, options)
-    if io_ids:
-        hil_options["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
-                                      for i in io_ids]
+    links = modules if per_module_io(interface) and modules else [0]
+    hils: list[can.BusABC] = []
     try:
-        hil = open_bus(interface, io_channel, options=hil_options, bitrate=bitrate,
-                       field="io_channel")
+        for module in links:
+            hil_options = io_options(interface, options, module)
+            if io_ids:
+                hil_options["can_filters"] = [{"can_id": i, "can_mask": 0x7FF,
+                                               "extended": False} for i in io_ids]
+            hils.append(open_bus(interface, io_channel, options=hil_options, bitrate=bitrate,
+                                 field="io_channel"))
     except ValueError:
         arm.shutdown()
+        for bus in hils:
+            bus.shutdown()
         raise
-    return arm, hil
+    return arm, hils
 
 
 def stop_on_signals() -> threading.Event:

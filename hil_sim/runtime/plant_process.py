@@ -67,9 +67,10 @@ class PlantOptions:
 
 
 class PlantRuntime:
-    """Plant + PlantIO on ``hil``, tracker on ``arm``; ``run(stop)`` (see module doc)."""
+    """Plant + PlantIO on ``hil`` (one shared I/O bus, or one per module in module order),
+    tracker on ``arm``; ``run(stop)`` (see module doc)."""
 
-    def __init__(self, opts: PlantOptions, arm: can.BusABC, hil: can.BusABC) -> None:
+    def __init__(self, opts: PlantOptions, arm: can.BusABC, hil: list[can.BusABC]) -> None:
         opts.check()
         self.opts = opts
         self.arm = arm
@@ -87,7 +88,10 @@ class PlantRuntime:
         own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
                                             frames.ID_BASE_HIL_TIP_ORIENTATION,
                                             frames.ID_BASE_HIL_GRAVITY) for i in range(1, n + 1))
-        self.pumps = [RxPump(hil, self.queue, "hil", own_hil), RxPump(arm, None, None)]
+        if len(hil) not in (1, n):
+            raise ValueError(f"hil: expected 1 or {n} I/O buses, got {len(hil)}")
+        self.pumps = [RxPump(b, self.queue, "hil", own_hil) for b in hil]
+        self.pumps.append(RxPump(arm, None, None))
         self.t0_ns = time.monotonic_ns()
         self.target = np.asarray(opts.target, dtype=float)
         self.tasks = {
@@ -114,19 +118,20 @@ class PlantRuntime:
             except queue.Empty:
                 return
 
-    def _send_hil(self, frame) -> None:
+    def _send_hil(self, module: int, frame) -> None:
+        """Send one frame of module (1-based) on its I/O bus."""
         try:
-            self.hil.send(_message(frame))
+            self.hil[(module - 1) % len(self.hil)].send(_message(frame))
         except (can.CanError, OSError):
             self.hil_errors += 1
 
     def _step(self, _now_ns: int) -> None:
         self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
-        for frame in self.io.pose_frames(r):
-            self._send_hil(frame)
+        for k, frame in enumerate(self.io.pose_frames(r)):  # position, orientation per module
+            self._send_hil(k // 2 + 1, frame)
         if self.plant.steps % 10 == 0:
-            for frame in self.io.gravity_frames(r):
-                self._send_hil(frame)
+            for k, frame in enumerate(self.io.gravity_frames(r)):
+                self._send_hil(k + 1, frame)
 
     def _track(self, _now_ns: int) -> None:
         r = self.readings
@@ -148,7 +153,7 @@ class PlantRuntime:
         """Stop the receive threads and shut both buses down."""
         for pump in self.pumps:
             pump.stop()
-        for bus in (self.arm, self.hil):
+        for bus in (self.arm, *self.hil):
             try:
                 bus.shutdown()
             except (can.CanError, OSError):

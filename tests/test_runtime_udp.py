@@ -1,0 +1,127 @@
+"""Multi-process ``softarm launch`` on python-can's ``udp_multicast`` inside a private network
+namespace (``unshare -n``: loopback only, with a multicast route on ``lo``): 3 node processes,
+the plant + tracker process, the host and the logger. One 12 s run in which MODULE_02 is killed
+with SIGKILL at 4 s and restarted at 7 s, on the path graph 1-2-3 (so both others have
+MODULE_02 as a neighbour). Skipped, with the reason, where network namespaces
+(or msgpack, which python-can's udp_multicast needs) are not available.
+
+Checked on the logged arm bus (arm.log, decoded with the firmware's own codecs): every module
+ran in its own process and sent tip and status frames; while MODULE_02 is dead the others
+report it as a stale neighbour and the leader (MODULE_03) keeps running (it leaves the stale
+neighbour out of its law); the restarted MODULE_02 rejoins (RUNNING, the others' stale count
+back to 0); the launch stops every process within its timeouts and leaves none behind.
+Convergence on this interface is not asserted here: see docs/runtime.md ("Timing") for why
+the multi-process run does not hold the plant's 2 ms step on this shared 2-core machine.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from firmware import frames
+from firmware.codec import FrameCodec
+from firmware.node import FAULT_NEIGHBOUR_STALE
+
+ROOT = Path(__file__).resolve().parents[1]
+SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
+DURATION_S = 12.0
+KILL_S, RESTART_S = 4.0, 7.0
+
+
+def _reason() -> str | None:
+    if importlib.util.find_spec("msgpack") is None:
+        return "python-can's udp_multicast needs msgpack (pip install msgpack)"
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "no unshare / ip (util-linux, iproute2)"
+    probe = subprocess.run(["unshare", "-n", "sh", "-c", SETUP], capture_output=True,
+                           text=True, check=False)
+    if probe.returncode != 0:
+        return f"no private network namespace here: {probe.stderr.strip()}"
+    return None
+
+
+REASON = _reason()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=str(REASON))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
+    out = tmp_path_factory.mktemp("launch-udp")
+    launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "udp_multicast",
+              "--modules", "3", "--graph", "path", "--duration", str(DURATION_S),
+              "--kinematic-hz", "50",
+              "--dynamic-hz", "500", "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}",
+              "--restart", f"2@{RESTART_S}", "--tolerance-mm", "1000", "--no-figures",
+              "--out", str(out)]
+    cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=90,
+                          check=False)
+    print(proc.stdout, proc.stderr)
+    return proc, out
+
+
+def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
+    """(t [s] from the first frame, module, state, fault flags, stale neighbours) per
+    ModuleStatus frame of arm.log."""
+    codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(3).frames
+              if f.kind == frames.KIND_MODULE_STATUS}
+    raw = [0] * 8
+    rows = []
+    t0 = None
+    for msg in can.LogReader(str(out / "arm.log")):
+        t0 = msg.timestamp if t0 is None else t0
+        if msg.arbitration_id in codecs:
+            module, codec = codecs[msg.arbitration_id]
+            codec.unpack(msg.data, raw)
+            rows.append((msg.timestamp - t0, module, raw[2], raw[3], raw[4]))
+    return rows
+
+
+def test_every_part_ran_in_its_own_process_and_stopped(run) -> None:
+    proc, out = run
+    assert proc.returncode in (0, 1), proc.stderr  # 1: tolerance not met (not checked here)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runtime"]["processes"] and summary["runtime"]["interface"] == "udp_multicast"
+    assert [e[1] for e in summary["runtime"]["events"]] == ["kill MODULE_02", "restart MODULE_02"]
+    for name in ("MODULE_01", "MODULE_02", "MODULE_03", "TRACKER", "HOST"):
+        assert summary["nodes"][name]["sent"] > 0, name
+    for name in ("node_01.json", "node_02.json", "node_03.json", "plant.json",
+                 "plant_history.npz", "arm.log", "arm.blf", "arm.asc"):
+        assert (out / name).stat().st_size > 0, name  # written by clean SIGTERM exits
+    leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True,
+                              check=False)
+    assert leftover.stdout.strip() == "", "processes left behind"
+
+
+def test_killed_node_is_flagged_and_the_leader_keeps_running(run) -> None:
+    _, out = run
+    rows = _status(out)
+    t_kill = min(t for t, m, *_ in rows if m == 2 and t > 1.0) + KILL_S  # ~ START-relative
+    dead = [r for r in rows if t_kill + 1.0 <= r[0] <= t_kill + 2.5]
+    assert dead and not [r for r in dead if r[1] == 2], "MODULE_02 still sent while killed"
+    for module in (1, 3):
+        mine = [r for r in dead if r[1] == module]
+        assert mine and all(r[4] >= 1 and r[3] & FAULT_NEIGHBOUR_STALE for r in mine), module
+    # the leader keeps running; a single FAULT heartbeat is a sensor sample that came late
+    # (the plant process fell behind its 2 ms step), not the dead neighbour
+    leader = [r[2] for r in dead if r[1] == 3]
+    running = sum(s in (frames.STATE_RUNNING, frames.STATE_HOLD) for s in leader)
+    assert running >= 0.8 * len(leader), leader
+
+
+def test_restarted_node_rejoins(run) -> None:
+    _, out = run
+    rows = _status(out)
+    end = rows[-1][0]
+    tail = [r for r in rows if r[0] >= end - 1.5]
+    assert [r for r in tail if r[1] == 2 and r[2] == frames.STATE_RUNNING], "no rejoin"
+    for module in (1, 3):
+        assert [r for r in tail if r[1] == module][-1][4] == 0, module
