@@ -4,7 +4,7 @@ arm bus 1 Mbit/s), one run per size in the same process.
 
     python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20]
 
-Each run starts straight, hanging, and drives to a reachable Consensus target; the figure
+Each run starts straight, hanging, and drives to a gentle Consensus bend; the figure
 includes the firmware of every node, both channels, the plant, the tracker and the host.
 """
 
@@ -19,6 +19,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
+from host.plant.integrator import DivergenceError  # noqa: E402
 from host.reference import tip_position  # noqa: E402
 
 
@@ -30,14 +31,19 @@ def main() -> None:
     print(f"{'modules':>7s} {'simulated s':>12s} {'wall s':>8s} {'realtime x':>11s} "
           f"{'ms wall per sim ms':>19s}")
     for n in args.modules:
-        target = tip_position(np.tile([0.3, 0.2, 0.205], (n, 1)))
+        # a gentle bend (1.2 rad over the whole arm) that the chambers can hold for any N
+        target = tip_position(np.tile([1.2 / (n * 0.205), 0.2, 0.205], (n, 1)))
         cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds)
         loop = ClosedLoop(cfg)
         t0 = time.perf_counter()
-        result = loop.run()
+        try:
+            result = loop.run()
+        except DivergenceError as exc:
+            print(f"{n:7d}  plant diverged: {exc}")
+            continue
         wall = time.perf_counter() - t0
         print(f"{n:7d} {args.seconds:12.1f} {wall:8.2f} {result.realtime_factor:11.2f} "
-              f"{wall / args.seconds:19.3f}")
+              f"{wall / args.seconds:19.3f}   tip error {result.final_error * 1e3:.1f} mm")
 
 
 if __name__ == "__main__":
