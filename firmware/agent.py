@@ -53,7 +53,7 @@ from firmware.fixmath import (
     q30_from_float,
     sat32,
 )
-from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30, mat3t_vec_q30_q24
+from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
 STRATEGY_CONSENSUS: int = 0
 STRATEGY_BIPARTITE: int = 1
@@ -363,7 +363,7 @@ def paper_rates(cfg: AgentConfig, st: AgentState, leader: int) -> None:
     if leader:
         cc_rotation_q30(q[0], q[1], q[2], st.rot_own)
         _transpose_in_place(st.rot_own)
-        mat3_mul_q30(st.tip_rot, st.rot_own, st.rot_base)
+        mat3_mul_q30_qn(st.tip_rot, st.rot_own, st.rot_base)
         st.err[0] = st.tip[0] - st.target[0]
         st.err[1] = st.tip[1] - st.target[1]
         st.err[2] = st.tip[2] - st.target[2]

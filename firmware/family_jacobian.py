@@ -27,7 +27,7 @@ from firmware.cc_kinematics import (
     cc_tip_q24,
 )
 from firmware.fixmath import sat32
-from firmware.linalg3 import mat3_mul_q30_q24, mat3_vec_q30_q24
+from firmware.linalg3 import mat3_mul_q30_qn, mat3_vec_q30_q24
 
 _R24 = 8388608
 
@@ -84,7 +84,7 @@ def family_jacobian_q24(
         sc.tmp3[1] = -t[2]
         sc.tmp3[2] = t[1]
         mat3_vec_q30_q24(r, sc.tmp3, sc.rxt)  # R (x cross t)
-        mat3_mul_q30_q24(r, d, sc.d_next)  # R D
+        mat3_mul_q30_qn(r, d, sc.d_next)  # R D
         row = 0
         while row < 3:
             rxt = sc.rxt[row]
@@ -186,7 +186,7 @@ def formation_family_jacobian_q24(
         sc.tmp3[1] = -t[2]
         sc.tmp3[2] = t[1]
         mat3_vec_q30_q24(sc.r_f, sc.tmp3, sc.rxt)
-        mat3_mul_q30_q24(sc.r_f, d, sc.d_next)  # R_j D
+        mat3_mul_q30_qn(sc.r_f, d, sc.d_next)  # R_j D
         # column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range)
         e = 0
         while e < 3:

@@ -28,21 +28,9 @@ def mat3t_vec_q30_q24(m9: list[int], v3: list[int], out3: list[int]) -> None:
     out3[2] = sat32((m9[2] * v3[0] + m9[5] * v3[1] + m9[8] * v3[2] + _R30) >> 30)
 
 
-def mat3_mul_q30_q24(a9: list[int], b9: list[int], out9: list[int]) -> None:
-    """out = A B: A Q30 (rotation), B Q24 -> Q24. out9 may not alias b9."""
-    r = 0
-    while r < 3:
-        a0 = a9[3 * r]
-        a1 = a9[3 * r + 1]
-        a2 = a9[3 * r + 2]
-        out9[3 * r] = sat32((a0 * b9[0] + a1 * b9[3] + a2 * b9[6] + _R30) >> 30)
-        out9[3 * r + 1] = sat32((a0 * b9[1] + a1 * b9[4] + a2 * b9[7] + _R30) >> 30)
-        out9[3 * r + 2] = sat32((a0 * b9[2] + a1 * b9[5] + a2 * b9[8] + _R30) >> 30)
-        r += 1
-
-
-def mat3_mul_q30(a9: list[int], b9: list[int], out9: list[int]) -> None:
-    """out = A B for Q30 matrices (rotations). out9 may not alias a9 or b9."""
+def mat3_mul_q30_qn(a9: list[int], b9: list[int], out9: list[int]) -> None:
+    """out = A B: A Q30 (a rotation), B in any Qn -> Qn (Q24 Jacobians, Q30 rotations).
+    out9 may not alias a9 or b9."""
     r = 0
     while r < 3:
         a0 = a9[3 * r]
