@@ -39,7 +39,7 @@ def measure(interface: str, duration_s: float) -> dict:
     channel = DEFAULT_CHANNELS[interface]
     io = default_io_channel(interface, channel)
     arm, (hil,) = open_pair(interface, channel, io, {}, io_ids=node_io_ids(1), modules=[1])
-    _, (feed,) = open_pair(interface, channel, io, {}, modules=[1])
+    feed_arm, (feed,) = open_pair(interface, channel, io, {}, modules=[1])
     plant = Plant(PlantConfig(n_modules=3, sensors=SensorConfig(frames="material")))
     readings = plant.reset(equilibrium=True)
     stop = threading.Event()
@@ -61,6 +61,7 @@ def measure(interface: str, duration_s: float) -> dict:
     thread.join()
     runtime.close()
     feed.shutdown()
+    feed_arm.shutdown()
     return runtime.stats()["loops"]
 
 

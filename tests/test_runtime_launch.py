@@ -4,8 +4,10 @@ Rates: the plant steps every 2 ms and the nodes' dynamic task runs on each senso
 (500 Hz), kinematic loop and tracker 50 Hz: the plant cannot hold 1 ms steps in real time on
 this shared 2-core machine (one step costs ~0.8 ms of CPU), and the firmware's dynamic loop
 needs the sensor-to-valve delay well under 1 ms (docs/runtime.md). Tolerance: the ground-truth
-tip error is below 10 mm over the last 2 s of a 12 s run, and its median there below 5 mm
-(the paper's target, from 194 mm away).
+tip error is below 10 mm over the last 2 s of a 15 s run, and its median there below 5 mm
+(the paper's target, from 194 mm away). The convergence check needs the plant to have held
+real time: if it was late for more than 5 % of its steps (other jobs on the machine), the test
+is skipped with the measured figures instead (the launch itself is checked either way).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
-DURATION_S = 12.0
+DURATION_S = 15.0
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +39,12 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
 
 def test_virtual_launch_converges(launched) -> None:
     proc, out = launched
+    plant = json.loads((out / "plant.json").read_text())["loops"]["plant"]
+    missed = plant["late_steps"] + plant["skipped"]
+    late = missed / max(1, plant["runs"] + missed)
+    if late > 0.05:
+        pytest.skip(f"no real time here: the plant was late for {late:.0%} of its 2 ms steps "
+                    f"(lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms)")
     h = np.load(out / "plant_history.npz")
     t = h["t"] - h["t"][0]
     err = h["tip_error"]

@@ -69,7 +69,7 @@ class LaunchOptions:
     kill: list[tuple[int, float]] = field(default_factory=list)
     restart: list[tuple[int, float]] = field(default_factory=list)
     quiet: bool = True
-    nice: int = -10
+    nice: int = -10  # priority of the real-time parts (needs privilege; ignored without)
 
 
 class StatusMonitor:
@@ -246,6 +246,11 @@ class Launch:
             host.set_references(np.asarray(cfg.p_ref, dtype=float))
         host_port = SafeTxPort(host_bus, cfg.fd)
         wall0 = time.monotonic()
+        if not self.processes and self.opts.nice:
+            try:  # threads started from here on inherit it (Linux: per thread)
+                os.setpriority(os.PRIO_PROCESS, 0, self.opts.nice)
+            except OSError:
+                pass
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # threads: hand the GIL over sooner
         try:
