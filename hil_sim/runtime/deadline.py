@@ -8,7 +8,9 @@ Between deadlines the loop calls ``wait(timeout_s)``, which is where received fr
 A task that starts one or more whole periods after its deadline has missed deadlines: they are
 counted as overruns (``on_overrun`` is called once per late start) and skipped, except for a
 ``catch_up`` task (the plant), which runs once per missed deadline, at most ``catch_up`` times
-in a row, and counts those runs as late steps.
+in a row, and counts those runs as late steps; the missed runs come first and call
+``catch_up_callback`` if given (the plant steps without sending stale sensor samples), the run
+of the current deadline comes last.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ class Periodic:
 
     def __init__(self, name: str, period_ns: int, callback: Callable[[int], None], *,
                  phase_ns: int = 0, catch_up: int = 0,
+                 catch_up_callback: Callable[[int], None] | None = None,
                  on_overrun: Callable[[], None] | None = None) -> None:
         if not isinstance(period_ns, int) or period_ns <= 0:
             raise ValueError(f"{name}: period must be a positive integer [ns], got {period_ns!r}")
@@ -74,6 +77,7 @@ class Periodic:
         self.callback = callback
         self.phase_ns = phase_ns
         self.catch_up = catch_up
+        self.catch_up_callback = catch_up_callback or callback
         self.on_overrun = on_overrun
         self.next_ns = 0
         self.stats = LoopStats(period_ns)
@@ -112,18 +116,19 @@ class DeadlineLoop:
         stats = task.stats
         missed = (now - task.next_ns) // task.period_ns  # whole deadlines passed since
         stats.record(now, task.next_ns)
-        task.callback(now)
         if missed <= 0:
+            task.callback(now)
             task.next_ns += task.period_ns
             return
         if task.catch_up:
             runs = min(missed, task.catch_up)
             for _ in range(runs):
-                task.callback(self.clock())
+                task.catch_up_callback(now)
             stats.late_steps += runs
             stats.skipped += missed - runs
         else:
             stats.skipped += missed
+        task.callback(self.clock())
         stats.overruns += 1
         if task.on_overrun is not None:
             task.on_overrun()

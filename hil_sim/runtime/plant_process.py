@@ -96,7 +96,7 @@ class PlantRuntime:
         self.target = np.asarray(opts.target, dtype=float)
         self.tasks = {
             "plant": Periodic("plant", round(opts.plant_dt_ms * 1e6), self._step,
-                              catch_up=opts.catch_up),
+                              catch_up=opts.catch_up, catch_up_callback=self._step_quiet),
             "tracker": Periodic("tracker", round(opts.tracker_period_ms * 1e6), self._track,
                                 phase_ns=333_000),
             "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
@@ -104,6 +104,7 @@ class PlantRuntime:
         self.loop = DeadlineLoop(list(self.tasks.values()), self._wait)
         self.history: list[tuple] = []
         self.hil_errors = 0
+        self.gravity_step = -10
 
     def _wait(self, timeout_s: float) -> None:
         try:
@@ -129,9 +130,14 @@ class PlantRuntime:
         self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
         for k, frame in enumerate(self.io.pose_frames(r)):  # position, orientation per module
             self._send_hil(k // 2 + 1, frame)
-        if self.plant.steps % 10 == 0:
+        if self.plant.steps - self.gravity_step >= 10:  # every 10 steps, as in the sim
+            self.gravity_step = self.plant.steps
             for k, frame in enumerate(self.io.gravity_frames(r)):
                 self._send_hil(k + 1, frame)
+
+    def _step_quiet(self, _now_ns: int) -> None:
+        """A catch-up step: integrate only (its sensor sample would be stale on arrival)."""
+        self.readings = self.plant.step(self.io.pressure_cmd_pa)
 
     def _track(self, _now_ns: int) -> None:
         r = self.readings
