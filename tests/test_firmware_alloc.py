@@ -64,10 +64,25 @@ def measure(count: int, strategy: int) -> tuple[int, int]:
     return after - before, peak
 
 
+def in_fresh_interpreter(expression: str):
+    """Evaluate ``expression`` (using this module as ``t``) in a new Python process, so that
+    no other test's garbage is finalised inside the measured window."""
+    import json
+    import pathlib
+    import subprocess
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    code = ("import json, sys; sys.path.insert(0, 'tests'); import test_firmware_alloc as t; "
+            f"print(json.dumps({expression}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=root, timeout=300, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def test_ten_thousand_steps_leave_allocated_blocks_unchanged():
-    for strategy in (ag.STRATEGY_CONSENSUS, ag.STRATEGY_FORMATION):
-        delta, _ = measure(10000 if strategy == ag.STRATEGY_CONSENSUS else 2000, strategy)
-        assert abs(delta) <= 2, (strategy, delta)
+    deltas = in_fresh_interpreter("[t.measure(10000, t.ag.STRATEGY_CONSENSUS)[0], "
+                                  "t.measure(2000, t.ag.STRATEGY_FORMATION)[0]]")
+    assert all(abs(d) <= 2 for d in deltas), deltas
 
 
 def test_tracemalloc_peak_is_bounded_and_independent_of_the_step_count():
@@ -146,7 +161,8 @@ def node_steps(node, hil, arm_fast, arm_slow, start_ms: int, count: int) -> None
         ms += 1
 
 
-def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up():
+def node_allocation_delta() -> int:
+    """Blocks allocated over 10,000 ms of a whole node after warm-up (see the test)."""
     from firmware import frames
 
     node, hil, arm_fast, arm_slow = node_rig()
@@ -162,4 +178,9 @@ def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up():
     finally:
         gc.enable()
     assert node.arm_rx.rejected() == 0 and node.hil_rx.rejected() == 0
-    assert abs(after - before) <= 2
+    return after - before
+
+
+def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up():
+    delta = in_fresh_interpreter("t.node_allocation_delta()")
+    assert abs(delta) <= 2, delta

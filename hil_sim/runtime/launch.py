@@ -65,7 +65,7 @@ class LaunchOptions:
     timeout_cycles: int = 3
     trigger: str = "sensor"
     ready_timeout_s: float = 30.0
-    stop_timeout_s: float = 5.0
+    stop_timeout_s: float = 15.0
     kill: list[tuple[int, float]] = field(default_factory=list)
     restart: list[tuple[int, float]] = field(default_factory=list)
     quiet: bool = True
