@@ -19,7 +19,10 @@ def shape_residual(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> fl
 
     consensus: max_i |p_i - mean p|; bipartite: max_i |p_{i+1} - w * p_i| with w = [1, -1, 1]
     (the mirror (k, phi) -> (-k, -phi)); formation: max_ij |(p_i - p_j) - (p_i,ref - p_j,ref)|.
+    NaN when q is not finite (a plant that diverged, a history with no sample).
     """
+    if not np.all(np.isfinite(q)):
+        return math.nan
     p = position(q)
     if strategy == "formation":
         rel = p[:, None, :] - p[None, :, :]
@@ -55,8 +58,9 @@ def summarize(result: LoopResult) -> dict[str, Any]:
         "time_to_1mm_s": None if math.isinf(t1) else t1,
         "final_q": result.q[-1].tolist(),
         "final_q_planned": result.q_cmd[-1].tolist(),
-        "shape_residual": shape_residual(cfg.strategy, result.q[-1], cfg.p_ref),
-        "shape_residual_planned": shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref),
+        "shape_residual": _finite_or_none(shape_residual(cfg.strategy, result.q[-1], cfg.p_ref)),
+        "shape_residual_planned": _finite_or_none(
+            shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref)),
         "final_pressures_kpa": result.pressures_kpa[-1].tolist(),
         "max_pressure_kpa": float(result.pressures_kpa.max()),
         "min_pressure_kpa": float(result.pressures_kpa.min()),
@@ -69,6 +73,14 @@ def summarize(result: LoopResult) -> dict[str, Any]:
     }
 
 
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{value * 1e3:.4f}"
+
+
 def table(summary: dict[str, Any]) -> str:
     """A human-readable summary table."""
     t1 = summary["time_to_1mm_s"]
@@ -78,8 +90,8 @@ def table(summary: dict[str, Any]) -> str:
         f"{summary['graph']} graph, seed {summary['seed']}",
         f"  final tip error     {summary['final_tip_error_m'] * 1e3:10.4f} mm",
         f"  time to 1 mm        {t1_text:>13}",
-        f"  shape residual      {summary['shape_residual'] * 1e3:10.4f} mm (measured), "
-        f"{summary['shape_residual_planned'] * 1e3:.4f} mm (planned)",
+        f"  shape residual      {_mm(summary['shape_residual']):>10s} mm (measured), "
+        f"{_mm(summary['shape_residual_planned'])} mm (planned)",
         f"  pressures           {summary['min_pressure_kpa']:.0f} .. "
         f"{summary['max_pressure_kpa']:.0f} kPa",
         f"  arm bus load        {summary['bus_load'] * 100:10.2f} %  "
