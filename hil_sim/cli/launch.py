@@ -7,10 +7,9 @@ import argparse
 import json
 from pathlib import Path
 
-from hil_sim.cli.run import DEFAULT_SCENARIO
+from hil_sim.cli.run import scenario_config
 from hil_sim.runtime.launch import Launch, LaunchOptions
 from hil_sim.runtime.options import add_bus_arguments, bus_spec
-from hil_sim.scenario import config_from_tables, load_scenario
 from hil_sim.summary import summarize, table
 
 
@@ -51,13 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
-    _, tables = load_scenario(path)
-    overrides = {"modules": args.modules, "strategy": args.strategy, "graph": args.graph,
-                 "law": args.law, "target": args.target, "duration_s": args.duration,
-                 "seed": args.seed, "loss": args.loss, "latency_ms": args.latency_ms,
-                 "jitter_ms": args.jitter_ms}
-    cfg = config_from_tables(tables, path.name, overrides)
+    path, cfg = scenario_config(args)
     interface, channel, io, options = bus_spec(args)
     opts = LaunchOptions(interface=interface, channel=channel, io_channel=io,
                          bus_options=options, bitrate=args.bitrate, processes=args.processes,

@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 
-from hil_sim.closed_loop import ClosedLoop
+from hil_sim.closed_loop import ClosedLoop, LoopConfig
 from hil_sim.scenario import config_from_tables, load_scenario
 from hil_sim.summary import summarize, table
 
@@ -34,14 +34,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def run(args: argparse.Namespace) -> int:
+def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig]:
+    """The scenario file (or the default one) with the command line's common overrides
+    (modules, strategy, graph, law, target, duration, seed, loss, latency, jitter) and extra."""
     path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
     _, tables = load_scenario(path)
     overrides = {"modules": args.modules, "strategy": args.strategy, "graph": args.graph,
                  "law": args.law, "target": args.target, "duration_s": args.duration,
                  "seed": args.seed, "loss": args.loss, "latency_ms": args.latency_ms,
-                 "jitter_ms": args.jitter_ms, "bitrate": args.bitrate}
-    cfg = config_from_tables(tables, path.name, overrides)
+                 "jitter_ms": args.jitter_ms, **extra}
+    return path, config_from_tables(tables, path.name, overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    path, cfg = scenario_config(args, bitrate=args.bitrate)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from host.buslogger import BusLogger
