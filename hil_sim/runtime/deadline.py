@@ -103,37 +103,41 @@ class DeadlineLoop:
             now = self.clock()
             if until_ns is not None and now >= until_ns:
                 return
-            task = min(self.tasks, key=_next)
+            task = min(self.tasks, key=next_deadline)
             if now < task.next_ns:
                 wait_ns = task.next_ns - now
                 if until_ns is not None:
                     wait_ns = min(wait_ns, until_ns - now)
                 self.wait(wait_ns / NS_PER_S)
                 continue
-            self._start(task, now)
-
-    def _start(self, task: Periodic, now: int) -> None:
-        stats = task.stats
-        missed = (now - task.next_ns) // task.period_ns  # whole deadlines passed since
-        stats.record(now, task.next_ns)
-        if missed <= 0:
-            task.callback(now)
-            task.next_ns += task.period_ns
-            return
-        if task.catch_up:
-            runs = min(missed, task.catch_up)
-            for _ in range(runs):
-                task.catch_up_callback(now)
-            stats.late_steps += runs
-            stats.skipped += missed - runs
-        else:
-            stats.skipped += missed
-        task.callback(self.clock())
-        stats.overruns += 1
-        if task.on_overrun is not None:
-            task.on_overrun()
-        task.next_ns += (missed + 1) * task.period_ns
+            start_task(task, now, self.clock)
 
 
-def _next(task: Periodic) -> int:
+def next_deadline(task: Periodic) -> int:
+    """The task's next deadline [ns] (sort key)."""
     return task.next_ns
+
+
+def start_task(task: Periodic, now: int, clock: Callable[[], int]) -> None:
+    """Start ``task`` whose deadline ``task.next_ns`` has come (``now``, from ``clock``): run it,
+    or catch up / count overruns when whole deadlines were missed (see module doc)."""
+    stats = task.stats
+    missed = (now - task.next_ns) // task.period_ns  # whole deadlines passed since
+    stats.record(now, task.next_ns)
+    if missed <= 0:
+        task.callback(now)
+        task.next_ns += task.period_ns
+        return
+    if task.catch_up:
+        runs = min(missed, task.catch_up)
+        for _ in range(runs):
+            task.catch_up_callback(now)
+        stats.late_steps += runs
+        stats.skipped += missed - runs
+    else:
+        stats.skipped += missed
+    task.callback(clock())
+    stats.overruns += 1
+    if task.on_overrun is not None:
+        task.on_overrun()
+    task.next_ns += (missed + 1) * task.period_ns

@@ -1,15 +1,19 @@
 """The whole arm in wall-clock time (``softarm launch``): N nodes, the plant + tracker, the host
 commander and a bus logger on one python-can arm bus and one HIL I/O bus.
 
-Parts: the nodes and the plant run as threads of this process for the ``virtual`` interface
-(every thread with its own bus instance on the channel: a virtual bus instance does not receive
-its own frames), else as one OS process each (``python3 -m hil_sim.cli node|plant ...``). The
-host commander and the logger (BusLogger: DIR/arm.log, .blf, .asc) always run here. Sequence:
+Parts: for the ``virtual`` interface the nodes and the plant run in this process, all in one
+thread (hil_sim/runtime/cooperative.py: one executor, every part with its own bus instances on
+the channels, since a virtual bus instance does not receive its own frames), else as one OS
+process each (``python3 -m hil_sim.cli node|plant ...``). The host commander and the logger
+(BusLogger: DIR/arm.log, .blf, .asc) always run here. Sequence:
 start the plant, then the nodes; wait until every module's status frame has been seen (the
 nodes are up; t = 0); send STOP until ``start_delay_s``, then START; run until
-``duration_s``; stop everything (threads: stop events; processes: SIGTERM, then SIGKILL
+``duration_s``; stop everything (executor: stopped; processes: SIGTERM, then SIGKILL
 after ``stop_timeout_s``). ``kill`` / ``restart`` events ((module, t_s) pairs) power a node
-off (SIGKILL, or its thread stopped without clean-up) and on again, for the dropout tests.
+off (SIGKILL, or taken out of the executor without clean-up) and on again, for the dropout
+tests. Times (durations, events, records) are arm time (hil_sim/runtime/timebase.py): real
+time, or ``time_scale`` times slower for machines too slow for the loop; timeouts for the
+parts to come up and to stop are wall-clock.
 
 Results: the plant writes its ground truth to DIR/plant_history.npz and every node its history
 to DIR/node_II.npz (see plant_process / node_process); :func:`collect` turns them into a
@@ -35,16 +39,18 @@ import numpy as np
 from firmware import frames
 from firmware.codec import FrameCodec
 from hil_sim.closed_loop import LoopConfig, LoopResult
+from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.interfaces import check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
 from hil_sim.runtime.options import node_io_ids, open_pair, plant_io_ids
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import SafeTxPort
+from hil_sim.runtime.timebase import TimeBase, check_time_scale
 from host.buslogger import BusLogger
 from host.commander import HostCommander
 
 ROOT = Path(__file__).resolve().parents[2]
-#: GIL switch interval while the parts run as threads (Python's default 5 ms is longer than a
+#: GIL switch interval while threads share a process (Python's default 5 ms is longer than a
 #: dynamic period)
 SWITCH_INTERVAL_S = 2e-4
 
@@ -64,6 +70,7 @@ class LaunchOptions:
     plant_dt_ms: float = 1.0
     timeout_cycles: int = 3
     trigger: str = "sensor"
+    time_scale: float = 1.0
     ready_timeout_s: float = 30.0
     stop_timeout_s: float = 15.0
     kill: list[tuple[int, float]] = field(default_factory=list)
@@ -75,7 +82,8 @@ class LaunchOptions:
 class StatusMonitor:
     """Decodes ModuleStatus frames seen by the logger: last state per module, and a record."""
 
-    def __init__(self, modules: int) -> None:
+    def __init__(self, modules: int, timebase: TimeBase) -> None:
+        self.timebase = timebase
         bus = frames.arm_bus(modules)
         self.codecs = {f.can_id: (f.module, FrameCodec(f)) for f in bus.frames
                        if f.kind == frames.KIND_MODULE_STATUS}
@@ -90,7 +98,7 @@ class StatusMonitor:
         module, codec = entry
         codec.unpack(msg.data, self.raw)
         self.seen[module] = self.raw[2]
-        self.records.append((time.monotonic(), module, self.raw[2], self.raw[3], self.raw[4]))
+        self.records.append((self.timebase.now_s(), module, self.raw[2], self.raw[3], self.raw[4]))
 
 
 class Launch:
@@ -110,11 +118,14 @@ class Launch:
         self.cfg = cfg
         self.opts = opts
         self.out = out
+        self.timebase = TimeBase(check_time_scale(opts.time_scale))
         self.processes = opts.processes or opts.interface != "virtual"
-        self.stop_all = threading.Event()
-        self.monitor = StatusMonitor(cfg.modules)
+        self.monitor = StatusMonitor(cfg.modules, self.timebase)
         self.children: dict[str, subprocess.Popen] = {}
-        self.threads: dict[str, tuple[threading.Thread, threading.Event, Any]] = {}
+        self.executor = Cooperative(self.timebase)
+        self.executor_stop = threading.Event()
+        self.executor_thread: threading.Thread | None = None
+        self.parts: dict[str, Any] = {}  # name -> runtime in the executor (virtual)
         self.t0 = 0.0
         self.events: list[tuple[float, str]] = []
 
@@ -137,7 +148,8 @@ class Launch:
 
     def _bus_args(self) -> list[str]:
         o = self.opts
-        args = ["--interface", o.interface, "--channel", o.channel, "--io-channel", o.io_channel]
+        args = ["--interface", o.interface, "--channel", o.channel, "--io-channel", o.io_channel,
+                "--time-scale", str(o.time_scale)]
         for key, value in o.bus_options.items():
             args += ["--bus-option", f"{key}={value}"]
         if o.bitrate is not None:
@@ -176,7 +188,8 @@ class Launch:
                                "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
         else:
             arm, (hil,) = self._pair(node_io_ids(index), [index])
-            self._thread(name, NodeRuntime(self._node_options(index), arm, hil))
+            self._add_part(name, NodeRuntime(self._node_options(index), arm, hil,
+                                             self.timebase))
 
     def _start_plant(self) -> None:
         if self.processes:
@@ -189,41 +202,45 @@ class Launch:
         else:
             arm, hil = self._pair(plant_io_ids(self.cfg.modules),
                                   list(range(1, self.cfg.modules + 1)))
-            self._thread("PLANT", PlantRuntime(self._plant_options(), arm, hil))
+            self._add_part("PLANT", PlantRuntime(self._plant_options(), arm, hil, self.timebase))
 
     def _pair(self, io_ids: list[int], modules: list[int]):
         o = self.opts
         return open_pair(o.interface, o.channel, o.io_channel, o.bus_options, o.bitrate,
                          io_ids=io_ids, modules=modules)
 
-    def _thread(self, name: str, runtime: Any) -> None:
-        stop = threading.Event()
+    def _add_part(self, name: str, runtime: Any) -> None:
+        """Run ``runtime`` in the executor (started on first use)."""
+        self.parts[name] = runtime
+        self.executor.add(name, runtime)
+        if self.executor_thread is None:
+            self.executor_thread = threading.Thread(
+                target=self.executor.run, args=(self.executor_stop,), name="executor",
+                daemon=True)
+            self.executor_thread.start()
 
-        def body() -> None:
-            try:
-                runtime.run(stop)
-            finally:
-                runtime.close()
-                if not getattr(runtime, "killed", False):
-                    runtime.write(self.out)
-
-        thread = threading.Thread(target=body, name=name, daemon=True)
-        self.threads[name] = (thread, stop, runtime)
-        thread.start()
+    def executor_stats(self) -> dict[str, float] | None:
+        """Polls, frames handed over and CPU load (CPU time / wall time) of the executor
+        (None: the parts ran as processes)."""
+        if self.executor_thread is None:
+            return None
+        e = self.executor
+        return {"polls": e.polls, "frames": e.frames, "cpu_s": round(e.cpu_s, 3),
+                "wall_s": round(e.wall_s, 3), "load": round(e.cpu_s / max(e.wall_s, 1e-9), 3)}
 
     def _kill_node(self, index: int) -> None:
         name = frames.module_node(index)
         self.events.append((self._t(), f"kill {name}"))
         if name in self.children:
             self.children.pop(name).kill()
-        elif name in self.threads:
-            thread, stop, runtime = self.threads.pop(name)
-            runtime.killed = True
-            stop.set()
-            thread.join(timeout=self.opts.stop_timeout_s)
+        elif name in self.parts:  # power off: no clean-up, no files
+            self.parts.pop(name)
+            self.executor.remove(name, then=lambda part: part.close()).wait(
+                self.opts.stop_timeout_s)
 
     def _t(self) -> float:
-        return time.monotonic() - self.t0
+        """Arm time since the nodes were up [s]."""
+        return self.timebase.now_s() - self.t0
 
     # --- run -------------------------------------------------------------------------------
     def run(self) -> LoopResult:
@@ -258,7 +275,7 @@ class Launch:
             for i in range(1, cfg.modules + 1):
                 self._start_node(i)
             self._wait_ready(host, host_port)
-            self.t0 = time.monotonic()
+            self.t0 = self.timebase.now_s()
             self._drive(host, host_port)
         finally:
             self._stop_everything()
@@ -327,16 +344,21 @@ class Launch:
                 host.set(mode="start")
             self._send_host(host, port)
             k += 1
-            time.sleep(max(0.0, min(k * period, cfg.duration_s) - self._t()))
+            self.timebase.sleep(min(k * period, cfg.duration_s) - self._t())
 
     def _stop_everything(self) -> None:
-        """Threads: stop events; processes: SIGTERM, then SIGKILL after stop_timeout_s."""
-        for _, stop, _ in self.threads.values():
-            stop.set()
+        """Executor: stopped, then every part closed and written; processes: SIGTERM, then
+        SIGKILL after stop_timeout_s."""
         for child in self.children.values():
             if child.poll() is None:
                 child.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + self.opts.stop_timeout_s
+        if self.executor_thread is not None:
+            self.executor_stop.set()
+            self.executor_thread.join(timeout=self.opts.stop_timeout_s)
+            for runtime in self.parts.values():
+                runtime.close()
+                runtime.write(self.out)
         for name, child in self.children.items():
             try:
                 child.wait(timeout=max(0.1, deadline - time.monotonic()))
@@ -344,8 +366,6 @@ class Launch:
                 child.kill()
                 child.wait(timeout=2.0)
                 self.events.append((self._t(), f"SIGKILL {name} (no exit after SIGTERM)"))
-        for thread, _, _ in self.threads.values():
-            thread.join(timeout=max(0.1, deadline - time.monotonic()))
 
 
 def _at(times: np.ndarray, values: np.ndarray, t: np.ndarray, fill: Any) -> np.ndarray:

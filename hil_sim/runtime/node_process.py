@@ -22,9 +22,6 @@ docs/runtime.md), which is why the wall-clock launch uses ``sensor``.
 from __future__ import annotations
 
 import json
-import queue
-import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,8 +33,10 @@ from firmware import frames
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.faults import FaultPlan, IidLoss, Latency
 from hil_sim.livefaults import FaultyBus
-from hil_sim.runtime.deadline import NS_PER_S, DeadlineLoop, LoopStats, Periodic
-from hil_sim.runtime.pump import RxPump, SafeTxPort
+from hil_sim.runtime.deadline import NS_PER_S, LoopStats, Periodic
+from hil_sim.runtime.part import Part
+from hil_sim.runtime.pump import RxSource, SafeTxPort
+from hil_sim.runtime.timebase import TimeBase
 
 STATUS_PERIOD_NS = frames.STATUS_PERIOD_MS * 1_000_000
 
@@ -105,16 +104,19 @@ class NodeOptions:
         return FaultPlan(faults, seed=self.seed * 1000 + self.index) if faults else None
 
 
-class NodeRuntime:
-    """One module on two buses (arm, HIL I/O); ``run(stop)`` until stopped (see module doc)."""
+class NodeRuntime(Part):
+    """One module on two buses (arm, HIL I/O), in arm time ``timebase`` (see module doc)."""
 
-    def __init__(self, opts: NodeOptions, arm: can.BusABC, hil: can.BusABC) -> None:
+    def __init__(self, opts: NodeOptions, arm: can.BusABC, hil: can.BusABC,
+                 timebase: TimeBase | None = None) -> None:
         opts.check()
         self.opts = opts
+        self.timebase = timebase or TimeBase()
         plan = opts.fault_plan()
-        self.arm = FaultyBus(arm, rx=plan, node=frames.module_node(opts.index),
-                             channel="arm") if plan is not None else arm
+        self.arm = FaultyBus(arm, rx=plan, node=frames.module_node(opts.index), channel="arm",
+                             time_scale=self.timebase.scale) if plan is not None else arm
         self.hil = hil
+        self.buses = [self.arm, hil]
         self.arm_port = SafeTxPort(self.arm, opts.fd)
         self.hil_port = SafeTxPort(hil, False)
         cfg = NodeConfig(modules=opts.modules, index=opts.index, fd=opts.fd,
@@ -122,13 +124,11 @@ class NodeRuntime:
                          dynamic=dict(opts.dynamic, rate_hz=float(opts.dynamic_hz)),
                          timeouts_us=opts.timeouts_us())
         self.node = ModuleNode(cfg, self.arm_port, self.hil_port)
-        self.queue: queue.SimpleQueue = queue.SimpleQueue()
         i = opts.index
         own_arm = frozenset((frames.ID_BASE_MODULE_TIP + i, frames.ID_BASE_MODULE_STATUS + i))
-        self.pumps = [RxPump(self.arm, self.queue, "arm", own_arm),
-                      RxPump(hil, self.queue, "hil",
-                             frozenset((frames.ID_BASE_HIL_PRESSURE_CMD + i,)))]
-        self.t0_ns = time.monotonic_ns()
+        self.sources = [RxSource(self.arm, "arm", own_arm),
+                        RxSource(hil, "hil", frozenset((frames.ID_BASE_HIL_PRESSURE_CMD + i,)))]
+        self.t0_ns = self.timebase.now_ns()
         node = self.node
         self.pose_id = frames.ID_BASE_HIL_TIP_ORIENTATION + i
         self.sensor_runs = LoopStats(round(NS_PER_S / opts.dynamic_hz))
@@ -143,7 +143,6 @@ class NodeRuntime:
                                lambda now: node.status_task(self._us(now)), phase_ns=250_000),
             "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
         }
-        self.loop = DeadlineLoop(list(self.tasks.values()), self._wait)
         self.history: list[tuple] = []
         self.frames_in = {"arm": 0, "hil": 0}
 
@@ -159,48 +158,25 @@ class NodeRuntime:
     def _us(self, now_ns: int) -> int:
         return (now_ns - self.t0_ns) // 1000
 
-    def _wait(self, timeout_s: float) -> None:
-        """Hand received frames to the firmware until the next deadline."""
-        try:
-            tag, msg = self.queue.get(timeout=timeout_s)
-        except queue.Empty:
-            return
+    def handle(self, tag: str, msg: can.Message) -> None:
+        """Hand one received frame to the firmware (its receive interrupt); with the sensor
+        trigger, a complete pose sample runs the dynamic task at once."""
+        now_ns = self.timebase.now_ns()
+        now = self._us(now_ns)
+        self.frames_in[tag] += 1
         node = self.node
-        while True:
-            now = (time.monotonic_ns() - self.t0_ns) // 1000
-            self.frames_in[tag] += 1
-            if tag == "arm":
-                node.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data, now)
-            else:
-                node.on_hil_frame(msg.arbitration_id, msg.dlc, msg.data, now)
-                if msg.arbitration_id == self.pose_id and self.opts.trigger == "sensor":
-                    start = time.monotonic_ns()
-                    self.sensor_runs.record(start, start)
-                    self._dynamic(start)
-            try:
-                tag, msg = self.queue.get_nowait()
-            except queue.Empty:
-                return
+        if tag == "arm":
+            node.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data, now)
+            return
+        node.on_hil_frame(msg.arbitration_id, msg.dlc, msg.data, now)
+        if msg.arbitration_id == self.pose_id and self.opts.trigger == "sensor":
+            self.sensor_runs.record(now_ns, now_ns)
+            self._dynamic(now_ns)
 
     def _record(self, now_ns: int) -> None:
         n = self.node
         self.history.append((now_ns / NS_PER_S, np.array(n.agent.q_cmd) / 2.0**24, n.state,
                              n.stale_neighbours, n.fault_flags))
-
-    def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run the loops until ``stop`` is set (or ``duration_s`` elapsed)."""
-        until = None if duration_s is None else time.monotonic_ns() + int(duration_s * NS_PER_S)
-        self.loop.run(stop, until)
-
-    def close(self) -> None:
-        """Stop the receive threads and shut both buses down."""
-        for pump in self.pumps:
-            pump.stop()
-        for bus in (self.arm, self.hil):
-            try:
-                bus.shutdown()
-            except (can.CanError, OSError):
-                pass
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics, receive counts and firmware counters (JSON-ready)."""

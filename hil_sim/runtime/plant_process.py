@@ -14,9 +14,6 @@ counted), so plant time keeps up with wall time. The ground truth is recorded ev
 from __future__ import annotations
 
 import json
-import queue
-import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,8 +24,10 @@ import numpy as np
 from firmware import frames
 from hil_sim.closed_loop import _message
 from hil_sim.plant_io import PlantIO
-from hil_sim.runtime.deadline import NS_PER_S, DeadlineLoop, Periodic
-from hil_sim.runtime.pump import RxPump, SafeTxPort
+from hil_sim.runtime.deadline import NS_PER_S, Periodic
+from hil_sim.runtime.part import Part
+from hil_sim.runtime.pump import RxSource, SafeTxPort
+from hil_sim.runtime.timebase import TimeBase
 from host.plant.integrator import IntegratorParams
 from host.plant.plant import Plant, PlantConfig
 from host.plant.rod import HANGING, UPRIGHT, RodParams
@@ -66,13 +65,15 @@ class PlantOptions:
             raise ValueError(f"gravity: must be one of {sorted(GRAVITY)}, got {self.gravity!r}")
 
 
-class PlantRuntime:
+class PlantRuntime(Part):
     """Plant + PlantIO on ``hil`` (one shared I/O bus, or one per module in module order),
-    tracker on ``arm``; ``run(stop)`` (see module doc)."""
+    tracker on ``arm``, in arm time ``timebase`` (see module doc)."""
 
-    def __init__(self, opts: PlantOptions, arm: can.BusABC, hil: list[can.BusABC]) -> None:
+    def __init__(self, opts: PlantOptions, arm: can.BusABC, hil: list[can.BusABC],
+                 timebase: TimeBase | None = None) -> None:
         opts.check()
         self.opts = opts
+        self.timebase = timebase or TimeBase()
         self.arm = arm
         self.hil = hil
         n = opts.modules
@@ -84,15 +85,15 @@ class PlantRuntime:
         self.io = PlantIO(n)
         self.tracker = TipTracker(n, fd=opts.fd)
         self.tracker_port = SafeTxPort(arm, opts.fd)
-        self.queue: queue.SimpleQueue = queue.SimpleQueue()
         own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
                                             frames.ID_BASE_HIL_TIP_ORIENTATION,
                                             frames.ID_BASE_HIL_GRAVITY) for i in range(1, n + 1))
         if len(hil) not in (1, n):
             raise ValueError(f"hil: expected 1 or {n} I/O buses, got {len(hil)}")
-        self.pumps = [RxPump(b, self.queue, "hil", own_hil) for b in hil]
-        self.pumps.append(RxPump(arm, None, None))
-        self.t0_ns = time.monotonic_ns()
+        self.buses = [arm, *hil]
+        self.sources = [RxSource(b, "hil", own_hil) for b in hil]
+        self.sources.append(RxSource(arm, None))  # drained, not read
+        self.t0_ns = self.timebase.now_ns()
         self.target = np.asarray(opts.target, dtype=float)
         self.tasks = {
             "plant": Periodic("plant", round(opts.plant_dt_ms * 1e6), self._step,
@@ -101,23 +102,14 @@ class PlantRuntime:
                                 phase_ns=333_000),
             "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
         }
-        self.loop = DeadlineLoop(list(self.tasks.values()), self._wait)
         self.history: list[tuple] = []
         self.hil_errors = 0
         self.gravity_step = -10
 
-    def _wait(self, timeout_s: float) -> None:
-        try:
-            _, msg = self.queue.get(timeout=timeout_s)
-        except queue.Empty:
-            return
-        while True:
-            self.io.on_frame(msg.arbitration_id, msg.dlc, msg.data,
-                             (time.monotonic_ns() - self.t0_ns) // 1000)
-            try:
-                _, msg = self.queue.get_nowait()
-            except queue.Empty:
-                return
+    def handle(self, tag: str, msg: can.Message) -> None:
+        """One pressure command frame to the valves' inputs."""
+        self.io.on_frame(msg.arbitration_id, msg.dlc, msg.data,
+                         (self.timebase.now_ns() - self.t0_ns) // 1000)
 
     def _send_hil(self, module: int, frame) -> None:
         """Send one frame of module (1-based) on its I/O bus."""
@@ -149,21 +141,6 @@ class PlantRuntime:
         err = float(np.linalg.norm(gt.frame_pos[-1] - self.target))
         self.history.append((now_ns / NS_PER_S, err, gt.cc.copy(),
                              self.plant.pressures_Pa / 1e3))
-
-    def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run until ``stop`` is set (or ``duration_s`` elapsed)."""
-        until = None if duration_s is None else time.monotonic_ns() + int(duration_s * NS_PER_S)
-        self.loop.run(stop, until)
-
-    def close(self) -> None:
-        """Stop the receive threads and shut both buses down."""
-        for pump in self.pumps:
-            pump.stop()
-        for bus in (self.arm, *self.hil):
-            try:
-                bus.shutdown()
-            except (can.CanError, OSError):
-                pass
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (late and skipped plant steps), steps, send errors (JSON-ready)."""

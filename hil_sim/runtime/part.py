@@ -1,0 +1,71 @@
+"""What the node and the plant runtimes share: periodic tasks, receive sources, a frame handler,
+and two ways to run them.
+
+A :class:`Part` has ``tasks`` (name -> :class:`~hil_sim.runtime.deadline.Periodic`, in arm
+time), ``sources`` (its buses, :class:`~hil_sim.runtime.pump.RxSource`) and ``handle(tag,
+message)``. ``run(stop)`` runs it alone in the calling thread: one receive thread per source
+fills a queue, and the part's :class:`~hil_sim.runtime.deadline.DeadlineLoop` hands the frames
+to ``handle`` while it waits for the next deadline (a process per part, or a thread). A
+:class:`~hil_sim.runtime.cooperative.Cooperative` executor instead runs the tasks of several
+parts in one thread and polls their sources (no receive threads).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+import can
+
+from hil_sim.runtime.deadline import NS_PER_S, DeadlineLoop, Periodic
+from hil_sim.runtime.pump import RxPump, RxSource
+from hil_sim.runtime.timebase import TimeBase
+
+
+class Part:
+    """Base of NodeRuntime and PlantRuntime (see module doc); subclasses set ``tasks``,
+    ``sources``, ``buses`` and implement ``handle``."""
+
+    timebase: TimeBase
+    tasks: dict[str, Periodic]
+    sources: list[RxSource]
+    buses: list[can.BusABC]
+
+    def handle(self, tag: str, msg: can.Message) -> None:
+        """One received frame (``tag`` names the bus it came from)."""
+        raise NotImplementedError
+
+    def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
+        """Run alone until ``stop`` is set (or ``duration_s`` of arm time elapsed)."""
+        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        pumps = [RxPump(src, inbox) for src in self.sources]
+        scale = self.timebase.scale
+
+        def wait(timeout_s: float) -> None:
+            try:
+                tag, msg = inbox.get(timeout=timeout_s * scale)
+            except queue.Empty:
+                return
+            while True:
+                self.handle(tag, msg)
+                try:
+                    tag, msg = inbox.get_nowait()
+                except queue.Empty:
+                    return
+
+        loop = DeadlineLoop(list(self.tasks.values()), wait, self.timebase.now_ns)
+        until = None if duration_s is None else \
+            self.timebase.now_ns() + int(duration_s * NS_PER_S)
+        try:
+            loop.run(stop, until)
+        finally:
+            for pump in pumps:
+                pump.stop()
+
+    def close(self) -> None:
+        """Shut the part's buses down."""
+        for bus in self.buses:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass
