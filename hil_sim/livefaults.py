@@ -12,12 +12,15 @@ The same fault objects as the simulated bus (hil_sim/faults.py) drive it, from a
   corrupted frames go out with flipped bits (their E2E CRC-8 no longer matches), duplicates
   are sent twice.
 
-Times: fault windows (``start_s`` / ``end_s``) count from the creation of the wrapper
-[s, monotonic clock]. A delayed received frame's ``timestamp`` is shifted by its delay (same
-clock as the wrapped bus's timestamps). Scope: ``ids`` and ``receivers`` (matched against
-``node``) work as in the simulation; ``senders`` cannot be tested on a live bus, and faults that
-need the wire (``ErrorFrames``, ``BitCorruption(mode="bus")``, ``Babbler``) raise ValueError.
-Faults that are not frame faults (dropouts, sensor and tracker faults) are ignored here.
+Times: fault windows (``start_s`` / ``end_s``) and delays count from the creation of the
+wrapper [s, monotonic clock], in arm time: with ``time_scale`` S > 1 (the arm runs S times
+slower than the wall clock, hil_sim/runtime/timebase.py) a 5 ms latency holds a frame for 5 * S
+wall milliseconds; ``recv``'s timeout stays wall-clock. A delayed received frame's
+``timestamp`` is shifted by its delay (same clock as the wrapped bus's timestamps). Scope:
+``ids`` and ``receivers`` (matched against ``node``) work as in the simulation; ``senders``
+cannot be tested on a live bus, and faults that need the wire (``ErrorFrames``,
+``BitCorruption(mode="bus")``, ``Babbler``) raise ValueError. Faults that are not frame faults
+(dropouts, sensor and tracker faults) are ignored here.
 
 Threads: ``recv`` is meant for one consumer thread (as python-can's Notifier does); ``send`` may
 be called from any thread.
@@ -42,11 +45,13 @@ class FaultyBus(can.BusABC):
 
     def __init__(self, bus: can.BusABC, rx: FaultPlan | None = None,
                  tx: FaultPlan | None = None, *, node: str = "live",
-                 channel: str | None = None, own_bus: bool = True, **kwargs: Any) -> None:
+                 channel: str | None = None, own_bus: bool = True, time_scale: float = 1.0,
+                 **kwargs: Any) -> None:
         """``bus``: the wrapped bus. ``rx`` / ``tx``: fault plans for received / sent frames.
         ``node``: this node's name (matched by ``receivers`` scopes, names the random streams).
         ``channel``: name matched by the faults' ``channel`` scope (default: the wrapped bus's
-        ``channel_info``). ``own_bus``: shut the wrapped bus down with the wrapper."""
+        ``channel_info``). ``own_bus``: shut the wrapped bus down with the wrapper.
+        ``time_scale``: wall seconds per second of fault time (see module doc)."""
         if not isinstance(bus, can.BusABC):
             raise ValueError(f"bus: must be a can.BusABC, got {type(bus).__name__}")
         self.bus = bus
@@ -57,6 +62,9 @@ class FaultyBus(can.BusABC):
         self._rx = self._engine(rx, name, "rx")
         self._tx = self._engine(tx, name, "tx")
         self._t0 = time.monotonic_ns()
+        self._scale_milli = round(time_scale * 1000)
+        if not 1000 <= self._scale_milli <= 1_000_000:
+            raise ValueError(f"time_scale: must be in [1, 1000], got {time_scale!r}")
         self._rx_heap: list[tuple[int, int, can.Message]] = []  # (release ns, seq, msg)
         self._tx_heap: list[tuple[int, int, can.Message]] = []
         self._seq = 0
@@ -83,7 +91,12 @@ class FaultyBus(can.BusABC):
         return engine if (engine.routes or engine.duplicates) else None
 
     def _now(self) -> int:
-        return time.monotonic_ns() - self._t0
+        """Fault time since creation [ns] (wall time / time_scale)."""
+        return (time.monotonic_ns() - self._t0) * 1000 // self._scale_milli
+
+    def _wall_s(self, fault_ns: int) -> float:
+        """The wall-clock seconds of ``fault_ns`` nanoseconds of fault time."""
+        return fault_ns * self._scale_milli / 1000 / NS_PER_S
 
     def _apply(self, engine: FrameFaults, msg: can.Message, kind: str
                ) -> list[tuple[int, can.Message]]:
@@ -109,7 +122,7 @@ class FaultyBus(can.BusABC):
         if payload is not None or release > now:
             msg = _copy(msg, payload if payload is not None else msg.data)
             if msg.timestamp:
-                msg.timestamp += (release - now) / NS_PER_S
+                msg.timestamp += self._wall_s(release - now)
         if copies == 1:
             return [(release, msg)]
         return [(release, msg), (release, _copy(msg, msg.data))]
@@ -118,7 +131,8 @@ class FaultyBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         heap = self._rx_heap
         engine = self._rx
-        deadline = None if timeout is None else self._now() + int(timeout * NS_PER_S)
+        deadline = None if timeout is None else \
+            self._now() + int(timeout * NS_PER_S * 1000 // self._scale_milli)
         while True:
             now = self._now()
             if heap and heap[0][0] <= now:
@@ -127,7 +141,7 @@ class FaultyBus(can.BusABC):
             until = deadline
             if heap and (until is None or heap[0][0] < until):
                 until = heap[0][0]
-            wait = None if until is None else max(0, until - now) / NS_PER_S
+            wait = None if until is None else self._wall_s(max(0, until - now))
             msg = self.bus.recv(timeout=wait)
             if msg is not None:
                 if engine is None:
@@ -180,7 +194,7 @@ class FaultyBus(can.BusABC):
                     finally:
                         self._cond.acquire()
                     continue
-                wait = (heap[0][0] - now) / NS_PER_S if heap else None
+                wait = self._wall_s(heap[0][0] - now) if heap else None
                 self._cond.wait(wait)
 
     def shutdown(self) -> None:

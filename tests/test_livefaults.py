@@ -123,3 +123,31 @@ def test_faults_a_live_bus_cannot_inject_are_refused() -> None:
         FaultyBus("vcan0", rx=None)  # type: ignore[arg-type]
     tx.shutdown()
     raw.shutdown()
+
+
+def test_latency_is_in_arm_time_when_time_is_dilated() -> None:
+    """time_scale 4: a 10 ms latency holds each received frame 40 ms of wall clock."""
+    tx, raw = _pair()
+    rx = FaultyBus(raw, rx=FaultPlan([Latency(latency_s=0.010)], seed=1), time_scale=4.0)
+    sent = {}
+    got: list[tuple[float, can.Message]] = []
+    receiver = threading.Thread(
+        target=lambda: got.extend(_collect(rx, time.monotonic() + 0.4)))
+    receiver.start()
+    for k in range(20):
+        sent[k] = time.monotonic()
+        tx.send(can.Message(arbitration_id=0x100 + k, data=bytes(8), is_extended_id=False))
+        time.sleep(0.005)
+    receiver.join()
+    delays = [t - sent[m.arbitration_id - 0x100] for t, m in got]
+    assert len(delays) == 20
+    assert 0.038 < statistics.median(delays) < 0.050, delays
+    for bus in (tx, rx):
+        bus.shutdown()
+
+
+def test_time_scale_out_of_range_is_refused() -> None:
+    _, raw = _pair()
+    with pytest.raises(ValueError, match="time_scale"):
+        FaultyBus(raw, rx=FaultPlan([Latency(latency_s=0.010)]), time_scale=0.5)
+    raw.shutdown()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hil_sim.cli.run import scenario_config
 from hil_sim.runtime.launch import Launch, LaunchOptions
-from hil_sim.runtime.options import add_bus_arguments, bus_spec
+from hil_sim.runtime.options import add_bus_arguments, add_time_scale_argument, bus_spec
 from hil_sim.summary import summarize, table
 
 
@@ -17,12 +17,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario TOML (default: the paper's 3-module Consensus case)")
     add_bus_arguments(parser)
+    add_time_scale_argument(parser)
     parser.add_argument("--modules", type=int)
     parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"))
     parser.add_argument("--graph", choices=("path", "all", "star"))
     parser.add_argument("--law", choices=("default", "paper"))
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
-    parser.add_argument("--duration", type=float, help="wall-clock seconds after the nodes are up")
+    parser.add_argument("--duration", type=float,
+                        help="seconds after the nodes are up (arm time: wall clock / time scale)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--loss", type=float, help="live i.i.d. loss of every node's received "
                         "arm-bus frames, 0..1 (hil_sim.livefaults)")
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
                          bus_options=options, bitrate=args.bitrate, processes=args.processes,
                          kinematic_hz=args.kinematic_hz, dynamic_hz=args.dynamic_hz,
                          plant_dt_ms=args.plant_dt_ms, timeout_cycles=args.timeout_cycles,
-                         trigger=args.trigger,
+                         trigger=args.trigger, time_scale=args.time_scale,
                          ready_timeout_s=args.ready_timeout,
                          kill=[_event(e, "kill") for e in args.kill],
                          restart=[_event(e, "restart") for e in args.restart])
@@ -74,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         "interface": interface, "channel": channel, "io_channel": io,
         "processes": launch.processes, "kinematic_hz": args.kinematic_hz,
         "dynamic_hz": args.dynamic_hz, "plant_dt_ms": args.plant_dt_ms,
+        "time_scale": args.time_scale, "executor": launch.executor_stats(),
         "events": launch.events, "loops": result.loop_stats}
     if not args.no_figures:
         from hil_sim.figures import write_figures

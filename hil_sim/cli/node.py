@@ -13,17 +13,20 @@ from hil_sim.runtime.launch import SWITCH_INTERVAL_S
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
 from hil_sim.runtime.options import (
     add_bus_arguments,
+    add_time_scale_argument,
     bus_spec,
     node_io_ids,
     open_pair,
     stop_on_signals,
 )
+from hil_sim.runtime.timebase import TimeBase, check_time_scale
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--index", type=int, required=True, help="module index 1..N")
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
+    add_time_scale_argument(parser)
     parser.add_argument("--kinematic-hz", type=float, default=100.0)
     parser.add_argument("--dynamic-hz", type=float, default=1000.0)
     parser.add_argument("--plant-dt-ms", type=float, default=1.0,
@@ -40,8 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--agent-json", default="{}", help="firmware [agent] options (JSON)")
     parser.add_argument("--dynamic-json", default="{}", help="firmware [dynamic] options (JSON)")
-    parser.add_argument("--duration", type=float, default=None, help="seconds (default: "
-                        "until SIGINT/SIGTERM)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds of arm time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--out", default=None,
                         help="folder for node_II.npz (history) and node_II.json (statistics)")
     parser.add_argument("--quiet", action="store_true", help="no loop statistics at exit")
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     arm, (hil,) = open_pair(interface, channel, io, options, args.bitrate,
                             io_ids=node_io_ids(opts.index), modules=[opts.index])
     try:
-        runtime = NodeRuntime(opts, arm, hil)
+        runtime = NodeRuntime(opts, arm, hil, TimeBase(check_time_scale(args.time_scale)))
     except Exception:
         arm.shutdown()
         hil.shutdown()

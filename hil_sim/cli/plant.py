@@ -12,18 +12,21 @@ from pathlib import Path
 from hil_sim.runtime.launch import SWITCH_INTERVAL_S
 from hil_sim.runtime.options import (
     add_bus_arguments,
+    add_time_scale_argument,
     bus_spec,
     open_pair,
     plant_io_ids,
     stop_on_signals,
 )
 from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
+from hil_sim.runtime.timebase import TimeBase, check_time_scale
 from hil_sim.scenario import _vector
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
+    add_time_scale_argument(parser)
     parser.add_argument("--plant-dt-ms", type=float, default=1.0, help="plant step [ms]")
     parser.add_argument("--tracker-period-ms", type=float, default=10.0)
     parser.add_argument("--target", default="0.0723,-0.175,0.574",
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
                          io_ids=plant_io_ids(opts.modules),
                          modules=list(range(1, opts.modules + 1)))
     try:
-        runtime = PlantRuntime(opts, arm, hil)
+        runtime = PlantRuntime(opts, arm, hil, TimeBase(check_time_scale(args.time_scale)))
     except Exception:
         arm.shutdown()
         for bus in hil:

@@ -40,6 +40,14 @@ def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False
                              "bus uses port + 1)")
 
 
+def add_time_scale_argument(parser: argparse.ArgumentParser) -> None:
+    """--time-scale S (arm time runs S times slower than the wall clock; default 1)."""
+    parser.add_argument("--time-scale", type=float, default=1.0, metavar="S",
+                        help="run the arm S times slower than the wall clock, for machines "
+                             "too slow for real time (every period, timeout and duration is "
+                             "in arm time; default 1: real time)")
+
+
 DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virtual": "softarm"}
 
 
