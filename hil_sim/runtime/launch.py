@@ -300,7 +300,8 @@ class Launch:
             port.send(frame.can_id, frame.buf, frame.length)
 
     def _wait_ready(self, host: HostCommander, port: SafeTxPort) -> None:
-        """STOP every 100 ms until every module sent a status frame past INIT."""
+        """STOP every host period (arm time) until every module sent a status frame past
+        INIT; RuntimeError after ``ready_timeout_s`` of wall clock."""
         deadline = time.monotonic() + self.opts.ready_timeout_s
         n = self.cfg.modules
         while True:
@@ -313,7 +314,7 @@ class Launch:
                 raise RuntimeError(f"launch: modules {missing} not up after "
                                    f"{self.opts.ready_timeout_s:.0f} s (see {self.out}/*.out)")
             self._send_host(host, port)
-            time.sleep(0.1)
+            self.timebase.sleep(self.cfg.host_period_ms / 1e3)
 
     def _check_children(self) -> None:
         for name, child in self.children.items():
