@@ -5,20 +5,16 @@ target, ``python3 -m cantools decode dbc/softarm.dbc`` decodes every line of the
 and ``softarm report`` on that log passes its timing checks (printed: the report is attached
 to the test output). Skipped, with the harness's reason, where the guest cannot run.
 
-Rates lowered for software emulation (Python runs several times slower in the guest; 10 ms
-loops hold their p50 there but not their p99): kinematic loop and tracker 20 Hz (50 ms), plant
-step 5 ms and the nodes' dynamic task on each sensor sample (200 Hz). The report's DBC is the
-generated 3-module arm bus with the tip and tracker frames' GenMsgCycleTime set to 50 ms (the
-checked-in DBC says 10 ms, the firmware default); the report's checks are not loosened.
-Target tolerance: the ground-truth tip error at the end is below TOLERANCE_MM.
-
-Known failure, kept strict (not loosened): under QEMU's software emulation one plant step
-costs about 21 ms of CPU (0.3-0.8 ms on the host; numpy runs ~50x slower there, measured with
-the same harness), so the plant cannot hold any step the closed loop is stable with (it needs
-<= 2-4 ms steps; at 20 ms steps the simulated-time loop itself diverges). Without sensor
-samples the firmware sends no tip frames, so the report's period/gap/loss checks of the tip and
-tracker frames fail too. Both checks are ``xfail(strict=True)``: they turn into failures the
-day the guest run passes them (then remove the marks).
+Time dilated for software emulation: under QEMU without KVM one plant step costs ~21 ms of CPU
+(0.3-0.8 ms on the host) and Python runs 10-70x slower, so no rate the closed loop is stable
+with can be held in real time there. The arm therefore runs ``--time-scale TIME_SCALE``: arm
+time is the wall clock divided by TIME_SCALE (hil_sim/runtime/timebase.py), every part keeps
+its rates in arm time (plant 2 ms, dynamic task on each sensor sample = 500 Hz, kinematic loop
+and tracker 50 Hz, status and host 100 ms), and on the wall clock every period is TIME_SCALE
+times longer. The report's DBC is the generated 3-module arm bus with every frame's
+GenMsgCycleTime at this run's wall-clock period (arm period x TIME_SCALE); the report's checks
+themselves are not loosened. Target tolerance: the ground-truth tip error at the end of the run
+is below TOLERANCE_MM, from 194 mm away at the start.
 """
 
 from __future__ import annotations
@@ -41,11 +37,12 @@ from host.dbcgen import dbc_text
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3
-KINEMATIC_HZ = 20
-PLANT_DT_MS = 5
-DURATION_S = 10.0
-TOLERANCE_MM = 10.0
-GUEST_TIMEOUT_S = 480.0
+KINEMATIC_HZ = 50
+PLANT_DT_MS = 2
+TIME_SCALE = 20
+DURATION_S = 8.0  # arm time (x TIME_SCALE on the wall clock)
+TOLERANCE_MM = 2.0
+GUEST_TIMEOUT_S = 600.0
 
 
 def _reasons() -> list[str]:
@@ -59,14 +56,16 @@ REASONS = _reasons()
 pytestmark = pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS))
 
 
-def lowered_rate_dbc(path: Path) -> Path:
-    """The 3-module arm bus DBC with the kinematic frames' cycle at this test's rate."""
-    period = round(1000 / KINEMATIC_HZ)
+def dilated_dbc(path: Path) -> Path:
+    """The 3-module arm bus DBC with every cycle time at this run's wall-clock period."""
+    kinematic_ms = 1000 / KINEMATIC_HZ
     kinds = (frames.KIND_MODULE_TIP, frames.KIND_TRACKER_POSITION,
              frames.KIND_TRACKER_ORIENTATION)
     bus = frames.arm_bus(MODULES)
     bus = dataclasses.replace(bus, frames=tuple(
-        dataclasses.replace(f, cycle_ms=period) if f.kind in kinds else f for f in bus.frames))
+        dataclasses.replace(f, cycle_ms=round(
+            (kinematic_ms if f.kind in kinds else f.cycle_ms) * TIME_SCALE))
+        if f.cycle_ms else f for f in bus.frames))
     path.write_text(dbc_text(bus))
     return path
 
@@ -80,7 +79,8 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
               "--channel", "vcan0", "--io-channel", "vcan1", "--modules", str(MODULES),
               "--duration", str(DURATION_S), "--kinematic-hz", str(KINEMATIC_HZ),
               "--dynamic-hz", str(1000 // PLANT_DT_MS), "--plant-dt-ms", str(PLANT_DT_MS),
-              "--ready-timeout", "240", "--tolerance-mm", str(TOLERANCE_MM),
+              "--time-scale", str(TIME_SCALE), "--ready-timeout", "240",
+              "--tolerance-mm", str(TOLERANCE_MM),
               "--out", str(out / "launch"), "--no-figures"]
     argv = [py, "-m", "tests.vcan.record", "--out", str(out), "--", *launch]
     t0 = time.monotonic()
@@ -98,18 +98,16 @@ def _candump_log(out: Path) -> Path:
     return logs[0]
 
 
-GUEST_PLANT_TOO_SLOW = pytest.mark.xfail(
-    strict=True, reason="the plant cannot keep real time under QEMU emulation (~21 ms per "
-    "step measured in the guest; the loop needs <= 2-4 ms steps)")
-
-
-@GUEST_PLANT_TOO_SLOW
 def test_arm_reaches_its_target_on_vcan(guest_launch) -> None:
     res, out, _ = guest_launch
     summary_path = out / "launch" / "summary.json"
     assert summary_path.exists(), f"no summary: exit {res.returncode}\n{res.stdout}\n{res.stderr}"
     summary = json.loads(summary_path.read_text())
     assert summary["runtime"]["processes"] and summary["runtime"]["interface"] == "socketcan"
+    assert summary["runtime"]["time_scale"] == TIME_SCALE
+    plant = json.loads((out / "launch" / "plant.json").read_text())["loops"]["plant"]
+    print(f"plant: {plant['runs']} steps, late {plant['late_steps']}, skipped "
+          f"{plant['skipped']}, lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms (arm time)")
     h = np.load(out / "launch" / "plant_history.npz")
     err_mm = h["tip_error"] * 1e3
     print(f"tip error: start {err_mm[0]:.1f} mm, final {err_mm[-1]:.2f} mm")
@@ -125,7 +123,7 @@ def test_candump_log_decodes_completely(guest_launch) -> None:
     assert all(summary["nodes"][f"MODULE_0{i}"]["sent"] > 0 for i in (1, 2, 3))
     log = _candump_log(out)
     lines = log.read_text().splitlines()
-    assert len(lines) > MODULES * KINEMATIC_HZ * DURATION_S * 0.5
+    assert len(lines) > MODULES * KINEMATIC_HZ * DURATION_S * 0.5  # tip frames alone
     with log.open() as stdin:
         proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
                                str(ROOT / "dbc" / "softarm.dbc")], stdin=stdin,
@@ -137,10 +135,9 @@ def test_candump_log_decodes_completely(guest_launch) -> None:
     assert not bad, bad[:5]
 
 
-@GUEST_PLANT_TOO_SLOW
 def test_candump_log_passes_report_timing_checks(guest_launch, tmp_path: Path) -> None:
     _, out, wall = guest_launch
-    dbc = lowered_rate_dbc(tmp_path / "softarm_3_20hz.dbc")
+    dbc = dilated_dbc(tmp_path / f"softarm_3_x{TIME_SCALE}.dbc")
     proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "report",
                            str(_candump_log(out)), "--dbc", str(dbc)], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, check=False)
