@@ -21,7 +21,7 @@ from firmware import agent as ag
 from firmware.cc_kinematics import cc_ik_q24, cc_rotation_q30, cc_tip_q24
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
 from host.reference import position
-from host.reference_laws import LawConfig, law_rates
+from host.reference_laws import LawConfig, branch_hints, law_rates
 from host.shapes import random_case
 
 Q24 = 1 << 24
@@ -62,8 +62,8 @@ def reference_law(n: int, strategy: str):
     p_rx = np.broadcast_to(position(q), (n, n, 3)).copy()
     z = case.p_ref[:, None, :] - case.p_ref[None, :, :]
     tip = case.target * 0.98
-    phi_model = np.zeros(n - 1)
-    return lambda: law_rates(cfg, q, p_rx, tip, np.eye(3), case.target, z, phi_model)
+    hints = branch_hints(case.p_ref)
+    return lambda: law_rates(cfg, q, p_rx, tip, np.eye(3), case.target, z, hints)
 
 
 def firmware_dynamic():

@@ -9,6 +9,7 @@ neighbour frames (hold last value).
     python3 bench/sweep_laws.py                 # full table (a few minutes on one core)
     python3 bench/sweep_laws.py --n 3 5 --trials 2 --robust
     python3 bench/sweep_laws.py --n 12 16 --plan --no-paper
+    python3 bench/sweep_laws.py --strategy formation --trials 20 --no-paper
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ def main() -> int:
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's law")
     ap.add_argument("--plan", action="store_true", help="default law with the planned leader")
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
+    ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
+                    help="strategies to sweep (default: all three)")
     args = ap.parse_args()
     head = f"{'N':>3} {'strategy':10} {'target':8} {'default [mm]  t1mm[s]':>24}"
     if not args.no_paper:
@@ -47,8 +50,9 @@ def main() -> int:
     print(head)
     start = time.perf_counter()
     ok = total = 0
+    per: dict[str, list[int]] = {s: [0, 0] for s in args.strategy}
     for n in args.n:
-        for strategy in STRATEGIES:
+        for strategy in args.strategy:
             rng = np.random.default_rng(1000 * n + len(strategy))
             cases = []
             if n in PAPER_TARGETS:
@@ -67,6 +71,8 @@ def main() -> int:
                 r = simulate_kinematic(n, strategy, tgt, cfg=cfg, **kw)
                 total += 1
                 ok += r.final_error < 5e-4
+                per[strategy][0] += r.final_error < 5e-4
+                per[strategy][1] += 1
                 line = f"{n:3d} {strategy:10} {label:8} {_fmt(r.final_error, r.time_to(1e-3)):>24}"
                 if not args.no_paper:
                     rp = simulate_kinematic(n, strategy, tgt, law="paper", **kw)
@@ -77,7 +83,9 @@ def main() -> int:
                     line += f" {_fmt(rl.final_error, rl.time_to(1e-3)):>22}"
                     line += f" {_fmt(rd.final_error, rd.time_to(1e-3)):>22}"
                 print(line, flush=True)
-    print(f"default law below 0.5 mm: {ok}/{total}  ({time.perf_counter() - start:.0f} s)")
+    counts = ", ".join(f"{s} {a}/{b}" for s, (a, b) in per.items())
+    print(f"default law below 0.5 mm: {ok}/{total} ({counts})  "
+          f"({time.perf_counter() - start:.0f} s)")
     return 0
 
 

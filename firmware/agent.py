@@ -25,6 +25,16 @@ Default law (``LAW_DEFAULT``):
   5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
   6. q_cmd <- clamp(q_cmd + dt q_dot) to |k| <= k_max, |phi| wrapped to (-pi, pi], s in
      [s_min, s_max].
+Default-law Formation (the branch twins (k, phi), (-k, phi + pi) have equal tips but frames
+rotated by pi about the tip axis, so a tip target alone does not fix the arm's shape):
+  * a follower does not run steps 1-4: it aims at the tip its neighbours imply,
+    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij, takes q* = IK_pos(p*) on the branch nearest its
+    hint (the phi of IK_pos(p_ref_i) nearest 0) and moves q_dot = c (q* - q_i), phi wrapped;
+  * the leader's family model takes every module on the branch of the same hint, and the
+    leader first heads for its own reference configuration q* = IK_pos(p_ref_N) (warm start,
+    q_dot = K (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and the
+    tracker agrees with the model's tip within 2 mm (or 10 s passed); then steps 1-6. A new
+    target, reference or strategy re-arms the warm start.
 Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
 -K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
 no active set and no rate limit (the box still bounds q).
@@ -37,10 +47,16 @@ from __future__ import annotations
 import math
 
 from firmware import params
-from firmware.cc_kinematics import cc_dls_solve_q24, cc_rotation_q30, cc_tip_q24
+from firmware.cc_kinematics import (
+    cc_dls_solve_q24,
+    cc_ik_position_q24,
+    cc_rotation_q30,
+    cc_tip_q24,
+)
 from firmware.family_jacobian import (
     FamilyScratch,
     FormationScratch,
+    branch_hint_q24,
     family_jacobian_q24,
     formation_family_jacobian_q24,
 )
@@ -52,6 +68,7 @@ from firmware.fixmath import (
     q24_from_float,
     q30_from_float,
     sat32,
+    wrap_angle_q24,
 )
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
@@ -68,6 +85,12 @@ LAW_PAPER: int = 1
 LAWS: tuple[str, ...] = ("default", "paper")
 
 _R24 = 8388608
+#: formation warm start ends within this normalised distance of q* (host: PLAN_DONE) ...
+WARM_DONE: float = 0.05
+#: ... with the tracker within this of the family model's tip [m] (host: PLAN_SETTLE) ...
+WARM_SETTLE_M: float = 2e-3
+#: ... or after this long [s] (host: PLAN_TIMEOUT)
+WARM_TIMEOUT_S: float = 10.0
 
 
 class AgentConfig:
@@ -81,7 +104,8 @@ class AgentConfig:
         "modules", "index", "is_leader", "law", "dt_q24", "coupling_q24", "leader_gain_q24",
         "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
-        "phi_max_q24",
+        "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
+        "warm_settle_sq",
     )
 
     def __init__(
@@ -155,6 +179,12 @@ class AgentConfig:
         self.s_min_q24 = q24_from_float(s_min_m, "s_min_m")
         self.s_max_q24 = q24_from_float(s_max_m, "s_max_m")
         self.phi_max_q24 = PI_Q24
+        # formation warm start: normalisation k N L, s / L; thresholds squared (Q48)
+        self.arm_len_q24 = q24_from_float(arm, "module_length_m")
+        self.inv_len_q24 = q24_from_float(1.0 / length, "module_length_m")
+        self.warm_steps = int(round(WARM_TIMEOUT_S * rate_hz))
+        self.warm_done_sq = q24_from_float(WARM_DONE, "warm_done") ** 2
+        self.warm_settle_sq = q24_from_float(WARM_SETTLE_M, "warm_settle") ** 2
 
 
 class AgentState:
@@ -170,8 +200,8 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "formation", "phi_model", "used_neighbours", "leader_active",
-        "saturated",
+        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "warm",
+        "warm_count", "seen", "used_neighbours", "leader_active", "saturated",
     )
 
     def __init__(self, modules: int) -> None:
@@ -203,7 +233,12 @@ class AgentState:
         self.rot_base = [0] * 9
         self.family = FamilyScratch()
         self.formation = FormationScratch(modules)
-        self.phi_model = [0] * modules  # leader: its model of the modules' bending planes
+        self.ik_in = [0, 0, 0]
+        self.ik_out = [0, 0, 0]
+        self.q_star = [0, 0, 0]
+        self.warm = 1  # leader, formation: warm start armed (1) or done (0)
+        self.warm_count = 0  # steps spent in the warm start
+        self.seen = [0] * 7  # target, own reference, strategy as last seen (re-arm on change)
         self.used_neighbours = 0  # neighbours whose data entered the last step
         self.leader_active = 0  # 1 if the leader term entered the last step
         self.saturated = 0  # 1 if the rate limit scaled the last step
@@ -267,7 +302,7 @@ def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
     q = st.q_meas
     if st.strategy == STRATEGY_FORMATION:
-        formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref, st.phi_model,
+        formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref,
                                       cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
     else:
         family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
@@ -387,6 +422,108 @@ def _transpose_in_place(m9: list[int]) -> None:
     m9[7] = t
 
 
+def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """Default-law Formation follower: st.q_dot = c (q* - q_i), q* = IK_pos(p*) (Q24).
+
+    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij over the fresh neighbours [Q24 m]; the branch of
+    q* is the one nearest the module's hint (branch_hint_q24); phi difference wrapped. No
+    fresh neighbour: q_dot = 0 (hold).
+    """
+    i = cfg.index - 1
+    ax = 0
+    ay = 0
+    az = 0
+    asum = 0
+    j = 0
+    while j < cfg.modules:
+        a = edge_weight_q24(cfg, st.graph, j + 1)
+        if a != 0 and st.nbr_fresh[j]:
+            ax += (a * (st.nbr_p[3 * j] + st.p_ref[3 * i] - st.p_ref[3 * j]) + _R24) >> 24
+            ay += (a * (st.nbr_p[3 * j + 1] + st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1])
+                   + _R24) >> 24
+            az += (a * (st.nbr_p[3 * j + 2] + st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2])
+                   + _R24) >> 24
+            asum += a
+        j += 1
+    if asum == 0:
+        st.q_dot[0] = 0
+        st.q_dot[1] = 0
+        st.q_dot[2] = 0
+        return
+    if asum == (1 << 24):
+        st.ik_in[0] = sat32(ax)
+        st.ik_in[1] = sat32(ay)
+        st.ik_in[2] = sat32(az)
+    else:
+        st.ik_in[0] = div_q(ax, asum, 24)
+        st.ik_in[1] = div_q(ay, asum, 24)
+        st.ik_in[2] = div_q(az, asum, 24)
+    hint = branch_hint_q24(st.p_ref, i, st.q_star, st.ik_out)
+    cc_ik_position_q24(st.ik_in, hint, st.q_star)
+    _toward_q_star(st, cfg.coupling_q24)
+
+
+def _toward_q_star(st: AgentState, gain_q24: int) -> None:
+    """st.q_dot = gain (st.q_star - st.q_meas), phi difference wrapped (Q24)."""
+    q = st.q_meas
+    dphi = wrap_angle_q24(st.q_star[1] - q[1])
+    st.q_dot[0] = sat32((gain_q24 * (st.q_star[0] - q[0]) + _R24) >> 24)
+    st.q_dot[1] = sat32((gain_q24 * dphi + _R24) >> 24)
+    st.q_dot[2] = sat32((gain_q24 * (st.q_star[2] - q[2]) + _R24) >> 24)
+
+
+def _rearm_warm_start(cfg: AgentConfig, st: AgentState) -> None:
+    """Re-arm the leader's warm start when the target, its own reference or the strategy change."""
+    own = 3 * (cfg.modules - 1)
+    changed = 0
+    c = 0
+    while c < 3:
+        if st.seen[c] != st.target[c] or st.seen[3 + c] != st.p_ref[own + c]:
+            changed = 1
+        st.seen[c] = st.target[c]
+        st.seen[3 + c] = st.p_ref[own + c]
+        c += 1
+    if st.seen[6] != st.strategy:
+        changed = 1
+    st.seen[6] = st.strategy
+    if changed:
+        st.warm = 1
+        st.warm_count = 0
+
+
+def formation_warm_start(cfg: AgentConfig, st: AgentState) -> int:
+    """Leader, Formation: 1 and st.q_dot = K (q_ref,N - q_N) while the warm start runs, else 0.
+
+    q* = IK_pos(p_ref_N) nearest phi = 0 (the leader's own reference configuration). It ends
+    (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the tracker is
+    within WARM_SETTLE_M of the family model's tip, or after WARM_TIMEOUT_S.
+    """
+    if not st.warm or not st.p_ref_fresh[cfg.modules - 1]:
+        return 0
+    q = st.q_meas
+    st.ik_in[0] = st.p_ref[3 * (cfg.modules - 1)]
+    st.ik_in[1] = st.p_ref[3 * (cfg.modules - 1) + 1]
+    st.ik_in[2] = st.p_ref[3 * (cfg.modules - 1) + 2]
+    cc_ik_position_q24(st.ik_in, 0, st.q_star)
+    formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref,
+                                  cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
+    nk = (cfg.arm_len_q24 * (st.q_star[0] - q[0]) + _R24) >> 24
+    nphi = wrap_angle_q24(st.q_star[1] - q[1])
+    ns = (cfg.inv_len_q24 * (st.q_star[2] - q[2]) + _R24) >> 24
+    dist_sq = nk * nk + nphi * nphi + ns * ns
+    mx = st.tip[0] - st.tip_model[0]
+    my = st.tip[1] - st.tip_model[1]
+    mz = st.tip[2] - st.tip_model[2]
+    miss_sq = mx * mx + my * my + mz * mz
+    if dist_sq <= cfg.warm_done_sq and (miss_sq <= cfg.warm_settle_sq
+                                        or st.warm_count >= cfg.warm_steps):
+        st.warm = 0
+        return 0
+    st.warm_count += 1
+    _toward_q_star(st, cfg.leader_gain_q24)
+    return 1
+
+
 def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     """One kinematic period: st.q_meas and received data -> st.q_dot, st.q_cmd (module doc).
 
@@ -400,12 +537,19 @@ def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     st.free[0] = 1
     st.free[1] = 1
     st.free[2] = 1
+    formation = st.strategy == STRATEGY_FORMATION
     if cfg.law == LAW_PAPER:
         paper_rates(cfg, st, leader)
+    elif formation and not cfg.is_leader:
+        formation_follower_rates(cfg, st)
+        limit_rates(cfg, st)
     else:
-        default_rates(cfg, st, leader)
-        if _pushed_out(cfg, st):
+        if cfg.is_leader:
+            _rearm_warm_start(cfg, st)
+        if not (formation and leader and formation_warm_start(cfg, st)):
             default_rates(cfg, st, leader)
+            if _pushed_out(cfg, st):
+                default_rates(cfg, st, leader)
         limit_rates(cfg, st)
     integrate(cfg, st)
 

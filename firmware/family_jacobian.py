@@ -120,7 +120,7 @@ class FormationScratch:
     """Preallocated work space of formation_family_jacobian_q24 for up to `modules` modules."""
 
     __slots__ = ("p_n", "j_n", "p_f", "q_f", "r_f", "t", "rt", "rxt", "d", "d_next", "unit",
-                 "x", "tmp3", "free")
+                 "x", "tmp3", "free", "q_h")
 
     def __init__(self, modules: int) -> None:
         self.p_n = [0, 0, 0]
@@ -137,25 +137,40 @@ class FormationScratch:
         self.x = [0, 0, 0]
         self.tmp3 = [0, 0, 0]
         self.free = [1, 1, 1]
+        self.q_h = [0, 0, 0]
+
+
+def branch_hint_q24(p_ref: list[int], j: int, in3: list[int], out3: list[int]) -> int:
+    """Branch hint phi_h (Q24 rad) of module j + 1: phi of IK_pos(p_ref_j) nearest phi = 0.
+
+    p_ref: 3 N Q24 reference local tips; in3, out3: caller's scratch (3 each). Module j + 1
+    and the leader's family model both take that module's formation configuration on the
+    branch nearest this hint (|phi_h| <= pi/2), so they always agree on its frames.
+    """
+    in3[0] = p_ref[3 * j]
+    in3[1] = p_ref[3 * j + 1]
+    in3[2] = p_ref[3 * j + 2]
+    cc_ik_position_q24(in3, 0, out3)
+    return out3[1]
 
 
 def formation_family_jacobian_q24(
-    k: int, phi: int, s: int, modules: int, p_ref: list[int], phi_model: list[int],
+    k: int, phi: int, s: int, modules: int, p_ref: list[int],
     damp3_q30: list[int], sc: FormationScratch, out9: list[int], tip3: list[int],
 ) -> None:
     """World tip Jacobian d tip / d q_N of the FORMATION family -> out9 (Q24), tip -> tip3.
 
     The family is every shape with p_j = p_N - (p_ref_N - p_ref_j) for all modules j (the
     formation holds, the common offset moves with the leader's own tip p_N). The leader
-    rebuilds module j (j = N-1 .. 1) by position IK (branch nearest phi_model[j - 1], which it
-    updates: the leader's memory of the modules' bending planes) and runs the backward
-    recursion in the offset c = p_N:
+    rebuilds module j (j = N-1 .. 1) by position IK on the branch nearest the module's hint
+    (``branch_hint_q24`` of its reference, the rule the module itself follows) and runs the
+    backward recursion in the offset c = p_N:
 
         D <- I + M_j J_p,j^+ + R_j D,   t <- p_j + R_j t     (from D = I, t = p_N)
 
     with M_j = [s_j R_j (x cross t), z cross (R_j t), k_j R_j (x cross t)] and J_p,j^+ the
     module's damped pseudo-inverse (damp3_q30, the same as the agent's own DLS); finally
-    J = D J_p,N(q_N). p_ref: 3 N Q24 reference local tips; phi_model: N - 1 Q24 angles.
+    J = D J_p,N(q_N). p_ref: 3 N Q24 reference local tips.
     """
     cc_tip_q24(k, phi, s, sc.p_n)
     cc_jacobian_q24(k, phi, s, sc.j_n)
@@ -175,8 +190,8 @@ def formation_family_jacobian_q24(
         while c < 3:
             sc.p_f[c] = sat32(sc.p_n[c] - p_ref[leader + c] + p_ref[3 * j + c])
             c += 1
-        cc_ik_position_q24(sc.p_f, phi_model[j], sc.q_f)
-        phi_model[j] = sc.q_f[1]
+        hint = branch_hint_q24(p_ref, j, sc.tmp3, sc.q_h)
+        cc_ik_position_q24(sc.p_f, hint, sc.q_f)
         kj = sc.q_f[0]
         sj = sc.q_f[2]
         cc_tip_q24(kj, sc.q_f[1], sj, sc.p_f)

@@ -18,9 +18,11 @@ from numpy.typing import ArrayLike
 from host.reference import F64, chain, chain_frames, kinematics, position, wrap_angle
 from host.reference_laws import (
     LawConfig,
+    branch_hints,
     clamp_configuration,
     default_config,
     family_model,
+    formation_warm_start,
     law_rates,
     paper_config,
     plan_leader,
@@ -104,6 +106,7 @@ def simulate_kinematic(
     if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
         raise ValueError(f"target must be 3 finite values, got {target!r}")
     z = None
+    hints = np.zeros(n)
     if strategy == "formation":
         if p_ref is None:
             raise ValueError("p_ref must be given for strategy 'formation'")
@@ -111,6 +114,7 @@ def simulate_kinematic(
         if pr.shape != (n, 3):
             raise ValueError(f"p_ref must have shape ({n}, 3), got {pr.shape}")
         z = pr[:, None, :] - pr[None, :, :]
+        hints = branch_hints(pr)
     q_cmd = (np.array(q0, dtype=np.float64) if q0 is not None
              else straight_start(n, k0, config.module_length))
     if q_cmd.shape != (n, 3):
@@ -123,11 +127,11 @@ def simulate_kinematic(
     t_hist = np.empty(steps + 1)
     e_hist = np.empty(steps + 1)
     q_hist = np.empty((steps + 1, n, 3)) if record_q else None
-    phi_model = np.zeros(n - 1)  # the leader's formation-model memory
-    q_plan = None
-    if config.plan:
-        q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1], None if z is None else z[-1],
-                                phi_model if strategy == "formation" else None)
+    q_plan = None  # the leader's phase-1 goal (see planned_leader_rate)
+    if strategy == "formation" and config.law == "default":
+        q_plan = formation_warm_start(pr)  # its own reference configuration
+    elif config.plan:
+        q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1])
     hold = int(round(1.0 / dt))
     last = steps
     for step in range(steps + 1):
@@ -144,10 +148,10 @@ def simulate_kinematic(
             break
         fresh = rng.random((n, n)) >= loss if loss > 0.0 else np.ones((n, n), dtype=bool)
         p_rx[fresh] = np.broadcast_to(p_now, (n, n, 3))[fresh]
-        qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z, phi_model)
+        qdot = law_rates(config, q_act, p_rx, origins[-1], rots[-1], tgt, z, hints)
         if q_plan is not None:
             _, tip_model = family_model(config, q_act[-1], n, None if z is None else z[-1],
-                                        phi_model.copy())
+                                        hints[:-1])
             miss = float(np.linalg.norm(origins[-1] - tip_model))
             rate = planned_leader_rate(config, q_act[-1], q_plan, n, miss, step * dt)
             if rate is None:

@@ -8,7 +8,11 @@ row i uses only what module i knows. The exact step order of the default law is 
 docs/control_laws.md; the firmware ports it line by line.
 
 Strategies: "consensus" (4), "bipartite" (9) with w = [1, -1, 1], "formation" (10) with
-z_ij = p_ref_i - p_ref_j. Graphs: "path" (the paper's N_i = {i-1, i+1}), "all" (every module
+z_ij = p_ref_i - p_ref_j. Default-law Formation: every follower drives its q towards the
+position IK of the tip its neighbours imply, on the branch of its own reference shape, and the
+leader first heads for its own reference configuration (warm start), then feeds back E through
+the formation family's Jacobian built with the same branches (docs/control_laws.md).
+Graphs: "path" (the paper's N_i = {i-1, i+1}), "all" (every module
 hears every tip frame, which a CAN bus delivers anyway), "star" (every follower hears the
 leader; the leader hears nobody).
 """
@@ -20,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics
+from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics, wrap_angle
 
 STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
 GRAPHS: tuple[str, ...] = ("path", "all", "star")
@@ -171,8 +175,27 @@ def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> tup
     return d, t
 
 
+def branch_hints(p_ref: F64) -> F64:
+    """Branch hint phi_h,i [rad] (N,) of each module's formation reference p_ref (N, 3) [m].
+
+    The position IK of p_ref_i on the branch nearest phi = 0 (|phi_h| <= pi/2). A module's
+    formation configuration is always taken on the branch nearest its hint, by the module
+    itself (``law_rates``) and by the leader's family model alike, so both always describe
+    the same frames (the branch twins (k, phi) and (-k, phi + pi) have equal tips but frames
+    rotated by pi about the tip axis).
+    """
+    pr = np.asarray(p_ref, dtype=np.float64)
+    return inverse_kinematics_position(pr, np.zeros(pr.shape[:-1]))[..., 1]
+
+
+def formation_warm_start(p_ref: F64) -> F64:
+    """The leader's own reference configuration q_ref,N = IK(p_ref_N) on its hint's branch."""
+    pr = np.asarray(p_ref, dtype=np.float64)
+    return inverse_kinematics_position(pr[-1], 0.0)
+
+
 def formation_family_jacobian(q_leader: F64, z_leader: F64, module_length: float,
-                              damping: float, phi_model: F64 | None = None
+                              damping: float, phi_hint: F64 | None = None
                               ) -> tuple[F64, F64]:
     """World tip Jacobian d tip / d q_N (3, 3) and tip [m] of the formation family.
 
@@ -183,16 +206,13 @@ def formation_family_jacobian(q_leader: F64, z_leader: F64, module_length: float
     backward recursion in the common offset c = p_N: D <- I, then for j = N-1..1
     D <- I + M_j J_p,j^+ + R_j D, t <- p_j + R_j t (M_j as in ``family_jacobian``,
     J_p,j^+ the scaled DLS inverse, bounded at straight modules); finally J = D J_p,N.
-    phi_model (N-1,) [rad]: the leader's memory of each rebuilt module's phi; the IK takes the
-    branch nearest it (continuity, like the real module's) and it is updated in place
-    (None: nearest 0).
+    phi_hint (N-1,) [rad]: each rebuilt module's branch hint (``branch_hints`` of the
+    references; None: nearest 0); the IK takes the branch nearest it, as the module does.
     """
     n = z_leader.shape[0]
     p_n, _, j_n = kinematics(q_leader)
     p_f = p_n - z_leader[: n - 1]
-    q_f = inverse_kinematics_position(p_f, np.zeros(n - 1) if phi_model is None else phi_model)
-    if phi_model is not None:
-        phi_model[:] = q_f[:, 1]
+    q_f = inverse_kinematics_position(p_f, np.zeros(n - 1) if phi_hint is None else phi_hint)
     p_f, r_f, j_f = kinematics(q_f)
     scale = np.array([1.0 / module_length, 1.0, module_length])
     jinv = scale[:, None] * dls_pinv(j_f * scale / module_length, damping) / module_length
@@ -247,14 +267,14 @@ def saturate_rates(qdot: F64, rate_max: tuple[float, float, float]) -> F64:
 
 
 def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target: F64,
-              z: F64 | None = None, phi_model: F64 | None = None) -> F64:
+              z: F64 | None = None, hints: F64 | None = None) -> F64:
     """qdot (N, 3) of every module for one kinematic period.
 
     q (N, 3): each module's own measured configuration. p_rx (N, N, 3): p_rx[i, j] is the
     last local tip position of module j that module i received [m] (rows of non-neighbours
     are ignored). tip [m], rot_tip: the tracker's world tip pose (leader only). target [m]
     in {S_0}. z (N, N, 3): z_ij = p_ref_i - p_ref_j [m] for formation, else None.
-    phi_model (N-1,): the leader's formation-model memory (see formation_family_jacobian).
+    hints (N,) [rad]: formation branch hints (``branch_hints`` of p_ref; None: all 0).
     """
     n = q.shape[0]
     if cfg.strategy == "formation" and z is None:
@@ -269,7 +289,8 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
         v[-1] -= cfg.leader_gain * (r_base.T @ err)
         return np.einsum("nij,nj->ni", dls_pinv(j_own, cfg.damping), v)
     gain = 1.0 if cfg.graph == "star" else float(n)  # consensus averages the leader's input
-    j_fam, _ = family_model(cfg, q[-1], n, None if z is None else z[-1], phi_model)
+    hint = np.zeros(n) if hints is None else np.asarray(hints, dtype=np.float64)
+    j_fam, _ = family_model(cfg, q[-1], n, None if z is None else z[-1], hint[:-1])
     free = np.ones((n, 3))
     qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
     # active set: a coordinate at its bound that would be pushed further out is frozen and
@@ -281,7 +302,30 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
     if np.any(pushed):
         free = np.where(pushed, 0.0, 1.0)
         qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
+    if zz is not None:
+        qdot[:-1] = formation_follower_rates(cfg, q, p_rx, zz, hint)
     return saturate_rates(qdot, cfg.rate_max)
+
+
+def formation_follower_rates(cfg: LawConfig, q: F64, p_rx: F64, z: F64, hints: F64) -> F64:
+    """Default-law Formation rates (N-1, 3) of the followers i < N, in configuration space.
+
+    Follower i aims at the tip its neighbours imply, p*_i = sum_j a_ij (p_j + z_ij) / sum_j
+    a_ij [m], takes q*_i = IK_pos(p*_i) on the branch nearest its hint (``branch_hints``) and
+    moves q_i -> q*_i at rate c: qdot_i = c (q*_i - q_i) (phi difference wrapped). Same fixed
+    point as the DLS of (10), but the branch is a function of p*_i alone, never of the path,
+    so the leader's family model (built with the same hints) has the arm's real frames.
+    """
+    n = q.shape[0]
+    a = adjacency(n, cfg.graph)[:-1]
+    deg = a.sum(axis=1)
+    p_star = np.einsum("ij,ijk->ik", a, p_rx[:-1] + z[:-1])
+    heard = deg > 0.0
+    p_star[heard] /= deg[heard, None]
+    q_star = inverse_kinematics_position(p_star, hints[:-1])
+    dq = q_star - q[:-1]
+    dq[:, 1] = wrap_angle(dq[:, 1])
+    return np.where(heard[:, None], cfg.coupling * dq, 0.0)
 
 
 def _masked_rates(cfg: LawConfig, j_own: F64, v: F64, j_fam: F64, err: F64, gain: float,
@@ -311,20 +355,20 @@ def clamp_configuration(cfg: LawConfig, q: F64) -> F64:
 
 
 def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
-                 phi_model: F64 | None) -> tuple[F64, F64]:
+                 phi_hint: F64 | None) -> tuple[F64, F64]:
     """(J, tip) of the leader's model of its strategy's family at q_leader.
 
     Consensus/bipartite: ``family_jacobian``; formation: ``formation_family_jacobian`` with
-    the leader's z_Nj (z_leader) and branch memory phi_model (updated in place).
+    the leader's z_Nj (z_leader) and the followers' branch hints phi_hint (N-1,).
     """
     if cfg.strategy == "formation":
         return formation_family_jacobian(q_leader, z_leader, cfg.module_length, cfg.damping,
-                                         phi_model)
+                                         phi_hint)
     return family_jacobian(q_leader, n, cfg.strategy)
 
 
 def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64 | None = None,
-                phi_model: F64 | None = None, starts: int = 8, iters: int = 60
+                phi_hint: F64 | None = None, starts: int = 8, iters: int = 60
                 ) -> tuple[F64, float]:
     """Leader's model-only solve of tip_family(q) = target: (q*, model residual [m]).
 
@@ -339,14 +383,13 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
                                cfg.module_length]))
     best_q, best_r = seeds[0], np.inf
     for q in seeds:
-        hint = None if phi_model is None else np.zeros_like(phi_model)
         for _ in range(iters):
-            jac, tip = family_model(cfg, q, n, z_leader, hint)
+            jac, tip = family_model(cfg, q, n, z_leader, phi_hint)
             step = scaled_dls(jac, tip - target, n * cfg.module_length, cfg.module_length,
                               cfg.leader_damping)
             norm = np.linalg.norm(step * [n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
             q = np.clip(q - step * min(1.0, 0.2 / max(norm, 1e-300)), lo, hi)
-        _, tip = family_model(cfg, q, n, z_leader, hint)
+        _, tip = family_model(cfg, q, n, z_leader, phi_hint)
         res = float(np.linalg.norm(tip - target))
         if res < best_r:
             best_q, best_r = q, res

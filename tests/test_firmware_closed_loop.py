@@ -36,17 +36,7 @@ def check_shape(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> None:
         assert np.abs(rel - rel_ref).max() < 0.5e-3
 
 
-#: Formation cases the default law does not reach (nor does the float64 reference, on the same
-#: seeds): under DESIGN.md's twisted frames each module's (k, phi) and (-k, phi + pi) give the
-#: same tip position but different frames, and the arm ends at another equilibrium of the
-#: Formation family (docs/control_laws.md, "Left open"). Strict: a fix makes them fail here.
-FORMATION_OPEN = {4, 6}
-CASES = [
-    pytest.param(n, s, marks=pytest.mark.xfail(
-        strict=True, reason="open: Formation branch ambiguity (float reference fails too)"))
-    if (s == "formation" and n in FORMATION_OPEN) else (n, s)
-    for n in (2, 3, 4, 5, 6, 8) for s in STRATEGIES
-]
+CASES = [(n, s) for n in (2, 3, 4, 5, 6, 8) for s in STRATEGIES]
 
 
 @pytest.mark.parametrize(("n", "strategy"), CASES)
