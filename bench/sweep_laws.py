@@ -10,6 +10,11 @@ neighbour frames (hold last value).
     python3 bench/sweep_laws.py --n 3 5 --trials 2 --robust
     python3 bench/sweep_laws.py --n 12 16 --plan --no-paper
     python3 bench/sweep_laws.py --strategy formation --trials 20 --no-paper
+    python3 bench/sweep_laws.py --n 12 16 --no-paper --firmware --plan --leader-gain 0.5
+
+--firmware adds the fixed-point firmware loop (hil_sim/kinematic_loop.py) on the same cases:
+its final error, time to 1 mm and the final tip difference to the float run (both stop once
+the error stayed below 0.01 mm for 1 s).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from hil_sim.kinematic_loop import run_kinematic
 from host.kinsim import simulate_kinematic
 from host.reference_laws import STRATEGIES, default_config
 from host.shapes import PAPER_TARGETS, formation_for_target, random_case
@@ -41,16 +47,22 @@ def main() -> int:
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
     ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
                     help="strategies to sweep (default: all three)")
+    ap.add_argument("--firmware", action="store_true",
+                    help="also run the fixed-point firmware loop and compare")
     args = ap.parse_args()
     head = f"{'N':>3} {'strategy':10} {'target':8} {'default [mm]  t1mm[s]':>24}"
     if not args.no_paper:
         head += f" {'paper [mm]  t1mm[s]':>22}"
     if args.robust:
         head += f" {'lag0.2s [mm] t1mm':>22} {'loss30% [mm] t1mm':>22}"
+    if args.firmware:
+        head += f" {'firmware [mm] t1mm':>22} {'fix-float [mm]':>15}"
     print(head)
     start = time.perf_counter()
     ok = total = 0
     per: dict[str, list[int]] = {s: [0, 0] for s in args.strategy}
+    fw_ok = 0
+    worst_diff = 0.0
     for n in args.n:
         for strategy in args.strategy:
             rng = np.random.default_rng(1000 * n + len(strategy))
@@ -82,8 +94,20 @@ def main() -> int:
                     rd = simulate_kinematic(n, strategy, tgt, cfg=cfg, loss=0.3, seed=n, **kw)
                     line += f" {_fmt(rl.final_error, rl.time_to(1e-3)):>22}"
                     line += f" {_fmt(rd.final_error, rd.time_to(1e-3)):>22}"
+                if args.firmware:
+                    rf = run_kinematic(n, strategy, tgt, p_ref=p_ref, graph=args.graph,
+                                       duration_s=args.t_max, stop_error_m=1e-5,
+                                       agent_options={"leader_gain": cfg.leader_gain,
+                                                      "plan": cfg.plan})
+                    diff = float(np.linalg.norm(rf.tip - r.tip))
+                    fw_ok += rf.final_error < 5e-4
+                    worst_diff = max(worst_diff, diff)
+                    line += f" {_fmt(rf.final_error, rf.time_to(1e-3)):>22} {diff * 1e3:15.4f}"
                 print(line, flush=True)
     counts = ", ".join(f"{s} {a}/{b}" for s, (a, b) in per.items())
+    if args.firmware:
+        print(f"firmware below 0.5 mm: {fw_ok}/{total}; largest fixed vs float final tip "
+              f"difference {worst_diff * 1e3:.4f} mm")
     print(f"default law below 0.5 mm: {ok}/{total} ({counts})  "
           f"({time.perf_counter() - start:.0f} s)")
     return 0

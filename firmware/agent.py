@@ -65,6 +65,7 @@ from firmware.fixmath import (
     abs_sat,
     clamp,
     div_q,
+    isqrt_u64,
     q24_from_float,
     q30_from_float,
     sat32,
@@ -91,6 +92,11 @@ WARM_DONE: float = 0.05
 WARM_SETTLE_M: float = 2e-3
 #: ... or after this long [s] (host: PLAN_TIMEOUT)
 WARM_TIMEOUT_S: float = 10.0
+#: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
+PLAN_SEEDS: int = 8
+#: ... Gauss-Newton iterations per seed (host: iters) and the normalised step bound
+PLAN_ITERS: int = 60
+PLAN_STEP: float = 0.2
 
 
 class AgentConfig:
@@ -105,7 +111,7 @@ class AgentConfig:
         "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
-        "warm_settle_sq",
+        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
     )
 
     def __init__(
@@ -124,6 +130,7 @@ class AgentConfig:
         k_max: float = 8.0,
         s_min_m: float = 0.7 * params.MODULE_LENGTH_M,
         s_max_m: float = 1.3 * params.MODULE_LENGTH_M,
+        plan: bool = False,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
@@ -182,9 +189,15 @@ class AgentConfig:
         # formation warm start: normalisation k N L, s / L; thresholds squared (Q48)
         self.arm_len_q24 = q24_from_float(arm, "module_length_m")
         self.inv_len_q24 = q24_from_float(1.0 / length, "module_length_m")
+        self.module_len_q24 = q24_from_float(length, "module_length_m")
         self.warm_steps = int(round(WARM_TIMEOUT_S * rate_hz))
         self.warm_done_sq = q24_from_float(WARM_DONE, "warm_done") ** 2
         self.warm_settle_sq = q24_from_float(WARM_SETTLE_M, "warm_settle") ** 2
+        if not isinstance(plan, bool):
+            raise ValueError(f"plan: expected a bool, got {plan!r}")
+        self.plan = 1 if plan else 0
+        self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
+        self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
 
 
 class AgentState:
@@ -200,7 +213,7 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "warm",
+        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "warm",
         "warm_count", "seen", "used_neighbours", "leader_active", "saturated",
     )
 
@@ -235,8 +248,9 @@ class AgentState:
         self.formation = FormationScratch(modules)
         self.ik_in = [0, 0, 0]
         self.ik_out = [0, 0, 0]
-        self.q_star = [0, 0, 0]
-        self.warm = 1  # leader, formation: warm start armed (1) or done (0)
+        self.q_star = [0, 0, 0]  # the leader's phase-1 goal (or a follower's IK target)
+        self.q_iter = [0, 0, 0]  # planner iterate
+        self.warm = 1  # leader phase 1: 2 armed (plan pending), 1 running, 0 done
         self.warm_count = 0  # steps spent in the warm start
         self.seen = [0] * 7  # target, own reference, strategy as last seen (re-arm on change)
         self.used_neighbours = 0  # neighbours whose data entered the last step
@@ -301,13 +315,7 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
     q = st.q_meas
-    if st.strategy == STRATEGY_FORMATION:
-        formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref,
-                                      cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
-    else:
-        family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
-                            1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
-                            st.jfam, st.tip_model)
+    _family_model(cfg, st, q[0], q[1], q[2])
     row = 0
     while row < 3:
         col = 0
@@ -487,26 +495,128 @@ def _rearm_warm_start(cfg: AgentConfig, st: AgentState) -> None:
         changed = 1
     st.seen[6] = st.strategy
     if changed:
-        st.warm = 1
+        st.warm = 2
         st.warm_count = 0
 
 
-def formation_warm_start(cfg: AgentConfig, st: AgentState) -> int:
-    """Leader, Formation: 1 and st.q_dot = K (q_ref,N - q_N) while the warm start runs, else 0.
+def _family_model(cfg: AgentConfig, st: AgentState, k: int, phi: int, s: int) -> None:
+    """The leader's family model at q = (k, phi, s): st.jfam (Q24) and st.tip_model (Q24 m)."""
+    if st.strategy == STRATEGY_FORMATION:
+        formation_family_jacobian_q24(k, phi, s, cfg.modules, st.p_ref, cfg.damp_own_q30,
+                                      st.formation, st.jfam, st.tip_model)
+    else:
+        family_jacobian_q24(k, phi, s, cfg.modules,
+                            1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                            st.jfam, st.tip_model)
 
-    q* = IK_pos(p_ref_N) nearest phi = 0 (the leader's own reference configuration). It ends
-    (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the tracker is
-    within WARM_SETTLE_M of the family model's tip, or after WARM_TIMEOUT_S.
+
+def _model_residual_sq(st: AgentState) -> int:
+    """|tip_model - target|^2 (Q48 m^2), of the last _family_model call."""
+    ex = st.tip_model[0] - st.target[0]
+    ey = st.tip_model[1] - st.target[1]
+    ez = st.tip_model[2] - st.target[2]
+    return ex * ex + ey * ey + ez * ez
+
+
+def _plan_descend(cfg: AgentConfig, st: AgentState) -> int:
+    """PLAN_ITERS damped Gauss-Newton steps of st.q_iter on tip_family(q) = target.
+
+    q <- clamp(q - min(1, PLAN_STEP / |x (N L, 1, 1/L)|) x), x the scaled DLS of the family
+    Jacobian applied to tip - target (as the leader term); phi clipped to [-pi, pi]. Returns
+    the final model residual squared (Q48 m^2).
     """
-    if not st.warm or not st.p_ref_fresh[cfg.modules - 1]:
+    q = st.q_iter
+    it = 0
+    while it < PLAN_ITERS:
+        _family_model(cfg, st, q[0], q[1], q[2])
+        row = 0
+        while row < 3:
+            col = 0
+            while col < 3:
+                st.jn[3 * row + col] = sat32(
+                    (st.jfam[3 * row + col] * cfg.leader_col_q24[col] + _R24) >> 24)
+                col += 1
+            st.w[row] = sat32(((st.tip_model[row] - st.target[row]) * cfg.leader_inv_len_q24
+                               + _R24) >> 24)
+            row += 1
+        dls3_solve_q24(st.jn, cfg.leader_lam_sq_q30, st.w, st.y)
+        row = 0
+        while row < 3:
+            st.ik_out[row] = sat32((st.y[row] * cfg.leader_out_q24[row] + _R24) >> 24)
+            row += 1
+        nk = (st.ik_out[0] * cfg.arm_len_q24 + _R24) >> 24
+        ns = (st.ik_out[2] * cfg.inv_len_q24 + _R24) >> 24
+        norm = isqrt_u64(nk * nk + st.ik_out[1] * st.ik_out[1] + ns * ns)
+        if norm > cfg.plan_step_q24:
+            scale = div_q(cfg.plan_step_q24, norm, 24)
+            row = 0
+            while row < 3:
+                st.ik_out[row] = (st.ik_out[row] * scale + _R24) >> 24
+                row += 1
+        q[0] = clamp(q[0] - st.ik_out[0], -cfg.k_max_q24, cfg.k_max_q24)
+        q[1] = clamp(q[1] - st.ik_out[1], -PI_Q24, PI_Q24)
+        q[2] = clamp(q[2] - st.ik_out[2], cfg.s_min_q24, cfg.s_max_q24)
+        it += 1
+    _family_model(cfg, st, q[0], q[1], q[2])
+    return _model_residual_sq(st)
+
+
+def plan_leader(cfg: AgentConfig, st: AgentState) -> None:
+    """Planned leader (cfg.plan, Consensus/Bipartite): the model-only solve -> st.q_star.
+
+    Multi-start: from the own measured q and from PLAN_SEEDS bends [1/(N L), pi m / 4 - pi, L]
+    (m = 0 .. 7), each descended by _plan_descend; keeps the q of least model residual (the
+    first one on a tie). Runs once when phase 1 is armed: PLAN_ITERS (PLAN_SEEDS + 1) family
+    evaluations in one period (docs/control_laws.md, "planned leader").
+    """
+    best = -1
+    m = -1
+    while m < PLAN_SEEDS:
+        if m < 0:
+            st.q_iter[0] = st.q_meas[0]
+            st.q_iter[1] = st.q_meas[1]
+            st.q_iter[2] = st.q_meas[2]
+        else:
+            st.q_iter[0] = cfg.plan_k0_q24
+            st.q_iter[1] = ((PI_Q24 * m) >> 2) - PI_Q24
+            st.q_iter[2] = cfg.module_len_q24
+        res = _plan_descend(cfg, st)
+        if best < 0 or res < best:
+            best = res
+            st.q_star[0] = st.q_iter[0]
+            st.q_star[1] = st.q_iter[1]
+            st.q_star[2] = st.q_iter[2]
+        m += 1
+
+
+def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
+    """Leader phase 1: 1 and st.q_dot = K (q* - q_N) while it runs, else 0 (phase 2 = law).
+
+    q*: for Formation the leader's own reference configuration IK_pos(p_ref_N) nearest
+    phi = 0 (warm start, default law, needs its reference); for Consensus/Bipartite with
+    cfg.plan the planner's solution (plan_leader, solved when armed); otherwise no phase 1.
+    It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the
+    tracker is within WARM_SETTLE_M of the family model's tip at q_N, or after
+    WARM_TIMEOUT_S.
+    """
+    if not st.warm:
         return 0
+    own = 3 * (cfg.modules - 1)
+    if st.strategy == STRATEGY_FORMATION:
+        if not st.p_ref_fresh[cfg.modules - 1]:
+            return 0
+        st.ik_in[0] = st.p_ref[own]
+        st.ik_in[1] = st.p_ref[own + 1]
+        st.ik_in[2] = st.p_ref[own + 2]
+        cc_ik_position_q24(st.ik_in, 0, st.q_star)
+    elif not cfg.plan:
+        st.warm = 0
+        return 0
+    elif st.warm == 2:
+        plan_leader(cfg, st)
+    st.warm = 1
     q = st.q_meas
-    st.ik_in[0] = st.p_ref[3 * (cfg.modules - 1)]
-    st.ik_in[1] = st.p_ref[3 * (cfg.modules - 1) + 1]
-    st.ik_in[2] = st.p_ref[3 * (cfg.modules - 1) + 2]
-    cc_ik_position_q24(st.ik_in, 0, st.q_star)
-    formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref,
-                                  cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
+    _family_model(cfg, st, q[0], q[1], q[2])
     nk = (cfg.arm_len_q24 * (st.q_star[0] - q[0]) + _R24) >> 24
     nphi = wrap_angle_q24(st.q_star[1] - q[1])
     ns = (cfg.inv_len_q24 * (st.q_star[2] - q[2]) + _R24) >> 24
@@ -546,7 +656,7 @@ def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     else:
         if cfg.is_leader:
             _rearm_warm_start(cfg, st)
-        if not (formation and leader and formation_warm_start(cfg, st)):
+        if not (leader and leader_phase1(cfg, st)):
             default_rates(cfg, st, leader)
             if _pushed_out(cfg, st):
                 default_rates(cfg, st, leader)

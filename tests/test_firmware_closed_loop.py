@@ -97,3 +97,52 @@ def test_fixed_point_loop_agrees_with_the_float_reference(strategy: str):
     print(f"{strategy}: fixed vs float final tip difference {diff * 1e6:.2f} um")
     assert diff < 0.2e-3
     assert fixed.time_to(1e-3) == pytest.approx(floating.time_to(1e-3), abs=0.05)
+
+
+@pytest.mark.parametrize("strategy", ["consensus", "bipartite"])
+def test_planned_leader_matches_the_float_reference(strategy: str):
+    """cfg.plan: the firmware's model-only multi-start solve finds the reference's q*."""
+    from dataclasses import replace
+
+    from firmware import agent as ag
+    from host.reference_laws import default_config, plan_leader
+
+    n = 12
+    case = random_case(n, strategy, np.random.default_rng(1200 + len(strategy)))
+    cfg = ag.AgentConfig(modules=n, index=n, plan=True)
+    st = ag.AgentState(n)
+    st.strategy = ag.STRATEGIES.index(strategy)
+    st.q_meas[:] = [int(round(v * (1 << 24))) for v in (1e-4, 0.0, 0.205)]
+    st.target[:] = [int(round(v * (1 << 24))) for v in case.target]
+    ag.plan_leader(cfg, st)
+    q_fixed = np.array(st.q_star) / float(1 << 24)
+    q_float, residual = plan_leader(replace(default_config(strategy), plan=True), n,
+                                    case.target, np.array([1e-4, 0.0, 0.205]))
+    print(f"{strategy}: firmware q* {np.round(q_fixed, 4)}, float {np.round(q_float, 4)}, "
+          f"model residual {residual * 1e3:.3f} mm")
+    assert q_fixed == pytest.approx(q_float, abs=2e-3)
+
+
+def test_formation_followers_and_the_leader_model_take_the_reference_branch():
+    """Twins (k, phi) / (-k, phi + pi): both sides use the branch nearest the reference's."""
+    from firmware.cc_kinematics import cc_ik_position_q24
+    from firmware.family_jacobian import branch_hint_q24
+    from host.reference import inverse_kinematics_position
+    from host.reference_laws import branch_hints
+
+    case = random_case(6, "formation", np.random.default_rng(5))
+    p_ref = case.p_ref
+    raw = [int(round(v * (1 << 24))) for v in p_ref.ravel()]
+    hints = branch_hints(p_ref)
+    scratch = [0, 0, 0]
+    out = [0, 0, 0]
+    for j in range(6):
+        assert branch_hint_q24(raw, j, scratch, out) / float(1 << 24) == pytest.approx(
+            hints[j], abs=1e-5)
+        # a displaced tip keeps the reference's branch, whatever the sign of its k
+        p = p_ref[j] + np.array([0.004, -0.003, 0.002])
+        q_float = inverse_kinematics_position(p, hints[j])
+        cc_ik_position_q24([int(round(v * (1 << 24))) for v in p],
+                           int(round(hints[j] * (1 << 24))), out)
+        assert np.array(out) / float(1 << 24) == pytest.approx(q_float, abs=1e-4)
+        assert abs(q_float[1] - hints[j]) < np.pi / 2
