@@ -10,6 +10,7 @@ neighbour frames (hold last value).
     python3 bench/sweep_laws.py --n 3 5 --trials 2 --robust
     python3 bench/sweep_laws.py --n 12 16 --plan --no-paper
     python3 bench/sweep_laws.py --strategy formation --trials 20 --no-paper
+    python3 bench/sweep_laws.py --strategy formation --no-paper --target-offset 0.2
     python3 bench/sweep_laws.py --n 12 16 --no-paper --firmware --plan --leader-gain 0.5
 
 --firmware adds the fixed-point firmware loop (hil_sim/kinematic_loop.py) on the same cases:
@@ -47,6 +48,9 @@ def main() -> int:
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
     ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
                     help="strategies to sweep (default: all three)")
+    ap.add_argument("--target-offset", type=float, default=0.0,
+                    help="Formation: move each random target this far [m] in a random "
+                         "direction from its reference shape's tip (reference not feasible)")
     ap.add_argument("--firmware", action="store_true",
                     help="also run the fixed-point firmware loop and compare")
     args = ap.parse_args()
@@ -74,7 +78,11 @@ def main() -> int:
                 cases.append(("paper", tgt, p_ref))
             for trial in range(args.trials):
                 case = random_case(n, strategy, rng)
-                cases.append((f"rand{trial}", case.target, case.p_ref))
+                tgt = case.target
+                if strategy == "formation" and args.target_offset > 0.0:
+                    step = rng.normal(size=3)
+                    tgt = tgt + args.target_offset * step / np.linalg.norm(step)
+                cases.append((f"rand{trial}", tgt, case.p_ref))
             cfg = replace(default_config(strategy), graph=args.graph, plan=args.plan)
             if args.leader_gain is not None:
                 cfg = replace(cfg, leader_gain=args.leader_gain)
