@@ -146,3 +146,58 @@ def test_formation_followers_and_the_leader_model_take_the_reference_branch():
                            int(round(hints[j] * (1 << 24))), out)
         assert np.array(out) / float(1 << 24) == pytest.approx(q_float, abs=1e-4)
         assert abs(q_float[1] - hints[j]) < np.pi / 2
+
+
+ALLOC_PROBE = r"""
+import gc, json, sys
+from firmware import agent as ag
+Q24 = 1 << 24
+def rig(index, strategy, plan):
+    cfg = ag.AgentConfig(modules=3, index=index, plan=plan)
+    st = ag.AgentState(3)
+    st.strategy = strategy
+    st.q_meas[:] = [int(0.8 * Q24), int(0.3 * Q24), int(0.21 * Q24)]
+    st.q_cmd[:] = st.q_meas
+    st.nbr_p[:] = [int(v * Q24) for v in (0.01, -0.02, 0.2, 0.012, -0.018, 0.201,
+                                          0.03, -0.01, 0.2)]
+    st.nbr_fresh[:] = [1, 1, 1]
+    st.p_ref[:] = [int(v * Q24) for v in (0.01, -0.02, 0.2, 0.012, -0.018, 0.201,
+                                          -0.05, 0.04, 0.19)]
+    st.p_ref_fresh[:] = [1, 1, 1]
+    st.tip[:] = [int(0.05 * Q24), int(-0.1 * Q24), int(0.6 * Q24)]
+    st.tip_fresh = 1
+    st.target[:] = [int(0.07 * Q24), int(-0.17 * Q24), int(0.57 * Q24)]
+    st.target_fresh = 1
+    return cfg, st
+out = []
+for index, strategy, plan in ((1, ag.STRATEGY_FORMATION, False), (3, ag.STRATEGY_FORMATION, False),
+                              (3, ag.STRATEGY_CONSENSUS, True)):
+    cfg, st = rig(index, strategy, plan)
+    for _ in range(50):
+        ag.agent_step(cfg, st)
+    gc.collect(); gc.disable()
+    before = sys.getallocatedblocks()
+    for n in range(900):
+        if n == 450:
+            st.target[0] += 1  # re-arm phase 1 (the planner runs again) inside the window
+        ag.agent_step(cfg, st)
+    out.append([sys.getallocatedblocks() - before, st.warm])
+    gc.enable()
+print(json.dumps(out))
+"""
+
+
+def test_formation_follower_warm_start_and_planner_steps_allocate_nothing():
+    """The new step paths (follower IK, leader phase 1, planner) leave the heap unchanged."""
+    import json
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, "-c", ALLOC_PROBE], capture_output=True, text=True,
+                         cwd=root, timeout=300, check=True)
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    print(f"allocated-block change, phase-1 state after 900 steps: {result}")
+    assert all(abs(delta) <= 2 for delta, _ in result)
+    assert result[1][1] == 1 and result[2][1] == 1  # both leaders measured inside phase 1
