@@ -44,7 +44,9 @@ def main() -> int:
     ap.add_argument("--graph", default="star", choices=["star", "all", "path"])
     ap.add_argument("--robust", action="store_true", help="add lag 0.2 s and 30 %% loss runs")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's law")
-    ap.add_argument("--plan", action="store_true", help="default law with the planned leader")
+    ap.add_argument("--plan", action="store_true",
+                    help="planned leader for every N (default: for N >= 10 only)")
+    ap.add_argument("--no-plan", action="store_true", help="never plan (not even N >= 10)")
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
     ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
                     help="strategies to sweep (default: all three)")
@@ -83,7 +85,8 @@ def main() -> int:
                     step = rng.normal(size=3)
                     tgt = tgt + args.target_offset * step / np.linalg.norm(step)
                 cases.append((f"rand{trial}", tgt, case.p_ref))
-            cfg = replace(default_config(strategy), graph=args.graph, plan=args.plan)
+            plan = True if args.plan else (False if args.no_plan else None)
+            cfg = replace(default_config(strategy), graph=args.graph, plan=plan)
             if args.leader_gain is not None:
                 cfg = replace(cfg, leader_gain=args.leader_gain)
             for label, tgt, p_ref in cases:

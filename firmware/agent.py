@@ -24,7 +24,7 @@ Default law (``LAW_DEFAULT``):
      steps 2-3 are solved again without it, so the other coordinates take over (no stall).
   5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
   6. q_cmd <- clamp(q_cmd + dt q_dot) to |k| <= k_max, |phi| wrapped to (-pi, pi], s in
-     [s_min, s_max].
+     [s_min, s_max]; the rounding remainder of dt q_dot is carried to the next period.
 Default-law Formation (the branch twins (k, phi), (-k, phi + pi) have equal tips but frames
 rotated by pi about the tip axis, so a tip target alone does not fix the arm's shape):
   * a follower does not run steps 1-4: it aims at the tip its neighbours imply,
@@ -92,6 +92,8 @@ WARM_DONE: float = 0.05
 WARM_SETTLE_M: float = 2e-3
 #: ... or after this long [s] (host: PLAN_TIMEOUT)
 WARM_TIMEOUT_S: float = 10.0
+#: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
+PLAN_AUTO_N: int = 10
 #: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
 PLAN_SEEDS: int = 8
 #: ... Gauss-Newton iterations per seed (host: iters) and the normalised step bound
@@ -130,7 +132,7 @@ class AgentConfig:
         k_max: float = 8.0,
         s_min_m: float = 0.7 * params.MODULE_LENGTH_M,
         s_max_m: float = 1.3 * params.MODULE_LENGTH_M,
-        plan: bool = False,
+        plan: bool | None = None,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
@@ -193,9 +195,9 @@ class AgentConfig:
         self.warm_steps = int(round(WARM_TIMEOUT_S * rate_hz))
         self.warm_done_sq = q24_from_float(WARM_DONE, "warm_done") ** 2
         self.warm_settle_sq = q24_from_float(WARM_SETTLE_M, "warm_settle") ** 2
-        if not isinstance(plan, bool):
-            raise ValueError(f"plan: expected a bool, got {plan!r}")
-        self.plan = 1 if plan else 0
+        if plan is not None and not isinstance(plan, bool):
+            raise ValueError(f"plan: expected True, False or None, got {plan!r}")
+        self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
         self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
         self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
 
@@ -213,7 +215,7 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "warm",
+        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "q_rem", "warm",
         "warm_count", "seen", "used_neighbours", "leader_active", "saturated",
     )
 
@@ -250,6 +252,7 @@ class AgentState:
         self.ik_out = [0, 0, 0]
         self.q_star = [0, 0, 0]  # the leader's phase-1 goal (or a follower's IK target)
         self.q_iter = [0, 0, 0]  # planner iterate
+        self.q_rem = [0, 0, 0]  # integration remainders (2^-48 units, see _increment)
         self.warm = 1  # leader phase 1: 2 armed (plan pending), 1 running, 0 done
         self.warm_count = 0  # steps spent in the warm start
         self.seen = [0] * 7  # target, own reference, strategy as last seen (re-arm on change)
@@ -385,12 +388,22 @@ def limit_rates(cfg: AgentConfig, st: AgentState) -> None:
         st.saturated = 1
 
 
+def _increment(st: AgentState, dt_q24: int, c: int) -> int:
+    """Rounded Q24 increment dt q_dot[c]; the rounding remainder (|r| <= 2^23, in 2^-48
+    units) is carried into the next period, so no rate is lost below 1 LSB per period (a
+    plain rounded dt q_dot left a deadband: 0.2 mm of tip error on a 16-module arm)."""
+    acc = dt_q24 * st.q_dot[c] + st.q_rem[c]
+    inc = (acc + _R24) >> 24
+    st.q_rem[c] = acc - (inc << 24)
+    return inc
+
+
 def integrate(cfg: AgentConfig, st: AgentState) -> None:
     """q_cmd <- clamp(q_cmd + dt q_dot) to the configuration box; phi wrapped."""
     dt = cfg.dt_q24
-    k = st.q_cmd[0] + ((dt * st.q_dot[0] + _R24) >> 24)
-    phi = st.q_cmd[1] + ((dt * st.q_dot[1] + _R24) >> 24)
-    s = st.q_cmd[2] + ((dt * st.q_dot[2] + _R24) >> 24)
+    k = st.q_cmd[0] + _increment(st, dt, 0)
+    phi = st.q_cmd[1] + _increment(st, dt, 1)
+    s = st.q_cmd[2] + _increment(st, dt, 2)
     if phi > PI_Q24:
         phi -= 2 * PI_Q24
     elif phi <= -PI_Q24:

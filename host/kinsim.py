@@ -27,6 +27,7 @@ from host.reference_laws import (
     paper_config,
     plan_leader,
     planned_leader_rate,
+    plans,
     saturate_rates,
 )
 
@@ -130,7 +131,7 @@ def simulate_kinematic(
     q_plan = None  # the leader's phase-1 goal (see planned_leader_rate)
     if strategy == "formation" and config.law == "default":
         q_plan = formation_warm_start(pr)  # its own reference configuration
-    elif config.plan:
+    elif plans(config, n):
         q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1])
     hold = int(round(1.0 / dt))
     last = steps

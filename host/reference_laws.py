@@ -31,6 +31,8 @@ GRAPHS: tuple[str, ...] = ("path", "all", "star")
 LAWS: tuple[str, ...] = ("default", "paper")
 #: bipartite edge weight of DESIGN.md: (k, phi) -> (-k, -phi) maps p to W * p
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
+#: plan=None (auto) plans for arms of at least this many modules (firmware: agent.PLAN_AUTO_N)
+PLAN_AUTO_N: int = 10
 #: phase 1 of the planned leader ends within this normalised distance of q*
 PLAN_DONE: float = 0.05
 #: ... and the tracker tip within this of the model's tip [m] (followers settled) ...
@@ -55,7 +57,8 @@ class LawConfig:
     (phi_max >= pi: phi is wrapped to [-pi, pi) instead of clipped).
     plan: the leader first solves its family model for q* (``plan_leader``) and drives
     q_N -> q* (``planned_leader_rate``) before switching to the E-feedback term; it picks the
-    right basin for long arms (N >= 10). Off by default (not needed for N <= 8).
+    right basin for long arms (N >= 10). None (default): on for N >= PLAN_AUTO_N
+    (``plans``); Consensus and Bipartite only (Formation has its own warm start).
     """
 
     law: str = "default"
@@ -71,7 +74,7 @@ class LawConfig:
     s_min: float = 0.7 * 0.205
     s_max: float = 1.3 * 0.205
     phi_max: float = np.pi
-    plan: bool = False
+    plan: bool | None = None
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -87,8 +90,17 @@ class LawConfig:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         if not self.s_max > self.s_min:
             raise ValueError(f"s_max must be > s_min, got {self.s_max} <= {self.s_min}")
+        if self.plan is not None and not isinstance(self.plan, bool):
+            raise ValueError(f"plan must be True, False or None, got {self.plan!r}")
         if len(self.rate_max) != 3 or any(not (np.isfinite(r) and r >= 0) for r in self.rate_max):
             raise ValueError(f"rate_max must be 3 finite values >= 0, got {self.rate_max}")
+
+
+def plans(cfg: LawConfig, n: int) -> bool:
+    """Whether the leader of an N-module arm plans (cfg.plan, or N >= PLAN_AUTO_N if None)."""
+    if cfg.law != "default" or cfg.strategy == "formation":
+        return False
+    return cfg.plan if cfg.plan is not None else n >= PLAN_AUTO_N
 
 
 def default_config(strategy: str = "consensus") -> LawConfig:
