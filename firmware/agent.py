@@ -33,8 +33,8 @@ rotated by pi about the tip axis, so a tip target alone does not fix the arm's s
   * the leader's family model takes every module on the branch of the same hint, and the
     leader first heads for its own reference configuration q* = IK_pos(p_ref_N) (warm start,
     q_dot = K (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and the
-    tracker agrees with the model's tip within 2 mm (or 10 s passed); then steps 1-6. A new
-    target, reference or strategy re-arms the warm start.
+    tracker agrees with the model's tip within 2 mm (or it has stayed that near for 1 s);
+    then steps 1-6. A new target, reference or strategy re-arms the warm start.
 Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
 -K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
 no active set and no rate limit (the box still bounds q).
@@ -90,8 +90,8 @@ _R24 = 8388608
 WARM_DONE: float = 0.05
 #: ... with the tracker within this of the family model's tip [m] (host: PLAN_SETTLE) ...
 WARM_SETTLE_M: float = 2e-3
-#: ... or after this long [s] (host: PLAN_TIMEOUT)
-WARM_TIMEOUT_S: float = 10.0
+#: ... or once q_N has stayed that near this long [s] (host: PLAN_DWELL)
+WARM_DWELL_S: float = 1.0
 #: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
 PLAN_AUTO_N: int = 10
 #: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
@@ -192,7 +192,7 @@ class AgentConfig:
         self.arm_len_q24 = q24_from_float(arm, "module_length_m")
         self.inv_len_q24 = q24_from_float(1.0 / length, "module_length_m")
         self.module_len_q24 = q24_from_float(length, "module_length_m")
-        self.warm_steps = int(round(WARM_TIMEOUT_S * rate_hz))
+        self.warm_steps = int(round(WARM_DWELL_S * rate_hz))
         self.warm_done_sq = q24_from_float(WARM_DONE, "warm_done") ** 2
         self.warm_settle_sq = q24_from_float(WARM_SETTLE_M, "warm_settle") ** 2
         if plan is not None and not isinstance(plan, bool):
@@ -254,7 +254,7 @@ class AgentState:
         self.q_iter = [0, 0, 0]  # planner iterate
         self.q_rem = [0, 0, 0]  # integration remainders (2^-48 units, see _increment)
         self.warm = 1  # leader phase 1: 2 armed (plan pending), 1 running, 0 done
-        self.warm_count = 0  # steps spent in the warm start
+        self.warm_count = 0  # consecutive phase-1 periods with q_N near q*
         self.seen = [0] * 7  # target, own reference, strategy as last seen (re-arm on change)
         self.used_neighbours = 0  # neighbours whose data entered the last step
         self.leader_active = 0  # 1 if the leader term entered the last step
@@ -609,8 +609,8 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     phi = 0 (warm start, default law, needs its reference); for Consensus/Bipartite with
     cfg.plan the planner's solution (plan_leader, solved when armed); otherwise no phase 1.
     It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the
-    tracker is within WARM_SETTLE_M of the family model's tip at q_N, or after
-    WARM_TIMEOUT_S.
+    tracker is within WARM_SETTLE_M of the family model's tip at q_N, or q_N has stayed
+    within WARM_DONE for WARM_DWELL_S.
     """
     if not st.warm:
         return 0
@@ -638,11 +638,11 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     my = st.tip[1] - st.tip_model[1]
     mz = st.tip[2] - st.tip_model[2]
     miss_sq = mx * mx + my * my + mz * mz
-    if dist_sq <= cfg.warm_done_sq and (miss_sq <= cfg.warm_settle_sq
-                                        or st.warm_count >= cfg.warm_steps):
+    near = dist_sq <= cfg.warm_done_sq
+    if near and (miss_sq <= cfg.warm_settle_sq or st.warm_count >= cfg.warm_steps):
         st.warm = 0
         return 0
-    st.warm_count += 1
+    st.warm_count = st.warm_count + 1 if near else 0
     _toward_q_star(st, cfg.leader_gain_q24)
     return 1
 

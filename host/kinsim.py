@@ -133,6 +133,7 @@ def simulate_kinematic(
         q_plan = formation_warm_start(pr)  # its own reference configuration
     elif plans(config, n):
         q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1])
+    near_steps = 0  # consecutive periods the leader has been near q_plan
     hold = int(round(1.0 / dt))
     last = steps
     for step in range(steps + 1):
@@ -154,7 +155,8 @@ def simulate_kinematic(
             _, tip_model = family_model(config, q_act[-1], n, None if z is None else z[-1],
                                         hints[:-1])
             miss = float(np.linalg.norm(origins[-1] - tip_model))
-            rate = planned_leader_rate(config, q_act[-1], q_plan, n, miss, step * dt)
+            rate, near = planned_leader_rate(config, q_act[-1], q_plan, n, miss, near_steps, dt)
+            near_steps = near_steps + 1 if near else 0
             if rate is None:
                 q_plan = None
             else:

@@ -37,8 +37,9 @@ PLAN_AUTO_N: int = 10
 PLAN_DONE: float = 0.05
 #: ... and the tracker tip within this of the model's tip [m] (followers settled) ...
 PLAN_SETTLE: float = 2e-3
-#: ... or this much time has passed [s]
-PLAN_TIMEOUT: float = 10.0
+#: ... or q_N has stayed within PLAN_DONE this long [s] (the arm differs from the model,
+#: e.g. a real plant: the followers have settled long before)
+PLAN_DWELL: float = 1.0
 #: a coordinate this close to its bound counts as on it (active-set rule)
 BOUND_TOL: float = 1e-9
 
@@ -409,17 +410,19 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
 
 
 def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int, miss: float,
-                        t: float) -> F64 | None:
-    """Phase-1 leader rate K (q* - q_N) [per s], or None when phase 2 starts.
+                        near_steps: int, dt: float) -> tuple[F64 | None, bool]:
+    """(phase-1 leader rate K (q* - q_N) [per s] or None when phase 2 starts, near).
 
-    Phase 2 starts once q_N is within PLAN_DONE of q* (normalised units k N L, phi, s / L,
-    phi difference wrapped) and the arm has settled into the family: miss = |tip_tracker -
-    tip_model(q_N)| <= PLAN_SETTLE [m], or t [s] >= PLAN_TIMEOUT. Used only with cfg.plan.
+    near: q_N is within PLAN_DONE of q* (normalised units k N L, phi, s / L, phi difference
+    wrapped). Phase 2 starts when near and the arm has settled into the family: miss =
+    |tip_tracker - tip_model(q_N)| <= PLAN_SETTLE [m], or near_steps (consecutive near periods
+    of dt [s] before this one, kept by the caller) reach PLAN_DWELL. Used in phase 1 only
+    (the planned leader, the formation warm start).
     """
     dq = np.asarray(q_plan, dtype=np.float64) - q_leader
     dq[1] = (dq[1] + np.pi) % (2.0 * np.pi) - np.pi
     scale = np.array([n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
-    if np.linalg.norm(dq * scale) <= PLAN_DONE and (miss <= PLAN_SETTLE or t >= PLAN_TIMEOUT):
-        return None
-    return cfg.leader_gain * dq
-
+    near = bool(np.linalg.norm(dq * scale) <= PLAN_DONE)
+    if near and (miss <= PLAN_SETTLE or near_steps >= int(round(PLAN_DWELL / dt))):
+        return None, near
+    return cfg.leader_gain * dq, near
