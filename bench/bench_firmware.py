@@ -4,7 +4,8 @@ reference, in one run (ratios side by side: this machine is noisy).
     python3 bench/bench_firmware.py [--repeat 2000]
 
 Kinematic step: firmware.agent.agent_step of one module (a follower, and the leader with its
-family Jacobian, for each strategy) against host.reference_laws.law_rates for the whole arm
+family Jacobian, for each strategy; the planned leader's once-per-target solve for N = 12,
+16) against host.reference_laws.law_rates for the whole arm
 divided by N (the reference is vectorised over modules). Dynamic step: the node's IK from the
 sensed pose + strain + firmware.dynamic_control.dyn_step, against the float equivalent
 (host.plant.sensors.fit_cc + numpy PID).
@@ -53,6 +54,17 @@ def firmware_agent(n: int, strategy: str, index: int):
     st.target[:] = [int(v * Q24) for v in case.target]
     st.tip_fresh = st.target_fresh = 1
     return lambda: ag.agent_step(cfg, st)
+
+
+def firmware_planner(n: int, strategy: str):
+    """The planned leader's one-period solve (ag.plan_leader, 540 family evaluations)."""
+    case = random_case(n, strategy, np.random.default_rng(1))
+    cfg = ag.AgentConfig(modules=n, index=n, plan=True)
+    st = ag.AgentState(n)
+    st.strategy = ag.STRATEGIES.index(strategy)
+    st.q_meas[:] = [int(v * Q24) for v in (1e-4, 0.0, 0.205)]
+    st.target[:] = [int(v * Q24) for v in case.target]
+    return lambda: ag.plan_leader(cfg, st)
 
 
 def reference_law(n: int, strategy: str):
@@ -121,6 +133,10 @@ def main() -> None:
                   f"{ref_us:13.1f} {follower / ref_us:7.2f}")
             print(f"kinematic N={n} {strategy:10s} leader          {leader:12.1f} "
                   f"{ref_us:13.1f} {leader / ref_us:7.2f}")
+    for n in (12, 16):
+        for strategy in ("consensus", "bipartite"):
+            plan = per_call_us(firmware_planner(n, strategy), 1)
+            print(f"planner N={n} {strategy:10s} (once per target)   {plan:12.1f}")
     fw = per_call_us(firmware_dynamic(), r * 4)
     ref = per_call_us(reference_dynamic(), r * 4)
     print(f"{'dynamic (IK + strain + PID + A^-1)':44s} {fw:12.1f} {ref:13.1f} {fw / ref:7.2f}")
