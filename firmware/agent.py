@@ -32,8 +32,9 @@ rotated by pi about the tip axis, so a tip target alone does not fix the arm's s
     hint (the phi of IK_pos(p_ref_i) nearest 0) and moves q_dot = c (q* - q_i), phi wrapped;
   * the leader's family model takes every module on the branch of the same hint, and the
     leader first heads for its own reference configuration q* = IK_pos(p_ref_N) (warm start,
-    q_dot = c (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L), then
-    steps 1-6. A new target, reference or strategy re-arms the warm start.
+    q_dot = c (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and
+    the tracker agrees with the model's tip within 2 mm (or it has stayed that near for 1 s);
+    then steps 1-6. A new target, reference or strategy re-arms the warm start.
 Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
 -K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
 no active set and no rate limit (the box still bounds q).
@@ -610,9 +611,9 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     q*: for Formation the leader's own reference configuration IK_pos(p_ref_N) nearest
     phi = 0 (warm start, default law, needs its reference); for Consensus/Bipartite with
     cfg.plan the planner's solution (plan_leader, solved when armed); otherwise no phase 1.
-    It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and, for
-    the planner, the tracker is within WARM_SETTLE_M of the family model's tip at q_N or q_N
-    has stayed within WARM_DONE for WARM_DWELL_S (Formation: as soon as it is near).
+    It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the
+    tracker is within WARM_SETTLE_M of the family model's tip at q_N or q_N has stayed
+    within WARM_DONE for WARM_DWELL_S.
     """
     if not st.warm:
         return 0
@@ -642,7 +643,7 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     miss_sq = mx * mx + my * my + mz * mz
     near = dist_sq <= cfg.warm_done_sq
     settled = miss_sq <= cfg.warm_settle_sq or st.warm_count >= cfg.warm_steps
-    if near and (st.strategy == STRATEGY_FORMATION or settled):
+    if near and settled:
         st.warm = 0
         return 0
     st.warm_count = st.warm_count + 1 if near else 0

@@ -417,16 +417,15 @@ def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int, miss
     wrapped). Planned leader: phase 2 starts when near and the arm has settled into the
     family: miss = |tip_tracker - tip_model(q_N)| <= PLAN_SETTLE [m], or near_steps
     (consecutive near periods of dt [s] before this one, kept by the caller) reach PLAN_DWELL.
-    Formation warm start: as soon as near (it only has to bring the leader to the right side
-    of the family's folds; the E feedback needs no settled arm), and at the followers' rate
-    c instead of K (the followers' branches do not depend on the path, so it may be fast).
+    The formation warm start moves at the followers' rate c instead of K (their branches do
+    not depend on the path, so the leader may move as fast as they follow).
     """
     dq = np.asarray(q_plan, dtype=np.float64) - q_leader
     dq[1] = (dq[1] + np.pi) % (2.0 * np.pi) - np.pi
     scale = np.array([n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
     near = bool(np.linalg.norm(dq * scale) <= PLAN_DONE)
     settled = miss <= PLAN_SETTLE or near_steps >= int(round(PLAN_DWELL / dt))
-    formation = cfg.strategy == "formation"
-    if near and (formation or settled):
+    if near and settled:
         return None, near
-    return (cfg.coupling if formation else cfg.leader_gain) * dq, near
+    gain = cfg.coupling if cfg.strategy == "formation" else cfg.leader_gain
+    return gain * dq, near
