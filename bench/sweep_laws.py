@@ -9,6 +9,13 @@ neighbour frames (hold last value).
     python3 bench/sweep_laws.py                 # full table (a few minutes on one core)
     python3 bench/sweep_laws.py --n 3 5 --trials 2 --robust
     python3 bench/sweep_laws.py --n 12 16 --plan --no-paper
+    python3 bench/sweep_laws.py --strategy formation --trials 20 --no-paper
+    python3 bench/sweep_laws.py --strategy formation --no-paper --target-offset 0.2
+    python3 bench/sweep_laws.py --n 12 16 --no-paper --firmware --plan --leader-gain 0.5
+
+--firmware adds the fixed-point firmware loop (hil_sim/kinematic_loop.py) on the same cases:
+its final error, time to 1 mm and the final tip difference to the float run (both stop once
+the error stayed below 0.01 mm for 1 s).
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from hil_sim.kinematic_loop import run_kinematic
 from host.kinsim import simulate_kinematic
 from host.reference_laws import STRATEGIES, default_config
 from host.shapes import PAPER_TARGETS, formation_for_target, random_case
@@ -36,19 +44,33 @@ def main() -> int:
     ap.add_argument("--graph", default="star", choices=["star", "all", "path"])
     ap.add_argument("--robust", action="store_true", help="add lag 0.2 s and 30 %% loss runs")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper's law")
-    ap.add_argument("--plan", action="store_true", help="default law with the planned leader")
+    ap.add_argument("--plan", action="store_true",
+                    help="planned leader for every N (default: for N >= 10 only)")
+    ap.add_argument("--no-plan", action="store_true", help="never plan (not even N >= 10)")
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
+    ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
+                    help="strategies to sweep (default: all three)")
+    ap.add_argument("--target-offset", type=float, default=0.0,
+                    help="Formation: move each random target this far [m] in a random "
+                         "direction from its reference shape's tip (reference not feasible)")
+    ap.add_argument("--firmware", action="store_true",
+                    help="also run the fixed-point firmware loop and compare")
     args = ap.parse_args()
     head = f"{'N':>3} {'strategy':10} {'target':8} {'default [mm]  t1mm[s]':>24}"
     if not args.no_paper:
         head += f" {'paper [mm]  t1mm[s]':>22}"
     if args.robust:
         head += f" {'lag0.2s [mm] t1mm':>22} {'loss30% [mm] t1mm':>22}"
+    if args.firmware:
+        head += f" {'firmware [mm] t1mm':>22} {'fix-float [mm]':>15}"
     print(head)
     start = time.perf_counter()
     ok = total = 0
+    per: dict[str, list[int]] = {s: [0, 0] for s in args.strategy}
+    fw_ok = 0
+    worst_diff = 0.0
     for n in args.n:
-        for strategy in STRATEGIES:
+        for strategy in args.strategy:
             rng = np.random.default_rng(1000 * n + len(strategy))
             cases = []
             if n in PAPER_TARGETS:
@@ -58,8 +80,13 @@ def main() -> int:
                 cases.append(("paper", tgt, p_ref))
             for trial in range(args.trials):
                 case = random_case(n, strategy, rng)
-                cases.append((f"rand{trial}", case.target, case.p_ref))
-            cfg = replace(default_config(strategy), graph=args.graph, plan=args.plan)
+                tgt = case.target
+                if strategy == "formation" and args.target_offset > 0.0:
+                    step = rng.normal(size=3)
+                    tgt = tgt + args.target_offset * step / np.linalg.norm(step)
+                cases.append((f"rand{trial}", tgt, case.p_ref))
+            plan = True if args.plan else (False if args.no_plan else None)
+            cfg = replace(default_config(strategy), graph=args.graph, plan=plan)
             if args.leader_gain is not None:
                 cfg = replace(cfg, leader_gain=args.leader_gain)
             for label, tgt, p_ref in cases:
@@ -67,6 +94,8 @@ def main() -> int:
                 r = simulate_kinematic(n, strategy, tgt, cfg=cfg, **kw)
                 total += 1
                 ok += r.final_error < 5e-4
+                per[strategy][0] += r.final_error < 5e-4
+                per[strategy][1] += 1
                 line = f"{n:3d} {strategy:10} {label:8} {_fmt(r.final_error, r.time_to(1e-3)):>24}"
                 if not args.no_paper:
                     rp = simulate_kinematic(n, strategy, tgt, law="paper", **kw)
@@ -76,8 +105,22 @@ def main() -> int:
                     rd = simulate_kinematic(n, strategy, tgt, cfg=cfg, loss=0.3, seed=n, **kw)
                     line += f" {_fmt(rl.final_error, rl.time_to(1e-3)):>22}"
                     line += f" {_fmt(rd.final_error, rd.time_to(1e-3)):>22}"
+                if args.firmware:
+                    rf = run_kinematic(n, strategy, tgt, p_ref=p_ref, graph=args.graph,
+                                       duration_s=args.t_max, stop_error_m=1e-5,
+                                       agent_options={"leader_gain": cfg.leader_gain,
+                                                      "plan": cfg.plan})
+                    diff = float(np.linalg.norm(rf.tip - r.tip))
+                    fw_ok += rf.final_error < 5e-4
+                    worst_diff = max(worst_diff, diff)
+                    line += f" {_fmt(rf.final_error, rf.time_to(1e-3)):>22} {diff * 1e3:15.4f}"
                 print(line, flush=True)
-    print(f"default law below 0.5 mm: {ok}/{total}  ({time.perf_counter() - start:.0f} s)")
+    counts = ", ".join(f"{s} {a}/{b}" for s, (a, b) in per.items())
+    if args.firmware:
+        print(f"firmware below 0.5 mm: {fw_ok}/{total}; largest fixed vs float final tip "
+              f"difference {worst_diff * 1e3:.4f} mm")
+    print(f"default law below 0.5 mm: {ok}/{total} ({counts})  "
+          f"({time.perf_counter() - start:.0f} s)")
     return 0
 
 

@@ -24,7 +24,17 @@ Default law (``LAW_DEFAULT``):
      steps 2-3 are solved again without it, so the other coordinates take over (no stall).
   5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
   6. q_cmd <- clamp(q_cmd + dt q_dot) to |k| <= k_max, |phi| wrapped to (-pi, pi], s in
-     [s_min, s_max].
+     [s_min, s_max]; the rounding remainder of dt q_dot is carried to the next period.
+Default-law Formation (the branch twins (k, phi), (-k, phi + pi) have equal tips but frames
+rotated by pi about the tip axis, so a tip target alone does not fix the arm's shape):
+  * a follower does not run steps 1-4: it aims at the tip its neighbours imply,
+    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij, takes q* = IK_pos(p*) on the branch nearest its
+    hint (the phi of IK_pos(p_ref_i) nearest 0) and moves q_dot = c (q* - q_i), phi wrapped;
+  * the leader's family model takes every module on the branch of the same hint, and the
+    leader first heads for its own reference configuration q* = IK_pos(p_ref_N) (warm start,
+    q_dot = c (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and
+    the tracker agrees with the model's tip within 2 mm (or it has stayed that near for 1 s);
+    then steps 1-6. A new target, reference or strategy re-arms the warm start.
 Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
 -K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
 no active set and no rate limit (the box still bounds q).
@@ -37,10 +47,16 @@ from __future__ import annotations
 import math
 
 from firmware import params
-from firmware.cc_kinematics import cc_dls_solve_q24, cc_rotation_q30, cc_tip_q24
+from firmware.cc_kinematics import (
+    cc_dls_solve_q24,
+    cc_ik_position_q24,
+    cc_rotation_q30,
+    cc_tip_q24,
+)
 from firmware.family_jacobian import (
     FamilyScratch,
     FormationScratch,
+    branch_hint_q24,
     family_jacobian_q24,
     formation_family_jacobian_q24,
 )
@@ -49,9 +65,11 @@ from firmware.fixmath import (
     abs_sat,
     clamp,
     div_q,
+    isqrt_u64,
     q24_from_float,
     q30_from_float,
     sat32,
+    wrap_angle_q24,
 )
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
@@ -68,6 +86,19 @@ LAW_PAPER: int = 1
 LAWS: tuple[str, ...] = ("default", "paper")
 
 _R24 = 8388608
+#: formation warm start ends within this normalised distance of q* (host: PLAN_DONE) ...
+WARM_DONE: float = 0.05
+#: ... with the tracker within this of the family model's tip [m] (host: PLAN_SETTLE) ...
+WARM_SETTLE_M: float = 2e-3
+#: ... or once q_N has stayed that near this long [s] (host: PLAN_DWELL)
+WARM_DWELL_S: float = 1.0
+#: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
+PLAN_AUTO_N: int = 10
+#: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
+PLAN_SEEDS: int = 8
+#: ... Gauss-Newton iterations per seed (host: iters) and the normalised step bound
+PLAN_ITERS: int = 60
+PLAN_STEP: float = 0.2
 
 
 class AgentConfig:
@@ -81,7 +112,8 @@ class AgentConfig:
         "modules", "index", "is_leader", "law", "dt_q24", "coupling_q24", "leader_gain_q24",
         "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
-        "phi_max_q24",
+        "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
+        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
     )
 
     def __init__(
@@ -100,6 +132,7 @@ class AgentConfig:
         k_max: float = 8.0,
         s_min_m: float = 0.7 * params.MODULE_LENGTH_M,
         s_max_m: float = 1.3 * params.MODULE_LENGTH_M,
+        plan: bool | None = None,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
@@ -155,6 +188,18 @@ class AgentConfig:
         self.s_min_q24 = q24_from_float(s_min_m, "s_min_m")
         self.s_max_q24 = q24_from_float(s_max_m, "s_max_m")
         self.phi_max_q24 = PI_Q24
+        # formation warm start: normalisation k N L, s / L; thresholds squared (Q48)
+        self.arm_len_q24 = q24_from_float(arm, "module_length_m")
+        self.inv_len_q24 = q24_from_float(1.0 / length, "module_length_m")
+        self.module_len_q24 = q24_from_float(length, "module_length_m")
+        self.warm_steps = int(round(WARM_DWELL_S * rate_hz))
+        self.warm_done_sq = q24_from_float(WARM_DONE, "warm_done") ** 2
+        self.warm_settle_sq = q24_from_float(WARM_SETTLE_M, "warm_settle") ** 2
+        if plan is not None and not isinstance(plan, bool):
+            raise ValueError(f"plan: expected True, False or None, got {plan!r}")
+        self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
+        self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
+        self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
 
 
 class AgentState:
@@ -170,8 +215,8 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "formation", "phi_model", "used_neighbours", "leader_active",
-        "saturated",
+        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "q_rem", "warm",
+        "warm_count", "seen", "used_neighbours", "leader_active", "saturated",
     )
 
     def __init__(self, modules: int) -> None:
@@ -203,7 +248,14 @@ class AgentState:
         self.rot_base = [0] * 9
         self.family = FamilyScratch()
         self.formation = FormationScratch(modules)
-        self.phi_model = [0] * modules  # leader: its model of the modules' bending planes
+        self.ik_in = [0, 0, 0]
+        self.ik_out = [0, 0, 0]
+        self.q_star = [0, 0, 0]  # the leader's phase-1 goal (or a follower's IK target)
+        self.q_iter = [0, 0, 0]  # planner iterate
+        self.q_rem = [0, 0, 0]  # integration remainders (2^-48 units, see _increment)
+        self.warm = 1  # leader phase 1: 2 armed (plan pending), 1 running, 0 done
+        self.warm_count = 0  # consecutive phase-1 periods with q_N near q*
+        self.seen = [0] * 7  # target, own reference, strategy as last seen (re-arm on change)
         self.used_neighbours = 0  # neighbours whose data entered the last step
         self.leader_active = 0  # 1 if the leader term entered the last step
         self.saturated = 0  # 1 if the rate limit scaled the last step
@@ -266,13 +318,7 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
     q = st.q_meas
-    if st.strategy == STRATEGY_FORMATION:
-        formation_family_jacobian_q24(q[0], q[1], q[2], cfg.modules, st.p_ref, st.phi_model,
-                                      cfg.damp_own_q30, st.formation, st.jfam, st.tip_model)
-    else:
-        family_jacobian_q24(q[0], q[1], q[2], cfg.modules,
-                            1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
-                            st.jfam, st.tip_model)
+    _family_model(cfg, st, q[0], q[1], q[2])
     row = 0
     while row < 3:
         col = 0
@@ -342,12 +388,22 @@ def limit_rates(cfg: AgentConfig, st: AgentState) -> None:
         st.saturated = 1
 
 
+def _increment(st: AgentState, dt_q24: int, c: int) -> int:
+    """Rounded Q24 increment dt q_dot[c]; the rounding remainder (|r| <= 2^23, in 2^-48
+    units) is carried into the next period, so no rate is lost below 1 LSB per period (a
+    plain rounded dt q_dot left a deadband: 0.2 mm of tip error on a 16-module arm)."""
+    acc = dt_q24 * st.q_dot[c] + st.q_rem[c]
+    inc = (acc + _R24) >> 24
+    st.q_rem[c] = acc - (inc << 24)
+    return inc
+
+
 def integrate(cfg: AgentConfig, st: AgentState) -> None:
     """q_cmd <- clamp(q_cmd + dt q_dot) to the configuration box; phi wrapped."""
     dt = cfg.dt_q24
-    k = st.q_cmd[0] + ((dt * st.q_dot[0] + _R24) >> 24)
-    phi = st.q_cmd[1] + ((dt * st.q_dot[1] + _R24) >> 24)
-    s = st.q_cmd[2] + ((dt * st.q_dot[2] + _R24) >> 24)
+    k = st.q_cmd[0] + _increment(st, dt, 0)
+    phi = st.q_cmd[1] + _increment(st, dt, 1)
+    s = st.q_cmd[2] + _increment(st, dt, 2)
     if phi > PI_Q24:
         phi -= 2 * PI_Q24
     elif phi <= -PI_Q24:
@@ -387,6 +443,217 @@ def _transpose_in_place(m9: list[int]) -> None:
     m9[7] = t
 
 
+def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """Default-law Formation follower: st.q_dot = c (q* - q_i), q* = IK_pos(p*) (Q24).
+
+    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij over the fresh neighbours [Q24 m]; the branch of
+    q* is the one nearest the module's hint (branch_hint_q24); phi difference wrapped. No
+    fresh neighbour: q_dot = 0 (hold).
+    """
+    i = cfg.index - 1
+    ax = 0
+    ay = 0
+    az = 0
+    asum = 0
+    j = 0
+    while j < cfg.modules:
+        a = edge_weight_q24(cfg, st.graph, j + 1)
+        if a != 0 and st.nbr_fresh[j]:
+            ax += (a * (st.nbr_p[3 * j] + st.p_ref[3 * i] - st.p_ref[3 * j]) + _R24) >> 24
+            ay += (a * (st.nbr_p[3 * j + 1] + st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1])
+                   + _R24) >> 24
+            az += (a * (st.nbr_p[3 * j + 2] + st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2])
+                   + _R24) >> 24
+            asum += a
+        j += 1
+    if asum == 0:
+        st.q_dot[0] = 0
+        st.q_dot[1] = 0
+        st.q_dot[2] = 0
+        return
+    if asum == (1 << 24):
+        st.ik_in[0] = sat32(ax)
+        st.ik_in[1] = sat32(ay)
+        st.ik_in[2] = sat32(az)
+    else:
+        st.ik_in[0] = div_q(ax, asum, 24)
+        st.ik_in[1] = div_q(ay, asum, 24)
+        st.ik_in[2] = div_q(az, asum, 24)
+    hint = branch_hint_q24(st.p_ref, i, st.q_star, st.ik_out)
+    cc_ik_position_q24(st.ik_in, hint, st.q_star)
+    _toward_q_star(st, cfg.coupling_q24)
+
+
+def _toward_q_star(st: AgentState, gain_q24: int) -> None:
+    """st.q_dot = gain (st.q_star - st.q_meas), phi difference wrapped (Q24)."""
+    q = st.q_meas
+    dphi = wrap_angle_q24(st.q_star[1] - q[1])
+    st.q_dot[0] = sat32((gain_q24 * (st.q_star[0] - q[0]) + _R24) >> 24)
+    st.q_dot[1] = sat32((gain_q24 * dphi + _R24) >> 24)
+    st.q_dot[2] = sat32((gain_q24 * (st.q_star[2] - q[2]) + _R24) >> 24)
+
+
+def _rearm_warm_start(cfg: AgentConfig, st: AgentState) -> None:
+    """Re-arm the leader's warm start when the target, its own reference or the strategy change."""
+    own = 3 * (cfg.modules - 1)
+    changed = 0
+    c = 0
+    while c < 3:
+        if st.seen[c] != st.target[c] or st.seen[3 + c] != st.p_ref[own + c]:
+            changed = 1
+        st.seen[c] = st.target[c]
+        st.seen[3 + c] = st.p_ref[own + c]
+        c += 1
+    if st.seen[6] != st.strategy:
+        changed = 1
+    st.seen[6] = st.strategy
+    if changed:
+        st.warm = 2
+        st.warm_count = 0
+
+
+def _family_model(cfg: AgentConfig, st: AgentState, k: int, phi: int, s: int) -> None:
+    """The leader's family model at q = (k, phi, s): st.jfam (Q24) and st.tip_model (Q24 m)."""
+    if st.strategy == STRATEGY_FORMATION:
+        formation_family_jacobian_q24(k, phi, s, cfg.modules, st.p_ref, cfg.damp_own_q30,
+                                      st.formation, st.jfam, st.tip_model)
+    else:
+        family_jacobian_q24(k, phi, s, cfg.modules,
+                            1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                            st.jfam, st.tip_model)
+
+
+def _model_residual_sq(st: AgentState) -> int:
+    """|tip_model - target|^2 (Q48 m^2), of the last _family_model call."""
+    ex = st.tip_model[0] - st.target[0]
+    ey = st.tip_model[1] - st.target[1]
+    ez = st.tip_model[2] - st.target[2]
+    return ex * ex + ey * ey + ez * ez
+
+
+def _plan_descend(cfg: AgentConfig, st: AgentState) -> int:
+    """PLAN_ITERS damped Gauss-Newton steps of st.q_iter on tip_family(q) = target.
+
+    q <- clamp(q - min(1, PLAN_STEP / |x (N L, 1, 1/L)|) x), x the scaled DLS of the family
+    Jacobian applied to tip - target (as the leader term); phi clipped to [-pi, pi]. Returns
+    the final model residual squared (Q48 m^2).
+    """
+    q = st.q_iter
+    it = 0
+    while it < PLAN_ITERS:
+        _family_model(cfg, st, q[0], q[1], q[2])
+        row = 0
+        while row < 3:
+            col = 0
+            while col < 3:
+                st.jn[3 * row + col] = sat32(
+                    (st.jfam[3 * row + col] * cfg.leader_col_q24[col] + _R24) >> 24)
+                col += 1
+            st.w[row] = sat32(((st.tip_model[row] - st.target[row]) * cfg.leader_inv_len_q24
+                               + _R24) >> 24)
+            row += 1
+        dls3_solve_q24(st.jn, cfg.leader_lam_sq_q30, st.w, st.y)
+        row = 0
+        while row < 3:
+            st.ik_out[row] = sat32((st.y[row] * cfg.leader_out_q24[row] + _R24) >> 24)
+            row += 1
+        nk = (st.ik_out[0] * cfg.arm_len_q24 + _R24) >> 24
+        ns = (st.ik_out[2] * cfg.inv_len_q24 + _R24) >> 24
+        norm = isqrt_u64(nk * nk + st.ik_out[1] * st.ik_out[1] + ns * ns)
+        if norm > cfg.plan_step_q24:
+            scale = div_q(cfg.plan_step_q24, norm, 24)
+            row = 0
+            while row < 3:
+                st.ik_out[row] = (st.ik_out[row] * scale + _R24) >> 24
+                row += 1
+        q[0] = clamp(q[0] - st.ik_out[0], -cfg.k_max_q24, cfg.k_max_q24)
+        q[1] = clamp(q[1] - st.ik_out[1], -PI_Q24, PI_Q24)
+        q[2] = clamp(q[2] - st.ik_out[2], cfg.s_min_q24, cfg.s_max_q24)
+        it += 1
+    _family_model(cfg, st, q[0], q[1], q[2])
+    return _model_residual_sq(st)
+
+
+def plan_leader(cfg: AgentConfig, st: AgentState) -> None:
+    """Planned leader (cfg.plan, Consensus/Bipartite): the model-only solve -> st.q_star.
+
+    Multi-start: from the own measured q and from PLAN_SEEDS bends [1/(N L), pi m / 4 - pi, L]
+    (m = 0 .. 7), each descended by _plan_descend; keeps the q of least model residual (the
+    first one on a tie). Runs once when phase 1 is armed: PLAN_ITERS (PLAN_SEEDS + 1) family
+    evaluations in one period (docs/control_laws.md, "planned leader").
+    """
+    best = -1
+    m = -1
+    while m < PLAN_SEEDS:
+        if m < 0:
+            st.q_iter[0] = st.q_meas[0]
+            st.q_iter[1] = st.q_meas[1]
+            st.q_iter[2] = st.q_meas[2]
+        else:
+            st.q_iter[0] = cfg.plan_k0_q24
+            st.q_iter[1] = ((PI_Q24 * m) >> 2) - PI_Q24
+            st.q_iter[2] = cfg.module_len_q24
+        res = _plan_descend(cfg, st)
+        if best < 0 or res < best:
+            best = res
+            st.q_star[0] = st.q_iter[0]
+            st.q_star[1] = st.q_iter[1]
+            st.q_star[2] = st.q_iter[2]
+        m += 1
+
+
+def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
+    """Leader phase 1: 1 and st.q_dot = g (q* - q_N) while it runs, else 0 (phase 2 = law).
+
+    g = K for the planner, c for the Formation warm start (its followers' branches do not
+    depend on the path, so the leader may move as fast as they follow).
+
+    q*: for Formation the leader's own reference configuration IK_pos(p_ref_N) nearest
+    phi = 0 (warm start, default law, needs its reference); for Consensus/Bipartite with
+    cfg.plan the planner's solution (plan_leader, solved when armed); otherwise no phase 1.
+    It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the
+    tracker is within WARM_SETTLE_M of the family model's tip at q_N or q_N has stayed
+    within WARM_DONE for WARM_DWELL_S.
+    """
+    if not st.warm:
+        return 0
+    own = 3 * (cfg.modules - 1)
+    if st.strategy == STRATEGY_FORMATION:
+        if not st.p_ref_fresh[cfg.modules - 1]:
+            return 0
+        st.ik_in[0] = st.p_ref[own]
+        st.ik_in[1] = st.p_ref[own + 1]
+        st.ik_in[2] = st.p_ref[own + 2]
+        cc_ik_position_q24(st.ik_in, 0, st.q_star)
+    elif not cfg.plan:
+        st.warm = 0
+        return 0
+    elif st.warm == 2:
+        plan_leader(cfg, st)
+    st.warm = 1
+    q = st.q_meas
+    _family_model(cfg, st, q[0], q[1], q[2])
+    nk = (cfg.arm_len_q24 * (st.q_star[0] - q[0]) + _R24) >> 24
+    nphi = wrap_angle_q24(st.q_star[1] - q[1])
+    ns = (cfg.inv_len_q24 * (st.q_star[2] - q[2]) + _R24) >> 24
+    dist_sq = nk * nk + nphi * nphi + ns * ns
+    mx = st.tip[0] - st.tip_model[0]
+    my = st.tip[1] - st.tip_model[1]
+    mz = st.tip[2] - st.tip_model[2]
+    miss_sq = mx * mx + my * my + mz * mz
+    near = dist_sq <= cfg.warm_done_sq
+    settled = miss_sq <= cfg.warm_settle_sq or st.warm_count >= cfg.warm_steps
+    if near and settled:
+        st.warm = 0
+        return 0
+    st.warm_count = st.warm_count + 1 if near else 0
+    if st.strategy == STRATEGY_FORMATION:
+        _toward_q_star(st, cfg.coupling_q24)
+    else:
+        _toward_q_star(st, cfg.leader_gain_q24)
+    return 1
+
+
 def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     """One kinematic period: st.q_meas and received data -> st.q_dot, st.q_cmd (module doc).
 
@@ -400,12 +667,19 @@ def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     st.free[0] = 1
     st.free[1] = 1
     st.free[2] = 1
+    formation = st.strategy == STRATEGY_FORMATION
     if cfg.law == LAW_PAPER:
         paper_rates(cfg, st, leader)
+    elif formation and not cfg.is_leader:
+        formation_follower_rates(cfg, st)
+        limit_rates(cfg, st)
     else:
-        default_rates(cfg, st, leader)
-        if _pushed_out(cfg, st):
+        if cfg.is_leader:
+            _rearm_warm_start(cfg, st)
+        if not (leader and leader_phase1(cfg, st)):
             default_rates(cfg, st, leader)
+            if _pushed_out(cfg, st):
+                default_rates(cfg, st, leader)
         limit_rates(cfg, st)
     integrate(cfg, st)
 

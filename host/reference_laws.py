@@ -8,7 +8,11 @@ row i uses only what module i knows. The exact step order of the default law is 
 docs/control_laws.md; the firmware ports it line by line.
 
 Strategies: "consensus" (4), "bipartite" (9) with w = [1, -1, 1], "formation" (10) with
-z_ij = p_ref_i - p_ref_j. Graphs: "path" (the paper's N_i = {i-1, i+1}), "all" (every module
+z_ij = p_ref_i - p_ref_j. Default-law Formation: every follower drives its q towards the
+position IK of the tip its neighbours imply, on the branch of its own reference shape, and the
+leader first heads for its own reference configuration (warm start), then feeds back E through
+the formation family's Jacobian built with the same branches (docs/control_laws.md).
+Graphs: "path" (the paper's N_i = {i-1, i+1}), "all" (every module
 hears every tip frame, which a CAN bus delivers anyway), "star" (every follower hears the
 leader; the leader hears nobody).
 """
@@ -20,19 +24,22 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics
+from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics, wrap_angle
 
 STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
 GRAPHS: tuple[str, ...] = ("path", "all", "star")
 LAWS: tuple[str, ...] = ("default", "paper")
 #: bipartite edge weight of DESIGN.md: (k, phi) -> (-k, -phi) maps p to W * p
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
+#: plan=None (auto) plans for arms of at least this many modules (firmware: agent.PLAN_AUTO_N)
+PLAN_AUTO_N: int = 10
 #: phase 1 of the planned leader ends within this normalised distance of q*
 PLAN_DONE: float = 0.05
 #: ... and the tracker tip within this of the model's tip [m] (followers settled) ...
 PLAN_SETTLE: float = 2e-3
-#: ... or this much time has passed [s]
-PLAN_TIMEOUT: float = 10.0
+#: ... or q_N has stayed within PLAN_DONE this long [s] (the arm differs from the model,
+#: e.g. a real plant: the followers have settled long before)
+PLAN_DWELL: float = 1.0
 #: a coordinate this close to its bound counts as on it (active-set rule)
 BOUND_TOL: float = 1e-9
 
@@ -51,7 +58,8 @@ class LawConfig:
     (phi_max >= pi: phi is wrapped to [-pi, pi) instead of clipped).
     plan: the leader first solves its family model for q* (``plan_leader``) and drives
     q_N -> q* (``planned_leader_rate``) before switching to the E-feedback term; it picks the
-    right basin for long arms (N >= 10). Off by default (not needed for N <= 8).
+    right basin for long arms (N >= 10). None (default): on for N >= PLAN_AUTO_N
+    (``plans``); Consensus and Bipartite only (Formation has its own warm start).
     """
 
     law: str = "default"
@@ -67,7 +75,7 @@ class LawConfig:
     s_min: float = 0.7 * 0.205
     s_max: float = 1.3 * 0.205
     phi_max: float = np.pi
-    plan: bool = False
+    plan: bool | None = None
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -83,8 +91,17 @@ class LawConfig:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         if not self.s_max > self.s_min:
             raise ValueError(f"s_max must be > s_min, got {self.s_max} <= {self.s_min}")
+        if self.plan is not None and not isinstance(self.plan, bool):
+            raise ValueError(f"plan must be True, False or None, got {self.plan!r}")
         if len(self.rate_max) != 3 or any(not (np.isfinite(r) and r >= 0) for r in self.rate_max):
             raise ValueError(f"rate_max must be 3 finite values >= 0, got {self.rate_max}")
+
+
+def plans(cfg: LawConfig, n: int) -> bool:
+    """Whether the leader of an N-module arm plans (cfg.plan, or N >= PLAN_AUTO_N if None)."""
+    if cfg.law != "default" or cfg.strategy == "formation":
+        return False
+    return cfg.plan if cfg.plan is not None else n >= PLAN_AUTO_N
 
 
 def default_config(strategy: str = "consensus") -> LawConfig:
@@ -171,8 +188,27 @@ def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> tup
     return d, t
 
 
+def branch_hints(p_ref: F64) -> F64:
+    """Branch hint phi_h,i [rad] (N,) of each module's formation reference p_ref (N, 3) [m].
+
+    The position IK of p_ref_i on the branch nearest phi = 0 (|phi_h| <= pi/2). A module's
+    formation configuration is always taken on the branch nearest its hint, by the module
+    itself (``law_rates``) and by the leader's family model alike, so both always describe
+    the same frames (the branch twins (k, phi) and (-k, phi + pi) have equal tips but frames
+    rotated by pi about the tip axis).
+    """
+    pr = np.asarray(p_ref, dtype=np.float64)
+    return inverse_kinematics_position(pr, np.zeros(pr.shape[:-1]))[..., 1]
+
+
+def formation_warm_start(p_ref: F64) -> F64:
+    """The leader's own reference configuration q_ref,N = IK(p_ref_N) on its hint's branch."""
+    pr = np.asarray(p_ref, dtype=np.float64)
+    return inverse_kinematics_position(pr[-1], 0.0)
+
+
 def formation_family_jacobian(q_leader: F64, z_leader: F64, module_length: float,
-                              damping: float, phi_model: F64 | None = None
+                              damping: float, phi_hint: F64 | None = None
                               ) -> tuple[F64, F64]:
     """World tip Jacobian d tip / d q_N (3, 3) and tip [m] of the formation family.
 
@@ -183,16 +219,13 @@ def formation_family_jacobian(q_leader: F64, z_leader: F64, module_length: float
     backward recursion in the common offset c = p_N: D <- I, then for j = N-1..1
     D <- I + M_j J_p,j^+ + R_j D, t <- p_j + R_j t (M_j as in ``family_jacobian``,
     J_p,j^+ the scaled DLS inverse, bounded at straight modules); finally J = D J_p,N.
-    phi_model (N-1,) [rad]: the leader's memory of each rebuilt module's phi; the IK takes the
-    branch nearest it (continuity, like the real module's) and it is updated in place
-    (None: nearest 0).
+    phi_hint (N-1,) [rad]: each rebuilt module's branch hint (``branch_hints`` of the
+    references; None: nearest 0); the IK takes the branch nearest it, as the module does.
     """
     n = z_leader.shape[0]
     p_n, _, j_n = kinematics(q_leader)
     p_f = p_n - z_leader[: n - 1]
-    q_f = inverse_kinematics_position(p_f, np.zeros(n - 1) if phi_model is None else phi_model)
-    if phi_model is not None:
-        phi_model[:] = q_f[:, 1]
+    q_f = inverse_kinematics_position(p_f, np.zeros(n - 1) if phi_hint is None else phi_hint)
     p_f, r_f, j_f = kinematics(q_f)
     scale = np.array([1.0 / module_length, 1.0, module_length])
     jinv = scale[:, None] * dls_pinv(j_f * scale / module_length, damping) / module_length
@@ -247,14 +280,14 @@ def saturate_rates(qdot: F64, rate_max: tuple[float, float, float]) -> F64:
 
 
 def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target: F64,
-              z: F64 | None = None, phi_model: F64 | None = None) -> F64:
+              z: F64 | None = None, hints: F64 | None = None) -> F64:
     """qdot (N, 3) of every module for one kinematic period.
 
     q (N, 3): each module's own measured configuration. p_rx (N, N, 3): p_rx[i, j] is the
     last local tip position of module j that module i received [m] (rows of non-neighbours
     are ignored). tip [m], rot_tip: the tracker's world tip pose (leader only). target [m]
     in {S_0}. z (N, N, 3): z_ij = p_ref_i - p_ref_j [m] for formation, else None.
-    phi_model (N-1,): the leader's formation-model memory (see formation_family_jacobian).
+    hints (N,) [rad]: formation branch hints (``branch_hints`` of p_ref; None: all 0).
     """
     n = q.shape[0]
     if cfg.strategy == "formation" and z is None:
@@ -269,7 +302,8 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
         v[-1] -= cfg.leader_gain * (r_base.T @ err)
         return np.einsum("nij,nj->ni", dls_pinv(j_own, cfg.damping), v)
     gain = 1.0 if cfg.graph == "star" else float(n)  # consensus averages the leader's input
-    j_fam, _ = family_model(cfg, q[-1], n, None if z is None else z[-1], phi_model)
+    hint = np.zeros(n) if hints is None else np.asarray(hints, dtype=np.float64)
+    j_fam, _ = family_model(cfg, q[-1], n, None if z is None else z[-1], hint[:-1])
     free = np.ones((n, 3))
     qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
     # active set: a coordinate at its bound that would be pushed further out is frozen and
@@ -281,7 +315,30 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
     if np.any(pushed):
         free = np.where(pushed, 0.0, 1.0)
         qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
+    if zz is not None:
+        qdot[:-1] = formation_follower_rates(cfg, q, p_rx, zz, hint)
     return saturate_rates(qdot, cfg.rate_max)
+
+
+def formation_follower_rates(cfg: LawConfig, q: F64, p_rx: F64, z: F64, hints: F64) -> F64:
+    """Default-law Formation rates (N-1, 3) of the followers i < N, in configuration space.
+
+    Follower i aims at the tip its neighbours imply, p*_i = sum_j a_ij (p_j + z_ij) / sum_j
+    a_ij [m], takes q*_i = IK_pos(p*_i) on the branch nearest its hint (``branch_hints``) and
+    moves q_i -> q*_i at rate c: qdot_i = c (q*_i - q_i) (phi difference wrapped). Same fixed
+    point as the DLS of (10), but the branch is a function of p*_i alone, never of the path,
+    so the leader's family model (built with the same hints) has the arm's real frames.
+    """
+    n = q.shape[0]
+    a = adjacency(n, cfg.graph)[:-1]
+    deg = a.sum(axis=1)
+    p_star = np.einsum("ij,ijk->ik", a, p_rx[:-1] + z[:-1])
+    heard = deg > 0.0
+    p_star[heard] /= deg[heard, None]
+    q_star = inverse_kinematics_position(p_star, hints[:-1])
+    dq = q_star - q[:-1]
+    dq[:, 1] = wrap_angle(dq[:, 1])
+    return np.where(heard[:, None], cfg.coupling * dq, 0.0)
 
 
 def _masked_rates(cfg: LawConfig, j_own: F64, v: F64, j_fam: F64, err: F64, gain: float,
@@ -311,20 +368,20 @@ def clamp_configuration(cfg: LawConfig, q: F64) -> F64:
 
 
 def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
-                 phi_model: F64 | None) -> tuple[F64, F64]:
+                 phi_hint: F64 | None) -> tuple[F64, F64]:
     """(J, tip) of the leader's model of its strategy's family at q_leader.
 
     Consensus/bipartite: ``family_jacobian``; formation: ``formation_family_jacobian`` with
-    the leader's z_Nj (z_leader) and branch memory phi_model (updated in place).
+    the leader's z_Nj (z_leader) and the followers' branch hints phi_hint (N-1,).
     """
     if cfg.strategy == "formation":
         return formation_family_jacobian(q_leader, z_leader, cfg.module_length, cfg.damping,
-                                         phi_model)
+                                         phi_hint)
     return family_jacobian(q_leader, n, cfg.strategy)
 
 
 def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64 | None = None,
-                phi_model: F64 | None = None, starts: int = 8, iters: int = 60
+                phi_hint: F64 | None = None, starts: int = 8, iters: int = 60
                 ) -> tuple[F64, float]:
     """Leader's model-only solve of tip_family(q) = target: (q*, model residual [m]).
 
@@ -339,14 +396,13 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
                                cfg.module_length]))
     best_q, best_r = seeds[0], np.inf
     for q in seeds:
-        hint = None if phi_model is None else np.zeros_like(phi_model)
         for _ in range(iters):
-            jac, tip = family_model(cfg, q, n, z_leader, hint)
+            jac, tip = family_model(cfg, q, n, z_leader, phi_hint)
             step = scaled_dls(jac, tip - target, n * cfg.module_length, cfg.module_length,
                               cfg.leader_damping)
             norm = np.linalg.norm(step * [n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
             q = np.clip(q - step * min(1.0, 0.2 / max(norm, 1e-300)), lo, hi)
-        _, tip = family_model(cfg, q, n, z_leader, hint)
+        _, tip = family_model(cfg, q, n, z_leader, phi_hint)
         res = float(np.linalg.norm(tip - target))
         if res < best_r:
             best_q, best_r = q, res
@@ -354,17 +410,22 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
 
 
 def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int, miss: float,
-                        t: float) -> F64 | None:
-    """Phase-1 leader rate K (q* - q_N) [per s], or None when phase 2 starts.
+                        near_steps: int, dt: float) -> tuple[F64 | None, bool]:
+    """(phase-1 leader rate K (q* - q_N) [per s] or None when phase 2 starts, near).
 
-    Phase 2 starts once q_N is within PLAN_DONE of q* (normalised units k N L, phi, s / L,
-    phi difference wrapped) and the arm has settled into the family: miss = |tip_tracker -
-    tip_model(q_N)| <= PLAN_SETTLE [m], or t [s] >= PLAN_TIMEOUT. Used only with cfg.plan.
+    near: q_N is within PLAN_DONE of q* (normalised units k N L, phi, s / L, phi difference
+    wrapped). Planned leader: phase 2 starts when near and the arm has settled into the
+    family: miss = |tip_tracker - tip_model(q_N)| <= PLAN_SETTLE [m], or near_steps
+    (consecutive near periods of dt [s] before this one, kept by the caller) reach PLAN_DWELL.
+    The formation warm start moves at the followers' rate c instead of K (their branches do
+    not depend on the path, so the leader may move as fast as they follow).
     """
     dq = np.asarray(q_plan, dtype=np.float64) - q_leader
     dq[1] = (dq[1] + np.pi) % (2.0 * np.pi) - np.pi
     scale = np.array([n * cfg.module_length, 1.0, 1.0 / cfg.module_length])
-    if np.linalg.norm(dq * scale) <= PLAN_DONE and (miss <= PLAN_SETTLE or t >= PLAN_TIMEOUT):
-        return None
-    return cfg.leader_gain * dq
-
+    near = bool(np.linalg.norm(dq * scale) <= PLAN_DONE)
+    settled = miss <= PLAN_SETTLE or near_steps >= int(round(PLAN_DWELL / dt))
+    if near and settled:
+        return None, near
+    gain = cfg.coupling if cfg.strategy == "formation" else cfg.leader_gain
+    return gain * dq, near
