@@ -49,11 +49,11 @@ class Listener(Part):
         self.buses = [self.bus]
         self.sources = [RxSource(self.bus, "arm")]
         self.arrivals: list[int] = []
-        self.seen_at_tick: list[int] = []
+        self.seen_at_tick: list[tuple[int, int]] = []  # (tick start [ns], frames so far)
         self.tasks = {"tick": Periodic("tick", 1 * MS, self._tick, phase_ns=MS // 2)}
 
-    def _tick(self, _now_ns: int) -> None:
-        self.seen_at_tick.append(len(self.arrivals))
+    def _tick(self, now_ns: int) -> None:
+        self.seen_at_tick.append((now_ns, len(self.arrivals)))
 
     def handle(self, tag: str, msg: can.Message) -> None:
         assert tag == "arm"
@@ -77,8 +77,9 @@ def test_frames_reach_the_other_part_at_once_in_one_thread() -> None:
     assert len(listener.arrivals) == len(talker.sent)  # nothing lost, nothing duplicated
     delays = sorted(a - s for a, s in zip(listener.arrivals, talker.sent, strict=True))
     assert delays[len(delays) // 2] < 0.2 * MS, delays  # handed over right after the task
-    # a tick never saw fewer frames than the talker had sent before it (delivery comes first)
-    assert all(b >= a for a, b in zip(listener.seen_at_tick, listener.seen_at_tick[1:]))
+    # at every tick the listener already had every frame the talker sent before it
+    for tick_ns, seen in listener.seen_at_tick:
+        assert seen == sum(1 for t in talker.sent if t < tick_ns), (tick_ns, seen)
     assert ex.frames == len(listener.arrivals) and ex.cpu_s > 0
     for part in (talker, listener):
         part.close()
