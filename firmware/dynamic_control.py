@@ -49,6 +49,8 @@ _R30 = 536870912
 _R24 = 8388608
 _R12 = 2048
 _R36 = 34359738368
+#: default integral rate of the base module, Gamma_1 K_I / (EI or EA) = (N - 1) K_I [1/s]
+KI_BASE_PER_S = 0.8
 
 
 class DynamicConfig:
@@ -71,20 +73,26 @@ class DynamicConfig:
         diameter_m: float = params.MODULE_DIAMETER_M,
         young_pa: float = params.YOUNG_MODULUS_PA,
         density: float = params.DENSITY_KG_M3,
-        kp_scale: float = 1.0,
-        kd_scale_s: float = 0.1,
-        ki_scale_per_s: float = 0.5,
+        kp_scale: float = 0.2,
+        kd_scale_s: float = 0.005,
+        kd_gamma_s: float = 0.012,
+        ki_scale_per_s: float | None = None,
         kd_axial_s: float = 0.002,
         derivative_cutoff_hz: float = 50.0,
         integral_limit_nm: float = 20.0,
         integral_limit_n: float = 2000.0,
     ) -> None:
         """Gains are given relative to the stiffness (the paper: 'the same order of magnitude
-        as the stiffness matrix'): K_P = kp_scale diag(EI, EI, EA), K_D = diag(kd_scale_s EI,
-        kd_scale_s EI, kd_axial_s EA), K_I = ki_scale_per_s diag(EI, EI, EA). The bending K_D
-        must exceed K_P times the valve time constant, or the valves' lag undamps the arm's
-        bending modes (docs/dynamic_control.md). The integral term Gamma K_I int(e) is bounded by
-        integral_limit_nm (bending) and integral_limit_n (axial). index is 1-based (1 = base)."""
+        as the stiffness matrix'): K_P = kp_scale diag(EI, EI, EA), K_D = diag(kd_b EI, kd_b EI,
+        kd_axial_s EA) with kd_b = kd_scale_s + Gamma kd_gamma_s [s], K_I = ki_scale_per_s
+        diag(EI, EI, EA), Gamma = N - index. ki_scale_per_s None (default) sets K_I to
+        KI_BASE_PER_S / (N - 1), so that the base's integral rate Gamma_1 K_I / EI is 0.8/s
+        whatever N: the base's integral is the one whose phase lag undamps the arm's first
+        bending mode, and the bending damping grows with Gamma to cancel it. K_P and K_D are
+        low so that the loop gain through the valves is below 1 above ~10 Hz: a delay margin
+        of 6-14 ms (docs/dynamic_control.md, bench/delay_margin.py). The integral term
+        Gamma K_I int(e) is bounded by integral_limit_nm (bending) and integral_limit_n
+        (axial). index is 1-based (1 = base)."""
         _check_positive_int("modules", modules)
         if not isinstance(index, int) or not 1 <= index <= modules:
             raise ValueError(f"index: must be an integer in 1..modules={modules}, got {index!r}")
@@ -95,8 +103,10 @@ class DynamicConfig:
             ("integral_limit_nm", integral_limit_nm), ("integral_limit_n", integral_limit_n),
         ):
             _check_positive("dynamic." + name, value)
-        for name, value in (("kd_scale_s", kd_scale_s), ("ki_scale_per_s", ki_scale_per_s),
-                            ("kd_axial_s", kd_axial_s)):
+        if ki_scale_per_s is None:
+            ki_scale_per_s = KI_BASE_PER_S / max(1, modules - 1)
+        for name, value in (("kd_scale_s", kd_scale_s), ("kd_gamma_s", kd_gamma_s),
+                            ("ki_scale_per_s", ki_scale_per_s), ("kd_axial_s", kd_axial_s)):
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"dynamic.{name}: must be finite and >= 0, got {value!r}")
         area = math.pi * diameter_m**2 / 4.0
@@ -111,10 +121,11 @@ class DynamicConfig:
         self.ea_q12 = q12_from_float(ea, "dynamic.EA")
         # Gains per axis (kappa_x, kappa_y, eps), N m^2 (bending) and N (axial).
         self.kp_q12 = [q12_from_float(kp_scale * g, "dynamic.kp_scale") for g in (ei, ei, ea)]
-        self.kd_q12 = [q12_from_float(kd_scale_s * ei, "dynamic.kd_scale_s"),
-                       q12_from_float(kd_scale_s * ei, "dynamic.kd_scale_s"),
-                       q12_from_float(kd_axial_s * ea, "dynamic.kd_axial_s")]
         self.gamma = modules - index
+        kd_bend = (kd_scale_s + self.gamma * kd_gamma_s) * ei
+        self.kd_q12 = [q12_from_float(kd_bend, "dynamic.kd_scale_s"),
+                       q12_from_float(kd_bend, "dynamic.kd_scale_s"),
+                       q12_from_float(kd_axial_s * ea, "dynamic.kd_axial_s")]
         self.gamma_ki_q8 = [
             q8_from_float(self.gamma * ki_scale_per_s * g, "dynamic.ki_scale_per_s")
             for g in (ei, ei, ea)

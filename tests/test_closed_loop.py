@@ -17,7 +17,9 @@ import sys
 import numpy as np
 import pytest
 
+from firmware import frames
 from hil_sim.closed_loop import ClosedLoop, LoopConfig
+from hil_sim.faults import Latency
 from hil_sim.scenario import config_from_tables, load_scenario
 from hil_sim.summary import shape_residual, summarize
 from host.buslogger import BusLogger
@@ -59,6 +61,36 @@ def test_loss_and_latency_still_reach_the_target():
           f"1 mm at {result.time_to(1e-3):.2f} s, {lost} frame receptions lost")
     assert lost > 0.2 * result.arm_stats["frames"]  # the loss really happened
     assert result.final_error < 1e-3
+
+
+def sensor_to_valve_delay(modules: int, latency_ms: float, jitter_ms: float) -> list[Latency]:
+    """HIL-channel delay: sensor frames ``latency_ms`` late, pressure commands uniformly
+    0..2 ``jitter_ms`` late (bench/sweep_delay.py's default model)."""
+    return [Latency(latency_s=latency_ms / 1e3, channel="hil",
+                    receivers=frozenset(frames.module_node(i) for i in range(1, modules + 1))),
+            Latency(latency_s=jitter_ms / 1e3, jitter_s=jitter_ms / 1e3, channel="hil",
+                    receivers=frozenset([frames.PLANT]))]
+
+
+@pytest.mark.parametrize(("latency_ms", "periods"), [(5.0, (20, 2, 2)), (2.0, (10, 1, 1))])
+def test_dynamic_loop_tolerates_sensor_to_valve_delay(latency_ms: float,
+                                                      periods: tuple[int, int, int]):
+    """5 ms (at the wall-clock runtime's 20/2/2 ms periods) and 2 ms (at the default 10/1/1)
+    of sensor latency plus 1 +- 1 ms of command jitter: the arm still ends below 1 mm (the
+    first design's gains lost the arm at 2 ms, docs/dynamic_control.md)."""
+    kin, dyn, plant = periods
+    cfg, _ = load_scenario(SCENARIOS / "paper_3_consensus.toml")
+    cfg = dataclasses.replace(cfg, duration_s=10.0, kinematic_period_ms=kin,
+                              tracker_period_ms=kin, dynamic_period_ms=dyn, plant_dt_ms=plant,
+                              faults=sensor_to_valve_delay(cfg.modules, latency_ms, 1.0))
+    result = ClosedLoop(cfg).run()
+    late = result.t >= 8.0
+    print(f"{latency_ms} ms at {periods}: {result.final_error * 1e3:.3f} mm, 1 mm at "
+          f"{result.time_to(1e-3):.2f} s, max over the last 2 s "
+          f"{result.tip_error[late].max() * 1e3:.3f} mm")
+    assert result.final_error < 1e-3
+    assert float(result.tip_error[late].max()) < 2e-3  # settled, not passing through
+    assert np.all(result.states[-1] == 2)  # every node RUNNING (no sensor FAULT)
 
 
 def test_middle_module_dropout_is_flagged_bounded_and_recovered():

@@ -86,6 +86,18 @@ def test_integral_scaling_is_n_minus_i_and_zero_at_the_leader():
     assert leader.integral_q30 == [0, 0, 0]
 
 
+def test_bending_damping_grows_with_gamma_like_the_integral():
+    n = 5
+    kd = [DynamicConfig(modules=n, index=i, kd_scale_s=0.005, kd_gamma_s=0.008).kd_q12
+          for i in range(1, n + 1)]
+    for index, gains in enumerate(kd, start=1):
+        expected = (0.005 + (n - index) * 0.008) * EI
+        assert gains[0] / Q12 == pytest.approx(expected, abs=1 / Q12)  # Q12 resolution
+        assert gains[1] == gains[0]
+        assert gains[2] / Q12 == pytest.approx(0.002 * EA, rel=1e-3)  # axial: no Gamma
+    assert [g[0] for g in kd] == sorted((g[0] for g in kd), reverse=True)
+
+
 def test_saturation_clamps_pressures_and_freezes_the_integrator():
     cfg = DynamicConfig(modules=3, index=1)
     st = run(cfg, (50.0, 0, 0), (0, 0, 0), steps=100)  # far beyond the chambers' authority
@@ -113,6 +125,8 @@ def test_integral_is_bounded_by_its_limit():
         ({"modules": 3, "index": 1, "kp_scale": float("nan")}, "kp_scale"),
         ({"modules": 3, "index": 1, "rate_hz": float("inf")}, "rate_hz"),
         ({"modules": 3, "index": 1, "ki_scale_per_s": -1.0}, "ki_scale_per_s"),
+        ({"modules": 3, "index": 1, "kd_gamma_s": -0.01}, "kd_gamma_s"),
+        ({"modules": 3, "index": 1, "kd_gamma_s": float("nan")}, "kd_gamma_s"),
     ],
 )
 def test_bad_configuration_names_the_field(kwargs: dict, field: str):
