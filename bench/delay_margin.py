@@ -10,10 +10,13 @@ degree-0 bending and stretch coordinates that the chambers drive. The module sen
 degree-0 coordinates (u = kappa_x, kappa_y, eps). Plant and valves are discretised exactly
 (zero-order hold) at the controller period, and every module runs the firmware's controller
 (its gains read from firmware.dynamic_control.DynamicConfig, so the analysis uses exactly the
-firmware's numbers, and the same discrete derivative filter, integral and valve model) with a
-loop delay of D periods between the sample and the command's taking effect. For each gain set
-the table gives the spectral radius of the closed loop for D = 0, 1, ... and the largest D that
-is still stable (the delay margin), with the frequency of the mode that goes unstable first.
+firmware's numbers, the same discrete derivative filter and integral; the leader has no
+integral state) with a loop delay of D periods between the sample and the command's taking
+effect (D = 0: the command computed from a sample acts over the next plant step). For each
+gain set the table gives the spectral radius of the closed loop at 0 / 2 / 4 / 10 ms, the
+largest delay that is still stable (the delay margin), and the frequency of the mode that goes
+unstable first. The closed-loop runs (bench/sweep_delay.py) check the figures on the nonlinear
+loop. Gain sets: "session-1" (the first design) and "default" (firmware's defaults).
 The simulated runs (bench/sweep_delay.py) check the figures on the nonlinear loop.
 """
 

@@ -18,7 +18,9 @@ module's base frame (centroid p_com = (s^2 kappa_y / 6, -s^2 kappa_x / 6, s / 2)
 
 The loads of the distal modules are not modelled (decentralized): the integral rejects them,
 scaled by Gamma_i = N - i (largest at the base, which carries the most). The derivative acts on
-the measured strain (no kick on reference steps) through a first-order filter. Anti-windup:
+the measured strain (no kick on reference steps) through a first-order filter; the bending
+K_D grows with Gamma_i too, to damp the arm's first mode where the integral undamps it, while
+K_P and K_D stay low enough for a delay margin of 6-14 ms (docs/dynamic_control.md). Anti-windup:
 the integrator is frozen while any chamber is saturated in the direction the integral pushes,
 and clamped to +-integral_limit. The output is absolute chamber pressure, clamped to
 [P_MIN, P_MAX].

@@ -98,6 +98,16 @@ def test_bending_damping_grows_with_gamma_like_the_integral():
     assert [g[0] for g in kd] == sorted((g[0] for g in kd), reverse=True)
 
 
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_default_integral_rate_of_the_base_is_the_same_for_every_n(n: int):
+    base = DynamicConfig(modules=n, index=1)
+    assert base.gamma == n - 1
+    # Gamma_1 K_I = 0.8/s EI whatever N (K_I = 0.8 / (N - 1))
+    assert base.gamma_ki_q8[0] / 2.0**8 == pytest.approx(0.8 * EI, abs=1 / 2.0**8)
+    explicit = DynamicConfig(modules=n, index=1, ki_scale_per_s=0.5)
+    assert explicit.gamma_ki_q8[0] / 2.0**8 == pytest.approx((n - 1) * 0.5 * EI, abs=1 / 2.0**8)
+
+
 def test_saturation_clamps_pressures_and_freezes_the_integrator():
     cfg = DynamicConfig(modules=3, index=1)
     st = run(cfg, (50.0, 0, 0), (0, 0, 0), steps=100)  # far beyond the chambers' authority
