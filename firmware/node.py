@@ -132,6 +132,7 @@ class ModuleNode:
         self.tip_p = [0, 0, 0]  # planned local tip (feedback "planned")
         self.pose_rot = [1 << 30, 0, 0, 0, 1 << 30, 0, 0, 0, 1 << 30]
         self.pose_counter = -1  # counter of the last sample turned into q_meas
+        self.pose_measured_us = -1  # when the last sample was turned into q_meas [us]
         self.gravity = [0, 0, round(params.GRAVITY_M_S2 * (1 << 24))]
         self.q_meas = [0, 0, 0]
         self.u_meas = [0, 0, 0]
@@ -168,7 +169,12 @@ class ModuleNode:
             self.fault_flags |= FAULT_SENSOR
             return 0
         counter = rx.slot_counter[pos]
-        if counter != rx.slot_counter[rot]:  # halves of different samples: wait
+        if counter != rx.slot_counter[rot]:
+            # halves of different samples (the other half is on its way): the last paired
+            # sample stands while it is no older than the pose frames' timeout
+            if self.pose_measured_us >= 0 and \
+                    now_us - self.pose_measured_us <= rx.slot_timeout_us[pos]:
+                return 1
             return 0
         if counter == self.pose_counter:
             return 1  # already measured this sample
@@ -193,6 +199,7 @@ class ModuleNode:
         cc_strain_q24(self.q_meas[0], self.q_meas[1], self.q_meas[2],
                       self.cfg.dynamic.inv_length_q24, self.u_meas)
         self.pose_counter = counter
+        self.pose_measured_us = now_us
         self.fault_flags &= ~FAULT_SENSOR
         if not self.synced:
             self._resync()

@@ -121,6 +121,34 @@ def test_implausible_sensor_samples_are_rejected_counted_and_never_used():
     assert rig.node.fault_flags & FAULT_SENSOR
 
 
+def test_a_sample_whose_halves_arrive_apart_keeps_the_module_running():
+    """Position of sample k+1 in, orientation still of sample k: the last paired sample
+    stands (no FAULT, no resynchronisation of the plan) until the pose timeout."""
+    rig = Rig()
+    for _ in range(5):
+        rig.period()
+    assert rig.node.state == frames.STATE_RUNNING
+    rig.sensors()  # sample k, both halves
+    rig.node.dynamic_task(rig.now_us)
+    q_cmd = list(rig.node.agent.q_cmd)
+    position = rig.io.pose_frames(readings(rig.q))[2]  # sample k + 1: module 2's position
+    assert position.can_id == frames.ID_BASE_HIL_TIP_POSITION + 2
+    rig.now_us += 500
+    rig.node.on_hil_frame(position.can_id, position.length, position.buf, rig.now_us)
+    rig.neighbours()
+    rig.command()
+    rig.now_us += 500
+    rig.node.kinematic_task(rig.now_us)
+    assert rig.node.state == frames.STATE_RUNNING
+    assert not rig.node.fault_flags & FAULT_SENSOR
+    moved = np.abs(np.array(rig.node.agent.q_cmd) - np.array(q_cmd)) / Q24
+    assert moved.max() < 0.05  # the agent stepped on from its plan, not reset to a new sync
+    # the other half never comes: once the last pair is older than the pose timeout, FAULT
+    rig.now_us += rig.node.hil_rx.slot_timeout_us[rig.node.slot_pose_pos] + 1
+    rig.node.kinematic_task(rig.now_us)
+    assert rig.node.state == frames.STATE_FAULT
+
+
 def test_malformed_frames_are_rejected_by_reason_and_state_is_untouched():
     rig = Rig()
     for _ in range(3):
