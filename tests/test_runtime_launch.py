@@ -1,13 +1,15 @@
-"""``softarm launch`` on python-can's ``virtual`` interface: 3 modules in wall-clock time.
+"""``softarm launch`` on python-can's ``virtual`` interface: 3 modules in wall-clock time, every
+part in one thread (the cooperative executor).
 
 Rates: the plant steps every 2 ms and the nodes' dynamic task runs on each sensor sample
-(500 Hz), kinematic loop and tracker 50 Hz: the plant cannot hold 1 ms steps in real time on
-this shared 2-core machine (one step costs ~0.8 ms of CPU), and the firmware's dynamic loop
-needs the sensor-to-valve delay well under 1 ms (docs/runtime.md). Tolerance: the ground-truth
-tip error is below 10 mm over the last 2 s of a 15 s run, and its median there below 5 mm
-(the paper's target, from 194 mm away). The convergence check needs the plant to have held
-real time: if it was late for more than 5 % of its steps (other jobs on the machine), the test
-is skipped with the measured figures instead (the launch itself is checked either way).
+(500 Hz), kinematic loop and tracker 50 Hz: one plant step costs 0.3-0.8 ms of CPU on this
+shared 2-core machine, and the executor's load at these rates is ~0.7. Tolerance: the
+ground-truth tip error is below 10 mm over the last 2 s of a 15 s run, and its median there
+below 5 mm (the paper's target, from 194 mm away; measured on a quiet machine: 0.5-0.9 mm at
+the end, 1 mm at ~8-10 s). The convergence check needs the machine to have given the executor
+real time: if the plant was late for more than MAX_LATE of its steps (other jobs on the
+machine; a quiet run is late for 8-9 %, from the machine's own 50-150 ms stalls), the test is
+skipped with the measured figures instead (the launch itself is checked either way).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
 DURATION_S = 15.0
+MAX_LATE = 0.25
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +45,7 @@ def test_virtual_launch_converges(launched) -> None:
     plant = json.loads((out / "plant.json").read_text())["loops"]["plant"]
     missed = plant["late_steps"] + plant["skipped"]
     late = missed / max(1, plant["runs"] + missed)
-    if late > 0.05:
+    if late > MAX_LATE:
         pytest.skip(f"no real time here: the plant was late for {late:.0%} of its 2 ms steps "
                     f"(lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms)")
     h = np.load(out / "plant_history.npz")

@@ -23,6 +23,7 @@ plant's time grid (t = 0 when the nodes were up).
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -270,6 +271,9 @@ class Launch:
                 pass
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # threads: hand the GIL over sooner
+        collecting = gc.isenabled()
+        gc.freeze()  # no collector pauses in the executor (its loops free by reference counting)
+        gc.disable()
         try:
             self._start_plant()
             for i in range(1, cfg.modules + 1):
@@ -285,6 +289,9 @@ class Launch:
             log_bus.shutdown()
             host_bus.shutdown()
             sys.setswitchinterval(switch)
+            gc.unfreeze()
+            if collecting:
+                gc.enable()
         wall = time.monotonic() - wall0
         return collect(self, logger, wall)
 
