@@ -16,7 +16,9 @@ command is resynchronised to the measured configuration: a restarted node rejoin
 jump); STOPPED (host mode STOP or no host command yet: chambers at the bias pressure);
 RUNNING (mode START: the laws run); HOLD (mode HOLD, or the host command went stale: the
 configuration reference is frozen, the dynamic loop keeps holding it); FAULT (the sensor went
-stale: the last pressure command is kept, nothing integrates, until fresh samples return).
+stale: the last pressure command is kept, nothing integrates, until fresh samples return;
+a fault shorter than ``resync_after_ms`` resumes where it stopped, a longer one first
+resynchronises the command to the measurement, as at start).
 A leader whose tracker or target is stale leaves its correction out (it holds the tip where
 the consensus takes it) and raises TRACKER_STALE; a stale neighbour is left out of the law and
 counted in the status frame. Sensor samples that fail a plausibility check (quaternion not of
@@ -61,16 +63,22 @@ class NodeConfig:
         dynamic: dict | None = None,
         timeouts_us: dict[int, int] | None = None,
         feedback: str = "planned",
+        resync_after_ms: float = 200.0,
     ) -> None:
         """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
         the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
         validation, and shares p(q_bar); only the leader's tracker error closes the loop
         through the real arm. "measured" runs them on the sensed q and shares the measured
-        local tip (the consensus then sees the dynamic layer's lag)."""
+        local tip (the consensus then sees the dynamic layer's lag). resync_after_ms [ms]:
+        a sensor fault at least this long resynchronises the command to the measurement when
+        samples return (shorter ones resume the plan and keep the integrators: the pressures
+        were held meanwhile, so the arm stayed near its plan)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
         _check_positive("kinematic_hz", kinematic_hz)
+        _check_positive("resync_after_ms", resync_after_ms)
+        self.resync_after_us = int(resync_after_ms * 1000)
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
                                  **(agent or {}))
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
@@ -133,6 +141,7 @@ class ModuleNode:
         self.pose_rot = [1 << 30, 0, 0, 0, 1 << 30, 0, 0, 0, 1 << 30]
         self.pose_counter = -1  # counter of the last sample turned into q_meas
         self.pose_measured_us = -1  # when the last sample was turned into q_meas [us]
+        self.fault_since_us = 0  # when the node last entered FAULT [us]
         self.gravity = [0, 0, round(params.GRAVITY_M_S2 * (1 << 24))]
         self.q_meas = [0, 0, 0]
         self.u_meas = [0, 0, 0]
@@ -227,8 +236,10 @@ class ModuleNode:
             self.state = frames.STATE_INIT
             return
         st = self.agent
-        if measured and (self.state != frames.STATE_RUNNING and self.state != frames.STATE_HOLD):
-            self._resync()  # stopped: the plan starts from where the module really is
+        if measured and self.state != frames.STATE_RUNNING and self.state != frames.STATE_HOLD \
+                and (self.state != frames.STATE_FAULT
+                     or now_us - self.fault_since_us >= self.cfg.resync_after_us):
+            self._resync()  # stopped or long fault: the plan starts from where the module is
         if measured:
             fx = self.tip_fx
             if self.cfg.planned:
@@ -258,6 +269,8 @@ class ModuleNode:
         else:
             self.fault_flags &= ~FAULT_COMMAND_STALE
         if not measured or self.fault_flags & FAULT_CONFIG:
+            if self.state != frames.STATE_FAULT:
+                self.fault_since_us = now_us
             self.state = frames.STATE_FAULT
         elif not command_fresh:
             self.state = frames.STATE_HOLD if self.mode == frames.MODE_START else self.state

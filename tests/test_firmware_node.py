@@ -149,6 +149,46 @@ def test_a_sample_whose_halves_arrive_apart_keeps_the_module_running():
     assert rig.node.state == frames.STATE_FAULT
 
 
+def _sensor_gap(rig: Rig, gap_us: int) -> None:
+    """No sensor frame for gap_us (kinematic ticks every 10 ms see the fault)."""
+    end = rig.now_us + gap_us
+    while rig.now_us < end:
+        rig.neighbours()
+        rig.command()
+        rig.node.kinematic_task(rig.now_us)
+        rig.node.dynamic_task(rig.now_us)
+        rig.now_us += 10_000
+
+
+@pytest.mark.parametrize(("gap_ms", "resyncs"), [(40, False), (400, True)])
+def test_short_sensor_fault_resumes_the_plan_long_one_resyncs(gap_ms: int, resyncs: bool):
+    """A sensor outage shorter than resync_after_ms (200 ms) resumes the plan and keeps the
+    PID's integrators; a longer one resynchronises the command to the measurement."""
+    rig = Rig()
+    for _ in range(20):
+        rig.period()
+    node = rig.node
+    assert node.state == frames.STATE_RUNNING and node.dyn.primed
+    _sensor_gap(rig, gap_ms * 1000)
+    assert node.state == frames.STATE_FAULT
+    q_plan = list(node.agent.q_cmd)  # frozen during the fault
+    integral = list(node.dyn.integral_q30)
+    assert any(integral)
+    rig.sensors()
+    rig.neighbours()
+    rig.command()
+    node.kinematic_task(rig.now_us)
+    assert node.state == frames.STATE_RUNNING
+    assert (node.dyn.integral_q30 == [0, 0, 0]) == resyncs  # cleared only by a resync
+    q_meas = np.array(node.q_meas) / Q24
+    q_cmd = np.array(node.agent.q_cmd) / Q24
+    step = np.abs(q_cmd - np.array(q_plan) / Q24).max()
+    if resyncs:
+        assert np.abs(q_cmd - q_meas).max() < 0.05  # restarted from the measurement
+    else:
+        assert step < 0.05  # one agent step on from the frozen plan
+
+
 def test_malformed_frames_are_rejected_by_reason_and_state_is_untouched():
     rig = Rig()
     for _ in range(3):
