@@ -5,11 +5,11 @@ Rates: the plant steps every 2 ms and the nodes' dynamic task runs on each senso
 (500 Hz), kinematic loop and tracker 50 Hz: one plant step costs 0.3-0.8 ms of CPU on this
 shared 2-core machine, and the executor's load at these rates is ~0.7. Tolerance: the
 ground-truth tip error is below 10 mm over the last 2 s of a 15 s run, and its median there
-below 5 mm (the paper's target, from 194 mm away; measured on a quiet machine: 0.5-0.9 mm at
-the end, 1 mm at ~8-10 s). The convergence check needs the machine to have given the executor
-real time: if the plant was late for more than MAX_LATE of its steps (other jobs on the
-machine; a quiet run is late for 8-9 %, from the machine's own 50-150 ms stalls), the test is
-skipped with the measured figures instead (the launch itself is checked either way).
+below 5 mm (the paper's target, from 194 mm away; measured: 0.1-0.9 mm at the end, with the
+plant late for 8-27 % of its steps, from the machine's own 50-150 ms stalls and other jobs).
+The convergence check needs the machine to have given the executor some real time: if the
+plant was late for more than MAX_LATE of its steps (a machine busy with other jobs), the test
+is skipped with the measured figures instead (the launch itself is checked either way).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
 DURATION_S = 15.0
-MAX_LATE = 0.25
+MAX_LATE = 0.6
 
 
 @pytest.fixture(scope="module")
