@@ -5,13 +5,19 @@ target, ``python3 -m cantools decode dbc/softarm.dbc`` decodes every line of the
 and ``softarm report`` on that log passes its timing checks (printed: the report is attached
 to the test output). Skipped, with the harness's reason, where the guest cannot run.
 
-Time dilated for software emulation: under QEMU without KVM one plant step costs ~21 ms of CPU
-(0.3-0.8 ms on the host) and Python runs 10-70x slower, so no rate the closed loop is stable
-with can be held in real time there. The arm therefore runs ``--time-scale TIME_SCALE``: arm
-time is the wall clock divided by TIME_SCALE (hil_sim/runtime/timebase.py), every part keeps
-its rates in arm time (plant 2 ms, dynamic task on each sensor sample = 500 Hz, kinematic loop
-and tracker 50 Hz, status and host 100 ms), and on the wall clock every period is TIME_SCALE
-times longer. The report's DBC is the generated 3-module arm bus with every frame's
+Time dilated for software emulation: under QEMU without KVM a plant step costs ~6 ms alone and
+20-60 ms beside the nodes (0.3-0.8 ms on the host; Python runs 10-70x slower there), so no rate
+the closed loop is stable with can be held in real time. The arm therefore runs ``--time-scale
+TIME_SCALE``: arm time is the wall clock divided by TIME_SCALE (hil_sim/runtime/timebase.py),
+every part keeps its rates in arm time (plant 4 ms, dynamic task on each sensor sample = 250
+Hz, kinematic loop and tracker 50 Hz, status and host 100 ms: half the CPU of the virtual run's
+2 ms / 500 Hz, which converges the same in simulated time: 0.62 against 0.53 mm after 8 s), and
+on the wall clock every period is TIME_SCALE times longer. Measured in the guest at 2 ms / 500
+Hz: the plant process took ~70 % of a vCPU and each node ~15 %, and the plant was late for 45 %
+of its steps. The nodes' receive timeouts are TIMEOUT_CYCLES cycles of each frame (the default
+is 3): the emulated plant's samples arrive up to ~14 ms (arm time) late now and then
+(measured), which with 3 cycles of 4 ms made a module miss one tip frame, a gap the report
+rightly fails. The report's DBC is the generated 3-module arm bus with every frame's
 GenMsgCycleTime at this run's wall-clock period (arm period x TIME_SCALE); the report's checks
 themselves are not loosened. Target tolerance: the ground-truth tip error at the end of the run
 is below TOLERANCE_MM, from 194 mm away at the start.
@@ -38,9 +44,10 @@ from host.dbcgen import dbc_text
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3
 KINEMATIC_HZ = 50
-PLANT_DT_MS = 2
+PLANT_DT_MS = 4
 TIME_SCALE = 20
-DURATION_S = 8.0  # arm time (x TIME_SCALE on the wall clock)
+TIMEOUT_CYCLES = 5
+DURATION_S = 10.0  # arm time (x TIME_SCALE on the wall clock)
 TOLERANCE_MM = 2.0
 GUEST_TIMEOUT_S = 600.0
 
@@ -79,7 +86,8 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
               "--channel", "vcan0", "--io-channel", "vcan1", "--modules", str(MODULES),
               "--duration", str(DURATION_S), "--kinematic-hz", str(KINEMATIC_HZ),
               "--dynamic-hz", str(1000 // PLANT_DT_MS), "--plant-dt-ms", str(PLANT_DT_MS),
-              "--time-scale", str(TIME_SCALE), "--ready-timeout", "240",
+              "--time-scale", str(TIME_SCALE), "--timeout-cycles", str(TIMEOUT_CYCLES),
+              "--ready-timeout", "240",
               "--tolerance-mm", str(TOLERANCE_MM),
               "--out", str(out / "launch"), "--no-figures"]
     argv = [py, "-m", "tests.vcan.record", "--out", str(out), "--", *launch]

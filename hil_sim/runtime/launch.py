@@ -264,8 +264,9 @@ class Launch:
             host.set_references(np.asarray(cfg.p_ref, dtype=float))
         host_port = SafeTxPort(host_bus, cfg.fd)
         wall0 = time.monotonic()
-        if not self.processes and self.opts.nice:
-            try:  # threads started from here on inherit it (Linux: per thread)
+        if self.opts.nice:
+            try:  # the host commander and the logger are bus nodes with deadlines too;
+                # threads started from here on inherit it (Linux: per thread)
                 os.setpriority(os.PRIO_PROCESS, 0, self.opts.nice)
             except OSError:
                 pass
