@@ -30,6 +30,9 @@ def _softarm(*args: str) -> subprocess.CompletedProcess[str]:
     (["launch", "--interface", "bogus", "--duration", "1"], "interface: unknown"),
     (["launch", "--interface", "virtual", "--kill", "5@1", "--duration", "1"],
      "kill/restart: module must be in 1..3"),
+    (["launch", "--time-scale", "0.5", "--duration", "1"], "time_scale: must be a number"),
+    (["launch", "--stop-timeout", "0", "--duration", "1"], "stop_timeout_s: must be positive"),
+    (["node", "--index", "1", "--modules", "3", "--time-scale", "nan"], "time_scale"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], named: str) -> None:
     proc = _softarm(*args)

@@ -60,18 +60,24 @@ class Listener(Part):
         self.arrivals.append(self.timebase.now_ns())
 
 
-def _run(executor: Cooperative, seconds: float) -> None:
-    stop = threading.Event()
-    executor.run(stop, executor.timebase.now_ns() + int(seconds * 1e9))
-
-
-def test_frames_reach_the_other_part_at_once_in_one_thread() -> None:
+def _pair() -> tuple[str, TimeBase, Talker, Listener, Cooperative]:
+    """A talker and a listener on a fresh virtual channel, both added to one executor."""
     channel = f"coop-{uuid.uuid4().hex}"
     tb = TimeBase()
     talker, listener = Talker(channel, tb), Listener(channel, tb)
     ex = Cooperative(tb)
     ex.add("talker", talker)
     ex.add("listener", listener)
+    return channel, tb, talker, listener, ex
+
+
+def _run(executor: Cooperative, seconds: float) -> None:
+    stop = threading.Event()
+    executor.run(stop, executor.timebase.now_ns() + int(seconds * 1e9))
+
+
+def test_frames_reach_the_other_part_at_once_in_one_thread() -> None:
+    _, _, talker, listener, ex = _pair()
     _run(ex, 0.3)
     assert len(talker.sent) > 100  # ~150 runs of a 2 ms task in 0.3 s
     assert len(listener.arrivals) == len(talker.sent)  # nothing lost, nothing duplicated
@@ -86,12 +92,7 @@ def test_frames_reach_the_other_part_at_once_in_one_thread() -> None:
 
 
 def test_parts_can_leave_and_join_while_it_runs() -> None:
-    channel = f"coop-{uuid.uuid4().hex}"
-    tb = TimeBase()
-    talker, listener = Talker(channel, tb), Listener(channel, tb)
-    ex = Cooperative(tb)
-    ex.add("talker", talker)
-    ex.add("listener", listener)
+    channel, tb, talker, listener, ex = _pair()
     stop = threading.Event()
     thread = threading.Thread(target=ex.run, args=(stop,))
     thread.start()

@@ -45,9 +45,9 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3
 KINEMATIC_HZ = 50
 PLANT_DT_MS = 4
-TIME_SCALE = 20
+TIME_SCALE = 30
 TIMEOUT_CYCLES = 5
-DURATION_S = 10.0  # arm time (x TIME_SCALE on the wall clock)
+DURATION_S = 8.0  # arm time (x TIME_SCALE on the wall clock)
 TOLERANCE_MM = 2.0
 GUEST_TIMEOUT_S = 600.0
 
@@ -82,15 +82,20 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
                                                                     float]:
     out = tmp_path_factory.mktemp("vcan-launch")
     py = sys.executable
+    # the run writes into the guest's RAM (its /tmp overlay) and copies to the shared output
+    # folder at the end: writing logs over 9p during the run stalls the whole guest now and then
+    local = f"/tmp/softarm-vcan-{out.name}"
     launch = [py, "-m", "hil_sim.cli", "launch", "--interface", "socketcan",
               "--channel", "vcan0", "--io-channel", "vcan1", "--modules", str(MODULES),
               "--duration", str(DURATION_S), "--kinematic-hz", str(KINEMATIC_HZ),
               "--dynamic-hz", str(1000 // PLANT_DT_MS), "--plant-dt-ms", str(PLANT_DT_MS),
               "--time-scale", str(TIME_SCALE), "--timeout-cycles", str(TIMEOUT_CYCLES),
-              "--ready-timeout", "240",
+              "--ready-timeout", "240", "--stop-timeout", "60",
               "--tolerance-mm", str(TOLERANCE_MM),
-              "--out", str(out / "launch"), "--no-figures"]
-    argv = [py, "-m", "tests.vcan.record", "--out", str(out), "--", *launch]
+              "--out", f"{local}/launch", "--no-figures"]
+    record = [py, "-m", "tests.vcan.record", "--out", local, "--", *launch]
+    argv = ["sh", "-c", f'{shlex.join(record)}; rc=$?; cp -r {local}/. {shlex.quote(str(out))}'
+            f' && exit $rc', "sh"]
     t0 = time.monotonic()
     res = guest.run(argv, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S)
     wall = time.monotonic() - t0

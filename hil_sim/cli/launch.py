@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="nodes' dynamic task: on each sensor sample (default) or timer")
     parser.add_argument("--ready-timeout", type=float, default=30.0,
                         help="seconds to wait for every node's first status frame")
+    parser.add_argument("--stop-timeout", type=float, default=15.0,
+                        help="wall-clock seconds a part may take to exit after SIGTERM before "
+                             "it is killed (default 15)")
     parser.add_argument("--kill", action="append", default=[], metavar="I@T",
                         help="power module I off at T s (SIGKILL; repeatable)")
     parser.add_argument("--restart", action="append", default=[], metavar="I@T",
@@ -60,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
                          plant_dt_ms=args.plant_dt_ms, timeout_cycles=args.timeout_cycles,
                          trigger=args.trigger, time_scale=args.time_scale,
                          ready_timeout_s=args.ready_timeout,
+                         stop_timeout_s=args.stop_timeout,
                          kill=[_event(e, "kill") for e in args.kill],
                          restart=[_event(e, "restart") for e in args.restart])
     out = Path(args.out)

@@ -110,6 +110,10 @@ class Launch:
         if cfg.faults:
             raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
                              "--latency-ms and --jitter-ms (live arm-bus faults)")
+        for name in ("ready_timeout_s", "stop_timeout_s"):
+            value = getattr(opts, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1e5):
+                raise ValueError(f"{name}: must be positive (seconds), got {value!r}")
         check_channel(opts.interface, opts.channel)
         check_channel(opts.interface, opts.io_channel, "io_channel")
         for module, _ in opts.kill + opts.restart:

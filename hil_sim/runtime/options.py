@@ -4,6 +4,7 @@ SIGINT/SIGTERM handling of a wall-clock process."""
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import threading
 from typing import Any
@@ -91,12 +92,19 @@ def open_pair(interface: str, channel: str, io_channel: str, options: dict[str, 
     return arm, hils
 
 
+#: a process still running this long after SIGINT/SIGTERM prints every thread's stack [s]
+STACK_DUMP_AFTER_S = 8.0
+
+
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM (main thread only)."""
+    """An event set by SIGINT or SIGTERM (main thread only). A process that has not exited
+    STACK_DUMP_AFTER_S seconds later writes every thread's stack to stderr (faulthandler), so
+    a shutdown that hangs says where."""
     stop = threading.Event()
 
     def handler(_sig: int, _frame: object) -> None:
         stop.set()
+        faulthandler.dump_traceback_later(STACK_DUMP_AFTER_S, exit=False)
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
