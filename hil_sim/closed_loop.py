@@ -28,6 +28,7 @@ from hil_sim.plant_io import PlantIO
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.simbus import SimBus, SimNodeBus
 from host.commander import HostCommander
+from host.kinsim import settle_time
 from host.plant.integrator import IntegratorParams
 from host.plant.plant import Plant, PlantConfig
 from host.plant.sensors import SensorConfig
@@ -144,13 +145,8 @@ class LoopResult:
 
     def time_to(self, tol: float) -> float:
         """Time [s] after START from which the error stays below tol [m]; inf if never."""
-        above = np.nonzero(self.tip_error >= tol)[0]
-        if above.size == 0:
-            return 0.0
-        last = int(above[-1])
-        if last + 1 >= self.t.size:
-            return math.inf
-        return float(self.t[last + 1]) - self.start_time_s
+        settled = settle_time(self.t, self.tip_error, tol)
+        return 0.0 if settled == 0.0 else settled - self.start_time_s
 
     @property
     def realtime_factor(self) -> float:

@@ -18,6 +18,7 @@ import numpy as np
 from firmware import agent as ag
 from firmware import params
 from host import reference as ref
+from host.kinsim import settle_time
 
 Q24 = float(1 << 24)
 
@@ -39,11 +40,7 @@ class KinematicRun:
 
     def time_to(self, tol: float) -> float:
         """First time [s] after which the error stays below tol [m]; inf if never."""
-        above = np.nonzero(self.err >= tol)[0]
-        if above.size == 0:
-            return 0.0
-        last = int(above[-1])
-        return float(self.t[last + 1]) if last + 1 < self.t.size else math.inf
+        return settle_time(self.t, self.err, tol)
 
 
 def to_q24(values: np.ndarray) -> list[int]:

@@ -50,11 +50,17 @@ class KinResult:
 
     def time_to(self, tol: float) -> float:
         """First time [s] after which the error stays below tol [m]; inf if never."""
-        above = np.nonzero(self.err >= tol)[0]
-        if above.size == 0:
-            return 0.0
-        last = above[-1]
-        return float(self.t[last + 1]) if last + 1 < self.t.size else float("inf")
+        return settle_time(self.t, self.err, tol)
+
+
+def settle_time(t: F64, err: F64, tol: float) -> float:
+    """First time of ``t`` [s] from which ``err`` stays below ``tol`` (0 if it always is, inf if
+    it never settles)."""
+    above = np.nonzero(np.asarray(err) >= tol)[0]
+    if above.size == 0:
+        return 0.0
+    last = int(above[-1])
+    return float(t[last + 1]) if last + 1 < len(t) else float("inf")
 
 
 def straight_start(n: int, k0: float = 1e-4, length: float = 0.205) -> F64:

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from vcan import guest, traffic
+from vcan import guest, record, traffic
 
 from firmware import frames
 
@@ -128,12 +128,7 @@ def test_candump_log_decodes_with_cantools(roundtrip: Run) -> None:
     names its frame and carries the E2E counter the firmware codec wrote."""
     out = _out(roundtrip)
     log = sorted(out.glob("candump-*.log"))[0]
-    with log.open() as stdin:
-        proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
-                               str(ROOT / "dbc" / "softarm.dbc")], stdin=stdin,
-                              capture_output=True, text=True, timeout=120, check=False)
-    assert proc.returncode == 0, proc.stderr
-    decoded = proc.stdout.splitlines()
+    decoded = record.cantools_decode(log, ROOT / "dbc" / "softarm.dbc")
     sent = traffic.arm_traffic(MODULES, ROUNDS, SEED)
     assert len(decoded) == len(sent)
     for line, s in zip(decoded, sent, strict=True):

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from vcan import guest
+from vcan import guest, record
 
 from firmware import frames
 from host.dbcgen import dbc_text
@@ -93,8 +93,8 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
               "--ready-timeout", "240", "--stop-timeout", "60",
               "--tolerance-mm", str(TOLERANCE_MM),
               "--out", f"{local}/launch", "--no-figures"]
-    record = [py, "-m", "tests.vcan.record", "--out", local, "--", *launch]
-    argv = ["sh", "-c", f'{shlex.join(record)}; rc=$?; cp -r {local}/. {shlex.quote(str(out))}'
+    recorder = [py, "-m", "tests.vcan.record", "--out", local, "--", *launch]
+    argv = ["sh", "-c", f'{shlex.join(recorder)}; rc=$?; cp -r {local}/. {shlex.quote(str(out))}'
             f' && exit $rc', "sh"]
     t0 = time.monotonic()
     res = guest.run(argv, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S)
@@ -137,12 +137,7 @@ def test_candump_log_decodes_completely(guest_launch) -> None:
     log = _candump_log(out)
     lines = log.read_text().splitlines()
     assert len(lines) > MODULES * KINEMATIC_HZ * DURATION_S * 0.5  # tip frames alone
-    with log.open() as stdin:
-        proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
-                               str(ROOT / "dbc" / "softarm.dbc")], stdin=stdin,
-                              capture_output=True, text=True, timeout=120, check=False)
-    assert proc.returncode == 0, proc.stderr
-    decoded = proc.stdout.splitlines()
+    decoded = record.cantools_decode(log, ROOT / "dbc" / "softarm.dbc")
     assert len(decoded) == len(lines)
     bad = [d for d in decoded if " :: " not in d or "Unknown frame id" in d]
     assert not bad, bad[:5]

@@ -4,22 +4,15 @@ firmware in wall-clock time (runs until SIGINT/SIGTERM or --duration; exit 0).""
 from __future__ import annotations
 
 import argparse
-import gc
 import json
-import sys
-from pathlib import Path
 
-from hil_sim.runtime.launch import SWITCH_INTERVAL_S
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
 from hil_sim.runtime.options import (
     add_bus_arguments,
     add_time_scale_argument,
-    bus_spec,
     node_io_ids,
-    open_pair,
-    stop_on_signals,
+    run_part,
 )
-from hil_sim.runtime.timebase import TimeBase, check_time_scale
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,25 +51,8 @@ def run(args: argparse.Namespace) -> int:
                        latency_ms=args.fault_latency_ms, jitter_ms=args.fault_jitter_ms,
                        seed=args.seed, trigger=args.trigger)
     opts.check()
-    stop = stop_on_signals()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    gc.freeze()  # no collector pauses in the loops (they free by reference counting)
-    gc.disable()
-    interface, channel, io, options = bus_spec(args)
-    arm, (hil,) = open_pair(interface, channel, io, options, args.bitrate,
-                            io_ids=node_io_ids(opts.index), modules=[opts.index])
-    try:
-        runtime = NodeRuntime(opts, arm, hil, TimeBase(check_time_scale(args.time_scale)))
-    except Exception:
-        arm.shutdown()
-        hil.shutdown()
-        raise
-    try:
-        runtime.run(stop, args.duration)
-    finally:
-        runtime.close()
-    if args.out:
-        runtime.write(Path(args.out))
+    runtime = run_part(args, lambda arm, hil, timebase: NodeRuntime(opts, arm, hil[0], timebase),
+                       node_io_ids(opts.index), [opts.index])
     if not args.quiet:
         print(format_loop_stats(runtime.stats()), flush=True)
     return 0

@@ -4,22 +4,15 @@ real time on the HIL I/O channel and the tip tracker on the arm bus (until SIGIN
 from __future__ import annotations
 
 import argparse
-import gc
 import json
-import sys
-from pathlib import Path
 
-from hil_sim.runtime.launch import SWITCH_INTERVAL_S
 from hil_sim.runtime.options import (
     add_bus_arguments,
     add_time_scale_argument,
-    bus_spec,
-    open_pair,
     plant_io_ids,
-    stop_on_signals,
+    run_part,
 )
 from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
-from hil_sim.runtime.timebase import TimeBase, check_time_scale
 from hil_sim.scenario import _vector
 
 
@@ -44,27 +37,8 @@ def run(args: argparse.Namespace) -> int:
                         target=_vector(args.target, "target"), gravity=args.gravity,
                         seed=args.seed)
     opts.check()
-    stop = stop_on_signals()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    gc.freeze()  # no collector pauses in the loops (they free by reference counting)
-    gc.disable()
-    interface, channel, io, options = bus_spec(args)
-    arm, hil = open_pair(interface, channel, io, options, args.bitrate,
-                         io_ids=plant_io_ids(opts.modules),
-                         modules=list(range(1, opts.modules + 1)))
-    try:
-        runtime = PlantRuntime(opts, arm, hil, TimeBase(check_time_scale(args.time_scale)))
-    except Exception:
-        arm.shutdown()
-        for bus in hil:
-            bus.shutdown()
-        raise
-    try:
-        runtime.run(stop, args.duration)
-    finally:
-        runtime.close()
-    if args.out:
-        runtime.write(Path(args.out))
+    runtime = run_part(args, lambda arm, hil, timebase: PlantRuntime(opts, arm, hil, timebase),
+                       plant_io_ids(opts.modules), list(range(1, opts.modules + 1)))
     if not args.quiet:
         s = runtime.stats()
         p = s["loops"]["plant"]

@@ -43,7 +43,12 @@ from hil_sim.closed_loop import LoopConfig, LoopResult
 from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.interfaces import check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
-from hil_sim.runtime.options import node_io_ids, open_pair, plant_io_ids
+from hil_sim.runtime.options import (
+    SWITCH_INTERVAL_S,
+    node_io_ids,
+    open_pair,
+    plant_io_ids,
+)
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import SafeTxPort
 from hil_sim.runtime.timebase import TimeBase, check_time_scale
@@ -51,9 +56,6 @@ from host.buslogger import BusLogger
 from host.commander import HostCommander
 
 ROOT = Path(__file__).resolve().parents[2]
-#: GIL switch interval while threads share a process (Python's default 5 ms is longer than a
-#: dynamic period)
-SWITCH_INTERVAL_S = 2e-4
 
 
 @dataclass

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import gc
 import signal
+import sys
 import threading
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
@@ -21,6 +25,11 @@ from hil_sim.runtime.interfaces import (
     parse_options,
     per_module_io,
 )
+from hil_sim.runtime.timebase import TimeBase, check_time_scale
+
+#: GIL switch interval while threads share a process (Python's default 5 ms is longer than a
+#: dynamic period)
+SWITCH_INTERVAL_S = 2e-4
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False) -> None:
@@ -109,6 +118,37 @@ def stop_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
     return stop
+
+
+def run_part(args: argparse.Namespace, make: Callable[[can.BusABC, list[can.BusABC],
+                                                       TimeBase], Any],
+             io_ids: list[int], modules: list[int]) -> Any:
+    """The body of ``softarm node`` / ``plant``: stop on SIGINT/SIGTERM, a short GIL switch
+    interval and no collector pauses, open the buses from ``args``, build the part with
+    ``make(arm, hil_buses, timebase)`` (the buses are shut down if that fails), run it for
+    ``args.duration`` (or until a signal), close it and write its files into ``args.out``.
+    Returns the part (for its statistics)."""
+    timebase = TimeBase(check_time_scale(args.time_scale))
+    stop = stop_on_signals()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    gc.freeze()  # no collector pauses in the loops (they free by reference counting)
+    gc.disable()
+    interface, channel, io, options = bus_spec(args)
+    arm, hil = open_pair(interface, channel, io, options, args.bitrate, io_ids=io_ids,
+                         modules=modules)
+    try:
+        part = make(arm, hil, timebase)
+    except Exception:
+        for bus in (arm, *hil):
+            bus.shutdown()
+        raise
+    try:
+        part.run(stop, args.duration)
+    finally:
+        part.close()
+    if args.out:
+        part.write(Path(args.out))
+    return part
 
 
 def node_io_ids(index: int) -> list[int]:

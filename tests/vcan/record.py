@@ -68,6 +68,17 @@ def recording(out_dir: Path, ifaces: Sequence[str]) -> Iterator[subprocess.Popen
         stop(dump)
 
 
+def cantools_decode(log: Path, dbc: Path) -> list[str]:
+    """``python3 -m cantools decode --single-line DBC < LOG`` (on the host): the decoded lines;
+    AssertionError with cantools' stderr if it fails."""
+    with log.open() as stdin:
+        proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                               str(dbc)], stdin=stdin, capture_output=True, text=True,
+                              timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.splitlines()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI (see the module docstring)."""
     p = argparse.ArgumentParser(prog="python3 -m tests.vcan.record", description=__doc__,
