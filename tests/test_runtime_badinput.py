@@ -33,6 +33,10 @@ def _softarm(*args: str) -> subprocess.CompletedProcess[str]:
     (["launch", "--time-scale", "0.5", "--duration", "1"], "time_scale: must be a number"),
     (["launch", "--stop-timeout", "0", "--duration", "1"], "stop_timeout_s: must be positive"),
     (["node", "--index", "1", "--modules", "3", "--time-scale", "nan"], "time_scale"),
+    (["calibrate", "--margin", "0.5"], "margin: must be in [1, 10]"),
+    (["calibrate", "--calibrate-s", "0"], "calibrate_s: must be in [0.05, 60]"),
+    (["launch", "--time-scale", "auto", "--margin", "11", "--duration", "1"],
+     "margin: must be in [1, 10]"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], named: str) -> None:
     proc = _softarm(*args)

@@ -57,6 +57,9 @@ def test_a_late_start_is_an_overrun_and_missed_deadlines_are_skipped() -> None:
     assert calls[4:] == [k * MS for k in range(6, 10)]  # back on the grid
     assert task.stats.overruns == 1 and len(overruns) == 1
     assert task.stats.skipped == 2
+    # 10 deadlines: 3 (late start), 4 and 5 (skipped) were not served on time
+    s = task.stats.summary()
+    assert (s["deadlines"], s["missed"]) == (10, 3) and s["missed_fraction"] == 0.3
 
 
 def test_catch_up_runs_missed_plant_steps() -> None:
@@ -72,6 +75,9 @@ def test_catch_up_runs_missed_plant_steps() -> None:
     DeadlineLoop([task], clock.wait, clock).run(threading.Event(), until_ns=10 * MS)
     assert len(steps) == 10  # every deadline 0..9 ms got its step
     assert task.stats.late_steps == 3 and task.stats.skipped == 0
+    # 3 catch-up steps and the late start after them were not on time
+    s = task.stats.summary()
+    assert (s["deadlines"], s["missed"]) == (10, 4)
 
 
 def test_two_tasks_keep_their_own_grids() -> None:

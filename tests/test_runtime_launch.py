@@ -2,14 +2,14 @@
 part in one thread (the cooperative executor).
 
 Rates: the plant steps every 2 ms and the nodes' dynamic task runs on each sensor sample
-(500 Hz), kinematic loop and tracker 50 Hz: one plant step costs 0.3-0.8 ms of CPU on this
-shared 2-core machine, and the executor's load at these rates is ~0.7. Tolerance: the
-ground-truth tip error is below 10 mm over the last 2 s of a 15 s run, and its median there
-below 5 mm (the paper's target, from 194 mm away; measured: 0.1-0.9 mm at the end, with the
-plant late for 8-27 % of its steps, from the machine's own 50-150 ms stalls and other jobs).
-The convergence check needs the machine to have given the executor some real time: if the
-plant was late for more than MAX_LATE of its steps (a machine busy with other jobs), the test
-is skipped with the measured figures instead (the launch itself is checked either way).
+(500 Hz), kinematic loop and tracker 50 Hz. The arm runs at ``--time-scale auto``: the launch
+measures what one arm second costs on this machine now and dilates time so that the parts use
+at most half of the wall time they get (hil_sim/runtime/calibrate.py); the test prints the
+scale and the margin. Checked at that scale: no part missed more than 5 % of any loop's
+deadlines (late or skipped), and the ground-truth tip error is below 10 mm over the last 2 s
+of a 15 s run (arm time), its median there below 5 mm (the paper's target, from 194 mm away;
+measured: 0.1-0.9 mm at the end). No skip: a machine that cannot hold the run fails it with
+the figures.
 """
 
 from __future__ import annotations
@@ -21,11 +21,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from runtime_checks import assert_kept_its_rates, timing_report
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
 DURATION_S = 15.0
-MAX_LATE = 0.6
+#: wall-clock bound of the launch: calibration, start-up and 15 arm seconds at a scale of 8
+TIMEOUT_S = 60 + 8 * DURATION_S
 
 
 @pytest.fixture(scope="module")
@@ -34,20 +36,26 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
     out = tmp_path_factory.mktemp("launch-virtual")
     proc = subprocess.run(
         [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "virtual",
-         "--modules", "3", "--duration", str(DURATION_S), *RATES, "--tolerance-mm", "5",
-         "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=90, check=False)
+         "--modules", "3", "--duration", str(DURATION_S), *RATES, "--time-scale", "auto",
+         "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+        timeout=TIMEOUT_S, check=False)
     print(proc.stdout, proc.stderr)
+    summary = json.loads((out / "summary.json").read_text())
+    print(timing_report(summary))
     return proc, out
+
+
+def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched) -> None:
+    _, out = launched
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["runtime"]["calibration"]["scale"] == summary["runtime"]["time_scale"]
+    assert set(summary["runtime"]["missed_fraction"]) == {"PLANT", "MODULE_01", "MODULE_02",
+                                                          "MODULE_03"}
+    assert_kept_its_rates(summary)
 
 
 def test_virtual_launch_converges(launched) -> None:
     proc, out = launched
-    plant = json.loads((out / "plant.json").read_text())["loops"]["plant"]
-    missed = plant["late_steps"] + plant["skipped"]
-    late = missed / max(1, plant["runs"] + missed)
-    if late > MAX_LATE:
-        pytest.skip(f"no real time here: the plant was late for {late:.0%} of its 2 ms steps "
-                    f"(lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms)")
     h = np.load(out / "plant_history.npz")
     t = h["t"] - h["t"][0]
     err = h["tip_error"]
@@ -72,5 +80,5 @@ def test_virtual_launch_writes_what_run_writes(launched) -> None:
     assert all(summary["nodes"][f"MODULE_0{i}"]["sent"] > 0.8 * 50 * DURATION_S * 1.1
                for i in (1, 2, 3))
     loops = summary["runtime"]["loops"]
-    assert set(loops) == {"MODULE_01", "MODULE_02", "MODULE_03"}
-    assert all("jitter_p99_us" in loop["loops"]["kinematic"] for loop in loops.values())
+    assert set(loops) == {"MODULE_01", "MODULE_02", "MODULE_03", "PLANT"}
+    assert all("jitter_p99_us" in loops[f"MODULE_0{i}"]["loops"]["kinematic"] for i in (1, 2, 3))

@@ -11,11 +11,16 @@ report it as a stale neighbour and the leader (MODULE_03) keeps running (it leav
 neighbour out of its law); the restarted MODULE_02 rejoins (RUNNING, the others' stale count
 back to 0); the launch stops every process within its timeouts and leaves none behind.
 
-A second, undisturbed 10 s run checks that the multi-process arm reaches its target in real
-time: 3 node processes, the plant process and the logger, at the virtual run's rates.
-Tolerance: the ground-truth tip error below 5 mm over the last 2 s, median below 2 mm (the
-paper's target, from 194 mm away; measured on a quiet machine: 0.31 mm at the end, max 0.6 mm
-over the last 2 s).
+A second, undisturbed 10 s run checks that the multi-process arm reaches its target: 3 node
+processes, the plant process and the logger, at the virtual run's rates. Tolerance: the
+ground-truth tip error below 5 mm over the last 2 s, median below 2 mm (the paper's target,
+from 194 mm away; measured on a quiet machine: 0.31 mm at the end, max 0.6 mm over the last
+2 s).
+
+Both runs use ``--time-scale auto`` (hil_sim/runtime/calibrate.py: the parts' cost per arm
+second on this machine now, the udp frame cost, the CPUs this process may use): every time
+above is arm time, log timestamps are divided by the chosen scale, and each run checks that
+no part missed more than 5 % of any loop's deadlines at that scale (printed with the margin).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from runtime_checks import assert_kept_its_rates, timing_report
 
 from firmware import frames
 from firmware.codec import FrameCodec
@@ -40,6 +46,8 @@ SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.
 DURATION_S = 12.0
 KILL_S, RESTART_S = 4.0, 7.0
 CONVERGE_S = 10.0
+#: wall-clock bound of a launch per arm second (calibrated scales up to 10), plus start-up
+WALL_PER_ARM_S = 10.0
 
 
 def _reason() -> str | None:
@@ -66,11 +74,12 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedP
               "--kinematic-hz", "50",
               "--dynamic-hz", "500", "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}",
               "--restart", f"2@{RESTART_S}", "--tolerance-mm", "1000", "--no-figures",
-              "--out", str(out)]
+              "--time-scale", "auto", "--out", str(out)]
     cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=90,
-                          check=False)
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                          timeout=60 + WALL_PER_ARM_S * DURATION_S, check=False)
     print(proc.stdout, proc.stderr)
+    print(timing_report(json.loads((out / "summary.json").read_text())))
     return proc, out
 
 
@@ -81,21 +90,24 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
     launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "udp_multicast",
               "--modules", "3", "--duration", str(CONVERGE_S), "--kinematic-hz", "50",
               "--dynamic-hz", "500", "--plant-dt-ms", "2", "--tolerance-mm", "5",
-              "--no-figures", "--out", str(out)]
+              "--time-scale", "auto", "--no-figures", "--out", str(out)]
     cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                          timeout=60 + 2 * CONVERGE_S, check=False)
+                          timeout=60 + WALL_PER_ARM_S * CONVERGE_S, check=False)
     print(proc.stdout, proc.stderr)
+    print(timing_report(json.loads((out / "summary.json").read_text())))
     return proc, out
 
 
 def test_multi_process_arm_reaches_its_target(converged) -> None:
     proc, out = converged
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["runtime"]["processes"] and summary["runtime"]["time_scale"] == 1.0
+    assert summary["runtime"]["processes"]
+    assert summary["runtime"]["time_scale"] == summary["runtime"]["calibration"]["scale"]
     plant = json.loads((out / "plant.json").read_text())["loops"]["plant"]
     print(f"plant: {plant['runs']} steps on time, {plant['late_steps']} late, "
           f"{plant['skipped']} skipped; lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms")
+    assert_kept_its_rates(summary)
     h = np.load(out / "plant_history.npz")
     t = h["t"] - h["t"][0]
     last = h["tip_error"][t >= t[-1] - 2.0]
@@ -106,8 +118,10 @@ def test_multi_process_arm_reaches_its_target(converged) -> None:
 
 
 def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
-    """(t [s] from the first frame, module, state, fault flags, stale neighbours) per
-    ModuleStatus frame of arm.log."""
+    """(t [s of arm time] from the first frame, module, state, fault flags, stale neighbours)
+    per ModuleStatus frame of arm.log (whose timestamps are wall-clock: divided by the run's
+    time scale)."""
+    scale = json.loads((out / "summary.json").read_text())["runtime"]["time_scale"]
     codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(3).frames
               if f.kind == frames.KIND_MODULE_STATUS}
     raw = [0] * 8
@@ -118,7 +132,7 @@ def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
         if msg.arbitration_id in codecs:
             module, codec = codecs[msg.arbitration_id]
             codec.unpack(msg.data, raw)
-            rows.append((msg.timestamp - t0, module, raw[2], raw[3], raw[4]))
+            rows.append(((msg.timestamp - t0) / scale, module, raw[2], raw[3], raw[4]))
     return rows
 
 
@@ -136,6 +150,7 @@ def test_every_part_ran_in_its_own_process_and_stopped(run) -> None:
     leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True,
                               check=False)
     assert leftover.stdout.strip() == "", "processes left behind"
+    assert_kept_its_rates(summary)
 
 
 def test_killed_node_is_flagged_and_the_leader_keeps_running(run) -> None:

@@ -7,20 +7,22 @@ to the test output). Skipped, with the harness's reason, where the guest cannot 
 
 Time dilated for software emulation: under QEMU without KVM a plant step costs ~6 ms alone and
 20-60 ms beside the nodes (0.3-0.8 ms on the host; Python runs 10-70x slower there), so no rate
-the closed loop is stable with can be held in real time. The arm therefore runs ``--time-scale
-TIME_SCALE``: arm time is the wall clock divided by TIME_SCALE (hil_sim/runtime/timebase.py),
-every part keeps its rates in arm time (plant 4 ms, dynamic task on each sensor sample = 250
-Hz, kinematic loop and tracker 50 Hz, status and host 100 ms: half the CPU of the virtual run's
-2 ms / 500 Hz, which converges the same in simulated time: 0.62 against 0.53 mm after 8 s), and
-on the wall clock every period is TIME_SCALE times longer. Measured in the guest at 2 ms / 500
-Hz: the plant process took ~70 % of a vCPU and each node ~15 %, and the plant was late for 45 %
-of its steps. The nodes' receive timeouts are TIMEOUT_CYCLES cycles of each frame (the default
-is 3): the emulated plant's samples arrive up to ~14 ms (arm time) late now and then
-(measured), which with 3 cycles of 4 ms made a module miss one tip frame, a gap the report
-rightly fails. The report's DBC is the generated 3-module arm bus with every frame's
-GenMsgCycleTime at this run's wall-clock period (arm period x TIME_SCALE); the report's checks
-themselves are not loosened. Target tolerance: the ground-truth tip error at the end of the run
-is below TOLERANCE_MM, from 194 mm away at the start.
+the closed loop is stable with can be held in real time. The launch therefore runs at
+``--time-scale auto``, calibrated inside the guest right before the run (hil_sim/runtime/
+calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost, the guest's
+free vCPUs), so the scale follows the machine the guest runs on (about 30 on a machine where
+the host plant step costs 0.6 ms). Arm time is the wall clock divided by the scale
+(hil_sim/runtime/timebase.py); every part keeps its rates in arm time (plant 4 ms, dynamic
+task on each sensor sample = 250 Hz, kinematic loop and tracker 50 Hz, status and host
+100 ms: half the CPU of the virtual run's 2 ms / 500 Hz, which converges the same in
+simulated time: 0.62 against 0.53 mm after 8 s). The nodes' receive timeouts are
+TIMEOUT_CYCLES cycles of each frame (the default is 3): the emulated plant's samples arrive up
+to ~14 ms (arm time) late now and then (measured), which with 3 cycles of 4 ms made a module
+miss one tip frame, a gap the report rightly fails. Checked at the chosen scale: no part
+missed more than 5 % of any loop's deadlines. The report's DBC is the generated 3-module arm
+bus with every frame's GenMsgCycleTime at this run's wall-clock period (arm period x scale);
+the report's checks themselves are not loosened. Target tolerance: the ground-truth tip error
+at the end of the run is below TOLERANCE_MM, from 194 mm away at the start.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from runtime_checks import assert_kept_its_rates, timing_report
 from vcan import guest, record
 
 from firmware import frames
@@ -45,11 +48,12 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3
 KINEMATIC_HZ = 50
 PLANT_DT_MS = 4
-TIME_SCALE = 30
 TIMEOUT_CYCLES = 5
-DURATION_S = 8.0  # arm time (x TIME_SCALE on the wall clock)
+DURATION_S = 8.0  # arm time (x the time scale on the wall clock)
 TOLERANCE_MM = 2.0
-GUEST_TIMEOUT_S = 600.0
+#: the guest's wall-clock bound: boot, calibration, start-up and 8 arm seconds at scales up
+#: to ~130
+GUEST_TIMEOUT_S = 1200.0
 
 
 def _reasons() -> list[str]:
@@ -63,15 +67,16 @@ REASONS = _reasons()
 pytestmark = pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS))
 
 
-def dilated_dbc(path: Path) -> Path:
-    """The 3-module arm bus DBC with every cycle time at this run's wall-clock period."""
+def dilated_dbc(path: Path, time_scale: float) -> Path:
+    """The 3-module arm bus DBC with every cycle time at the wall-clock period of a run at
+    ``time_scale``."""
     kinematic_ms = 1000 / KINEMATIC_HZ
     kinds = (frames.KIND_MODULE_TIP, frames.KIND_TRACKER_POSITION,
              frames.KIND_TRACKER_ORIENTATION)
     bus = frames.arm_bus(MODULES)
     bus = dataclasses.replace(bus, frames=tuple(
         dataclasses.replace(f, cycle_ms=round(
-            (kinematic_ms if f.kind in kinds else f.cycle_ms) * TIME_SCALE))
+            (kinematic_ms if f.kind in kinds else f.cycle_ms) * time_scale))
         if f.cycle_ms else f for f in bus.frames))
     path.write_text(dbc_text(bus))
     return path
@@ -89,7 +94,7 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
               "--channel", "vcan0", "--io-channel", "vcan1", "--modules", str(MODULES),
               "--duration", str(DURATION_S), "--kinematic-hz", str(KINEMATIC_HZ),
               "--dynamic-hz", str(1000 // PLANT_DT_MS), "--plant-dt-ms", str(PLANT_DT_MS),
-              "--time-scale", str(TIME_SCALE), "--timeout-cycles", str(TIMEOUT_CYCLES),
+              "--time-scale", "auto", "--timeout-cycles", str(TIMEOUT_CYCLES),
               "--ready-timeout", "240", "--stop-timeout", "60",
               "--tolerance-mm", str(TOLERANCE_MM),
               "--out", f"{local}/launch", "--no-figures"]
@@ -102,6 +107,9 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
     print(f"guest run: exit {res.returncode}, boot {res.boot_s:.1f} s, wall {wall:.1f} s: "
           f"{shlex.join(argv)}")
     print(res.stdout[-4000:], res.stderr[-2000:])
+    summary = out / "launch" / "summary.json"
+    if summary.exists():
+        print(timing_report(json.loads(summary.read_text())))
     return res, out, wall
 
 
@@ -117,7 +125,8 @@ def test_arm_reaches_its_target_on_vcan(guest_launch) -> None:
     assert summary_path.exists(), f"no summary: exit {res.returncode}\n{res.stdout}\n{res.stderr}"
     summary = json.loads(summary_path.read_text())
     assert summary["runtime"]["processes"] and summary["runtime"]["interface"] == "socketcan"
-    assert summary["runtime"]["time_scale"] == TIME_SCALE
+    assert summary["runtime"]["time_scale"] == summary["runtime"]["calibration"]["scale"]
+    assert_kept_its_rates(summary)
     plant = json.loads((out / "launch" / "plant.json").read_text())["loops"]["plant"]
     print(f"plant: {plant['runs']} steps, late {plant['late_steps']}, skipped "
           f"{plant['skipped']}, lateness p99 {plant['late_p99_us'] / 1e3:.1f} ms (arm time)")
@@ -145,7 +154,8 @@ def test_candump_log_decodes_completely(guest_launch) -> None:
 
 def test_candump_log_passes_report_timing_checks(guest_launch, tmp_path: Path) -> None:
     _, out, wall = guest_launch
-    dbc = dilated_dbc(tmp_path / f"softarm_3_x{TIME_SCALE}.dbc")
+    scale = json.loads((out / "launch" / "summary.json").read_text())["runtime"]["time_scale"]
+    dbc = dilated_dbc(tmp_path / f"softarm_3_x{scale:g}.dbc", scale)
     proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "report",
                            str(_candump_log(out)), "--dbc", str(dbc)], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, check=False)

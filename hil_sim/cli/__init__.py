@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "node": ("hil_sim.cli.node", "one module's firmware in wall-clock time on a python-can bus"),
     "plant": ("hil_sim.cli.plant", "the plant and tip tracker in real time on python-can buses"),
     "launch": ("hil_sim.cli.launch", "the whole arm in wall-clock time on python-can buses"),
+    "calibrate": ("hil_sim.cli.calibrate", "the --time-scale at which launch holds its rates "
+                  "on this machine now"),
 }
 
 

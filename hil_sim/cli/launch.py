@@ -8,37 +8,62 @@ import json
 from pathlib import Path
 
 from hil_sim.cli.run import scenario_config
-from hil_sim.runtime.launch import Launch, LaunchOptions
+from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS
+from hil_sim.runtime.launch import (
+    MAX_MISSED_FRACTION,
+    Launch,
+    LaunchOptions,
+    missed_fractions,
+)
 from hil_sim.runtime.options import add_bus_arguments, add_time_scale_argument, bus_spec
 from hil_sim.summary import summarize, table
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_arm_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arm, its buses, rates and process layout, and the calibration's options (shared by
+    ``softarm launch`` and ``softarm calibrate``)."""
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario TOML (default: the paper's 3-module Consensus case)")
     add_bus_arguments(parser)
-    add_time_scale_argument(parser)
-    parser.add_argument("--modules", type=int)
-    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"))
-    parser.add_argument("--graph", choices=("path", "all", "star"))
-    parser.add_argument("--law", choices=("default", "paper"))
+    parser.add_argument("--modules", type=int, help="number of modules N")
+    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
+                        help="shape strategy (default: the scenario's)")
+    parser.add_argument("--graph", choices=("path", "all", "star"),
+                        help="communication graph of the consensus laws")
+    parser.add_argument("--law", choices=("default", "paper"),
+                        help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
+    parser.add_argument("--seed", type=int, help="seed of the plant's sensor noise and faults")
+    parser.add_argument("--processes", action="store_true",
+                        help="one OS process per module and for the plant also on virtual "
+                             "(always so on other interfaces)")
+    parser.add_argument("--kinematic-hz", type=float, default=100.0,
+                        help="kinematic (consensus) loop and tracker rate [Hz] (default 100)")
+    parser.add_argument("--dynamic-hz", type=float, default=1000.0,
+                        help="dynamic (PID) loop rate [Hz] (default 1000)")
+    parser.add_argument("--plant-dt-ms", type=float, default=1.0,
+                        help="plant step [ms] (default 1)")
+    parser.add_argument("--timeout-cycles", type=int, default=3,
+                        help="receive timeout in cycles of each frame (default 3)")
+    parser.add_argument("--trigger", choices=("timer", "sensor"), default="sensor",
+                        help="nodes' dynamic task: on each sensor sample (default) or timer")
+    parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
+                        help="calibration: the parts may use 1/MARGIN of the wall time they "
+                             f"get (default {DEFAULT_MARGIN:g})")
+    parser.add_argument("--calibrate-s", type=float, default=DEFAULT_SECONDS,
+                        help="calibration: arm seconds to measure (default "
+                             f"{DEFAULT_SECONDS:g})")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_arm_arguments(parser)
+    add_time_scale_argument(parser, auto=True)
     parser.add_argument("--duration", type=float,
                         help="seconds after the nodes are up (arm time: wall clock / time scale)")
-    parser.add_argument("--seed", type=int)
     parser.add_argument("--loss", type=float, help="live i.i.d. loss of every node's received "
                         "arm-bus frames, 0..1 (hil_sim.livefaults)")
     parser.add_argument("--latency-ms", type=float, help="live added receive latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
-    parser.add_argument("--processes", action="store_true",
-                        help="one OS process per module and for the plant also on virtual "
-                             "(always so on other interfaces)")
-    parser.add_argument("--kinematic-hz", type=float, default=100.0)
-    parser.add_argument("--dynamic-hz", type=float, default=1000.0)
-    parser.add_argument("--plant-dt-ms", type=float, default=1.0)
-    parser.add_argument("--timeout-cycles", type=int, default=3)
-    parser.add_argument("--trigger", choices=("timer", "sensor"), default="sensor",
-                        help="nodes' dynamic task: on each sensor sample (default) or timer")
     parser.add_argument("--ready-timeout", type=float, default=30.0,
                         help="seconds to wait for every node's first status frame")
     parser.add_argument("--stop-timeout", type=float, default=15.0,
@@ -54,20 +79,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
-def run(args: argparse.Namespace) -> int:
-    path, cfg = scenario_config(args)
+def launch_options(args: argparse.Namespace, **extra) -> LaunchOptions:
+    """LaunchOptions from the parsed arm arguments (and ``extra`` fields)."""
     interface, channel, io, options = bus_spec(args)
-    opts = LaunchOptions(interface=interface, channel=channel, io_channel=io,
+    return LaunchOptions(interface=interface, channel=channel, io_channel=io,
                          bus_options=options, bitrate=args.bitrate, processes=args.processes,
                          kinematic_hz=args.kinematic_hz, dynamic_hz=args.dynamic_hz,
                          plant_dt_ms=args.plant_dt_ms, timeout_cycles=args.timeout_cycles,
-                         trigger=args.trigger, time_scale=args.time_scale,
-                         ready_timeout_s=args.ready_timeout,
-                         stop_timeout_s=args.stop_timeout,
-                         kill=[_event(e, "kill") for e in args.kill],
-                         restart=[_event(e, "restart") for e in args.restart])
+                         trigger=args.trigger, margin=args.margin,
+                         calibrate_s=args.calibrate_s, **extra)
+
+
+def run(args: argparse.Namespace) -> int:
+    path, cfg = scenario_config(args)
+    opts = launch_options(args, time_scale=args.time_scale, ready_timeout_s=args.ready_timeout,
+                          stop_timeout_s=args.stop_timeout,
+                          kill=[_event(e, "kill") for e in args.kill],
+                          restart=[_event(e, "restart") for e in args.restart])
     out = Path(args.out)
     launch = Launch(cfg, opts, out)
+    if launch.calibration is not None:
+        print(launch.calibration.line(), flush=True)
     try:
         result = launch.run()
     except RuntimeError as exc:
@@ -77,11 +109,13 @@ def run(args: argparse.Namespace) -> int:
     summary["scenario"] = str(path)
     summary["logs"] = [str(out / f"arm{s}") for s in (".log", ".blf", ".asc")]
     summary["runtime"] = {
-        "interface": interface, "channel": channel, "io_channel": io,
+        "interface": opts.interface, "channel": opts.channel, "io_channel": opts.io_channel,
         "processes": launch.processes, "kinematic_hz": args.kinematic_hz,
         "dynamic_hz": args.dynamic_hz, "plant_dt_ms": args.plant_dt_ms,
-        "time_scale": args.time_scale, "executor": launch.executor_stats(),
-        "events": launch.events, "loops": result.loop_stats}
+        "time_scale": opts.time_scale, "calibration": launch.calibration and
+        launch.calibration.to_json(), "executor": launch.executor_stats(),
+        "events": launch.events, "loops": result.loop_stats,
+        "missed_fraction": missed_fractions(result.loop_stats)}
     if not args.no_figures:
         from hil_sim.figures import write_figures
 
@@ -92,7 +126,15 @@ def run(args: argparse.Namespace) -> int:
         for loop, v in s["loops"].items():
             print(f"  {name} {loop:9s} jitter p50/p99/max {v['jitter_p50_us']:.0f}/"
                   f"{v['jitter_p99_us']:.0f}/{v['jitter_max_us']:.0f} us, "
-                  f"overruns {v['overruns']}")
+                  f"overruns {v['overruns']}, missed {v['missed']} of {v['deadlines']} "
+                  f"deadlines")
+    behind = {k: v for k, v in summary["runtime"]["missed_fraction"].items()
+              if v > MAX_MISSED_FRACTION}
+    if behind:
+        print(f"softarm launch: fell behind at time scale {opts.time_scale:g}: missed "
+              + ", ".join(f"{k} {v:.1%}" for k, v in behind.items())
+              + f" of their deadlines (more than {MAX_MISSED_FRACTION:.0%}; try "
+              "--time-scale auto)")
     print(f"wrote {out / 'summary.json'}, 3 bus logs" + ("" if args.no_figures else ", figures"))
     return 0 if result.final_error < args.tolerance_mm * 1e-3 else 1
 

@@ -36,13 +36,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig]:
     """The scenario file (or the default one) with the command line's common overrides
-    (modules, strategy, graph, law, target, duration, seed, loss, latency, jitter) and extra."""
+    (modules, strategy, graph, law, target, duration, seed, loss, latency, jitter: those the
+    command has) and extra."""
     path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
     _, tables = load_scenario(path)
-    overrides = {"modules": args.modules, "strategy": args.strategy, "graph": args.graph,
-                 "law": args.law, "target": args.target, "duration_s": args.duration,
-                 "seed": args.seed, "loss": args.loss, "latency_ms": args.latency_ms,
-                 "jitter_ms": args.jitter_ms, **extra}
+    names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
+             "target": "target", "duration_s": "duration", "seed": "seed", "loss": "loss",
+             "latency_ms": "latency_ms", "jitter_ms": "jitter_ms"}
+    overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
     return path, config_from_tables(tables, path.name, overrides)
 
 

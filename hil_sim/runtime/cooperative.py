@@ -14,6 +14,10 @@ keep separate firmware state, bus instances and clocks.
 Parts come and go while it runs (``add`` / ``remove``, thread-safe: applied by the executor
 between tasks), for the dropout tests. Frames sent by other threads (the host commander) are
 delivered at the next poll (at most ``idle_s`` later).
+
+The executor keeps, per part, the wall-clock time spent in its tasks and in polling its buses
+(``busy_ns``): what each part costs on this machine, which the calibration
+(hil_sim/runtime/calibrate.py) reads after a run on a stepped clock.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from time import perf_counter_ns
 
 from hil_sim.runtime.deadline import NS_PER_S, Periodic, next_deadline, start_task
 from hil_sim.runtime.part import Part
@@ -39,6 +44,8 @@ class Cooperative:
         self.parts: dict[str, Part] = {}
         self.tasks: list[Periodic] = []
         self._requests: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self.owner: dict[int, str] = {}  # id(task) -> name of its part
+        self.busy_ns: dict[str, int] = {}  # part name -> wall time in its tasks and polls [ns]
         self.polls = 0
         self.frames = 0
         self.cpu_s = 0.0  # CPU time of the executor thread [s]
@@ -67,6 +74,8 @@ class Cooperative:
             if part is not None:
                 ids = {id(t) for t in part.tasks.values()}
                 self.tasks = [t for t in self.tasks if id(t) not in ids]
+                for task_id in ids:
+                    self.owner.pop(task_id, None)
                 if then is not None:
                     then(part)
             done.set()
@@ -81,6 +90,9 @@ class Cooperative:
         for task in part.tasks.values():
             task.next_ns = now + task.phase_ns
         self.parts[name] = part
+        self.busy_ns.setdefault(name, 0)
+        for task in part.tasks.values():
+            self.owner[id(task)] = name
         self.tasks.extend(part.tasks.values())
 
     def _serve_requests(self) -> None:
@@ -94,13 +106,16 @@ class Cooperative:
     # --- the loop (one thread) ------------------------------------------------------------
     def _deliver(self) -> None:
         """Poll every part's buses until no frame is left (handling one may send others)."""
+        busy = self.busy_ns
         while True:
             self.polls += 1
             handed = 0
-            for part in self.parts.values():
+            for name, part in self.parts.items():
+                t0 = perf_counter_ns()
                 handle = part.handle
                 for source in part.sources:
                     handed += source.poll(handle)
+                busy[name] += perf_counter_ns() - t0
             if not handed:
                 return
             self.frames += handed
@@ -131,6 +146,8 @@ class Cooperative:
                 wait_ns = min(task.next_ns - now, idle_ns)
                 if until_ns is not None:
                     wait_ns = min(wait_ns, until_ns - now)
-                time.sleep(self.timebase.wall_s(wait_ns / NS_PER_S))
+                self.timebase.sleep(wait_ns / NS_PER_S)
                 continue
+            t0 = perf_counter_ns()
             start_task(task, now, clock)
+            self.busy_ns[self.owner[id(task)]] += perf_counter_ns() - t0

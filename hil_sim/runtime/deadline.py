@@ -41,12 +41,25 @@ class LoopStats:
         self.starts.append(start_ns)
         self.lateness.append(start_ns - deadline_ns)
 
+    def deadlines(self) -> int:
+        """Deadlines that have come: every start, every catch-up run, every skipped one."""
+        return self.runs + self.late_steps + self.skipped
+
+    def missed(self) -> int:
+        """Deadlines not served on time: skipped ones, catch-up runs and late starts (a start
+        one or more whole periods after its deadline)."""
+        return self.skipped + self.late_steps + self.overruns
+
     def summary(self) -> dict[str, float | int]:
-        """period_us (nominal), runs, overruns, skipped, late_steps, and p50/p99/max of the
-        period jitter |achieved period - nominal| and of the lateness, in us."""
+        """period_us (nominal), runs, overruns, skipped, late_steps, deadlines, missed and
+        missed_fraction (missed / deadlines), and p50/p99/max of the period jitter |achieved
+        period - nominal| and of the lateness, in us."""
+        deadlines = self.deadlines()
         out: dict[str, float | int] = {
             "period_us": self.period_ns / 1e3, "runs": self.runs, "overruns": self.overruns,
-            "skipped": self.skipped, "late_steps": self.late_steps}
+            "skipped": self.skipped, "late_steps": self.late_steps, "deadlines": deadlines,
+            "missed": self.missed(),
+            "missed_fraction": self.missed() / deadlines if deadlines else 0.0}
         s = self.starts
         jitter = sorted(abs(s[k] - s[k - 1] - self.period_ns) for k in range(1, len(s)))
         late = sorted(self.lateness)

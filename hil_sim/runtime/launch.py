@@ -40,6 +40,7 @@ import numpy as np
 from firmware import frames
 from firmware.codec import FrameCodec
 from hil_sim.closed_loop import LoopConfig, LoopResult
+from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS, Calibration, calibrate
 from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.interfaces import check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
@@ -73,13 +74,49 @@ class LaunchOptions:
     plant_dt_ms: float = 1.0
     timeout_cycles: int = 3
     trigger: str = "sensor"
-    time_scale: float = 1.0
+    time_scale: float | str = 1.0  #: or "auto": calibrated before the run (calibrate.py)
+    margin: float = DEFAULT_MARGIN  #: headroom of the "auto" scale
+    calibrate_s: float = DEFAULT_SECONDS  #: arm seconds the "auto" calibration measures
     ready_timeout_s: float = 30.0
     stop_timeout_s: float = 15.0
     kill: list[tuple[int, float]] = field(default_factory=list)
     restart: list[tuple[int, float]] = field(default_factory=list)
     quiet: bool = True
     nice: int = -10  # priority of the real-time parts (needs privilege; ignored without)
+
+
+def uses_processes(opts: LaunchOptions) -> bool:
+    """True if the parts run as OS processes (every interface but ``virtual``, or asked)."""
+    return opts.processes or opts.interface != "virtual"
+
+
+def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int) -> NodeOptions:
+    """Module ``index``'s run options in a launch of ``cfg`` with ``opts``."""
+    return NodeOptions(index=index, modules=cfg.modules, kinematic_hz=opts.kinematic_hz,
+                       dynamic_hz=opts.dynamic_hz, plant_dt_ms=opts.plant_dt_ms,
+                       timeout_cycles=opts.timeout_cycles, fd=cfg.fd,
+                       agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
+                       loss=cfg.loss, latency_ms=cfg.latency_ms, jitter_ms=cfg.jitter_ms,
+                       seed=cfg.seed, trigger=opts.trigger)
+
+
+def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
+    """The plant's run options in a launch of ``cfg`` with ``opts``."""
+    return PlantOptions(modules=cfg.modules, plant_dt_ms=opts.plant_dt_ms,
+                        tracker_period_ms=1000.0 / opts.kinematic_hz,
+                        target=tuple(cfg.target), gravity=cfg.gravity, seed=cfg.seed,
+                        fd=cfg.fd)
+
+
+def calibrate_launch(cfg: LoopConfig, opts: LaunchOptions) -> Calibration:
+    """The calibration (hil_sim/runtime/calibrate.py) of a launch of ``cfg`` with ``opts``:
+    its parts, rates, interface and process layout, on this machine now."""
+    cfg.check()
+    return calibrate(cfg, [node_options(cfg, opts, i) for i in range(1, cfg.modules + 1)],
+                     plant_options(cfg, opts), interface=opts.interface,
+                     io_channel=opts.io_channel, options=opts.bus_options,
+                     processes=uses_processes(opts), margin=opts.margin,
+                     seconds=opts.calibrate_s)
 
 
 class StatusMonitor:
@@ -125,8 +162,12 @@ class Launch:
         self.cfg = cfg
         self.opts = opts
         self.out = out
+        self.processes = uses_processes(opts)
+        self.calibration: Calibration | None = None
+        if opts.time_scale == "auto":
+            self.calibration = calibrate_launch(cfg, opts)
+            opts.time_scale = self.calibration.scale
         self.timebase = TimeBase(check_time_scale(opts.time_scale))
-        self.processes = opts.processes or opts.interface != "virtual"
         self.monitor = StatusMonitor(cfg.modules, self.timebase)
         self.children: dict[str, subprocess.Popen] = {}
         self.executor = Cooperative(self.timebase)
@@ -137,21 +178,13 @@ class Launch:
         self.events: list[tuple[float, str]] = []
 
     # --- parts ----------------------------------------------------------------------------
-    def _node_options(self, index: int) -> NodeOptions:
-        cfg, o = self.cfg, self.opts
-        return NodeOptions(index=index, modules=cfg.modules, kinematic_hz=o.kinematic_hz,
-                           dynamic_hz=o.dynamic_hz, plant_dt_ms=o.plant_dt_ms,
-                           timeout_cycles=o.timeout_cycles, fd=cfg.fd,
-                           agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
-                           loss=cfg.loss, latency_ms=cfg.latency_ms, jitter_ms=cfg.jitter_ms,
-                           seed=cfg.seed, trigger=o.trigger)
+    def node_options(self, index: int) -> NodeOptions:
+        """Module ``index``'s run options."""
+        return node_options(self.cfg, self.opts, index)
 
-    def _plant_options(self) -> PlantOptions:
-        cfg, o = self.cfg, self.opts
-        return PlantOptions(modules=cfg.modules, plant_dt_ms=o.plant_dt_ms,
-                            tracker_period_ms=1000.0 / o.kinematic_hz,
-                            target=tuple(cfg.target), gravity=cfg.gravity, seed=cfg.seed,
-                            fd=cfg.fd)
+    def plant_options(self) -> PlantOptions:
+        """The plant's run options."""
+        return plant_options(self.cfg, self.opts)
 
     def _bus_args(self) -> list[str]:
         o = self.opts
@@ -181,7 +214,7 @@ class Launch:
     def _start_node(self, index: int) -> None:
         name = frames.module_node(index)
         if self.processes:
-            n = self._node_options(index)
+            n = self.node_options(index)
             self._spawn(name, ["node", "--index", str(index), "--modules", str(n.modules),
                                "--kinematic-hz", str(n.kinematic_hz),
                                "--dynamic-hz", str(n.dynamic_hz),
@@ -195,12 +228,12 @@ class Launch:
                                "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
         else:
             arm, (hil,) = self._pair(node_io_ids(index), [index])
-            self._add_part(name, NodeRuntime(self._node_options(index), arm, hil,
+            self._add_part(name, NodeRuntime(self.node_options(index), arm, hil,
                                              self.timebase))
 
     def _start_plant(self) -> None:
         if self.processes:
-            p = self._plant_options()
+            p = self.plant_options()
             self._spawn("PLANT", ["plant", "--modules", str(p.modules),
                                   "--plant-dt-ms", str(p.plant_dt_ms),
                                   "--tracker-period-ms", str(p.tracker_period_ms),
@@ -209,7 +242,7 @@ class Launch:
         else:
             arm, hil = self._pair(plant_io_ids(self.cfg.modules),
                                   list(range(1, self.cfg.modules + 1)))
-            self._add_part("PLANT", PlantRuntime(self._plant_options(), arm, hil, self.timebase))
+            self._add_part("PLANT", PlantRuntime(self.plant_options(), arm, hil, self.timebase))
 
     def _pair(self, io_ids: list[int], modules: list[int]):
         o = self.opts
@@ -437,5 +470,21 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
                         stale=stale, backbone=plant["backbone"], frame_pos=plant["frame_pos"],
                         tip=plant["tip"], arm_stats=arm_stats, node_stats=per_sender,
                         rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s)
+    plant_json = out / "plant.json"
+    if plant_json.exists():
+        node_stats["PLANT"] = {"loops": json.loads(plant_json.read_text())["loops"]}
     result.loop_stats = node_stats  # type: ignore[attr-defined]
     return result
+
+
+#: a part that missed more than this fraction of any loop's deadlines fell behind
+MAX_MISSED_FRACTION: float = 0.05
+
+
+def missed_fractions(loop_stats: dict[str, dict]) -> dict[str, float]:
+    """Per part, the largest fraction of deadlines missed by any of its loops (LoopStats:
+    skipped, caught up or started a whole period late); a node's sensor-triggered dynamic
+    runs have no deadlines of their own and are left out."""
+    return {name: max((v["missed_fraction"] for loop, v in s["loops"].items()
+                       if loop != "sensor"), default=0.0)
+            for name, s in loop_stats.items()}

@@ -50,12 +50,27 @@ def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False
                              "bus uses port + 1)")
 
 
-def add_time_scale_argument(parser: argparse.ArgumentParser) -> None:
-    """--time-scale S (arm time runs S times slower than the wall clock; default 1)."""
-    parser.add_argument("--time-scale", type=float, default=1.0, metavar="S",
+def add_time_scale_argument(parser: argparse.ArgumentParser, auto: bool = False) -> None:
+    """--time-scale S (arm time runs S times slower than the wall clock; default 1); with
+    ``auto``, also ``--time-scale auto`` (calibrated before the run)."""
+    parser.add_argument("--time-scale", type=time_scale_value if auto else float, default=1.0,
+                        metavar="S",
                         help="run the arm S times slower than the wall clock, for machines "
                              "too slow for real time (every period, timeout and duration is "
-                             "in arm time; default 1: real time)")
+                             "in arm time; default 1: real time)"
+                             + ("; auto: measure what this machine holds now and use that "
+                                "(softarm calibrate, docs/runtime.md)" if auto else ""))
+
+
+def time_scale_value(text: str) -> float | str:
+    """argparse type of --time-scale: a number, or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1 or 'auto', got {text!r}"
+                                         ) from None
 
 
 DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virtual": "softarm"}

@@ -1,0 +1,418 @@
+"""What this machine can hold now: the time scale at which a wall-clock launch keeps its rates.
+
+A launch runs every part on deadlines in arm time (hil_sim/runtime/timebase.py); with
+``--time-scale S`` each arm second gets S wall seconds. The calibration measures, right before
+a run and on the machine as it is (other processes included), what one arm second of the
+whole arm costs, and picks S so that the parts use at most ``1 / margin`` of what they get:
+
+1. **The parts on a stepped clock.** The real parts of the run (the plant with the tracker,
+   the N firmware nodes, the host commander and the bus logger, writing real log files into a
+   temporary folder) run in one cooperative executor on private python-can ``virtual``
+   buses, on a clock that jumps to the next deadline instead of sleeping, so they run flat
+   out: the executor's per-part wall time (``Cooperative.busy_ns``) over the arm seconds run
+   is each part's **load**, wall seconds per arm second at scale 1. A CPU-bound process on the
+   same core takes its share of that wall time, so it raises every load, and so the scale.
+   The host sends START and the run's target from the start, so the nodes run their laws;
+   the first ``warmup_s`` are not counted. Live faults are left out (their delays need a
+   real clock).
+2. **The interface's cost per frame** (``processes`` only: udp_multicast, socketcan, ...): a
+   burst of frames sent and received on the run's HIL I/O channel (a simulator-only bus; no
+   part runs yet), through the same receive thread and queue as a part process. Each
+   process's load adds its frames per arm second (sent, received, and on udp_multicast its
+   own frames again, which the interface loops back; counted in step 1) times that cost.
+3. **The CPUs.** While step 1 runs, /proc/stat tells how busy the CPUs this process may run
+   on (its affinity: ``taskset``) are with other processes; what is left is ``cpus_free``.
+4. **The scale.** One thread (``virtual``: every part in the executor, the logger in a second
+   thread under the same GIL): demand = the sum of the loads (wall time: it already holds
+   whatever other processes took of this thread's CPU). One process per part: demand =
+   max(the busiest process, the CPU time of all of them / ``cpus_free``). The scale is
+   ``margin x demand``, rounded up to 0.1, at least 1 (real time).
+
+``softarm calibrate`` prints it; ``softarm launch --time-scale auto`` runs at it and records
+the calibration in summary.json (``runtime.calibration``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from firmware import frames
+from hil_sim.closed_loop import LoopConfig
+from hil_sim.runtime.cooperative import Cooperative
+from hil_sim.runtime.deadline import NS_PER_S, Periodic
+from hil_sim.runtime.interfaces import io_options, open_bus
+from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
+from hil_sim.runtime.options import node_io_ids, open_pair, plant_io_ids
+from hil_sim.runtime.part import Part
+from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
+from hil_sim.runtime.pump import RxPump, RxSource, SafeTxPort
+from hil_sim.runtime.timebase import TimeBase, check_time_scale
+from host.buslogger import BusLogger
+from host.commander import HostCommander
+
+#: default headroom: the parts may use at most half of the wall time they get
+DEFAULT_MARGIN: float = 2.0
+#: arm seconds measured by default (after the warm-up)
+DEFAULT_SECONDS: float = 0.5
+DEFAULT_WARMUP_S: float = 0.2
+#: frames of the interface measurement
+FRAME_BURST: int = 20
+FRAME_COUNT: int = 400
+#: an ID no part uses, on the HIL I/O channel, sent only before any part starts
+CALIBRATION_ID: int = 0x7F0
+#: the launcher's own bus nodes (one process with the logger thread)
+LAUNCHER: str = "LAUNCHER"
+LOGGER: str = "LOGGER"
+#: the fewest CPUs the scale assumes free, however busy the machine looked
+MIN_FREE_CPUS: float = 0.25
+
+
+class SteppedTimeBase(TimeBase):
+    """Arm time that stands still while a part computes and jumps over every sleep, so an
+    executor on it runs as fast as the machine lets it (scale 1; integer nanoseconds)."""
+
+    def __init__(self) -> None:
+        super().__init__(1.0)
+        self._now_ns = 0
+
+    def now_ns(self) -> int:
+        """Arm time [ns]: advanced only by ``sleep``."""
+        return self._now_ns
+
+    def sleep(self, arm_s: float) -> None:
+        """Advance arm time by ``arm_s`` seconds at once (at least 1 ns)."""
+        if arm_s > 0:
+            self._now_ns += max(1, round(arm_s * NS_PER_S))
+
+
+class HostPart(Part):
+    """The host commander as a part: its frames every ``period_ms`` of arm time."""
+
+    def __init__(self, host: HostCommander, bus: can.BusABC, period_ms: int, fd: bool) -> None:
+        self.host = host
+        self.port = SafeTxPort(bus, fd)
+        self.buses = [bus]
+        self.sources = []
+        self.tasks = {"host": Periodic("host", period_ms * 1_000_000, self._send)}
+
+    def _send(self, _now_ns: int) -> None:
+        for frame in self.host.frames():
+            self.port.send(frame.can_id, frame.buf, frame.length)
+
+    def handle(self, tag: str, msg: can.Message) -> None:
+        """The host receives nothing."""
+
+
+class LoggerPart(Part):
+    """The bus logger as a part: every arm-bus frame to its files."""
+
+    def __init__(self, logger: BusLogger, bus: can.BusABC) -> None:
+        self.logger = logger
+        self.buses = [bus]
+        self.sources = [RxSource(bus, "arm")]
+        self.tasks = {}
+
+    def handle(self, tag: str, msg: can.Message) -> None:
+        """One frame to the log files."""
+        self.logger.handle(msg)
+
+
+@dataclass
+class Calibration:
+    """What one arm second costs here, and the scale chosen from it (see module doc).
+
+    Loads are wall seconds per arm second at scale 1; frames per arm second; the frame cost
+    in microseconds of wall time per frame sent or received (0 for the executor)."""
+
+    modules: int
+    processes: bool
+    interface: str
+    rates: dict[str, float]
+    measured_s: float
+    wall_s: float
+    part_load: dict[str, float]
+    part_frames_per_s: dict[str, float]
+    frame_cost_us: float
+    cpus: int
+    other_cpus: float
+    cpu_share: float
+    loads: dict[str, float]
+    demand: float
+    margin: float
+    scale: float
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready fields, rounded for reading."""
+        out = asdict(self)
+        for key in ("part_load", "part_frames_per_s", "loads"):
+            out[key] = {k: round(v, 4) for k, v in out[key].items()}
+        for key in ("measured_s", "wall_s", "frame_cost_us", "demand", "other_cpus",
+                    "cpu_share"):
+            out[key] = round(out[key], 4)
+        return out
+
+    def line(self) -> str:
+        """One line: the scale, the demand and the busiest process."""
+        busiest = max(self.loads, key=self.loads.get)
+        layout = "one process per part" if self.processes else "one thread"
+        return (f"calibration: time scale {self.scale:g} (margin {self.margin:g} x demand "
+                f"{self.demand:.3f}; {layout} on {self.cpus} CPU(s), {self.other_cpus:.2f} "
+                f"busy with other work; busiest {busiest} "
+                f"{self.loads[busiest]:.3f} wall s per arm s; {self.measured_s:g} arm s "
+                f"measured in {self.wall_s:.2f} wall s)")
+
+
+def choose_scale(loads: dict[str, float], processes: bool, cpus_free: float, cpu_share: float,
+                 margin: float) -> tuple[float, float]:
+    """(demand, scale) from the loads (see module doc, step 4): ``cpus_free`` CPUs are left
+    by other processes, of which ``cpu_share`` of a load is CPU time."""
+    total = sum(loads.values())
+    demand = max(max(loads.values()), total * cpu_share / cpus_free) if processes else total
+    scale = max(1.0, math.ceil(margin * demand * 10 - 1e-9) / 10)
+    return demand, scale
+
+
+class CpuMeter:
+    """How busy the CPUs this process may run on are with other processes, between
+    ``start()`` and ``stop()``: from /proc/stat (their busy time, steal included) less this
+    process's own CPU time (every thread)."""
+
+    def __init__(self, stat: Path = Path("/proc/stat")) -> None:
+        self.stat = stat
+        self.cpus = sorted(os.sched_getaffinity(0))
+        self._t0 = self._busy0 = self._own0 = 0.0
+
+    def _busy_s(self) -> float:
+        """Busy seconds of our CPUs since boot (0 where /proc/stat cannot be read)."""
+        try:
+            lines = self.stat.read_text().splitlines()
+        except OSError:
+            return 0.0
+        tick = os.sysconf("SC_CLK_TCK")
+        wanted = {f"cpu{c}" for c in self.cpus}
+        busy = 0
+        for line in lines:
+            name, *fields = line.split()
+            if name in wanted:
+                values = [int(v) for v in fields[:8]]  # user nice system idle iowait irq ...
+                busy += sum(values) - values[3] - values[4]
+        return busy / tick
+
+    def start(self) -> None:
+        """Begin the window."""
+        self._t0, self._busy0 = time.perf_counter(), self._busy_s()
+        self._own0 = time.process_time()
+
+    def stop(self) -> tuple[float, float]:
+        """(other processes' load on our CPUs [CPUs], this process's CPU time / wall time)
+        over the window."""
+        wall = max(time.perf_counter() - self._t0, 1e-9)
+        own = time.process_time() - self._own0
+        other = (self._busy_s() - self._busy0 - own) / wall
+        return max(0.0, other), min(1.0, own / wall)
+
+
+@dataclass
+class PartsMeasurement:
+    """What the stepped run measured: its wall time [s], each part's load [wall s per arm s],
+    frames sent and received per arm second, and the CPUs (module doc, step 1)."""
+
+    wall_s: float
+    load: dict[str, float]
+    tx_per_s: dict[str, float]
+    rx_per_s: dict[str, float]
+    other_cpus: float  #: other processes' load on the CPUs this process may use [CPUs]
+    cpu_share: float  #: this process's CPU time / wall time
+
+
+def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
+                  seconds: float, warmup_s: float) -> PartsMeasurement:
+    """Run the parts on a stepped clock (module doc, step 1)."""
+    n = cfg.modules
+    tag = uuid.uuid4().hex[:12]
+    arm_ch, io_ch = f"calibrate-{tag}", f"calibrate-{tag}-io"
+    clock = SteppedTimeBase()
+    executor = Cooperative(clock)
+    parts: dict[str, Part] = {}
+    meter = CpuMeter()
+    listeners = [can.Bus(interface="virtual", channel=ch) for ch in (arm_ch, io_ch)]
+    with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
+        try:
+            arm, hil = open_pair("virtual", arm_ch, io_ch, {}, io_ids=plant_io_ids(n),
+                                 modules=list(range(1, n + 1)))
+            parts["PLANT"] = PlantRuntime(plant_opts, arm, hil, clock)
+            for opts in node_opts:
+                arm, (hil_bus,) = open_pair("virtual", arm_ch, io_ch, {},
+                                            io_ids=node_io_ids(opts.index), modules=[opts.index])
+                parts[frames.module_node(opts.index)] = NodeRuntime(opts, arm, hil_bus, clock)
+            host = HostCommander(n, fd=cfg.fd)
+            host.set(mode="start", strategy=cfg.strategy, graph=cfg.graph)
+            host.set_target(np.asarray(cfg.target, dtype=float))
+            if cfg.p_ref is not None:
+                host.set_references(np.asarray(cfg.p_ref, dtype=float))
+            parts[frames.HOST] = HostPart(host, can.Bus(interface="virtual", channel=arm_ch),
+                                          cfg.host_period_ms, cfg.fd)
+            logs = [Path(tmp) / f"arm{s}" for s in (".log", ".blf", ".asc")]
+            logger = BusLogger(None, logs, quiet=True, bitrate=cfg.bitrate)
+            parts[LOGGER] = LoggerPart(logger, can.Bus(interface="virtual", channel=arm_ch))
+            for name, part in parts.items():
+                executor.add(name, part)
+            stop = threading.Event()
+            executor.run(stop, round(warmup_s * NS_PER_S))
+            busy0 = dict(executor.busy_ns)
+            rx0 = {name: _received(part) for name, part in parts.items()}
+            _drain(listeners)
+            meter.start()
+            wall0 = time.perf_counter()
+            executor.run(stop, round((warmup_s + seconds) * NS_PER_S))
+            wall = time.perf_counter() - wall0
+            other, share = meter.stop()
+            tx = _sent_by(n, listeners, cfg.fd)
+            logger.close()
+        finally:
+            for part in parts.values():
+                part.close()
+            for bus in listeners:
+                bus.shutdown()
+    load = {name: (executor.busy_ns[name] - busy0[name]) / NS_PER_S / seconds
+            for name in parts}
+    overhead = max(0.0, wall / seconds - sum(load.values()))  # the executor's own loop
+    total = sum(load.values()) or 1.0
+    load = {name: v + overhead * v / total for name, v in load.items()}
+    return PartsMeasurement(
+        wall_s=wall, load=load,
+        tx_per_s={name: tx.get(name, 0) / seconds for name in parts},
+        rx_per_s={name: (_received(part) - rx0[name]) / seconds for name, part in parts.items()},
+        other_cpus=other, cpu_share=share)
+
+
+def _received(part: Part) -> int:
+    return sum(src.received for src in part.sources)
+
+
+def _drain(buses: list[can.BusABC]) -> None:
+    for bus in buses:
+        while bus.recv(timeout=0.0) is not None:
+            pass
+
+
+def _sent_by(n: int, listeners: list[can.BusABC], fd: bool) -> dict[str, int]:
+    """Frames waiting on the listeners, counted per part that sent them (the tracker counts
+    for the plant: they share a process)."""
+    sender = {f.can_id: f.sender for f in frames.arm_bus(n, fd=fd).frames}
+    hil_sender = {f.can_id: f.sender for f in frames.hil_bus(n).frames}
+    out: dict[str, int] = {}
+    for bus, names in zip(listeners, (sender, hil_sender), strict=True):
+        while (msg := bus.recv(timeout=0.0)) is not None:
+            who = names.get(msg.arbitration_id, "")
+            who = "PLANT" if who == frames.TRACKER else who
+            out[who] = out.get(who, 0) + 1
+    return out
+
+
+def frame_cost_s(interface: str, io_channel: str, options: dict[str, Any],
+                 count: int = FRAME_COUNT) -> float:
+    """Wall seconds per frame sent and received on ``interface``'s channel ``io_channel``
+    through a receive thread and a queue, as a part process receives (module doc, step 2)."""
+    opts = io_options(interface, options, 0)
+    tx = open_bus(interface, io_channel, options=opts, field="io_channel")
+    rx = open_bus(interface, io_channel, options=dict(
+        opts, can_filters=[{"can_id": CALIBRATION_ID, "can_mask": 0x7FF, "extended": False}]),
+        field="io_channel")
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    pump = RxPump(RxSource(rx, "calibration"), inbox, poll_s=0.01)
+    msg = can.Message(arbitration_id=CALIBRATION_ID, is_extended_id=False, data=bytes(8))
+    got = 0
+    try:
+        t0 = time.perf_counter()
+        for k in range(count):
+            tx.send(msg)
+            if k % FRAME_BURST == FRAME_BURST - 1:
+                while got < k + 1 - FRAME_BURST // 2:
+                    inbox.get(timeout=2.0)
+                    got += 1
+        while got < count:
+            inbox.get(timeout=2.0)
+            got += 1
+        wall = time.perf_counter() - t0
+    except queue.Empty:
+        raise ValueError(f"io_channel: calibration frames sent on {interface} channel "
+                         f"{io_channel!r} did not come back ({got} of {count})") from None
+    finally:
+        pump.stop()
+        tx.shutdown()
+        rx.shutdown()
+    return wall / (2 * count)  # each frame is sent once and received once
+
+
+#: interfaces that hand a socket's own frames back to it (udp_multicast loops multicast
+#: datagrams back; the receiver drops them by ID, after paying for them)
+LOOPS_OWN_FRAMES: frozenset[str] = frozenset({"udp_multicast"})
+
+
+def part_frames(m: PartsMeasurement, interface: str) -> dict[str, float]:
+    """Frames per arm second each part pays for on ``interface``: sent, received, and its own
+    frames again where the interface loops them back."""
+    own = 2.0 if interface in LOOPS_OWN_FRAMES else 1.0
+    return {name: own * m.tx_per_s[name] + m.rx_per_s[name] for name in m.load}
+
+
+def process_loads(n: int, part_load: dict[str, float], frames_per_s: dict[str, float],
+                  cost_s: float) -> dict[str, float]:
+    """Load of each process of a multi-process launch: the plant (and tracker), each node,
+    and the launcher (host commander and logger)."""
+    loads = {name: part_load[name] + frames_per_s[name] * cost_s
+             for name in ["PLANT", *(frames.module_node(i) for i in range(1, n + 1))]}
+    loads[LAUNCHER] = sum(part_load[k] + frames_per_s[k] * cost_s for k in (frames.HOST, LOGGER))
+    return loads
+
+
+def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions, *,
+              interface: str, io_channel: str, options: dict[str, Any], processes: bool,
+              margin: float = DEFAULT_MARGIN, seconds: float = DEFAULT_SECONDS,
+              warmup_s: float = DEFAULT_WARMUP_S) -> Calibration:
+    """Measure and choose the time scale for a launch of ``cfg`` with these parts (see the
+    module doc). ValueError naming margin / calibrate_s if they are out of range, or
+    time_scale if the machine needs more than the largest scale."""
+    if not (isinstance(margin, (int, float)) and 1.0 <= margin <= 10.0):
+        raise ValueError(f"margin: must be in [1, 10] (the parts may use 1/margin of the "
+                         f"wall time they get), got {margin!r}")
+    if not (isinstance(seconds, (int, float)) and 0.05 <= seconds <= 60.0):
+        raise ValueError(f"calibrate_s: must be in [0.05, 60] arm seconds, got {seconds!r}")
+    quiet = [NodeOptions(**{**asdict(o), "loss": 0.0, "latency_ms": 0.0, "jitter_ms": 0.0})
+             for o in node_opts]
+    m = measure_parts(cfg, quiet, plant_opts, seconds, warmup_s)
+    cpus = len(os.sched_getaffinity(0))
+    cpus_free = max(MIN_FREE_CPUS, cpus - m.other_cpus)
+    per_s = part_frames(m, interface)
+    if processes:
+        cost = frame_cost_s(interface, io_channel, options)
+        loads = process_loads(cfg.modules, m.load, per_s, cost)
+    else:
+        cost = 0.0
+        loads = {"executor": sum(m.load.values())}
+    demand, scale = choose_scale(loads, processes, cpus_free, m.cpu_share, margin)
+    if scale > 1000.0:
+        raise ValueError(f"time_scale: this machine needs {scale:g} (demand {demand:.1f} wall "
+                         f"s per arm s x margin {margin:g}), more than the largest, 1000")
+    check_time_scale(scale)
+    rates = {"kinematic_hz": node_opts[0].kinematic_hz if node_opts else 0.0,
+             "dynamic_hz": node_opts[0].dynamic_hz if node_opts else 0.0,
+             "plant_dt_ms": plant_opts.plant_dt_ms}
+    return Calibration(modules=cfg.modules, processes=processes, interface=interface,
+                       rates=rates, measured_s=seconds, wall_s=m.wall_s, part_load=m.load,
+                       part_frames_per_s=per_s, frame_cost_us=cost * 1e6, cpus=cpus,
+                       other_cpus=m.other_cpus, cpu_share=m.cpu_share, loads=loads,
+                       demand=demand, margin=float(margin), scale=scale)

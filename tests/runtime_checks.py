@@ -1,0 +1,29 @@
+"""What every wall-clock test checks of a launch's own timing: the calibrated scale, and that
+no part fell behind at it (summary.json ``runtime``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from hil_sim.runtime.launch import MAX_MISSED_FRACTION
+
+
+def timing_report(summary: dict[str, Any]) -> str:
+    """The scale chosen, the calibration's margin, and each part's missed deadlines."""
+    rt = summary["runtime"]
+    cal = rt.get("calibration")
+    head = (f"time scale {rt['time_scale']:g}" + (
+        f" (calibrated: margin {cal['margin']:g} x demand {cal['demand']:.3f} wall s per arm "
+        f"s on {cal['cpus']} CPU(s), loads {cal['loads']})" if cal else " (given)"))
+    executor = rt.get("executor")
+    if executor:
+        head += f"; executor CPU load in the run {executor['load']:.2f}"
+    parts = ", ".join(f"{k} {v:.2%}" for k, v in rt["missed_fraction"].items())
+    return f"{head}; missed deadlines: {parts}"
+
+
+def assert_kept_its_rates(summary: dict[str, Any]) -> None:
+    """Late plus skipped periods of every part at most MAX_MISSED_FRACTION."""
+    missed = summary["runtime"]["missed_fraction"]
+    behind = {k: v for k, v in missed.items() if v > MAX_MISSED_FRACTION}
+    assert not behind, f"fell behind at the chosen scale: {timing_report(summary)}"

@@ -1,0 +1,151 @@
+"""The calibration behind ``--time-scale auto`` (hil_sim/runtime/calibrate.py): the stepped
+clock, the scale rule, the frame counts of a measured arm, the CPU meter, a CPU-bound process
+on the same core seen by the measurement, and ``softarm calibrate``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from firmware import frames
+from hil_sim.closed_loop import LoopConfig
+from hil_sim.runtime.calibrate import (
+    CpuMeter,
+    SteppedTimeBase,
+    choose_scale,
+    frame_cost_s,
+    measure_parts,
+    part_frames,
+)
+from hil_sim.runtime.launch import LaunchOptions, node_options, plant_options
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_stepped_clock_jumps_over_sleeps_only() -> None:
+    clock = SteppedTimeBase()
+    assert clock.now_ns() == 0 and clock.scale == 1.0
+    clock.sleep(0.0025)
+    clock.sleep(0)
+    clock.sleep(1e-12)  # at least 1 ns, so a waiting loop always moves on
+    assert clock.now_ns() == 2_500_001
+
+
+def test_scale_rule() -> None:
+    loads = {"PLANT": 0.6, "MODULE_01": 0.2, "MODULE_02": 0.2, "LAUNCHER": 0.05}
+    # one thread: every load adds up
+    assert choose_scale(loads, False, 2.0, 1.0, 2.0) == pytest.approx((1.05, 2.1))
+    # processes on 2 free CPUs: the busiest process sets it
+    assert choose_scale(loads, True, 2.0, 1.0, 2.0) == pytest.approx((0.6, 1.2))
+    # on half a free CPU the sum does
+    assert choose_scale(loads, True, 0.5, 1.0, 2.0) == pytest.approx((2.1, 4.2))
+    # a light arm on an idle machine runs in real time, never faster
+    assert choose_scale({"executor": 0.1}, False, 2.0, 1.0, 2.0)[1] == 1.0
+    # rounded up to 0.1
+    assert choose_scale({"executor": 0.501}, False, 2.0, 1.0, 2.0)[1] == 1.1
+
+
+def _arm(modules: int) -> tuple[LoopConfig, LaunchOptions]:
+    cfg = LoopConfig(modules=modules, target=(0.0, -0.1, 0.4))
+    return cfg, LaunchOptions(kinematic_hz=50.0, dynamic_hz=500.0, plant_dt_ms=2.0)
+
+
+def test_measured_arm_counts_every_part_and_the_frames_it_pays_for() -> None:
+    cfg, opts = _arm(2)
+    m = measure_parts(cfg, [node_options(cfg, opts, i) for i in (1, 2)],
+                      plant_options(cfg, opts), seconds=0.2, warmup_s=0.1)
+    assert set(m.load) == {"PLANT", "MODULE_01", "MODULE_02", "HOST", "LOGGER"}
+    assert all(v > 0 for v in m.load.values())
+    assert 0.0 < m.cpu_share <= 1.0 and m.other_cpus >= 0.0
+    # every part's work happened inside the measured wall time
+    assert sum(m.load.values()) * 0.2 <= m.wall_s * 1.05
+    # sent per arm second: a pressure command per dynamic period, a tip frame per kinematic
+    # period and a heartbeat per status period; the plant 2 pose frames per module and step,
+    # a gravity frame every 10 steps, and the tracker's 2 frames per kinematic period
+    per_node = 500 + 50 + 1000 / frames.STATUS_PERIOD_MS
+    assert m.tx_per_s["MODULE_01"] == pytest.approx(per_node, rel=0.1)
+    assert m.tx_per_s["PLANT"] == pytest.approx(2 * 2 * 500 + 2 * 50 + 2 * 50, rel=0.1)
+    # a node receives its own sensor samples and every other arm frame
+    assert m.rx_per_s["MODULE_01"] == pytest.approx(
+        2 * 500 + 50 + (50 + 10) + 2 * 50 + m.tx_per_s["HOST"], rel=0.15)
+    # the logger receives every arm-bus frame
+    arm = sum(m.tx_per_s[k] for k in ("MODULE_01", "MODULE_02", "HOST")) \
+        - 2 * 500 + 2 * 50  # pressure commands are HIL frames; the tracker is arm bus
+    assert m.rx_per_s["LOGGER"] == pytest.approx(arm, rel=0.1)
+    # udp_multicast hands a socket its own frames back: they cost again
+    assert part_frames(m, "udp_multicast")["PLANT"] == pytest.approx(
+        part_frames(m, "virtual")["PLANT"] + m.tx_per_s["PLANT"])
+
+
+def test_frame_cost_on_a_virtual_channel() -> None:
+    cost = frame_cost_s("virtual", "calibrate-test-io", {}, count=200)
+    assert 0.0 < cost < 1e-3
+
+
+def test_cpu_meter_subtracts_its_own_time(tmp_path: Path) -> None:
+    """/proc/stat says our CPUs were busy 1 s more; this process used almost none of it."""
+    cpus = sorted(os.sched_getaffinity(0))
+    tick = os.sysconf("SC_CLK_TCK")
+    stat = tmp_path / "stat"
+
+    def write(busy_ticks: int) -> None:
+        lines = ["cpu  1 0 0 0 0 0 0 0 0 0"]
+        for k, c in enumerate(cpus):
+            user = busy_ticks if k == 0 else 0
+            lines.append(f"cpu{c} {user} 0 0 5000 7 0 0 0 0 0")
+        stat.write_text("\n".join(lines) + "\n")
+
+    write(100)
+    meter = CpuMeter(stat)
+    meter.start()
+    write(100 + tick)  # one more busy second on our first CPU (idle and iowait unchanged)
+    time.sleep(0.25)
+    other, share = meter.stop()
+    assert 2.0 < other <= 4.0  # 1 busy second in >= 0.25 wall seconds
+    assert 0.0 <= share < 0.5  # sleeping costs no CPU
+
+
+def _calibrate_json(*taskset: str) -> dict:
+    proc = subprocess.run([*taskset, sys.executable, "-m", "hil_sim.cli", "calibrate", "--json",
+                           "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
+                           "--calibrate-s", "0.3", "--processes"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_a_cpu_hog_on_the_same_core_raises_the_scale() -> None:
+    """Calibration and a CPU-bound process pinned to one core: the measurement sees the hog
+    (about half the core's time is not ours), so the loads are the wall time the parts took
+    beside it and the free CPU is what the hog left (test_scale_rule: both raise the
+    scale)."""
+    core = str(min(os.sched_getaffinity(0)))
+    hog = subprocess.Popen(["taskset", "-c", core, sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        cal = _calibrate_json("taskset", "-c", core)
+    finally:
+        hog.kill()
+        hog.wait()
+    print(f"with a hog on CPU {core}: {cal['cpu_share']:.2f} of the wall time was ours, other "
+          f"work {cal['other_cpus']:.2f} CPU, scale {cal['scale']:g}")
+    assert cal["cpus"] == 1
+    assert cal["cpu_share"] < 0.75 and cal["other_cpus"] > 0.25
+
+
+def test_calibrate_prints_a_scale_launch_accepts() -> None:
+    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "calibrate", "--modules", "2",
+                           "--calibrate-s", "0.1"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    first = proc.stdout.splitlines()[0]
+    assert first.startswith("calibration: time scale ") and "margin 2 x demand" in first
+    scale = float(first.split()[3])
+    assert scale >= 1.0
+    assert f"--time-scale {scale:g}" in proc.stdout
