@@ -120,7 +120,7 @@ def _calibrate_json(*taskset: str) -> dict:
     return json.loads(proc.stdout)
 
 
-def test_a_cpu_hog_on_the_same_core_raises_the_scale() -> None:
+def test_a_cpu_hog_on_the_same_core_raises_the_scale(record_property) -> None:
     """Calibration and a CPU-bound process pinned to one core: the measurement sees the hog
     (about half the core's time is not ours), so the loads are the wall time the parts took
     beside it and the free CPU is what the hog left (test_scale_rule: both raise the
@@ -133,8 +133,10 @@ def test_a_cpu_hog_on_the_same_core_raises_the_scale() -> None:
     finally:
         hog.kill()
         hog.wait()
-    print(f"with a hog on CPU {core}: {cal['cpu_share']:.2f} of the wall time was ours, other "
-          f"work {cal['other_cpus']:.2f} CPU, scale {cal['scale']:g}")
+    text = (f"with a hog on CPU {core}: {cal['cpu_share']:.2f} of the wall time was ours, "
+            f"other work {cal['other_cpus']:.2f} CPU, scale {cal['scale']:g}")
+    print(text)
+    record_property("timing", text)
     assert cal["cpus"] == 1
     assert cal["cpu_share"] < 0.75 and cal["other_cpus"] > 0.25
 

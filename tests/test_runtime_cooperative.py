@@ -120,3 +120,28 @@ def test_parts_can_leave_and_join_while_it_runs() -> None:
 def test_bad_idle_time_is_refused() -> None:
     with pytest.raises(ValueError, match="idle_s"):
         Cooperative(TimeBase(), idle_s=0.0)
+
+
+def test_a_part_alone_stops_at_once_when_told_while_it_waits() -> None:
+    """A part running alone (its own thread) waits up to 2 s for its next deadline; setting
+    its stop event ends the run within a fraction of that, and frames received before are
+    handled."""
+    channel = f"alone-{uuid.uuid4().hex}"
+    tb = TimeBase()
+    listener = Listener(channel, tb)
+    listener.tasks = {"tick": Periodic("tick", 2000 * MS, listener._tick, phase_ns=2000 * MS)}
+    sender = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    thread = threading.Thread(target=listener.run, args=(stop,))
+    thread.start()
+    time.sleep(0.2)
+    sender.send(can.Message(arbitration_id=0x21, data=bytes(1), is_extended_id=False))
+    time.sleep(0.2)
+    t0 = time.monotonic()
+    stop.set()
+    thread.join(timeout=5.0)
+    stopped_after = time.monotonic() - t0
+    sender.shutdown()
+    listener.close()
+    assert not thread.is_alive() and stopped_after < 0.5, stopped_after
+    assert len(listener.arrivals) == 1 and listener.seen_at_tick == []

@@ -45,9 +45,11 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
     return proc, out
 
 
-def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched) -> None:
+def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched,
+                                                               record_property) -> None:
     _, out = launched
     summary = json.loads((out / "summary.json").read_text())
+    record_property("timing", timing_report(summary))
     assert summary["runtime"]["calibration"]["scale"] == summary["runtime"]["time_scale"]
     assert set(summary["runtime"]["missed_fraction"]) == {"PLANT", "MODULE_01", "MODULE_02",
                                                           "MODULE_03"}

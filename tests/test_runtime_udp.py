@@ -99,9 +99,10 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
     return proc, out
 
 
-def test_multi_process_arm_reaches_its_target(converged) -> None:
+def test_multi_process_arm_reaches_its_target(converged, record_property) -> None:
     proc, out = converged
     summary = json.loads((out / "summary.json").read_text())
+    record_property("timing", timing_report(summary))
     assert summary["runtime"]["processes"]
     assert summary["runtime"]["time_scale"] == summary["runtime"]["calibration"]["scale"]
     plant = json.loads((out / "plant.json").read_text())["loops"]["plant"]
@@ -136,10 +137,11 @@ def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
     return rows
 
 
-def test_every_part_ran_in_its_own_process_and_stopped(run) -> None:
+def test_every_part_ran_in_its_own_process_and_stopped(run, record_property) -> None:
     proc, out = run
     assert proc.returncode in (0, 1), proc.stderr  # 1: tolerance not met (not checked here)
     summary = json.loads((out / "summary.json").read_text())
+    record_property("timing", timing_report(summary))
     assert summary["runtime"]["processes"] and summary["runtime"]["interface"] == "udp_multicast"
     assert [e[1] for e in summary["runtime"]["events"]] == ["kill MODULE_02", "restart MODULE_02"]
     for name in ("MODULE_01", "MODULE_02", "MODULE_03", "TRACKER", "HOST"):

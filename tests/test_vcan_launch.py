@@ -119,11 +119,12 @@ def _candump_log(out: Path) -> Path:
     return logs[0]
 
 
-def test_arm_reaches_its_target_on_vcan(guest_launch) -> None:
-    res, out, _ = guest_launch
+def test_arm_reaches_its_target_on_vcan(guest_launch, record_property) -> None:
+    res, out, wall = guest_launch
     summary_path = out / "launch" / "summary.json"
     assert summary_path.exists(), f"no summary: exit {res.returncode}\n{res.stdout}\n{res.stderr}"
     summary = json.loads(summary_path.read_text())
+    record_property("timing", f"guest run {wall:.0f} s; {timing_report(summary)}")
     assert summary["runtime"]["processes"] and summary["runtime"]["interface"] == "socketcan"
     assert summary["runtime"]["time_scale"] == summary["runtime"]["calibration"]["scale"]
     assert_kept_its_rates(summary)

@@ -21,6 +21,11 @@ from hil_sim.runtime.deadline import NS_PER_S, DeadlineLoop, Periodic
 from hil_sim.runtime.pump import RxPump, RxSource
 from hil_sim.runtime.timebase import TimeBase
 
+#: what the waker puts into a part's inbox when the part must stop
+WAKE: tuple[str, None] = ("wake", None)
+#: how often the waker looks at the stop event [s]
+WAKE_POLL_S: float = 0.05
+
 
 class Part:
     """Base of NodeRuntime and PlantRuntime (see module doc); subclasses set ``tasks``,
@@ -36,20 +41,33 @@ class Part:
         raise NotImplementedError
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run alone until ``stop`` is set (or ``duration_s`` of arm time elapsed)."""
+        """Run alone until ``stop`` is set (or ``duration_s`` of arm time elapsed).
+
+        The loop waits for frames in a blocking ``get`` with a timeout; when ``stop`` is set
+        (by a signal handler), a waker thread puts ``WAKE`` into the inbox, so the loop sees
+        the stop at once even if that ``get`` does not come back by itself (a part under
+        SIGTERM once waited there for more than 8 s, on a loaded machine)."""
         inbox: queue.SimpleQueue = queue.SimpleQueue()
         pumps = [RxPump(src, inbox) for src in self.sources]
         scale = self.timebase.scale
+        done = threading.Event()
+
+        def waker() -> None:
+            while not (stop.wait(WAKE_POLL_S) or done.is_set()):
+                pass
+            inbox.put(WAKE)
+
+        threading.Thread(target=waker, daemon=True, name="waker").start()
 
         def wait(timeout_s: float) -> None:
             try:
-                tag, msg = inbox.get(timeout=timeout_s * scale)
+                item = inbox.get(timeout=timeout_s * scale)
             except queue.Empty:
                 return
-            while True:
-                self.handle(tag, msg)
+            while item is not WAKE:
+                self.handle(*item)
                 try:
-                    tag, msg = inbox.get_nowait()
+                    item = inbox.get_nowait()
                 except queue.Empty:
                     return
 
@@ -59,6 +77,7 @@ class Part:
         try:
             loop.run(stop, until)
         finally:
+            done.set()
             for pump in pumps:
                 pump.stop()
 
