@@ -1,6 +1,6 @@
 """The calibration behind ``--time-scale auto`` (hil_sim/runtime/calibrate.py): the stepped
-clock, the scale rule, the frame counts of a measured arm, the CPU meter, a CPU-bound process
-on the same core seen by the measurement, and ``softarm calibrate``."""
+clock, the scale rule, the frame counts of a measured arm, the capacity probe, a CPU-bound
+process on the same core seen by the measurement, and ``softarm calibrate``."""
 
 from __future__ import annotations
 
@@ -16,12 +16,13 @@ import pytest
 from firmware import frames
 from hil_sim.closed_loop import LoopConfig
 from hil_sim.runtime.calibrate import (
-    CpuMeter,
     SteppedTimeBase,
     choose_scale,
     frame_cost_s,
     measure_parts,
+    parallel_capacity,
     part_frames,
+    spin_rate,
 )
 from hil_sim.runtime.launch import LaunchOptions, node_options, plant_options
 
@@ -40,15 +41,15 @@ def test_stepped_clock_jumps_over_sleeps_only() -> None:
 def test_scale_rule() -> None:
     loads = {"PLANT": 0.6, "MODULE_01": 0.2, "MODULE_02": 0.2, "LAUNCHER": 0.05}
     # one thread: every load adds up
-    assert choose_scale(loads, False, 2.0, 1.0, 2.0) == pytest.approx((1.05, 2.1))
-    # processes on 2 free CPUs: the busiest process sets it
-    assert choose_scale(loads, True, 2.0, 1.0, 2.0) == pytest.approx((0.6, 1.2))
-    # on half a free CPU the sum does
-    assert choose_scale(loads, True, 0.5, 1.0, 2.0) == pytest.approx((2.1, 4.2))
+    assert choose_scale(loads, False, 2.0, 2.0) == pytest.approx((1.05, 2.1))
+    # processes on a capacity of 2 CPUs: the busiest process sets it
+    assert choose_scale(loads, True, 2.0, 2.0) == pytest.approx((0.6, 1.2))
+    # on half a CPU the sum does
+    assert choose_scale(loads, True, 0.5, 2.0) == pytest.approx((2.1, 4.2))
     # a light arm on an idle machine runs in real time, never faster
-    assert choose_scale({"executor": 0.1}, False, 2.0, 1.0, 2.0)[1] == 1.0
+    assert choose_scale({"executor": 0.1}, False, 2.0, 2.0)[1] == 1.0
     # rounded up to 0.1
-    assert choose_scale({"executor": 0.501}, False, 2.0, 1.0, 2.0)[1] == 1.1
+    assert choose_scale({"executor": 0.501}, False, 2.0, 2.0)[1] == 1.1
 
 
 def _arm(modules: int) -> tuple[LoopConfig, LaunchOptions]:
@@ -62,7 +63,7 @@ def test_measured_arm_counts_every_part_and_the_frames_it_pays_for() -> None:
                       plant_options(cfg, opts), seconds=0.2, warmup_s=0.1)
     assert set(m.load) == {"PLANT", "MODULE_01", "MODULE_02", "HOST", "LOGGER"}
     assert all(v > 0 for v in m.load.values())
-    assert 0.0 < m.cpu_share <= 1.0 and m.other_cpus >= 0.0
+    assert 0.0 < m.cpu_share <= 1.0
     # every part's work happened inside the measured wall time
     assert sum(m.load.values()) * 0.2 <= m.wall_s * 1.05
     # sent per arm second: a pressure command per dynamic period, a tip frame per kinematic
@@ -88,27 +89,34 @@ def test_frame_cost_on_a_virtual_channel() -> None:
     assert 0.0 < cost < 1e-3
 
 
-def test_cpu_meter_subtracts_its_own_time(tmp_path: Path) -> None:
-    """/proc/stat says our CPUs were busy 1 s more; this process used almost none of it."""
+def test_spin_rate_is_per_wall_second() -> None:
+    t0 = time.perf_counter()
+    rate = spin_rate(t0 + 0.1)
+    assert time.perf_counter() - t0 >= 0.1 and rate > 0
+
+
+def _hog(core: int) -> subprocess.Popen:
+    return subprocess.Popen(["taskset", "-c", str(core), sys.executable, "-c",
+                             "while True: pass"])
+
+
+def test_capacity_of_one_cpu_is_one_and_a_hog_on_another_cpu_lowers_it() -> None:
+    """The probe in this process's CPUs: one CPU gives one (the child runs as fast as the lone
+    loop, whatever else shares it); with two CPUs, a CPU-bound process pinned to one of
+    them leaves clearly less than two."""
     cpus = sorted(os.sched_getaffinity(0))
-    tick = os.sysconf("SC_CLK_TCK")
-    stat = tmp_path / "stat"
-
-    def write(busy_ticks: int) -> None:
-        lines = ["cpu  1 0 0 0 0 0 0 0 0 0"]
-        for k, c in enumerate(cpus):
-            user = busy_ticks if k == 0 else 0
-            lines.append(f"cpu{c} {user} 0 0 5000 7 0 0 0 0 0")
-        stat.write_text("\n".join(lines) + "\n")
-
-    write(100)
-    meter = CpuMeter(stat)
-    meter.start()
-    write(100 + tick)  # one more busy second on our first CPU (idle and iowait unchanged)
-    time.sleep(0.25)
-    other, share = meter.stop()
-    assert 2.0 < other <= 4.0  # 1 busy second in >= 0.25 wall seconds
-    assert 0.0 <= share < 0.5  # sleeping costs no CPU
+    assert 0.7 < parallel_capacity(1) <= 1.0
+    if len(cpus) < 2:
+        return
+    hog = _hog(cpus[-1])
+    try:
+        time.sleep(0.2)
+        capacity = parallel_capacity(len(cpus))
+    finally:
+        hog.kill()
+        hog.wait()
+    print(f"capacity of {len(cpus)} CPUs beside a hog on CPU {cpus[-1]}: {capacity:.2f}")
+    assert capacity < len(cpus) - 0.2
 
 
 def _calibrate_json(*taskset: str) -> dict:
@@ -123,22 +131,22 @@ def _calibrate_json(*taskset: str) -> dict:
 def test_a_cpu_hog_on_the_same_core_raises_the_scale(record_property) -> None:
     """Calibration and a CPU-bound process pinned to one core: the measurement sees the hog
     (about half the core's time is not ours), so the loads are the wall time the parts took
-    beside it and the free CPU is what the hog left (test_scale_rule: both raise the
+    beside it, about twice their CPU time (test_scale_rule: larger loads, a larger
     scale)."""
-    core = str(min(os.sched_getaffinity(0)))
-    hog = subprocess.Popen(["taskset", "-c", core, sys.executable, "-c", "while True: pass"])
+    core = min(os.sched_getaffinity(0))
+    hog = _hog(core)
     try:
         time.sleep(0.3)
-        cal = _calibrate_json("taskset", "-c", core)
+        cal = _calibrate_json("taskset", "-c", str(core))
     finally:
         hog.kill()
         hog.wait()
     text = (f"with a hog on CPU {core}: {cal['cpu_share']:.2f} of the wall time was ours, "
-            f"other work {cal['other_cpus']:.2f} CPU, scale {cal['scale']:g}")
+            f"capacity {cal['capacity']:.2f} CPU, scale {cal['scale']:g}")
     print(text)
     record_property("timing", text)
-    assert cal["cpus"] == 1
-    assert cal["cpu_share"] < 0.75 and cal["other_cpus"] > 0.25
+    assert cal["cpus"] == 1 and cal["capacity"] <= 1.0
+    assert cal["cpu_share"] < 0.75
 
 
 def test_calibrate_prints_a_scale_launch_accepts() -> None:

@@ -20,12 +20,16 @@ whole arm costs, and picks S so that the parts use at most ``1 / margin`` of wha
    part runs yet), through the same receive thread and queue as a part process. Each
    process's load adds its frames per arm second (sent, received, and on udp_multicast its
    own frames again, which the interface loops back; counted in step 1) times that cost.
-3. **The CPUs.** While step 1 runs, /proc/stat tells how busy the CPUs this process may run
-   on (its affinity: ``taskset``) are with other processes; what is left is ``cpus_free``.
+3. **The CPUs** (one process per part): a fixed busy loop runs alone, then in one forked
+   child per CPU this process may run on (its affinity: ``taskset``), all over the same
+   wall-clock window; their summed speed over the lone speed is the **capacity**, in CPUs
+   of the speed the loads were measured at. It is what the parts can get side by side: it
+   drops when other processes hold some CPUs, and it also sees what /proc/stat cannot (a
+   virtual machine's vCPUs sharing the host's cores with other work).
 4. **The scale.** One thread (``virtual``: every part in the executor, the logger in a second
    thread under the same GIL): demand = the sum of the loads (wall time: it already holds
    whatever other processes took of this thread's CPU). One process per part: demand =
-   max(the busiest process, the CPU time of all of them / ``cpus_free``). The scale is
+   max(the busiest process, the sum of the loads / the capacity). The scale is
    ``margin x demand``, rounded up to 0.1, at least 1 (real time).
 
 ``softarm calibrate`` prints it; ``softarm launch --time-scale auto`` runs at it and records
@@ -37,6 +41,7 @@ from __future__ import annotations
 import math
 import os
 import queue
+import struct
 import tempfile
 import threading
 import time
@@ -75,8 +80,12 @@ CALIBRATION_ID: int = 0x7F0
 #: the launcher's own bus nodes (one process with the logger thread)
 LAUNCHER: str = "LAUNCHER"
 LOGGER: str = "LOGGER"
-#: the fewest CPUs the scale assumes free, however busy the machine looked
-MIN_FREE_CPUS: float = 0.25
+#: the capacity probe: its window [s], the forked children's common start after the fork
+#: [s], the busy loop's round, and the least capacity it reports [CPUs]
+CAPACITY_S: float = 0.3
+CAPACITY_START_S: float = 0.1
+SPIN_ROUND: int = 1000
+MIN_CAPACITY: float = 0.25
 
 
 class SteppedTimeBase(TimeBase):
@@ -146,7 +155,7 @@ class Calibration:
     part_frames_per_s: dict[str, float]
     frame_cost_us: float
     cpus: int
-    other_cpus: float
+    capacity: float
     cpu_share: float
     loads: dict[str, float]
     demand: float
@@ -158,7 +167,7 @@ class Calibration:
         out = asdict(self)
         for key in ("part_load", "part_frames_per_s", "loads"):
             out[key] = {k: round(v, 4) for k, v in out[key].items()}
-        for key in ("measured_s", "wall_s", "frame_cost_us", "demand", "other_cpus",
+        for key in ("measured_s", "wall_s", "frame_cost_us", "demand", "capacity",
                     "cpu_share"):
             out[key] = round(out[key], 4)
         return out
@@ -168,60 +177,59 @@ class Calibration:
         busiest = max(self.loads, key=self.loads.get)
         layout = "one process per part" if self.processes else "one thread"
         return (f"calibration: time scale {self.scale:g} (margin {self.margin:g} x demand "
-                f"{self.demand:.3f}; {layout} on {self.cpus} CPU(s), {self.other_cpus:.2f} "
-                f"busy with other work; busiest {busiest} "
+                f"{self.demand:.3f}; {layout} on {self.cpus} CPU(s)"
+                + (f", capacity {self.capacity:.2f}" if self.processes else "")
+                + f"; busiest {busiest} "
                 f"{self.loads[busiest]:.3f} wall s per arm s; {self.measured_s:g} arm s "
                 f"measured in {self.wall_s:.2f} wall s)")
 
 
-def choose_scale(loads: dict[str, float], processes: bool, cpus_free: float, cpu_share: float,
+def choose_scale(loads: dict[str, float], processes: bool, capacity: float,
                  margin: float) -> tuple[float, float]:
-    """(demand, scale) from the loads (see module doc, step 4): ``cpus_free`` CPUs are left
-    by other processes, of which ``cpu_share`` of a load is CPU time."""
+    """(demand, scale) from the loads (see module doc, step 4); ``capacity`` in CPUs."""
     total = sum(loads.values())
-    demand = max(max(loads.values()), total * cpu_share / cpus_free) if processes else total
+    demand = max(max(loads.values()), total / capacity) if processes else total
     scale = max(1.0, math.ceil(margin * demand * 10 - 1e-9) / 10)
     return demand, scale
 
 
-class CpuMeter:
-    """How busy the CPUs this process may run on are with other processes, between
-    ``start()`` and ``stop()``: from /proc/stat (their busy time, steal included) less this
-    process's own CPU time (every thread)."""
+def spin_rate(until: float) -> float:
+    """Rounds of a fixed busy loop per wall second from now until ``until``
+    (time.perf_counter seconds)."""
+    rounds = 0
+    t0 = now = time.perf_counter()
+    while (now := time.perf_counter()) < until:
+        for _ in range(SPIN_ROUND):
+            pass
+        rounds += 1
+    return rounds / max(now - t0, 1e-9)
 
-    def __init__(self, stat: Path = Path("/proc/stat")) -> None:
-        self.stat = stat
-        self.cpus = sorted(os.sched_getaffinity(0))
-        self._t0 = self._busy0 = self._own0 = 0.0
 
-    def _busy_s(self) -> float:
-        """Busy seconds of our CPUs since boot (0 where /proc/stat cannot be read)."""
-        try:
-            lines = self.stat.read_text().splitlines()
-        except OSError:
-            return 0.0
-        tick = os.sysconf("SC_CLK_TCK")
-        wanted = {f"cpu{c}" for c in self.cpus}
-        busy = 0
-        for line in lines:
-            name, *fields = line.split()
-            if name in wanted:
-                values = [int(v) for v in fields[:8]]  # user nice system idle iowait irq ...
-                busy += sum(values) - values[3] - values[4]
-        return busy / tick
-
-    def start(self) -> None:
-        """Begin the window."""
-        self._t0, self._busy0 = time.perf_counter(), self._busy_s()
-        self._own0 = time.process_time()
-
-    def stop(self) -> tuple[float, float]:
-        """(other processes' load on our CPUs [CPUs], this process's CPU time / wall time)
-        over the window."""
-        wall = max(time.perf_counter() - self._t0, 1e-9)
-        own = time.process_time() - self._own0
-        other = (self._busy_s() - self._busy0 - own) / wall
-        return max(0.0, other), min(1.0, own / wall)
+def parallel_capacity(cpus: int, seconds: float = CAPACITY_S) -> float:
+    """What ``cpus`` processes side by side get, in CPUs of this process's lone speed
+    (module doc, step 3): the busy loop alone, then in ``cpus`` forked children over one
+    wall-clock window. At least MIN_CAPACITY, at most ``cpus``."""
+    solo = spin_rate(time.perf_counter() + seconds)
+    start = time.perf_counter() + CAPACITY_START_S  # every child spins over this window
+    children: list[tuple[int, int]] = []
+    for _ in range(cpus):
+        read_fd, write_fd = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # child: spin over the window, report the rate, leave at once
+            os.close(read_fd)
+            while time.perf_counter() < start:
+                pass
+            os.write(write_fd, struct.pack("d", spin_rate(start + seconds)))
+            os._exit(0)
+        os.close(write_fd)
+        children.append((pid, read_fd))
+    total = 0.0
+    for pid, read_fd in children:
+        with os.fdopen(read_fd, "rb") as pipe:
+            data = pipe.read(8)
+        os.waitpid(pid, 0)
+        total += struct.unpack("d", data)[0] if len(data) == 8 else 0.0
+    return min(float(cpus), max(MIN_CAPACITY, total / max(solo, 1e-9)))
 
 
 @dataclass
@@ -233,8 +241,7 @@ class PartsMeasurement:
     load: dict[str, float]
     tx_per_s: dict[str, float]
     rx_per_s: dict[str, float]
-    other_cpus: float  #: other processes' load on the CPUs this process may use [CPUs]
-    cpu_share: float  #: this process's CPU time / wall time
+    cpu_share: float  #: this process's CPU time / wall time (below 1: other work took some)
 
 
 def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
@@ -246,7 +253,6 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
     clock = SteppedTimeBase()
     executor = Cooperative(clock)
     parts: dict[str, Part] = {}
-    meter = CpuMeter()
     listeners = [can.Bus(interface="virtual", channel=ch) for ch in (arm_ch, io_ch)]
     with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
         try:
@@ -274,11 +280,11 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
             busy0 = dict(executor.busy_ns)
             rx0 = {name: _received(part) for name, part in parts.items()}
             _drain(listeners)
-            meter.start()
+            cpu0 = time.process_time()
             wall0 = time.perf_counter()
             executor.run(stop, round((warmup_s + seconds) * NS_PER_S))
             wall = time.perf_counter() - wall0
-            other, share = meter.stop()
+            share = min(1.0, (time.process_time() - cpu0) / max(wall, 1e-9))
             tx = _sent_by(n, listeners, cfg.fd)
             logger.close()
         finally:
@@ -295,7 +301,7 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
         wall_s=wall, load=load,
         tx_per_s={name: tx.get(name, 0) / seconds for name in parts},
         rx_per_s={name: (_received(part) - rx0[name]) / seconds for name, part in parts.items()},
-        other_cpus=other, cpu_share=share)
+        cpu_share=share)
 
 
 def _received(part: Part) -> int:
@@ -395,15 +401,16 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
              for o in node_opts]
     m = measure_parts(cfg, quiet, plant_opts, seconds, warmup_s)
     cpus = len(os.sched_getaffinity(0))
-    cpus_free = max(MIN_FREE_CPUS, cpus - m.other_cpus)
     per_s = part_frames(m, interface)
     if processes:
         cost = frame_cost_s(interface, io_channel, options)
         loads = process_loads(cfg.modules, m.load, per_s, cost)
+        capacity = parallel_capacity(cpus)
     else:
         cost = 0.0
         loads = {"executor": sum(m.load.values())}
-    demand, scale = choose_scale(loads, processes, cpus_free, m.cpu_share, margin)
+        capacity = 1.0
+    demand, scale = choose_scale(loads, processes, capacity, margin)
     if scale > 1000.0:
         raise ValueError(f"time_scale: this machine needs {scale:g} (demand {demand:.1f} wall "
                          f"s per arm s x margin {margin:g}), more than the largest, 1000")
@@ -414,5 +421,5 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
     return Calibration(modules=cfg.modules, processes=processes, interface=interface,
                        rates=rates, measured_s=seconds, wall_s=m.wall_s, part_load=m.load,
                        part_frames_per_s=per_s, frame_cost_us=cost * 1e6, cpus=cpus,
-                       other_cpus=m.other_cpus, cpu_share=m.cpu_share, loads=loads,
+                       capacity=capacity, cpu_share=m.cpu_share, loads=loads,
                        demand=demand, margin=float(margin), scale=scale)
