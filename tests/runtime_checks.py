@@ -3,6 +3,9 @@ no part fell behind at it (summary.json ``runtime``)."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+from pathlib import Path
 from typing import Any
 
 from hil_sim.runtime.launch import MAX_MISSED_FRACTION
@@ -27,3 +30,12 @@ def assert_kept_its_rates(summary: dict[str, Any]) -> None:
     missed = summary["runtime"]["missed_fraction"]
     behind = {k: v for k, v in missed.items() if v > MAX_MISSED_FRACTION}
     assert not behind, f"fell behind at the chosen scale: {timing_report(summary)}"
+
+
+def load_summary(out: Path, proc: subprocess.CompletedProcess) -> dict[str, Any]:
+    """``out``/summary.json of a finished launch; if the launch wrote none (it could not
+    calibrate, start or collect its parts), AssertionError with what it said."""
+    path = out / "summary.json"
+    assert path.exists(), (f"launch wrote no summary (exit {proc.returncode}): "
+                           f"{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+    return json.loads(path.read_text())

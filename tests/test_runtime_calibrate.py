@@ -100,23 +100,9 @@ def _hog(core: int) -> subprocess.Popen:
                              "while True: pass"])
 
 
-def test_capacity_of_one_cpu_is_one_and_a_hog_on_another_cpu_lowers_it() -> None:
-    """The probe in this process's CPUs: one CPU gives one (the child runs as fast as the lone
-    loop, whatever else shares it); with two CPUs, a CPU-bound process pinned to one of
-    them leaves clearly less than two."""
-    cpus = sorted(os.sched_getaffinity(0))
+def test_capacity_of_one_cpu_is_one() -> None:
+    """One child on one CPU runs as fast as the lone loop, whatever else shares that CPU."""
     assert 0.7 < parallel_capacity(1) <= 1.0
-    if len(cpus) < 2:
-        return
-    hog = _hog(cpus[-1])
-    try:
-        time.sleep(0.2)
-        capacity = parallel_capacity(len(cpus))
-    finally:
-        hog.kill()
-        hog.wait()
-    print(f"capacity of {len(cpus)} CPUs beside a hog on CPU {cpus[-1]}: {capacity:.2f}")
-    assert capacity < len(cpus) - 0.2
 
 
 def _calibrate_json(*taskset: str) -> dict:

@@ -7,8 +7,9 @@ measures what one arm second costs on this machine now and dilates time so that 
 at most half of the wall time they get (hil_sim/runtime/calibrate.py); the test prints the
 scale and the margin. Checked at that scale: no part missed more than 5 % of any loop's
 deadlines (late or skipped), and the ground-truth tip error is below 10 mm over the last 2 s
-of a 15 s run (arm time), its median there below 5 mm (the paper's target, from 194 mm away;
-measured: 0.1-0.9 mm at the end). No skip: a machine that cannot hold the run fails it with
+of a 10 s run (arm time), its median there below 5 mm (the paper's target, from 194 mm away;
+measured: 0.1-0.9 mm at the end of 15 s runs, 1 mm at about 7 s; the udp run checks tighter
+bounds after 10 s). No skip: a machine that cannot hold the run fails it with
 the figures.
 """
 
@@ -21,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from runtime_checks import assert_kept_its_rates, timing_report
+from runtime_checks import assert_kept_its_rates, load_summary, timing_report
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
-DURATION_S = 15.0
-#: wall-clock bound of the launch: calibration, start-up and 15 arm seconds at a scale of 8
+DURATION_S = 10.0
+#: wall-clock bound of the launch: calibration, start-up and the arm seconds at a scale of 8
 TIMEOUT_S = 60 + 8 * DURATION_S
 
 
@@ -40,8 +41,7 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
          "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
         timeout=TIMEOUT_S, check=False)
     print(proc.stdout, proc.stderr)
-    summary = json.loads((out / "summary.json").read_text())
-    print(timing_report(summary))
+    print(timing_report(load_summary(out, proc)))
     return proc, out
 
 

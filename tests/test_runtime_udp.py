@@ -35,7 +35,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from runtime_checks import assert_kept_its_rates, timing_report
+from runtime_checks import assert_kept_its_rates, load_summary, timing_report
 
 from firmware import frames
 from firmware.codec import FrameCodec
@@ -79,7 +79,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedP
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                           timeout=60 + WALL_PER_ARM_S * DURATION_S, check=False)
     print(proc.stdout, proc.stderr)
-    print(timing_report(json.loads((out / "summary.json").read_text())))
+    print(timing_report(load_summary(out, proc)))
     return proc, out
 
 
@@ -95,7 +95,7 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                           timeout=60 + WALL_PER_ARM_S * CONVERGE_S, check=False)
     print(proc.stdout, proc.stderr)
-    print(timing_report(json.loads((out / "summary.json").read_text())))
+    print(timing_report(load_summary(out, proc)))
     return proc, out
 
 

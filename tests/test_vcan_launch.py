@@ -11,11 +11,14 @@ the closed loop is stable with can be held in real time. The launch therefore ru
 ``--time-scale auto``, calibrated inside the guest right before the run (hil_sim/runtime/
 calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost, the guest's
 free vCPUs), so the scale follows the machine the guest runs on (about 30 on a machine where
-the host plant step costs 0.6 ms). Arm time is the wall clock divided by the scale
-(hil_sim/runtime/timebase.py); every part keeps its rates in arm time (plant 4 ms, dynamic
-task on each sensor sample = 250 Hz, kinematic loop and tracker 50 Hz, status and host
-100 ms: half the CPU of the virtual run's 2 ms / 500 Hz, which converges the same in
-simulated time: 0.62 against 0.53 mm after 8 s). The nodes' receive timeouts are
+the host plant step costs 0.6 ms; with the real-clock factor of emulation, 31 at the earlier
+4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
+(hil_sim/runtime/timebase.py); every part keeps its rates in arm time: plant 8 ms, dynamic
+task on each sensor sample = 125 Hz, kinematic loop and tracker 25 Hz, status and host
+100 ms, a quarter of the virtual run's 2 ms / 500 Hz / 50 Hz (in simulated time, `softarm
+run`'s loop with these periods: 0.60 mm after 8 s, 1 mm at 6.76 s, against 0.62 mm and 6.82
+s at 4 ms / 250 Hz / 50 Hz and 0.53 mm at 2 ms / 500 Hz), so the guest run takes half the
+wall time it took at 4 ms. The nodes' receive timeouts are
 TIMEOUT_CYCLES cycles of each frame (the default is 3): the emulated plant's samples arrive up
 to ~14 ms (arm time) late now and then (measured), which with 3 cycles of 4 ms made a module
 miss one tip frame, a gap the report rightly fails. Checked at the chosen scale: no part
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shlex
 import shutil
 import subprocess
@@ -46,8 +50,8 @@ from host.dbcgen import dbc_text
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3
-KINEMATIC_HZ = 50
-PLANT_DT_MS = 4
+KINEMATIC_HZ = 25
+PLANT_DT_MS = 8
 TIMEOUT_CYCLES = 5
 DURATION_S = 8.0  # arm time (x the time scale on the wall clock)
 TOLERANCE_MM = 2.0
@@ -64,7 +68,8 @@ def _reasons() -> list[str]:
 
 
 REASONS = _reasons()
-pytestmark = pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS))
+pytestmark = [pytest.mark.skipif(bool(REASONS), reason="vcan guest: " + "; ".join(REASONS)),
+              pytest.mark.alone]  # the emulated guest needs every host CPU (conftest.py)
 
 
 def dilated_dbc(path: Path, time_scale: float) -> Path:
@@ -102,7 +107,9 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
     argv = ["sh", "-c", f'{shlex.join(recorder)}; rc=$?; cp -r {local}/. {shlex.quote(str(out))}'
             f' && exit $rc', "sh"]
     t0 = time.monotonic()
-    res = guest.run(argv, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S)
+    # as many vCPUs as host CPUs this test may use (the suite gives it one of two)
+    res = guest.run(argv, out_dir=out, cwd=ROOT, timeout=GUEST_TIMEOUT_S,
+                    cpus=min(2, len(os.sched_getaffinity(0))))
     wall = time.monotonic() - t0
     print(f"guest run: exit {res.returncode}, boot {res.boot_s:.1f} s, wall {wall:.1f} s: "
           f"{shlex.join(argv)}")

@@ -15,18 +15,24 @@ whole arm costs, and picks S so that the parts use at most ``1 / margin`` of wha
    The host sends START and the run's target from the start, so the nodes run their laws;
    the first ``warmup_s`` are not counted. Live faults are left out (their delays need a
    real clock).
-2. **The interface's cost per frame** (``processes`` only: udp_multicast, socketcan, ...): a
+2. **The real clock.** A stepped clock never sleeps, but a real run wakes up for every
+   deadline and reads the clock for every frame: the same parts run once more, in one
+   executor on the real clock at the one-thread scale of step 1, for 0.6 x the measured arm
+   seconds; this thread's CPU time per arm second over the stepped run's is the
+   **real-clock factor** (measured: about 1.3 on the host, more under emulation), which
+   multiplies every load.
+3. **The interface's cost per frame** (``processes`` only: udp_multicast, socketcan, ...): a
    burst of frames sent and received on the run's HIL I/O channel (a simulator-only bus; no
    part runs yet), through the same receive thread and queue as a part process. Each
    process's load adds its frames per arm second (sent, received, and on udp_multicast its
    own frames again, which the interface loops back; counted in step 1) times that cost.
-3. **The CPUs** (one process per part): a fixed busy loop runs alone, then in one forked
+4. **The CPUs** (one process per part): a fixed busy loop runs alone, then in one forked
    child per CPU this process may run on (its affinity: ``taskset``), all over the same
    wall-clock window; their summed speed over the lone speed is the **capacity**, in CPUs
    of the speed the loads were measured at. It is what the parts can get side by side: it
    drops when other processes hold some CPUs, and it also sees what /proc/stat cannot (a
    virtual machine's vCPUs sharing the host's cores with other work).
-4. **The scale.** One thread (``virtual``: every part in the executor, the logger in a second
+5. **The scale.** One thread (``virtual``: every part in the executor, the logger in a second
    thread under the same GIL): demand = the sum of the loads (wall time: it already holds
    whatever other processes took of this thread's CPU). One process per part: demand =
    max(the busiest process, the sum of the loads / the capacity). The scale is
@@ -86,6 +92,11 @@ CAPACITY_S: float = 0.3
 CAPACITY_START_S: float = 0.1
 SPIN_ROUND: int = 1000
 MIN_CAPACITY: float = 0.25
+#: the real-clock trial: its share of the measured arm seconds (at least TRIAL_MIN_S), and
+#: the largest factor it may report
+TRIAL_SHARE: float = 0.6
+TRIAL_MIN_S: float = 0.1
+MAX_REAL_CLOCK_FACTOR: float = 4.0
 
 
 class SteppedTimeBase(TimeBase):
@@ -157,6 +168,7 @@ class Calibration:
     cpus: int
     capacity: float
     cpu_share: float
+    real_clock_factor: float
     loads: dict[str, float]
     demand: float
     margin: float
@@ -168,7 +180,7 @@ class Calibration:
         for key in ("part_load", "part_frames_per_s", "loads"):
             out[key] = {k: round(v, 4) for k, v in out[key].items()}
         for key in ("measured_s", "wall_s", "frame_cost_us", "demand", "capacity",
-                    "cpu_share"):
+                    "cpu_share", "real_clock_factor"):
             out[key] = round(out[key], 4)
         return out
 
@@ -186,7 +198,7 @@ class Calibration:
 
 def choose_scale(loads: dict[str, float], processes: bool, capacity: float,
                  margin: float) -> tuple[float, float]:
-    """(demand, scale) from the loads (see module doc, step 4); ``capacity`` in CPUs."""
+    """(demand, scale) from the loads (see module doc, step 5); ``capacity`` in CPUs."""
     total = sum(loads.values())
     demand = max(max(loads.values()), total / capacity) if processes else total
     scale = max(1.0, math.ceil(margin * demand * 10 - 1e-9) / 10)
@@ -207,7 +219,7 @@ def spin_rate(until: float) -> float:
 
 def parallel_capacity(cpus: int, seconds: float = CAPACITY_S) -> float:
     """What ``cpus`` processes side by side get, in CPUs of this process's lone speed
-    (module doc, step 3): the busy loop alone, then in ``cpus`` forked children over one
+    (module doc, step 4): the busy loop alone, then in ``cpus`` forked children over one
     wall-clock window. At least MIN_CAPACITY, at most ``cpus``."""
     solo = spin_rate(time.perf_counter() + seconds)
     start = time.perf_counter() + CAPACITY_START_S  # every child spins over this window
@@ -244,35 +256,55 @@ class PartsMeasurement:
     cpu_share: float  #: this process's CPU time / wall time (below 1: other work took some)
 
 
-def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
-                  seconds: float, warmup_s: float) -> PartsMeasurement:
-    """Run the parts on a stepped clock (module doc, step 1)."""
+def build_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
+                clock: TimeBase, log_dir: Path) -> tuple[dict[str, Part], BusLogger,
+                                                         list[can.BusABC]]:
+    """The run's parts on private virtual buses, on ``clock``: (parts by name, the logger
+    writing into ``log_dir``, a listener bus on the arm channel and one on the I/O channel).
+    The host sends START and the target from the start."""
     n = cfg.modules
     tag = uuid.uuid4().hex[:12]
     arm_ch, io_ch = f"calibrate-{tag}", f"calibrate-{tag}-io"
+    listeners = [can.Bus(interface="virtual", channel=ch) for ch in (arm_ch, io_ch)]
+    parts: dict[str, Part] = {}
+    arm, hil = open_pair("virtual", arm_ch, io_ch, {}, io_ids=plant_io_ids(n),
+                         modules=list(range(1, n + 1)))
+    parts["PLANT"] = PlantRuntime(plant_opts, arm, hil, clock)
+    for opts in node_opts:
+        arm, (hil_bus,) = open_pair("virtual", arm_ch, io_ch, {},
+                                    io_ids=node_io_ids(opts.index), modules=[opts.index])
+        parts[frames.module_node(opts.index)] = NodeRuntime(opts, arm, hil_bus, clock)
+    host = HostCommander(n, fd=cfg.fd)
+    host.set(mode="start", strategy=cfg.strategy, graph=cfg.graph)
+    host.set_target(np.asarray(cfg.target, dtype=float))
+    if cfg.p_ref is not None:
+        host.set_references(np.asarray(cfg.p_ref, dtype=float))
+    parts[frames.HOST] = HostPart(host, can.Bus(interface="virtual", channel=arm_ch),
+                                  cfg.host_period_ms, cfg.fd)
+    logs = [log_dir / f"arm{s}" for s in (".log", ".blf", ".asc")]
+    logger = BusLogger(None, logs, quiet=True, bitrate=cfg.bitrate)
+    parts[LOGGER] = LoggerPart(logger, can.Bus(interface="virtual", channel=arm_ch))
+    return parts, logger, listeners
+
+
+def _close(parts: dict[str, Part], logger: BusLogger | None,
+           listeners: list[can.BusABC]) -> None:
+    if logger is not None:
+        logger.close()
+    for part in parts.values():
+        part.close()
+    for bus in listeners:
+        bus.shutdown()
+
+
+def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
+                  seconds: float, warmup_s: float) -> PartsMeasurement:
+    """Run the parts on a stepped clock (module doc, step 1)."""
     clock = SteppedTimeBase()
     executor = Cooperative(clock)
-    parts: dict[str, Part] = {}
-    listeners = [can.Bus(interface="virtual", channel=ch) for ch in (arm_ch, io_ch)]
     with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
+        parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp))
         try:
-            arm, hil = open_pair("virtual", arm_ch, io_ch, {}, io_ids=plant_io_ids(n),
-                                 modules=list(range(1, n + 1)))
-            parts["PLANT"] = PlantRuntime(plant_opts, arm, hil, clock)
-            for opts in node_opts:
-                arm, (hil_bus,) = open_pair("virtual", arm_ch, io_ch, {},
-                                            io_ids=node_io_ids(opts.index), modules=[opts.index])
-                parts[frames.module_node(opts.index)] = NodeRuntime(opts, arm, hil_bus, clock)
-            host = HostCommander(n, fd=cfg.fd)
-            host.set(mode="start", strategy=cfg.strategy, graph=cfg.graph)
-            host.set_target(np.asarray(cfg.target, dtype=float))
-            if cfg.p_ref is not None:
-                host.set_references(np.asarray(cfg.p_ref, dtype=float))
-            parts[frames.HOST] = HostPart(host, can.Bus(interface="virtual", channel=arm_ch),
-                                          cfg.host_period_ms, cfg.fd)
-            logs = [Path(tmp) / f"arm{s}" for s in (".log", ".blf", ".asc")]
-            logger = BusLogger(None, logs, quiet=True, bitrate=cfg.bitrate)
-            parts[LOGGER] = LoggerPart(logger, can.Bus(interface="virtual", channel=arm_ch))
             for name, part in parts.items():
                 executor.add(name, part)
             stop = threading.Event()
@@ -285,13 +317,9 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
             executor.run(stop, round((warmup_s + seconds) * NS_PER_S))
             wall = time.perf_counter() - wall0
             share = min(1.0, (time.process_time() - cpu0) / max(wall, 1e-9))
-            tx = _sent_by(n, listeners, cfg.fd)
-            logger.close()
+            tx = _sent_by(cfg.modules, listeners, cfg.fd)
         finally:
-            for part in parts.values():
-                part.close()
-            for bus in listeners:
-                bus.shutdown()
+            _close(parts, logger, listeners)
     load = {name: (executor.busy_ns[name] - busy0[name]) / NS_PER_S / seconds
             for name in parts}
     overhead = max(0.0, wall / seconds - sum(load.values()))  # the executor's own loop
@@ -302,6 +330,28 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
         tx_per_s={name: tx.get(name, 0) / seconds for name in parts},
         rx_per_s={name: (_received(part) - rx0[name]) / seconds for name, part in parts.items()},
         cpu_share=share)
+
+
+def real_clock_factor(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
+                      m: PartsMeasurement, scale: float, seconds: float) -> float:
+    """How much more CPU the parts take per arm second on the real clock than on the stepped
+    one (module doc, step 2): the same parts in one executor at ``scale`` for ``seconds`` of
+    arm time; this thread's CPU time per arm second over the stepped run's. In [1, 4]."""
+    clock = TimeBase(scale)
+    executor = Cooperative(clock)
+    with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
+        parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp))
+        try:
+            for name, part in parts.items():
+                executor.add(name, part)
+            cpu0 = time.thread_time()
+            executor.run(threading.Event(), clock.now_ns() + round(seconds * NS_PER_S))
+            cpu = time.thread_time() - cpu0
+            _drain(listeners)
+        finally:
+            _close(parts, logger, listeners)
+    stepped = sum(m.load.values()) * m.cpu_share
+    return min(MAX_REAL_CLOCK_FACTOR, max(1.0, cpu / seconds / max(stepped, 1e-9)))
 
 
 def _received(part: Part) -> int:
@@ -331,7 +381,7 @@ def _sent_by(n: int, listeners: list[can.BusABC], fd: bool) -> dict[str, int]:
 def frame_cost_s(interface: str, io_channel: str, options: dict[str, Any],
                  count: int = FRAME_COUNT) -> float:
     """Wall seconds per frame sent and received on ``interface``'s channel ``io_channel``
-    through a receive thread and a queue, as a part process receives (module doc, step 2)."""
+    through a receive thread and a queue, as a part process receives (module doc, step 3)."""
     opts = io_options(interface, options, 0)
     tx = open_bus(interface, io_channel, options=opts, field="io_channel")
     rx = open_bus(interface, io_channel, options=dict(
@@ -400,6 +450,10 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
     quiet = [NodeOptions(**{**asdict(o), "loss": 0.0, "latency_ms": 0.0, "jitter_ms": 0.0})
              for o in node_opts]
     m = measure_parts(cfg, quiet, plant_opts, seconds, warmup_s)
+    _, trial_scale = choose_scale(m.load, False, 1.0, margin)
+    factor = real_clock_factor(cfg, quiet, plant_opts, m, trial_scale,
+                               max(TRIAL_MIN_S, seconds * TRIAL_SHARE))
+    m.load = {name: v * factor for name, v in m.load.items()}
     cpus = len(os.sched_getaffinity(0))
     per_s = part_frames(m, interface)
     if processes:
@@ -421,5 +475,6 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
     return Calibration(modules=cfg.modules, processes=processes, interface=interface,
                        rates=rates, measured_s=seconds, wall_s=m.wall_s, part_load=m.load,
                        part_frames_per_s=per_s, frame_cost_us=cost * 1e6, cpus=cpus,
-                       capacity=capacity, cpu_share=m.cpu_share, loads=loads,
+                       capacity=capacity, cpu_share=m.cpu_share,
+                       real_clock_factor=factor, loads=loads,
                        demand=demand, margin=float(margin), scale=scale)
