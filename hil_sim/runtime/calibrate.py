@@ -52,6 +52,8 @@ import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -297,39 +299,48 @@ def _close(parts: dict[str, Part], logger: BusLogger | None,
         bus.shutdown()
 
 
-def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
-                  seconds: float, warmup_s: float) -> PartsMeasurement:
-    """Run the parts on a stepped clock (module doc, step 1)."""
-    clock = SteppedTimeBase()
+@contextmanager
+def executor_with_parts(cfg: LoopConfig, node_opts: list[NodeOptions],
+                        plant_opts: PlantOptions, clock: TimeBase
+                        ) -> Iterator[tuple[Cooperative, dict[str, Part], list[can.BusABC]]]:
+    """An executor on ``clock`` with the run's parts added (build_parts, logs in a temporary
+    folder), and the listeners; every part, the logger and the listeners closed at exit."""
     executor = Cooperative(clock)
     with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
         parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp))
         try:
             for name, part in parts.items():
                 executor.add(name, part)
-            stop = threading.Event()
-            executor.run(stop, round(warmup_s * NS_PER_S))
-            busy0 = dict(executor.busy_ns)
-            rx0 = {name: _received(part) for name, part in parts.items()}
-            _drain(listeners)
-            cpu0 = time.process_time()
-            wall0 = time.perf_counter()
-            executor.run(stop, round((warmup_s + seconds) * NS_PER_S))
-            wall = time.perf_counter() - wall0
-            share = min(1.0, (time.process_time() - cpu0) / max(wall, 1e-9))
-            tx = _sent_by(cfg.modules, listeners, cfg.fd)
+            yield executor, parts, listeners
         finally:
             _close(parts, logger, listeners)
+
+
+def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
+                  seconds: float, warmup_s: float) -> PartsMeasurement:
+    """Run the parts on a stepped clock (module doc, step 1)."""
+    with executor_with_parts(cfg, node_opts, plant_opts, SteppedTimeBase()) as (
+            executor, parts, listeners):
+        stop = threading.Event()
+        executor.run(stop, round(warmup_s * NS_PER_S))
+        busy0 = dict(executor.busy_ns)
+        rx0 = {name: _received(part) for name, part in parts.items()}
+        _drain(listeners)
+        cpu0 = time.process_time()
+        wall0 = time.perf_counter()
+        executor.run(stop, round((warmup_s + seconds) * NS_PER_S))
+        wall = time.perf_counter() - wall0
+        share = min(1.0, (time.process_time() - cpu0) / max(wall, 1e-9))
+        tx = _sent_by(cfg.modules, listeners, cfg.fd)
+        rx = {name: (_received(part) - rx0[name]) / seconds for name, part in parts.items()}
     load = {name: (executor.busy_ns[name] - busy0[name]) / NS_PER_S / seconds
             for name in parts}
     overhead = max(0.0, wall / seconds - sum(load.values()))  # the executor's own loop
     total = sum(load.values()) or 1.0
     load = {name: v + overhead * v / total for name, v in load.items()}
-    return PartsMeasurement(
-        wall_s=wall, load=load,
-        tx_per_s={name: tx.get(name, 0) / seconds for name in parts},
-        rx_per_s={name: (_received(part) - rx0[name]) / seconds for name, part in parts.items()},
-        cpu_share=share)
+    return PartsMeasurement(wall_s=wall, load=load,
+                            tx_per_s={name: tx.get(name, 0) / seconds for name in parts},
+                            rx_per_s=rx, cpu_share=share)
 
 
 def real_clock_factor(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
@@ -338,18 +349,11 @@ def real_clock_factor(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts:
     one (module doc, step 2): the same parts in one executor at ``scale`` for ``seconds`` of
     arm time; this thread's CPU time per arm second over the stepped run's. In [1, 4]."""
     clock = TimeBase(scale)
-    executor = Cooperative(clock)
-    with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
-        parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp))
-        try:
-            for name, part in parts.items():
-                executor.add(name, part)
-            cpu0 = time.thread_time()
-            executor.run(threading.Event(), clock.now_ns() + round(seconds * NS_PER_S))
-            cpu = time.thread_time() - cpu0
-            _drain(listeners)
-        finally:
-            _close(parts, logger, listeners)
+    with executor_with_parts(cfg, node_opts, plant_opts, clock) as (executor, _, listeners):
+        cpu0 = time.thread_time()
+        executor.run(threading.Event(), clock.now_ns() + round(seconds * NS_PER_S))
+        cpu = time.thread_time() - cpu0
+        _drain(listeners)
     stepped = sum(m.load.values()) * m.cpu_share
     return min(MAX_REAL_CLOCK_FACTOR, max(1.0, cpu / seconds / max(stepped, 1e-9)))
 
