@@ -119,17 +119,16 @@ def test_multi_process_arm_reaches_its_target(converged, record_property) -> Non
 
 
 def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
-    """(t [s of arm time] from the first frame, module, state, fault flags, stale neighbours)
-    per ModuleStatus frame of arm.log (whose timestamps are wall-clock: divided by the run's
-    time scale)."""
-    scale = json.loads((out / "summary.json").read_text())["runtime"]["time_scale"]
+    """(t [s of arm time] from the run's t = 0, module, state, fault flags, stale neighbours)
+    per ModuleStatus frame of arm.log (whose timestamps are Unix time: less the run's
+    ``t0_unix``, divided by its time scale)."""
+    runtime = json.loads((out / "summary.json").read_text())["runtime"]
+    scale, t0 = runtime["time_scale"], runtime["t0_unix"]
     codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(3).frames
               if f.kind == frames.KIND_MODULE_STATUS}
     raw = [0] * 8
     rows = []
-    t0 = None
     for msg in can.LogReader(str(out / "arm.log")):
-        t0 = msg.timestamp if t0 is None else t0
         if msg.arbitration_id in codecs:
             module, codec = codecs[msg.arbitration_id]
             codec.unpack(msg.data, raw)
@@ -158,7 +157,7 @@ def test_every_part_ran_in_its_own_process_and_stopped(run, record_property) -> 
 def test_killed_node_is_flagged_and_the_leader_keeps_running(run) -> None:
     _, out = run
     rows = _status(out)
-    t_kill = min(t for t, m, *_ in rows if m == 2 and t > 1.0) + KILL_S  # ~ START-relative
+    t_kill = KILL_S  # the log's times count from the run's t = 0, as --kill does
     dead = [r for r in rows if t_kill + 1.0 <= r[0] <= t_kill + 2.5]
     assert dead and not [r for r in dead if r[1] == 2], "MODULE_02 still sent while killed"
     for module in (1, 3):

@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
         "dynamic_hz": args.dynamic_hz, "plant_dt_ms": args.plant_dt_ms,
         "time_scale": opts.time_scale, "calibration": launch.calibration and
         launch.calibration.to_json(), "executor": launch.executor_stats(),
-        "events": launch.events, "loops": result.loop_stats,
+        "t0_unix": launch.t0_unix, "events": launch.events, "loops": result.loop_stats,
         "missed_fraction": missed_fractions(result.loop_stats)}
     if not args.no_figures:
         from hil_sim.figures import write_figures

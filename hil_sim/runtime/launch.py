@@ -174,7 +174,8 @@ class Launch:
         self.executor_stop = threading.Event()
         self.executor_thread: threading.Thread | None = None
         self.parts: dict[str, Any] = {}  # name -> runtime in the executor (virtual)
-        self.t0 = 0.0
+        self.t0 = 0.0  # arm time [s] when every module was up (t = 0 of the run)
+        self.t0_unix = 0.0  # that instant in Unix time [s] (python-can's timestamps)
         self.events: list[tuple[float, str]] = []
 
     # --- parts ----------------------------------------------------------------------------
@@ -320,6 +321,7 @@ class Launch:
                 self._start_node(i)
             self._wait_ready(host, host_port)
             self.t0 = self.timebase.now_s()
+            self.t0_unix = time.time()  # the same instant on the bus logs' clock
             self._drive(host, host_port)
         finally:
             self._stop_everything()
