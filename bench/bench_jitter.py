@@ -28,7 +28,7 @@ SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.
 
 def measure(interface: str, duration_s: float) -> dict:
     """Run one node for duration_s on interface; its loop statistics."""
-    from hil_sim.closed_loop import _message
+    from hil_sim.closed_loop import frame_message
     from hil_sim.plant_io import PlantIO
     from hil_sim.runtime.interfaces import default_io_channel
     from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
@@ -49,7 +49,7 @@ def measure(interface: str, duration_s: float) -> dict:
         nxt = time.monotonic()
         while not stop.is_set():
             for f in pio.pose_frames(readings)[:2]:
-                feed.send(_message(f))
+                feed.send(frame_message(f))
             nxt += 1e-3
             time.sleep(max(0.0, nxt - time.monotonic()))
 

@@ -288,10 +288,10 @@ class ClosedLoop:
         if self.plan.faults:
             r = self._apply_sensor_faults(r)
         for frame in self.plant_io.pose_frames(r):
-            self.plant_hil.send(_message(frame))
+            self.plant_hil.send(frame_message(frame))
         if self.plant.steps % 10 == 0:
             for frame in self.plant_io.gravity_frames(r):
-                self.plant_hil.send(_message(frame))
+                self.plant_hil.send(frame_message(frame))
 
     def _apply_sensor_faults(self, r):
         t = self.sched.now_s
@@ -371,7 +371,8 @@ class ClosedLoop:
             rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s)
 
 
-def _message(frame) -> can.Message:
+def frame_message(frame) -> can.Message:
+    """A classic python-can message of a firmware TxFrame (its ID and first ``length`` bytes)."""
     return can.Message(arbitration_id=frame.can_id, is_extended_id=False,
                        data=bytes(frame.buf[:frame.length]))
 

@@ -50,7 +50,7 @@ def config_from_tables(data: dict[str, Any], name: str = "scenario",
     if bad:
         raise ValueError(f"{name}: [run] has unknown field(s) {sorted(bad)}")
     if "target" in run:
-        run["target"] = _vector(run["target"], f"{name}: run.target")
+        run["target"] = vector3(run["target"], f"{name}: run.target")
     for key in ("agent", "dynamic"):
         if not isinstance(data.get(key, {}), dict):
             raise ValueError(f"{name}: [{key}] must be a table")
@@ -68,7 +68,9 @@ def config_from_tables(data: dict[str, Any], name: str = "scenario",
     return cfg
 
 
-def _vector(value: Any, field: str) -> tuple[float, float, float]:
+def vector3(value: Any, field: str) -> tuple[float, float, float]:
+    """Three finite floats x, y, z from a sequence or a "x,y,z" string; ValueError naming
+    ``field`` otherwise."""
     if isinstance(value, str):
         value = value.split(",")
     try:

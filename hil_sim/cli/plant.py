@@ -13,7 +13,7 @@ from hil_sim.runtime.options import (
     run_part,
 )
 from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
-from hil_sim.scenario import _vector
+from hil_sim.scenario import vector3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     opts = PlantOptions(modules=args.modules, plant_dt_ms=args.plant_dt_ms,
                         tracker_period_ms=args.tracker_period_ms,
-                        target=_vector(args.target, "target"), gravity=args.gravity,
+                        target=vector3(args.target, "target"), gravity=args.gravity,
                         seed=args.seed)
     opts.check()
     runtime = run_part(args, lambda arm, hil, timebase: PlantRuntime(opts, arm, hil, timebase),

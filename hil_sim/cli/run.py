@@ -18,13 +18,17 @@ DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario TOML (default: the paper's 3-module Consensus case)")
-    parser.add_argument("--modules", type=int)
-    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"))
-    parser.add_argument("--graph", choices=("path", "all", "star"))
-    parser.add_argument("--law", choices=("default", "paper"))
+    parser.add_argument("--modules", type=int, help="number of modules N")
+    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
+                        help="shape strategy (default: the scenario's)")
+    parser.add_argument("--graph", choices=("path", "all", "star"),
+                        help="communication graph of the consensus laws")
+    parser.add_argument("--law", choices=("default", "paper"),
+                        help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--duration", type=float, help="simulated seconds")
-    parser.add_argument("--seed", type=int)
+    parser.add_argument("--seed", type=int,
+                        help="seed of the plant's sensor noise and the bus faults")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")

@@ -22,7 +22,7 @@ import can
 import numpy as np
 
 from firmware import frames
-from hil_sim.closed_loop import _message
+from hil_sim.closed_loop import frame_message
 from hil_sim.plant_io import PlantIO
 from hil_sim.runtime.deadline import NS_PER_S, Periodic
 from hil_sim.runtime.part import Part
@@ -114,7 +114,7 @@ class PlantRuntime(Part):
     def _send_hil(self, module: int, frame) -> None:
         """Send one frame of module (1-based) on its I/O bus."""
         try:
-            self.hil[(module - 1) % len(self.hil)].send(_message(frame))
+            self.hil[(module - 1) % len(self.hil)].send(frame_message(frame))
         except (can.CanError, OSError):
             self.hil_errors += 1
 
