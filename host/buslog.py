@@ -8,14 +8,12 @@ candump format); channels as text, a number for any channel that is or ends in a
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 #: log file suffixes and the python-can writer/reader used for them
 LOG_SUFFIXES: tuple[str, ...] = (".log", ".asc", ".blf")
 
-_TRAILING_DIGITS = re.compile(r"(\d+)$")
 
 
 class LogError(Exception):
@@ -63,13 +61,14 @@ class Log:
 
 
 def normalise_channel(channel: object) -> str:
-    """``0``, ``"can0"``, ``"vcan0"`` -> ``"0"``; other names unchanged; None -> ``""``."""
+    """``0``, ``"can0"``, ``"vcan0"`` -> ``"0"`` (python-can's ``channel2int``); other names
+    unchanged; None -> ``""``."""
+    from can.util import channel2int  # runtime dependency, imported only when needed
+
     if channel is None:
         return ""
-    if isinstance(channel, int):
-        return str(channel)
-    match = _TRAILING_DIGITS.search(str(channel))
-    return str(int(match.group(1))) if match else str(channel)
+    number = channel2int(channel)
+    return str(channel) if number is None else str(number)
 
 
 def _has_asc_header(path: Path) -> bool:

@@ -29,7 +29,8 @@ from can.util import channel2int
 
 from host import bitlen
 
-_WRITERS = {".log": "CanutilsLogWriter", ".asc": "ASCWriter", ".blf": "BLFWriter"}
+#: the log formats the bus tools read back (host/buslog.py), by suffix
+SUFFIXES: tuple[str, ...] = (".asc", ".blf", ".log")
 
 
 @dataclass
@@ -44,14 +45,14 @@ class Counters:
 
 
 def open_writer(path: str | Path) -> Any:
-    """The python-can writer for ``path``'s suffix; ValueError names an unsupported suffix."""
+    """python-can's writer for ``path``'s suffix (``can.Logger`` picks it: candump .log, .asc,
+    .blf); ValueError names a suffix the bus tools do not read back."""
     import can
 
     p = Path(path)
-    name = _WRITERS.get(p.suffix.lower())
-    if name is None:
-        raise ValueError(f"out: {p} must end in one of {sorted(_WRITERS)}")
-    return getattr(can, name)(str(p))
+    if p.suffix.lower() not in SUFFIXES:
+        raise ValueError(f"out: {p} must end in one of {list(SUFFIXES)}")
+    return can.Logger(str(p))
 
 
 class BusLogger:
