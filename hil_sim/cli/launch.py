@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hil_sim.cli.run import scenario_config
+from hil_sim.cli.run import add_scenario_arguments, scenario_config
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS
 from hil_sim.runtime.launch import (
     MAX_MISSED_FRACTION,
@@ -22,18 +22,8 @@ from hil_sim.summary import summarize, table
 def add_arm_arguments(parser: argparse.ArgumentParser) -> None:
     """The arm, its buses, rates and process layout, and the calibration's options (shared by
     ``softarm launch`` and ``softarm calibrate``)."""
-    parser.add_argument("scenario", nargs="?", default=None,
-                        help="scenario TOML (default: the paper's 3-module Consensus case)")
+    add_scenario_arguments(parser)
     add_bus_arguments(parser)
-    parser.add_argument("--modules", type=int, help="number of modules N")
-    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
-                        help="shape strategy (default: the scenario's)")
-    parser.add_argument("--graph", choices=("path", "all", "star"),
-                        help="communication graph of the consensus laws")
-    parser.add_argument("--law", choices=("default", "paper"),
-                        help="leader law: this project's default or the paper's as printed")
-    parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
-    parser.add_argument("--seed", type=int, help="seed of the plant's sensor noise and faults")
     parser.add_argument("--processes", action="store_true",
                         help="one OS process per module and for the plant also on virtual "
                              "(always so on other interfaces)")

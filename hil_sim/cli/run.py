@@ -15,7 +15,9 @@ from hil_sim.summary import summarize, table
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_consensus.toml"
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """The scenario file and the arm options that override it (read by scenario_config);
+    shared by ``softarm run``, ``launch`` and ``calibrate``."""
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario TOML (default: the paper's 3-module Consensus case)")
     parser.add_argument("--modules", type=int, help="number of modules N")
@@ -26,9 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--law", choices=("default", "paper"),
                         help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
-    parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--seed", type=int,
                         help="seed of the plant's sensor noise and the bus faults")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(parser)
+    parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
