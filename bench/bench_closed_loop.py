@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
-from host.reference import tip_position  # noqa: E402
+from host.reference.kinematics import tip_position  # noqa: E402
 
 
 def main() -> None:

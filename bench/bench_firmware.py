@@ -5,7 +5,7 @@ reference, in one run (ratios side by side: this machine is noisy).
 
 Kinematic step: firmware.agent.agent_step of one module (a follower, and the leader with its
 family Jacobian, for each strategy; the planned leader's once-per-target solve for N = 12,
-16) against host.reference_laws.law_rates for the whole arm
+16) against host.reference.laws.law_rates for the whole arm
 divided by N (the reference is vectorised over modules). Dynamic step: the node's IK from the
 sensed pose + strain + firmware.dynamic_control.dyn_step, against the float equivalent
 (host.plant.sensors.fit_cc + numpy PID).
@@ -21,9 +21,9 @@ import numpy as np
 from firmware import agent as ag
 from firmware.cc_kinematics import cc_ik_q24, cc_rotation_q30, cc_tip_q24
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
-from host.reference import position
-from host.reference_laws import LawConfig, branch_hints, law_rates
-from host.shapes import random_case
+from host.reference.kinematics import position
+from host.reference.laws import LawConfig, branch_hints, law_rates
+from host.reference.shapes import random_case
 
 Q24 = 1 << 24
 

@@ -29,10 +29,10 @@ SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.
 def measure(interface: str, duration_s: float) -> dict:
     """Run one node for duration_s on interface; its loop statistics."""
     from hil_sim.closed_loop import frame_message
-    from hil_sim.plant_io import PlantIO
     from hil_sim.runtime.interfaces import default_io_channel
     from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
     from hil_sim.runtime.options import DEFAULT_CHANNELS, node_io_ids, open_pair
+    from host.nodes.plant_io import PlantIO
     from host.plant.plant import Plant, PlantConfig
     from host.plant.sensors import SensorConfig
 

@@ -5,7 +5,7 @@
 
 Each of N nodes sends one 8-byte frame every period on its own drifting, jittery clock, all
 other nodes receive and drain their queues. Modes: ``arm`` (arbitrated, payload changes every
-frame so the duration cache misses and host/bitlen.py runs per frame), ``arm-const`` (constant
+frame so the duration cache misses and host/bus/bitlen.py runs per frame), ``arm-const`` (constant
 payload, cache hits), ``ideal`` (the point-to-point HIL channel). Then ``loop``: the traffic
 pattern of the 5-module closed loop, 1,500 frames/s on the arbitrated arm bus (7 nodes) plus
 10,000 frames/s on the ideal HIL channel (6 nodes), bus cost only (no firmware, no plant).

@@ -2,7 +2,8 @@
 
 Ideal communication, straight start (k = 1e-4), dt = 0.01 s, t_max = 40 s. Rows: the paper's
 targets (3 and 5 modules; formation with a random feasible reference shape) and random
-reachable non-planar targets of each family (``host.shapes.random_case``). Optional columns:
+reachable non-planar targets of each family (``host.reference.shapes.random_case``).
+Optional columns:
 the default law with a 0.2 s first-order lag of the achieved q, and with 30 % i.i.d. loss of
 neighbour frames (hold last value).
 
@@ -27,9 +28,9 @@ from dataclasses import replace
 import numpy as np
 
 from hil_sim.kinematic_loop import run_kinematic
-from host.kinsim import simulate_kinematic
-from host.reference_laws import STRATEGIES, default_config
-from host.shapes import PAPER_TARGETS, formation_for_target, random_case
+from hil_sim.reference_loop import simulate_kinematic
+from host.reference.laws import STRATEGIES, default_config
+from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
 
 def _fmt(err: float, t1: float) -> str:

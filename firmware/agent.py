@@ -5,7 +5,7 @@ its own measured q_i, the last local tip positions p_j received from its graph n
 for the leader (i = N) the tracker's world tip position and the target — into a new commanded
 configuration q_cmd. The same code runs for any N and any index; strategy and graph change at
 run time. The exact law, step by step, is in docs/control_laws.md; the float64 reference is
-host/reference_laws.py.
+host/reference/laws.py.
 
 Default law (``LAW_DEFAULT``):
   1. p_i = p(q_i); collaborative velocity v_i = -c sum_j a_ij (p_i - w_ij * p_j - z_ij) over the

@@ -1,6 +1,6 @@
 """The ONE definition of every CAN frame and signal of SoftArm-CAN, as plain data.
 
-Everything else is generated from or configured by this module: the DBC files (host/dbcgen.py),
+Everything else is generated from or configured by this module: the DBC files (host/bus/dbcgen.py),
 docs/protocol.md, the firmware codecs (firmware/codec.py) and the receive checks
 (firmware/rx_check.py). Standard library only; floats appear only in this definition (used at
 init / generation time, never in a firmware step).

@@ -1,7 +1,7 @@
 """The firmware's only view of a CAN controller: a transmit port (the narrow waist).
 
 On a microcontroller this is the CAN peripheral's mailbox write; in the simulator and on a
-python-can bus it is an adapter outside the firmware (``BusTxPort`` in hil_sim/closed_loop.py,
+python-can bus it is an adapter outside the firmware (``BusTxPort`` in host/nodes/canport.py,
 ``SafeTxPort`` in hil_sim/runtime/pump.py). Receiving is the other way
 round: whoever owns the controller calls ``ModuleNode.on_arm_frame`` / ``on_hil_frame`` from
 its receive interrupt (or poll loop). The firmware never imports python-can.

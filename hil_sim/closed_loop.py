@@ -4,7 +4,8 @@ Parts (each its own module): N firmware nodes (firmware/node.py) on their own dr
 jittery clocks (hil_sim/clock.py); the arm bus, a modelled CAN bus with arbitration and exact
 frame durations (hil_sim/simbus.py), and the HIL I/O channel, an ideal point-to-point channel
 (sensors and pressures, dbc/hil_io.dbc); the plant (host/plant), stepped every plant dt in
-global time; the tip tracker (host/tracker.py) and the host commander (host/commander.py) as
+global time; the tip tracker (host/nodes/tracker.py) and the host commander
+(host/nodes/commander.py) as
 nodes on the arm bus; faults from one seeded plan (hil_sim/faults.py); a tap that logs the
 arm bus. Everything is driven by one Scheduler (hil_sim/scheduler.py), so a run is a pure
 function of its configuration and seed.
@@ -24,15 +25,16 @@ from firmware import frames
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
 from hil_sim.faults import FaultPlan, IidLoss, Latency, Scope
-from hil_sim.plant_io import PlantIO
+from hil_sim.reference_loop import settle_time
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.simbus import SimBus, SimNodeBus
-from host.commander import HostCommander
-from host.kinsim import settle_time
+from host.nodes.canport import BusTxPort
+from host.nodes.commander import HostCommander
+from host.nodes.plant_io import PlantIO
+from host.nodes.tracker import TipTracker
 from host.plant.integrator import IntegratorParams
 from host.plant.plant import Plant, PlantConfig
 from host.plant.sensors import SensorConfig
-from host.tracker import TipTracker
 
 MS = 1_000_000  # ns
 
@@ -194,20 +196,6 @@ class ModuleSlot:
 
     def restart(self, _node=None) -> None:
         self.firmware = self.boot()
-
-
-class BusTxPort:
-    """firmware.port.TxPort on a python-can bus: one can.Message per frame."""
-
-    def __init__(self, bus: can.BusABC, fd: bool) -> None:
-        self.bus = bus
-        self.fd = fd
-
-    def send(self, can_id: int, data: bytearray, length: int) -> bool:
-        msg = can.Message(arbitration_id=can_id, is_extended_id=False, data=bytes(data[:length]),
-                          is_fd=self.fd and length > 8, bitrate_switch=self.fd and length > 8)
-        self.bus.send(msg)
-        return True
 
 
 class ClosedLoop:

@@ -1,5 +1,5 @@
 """The fault vocabulary of SoftArm-CAN: ONE set of fault objects for the simulated bus
-(hil_sim/simbus.py), the live-bus wrapper (hil_sim/livefaults.py) and the closed loop.
+(hil_sim/simbus.py), the live-bus wrapper (hil_sim/runtime/livefaults.py) and the closed loop.
 
 A fault is an immutable description (a frozen dataclass). A :class:`FaultPlan` holds a list of
 them and one master ``seed``; it hands each user its own seeded state:

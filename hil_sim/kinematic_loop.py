@@ -4,8 +4,9 @@ Every kinematic period each module's agent (firmware/agent.py, fixed point) gets
 q (= its last command, or a first-order lag of it), the current local tip positions of all
 other modules (ideal communication: every tip frame arrives, fresh), and the leader gets the
 world tip position of the arm (an ideal tracker: the constant-curvature chain of DESIGN.md,
-evaluated in float64 by host/reference.py) and the target. This is the firmware-side twin of
-host/kinsim.py (the float64 reference loop) and the engine of ``softarm demo``.
+evaluated in float64 by host/reference/kinematics.py) and the target. This is the
+firmware-side twin of
+hil_sim/reference_loop.py (the float64 reference loop) and the engine of ``softarm demo``.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ import numpy as np
 
 from firmware import agent as ag
 from firmware import params
-from host import reference as ref
-from host.kinsim import settle_time
+from hil_sim.reference_loop import settle_time
+from host.reference import kinematics as ref
 
 Q24 = float(1 << 24)
 

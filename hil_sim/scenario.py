@@ -83,7 +83,7 @@ def vector3(value: Any, field: str) -> tuple[float, float, float]:
 
 
 def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str) -> np.ndarray:
-    from host.shapes import formation_for_target
+    from host.reference.shapes import formation_for_target
 
     if "p_ref" in table:
         p = np.asarray(table["p_ref"], dtype=float)

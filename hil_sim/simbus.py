@@ -7,7 +7,7 @@ Everything runs on the :class:`~hil_sim.scheduler.Scheduler`; there are no threa
 
 Arbitrated mode (default, a real CAN bus):
 
-- Frame duration = the exact bit count of host/bitlen.py (stuff bits included, SOF to the end of
+- Frame duration = the exact bit count of host/bus/bitlen.py (stuff bits included, SOF to the end of
   the 3-bit intermission) at ``bitrate`` (and ``data_bitrate`` for the BRS phase of CAN FD
   frames), rounded to the ns; computed at ``send`` and cached by frame content.
 - When the bus is idle and frames are pending, arbitration picks the frame with the lowest
@@ -62,7 +62,7 @@ from can.typechecking import CanFilters
 from hil_sim.clock import NS_PER_S, s_to_ns
 from hil_sim.faults import ERROR_FRAME_BITS, Babbler, FaultPlan, FrameFaults
 from hil_sim.scheduler import ORDER_BUS, Scheduler, SimNode
-from host import bitlen
+from host.bus import bitlen
 
 TX_QUEUE_KINDS: tuple[str, ...] = ("priority", "fifo")
 DUPLICATE_EXTRA_BITS: int = ERROR_FRAME_BITS - 3  #: error at the last EOF bit: no IFS before it
@@ -329,7 +329,7 @@ class SimBus:
 
     # --- timing -------------------------------------------------------------------------------
     def frame_timing(self, msg: can.Message) -> tuple[int, int]:
-        """(duration [ns], total bits) of ``msg`` on this bus, from host/bitlen.py (cached)."""
+        """(duration [ns], total bits) of ``msg`` on this bus, from host/bus/bitlen.py (cached)."""
         key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_fd,
                msg.bitrate_switch, msg.dlc, bytes(msg.data))
         hit = self._cache.get(key)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from hil_sim.closed_loop import LoopResult
-from host.reference import position
+from host.reference.kinematics import position
 
 W = np.array([1.0, -1.0, 1.0])  # bipartite weight: p(-k, -phi, s) = W * p(k, phi, s)
 

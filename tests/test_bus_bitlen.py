@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host import bitlen
+from host.bus import bitlen
 
 
 def _s(groups: str) -> list[int]:

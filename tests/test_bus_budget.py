@@ -12,7 +12,7 @@ from cantools.database import Database, Message, Signal
 from cantools.database.can import Node
 
 from hil_sim.cli import budget as budget_cli
-from host import busbudget, busdbc, schedulability
+from host.bus import dbc_spec, schedulability, static_budget
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,18 +50,18 @@ def dbc(tmp_path: Path) -> Path:
 
 
 def test_selection_by_module_count_and_rates(dbc: Path) -> None:
-    spec = busdbc.load(dbc)
+    spec = dbc_spec.load(dbc)
     assert (spec.modules, spec.kinematic_ms) == (10, 10)
-    flows = busdbc.select_flows(spec, 3, {"kinematic": 200})
+    flows = dbc_spec.select_flows(spec, 3, {"kinematic": 200})
     assert [f.name for f in flows] == ["Host", "Tip_01", "Tip_02", "Tip_03"]
     assert [float(f.period) for f in flows] == [0.1, 0.005, 0.005, 0.005]
-    assert float(busdbc.select_flows(spec, 2, {"Tip_02": 50})[2].period) == 0.02
+    assert float(dbc_spec.select_flows(spec, 2, {"Tip_02": 50})[2].period) == 0.02
     with pytest.raises(ValueError, match="modules"):
-        busdbc.select_flows(spec, 11)
+        dbc_spec.select_flows(spec, 11)
     with pytest.raises(ValueError, match="rates"):
-        busdbc.select_flows(spec, 2, {"Nope*": 5})
+        dbc_spec.select_flows(spec, 2, {"Nope*": 5})
     with pytest.raises(ValueError, match="rates"):
-        busdbc.parse_rates(["kinematic=fast"])
+        dbc_spec.parse_rates(["kinematic=fast"])
 
 
 def test_largest_n_by_hand(dbc: Path) -> None:
@@ -73,17 +73,19 @@ def test_largest_n_by_hand(dbc: Path) -> None:
     Ceiling 1.0: N = 9 has load 0.983 but R(Tip_09) = 1.08 (Host) + 8 x 1.08 + 1.08 = 10.8 > 10;
     N = 8: R(Tip_08) = 9.72 ms <= 10 -> 8 (schedulability binds).
     """
-    spec = busdbc.load(dbc)
-    config = busbudget.Config(bitrate=125_000, load_ceiling=0.8)
-    assert busbudget.largest_modules(spec, config) == 7
-    full = busbudget.Config(bitrate=125_000, load_ceiling=1.0)
-    assert busbudget.largest_modules(spec, full) == 8
-    v9 = busbudget.budget(spec, busbudget.Config(modules=9, bitrate=125_000, load_ceiling=1.0))
+    spec = dbc_spec.load(dbc)
+    config = static_budget.Config(bitrate=125_000, load_ceiling=0.8)
+    assert static_budget.largest_modules(spec, config) == 7
+    full = static_budget.Config(bitrate=125_000, load_ceiling=1.0)
+    assert static_budget.largest_modules(spec, full) == 8
+    v9 = static_budget.budget(
+        spec, static_budget.Config(modules=9, bitrate=125_000, load_ceiling=1.0))
     assert v9.worst_case_load == pytest.approx(0.108 * 9 + 0.0108)
     tip9 = v9.results[-1]
     assert tip9.flow.name == "Tip_09" and tip9.response_time == pytest.approx(10.8e-3)
     assert not v9.ok
-    v8 = busbudget.budget(spec, busbudget.Config(modules=8, bitrate=125_000, load_ceiling=1.0))
+    v8 = static_budget.budget(
+        spec, static_budget.Config(modules=8, bitrate=125_000, load_ceiling=1.0))
     assert v8.results[-1].response_time == pytest.approx(9.72e-3) and v8.ok
 
 
@@ -94,25 +96,25 @@ def test_largest_kinematic_rate_by_hand(dbc: Path) -> None:
     (busy period 3.24 < T, one instance) -> r <= 308.6 Hz; the load limit 2.16 r + 0.0108 <= 1
     allows 457 Hz. So 308 Hz.
     """
-    spec = busdbc.load(dbc)
-    config = busbudget.Config(modules=2, bitrate=125_000, load_ceiling=1.0)
-    assert busbudget.largest_kinematic_rate(spec, config) == 308
-    ceiling = busbudget.Config(modules=2, bitrate=125_000, load_ceiling=0.5)
-    assert busbudget.largest_kinematic_rate(spec, ceiling) == 226  # (0.5 - 0.0108) / 2.16e-3
+    spec = dbc_spec.load(dbc)
+    config = static_budget.Config(modules=2, bitrate=125_000, load_ceiling=1.0)
+    assert static_budget.largest_kinematic_rate(spec, config) == 308
+    ceiling = static_budget.Config(modules=2, bitrate=125_000, load_ceiling=0.5)
+    assert static_budget.largest_kinematic_rate(spec, ceiling) == 226  # (0.5 - 0.0108) / 2.16e-3
 
 
 def test_static_expected_load(dbc: Path) -> None:
-    spec = busdbc.load(dbc)
-    config = busbudget.Config(modules=3, bitrate=1_000_000)
-    flows = busbudget.flows(spec, config)
+    spec = dbc_spec.load(dbc)
+    config = static_budget.Config(modules=3, bitrate=1_000_000)
+    flows = static_budget.flows(spec, config)
     bus = schedulability.Bus(1_000_000)
-    expected = busbudget.static_expected_load(spec, config)
+    expected = static_budget.static_expected_load(spec, config)
     assert expected == pytest.approx(schedulability.expected_load(flows, bus))
     # 111 unstuffed bits per frame plus a few expected stuff bits; worst case 135
     assert (
         (3 * 111 / 0.01 + 111 / 0.1) / 1e6
         < expected
-        < busbudget.budget(spec, config).worst_case_load
+        < static_budget.budget(spec, config).worst_case_load
     )
 
 

@@ -17,9 +17,9 @@ import cantools
 import pytest
 
 from firmware import e2e
-from host import busbudget, busdbc, busreport
-from host.buslog import read_log
-from host.buslogger import BusLogger
+from host.bus import dbc_spec, log_analysis, static_budget
+from host.bus.log_reader import read_log
+from host.bus.logger import BusLogger
 
 simbus = pytest.importorskip("hil_sim.simbus")
 scheduler = pytest.importorskip("hil_sim.scheduler")
@@ -46,14 +46,14 @@ def _values(message: cantools.database.Message, rng: random.Random) -> dict[str,
 
 def _run(tmp_path: Path, modules: int, bitrate: int, seconds: float) -> Path:
     db = cantools.database.load_file(str(DBC))
-    spec = busdbc.load(DBC)
+    spec = dbc_spec.load(DBC)
     sched = scheduler.Scheduler()
     log = tmp_path / f"cosim_{modules}_{bitrate}.log"
     logger = BusLogger(None, [log], quiet=True)
     bus = simbus.SimBus(sched, "arm", bitrate=bitrate, tap=logger.handle)
     rng = random.Random(modules * 7 + bitrate)
     ports: dict[str, object] = {}
-    selected = {f.name for f in busdbc.select_flows(spec, modules)}
+    selected = {f.name for f in dbc_spec.select_flows(spec, modules)}
     for message in db.messages:
         if message.name not in selected:
             continue
@@ -98,23 +98,23 @@ def test_measured_load_and_latency_match_the_analysis(
     tmp_path: Path, modules: int, bitrate: int
 ) -> None:
     log = _run(tmp_path, modules, bitrate, seconds=3.0)
-    spec = busdbc.load(DBC)
-    report = busreport.analyse(
-        read_log(log), spec, busreport.Options(bitrate=bitrate, tx_channel="1")
+    spec = dbc_spec.load(DBC)
+    report = log_analysis.analyse(
+        read_log(log), spec, log_analysis.Options(bitrate=bitrate, tx_channel="1")
     )
     assert report["failed"] == []
-    config = busbudget.Config(modules=modules, bitrate=bitrate)
+    config = static_budget.Config(modules=modules, bitrate=bitrate)
     measured = report["load"]["measured_mean"]
     # static expectation of the configuration (DBC frames of N modules at their cycle times)
     # with each frame's mean wire time: equal within 1 % (the log spans 299 periods + a frame)
     seconds = {row["can_id"]: row["mean_duration_s"] for row in report["ids"]}
-    static = busbudget.static_expected_load(spec, config, frame_seconds=seconds)
+    static = static_budget.static_expected_load(spec, config, frame_seconds=seconds)
     assert measured == pytest.approx(static, rel=0.01)
     # the purely static model (random payload bits) is within 2 % for these payloads
-    assert measured == pytest.approx(busbudget.static_expected_load(spec, config), rel=0.02)
+    assert measured == pytest.approx(static_budget.static_expected_load(spec, config), rel=0.02)
     assert report["load"]["overlapping_frames"] == 0
     rows = report["ids"]
-    assert len(rows) == len(busdbc.select_flows(spec, modules))
+    assert len(rows) == len(dbc_spec.select_flows(spec, modules))
     assert report["latency"]["pairs"] == report["frames"]
     for row in rows:
         assert row["lost"] == row["gaps"] == row["crc_failures"] == 0

@@ -10,9 +10,9 @@ from pathlib import Path
 import can
 import pytest
 
-from host import bitlen
-from host.buslog import read_log
-from host.buslogger import BusLogger, Counters, open_writer
+from host.bus import bitlen
+from host.bus.log_reader import read_log
+from host.bus.logger import BusLogger, Counters, open_writer
 
 
 def _messages(n: int) -> list[can.Message]:
@@ -80,7 +80,7 @@ def test_bad_outputs_named(tmp_path: Path) -> None:
 
 
 def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from host.buslogger import main
+    from host.bus.logger import main
 
     out = tmp_path / "cli.blf"
     assert main(["--interface", "virtual", "--channel", "cli0", "--duration", "0.2", str(out)]) == 0

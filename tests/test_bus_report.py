@@ -16,8 +16,8 @@ from cantools.database.conversion import BaseConversion
 
 from firmware import e2e
 from hil_sim.cli import report as report_cli
-from host import bitlen, busdbc, busreport
-from host.buslog import read_log
+from host.bus import bitlen, dbc_spec, log_analysis
+from host.bus.log_reader import read_log
 
 T0 = 1_700_000_000.0  # absolute timestamp of the logs' t = 0
 TIP1, TIP2, STATUS1, EVENT = 0x101, 0x102, 0x701, 0x050
@@ -111,7 +111,7 @@ def dbc(tmp_path: Path) -> Path:
 
 
 def _analyse(log: Path, dbc: Path, **kw: object) -> dict:
-    return busreport.analyse(read_log(log), busdbc.load(dbc), busreport.Options(**kw))
+    return log_analysis.analyse(read_log(log), dbc_spec.load(dbc), log_analysis.Options(**kw))
 
 
 def _row(report: dict, can_id: int) -> dict:
@@ -244,8 +244,8 @@ def test_three_formats_read_back_identically(tmp_path: Path, dbc: Path) -> None:
     }
     assert logs["log"].frames == logs["asc"].frames == logs["blf"].frames
     assert len(logs["log"].frames) == len(entries)
-    spec = busdbc.load(dbc)
-    reports = [busreport.analyse(lg, spec, busreport.Options()) for lg in logs.values()]
+    spec = dbc_spec.load(dbc)
+    reports = [log_analysis.analyse(lg, spec, log_analysis.Options()) for lg in logs.values()]
     for rep in reports:
         rep.pop("log")
     assert reports[0] == reports[1] == reports[2]
@@ -257,7 +257,7 @@ def test_budget_file_per_node_limits(tmp_path: Path, dbc: Path) -> None:
     budget.write_text(
         '[bus]\nmax_load = 0.5\n[nodes."MODULE_*"]\nmax_frames_per_s = 105\nmax_share = 0.6\n'
     )
-    rep = _analyse(log, dbc, budget=busreport.load_budget(budget))
+    rep = _analyse(log, dbc, budget=log_analysis.load_budget(budget))
     assert rep["failed"] == ["budget"]
     assert len(rep["failures"]["budget"]) == 1
     assert rep["failures"]["budget"][0].startswith("MODULE_01: frames_per_s 111.")
@@ -269,7 +269,7 @@ def test_budget_file_per_node_limits(tmp_path: Path, dbc: Path) -> None:
     assert senders["MODULE_01"]["share"] + senders["MODULE_02"]["share"] == pytest.approx(1.0)
     assert main(["report", str(log), "--dbc", str(dbc), "--budget", str(budget)]) == 1
     budget.write_text("[bus]\nmax_peak_load = 0.01\n")
-    assert _analyse(log, dbc, budget=busreport.load_budget(budget))["failed"] == ["load"]
+    assert _analyse(log, dbc, budget=log_analysis.load_budget(budget))["failed"] == ["load"]
 
 
 @pytest.mark.parametrize(
@@ -285,7 +285,7 @@ def test_bad_budget_names_the_field(tmp_path: Path, text: str, match: str) -> No
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ValueError, match=match):
-        busreport.load_budget(path)
+        log_analysis.load_budget(path)
 
 
 def test_latency_from_transmit_request_entries(tmp_path: Path, dbc: Path) -> None:
@@ -325,7 +325,7 @@ def test_bad_input_distinct_exit_codes(
 ) -> None:
     garbage = tmp_path / "garbage.blf"
     garbage.write_bytes(b"this is not a BLF file at all" * 10)
-    assert main(["report", str(garbage), "--dbc", str(dbc)]) == busreport.EXIT_UNREADABLE_LOG
+    assert main(["report", str(garbage), "--dbc", str(dbc)]) == log_analysis.EXIT_UNREADABLE_LOG
     assert "cannot parse" in capsys.readouterr().err
     assert main(["report", str(tmp_path / "none.log"), "--dbc", str(dbc)]) == 3
     assert "no such file" in capsys.readouterr().err
@@ -341,16 +341,16 @@ def test_bad_input_distinct_exit_codes(
     assert main(["report", str(text), "--dbc", str(dbc)]) == 3
     empty = tmp_path / "empty.log"
     empty.write_text("")
-    assert main(["report", str(empty), "--dbc", str(dbc)]) == busreport.EXIT_EMPTY_LOG
+    assert main(["report", str(empty), "--dbc", str(dbc)]) == log_analysis.EXIT_EMPTY_LOG
     assert "holds no frames" in capsys.readouterr().err
     stray = _write_log(tmp_path / "stray.log", _clean_entries() + [[5, 0x333, b"\x00", 0]])
-    assert main(["report", str(stray), "--dbc", str(dbc)]) == busreport.EXIT_DBC_MISMATCH
+    assert main(["report", str(stray), "--dbc", str(dbc)]) == log_analysis.EXIT_DBC_MISMATCH
     assert "0x333" in capsys.readouterr().err
     assert main(["report", str(stray), "--dbc", str(dbc), "--allow-unknown"]) == 1
     assert "unknown_id" in capsys.readouterr().err
     bad_dbc = tmp_path / "bad.dbc"
     bad_dbc.write_text("BO_ this is not a dbc")
-    assert main(["report", str(stray), "--dbc", str(bad_dbc)]) == busreport.EXIT_BAD_INPUT
+    assert main(["report", str(stray), "--dbc", str(bad_dbc)]) == log_analysis.EXIT_BAD_INPUT
     assert main(["report", str(stray), "--dbc", str(tmp_path / "no.dbc")]) == 2
     assert main(["report", str(stray), "--dbc", str(dbc), "--ignore", "nonsense"]) == 2
     two = _write_log(
@@ -366,7 +366,7 @@ def test_checked_in_dbc_is_usable() -> None:
     path = Path(__file__).resolve().parents[1] / "dbc" / "softarm.dbc"
     if not path.exists():
         pytest.skip("dbc/softarm.dbc not generated yet")
-    spec = busdbc.load(path)
+    spec = dbc_spec.load(path)
     assert spec.kinematic_ms == 10 and spec.modules >= 3
     assert all(f.e2e for f in spec.frames.values())
     assert cantools.database.load_file(str(path)).get_message_by_frame_id(0x101)
@@ -375,7 +375,7 @@ def test_checked_in_dbc_is_usable() -> None:
 def test_cosimulation_api_measured_vs_static_load(tmp_path: Path, dbc: Path) -> None:
     """The comparison the co-simulation test makes: measured mean load of a log against the
     static expectation of the same configuration (here: exactly periodic synthetic traffic)."""
-    from host import busbudget
+    from host.bus import static_budget
 
     entries = (
         _stream(TIP1, 10_000, 400)
@@ -383,14 +383,14 @@ def test_cosimulation_api_measured_vs_static_load(tmp_path: Path, dbc: Path) -> 
         + _stream(STATUS1, 100_000, 40, offset_us=9_650)
     )
     rep = _analyse(_write_log(tmp_path / "cosim.log", entries), dbc)
-    spec = busdbc.load(dbc)
-    config = busbudget.Config(modules=2, bitrate=1_000_000)
+    spec = dbc_spec.load(dbc)
+    config = static_budget.Config(modules=2, bitrate=1_000_000)
     measured = rep["load"]["measured_mean"]
     seconds = {r["can_id"]: r["mean_duration_s"] for r in rep["ids"]}
-    exact_rates = busbudget.static_expected_load(spec, config, frame_seconds=seconds)
+    exact_rates = static_budget.static_expected_load(spec, config, frame_seconds=seconds)
     assert measured == pytest.approx(exact_rates, rel=0.01)  # 400 frames over 399 periods
-    assert measured == pytest.approx(busbudget.static_expected_load(spec, config), rel=0.02)
-    assert measured < busbudget.budget(spec, config).worst_case_load
+    assert measured == pytest.approx(static_budget.static_expected_load(spec, config), rel=0.02)
+    assert measured < static_budget.budget(spec, config).worst_case_load
 
 
 def test_fd_log_uses_both_bitrates(tmp_path: Path) -> None:
@@ -424,9 +424,9 @@ def test_fd_log_uses_both_bitrates(tmp_path: Path) -> None:
         logs.append(read_log(path))
     assert logs[0].frames == logs[1].frames == logs[2].frames
     assert all(f.fd and f.brs for f in logs[0].frames)
-    spec = busdbc.load(dbc)
-    rep = busreport.analyse(
-        logs[0], spec, busreport.Options(bitrate=500_000, data_bitrate=2_000_000)
+    spec = dbc_spec.load(dbc)
+    rep = log_analysis.analyse(
+        logs[0], spec, log_analysis.Options(bitrate=500_000, data_bitrate=2_000_000)
     )
     assert rep["failed"] == []
     busy = sum(
@@ -438,4 +438,4 @@ def test_fd_log_uses_both_bitrates(tmp_path: Path) -> None:
     )
     assert rep["load"]["measured_mean"] == pytest.approx(busy / (0.49 + first), rel=1e-9)
     with pytest.raises(ValueError, match="data_bitrate"):
-        busreport.analyse(logs[0], spec, busreport.Options(bitrate=500_000))
+        log_analysis.analyse(logs[0], spec, log_analysis.Options(bitrate=500_000))

@@ -6,8 +6,8 @@ from fractions import Fraction as F
 
 import pytest
 
-from host import bitlen
-from host.schedulability import (
+from host.bus import bitlen
+from host.bus.schedulability import (
     Bus,
     Flow,
     analyse,

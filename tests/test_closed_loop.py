@@ -22,8 +22,8 @@ from hil_sim.closed_loop import ClosedLoop, LoopConfig
 from hil_sim.faults import Latency
 from hil_sim.scenario import config_from_tables, load_scenario
 from hil_sim.summary import shape_residual, summarize
-from host.buslogger import BusLogger
-from host.reference import position
+from host.bus.logger import BusLogger
+from host.reference.kinematics import position
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -143,7 +143,7 @@ def test_same_seed_gives_a_byte_identical_bus_log(tmp_path: pathlib.Path):
 
 def test_formation_reference_positions_are_feasible_shapes():
     cfg, _ = load_scenario(SCENARIOS / "paper_3_formation.toml")
-    from host.reference import inverse_kinematics_position, tip_position
+    from host.reference.kinematics import inverse_kinematics_position, tip_position
 
     q = inverse_kinematics_position(cfg.p_ref, np.zeros(3))
     assert np.allclose(position(q), cfg.p_ref)

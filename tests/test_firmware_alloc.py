@@ -111,10 +111,10 @@ def node_rig():
     from firmware import frames
     from firmware.codec import TxFrame
     from firmware.node import ModuleNode, NodeConfig
-    from hil_sim.plant_io import PlantIO
-    from host.commander import HostCommander
+    from host.nodes.commander import HostCommander
+    from host.nodes.plant_io import PlantIO
+    from host.nodes.tracker import TipTracker
     from host.plant.sensors import SensorReadings, cc_pose
-    from host.tracker import TipTracker
 
     n = 3
     node = ModuleNode(NodeConfig(modules=n, index=n), CountingPort(), CountingPort())

@@ -2,7 +2,8 @@
 
 The bars of issue 2: tip error < 0.5 mm for the paper's targets and for random reachable
 non-planar targets of each strategy's family, N = 2..8; final shapes have their property;
-the fixed-point loop agrees with the float64 reference loop (host/kinsim.py) within 0.2 mm.
+the fixed-point loop agrees with the float64 reference loop (hil_sim/reference_loop.py)
+within 0.2 mm.
 """
 
 from __future__ import annotations
@@ -11,9 +12,9 @@ import numpy as np
 import pytest
 
 from hil_sim.kinematic_loop import run_kinematic
-from host.kinsim import simulate_kinematic
-from host.reference import position
-from host.shapes import PAPER_TARGETS, formation_for_target, random_case
+from hil_sim.reference_loop import simulate_kinematic
+from host.reference.kinematics import position
+from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
 STRATEGIES = ("consensus", "bipartite", "formation")
 DURATION_S = 40.0
@@ -76,7 +77,7 @@ def test_paper_consensus_reaches_the_papers_configuration():
 def test_papers_law_stalls_on_a_non_planar_five_module_target():
     """The known trap: the law as printed does not reach q_i = [0.5, 0.3, 0.21], N = 5."""
     q = np.tile([0.5, 0.3, 0.21], (5, 1))
-    from host.reference import tip_position
+    from host.reference.kinematics import tip_position
 
     target = tip_position(q)
     paper = run_kinematic(5, "consensus", target, law="paper", duration_s=60.0)
@@ -105,7 +106,7 @@ def test_planned_leader_matches_the_float_reference(strategy: str):
     from dataclasses import replace
 
     from firmware import agent as ag
-    from host.reference_laws import default_config, plan_leader
+    from host.reference.laws import default_config, plan_leader
 
     n = 12
     case = random_case(n, strategy, np.random.default_rng(1200 + len(strategy)))
@@ -127,8 +128,8 @@ def test_formation_followers_and_the_leader_model_take_the_reference_branch():
     """Twins (k, phi) / (-k, phi + pi): both sides use the branch nearest the reference's."""
     from firmware.cc_kinematics import cc_ik_position_q24
     from firmware.family_jacobian import branch_hint_q24
-    from host.reference import inverse_kinematics_position
-    from host.reference_laws import branch_hints
+    from host.reference.kinematics import inverse_kinematics_position
+    from host.reference.laws import branch_hints
 
     case = random_case(6, "formation", np.random.default_rng(5))
     p_ref = case.p_ref

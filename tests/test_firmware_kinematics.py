@@ -1,4 +1,4 @@
-"""Fixed-point CC kinematics against the float64 reference (host.reference)."""
+"""Fixed-point CC kinematics against the float64 reference (host.reference.kinematics)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from firmware import cc_kinematics as ck
-from host import reference as ref
+from host.reference import kinematics as ref
 
 Q24 = float(1 << 24)
 Q30 = float(1 << 30)

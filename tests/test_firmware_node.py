@@ -7,10 +7,10 @@ import pytest
 
 from firmware import frames
 from firmware.node import FAULT_NEIGHBOUR_STALE, FAULT_SENSOR, ModuleNode, NodeConfig
-from hil_sim.plant_io import PlantIO
-from host.commander import HostCommander
+from host.nodes.commander import HostCommander
+from host.nodes.plant_io import PlantIO
+from host.nodes.tracker import TipTracker
 from host.plant.sensors import SensorReadings, cc_pose
-from host.tracker import TipTracker
 
 N = 3
 Q24 = float(1 << 24)

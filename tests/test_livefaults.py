@@ -14,7 +14,7 @@ import pytest
 
 from firmware import e2e
 from hil_sim.faults import BitCorruption, Duplicate, ErrorFrames, FaultPlan, IidLoss, Latency
-from hil_sim.livefaults import FaultyBus
+from hil_sim.runtime.livefaults import FaultyBus
 
 
 def _pair() -> tuple[can.BusABC, can.BusABC]:

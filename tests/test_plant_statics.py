@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from firmware import params
-from host import reference
 from host.plant import ChamberParams, Plant, PlantConfig, RodParams, cc_pose, fit_cc
+from host.reference import kinematics as reference
 
 CANTILEVER_MM = 85.08  # nonlinear extensible-shearable rod, DESIGN.md "Plant references"
 BIAS = params.P_BIAS_PA
@@ -120,7 +120,7 @@ def test_chamber_wrench_roundtrip_and_design_moments() -> None:
 
 
 def test_sensor_convention_matches_the_cc_reference_chain() -> None:
-    """Relative poses of CC modules are R = Rz(phi) Rx(k s), eq. (1) (host.reference)."""
+    """Relative poses of CC modules are R = Rz(phi) Rx(k s), eq. (1) (host.reference.kinematics)."""
     cc = np.array([[1.05, 0.25, 0.205], [-3.0, -0.2, 0.21], [3.0, 0.2, 0.2], [0.0, 0.0, 0.205]])
     plant = Plant(PlantConfig(n_modules=4))
     readings = plant.reset(cc=cc)

@@ -10,7 +10,7 @@ import pytest
 
 from firmware import frames
 from hil_sim.cli import dbc as dbc_cli
-from host import dbcgen
+from host.bus import dbcgen
 
 ROOT = Path(__file__).resolve().parents[1]
 BUSES = {

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.kinsim import simulate_kinematic
-from host.reference import position, wrap_angle
-from host.reference_laws import bounds, default_config, family_signs
-from host.shapes import PAPER_TARGETS, formation_for_target, random_case
+from hil_sim.reference_loop import simulate_kinematic
+from host.reference.kinematics import position, wrap_angle
+from host.reference.laws import bounds, default_config, family_signs
+from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
 TOL_TIP = 5e-4  # m
 T_MAX = 40.0
@@ -75,7 +75,7 @@ def test_paper_law_reproduces_paper_and_default_is_faster() -> None:
 
 def test_paper_law_stalls_on_a_nonplanar_five_module_target() -> None:
     q = np.tile([0.5, 0.3, 0.21], (5, 1))  # the "known trap"
-    from host.reference import tip_position
+    from host.reference.kinematics import tip_position
 
     target = tip_position(q)
     paper = simulate_kinematic(5, "consensus", target, law="paper", t_max=60.0)
@@ -117,7 +117,7 @@ def test_planned_leader_reaches_a_twelve_module_helix() -> None:
 
 
 def test_float_demo_prints_error_and_every_module(capsys: pytest.CaptureFixture[str]) -> None:
-    from host.kinsim import main
+    from hil_sim.reference_loop import main
 
     assert main(["--n", "3", "--strategy", "consensus", "--t-max", "20"]) == 0
     out = capsys.readouterr().out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.reference import (
+from host.reference.kinematics import (
     SERIES_THETA,
     chain,
     dls_pinv,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host.reference import inverse_kinematics_position, position, tip_position
-from host.reference_laws import (
+from host.reference.kinematics import inverse_kinematics_position, position, tip_position
+from host.reference.laws import (
     LawConfig,
     adjacency,
     clamp_configuration,
@@ -15,7 +15,7 @@ from host.reference_laws import (
     law_rates,
     saturate_rates,
 )
-from host.shapes import family_shape
+from host.reference.shapes import family_shape
 
 
 def _fd(fun, q: np.ndarray, h: float = 1e-6) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""SimBus timing: frame durations are host/bitlen.py's exact stuffed bit counts at the bitrate,
+"""SimBus timing: frame durations are host/bus/bitlen.py's exact stuffed bit counts at the bitrate,
 back-to-back frames follow each other by exactly their durations, and the measured bus load is
 the sum of the frame durations over the elapsed time."""
 
@@ -12,7 +12,7 @@ import pytest
 from hil_sim.clock import NS_PER_S, NodeClock
 from hil_sim.scheduler import Scheduler
 from hil_sim.simbus import SimBus
-from host import bitlen
+from host.bus import bitlen
 
 
 def _msgs(rng: random.Random, n: int, fd: bool = False) -> list[can.Message]:

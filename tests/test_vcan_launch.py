@@ -46,7 +46,7 @@ from runtime_checks import assert_kept_its_rates, timing_report
 from vcan import guest, record
 
 from firmware import frames
-from host.dbcgen import dbc_text
+from host.bus.dbcgen import dbc_text
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = 3

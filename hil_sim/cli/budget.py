@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from host import busbudget, busdbc
+from host.bus import dbc_spec, static_budget
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,23 +58,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Analyse, print the table, return 0 when schedulable under the ceiling."""
     try:
-        spec = busdbc.load(args.dbc)
-    except busdbc.DbcError as exc:
+        spec = dbc_spec.load(args.dbc)
+    except dbc_spec.DbcError as exc:
         print(f"softarm budget: error: {exc}", file=sys.stderr)
         return 2
     if args.jitter_ms < 0:
         raise ValueError(f"jitter-ms: must be >= 0, got {args.jitter_ms}")
     bitrate = args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000)
     data_bitrate = args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate
-    config = busbudget.Config(
+    config = static_budget.Config(
         modules=args.modules,
-        rates=busdbc.parse_rates(args.rates),
+        rates=dbc_spec.parse_rates(args.rates),
         bitrate=bitrate,
         data_bitrate=data_bitrate,
         jitter_s=args.jitter_ms / 1000,
         load_ceiling=args.load_ceiling,
     )
-    verdict = busbudget.budget(spec, config)
+    verdict = static_budget.budget(spec, config)
     out: dict[str, Any] = {
         "dbc": spec.path,
         "modules": args.modules,
@@ -105,9 +105,9 @@ def run(args: argparse.Namespace) -> int:
     }
     print(_table(out))
     if not args.no_search:
-        out["largest_modules"] = busbudget.largest_modules(spec, config)
+        out["largest_modules"] = static_budget.largest_modules(spec, config)
         out["dbc_modules"] = spec.modules
-        out["largest_kinematic_hz"] = busbudget.largest_kinematic_rate(spec, config)
+        out["largest_kinematic_hz"] = static_budget.largest_kinematic_rate(spec, config)
         n = out["largest_modules"]
         n_text = (
             "none" if n is None else (f">= {n} (the DBC's limit)" if n == spec.modules else str(n))

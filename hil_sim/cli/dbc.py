@@ -1,6 +1,6 @@
 """``softarm dbc``: regenerate (or check) the DBC files and docs/protocol.md.
 
-The files come from the one frame definition in firmware/frames.py (host/dbcgen.py renders
+The files come from the one frame definition in firmware/frames.py (host/bus/dbcgen.py renders
 them). ``--check`` writes nothing and exits 1 if any file differs from the generated text.
 """
 
@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from firmware import frames
-from host import dbcgen
+from host.bus import dbcgen
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

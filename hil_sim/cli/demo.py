@@ -7,7 +7,7 @@ import argparse
 import numpy as np
 
 from hil_sim.kinematic_loop import run_kinematic
-from host.shapes import PAPER_TARGETS, formation_for_target
+from host.reference.shapes import PAPER_TARGETS, formation_for_target
 
 
 def parse_vector(text: str, name: str) -> np.ndarray:

@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float,
                         help="seconds after the nodes are up (arm time: wall clock / time scale)")
     parser.add_argument("--loss", type=float, help="live i.i.d. loss of every node's received "
-                        "arm-bus frames, 0..1 (hil_sim.livefaults)")
+                        "arm-bus frames, 0..1 (hil_sim.runtime.livefaults)")
     parser.add_argument("--latency-ms", type=float, help="live added receive latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
     parser.add_argument("--ready-timeout", type=float, default=30.0,

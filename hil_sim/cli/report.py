@@ -12,8 +12,8 @@ import json
 import sys
 from pathlib import Path
 
-from host import busdbc, busreport
-from host.buslog import LogError, normalise_channel, read_log
+from host.bus import dbc_spec, log_analysis
+from host.bus.log_reader import LogError, normalise_channel, read_log
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="CHECK",
-        help=f"do not fail on this check (repeatable): {', '.join(busreport.CHECKS)}",
+        help=f"do not fail on this check (repeatable): {', '.join(log_analysis.CHECKS)}",
     )
     parser.add_argument("--quiet", action="store_true", help="print only the failed checks")
 
@@ -80,13 +80,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Read, analyse, print; return the exit code."""
     try:
-        spec = busdbc.load(args.dbc)
-    except busdbc.DbcError as exc:
+        spec = dbc_spec.load(args.dbc)
+    except dbc_spec.DbcError as exc:
         print(f"softarm report: error: {exc}", file=sys.stderr)
-        return busreport.EXIT_BAD_INPUT
-    budget = busreport.load_budget(args.budget) if args.budget else None
+        return log_analysis.EXIT_BAD_INPUT
+    budget = log_analysis.load_budget(args.budget) if args.budget else None
     ignore = frozenset(c for item in args.ignore for c in item.split(",") if c)
-    options = busreport.Options(
+    options = log_analysis.Options(
         bitrate=args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000),
         data_bitrate=args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate,
         gap_tolerance=args.gap_tolerance,
@@ -101,19 +101,19 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         log = read_log(args.log)
-        report = busreport.analyse(log, spec, options)
-    except (LogError, busreport.DbcMismatch) as exc:
+        report = log_analysis.analyse(log, spec, options)
+    except (LogError, log_analysis.DbcMismatch) as exc:
         print(f"softarm report: error: {exc}", file=sys.stderr)
         return exc.exit_code
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(report, indent=1) + "\n")
     if args.plots:
-        busreport.write_plots(report, args.plots)
-    text = busreport.text_table(report)
+        log_analysis.write_plots(report, args.plots)
+    text = log_analysis.text_table(report)
     if args.quiet:
         text = "\n".join(line for line in text.splitlines() if line.startswith("FAILED"))
     if text:
         print(text)
     for check in report["failed"]:
         print(f"softarm report: check failed: {check}", file=sys.stderr)
-    return busreport.EXIT_CHECK_FAILED if report["failed"] else busreport.EXIT_OK
+    return log_analysis.EXIT_CHECK_FAILED if report["failed"] else log_analysis.EXIT_OK

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     path, cfg = scenario_config(args, bitrate=args.bitrate)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from host.buslogger import BusLogger
+    from host.bus.logger import BusLogger
 
     logs = [out / "arm.log", out / "arm.blf", out / "arm.asc"]
     logger = BusLogger(None, logs, quiet=True, channel_map={"arm": 0})

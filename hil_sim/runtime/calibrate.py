@@ -72,8 +72,8 @@ from hil_sim.runtime.part import Part
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import RxPump, RxSource, SafeTxPort
 from hil_sim.runtime.timebase import TimeBase, check_time_scale
-from host.buslogger import BusLogger
-from host.commander import HostCommander
+from host.bus.logger import BusLogger
+from host.nodes.commander import HostCommander
 
 #: default headroom: the parts may use at most half of the wall time they get
 DEFAULT_MARGIN: float = 2.0

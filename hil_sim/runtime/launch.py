@@ -53,8 +53,8 @@ from hil_sim.runtime.options import (
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import SafeTxPort
 from hil_sim.runtime.timebase import TimeBase, check_time_scale
-from host.buslogger import BusLogger
-from host.commander import HostCommander
+from host.bus.logger import BusLogger
+from host.nodes.commander import HostCommander
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -32,8 +32,8 @@ import numpy as np
 from firmware import frames
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.faults import FaultPlan, IidLoss, Latency
-from hil_sim.livefaults import FaultyBus
 from hil_sim.runtime.deadline import NS_PER_S, LoopStats, Periodic
+from hil_sim.runtime.livefaults import FaultyBus
 from hil_sim.runtime.part import Part
 from hil_sim.runtime.pump import RxSource, SafeTxPort
 from hil_sim.runtime.timebase import TimeBase

@@ -2,9 +2,9 @@
 (``softarm plant``).
 
 The same parts as the simulated-time loop: :class:`host.plant.plant.Plant` (the sensors in
-the modules' material frames, as ``LoopConfig`` has them), :class:`hil_sim.plant_io.PlantIO`
+the modules' material frames, as ``LoopConfig`` has them), :class:`host.nodes.plant_io.PlantIO`
 (pressure commands in, pose frames every step and gravity frames every 10 steps out) and
-:class:`host.tracker.TipTracker`. A :class:`~hil_sim.runtime.deadline.DeadlineLoop` steps the
+:class:`host.nodes.tracker.TipTracker`. A :class:`~hil_sim.runtime.deadline.DeadlineLoop` steps the
 plant every ``plant_dt_ms`` of wall clock; when it is late it catches up with several steps
 (at most ``catch_up`` in a row, counted as late steps; deadlines beyond that are skipped and
 counted), so plant time keeps up with wall time. The ground truth is recorded every
@@ -23,16 +23,16 @@ import numpy as np
 
 from firmware import frames
 from hil_sim.closed_loop import frame_message
-from hil_sim.plant_io import PlantIO
 from hil_sim.runtime.deadline import NS_PER_S, Periodic
 from hil_sim.runtime.part import Part
 from hil_sim.runtime.pump import RxSource, SafeTxPort
 from hil_sim.runtime.timebase import TimeBase
+from host.nodes.plant_io import PlantIO
+from host.nodes.tracker import TipTracker
 from host.plant.integrator import IntegratorParams
 from host.plant.plant import Plant, PlantConfig
 from host.plant.rod import HANGING, UPRIGHT, RodParams
 from host.plant.sensors import SensorConfig
-from host.tracker import TipTracker
 
 GRAVITY = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}
 

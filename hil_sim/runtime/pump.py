@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import can
 
-from hil_sim.closed_loop import BusTxPort
+from host.nodes.canport import BusTxPort
 
 
 class RxSource:

@@ -20,7 +20,7 @@ import tempfile
 
 from hil_sim.closed_loop import ClosedLoop
 from hil_sim.scenario import load_scenario
-from host.buslogger import BusLogger
+from host.bus.logger import BusLogger
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 DIGESTS = pathlib.Path(__file__).with_name("arm_logs.json")

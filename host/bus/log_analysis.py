@@ -7,7 +7,8 @@ Definitions (times in seconds unless a field name says ``_ms``):
   between consecutive entries; a *gap* is an interval > (1 + gap_tolerance) * cycle time;
   ``period_mean_ms`` / ``period_std_ms`` are over the intervals that are not gaps; ``max_gap_ms``
   is the largest interval. Check ``period``: |period mean - cycle| > period_tolerance * cycle.
-- E2E (frames with a CRC and a counter signal, see :mod:`host.busdbc`): ``crc_failures`` counts
+- E2E (frames with a CRC and a counter signal, see :mod:`host.bus.dbc_spec`): ``crc_failures``
+  counts
   frames whose CRC is wrong (firmware.e2e.crc_ok); ``invalid_counter`` counts counters above the
   profile's maximum; among the remaining frames, a counter step of 0 is ``repeated`` and a step
   of d > 1 means d - 1 ``lost`` frames (modulo COUNTER_MAX + 1, disambiguated by the elapsed
@@ -19,12 +20,13 @@ Definitions (times in seconds unless a field name says ``_ms``):
   = busy time in the window / window length; ``measured_mean`` = total busy time / (end of the
   last frame - start of the first). The same with every frame at its worst-case length gives the
   ``worst_case_*`` figures; ``static_expected`` / ``static_worst_case`` are the loads of the
-  periodic DBC frames seen in the log at their DBC cycle times (host.schedulability).
+  periodic DBC frames seen in the log at their DBC cycle times (host.bus.schedulability).
 - Latency (only when the log has transmit-request entries, ``tx_channel``): each entry on that
   channel is matched with the next bus entry of the same ID and data; latency = difference.
   It is checked against the worst-case response time of the static analysis of the same frames.
 - ``mean_bits`` / ``mean_duration_s`` per identifier: mean exact length of its frames seen
-  (feed ``mean_duration_s`` to :func:`host.busbudget.static_expected_load` to compare rates).
+  (feed ``mean_duration_s`` to :func:`host.bus.static_budget.static_expected_load` to compare
+  rates).
 - Senders (DBC transmitter of each frame): frames/s, bits/s (exact stuffed bits), ``load``
   (its busy time over the log's duration) and ``share`` (of all bits seen), checked against a
   budget file.
@@ -42,9 +44,9 @@ from pathlib import Path
 from typing import Any
 
 from firmware import e2e
-from host import bitlen, schedulability
-from host.busdbc import BusSpec, FrameSpec
-from host.buslog import Log, LoggedFrame
+from host.bus import bitlen, schedulability
+from host.bus.dbc_spec import BusSpec, FrameSpec
+from host.bus.log_reader import Log, LoggedFrame
 
 #: exit codes of ``softarm report`` (2 = bad options/budget/DBC file, as every subcommand)
 EXIT_OK = 0

@@ -7,8 +7,8 @@ w = sin(k s) / k [m], p expressed in the module's own base frame. Every function
 of configurations with shape (..., 3) and works elementwise over the leading axes. Near k s = 0
 the divided differences are replaced by their Taylor series, so nothing divides by a small k.
 
-The control laws live in ``host.reference_laws`` and the kinematic closed-loop simulator in
-``host.kinsim``; this module is only geometry.
+The control laws live in ``host.reference.laws`` and the kinematic closed-loop simulator in
+``hil_sim.reference_loop``; this module is only geometry.
 """
 
 from __future__ import annotations

@@ -24,7 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from host.reference import F64, dls_pinv, inverse_kinematics_position, kinematics, wrap_angle
+from host.reference.kinematics import (
+    F64,
+    dls_pinv,
+    inverse_kinematics_position,
+    kinematics,
+    wrap_angle,
+)
 
 STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
 GRAPHS: tuple[str, ...] = ("path", "all", "star")

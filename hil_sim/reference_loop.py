@@ -1,6 +1,6 @@
 """Kinematic closed-loop simulator (float64): N agents, no plant dynamics, no bus.
 
-Each kinematic period dt every module computes qdot_i with ``host.reference_laws.law_rates``
+Each kinematic period dt every module computes qdot_i with ``host.reference.laws.law_rates``
 from its measured q_i, the neighbours' tip positions it last received, and (leader) the
 tracker's world tip pose; then commands q_cmd += dt qdot, clamped to the configuration box.
 Optional non-idealities: a first-order lag of the achieved q behind q_cmd (time constant
@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from host.reference import F64, chain, chain_frames, kinematics, position, wrap_angle
-from host.reference_laws import (
+from host.reference.kinematics import F64, chain, chain_frames, kinematics, position, wrap_angle
+from host.reference.laws import (
     LawConfig,
     branch_hints,
     clamp_configuration,
@@ -178,10 +178,10 @@ def simulate_kinematic(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Float kinematic demo: ``python3 -m host.kinsim --n 5 --strategy consensus``."""
+    """Float kinematic demo: ``python3 -m hil_sim.reference_loop --n 5 --strategy consensus``."""
     import argparse
 
-    from host.shapes import PAPER_TARGETS, formation_for_target, random_case
+    from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
     ap = argparse.ArgumentParser(description="float64 kinematic closed loop, ideal bus")
     ap.add_argument("--n", type=int, default=3)

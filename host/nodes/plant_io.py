@@ -12,7 +12,7 @@ import numpy as np
 from firmware import frames, params
 from firmware.codec import TxFrame
 from firmware.rx_check import RxChecker
-from host.frame_util import frame_by_name, quaternion_xyz, to_q24, to_q30
+from host.nodes.packing import frame_by_name, quaternion_xyz, to_q24, to_q30
 from host.plant.sensors import SensorReadings
 
 KPA_Q16 = float(1 << 16)

@@ -12,7 +12,7 @@ Real-Time Systems 35(3), 2007, section 3 (exact analysis, no errors):
 
 Priority is the identifier (lower ID wins arbitration; 11-bit and 29-bit IDs compare by their
 base-ID bits first, then IDE, which this module implements as the arbitration-field order).
-C of CAN FD frames is the worst-case length of :mod:`host.bitlen` with its two bitrate phases;
+C of CAN FD frames is the worst-case length of :mod:`host.bus.bitlen` with its two bitrate phases;
 tau_bit is always the nominal (arbitration) bit time.
 
 Inputs are exact rational seconds (:class:`fractions.Fraction`; floats via their repr); the
@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 
-from host import bitlen
+from host.bus import bitlen
 
 Number = int | float | Fraction
 
@@ -240,7 +240,7 @@ def worst_case_load(flows: Sequence[Flow], bus: Bus) -> float:
 def expected_load(flows: Sequence[Flow], bus: Bus) -> float:
     """Bus utilisation with the expected stuffing of random payloads (fraction of 1).
 
-    This is the static expectation a measured load (:mod:`host.busreport`) is compared with.
+    This is the static expectation a measured load (:mod:`host.bus.log_analysis`) is compared with.
     """
     return float(
         sum(expected_transmission_time(f, bus) / as_fraction(f.period, "period") for f in flows)

@@ -4,12 +4,12 @@ Attaches to any ``can.BusABC`` (virtual, socketcan/vcan, udp_multicast, the simu
 hardware) and writes every received frame to each output file, chosen by suffix: ``.log``
 (python-can ``CanutilsLogWriter``, the candump ``-l`` format), ``.asc`` (``ASCWriter``),
 ``.blf`` (``BLFWriter``). Live counters (frames, error frames, frames per identifier, exact
-stuffed bits from :mod:`host.bitlen`) are kept in :class:`Counters`; a progress line on stderr
+stuffed bits from :mod:`host.bus.bitlen`) are kept in :class:`Counters`; a progress line on stderr
 is refreshed every ``interval_s`` seconds.
 
 Command line (any python-can interface)::
 
-    python -m host.buslogger --interface socketcan --channel vcan0 --bitrate 1000000 \
+    python -m host.bus.logger --interface socketcan --channel vcan0 --bitrate 1000000 \
         --duration 10 run.log run.asc run.blf
 """
 
@@ -27,9 +27,9 @@ from typing import Any, TextIO
 
 from can.util import channel2int
 
-from host import bitlen
+from host.bus import bitlen
 
-#: the log formats the bus tools read back (host/buslog.py), by suffix
+#: the log formats the bus tools read back (host/bus/log_reader.py), by suffix
 SUFFIXES: tuple[str, ...] = (".asc", ".blf", ".log")
 
 
@@ -203,7 +203,7 @@ class BusLogger:
 def main(argv: list[str] | None = None) -> int:
     """Command line: open a python-can bus, log it, print the final counters."""
     parser = argparse.ArgumentParser(
-        prog="python -m host.buslogger", description=__doc__.splitlines()[0]
+        prog="python -m host.bus.logger", description=__doc__.splitlines()[0]
     )
     parser.add_argument("out", nargs="+", help="output files (.log, .asc, .blf)")
     parser.add_argument("--interface", default="socketcan", help="python-can interface")

@@ -11,7 +11,7 @@ import numpy as np
 
 from firmware import frames
 from firmware.codec import TxFrame
-from host.frame_util import frame_by_name, quaternion_xyz, to_q24, to_q30
+from host.nodes.packing import frame_by_name, quaternion_xyz, to_q24, to_q30
 
 
 class TipTracker:

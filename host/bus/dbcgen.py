@@ -15,7 +15,7 @@ from pathlib import Path
 from firmware import e2e, frames
 from firmware.frames import Bus, Frame, Signal
 
-REPO_ROOT: Path = Path(__file__).resolve().parents[1]
+REPO_ROOT: Path = Path(__file__).resolve().parents[2]
 DBC_FILES: tuple[str, ...] = ("softarm.dbc", "softarm_fd.dbc", "hil_io.dbc")
 DOC_FILE: str = "protocol.md"
 BITRATE_BPS: int = 1_000_000  #: default arm bus nominal bit rate

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.reference import F64, inverse_kinematics_position, position, tip_position
-from host.reference_laws import family_signs
+from host.reference.kinematics import F64, inverse_kinematics_position, position, tip_position
+from host.reference.laws import family_signs
 
 MODULE_LENGTH_M: float = 0.205
 #: the paper's targets [m] in {S_0} by module count (numerical validation, SoRoSim 5 modules)

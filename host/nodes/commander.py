@@ -10,7 +10,7 @@ import numpy as np
 
 from firmware import frames
 from firmware.codec import TxFrame
-from host.frame_util import frame_by_name, to_q24
+from host.nodes.packing import frame_by_name, to_q24
 
 MODES = {"stop": frames.MODE_STOP, "start": frames.MODE_START, "hold": frames.MODE_HOLD}
 STRATEGIES = {"consensus": frames.STRATEGY_CONSENSUS, "bipartite": frames.STRATEGY_BIPARTITE,

@@ -1,16 +1,18 @@
 """Static bus budget of a DBC configuration: loads, response times, and how far it scales.
 
-The configuration is a DBC (:mod:`host.busdbc`), a module count N (per-module frames of modules
+The configuration is a DBC (:mod:`host.bus.dbc_spec`), a module count N (per-module frames of
+modules
 1..N plus every global frame), optional rate overrides (``{"kinematic": 200}`` or name globs),
 and the bus bitrates. :func:`budget` gives the expected and worst-case load and the worst-case
-response time of every periodic frame (:mod:`host.schedulability`); the searches find the largest
+response time of every periodic frame (:mod:`host.bus.schedulability`); the searches find the
+largest
 N and the largest kinematic rate [Hz] that keep every frame schedulable and the worst-case load
 under a ceiling. Searches assume monotonicity (more modules or a faster rate never makes an
 unschedulable set schedulable), which holds for these frame sets because adding frames or
 shortening periods only adds interference; the answer is re-verified.
 
 :func:`static_expected_load` is the number a co-simulation's measured load (the ``load.
-measured_mean`` field of :func:`host.busreport.analyse`) is compared with.
+measured_mean`` field of :func:`host.bus.log_analysis.analyse`) is compared with.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from fractions import Fraction
 
-from host import busdbc, schedulability
-from host.busdbc import BusSpec
-from host.schedulability import Bus, Verdict
+from host.bus import dbc_spec, schedulability
+from host.bus.dbc_spec import BusSpec
+from host.bus.schedulability import Bus, Verdict
 
 #: upper end of the kinematic-rate search [Hz]
 MAX_RATE_HZ: int = 10_000
@@ -46,7 +48,7 @@ class Config:
 
 def flows(spec: BusSpec, config: Config) -> list[schedulability.Flow]:
     """The periodic flows of this configuration (bit-rate switch as the DBC's CANFD_BRS)."""
-    selected = busdbc.select_flows(spec, config.modules, config.rates)
+    selected = dbc_spec.select_flows(spec, config.modules, config.rates)
     if not selected:
         raise ValueError(f"dbc: {spec.path} has no periodic frame (GenMsgCycleTime) to analyse")
     if config.jitter_s:
@@ -85,7 +87,7 @@ def static_expected_load(
 
 def _kinematic_config(config: Config, hz: int) -> Config:
     rates = dict(config.rates or {})
-    rates[busdbc.KINEMATIC] = float(hz)
+    rates[dbc_spec.KINEMATIC] = float(hz)
     return replace(config, rates=rates)
 
 

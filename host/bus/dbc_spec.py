@@ -25,7 +25,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from firmware import e2e
-from host.schedulability import Flow
+from host.bus.schedulability import Flow
 
 _CRC_NAME = re.compile(r"crc", re.IGNORECASE)
 _COUNTER_NAME = re.compile(r"counter|alive|ctr|cnt", re.IGNORECASE)
@@ -109,7 +109,7 @@ def _is_e2e(message: object) -> bool:
 
 def load(path: str | Path) -> BusSpec:
     """Read a DBC file; raises :class:`DbcError` naming the file when it cannot be used."""
-    import cantools  # runtime dependency; imported here to keep `import host.busdbc` light
+    import cantools  # runtime dependency; imported here to keep `import host.bus.dbc_spec` light
 
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=False)
