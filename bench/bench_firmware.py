@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from firmware import agent as ag
+from firmware import commands
 from firmware.cc_kinematics import cc_ik_q24, cc_rotation_q30, cc_tip_q24
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
 from host.reference.kinematics import position
@@ -42,8 +43,8 @@ def firmware_agent(n: int, strategy: str, index: int):
     case = random_case(n, strategy, np.random.default_rng(1))
     cfg = ag.AgentConfig(modules=n, index=index)
     st = ag.AgentState(n)
-    st.strategy = ag.STRATEGIES.index(strategy)
-    st.graph = ag.GRAPH_STAR
+    st.strategy = commands.STRATEGY_NAMES.index(strategy)
+    st.graph = commands.GRAPH_LEADER_STAR
     q = case.q[index - 1] * 0.9
     st.q_meas[:] = [int(v * Q24) for v in q]
     st.q_cmd[:] = st.q_meas
@@ -61,7 +62,7 @@ def firmware_planner(n: int, strategy: str):
     case = random_case(n, strategy, np.random.default_rng(1))
     cfg = ag.AgentConfig(modules=n, index=n, plan=True)
     st = ag.AgentState(n)
-    st.strategy = ag.STRATEGIES.index(strategy)
+    st.strategy = commands.STRATEGY_NAMES.index(strategy)
     st.q_meas[:] = [int(v * Q24) for v in (1e-4, 0.0, 0.205)]
     st.target[:] = [int(v * Q24) for v in case.target]
     return lambda: ag.plan_leader(cfg, st)

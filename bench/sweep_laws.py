@@ -27,9 +27,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from firmware.commands import STRATEGY_NAMES
 from hil_sim.kinematic_loop import run_kinematic
 from hil_sim.reference_loop import simulate_kinematic
-from host.reference.laws import STRATEGIES, default_config
+from host.reference.laws import default_config
 from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
 
@@ -49,7 +50,7 @@ def main() -> int:
                     help="planned leader for every N (default: for N >= 10 only)")
     ap.add_argument("--no-plan", action="store_true", help="never plan (not even N >= 10)")
     ap.add_argument("--leader-gain", type=float, default=None, help="override K [1/s]")
-    ap.add_argument("--strategy", nargs="+", default=list(STRATEGIES), choices=STRATEGIES,
+    ap.add_argument("--strategy", nargs="+", default=list(STRATEGY_NAMES), choices=STRATEGY_NAMES,
                     help="strategies to sweep (default: all three)")
     ap.add_argument("--target-offset", type=float, default=0.0,
                     help="Formation: move each random target this far [m] in a random "

@@ -53,6 +53,17 @@ from firmware.cc_kinematics import (
     cc_rotation_q30,
     cc_tip_q24,
 )
+from firmware.commands import (
+    GRAPH_ALL_TO_ALL,
+    GRAPH_LEADER_STAR,
+    GRAPH_PATH,
+    LAW_DEFAULT,
+    LAW_NAMES,
+    LAW_PAPER,
+    STRATEGY_BIPARTITE,
+    STRATEGY_CONSENSUS,
+    STRATEGY_FORMATION,
+)
 from firmware.family_jacobian import (
     FamilyScratch,
     FormationScratch,
@@ -72,18 +83,6 @@ from firmware.fixmath import (
     wrap_angle_q24,
 )
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
-
-STRATEGY_CONSENSUS: int = 0
-STRATEGY_BIPARTITE: int = 1
-STRATEGY_FORMATION: int = 2
-STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
-GRAPH_PATH: int = 0
-GRAPH_ALL: int = 1
-GRAPH_STAR: int = 2
-GRAPHS: tuple[str, ...] = ("path", "all", "star")
-LAW_DEFAULT: int = 0
-LAW_PAPER: int = 1
-LAWS: tuple[str, ...] = ("default", "paper")
 
 _R24 = 8388608
 #: formation warm start ends within this normalised distance of q* (host: PLAN_DONE) ...
@@ -138,8 +137,8 @@ class AgentConfig:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
         if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= modules:
             raise ValueError(f"index: must be an integer in 1..{modules}, got {index!r}")
-        if law not in LAWS:
-            raise ValueError(f"law: must be one of {LAWS}, got {law!r}")
+        if law not in LAW_NAMES:
+            raise ValueError(f"law: must be one of {LAW_NAMES}, got {law!r}")
         for name, value in (
             ("rate_hz", rate_hz), ("module_length_m", module_length_m), ("coupling", coupling),
             ("leader_gain", leader_gain), ("damping", damping),
@@ -156,7 +155,7 @@ class AgentConfig:
         self.modules = modules
         self.index = index
         self.is_leader = 1 if index == modules else 0
-        self.law = LAW_DEFAULT if law == "default" else LAW_PAPER
+        self.law = LAW_NAMES.index(law)
         length = module_length_m
         self.dt_q24 = q24_from_float(1.0 / rate_hz, "rate_hz")
         self.coupling_q24 = q24_from_float(coupling, "coupling")
@@ -221,7 +220,7 @@ class AgentState:
 
     def __init__(self, modules: int) -> None:
         self.strategy = STRATEGY_CONSENSUS
-        self.graph = GRAPH_STAR
+        self.graph = GRAPH_LEADER_STAR
         self.q_cmd = [0, 0, q24_from_float(params.MODULE_LENGTH_M, "length")]
         self.q_meas = [0, 0, self.q_cmd[2]]
         self.nbr_p = [0] * (3 * modules)
@@ -271,7 +270,7 @@ def edge_weight_q24(cfg: AgentConfig, graph: int, j: int) -> int:
         if j == i - 1 or j == i + 1:
             return 1 << 24
         return 0
-    if graph == GRAPH_ALL:
+    if graph == GRAPH_ALL_TO_ALL:
         return div_q(1, n - 1, 24)
     if i != n and j == n:  # star: followers hear the leader only
         return 1 << 24
@@ -344,7 +343,7 @@ def default_rates(cfg: AgentConfig, st: AgentState, leader: int) -> None:
     if leader:
         leader_rates(cfg, st)
         gain = cfg.leader_gain_q24
-        if st.graph != GRAPH_STAR:
+        if st.graph != GRAPH_LEADER_STAR:
             gain = gain * cfg.modules
         c = 0
         while c < 3:

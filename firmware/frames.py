@@ -59,6 +59,17 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from firmware import params
+from firmware.commands import (
+    GRAPH_ALL_TO_ALL,
+    GRAPH_LEADER_STAR,
+    GRAPH_PATH,
+    MODE_HOLD,
+    MODE_START,
+    MODE_STOP,
+    STRATEGY_BIPARTITE,
+    STRATEGY_CONSENSUS,
+    STRATEGY_FORMATION,
+)
 
 # --- limits and timing ------------------------------------------------------------------
 MAX_MODULES: int = 64  #: module indexes 1..64 (the IDs leave room up to 0xFF)
@@ -104,15 +115,6 @@ ID_BASE_HIL_TIP_ORIENTATION: int = 0x300
 ID_BASE_HIL_GRAVITY: int = 0x400
 
 # --- enumerations -------------------------------------------------------------------------
-MODE_STOP: int = 0
-MODE_START: int = 1
-MODE_HOLD: int = 2
-STRATEGY_CONSENSUS: int = 0
-STRATEGY_BIPARTITE: int = 1
-STRATEGY_FORMATION: int = 2
-GRAPH_PATH: int = 0
-GRAPH_ALL_TO_ALL: int = 1
-GRAPH_LEADER_STAR: int = 2
 STATE_INIT: int = 0
 STATE_STOPPED: int = 1
 STATE_RUNNING: int = 2

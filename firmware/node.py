@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import math
 
-from firmware import frames, params
-from firmware.agent import GRAPH_STAR, AgentConfig, AgentState, agent_step, edge_weight_q24
+from firmware import commands, frames, params
+from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
 from firmware.cc_kinematics import cc_ik_q24, cc_tip_q24
 from firmware.codec import TxFrame
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
@@ -130,7 +130,7 @@ class ModuleNode:
         self.agent = AgentState(n)
         self.dyn = DynamicState()
         self.state = frames.STATE_INIT
-        self.mode = frames.MODE_STOP
+        self.mode = commands.MODE_STOP
         self.fault_flags = 0
         self.sensor_rejected = 0
         self.overruns = 0
@@ -246,7 +246,8 @@ class ModuleNode:
                 st.q_meas[0] = st.q_cmd[0]
                 st.q_meas[1] = st.q_cmd[1]
                 st.q_meas[2] = st.q_cmd[2]
-            if self.cfg.planned and not (self.cfg.agent.is_leader and st.graph == GRAPH_STAR):
+            if self.cfg.planned and not (self.cfg.agent.is_leader
+                                         and st.graph == commands.GRAPH_LEADER_STAR):
                 cc_tip_q24(st.q_cmd[0], st.q_cmd[1], st.q_cmd[2], self.tip_p)
                 fx[2] = self.tip_p[0]
                 fx[3] = self.tip_p[1]
@@ -273,14 +274,14 @@ class ModuleNode:
                 self.fault_since_us = now_us
             self.state = frames.STATE_FAULT
         elif not command_fresh:
-            self.state = frames.STATE_HOLD if self.mode == frames.MODE_START else self.state
+            self.state = frames.STATE_HOLD if self.mode == commands.MODE_START else self.state
             if self.state == frames.STATE_INIT:
                 self.state = frames.STATE_STOPPED
-        elif self.mode == frames.MODE_START:
+        elif self.mode == commands.MODE_START:
             self.state = frames.STATE_RUNNING
             agent_step(self.cfg.agent, self.agent)
             self._update_reference()
-        elif self.mode == frames.MODE_HOLD:
+        elif self.mode == commands.MODE_HOLD:
             self.state = frames.STATE_HOLD
         else:
             self.state = frames.STATE_STOPPED

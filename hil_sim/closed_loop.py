@@ -22,11 +22,12 @@ import can
 import numpy as np
 
 from firmware import frames
+from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
 from hil_sim.faults import FaultPlan, IidLoss, Latency, Scope
-from hil_sim.reference_loop import settle_time
 from hil_sim.scheduler import NS_PER_S, Scheduler
+from hil_sim.settling import settle_time
 from hil_sim.simbus import SimBus, SimNodeBus
 from host.nodes.canport import BusTxPort
 from host.nodes.commander import HostCommander
@@ -80,12 +81,12 @@ class LoopConfig:
         if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
             raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
                              f"got {self.modules!r}")
-        if self.strategy not in ("consensus", "bipartite", "formation"):
+        if self.strategy not in STRATEGY_NAMES:
             raise ValueError(f"strategy: must be consensus, bipartite or formation, "
                              f"got {self.strategy!r}")
-        if self.graph not in ("path", "all", "star"):
+        if self.graph not in GRAPH_NAMES:
             raise ValueError(f"graph: must be path, all or star, got {self.graph!r}")
-        if self.law not in ("default", "paper"):
+        if self.law not in LAW_NAMES:
             raise ValueError(f"law: must be default or paper, got {self.law!r}")
         t = np.asarray(self.target, dtype=float)
         if t.shape != (3,) or not np.all(np.isfinite(t)):

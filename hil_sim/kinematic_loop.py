@@ -18,7 +18,8 @@ import numpy as np
 
 from firmware import agent as ag
 from firmware import params
-from hil_sim.reference_loop import settle_time
+from firmware.commands import GRAPH_NAMES, STRATEGY_NAMES
+from hil_sim.settling import settle_time
 from host.reference import kinematics as ref
 
 Q24 = float(1 << 24)
@@ -72,19 +73,19 @@ def run_kinematic(
     k = k0). lag_tau_s: first-order lag of the measured q behind the command (0: none).
     stop_error_m: stop once the error stayed below it for 1 s (0: run the whole duration).
     """
-    if strategy not in ag.STRATEGIES:
-        raise ValueError(f"strategy: must be one of {ag.STRATEGIES}, got {strategy!r}")
+    if strategy not in STRATEGY_NAMES:
+        raise ValueError(f"strategy: must be one of {STRATEGY_NAMES}, got {strategy!r}")
     graph = graph or ("path" if law == "paper" else "star")
-    if graph not in ag.GRAPHS:
-        raise ValueError(f"graph: must be one of {ag.GRAPHS}, got {graph!r}")
+    if graph not in GRAPH_NAMES:
+        raise ValueError(f"graph: must be one of {GRAPH_NAMES}, got {graph!r}")
     if strategy == "formation" and p_ref is None:
         raise ValueError("p_ref: required for the formation strategy")
     options = dict(agent_options or {})
     cfgs = [ag.AgentConfig(modules=n, index=i + 1, law=law, rate_hz=rate_hz, **options)
             for i in range(n)]
     states = [ag.AgentState(n) for _ in range(n)]
-    strategy_code = ag.STRATEGIES.index(strategy)
-    graph_code = ag.GRAPHS.index(graph)
+    strategy_code = STRATEGY_NAMES.index(strategy)
+    graph_code = GRAPH_NAMES.index(graph)
     start = (np.asarray(q0, dtype=float) if q0 is not None
              else np.tile([k0, 0.0, params.MODULE_LENGTH_M], (n, 1)))
     target_raw = to_q24(np.asarray(target, dtype=float))

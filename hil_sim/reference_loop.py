@@ -15,6 +15,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from firmware import params
+from firmware.commands import LAW_NAMES
+from hil_sim.settling import settle_time
 from host.reference.kinematics import F64, chain, chain_frames, kinematics, position, wrap_angle
 from host.reference.laws import (
     LawConfig,
@@ -53,17 +56,7 @@ class KinResult:
         return settle_time(self.t, self.err, tol)
 
 
-def settle_time(t: F64, err: F64, tol: float) -> float:
-    """First time of ``t`` [s] from which ``err`` stays below ``tol`` (0 if it always is, inf if
-    it never settles)."""
-    above = np.nonzero(np.asarray(err) >= tol)[0]
-    if above.size == 0:
-        return 0.0
-    last = int(above[-1])
-    return float(t[last + 1]) if last + 1 < len(t) else float("inf")
-
-
-def straight_start(n: int, k0: float = 1e-4, length: float = 0.205) -> F64:
+def straight_start(n: int, k0: float = 1e-4, length: float = params.MODULE_LENGTH_M) -> F64:
     """Initial q (N, 3): every module straight (k = k0 [1/m], phi = 0, s = L [m])."""
     return np.tile(np.array([k0, 0.0, length]), (n, 1))
 
@@ -104,7 +97,7 @@ def simulate_kinematic(
         raise ValueError(f"loss must be in [0, 1), got {loss}")
     if lag_tau < 0.0:
         raise ValueError(f"lag_tau must be >= 0, got {lag_tau}")
-    if law not in ("default", "paper"):
+    if law not in LAW_NAMES:
         raise ValueError(f"law must be 'default' or 'paper', got {law!r}")
     base = cfg if cfg is not None else (
         paper_config(strategy) if law == "paper" else default_config(strategy))

@@ -7,6 +7,7 @@ import sys
 import tracemalloc
 
 from firmware import agent as ag
+from firmware import commands
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
 
 Q24 = 1 << 24
@@ -16,7 +17,7 @@ def make_leader(strategy: int) -> tuple[ag.AgentConfig, ag.AgentState]:
     cfg = ag.AgentConfig(modules=3, index=3)
     st = ag.AgentState(3)
     st.strategy = strategy
-    st.graph = ag.GRAPH_STAR
+    st.graph = commands.GRAPH_LEADER_STAR
     st.q_meas[:] = [int(0.8 * Q24), int(0.3 * Q24), int(0.21 * Q24)]
     st.q_cmd[:] = st.q_meas
     st.nbr_p[:] = [int(v * Q24) for v in (0.01, -0.02, 0.2, 0.012, -0.018, 0.201, 0, 0, 0)]
@@ -80,14 +81,14 @@ def in_fresh_interpreter(expression: str):
 
 
 def test_ten_thousand_steps_leave_allocated_blocks_unchanged():
-    deltas = in_fresh_interpreter("[t.measure(10000, t.ag.STRATEGY_CONSENSUS)[0], "
-                                  "t.measure(2000, t.ag.STRATEGY_FORMATION)[0]]")
+    deltas = in_fresh_interpreter("[t.measure(10000, t.commands.STRATEGY_CONSENSUS)[0], "
+                                  "t.measure(2000, t.commands.STRATEGY_FORMATION)[0]]")
     assert all(abs(d) <= 2 for d in deltas), deltas
 
 
 def test_tracemalloc_peak_is_bounded_and_independent_of_the_step_count():
-    _, peak_short = measure(1000, ag.STRATEGY_CONSENSUS)
-    _, peak_long = measure(10000, ag.STRATEGY_CONSENSUS)
+    _, peak_short = measure(1000, commands.STRATEGY_CONSENSUS)
+    _, peak_long = measure(10000, commands.STRATEGY_CONSENSUS)
     print(f"tracemalloc peak: {peak_short} B over 1,000 steps, {peak_long} B over 10,000")
     assert peak_long < 16384  # transient int objects only, never a growing structure
     assert peak_long <= peak_short + 512

@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from firmware.commands import STRATEGY_NAMES
 from hil_sim.kinematic_loop import run_kinematic
 from hil_sim.reference_loop import simulate_kinematic
 from host.reference.kinematics import position
 from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
 
-STRATEGIES = ("consensus", "bipartite", "formation")
+STRATEGIES = STRATEGY_NAMES
 DURATION_S = 40.0
 STOP_M = 5e-5  # stop once the error stayed below 50 um for 1 s
 
@@ -106,13 +107,14 @@ def test_planned_leader_matches_the_float_reference(strategy: str):
     from dataclasses import replace
 
     from firmware import agent as ag
+    from firmware import commands
     from host.reference.laws import default_config, plan_leader
 
     n = 12
     case = random_case(n, strategy, np.random.default_rng(1200 + len(strategy)))
     cfg = ag.AgentConfig(modules=n, index=n, plan=True)
     st = ag.AgentState(n)
-    st.strategy = ag.STRATEGIES.index(strategy)
+    st.strategy = commands.STRATEGY_NAMES.index(strategy)
     st.q_meas[:] = [int(round(v * (1 << 24))) for v in (1e-4, 0.0, 0.205)]
     st.target[:] = [int(round(v * (1 << 24))) for v in case.target]
     ag.plan_leader(cfg, st)
@@ -151,7 +153,7 @@ def test_formation_followers_and_the_leader_model_take_the_reference_branch():
 
 ALLOC_PROBE = r"""
 import gc, json, sys
-from firmware import agent as ag
+from firmware import agent as ag, commands
 Q24 = 1 << 24
 def rig(index, strategy, plan):
     cfg = ag.AgentConfig(modules=3, index=index, plan=plan)
@@ -171,8 +173,9 @@ def rig(index, strategy, plan):
     st.target_fresh = 1
     return cfg, st
 out = []
-for index, strategy, plan in ((1, ag.STRATEGY_FORMATION, False), (3, ag.STRATEGY_FORMATION, False),
-                              (3, ag.STRATEGY_CONSENSUS, True)):
+for index, strategy, plan in ((1, commands.STRATEGY_FORMATION, False),
+                              (3, commands.STRATEGY_FORMATION, False),
+                              (3, commands.STRATEGY_CONSENSUS, True)):
     cfg, st = rig(index, strategy, plan)
     for _ in range(50):
         ag.agent_step(cfg, st)

@@ -6,6 +6,7 @@ import argparse
 
 import numpy as np
 
+from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.kinematic_loop import run_kinematic
 from host.reference.shapes import PAPER_TARGETS, formation_for_target
 
@@ -23,12 +24,12 @@ def parse_vector(text: str, name: str) -> np.ndarray:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=int, default=3, help="N modules (default 3)")
-    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
+    parser.add_argument("--strategy", choices=STRATEGY_NAMES,
                         default="consensus")
     parser.add_argument("--target", default=None,
                         help="tip target x,y,z in {S_0} [m] (default: the paper's for N=3, 5)")
-    parser.add_argument("--law", choices=("default", "paper"), default="default")
-    parser.add_argument("--graph", choices=("path", "all", "star"), default=None)
+    parser.add_argument("--law", choices=LAW_NAMES, default="default")
+    parser.add_argument("--graph", choices=GRAPH_NAMES, default=None)
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     parser.add_argument("--seed", type=int, default=0, help="seed of the formation reference")
 

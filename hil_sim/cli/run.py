@@ -8,6 +8,7 @@ import math
 import sys
 from pathlib import Path
 
+from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import ClosedLoop, LoopConfig
 from hil_sim.scenario import config_from_tables, load_scenario
 from hil_sim.summary import summarize, table
@@ -21,11 +22,11 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", nargs="?", default=None,
                         help="scenario TOML (default: the paper's 3-module Consensus case)")
     parser.add_argument("--modules", type=int, help="number of modules N")
-    parser.add_argument("--strategy", choices=("consensus", "bipartite", "formation"),
+    parser.add_argument("--strategy", choices=STRATEGY_NAMES,
                         help="shape strategy (default: the scenario's)")
-    parser.add_argument("--graph", choices=("path", "all", "star"),
+    parser.add_argument("--graph", choices=GRAPH_NAMES,
                         help="communication graph of the consensus laws")
-    parser.add_argument("--law", choices=("default", "paper"),
+    parser.add_argument("--law", choices=LAW_NAMES,
                         help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--seed", type=int,

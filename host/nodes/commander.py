@@ -8,15 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from firmware import frames
+from firmware import commands, frames
 from firmware.codec import TxFrame
 from host.nodes.packing import frame_by_name, to_q24
-
-MODES = {"stop": frames.MODE_STOP, "start": frames.MODE_START, "hold": frames.MODE_HOLD}
-STRATEGIES = {"consensus": frames.STRATEGY_CONSENSUS, "bipartite": frames.STRATEGY_BIPARTITE,
-              "formation": frames.STRATEGY_FORMATION}
-GRAPHS = {"path": frames.GRAPH_PATH, "all": frames.GRAPH_ALL_TO_ALL,
-          "star": frames.GRAPH_LEADER_STAR}
 
 
 class HostCommander:
@@ -29,9 +23,9 @@ class HostCommander:
         self.target_frame: TxFrame = frame_by_name(bus, "HostTarget")
         self.ref_frames: list[TxFrame] = [frame_by_name(bus, f"FormationRef_{i:02d}")
                                           for i in range(1, modules + 1)]
-        self.mode = frames.MODE_STOP
-        self.strategy = frames.STRATEGY_CONSENSUS
-        self.graph = frames.GRAPH_LEADER_STAR
+        self.mode = commands.MODE_STOP
+        self.strategy = commands.STRATEGY_CONSENSUS
+        self.graph = commands.GRAPH_LEADER_STAR
         self.target = np.zeros(3)
         self.p_ref: np.ndarray | None = None
 
@@ -39,11 +33,11 @@ class HostCommander:
             graph: str | None = None) -> None:
         """Change mode ('stop'|'start'|'hold'), strategy or graph by name."""
         if mode is not None:
-            self.mode = _lookup(MODES, mode, "mode")
+            self.mode = _lookup(commands.MODE_NAMES, mode, "mode")
         if strategy is not None:
-            self.strategy = _lookup(STRATEGIES, strategy, "strategy")
+            self.strategy = _lookup(commands.STRATEGY_NAMES, strategy, "strategy")
         if graph is not None:
-            self.graph = _lookup(GRAPHS, graph, "graph")
+            self.graph = _lookup(commands.GRAPH_NAMES, graph, "graph")
 
     def set_target(self, target_m: np.ndarray) -> None:
         """Target tip position p_d in {S_0} [m] (3 finite values within +-8 m)."""
@@ -77,7 +71,8 @@ class HostCommander:
         return out
 
 
-def _lookup(table: dict[str, int], name: str, field: str) -> int:
-    if name not in table:
-        raise ValueError(f"{field}: must be one of {sorted(table)}, got {name!r}")
-    return table[name]
+def _lookup(names: tuple[str, ...], name: str, field: str) -> int:
+    """The code of ``name`` (its index in ``names``); ValueError naming ``field`` if unknown."""
+    if name not in names:
+        raise ValueError(f"{field}: must be one of {sorted(names)}, got {name!r}")
+    return names.index(name)

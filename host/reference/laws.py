@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
+from firmware.params import MODULE_LENGTH_M
 from host.reference.kinematics import (
     F64,
     dls_pinv,
@@ -32,9 +34,6 @@ from host.reference.kinematics import (
     wrap_angle,
 )
 
-STRATEGIES: tuple[str, ...] = ("consensus", "bipartite", "formation")
-GRAPHS: tuple[str, ...] = ("path", "all", "star")
-LAWS: tuple[str, ...] = ("default", "paper")
 #: bipartite edge weight of DESIGN.md: (k, phi) -> (-k, -phi) maps p to W * p
 BIPARTITE_W: F64 = np.array([1.0, -1.0, 1.0])
 #: plan=None (auto) plans for arms of at least this many modules (firmware: agent.PLAN_AUTO_N)
@@ -71,25 +70,25 @@ class LawConfig:
     law: str = "default"
     strategy: str = "consensus"
     graph: str = "star"
-    module_length: float = 0.205
+    module_length: float = MODULE_LENGTH_M
     coupling: float = 5.0
     leader_gain: float = 1.0
     damping: float = 0.05
     leader_damping: float = 0.05
     rate_max: tuple[float, float, float] = (10.0, 10.0, 0.2)
     k_max: float = 8.0
-    s_min: float = 0.7 * 0.205
-    s_max: float = 1.3 * 0.205
+    s_min: float = 0.7 * MODULE_LENGTH_M
+    s_max: float = 1.3 * MODULE_LENGTH_M
     phi_max: float = np.pi
     plan: bool | None = None
 
     def __post_init__(self) -> None:
-        if self.law not in LAWS:
-            raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
-        if self.strategy not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {self.strategy!r}")
-        if self.graph not in GRAPHS:
-            raise ValueError(f"graph must be one of {GRAPHS}, got {self.graph!r}")
+        if self.law not in LAW_NAMES:
+            raise ValueError(f"law must be one of {LAW_NAMES}, got {self.law!r}")
+        if self.strategy not in STRATEGY_NAMES:
+            raise ValueError(f"strategy must be one of {STRATEGY_NAMES}, got {self.strategy!r}")
+        if self.graph not in GRAPH_NAMES:
+            raise ValueError(f"graph must be one of {GRAPH_NAMES}, got {self.graph!r}")
         for name in ("module_length", "coupling", "leader_gain", "damping", "leader_damping",
                      "k_max", "phi_max", "s_min"):
             value = getattr(self, name)
@@ -144,7 +143,7 @@ def adjacency(n: int, graph: str) -> F64:
     elif graph == "star":
         a[: n - 1, n - 1] = 1.0
     else:
-        raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
+        raise ValueError(f"graph must be one of {GRAPH_NAMES}, got {graph!r}")
     return a
 
 

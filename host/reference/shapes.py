@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware.params import MODULE_LENGTH_M
 from host.reference.kinematics import F64, inverse_kinematics_position, position, tip_position
 from host.reference.laws import family_signs
 
-MODULE_LENGTH_M: float = 0.205
 #: the paper's targets [m] in {S_0} by module count (numerical validation, SoRoSim 5 modules)
 PAPER_TARGETS: dict[int, tuple[float, float, float]] = {
     3: (0.0723, -0.175, 0.574),
