@@ -101,9 +101,11 @@ def firmware_dynamic():
 
 
 def reference_dynamic():
-    from host.plant.sensors import cc_pose, fit_cc
+    from host.plant.sensors import fit_cc
+    from host.reference.kinematics import position, rotation
 
-    rot, pos = cc_pose(np.array([0.9, 0.3, 0.21]))
+    q = np.array([0.9, 0.3, 0.21])
+    rot, pos = rotation(q), position(q)
     kp = np.array([6.36, 6.36, 28274.0])
     integ = np.zeros(3)
     u_ref = np.array([0.85, 0.2, 0.02])

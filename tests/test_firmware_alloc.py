@@ -115,11 +115,13 @@ def node_rig():
     from host.nodes.commander import HostCommander
     from host.nodes.plant_io import PlantIO
     from host.nodes.tracker import TipTracker
-    from host.plant.sensors import SensorReadings, cc_pose
+    from host.plant.sensors import SensorReadings
+    from host.reference.kinematics import position, rotation
 
     n = 3
     node = ModuleNode(NodeConfig(modules=n, index=n), CountingPort(), CountingPort())
-    rot, pos = cc_pose(np.tile([0.5, 0.3, 0.21], (n, 1)))
+    q = np.tile([0.5, 0.3, 0.21], (n, 1))
+    rot, pos = rotation(q), position(q)
     r = SensorReadings(0.0, rot, pos, np.tile([0.0, 0.0, 9.81], (n, 1)), np.eye(3),
                        np.array([0.0, 0.0, 0.6]), 0.0, True, True, True, np.zeros((n, 3)), False)
     io, host, tracker = PlantIO(n), HostCommander(n), TipTracker(n)

@@ -10,7 +10,8 @@ from firmware.node import FAULT_NEIGHBOUR_STALE, FAULT_SENSOR, ModuleNode, NodeC
 from host.nodes.commander import HostCommander
 from host.nodes.plant_io import PlantIO
 from host.nodes.tracker import TipTracker
-from host.plant.sensors import SensorReadings, cc_pose
+from host.plant.sensors import SensorReadings
+from host.reference.kinematics import position, rotation
 
 N = 3
 Q24 = float(1 << 24)
@@ -34,7 +35,7 @@ class CapturePort:
 
 
 def readings(q: np.ndarray) -> SensorReadings:
-    rot, pos = cc_pose(q)
+    rot, pos = rotation(q), position(q)
     grav = np.tile([0.0, 0.0, 9.81], (N, 1))
     return SensorReadings(time_s=0.0, module_rot=rot, module_pos=pos, imu_gravity=grav,
                           tracker_rot=np.eye(3), tracker_pos=np.array([0.0, 0.0, 0.6]),

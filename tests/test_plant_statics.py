@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from firmware import params
-from host.plant import ChamberParams, Plant, PlantConfig, RodParams, cc_pose, fit_cc
+from host.plant import ChamberParams, Plant, PlantConfig, RodParams, fit_cc
 from host.reference import kinematics as reference
 
 CANTILEVER_MM = 85.08  # nonlinear extensible-shearable rod, DESIGN.md "Plant references"
@@ -98,7 +98,7 @@ def test_one_chamber_gives_constant_curvature_moment_over_ei(chamber: int) -> No
     # curvature x arc length = bend angle = |M| / EI * L; plane of the bend from M's direction
     assert abs(q[0]) * q[2] == pytest.approx(np.linalg.norm(kappa) * rod.length_m, rel=0.01)
     assert q[2] == pytest.approx(s, rel=1e-9)
-    rc, pc = cc_pose(q)
+    rc, pc = reference.rotation(q), reference.position(q)
     assert np.allclose(rc, gt.rel_rot[0], atol=1e-9) and np.allclose(pc, gt.rel_pos[0], atol=1e-9)
     kvec = q[0] * np.array([np.cos(q[1]), np.sin(q[1])])
     assert np.allclose(kvec * s / rod.length_m, kappa, rtol=1e-6, atol=1e-9)

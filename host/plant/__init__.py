@@ -9,7 +9,7 @@ from host.plant.actuation import ChamberParams
 from host.plant.integrator import DivergenceError, IntegratorParams
 from host.plant.plant import Energy, GroundTruth, Plant, PlantConfig
 from host.plant.rod import HANGING, UPRIGHT, RodParams
-from host.plant.sensors import ChannelSpec, SensorConfig, SensorReadings, cc_pose, fit_cc
+from host.plant.sensors import ChannelSpec, SensorConfig, SensorReadings, fit_cc
 
 __all__ = [
     "HANGING",
@@ -25,6 +25,5 @@ __all__ = [
     "RodParams",
     "SensorConfig",
     "SensorReadings",
-    "cc_pose",
     "fit_cc",
 ]

@@ -29,26 +29,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from host.plant import lie
+from host.reference.kinematics import rot_z, wrap_angle
 
 F64 = NDArray[np.float64]
 
 STRAIGHT_SIN: float = 1.0e-9
-
-
-def _wrap(a: F64) -> F64:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def rot_z(a: F64) -> F64:
-    """Rotations about z (..., 3, 3) by angles a (...,) [rad]."""
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(np.shape(a) + (3, 3))
-    out[..., 0, 0] = c
-    out[..., 0, 1] = -s
-    out[..., 1, 0] = s
-    out[..., 1, 1] = c
-    out[..., 2, 2] = 1.0
-    return out
 
 
 def fit_cc(rot: ArrayLike, pos: ArrayLike, phi_hint: ArrayLike = 0.0) -> F64:
@@ -71,8 +56,8 @@ def fit_cc(rot: ArrayLike, pos: ArrayLike, phi_hint: ArrayLike = 0.0) -> F64:
     straight = sin_abs < STRAIGHT_SIN
     phi0 = np.where(straight, hint, np.arctan2(a, b))
     theta = np.arctan2(sin_abs, cz)
-    flip = np.abs(_wrap(phi0 - hint)) > np.pi / 2.0
-    phi = _wrap(np.where(flip, phi0 + np.pi, phi0))
+    flip = np.abs(wrap_angle(phi0 - hint)) > np.pi / 2.0
+    phi = wrap_angle(np.where(flip, phi0 + np.pi, phi0))
     theta = np.where(flip, -theta, theta)
     half = theta / 2.0
     h2 = half * half
@@ -83,26 +68,6 @@ def fit_cc(rot: ArrayLike, pos: ArrayLike, phi_hint: ArrayLike = 0.0) -> F64:
     )
     s = np.linalg.norm(p, axis=-1) / sinc
     return np.stack([theta / s, phi, s], axis=-1)
-
-
-def cc_pose(q: ArrayLike) -> tuple[F64, F64]:
-    """Relative tip pose (R (..., 3, 3), p (..., 3)) of CC configurations q (..., 3) (eq. (1))."""
-    qa = np.asarray(q, dtype=np.float64)
-    k, phi, s = qa[..., 0], qa[..., 1], qa[..., 2]
-    th = k * s
-    small = np.abs(th) < 1e-4
-    ts = np.where(small, 1.0, th)
-    f1 = np.where(small, th / 2.0 - th**3 / 24.0, (1.0 - np.cos(ts)) / ts)
-    f2 = np.where(small, 1.0 - th * th / 6.0, np.sin(ts) / ts)
-    p = np.stack([s * np.sin(phi) * f1, -s * np.cos(phi) * f1, s * f2], axis=-1)
-    c, sn = np.cos(th), np.sin(th)
-    rx = np.zeros(qa.shape[:-1] + (3, 3))
-    rx[..., 0, 0] = 1.0
-    rx[..., 1, 1] = c
-    rx[..., 1, 2] = -sn
-    rx[..., 2, 1] = sn
-    rx[..., 2, 2] = c
-    return rot_z(phi) @ rx, p
 
 
 @dataclass(frozen=True)
@@ -210,8 +175,8 @@ class ConventionFrames:
         moving = np.hypot(a, b) >= STRAIGHT_SIN
         az = np.arctan2(a, b)
         prev = self.psi[1:]
-        d = _wrap(az - prev)
-        az = np.where(np.abs(d) > np.pi / 2.0, prev + _wrap(d + np.pi), prev + d)
+        d = wrap_angle(az - prev)
+        az = np.where(np.abs(d) > np.pi / 2.0, prev + wrap_angle(d + np.pi), prev + d)
         self.psi[1:] = np.where(moving, az, prev)
         return self.psi.copy()
 
