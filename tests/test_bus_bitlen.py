@@ -83,6 +83,22 @@ def test_exact_never_above_worst_case(extended: bool, ident: int, data: bytes) -
     assert unstuffed <= exact <= bitlen.worst_case_bits(len(data), extended=extended)
 
 
+def test_brs_of_an_extended_fd_frame_is_sent_at_the_nominal_rate() -> None:
+    # SOF ID[11] SRR IDE ID[18] RRS FDF res BRS: 36 bits at the arbitration rate, as the 17 of
+    # a base frame are; the bits before BRS (and BRS itself) never switch
+    data = bytes([0x55] * 8)
+    for cid in (0x0AAAAAAA, 0x15555555, 0x1F0F0F0F):
+        raw = bitlen.fd_bits(cid, data, extended=True, brs=True)
+        assert raw[35] == 1  # BRS
+        nominal_raw = raw[:36]
+        exact = bitlen.frame_length(cid, data, extended=True, fd=True, brs=True)
+        stuffed_head = bitlen.stuff(nominal_raw)
+        assert exact.nominal_bits == len(stuffed_head) + 13
+        assert exact == bitlen.frame_length_reference(cid, data, extended=True, fd=True, brs=True)
+    worst = bitlen.worst_case_length(8, extended=True, fd=True, brs=True)
+    assert worst.nominal_bits == 36 + (36 - 1) // 4 + 13
+
+
 @pytest.mark.parametrize("n", bitlen.FD_LENGTHS)
 def test_fd_lengths_without_stuffing(n: int) -> None:
     # ID 0x555 and 0x55 bytes alternate, and with BRS = 1 no control field has 5 equal bits

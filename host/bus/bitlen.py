@@ -209,8 +209,10 @@ def fd_fixed_field_bits(n_bytes: int) -> int:
 
 
 def _brs_split(extended: bool) -> int:
-    """Number of unstuffed bits SOF..BRS (sent at the nominal rate) in an FD frame."""
-    return 35 if extended else 17
+    """Number of unstuffed bits SOF..BRS, BRS included (sent at the nominal rate), in an FD
+    frame: SOF ID[11] RRS IDE FDF res BRS (17), or SOF ID[11] SRR IDE ID[18] RRS FDF res BRS
+    (36)."""
+    return 36 if extended else 17
 
 
 def frame_length_reference(

@@ -10,10 +10,12 @@ checked-in files with it).
 
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 from firmware import e2e, frames
 from firmware.frames import Bus, Frame, Signal
+from host.bus import schedulability
 
 REPO_ROOT: Path = Path(__file__).resolve().parents[2]
 DBC_FILES: tuple[str, ...] = ("softarm.dbc", "softarm_fd.dbc", "hil_io.dbc")
@@ -139,18 +141,12 @@ def _fw_format(sig: Signal) -> str:
 # --- docs/protocol.md --------------------------------------------------------------------
 
 
-def frame_bits_worst(length: int) -> int:
-    """Worst-case bits of a classic 11-bit-ID data frame with ``length`` bytes, incl. stuffing
-    and the 3-bit interframe space (Davis et al. 2007: 47 + 8 n + floor((34 + 8 n - 1) / 4))."""
-    return 47 + 8 * length + (34 + 8 * length - 1) // 4
-
-
 def bus_load(bus: Bus, bitrate_bps: int) -> float:
-    """Worst-case fraction of ``bitrate_bps`` used by the bus's periodic classic frames."""
-    bits_per_s = 0.0
-    for fr in bus.frames:
-        bits_per_s += frame_bits_worst(fr.length) * 1000.0 / fr.cycle_ms
-    return bits_per_s / bitrate_bps
+    """Worst-case fraction of ``bitrate_bps`` used by the bus's periodic classic frames
+    (:func:`host.bus.schedulability.worst_case_load` of its frames at their cycle times)."""
+    flows = [schedulability.Flow(fr.name, fr.can_id, fr.length, Fraction(fr.cycle_ms, 1000))
+             for fr in bus.frames]
+    return schedulability.worst_case_load(flows, schedulability.Bus(bitrate_bps))
 
 
 def _per_kind(bus: Bus) -> list[Frame]:
