@@ -8,8 +8,7 @@ from __future__ import annotations
 import pathlib
 
 import pytest
-
-from tests.golden.arm_logs import SCENARIOS, arm_log_digest, recorded
+from golden.arm_logs import SCENARIOS, arm_log_digest, recorded
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)

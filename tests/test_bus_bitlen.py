@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 
+import bitlen_oracle as oracle
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -24,11 +25,11 @@ def test_worst_case_is_55_plus_10n_for_11_bit_ids(n: int) -> None:
 
 def test_all_zero_frame_hand_checked() -> None:
     # ID 0x000, DLC 0: SOF..DLC = 19 dominant bits, CRC-15 of all zeros (init 0) = 0 -> 34 zeros.
-    raw = bitlen.classic_bits(0x000, b"")
+    raw = oracle.classic_bits(0x000, b"")
     assert raw == [0] * 34
     # a recessive stuff bit after every 5 zeros: 6 groups of 5, then the last 4 zeros
     expected = _s("00000 1 00000 1 00000 1 00000 1 00000 1 00000 1 0000")
-    assert bitlen.stuff(raw) == expected
+    assert oracle.stuff(raw) == expected
     assert bitlen.frame_bits(0x000, b"") == 34 + 6 + 13
 
 
@@ -36,26 +37,26 @@ def test_frame_0x0f0_hand_checked() -> None:
     # SOF | ID 0x0F0 | RTR IDE r0 | DLC 2 | 0x00 0xFF | CRC-15 0x66C8
     # (the CRC was cross-checked with crccheck's Crc15Can over the bits left-padded to bytes)
     raw = _s("0 | 00011110000 | 000 | 0010 | 00000000 11111111 | 110011011001000")
-    assert bitlen.classic_bits(0x0F0, bytes([0x00, 0xFF])) == raw
-    assert bitlen.crc15(raw[:-15]) == 0x66C8
+    assert oracle.classic_bits(0x0F0, bytes([0x00, 0xFF])) == raw
+    assert oracle.crc15(raw[:-15]) == 0x66C8
     # runs: 0000 1111, then 9 zeros -> stuff 1 after 5; DLC '1', then 9 zeros -> stuff 1 after 5;
     # then 10 ones (8 data + 2 CRC) -> a stuff 0 after each 5; CRC rest without runs of 5:
     # 50 bits + 4 stuff bits.
     stuffed = _s("0000 1111 00000 1 0000 1 00000 1 0000 11111 0 11111 0 0011011001000")
-    assert bitlen.stuff(raw) == stuffed
+    assert oracle.stuff(raw) == stuffed
     length = bitlen.frame_length(0x0F0, bytes([0x00, 0xFF]))
     assert (length.stuff_bits, length.total_bits) == (4, 50 + 4 + 13)
 
 
 def test_frame_0x7ff_stuff_bits_inside_identifier() -> None:
     # SOF 0 then eleven ones: the stuff 0 after the 5th one starts a new run
-    raw = bitlen.classic_bits(0x7FF, b"\x00")
+    raw = oracle.classic_bits(0x7FF, b"\x00")
     assert raw[:12] == _s("0 11111111111")
-    assert bitlen.stuff(raw)[:14] == _s("0 11111 0 11111 0 1")
+    assert oracle.stuff(raw)[:14] == _s("0 11111 0 11111 0 1")
 
 
 def test_extended_frame_layout() -> None:
-    raw = bitlen.classic_bits(0x1ABCDE12, b"\x01", extended=True)
+    raw = oracle.classic_bits(0x1ABCDE12, b"\x01", extended=True)
     assert len(raw) == 54 + 8
     assert raw[12:14] == [1, 1]  # SRR, IDE recessive
     assert raw[32:35] == [0, 0, 0]  # RTR r1 r0
@@ -64,10 +65,10 @@ def test_extended_frame_layout() -> None:
 
 
 def test_remote_frame_has_dlc_but_no_data() -> None:
-    raw = bitlen.classic_bits(0x100, b"", remote=True, dlc=8)
+    raw = oracle.classic_bits(0x100, b"", remote=True, dlc=8)
     assert len(raw) == 34 and raw[12] == 1 and raw[15:19] == [1, 0, 0, 0]
     with pytest.raises(ValueError, match="data"):
-        bitlen.classic_bits(0x100, b"\x00", remote=True)
+        oracle.classic_bits(0x100, b"\x00", remote=True)
 
 
 @settings(max_examples=300, deadline=None)
@@ -92,9 +93,9 @@ def test_brs_of_an_extended_fd_frame_is_sent_at_the_nominal_rate() -> None:
         assert raw[35] == 1  # BRS
         nominal_raw = raw[:36]
         exact = bitlen.frame_length(cid, data, extended=True, fd=True, brs=True)
-        stuffed_head = bitlen.stuff(nominal_raw)
+        stuffed_head = oracle.stuff(nominal_raw)
         assert exact.nominal_bits == len(stuffed_head) + 13
-        assert exact == bitlen.frame_length_reference(cid, data, extended=True, fd=True, brs=True)
+        assert exact == oracle.frame_length_reference(cid, data, extended=True, fd=True, brs=True)
     worst = bitlen.worst_case_length(8, extended=True, fd=True, brs=True)
     assert worst.nominal_bits == 36 + (36 - 1) // 4 + 13
 
@@ -125,7 +126,7 @@ def test_fd_no_dynamic_stuff_bit_after_last_data_bit() -> None:
     # the last five data bits are zeros: classic inserts a stuff bit there (before the CRC);
     # in FD the first fixed stuff bit takes its place
     raw = bitlen.fd_bits(0x555, bytes([0x55, 0x60]), brs=True)
-    assert raw[-6:] == [1, 0, 0, 0, 0, 0] and bitlen.count_stuff_bits(raw) == 1
+    assert raw[-6:] == [1, 0, 0, 0, 0, 0] and oracle.count_stuff_bits(raw) == 1
     assert bitlen.frame_length(0x555, bytes([0x55, 0x60]), fd=True, brs=True).stuff_bits == 0
     assert bitlen.frame_length(0x555, bytes([0x55, 0x60])).stuff_bits >= 1
 
@@ -200,7 +201,7 @@ def test_fast_length_equals_bit_by_bit_reference(
     data = random.Random(seed).randbytes(n) if fill is None else bytes([fill] * n)
     brs = brs and fd
     kwargs = {"extended": extended, "fd": fd, "brs": brs}
-    assert bitlen.frame_length(cid, data, **kwargs) == bitlen.frame_length_reference(
+    assert bitlen.frame_length(cid, data, **kwargs) == oracle.frame_length_reference(
         cid, data, **kwargs
     )
 
@@ -209,4 +210,4 @@ def test_fast_length_equals_bit_by_bit_reference(
 def test_remote_frames_fast_equals_reference(dlc: int) -> None:
     for cid in (0x000, 0x555, 0x7FF):
         fast = bitlen.frame_length(cid, b"", remote=True, dlc=dlc)
-        assert fast == bitlen.frame_length_reference(cid, b"", remote=True, dlc=dlc)
+        assert fast == oracle.frame_length_reference(cid, b"", remote=True, dlc=dlc)

@@ -39,7 +39,7 @@ Units: lengths in bits (int), durations in seconds (float), bitrates in bit/s.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 #: CAN FD payload lengths that a DLC can express [bytes].
@@ -88,20 +88,9 @@ def _check_rate(name: str, value: float) -> None:
         raise ValueError(f"{name}: must be > 0 bit/s, got {value!r}")
 
 
-def _bits(value: int, width: int) -> list[int]:
+def bits_of(value: int, width: int) -> list[int]:
     """``value`` as ``width`` bits, most significant first."""
     return [(value >> (width - 1 - i)) & 1 for i in range(width)]
-
-
-def crc15(bits: Iterable[int]) -> int:
-    """CAN CRC-15 (poly 0x4599, init 0) of a bit sequence, MSB-first shift register."""
-    reg = 0
-    for bit in bits:
-        feedback = bit ^ ((reg >> 14) & 1)
-        reg = (reg << 1) & 0x7FFF
-        if feedback:
-            reg ^= CRC15_POLY
-    return reg
 
 
 def _check_id(can_id: int, extended: bool) -> None:
@@ -111,7 +100,7 @@ def _check_id(can_id: int, extended: bool) -> None:
         raise ValueError(f"can_id: 0x{can_id:X} does not fit a {kind} identifier")
 
 
-def _head_bits(
+def head_bits(
     can_id: int, dlc_code: int, *, extended: bool, fd: bool, brs: bool, remote: bool
 ) -> list[int]:
     """Unstuffed bits SOF..last DLC bit (19 base / 39 extended classic, 22 / 41 FD)."""
@@ -120,43 +109,14 @@ def _head_bits(
     bits = [0]  # SOF
     if extended:
         # base ID = 11 most significant bits, SRR = 1, IDE = 1, ID extension = 18 low bits
-        bits += _bits(can_id >> 18, 11) + [1, 1] + _bits(can_id & 0x3FFFF, 18) + [rtr]
+        bits += bits_of(can_id >> 18, 11) + [1, 1] + bits_of(can_id & 0x3FFFF, 18) + [rtr]
         bits += [1, 0] if fd else [0, 0]  # FDF res | r1 r0
     else:
-        bits += _bits(can_id, 11) + [rtr, 0]  # RTR/RRS, IDE = 0
+        bits += bits_of(can_id, 11) + [rtr, 0]  # RTR/RRS, IDE = 0
         bits += [1, 0] if fd else [0]  # FDF res | r0
     if fd:
         bits += [1 if brs else 0, 0]  # BRS, ESI (error active)
-    return bits + _bits(dlc_code, 4)
-
-
-def classic_bits(
-    can_id: int,
-    data: bytes,
-    *,
-    extended: bool = False,
-    remote: bool = False,
-    dlc: int | None = None,
-) -> list[int]:
-    """Unstuffed bits SOF..last CRC bit of a classic data/remote frame (the stuffed region).
-
-    ``dlc`` is only needed for remote frames (which carry no data); for data frames it is
-    ``len(data)`` (0..8).
-    """
-    if remote:
-        if data:
-            raise ValueError("data: a remote frame carries no data")
-        code = 0 if dlc is None else dlc
-    else:
-        if len(data) > 8:
-            raise ValueError(f"data: classic CAN carries at most 8 bytes, got {len(data)}")
-        code = len(data)
-    if not 0 <= code <= 15:
-        raise ValueError(f"dlc: must be 0..15, got {code}")
-    bits = _head_bits(can_id, code, extended=extended, fd=False, brs=False, remote=remote)
-    for byte in data:
-        bits += _bits(byte, 8)
-    return bits + _bits(crc15(bits), 15)
+    return bits + bits_of(dlc_code, 4)
 
 
 def fd_bits(can_id: int, data: bytes, *, extended: bool = False, brs: bool = True) -> list[int]:
@@ -164,37 +124,10 @@ def fd_bits(can_id: int, data: bytes, *, extended: bool = False, brs: bool = Tru
     if len(data) not in FD_LENGTHS:
         raise ValueError(f"data: {len(data)} bytes is not a CAN FD length {FD_LENGTHS}")
     code = FD_LENGTHS.index(len(data))
-    bits = _head_bits(can_id, code, extended=extended, fd=True, brs=brs, remote=False)
+    bits = head_bits(can_id, code, extended=extended, fd=True, brs=brs, remote=False)
     for byte in data:
-        bits += _bits(byte, 8)
+        bits += bits_of(byte, 8)
     return bits
-
-
-def stuff(bits: Sequence[int], *, stuff_at_end: bool = True) -> list[int]:
-    """Apply CAN bit stuffing: after 5 equal bits insert their complement (it starts a new run).
-
-    ``stuff_at_end=False`` omits a stuff bit due after the very last input bit (CAN FD, where the
-    first fixed stuff bit takes its place).
-    """
-    out: list[int] = []
-    run_bit = -1
-    run = 0
-    last = len(bits) - 1
-    for i, bit in enumerate(bits):
-        out.append(bit)
-        if bit == run_bit:
-            run += 1
-        else:
-            run_bit, run = bit, 1
-        if run == STUFF_RUN and (stuff_at_end or i < last):
-            run_bit, run = 1 - bit, 1
-            out.append(run_bit)
-    return out
-
-
-def count_stuff_bits(bits: Sequence[int], *, stuff_at_end: bool = True) -> int:
-    """Number of stuff bits :func:`stuff` would insert into ``bits``."""
-    return len(stuff(bits, stuff_at_end=stuff_at_end)) - len(bits)
 
 
 def fd_crc_width(n_bytes: int) -> int:
@@ -213,40 +146,6 @@ def _brs_split(extended: bool) -> int:
     frame: SOF ID[11] RRS IDE FDF res BRS (17), or SOF ID[11] SRR IDE ID[18] RRS FDF res BRS
     (36)."""
     return 36 if extended else 17
-
-
-def frame_length_reference(
-    can_id: int,
-    data: bytes,
-    *,
-    extended: bool = False,
-    fd: bool = False,
-    brs: bool = False,
-    remote: bool = False,
-    dlc: int | None = None,
-) -> FrameLength:
-    """:func:`frame_length` the slow, literal way: the list of bits, stuffed bit by bit.
-
-    The tests check :func:`frame_length` (strings, a CRC table and run lengths) against it.
-    """
-    if not fd:
-        if brs:
-            raise ValueError("brs: bit-rate switch exists only in CAN FD frames")
-        raw = classic_bits(can_id, data, extended=extended, remote=remote, dlc=dlc)
-        stuffed = stuff(raw)
-        return FrameLength(len(stuffed) + TAIL_BITS, 0, len(stuffed) - len(raw))
-    if remote:
-        raise ValueError("remote: CAN FD has no remote frames")
-    raw = fd_bits(can_id, data, extended=extended, brs=brs)
-    stuffed_flags = _stuff_with_positions(raw)
-    n_stuff = len(stuffed_flags) - len(raw)
-    fixed = fd_fixed_field_bits(len(data))
-    if not brs:
-        return FrameLength(len(stuffed_flags) + fixed + TAIL_BITS, 0, n_stuff)
-    split = _brs_split(extended)
-    nominal = sum(1 for src in stuffed_flags if src < split)  # bits up to and including BRS
-    data_phase = len(stuffed_flags) - nominal + fixed
-    return FrameLength(nominal + TAIL_BITS, data_phase, n_stuff)
 
 
 def _crc15_table() -> tuple[int, ...]:
@@ -319,7 +218,7 @@ def _count_stuff(value: int, nbits: int, stuff_at_end: bool) -> int:
 def _head_value(
     can_id: int, dlc_code: int, extended: bool, fd: bool, brs: bool, remote: bool
 ) -> tuple[int, int]:
-    """:func:`_head_bits` as (value, number of bits), MSB first."""
+    """:func:`head_bits` as (value, number of bits), MSB first."""
     _check_id(can_id, extended)
     rtr = 1 if remote else 0
     if extended:
@@ -346,8 +245,8 @@ def frame_length(
     """Exact length of one frame as transmitted, SOF to the end of IFS, stuff bits included.
 
     ``dlc`` only for remote frames (the requested length code). Integer arithmetic with a CRC
-    table and a stuffing state table, several times faster than :func:`frame_length_reference`,
-    which it equals.
+    table and a stuffing state table, several times faster than the literal bit-by-bit construction
+    (tests/bitlen_oracle.py), which it equals.
     """
     n = len(data)
     if not fd:
@@ -381,25 +280,6 @@ def frame_length(
     nominal_stuff = _count_stuff(value >> (nbits - split), split, True)  # incl. one after BRS
     data_phase = nbits - split + stuff_bits - nominal_stuff + fixed
     return FrameLength(split + nominal_stuff + TAIL_BITS, data_phase, stuff_bits)
-
-
-def _stuff_with_positions(raw: Sequence[int]) -> list[int]:
-    """Stuffed FD region as a list of source indices (a stuff bit carries its preceding bit's
-    index, so it is sent in the same bitrate phase as the bit that triggered it)."""
-    out: list[int] = []
-    run_bit = -1
-    run = 0
-    last = len(raw) - 1
-    for i, bit in enumerate(raw):
-        out.append(i)
-        if bit == run_bit:
-            run += 1
-        else:
-            run_bit, run = bit, 1
-        if run == STUFF_RUN and i < last:
-            run_bit, run = 1 - bit, 1
-            out.append(i)
-    return out
 
 
 def frame_bits(
@@ -510,7 +390,7 @@ def expected_length(
     """
     if fd:
         n = fd_padded_length(n_bytes)
-        head = _head_bits(
+        head = head_bits(
             can_id, FD_LENGTHS.index(n), extended=extended, fd=True, brs=brs, remote=False
         )
         pattern: list[int | None] = [*head, *([None] * (8 * n))]
@@ -518,7 +398,7 @@ def expected_length(
         return len(pattern) + _expected_stuff(pattern, stuff_at_end=False) + tail
     if not 0 <= n_bytes <= 8:
         raise ValueError(f"n_bytes: classic CAN carries 0..8 bytes, got {n_bytes}")
-    head = _head_bits(can_id, n_bytes, extended=extended, fd=False, brs=False, remote=False)
+    head = head_bits(can_id, n_bytes, extended=extended, fd=False, brs=False, remote=False)
     pattern = [*head, *([None] * (8 * n_bytes + 15))]
     return len(pattern) + _expected_stuff(pattern, stuff_at_end=True) + TAIL_BITS
 
