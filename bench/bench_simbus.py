@@ -21,7 +21,7 @@ import time
 import can
 
 from hil_sim.clock import NS_PER_S, NodeClock
-from hil_sim.faults import FaultPlan, IidLoss, Latency
+from hil_sim.faults import FaultPlan, loss_and_latency
 from hil_sim.scheduler import Scheduler
 from hil_sim.simbus import SimBus
 
@@ -118,11 +118,7 @@ def main() -> None:
     ap.add_argument("--jitter-ms", type=float, default=0.0)
     ap.add_argument("--repeat", type=int, default=3, help="runs per case; the best is shown")
     args = ap.parse_args()
-    faults = []
-    if args.loss:
-        faults.append(IidLoss(p=args.loss, per_receiver=True))
-    if args.latency_ms:
-        faults.append(Latency(latency_s=args.latency_ms / 1e3, jitter_s=args.jitter_ms / 1e3))
+    faults = loss_and_latency(args.loss, args.latency_ms, args.jitter_ms, channel=None)
     plan = FaultPlan(faults, seed=1) if faults else None
     print(f"{'mode':<12}{'nodes':>6}{'frames':>9}{'wall s':>9}{'frames/s':>11}"
           f"{'rx/s':>11}{'RT x':>8}{'load':>7}")

@@ -25,7 +25,7 @@ from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
-from hil_sim.faults import FaultPlan, IidLoss, Latency, Scope
+from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.settling import settle_time
 from hil_sim.simbus import SimBus, SimNodeBus
@@ -209,12 +209,7 @@ class ClosedLoop:
         cfg = config
         n = cfg.modules
         self.sched = Scheduler()
-        fault_list = list(cfg.faults)
-        if cfg.loss > 0.0:
-            fault_list.append(IidLoss(p=cfg.loss, per_receiver=True, channel="arm"))
-        if cfg.latency_ms > 0.0:
-            fault_list.append(Latency(latency_s=cfg.latency_ms / 1e3,
-                                      jitter_s=cfg.jitter_ms / 1e3, channel="arm"))
+        fault_list = [*cfg.faults, *loss_and_latency(cfg.loss, cfg.latency_ms, cfg.jitter_ms)]
         self.plan = FaultPlan(fault_list, seed=cfg.seed)
         self.arm = SimBus(self.sched, "arm", bitrate=cfg.bitrate, fd=cfg.fd,
                           data_bitrate=cfg.data_bitrate, faults=self.plan, tap=tap)

@@ -328,6 +328,21 @@ SIM_ONLY_FAULTS = (ErrorFrames, Babbler)
 Fault = Scope
 
 
+def loss_and_latency(loss: float, latency_ms: float, jitter_ms: float,
+                     channel: str | None = "arm") -> list[Scope]:
+    """The faults the command lines name (``--loss``, ``--latency-ms``, ``--jitter-ms``): i.i.d.
+    loss per receiver (``loss``, 0..1), then a latency [ms] with a uniform jitter of
+    +- ``jitter_ms`` [ms], on ``channel`` (None: every channel); a zero leaves its fault out
+    (a negative one is the fault's ValueError)."""
+    faults: list[Scope] = []
+    if loss != 0.0:
+        faults.append(IidLoss(p=loss, per_receiver=True, channel=channel))
+    if latency_ms != 0.0:
+        faults.append(Latency(latency_s=latency_ms / 1e3, jitter_s=jitter_ms / 1e3,
+                              channel=channel))
+    return faults
+
+
 def fault_from_dict(config: Mapping[str, Any], where: str = "fault") -> Scope:
     """A fault from a config table (e.g. a scenario TOML ``[[faults]]`` entry): ``type`` names
     the class (``"IidLoss"`` or ``"iid_loss"``), the other keys are its fields; lists become

@@ -31,7 +31,7 @@ import numpy as np
 
 from firmware import frames
 from firmware.node import ModuleNode, NodeConfig
-from hil_sim.faults import FaultPlan, IidLoss, Latency
+from hil_sim.faults import FaultPlan, loss_and_latency
 from hil_sim.runtime.deadline import NS_PER_S, LoopStats, Periodic
 from hil_sim.runtime.livefaults import FaultyBus
 from hil_sim.runtime.part import Part
@@ -95,12 +95,7 @@ class NodeOptions:
 
     def fault_plan(self) -> FaultPlan | None:
         """The receive faults of this node's arm bus (None: no faults)."""
-        faults = []
-        if self.loss > 0:
-            faults.append(IidLoss(p=self.loss, per_receiver=True, channel="arm"))
-        if self.latency_ms > 0:
-            faults.append(Latency(latency_s=self.latency_ms / 1e3,
-                                  jitter_s=self.jitter_ms / 1e3, channel="arm"))
+        faults = loss_and_latency(self.loss, self.latency_ms, self.jitter_ms)
         return FaultPlan(faults, seed=self.seed * 1000 + self.index) if faults else None
 
 
