@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from firmware import frames
@@ -53,7 +54,7 @@ from hil_sim.runtime.options import (
 from hil_sim.runtime.plant_process import PlantOptions, PlantRuntime
 from hil_sim.runtime.pump import SafeTxPort
 from hil_sim.runtime.timebase import TimeBase, check_time_scale
-from host.bus.logger import BusLogger
+from host.bus.logger import NOTIFIER_TIMEOUT_S, BusLogger
 from host.nodes.commander import HostCommander
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -294,9 +295,10 @@ class Launch:
         host_bus = open_bus(o.interface, o.channel, options=o.bus_options, bitrate=o.bitrate)
         logger = BusLogger(log_bus, logs, quiet=True, bitrate=cfg.bitrate,
                            channel_map={o.channel: 0})
-        log_stop = threading.Event()
-        log_thread = threading.Thread(target=self._log, args=(logger, log_stop), daemon=True)
-        log_thread.start()
+        # python-can's Notifier receives on its own thread: the logger writes every frame and
+        # the status monitor reads the modules' states from the same stream
+        log_notifier = can.Notifier(log_bus, [logger.handle, self.monitor.on],
+                                    timeout=NOTIFIER_TIMEOUT_S)
         host = HostCommander(cfg.modules, fd=cfg.fd)
         host.set(mode="stop", strategy=cfg.strategy, graph=cfg.graph)
         host.set_target(np.asarray(cfg.target, dtype=float))
@@ -325,8 +327,7 @@ class Launch:
             self._drive(host, host_port)
         finally:
             self._stop_everything()
-            log_stop.set()
-            log_thread.join(timeout=o.stop_timeout_s)
+            log_notifier.stop(timeout=o.stop_timeout_s)
             logger.close()
             log_bus.shutdown()
             host_bus.shutdown()
@@ -336,13 +337,6 @@ class Launch:
                 gc.enable()
         wall = time.monotonic() - wall0
         return collect(self, logger, wall)
-
-    def _log(self, logger: BusLogger, stop: threading.Event) -> None:
-        while not stop.is_set():
-            msg = logger.bus.recv(timeout=0.05)
-            if msg is not None:
-                logger.handle(msg)
-                self.monitor.on(msg)
 
     def _send_host(self, host: HostCommander, port: SafeTxPort) -> None:
         for frame in host.frames():

@@ -7,15 +7,14 @@ hardware) and writes every received frame to each output file, chosen by suffix:
 stuffed bits from :mod:`host.bus.bitlen`) are kept in :class:`Counters`; a progress line on stderr
 is refreshed every ``interval_s`` seconds.
 
-Command line (any python-can interface)::
+Command line (any python-can interface): ``softarm log`` (hil_sim/cli/log.py)::
 
-    python -m host.bus.logger --interface socketcan --channel vcan0 --bitrate 1000000 \
+    softarm log --interface socketcan --channel vcan0 --bitrate 1000000 \
         --duration 10 run.log run.asc run.blf
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import sys
 import threading
@@ -25,10 +24,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+import can
 from can.util import channel2int
 
 from host.bus import bitlen
 
+#: the receive timeout of the logger's can.Notifier thread [s]: how soon it sees a stop
+NOTIFIER_TIMEOUT_S: float = 0.05
 #: the log formats the bus tools read back (host/bus/log_reader.py), by suffix
 SUFFIXES: tuple[str, ...] = (".asc", ".blf", ".log")
 
@@ -47,8 +49,6 @@ class Counters:
 def open_writer(path: str | Path) -> Any:
     """python-can's writer for ``path``'s suffix (``can.Logger`` picks it: candump .log, .asc,
     .blf); ValueError names a suffix the bus tools do not read back."""
-    import can
-
     p = Path(path)
     if p.suffix.lower() not in SUFFIXES:
         raise ValueError(f"out: {p} must end in one of {list(SUFFIXES)}")
@@ -169,22 +169,37 @@ class BusLogger:
         stop: threading.Event | None = None,
         poll_s: float = 0.1,
     ) -> Counters:
-        """Log until ``duration_s`` elapsed, ``max_frames`` frames, or ``stop`` is set."""
+        """Log until ``duration_s`` [s] elapsed, ``max_frames`` frames, or ``stop`` is set.
+
+        python-can's ``can.Notifier`` receives on its own thread and hands every message to
+        :meth:`handle`; this thread watches the limits every ``poll_s`` [s] and refreshes the
+        progress line. Frames that arrive once ``max_frames`` are logged are not written.
+        """
         end = None if duration_s is None else self._start + duration_s
-        while True:
-            if stop is not None and stop.is_set():
-                break
-            if max_frames is not None and self.counters.frames >= max_frames:
-                break
-            now = self.clock()
-            if end is not None and now >= end:
-                break
-            timeout = poll_s if end is None else max(0.0, min(poll_s, end - now))
-            msg = self.bus.recv(timeout=timeout)
-            if msg is not None:
+        enough = threading.Event()
+        lock = threading.Lock()
+
+        def receive(msg: can.Message) -> None:
+            with lock:
+                if enough.is_set():
+                    return
                 self.handle(msg)
-            if self.clock() - self._last_print >= self.interval_s:
-                self._show()
+                if max_frames is not None and self.counters.frames >= max_frames:
+                    enough.set()
+
+        if max_frames is not None and max_frames <= 0:
+            enough.set()
+        notifier = can.Notifier(self.bus, [receive], timeout=max(poll_s, NOTIFIER_TIMEOUT_S))
+        try:
+            while not enough.is_set() and not (stop is not None and stop.is_set()):
+                now = self.clock()
+                if end is not None and now >= end:
+                    break
+                enough.wait(poll_s if end is None else max(0.0, min(poll_s, end - now)))
+                if self.clock() - self._last_print >= self.interval_s:
+                    self._show()
+        finally:
+            notifier.stop()
         self._show(final=True)
         return self.counters
 
@@ -198,50 +213,3 @@ class BusLogger:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command line: open a python-can bus, log it, print the final counters."""
-    parser = argparse.ArgumentParser(
-        prog="python -m host.bus.logger", description=__doc__.splitlines()[0]
-    )
-    parser.add_argument("out", nargs="+", help="output files (.log, .asc, .blf)")
-    parser.add_argument("--interface", default="socketcan", help="python-can interface")
-    parser.add_argument("--channel", default="vcan0", help="python-can channel")
-    parser.add_argument(
-        "--bitrate",
-        type=float,
-        default=1_000_000,
-        help="bitrate [bit/s] for the load figure (and the bus, if it sets it)",
-    )
-    parser.add_argument("--data-bitrate", type=float, default=None, help="CAN FD data bitrate")
-    parser.add_argument("--fd", action="store_true", help="open the bus in CAN FD mode")
-    parser.add_argument("--duration", type=float, default=None, help="seconds to log")
-    parser.add_argument("--max-frames", type=int, default=None, help="frames to log")
-    args = parser.parse_args(argv)
-    import can
-
-    try:
-        bus = can.Bus(interface=args.interface, channel=args.channel, fd=args.fd)
-    except Exception as exc:  # python-can raises interface-specific errors
-        print(
-            f"buslogger: error: cannot open {args.interface}:{args.channel}: {exc}", file=sys.stderr
-        )
-        return 2
-    try:
-        with BusLogger(
-            bus, args.out, bitrate=args.bitrate, data_bitrate=args.data_bitrate
-        ) as logger:
-            logger.run(args.duration, args.max_frames)
-    except KeyboardInterrupt:
-        pass
-    except ValueError as exc:
-        print(f"buslogger: error: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        bus.shutdown()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
