@@ -168,38 +168,3 @@ def simulate_kinematic(
     sl = slice(0, last + 1)
     return KinResult(t=t_hist[sl], err=e_hist[sl], q=q_act, tip=chain(q_act)[0][-1], cfg=config,
                      q_history=None if q_hist is None else q_hist[sl])
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Float kinematic demo: ``python3 -m hil_sim.reference_loop --n 5 --strategy consensus``."""
-    import argparse
-
-    from host.reference.shapes import PAPER_TARGETS, formation_for_target, random_case
-
-    ap = argparse.ArgumentParser(description="float64 kinematic closed loop, ideal bus")
-    ap.add_argument("--n", type=int, default=3)
-    ap.add_argument("--strategy", default="consensus",
-                    choices=["consensus", "bipartite", "formation"])
-    ap.add_argument("--law", default="default", choices=["default", "paper"])
-    ap.add_argument("--seed", type=int, default=0, help="random target if N has no paper one")
-    ap.add_argument("--t-max", type=float, default=30.0)
-    args = ap.parse_args(argv)
-    rng = np.random.default_rng(args.seed)
-    if args.n in PAPER_TARGETS:
-        target = np.array(PAPER_TARGETS[args.n])
-        p_ref = (formation_for_target(target, args.n, rng).p_ref
-                 if args.strategy == "formation" else None)
-    else:
-        case = random_case(args.n, args.strategy, rng)
-        target, p_ref = case.target, case.p_ref
-    res = simulate_kinematic(args.n, args.strategy, target, law=args.law, p_ref=p_ref,
-                             t_max=args.t_max)
-    print(f"target {np.round(target, 4).tolist()} m, {args.strategy}, {args.law} law")
-    print(f"tip error {res.final_error * 1e3:.4f} mm, time to 1 mm {res.time_to(1e-3):.2f} s")
-    for i, qi in enumerate(res.q, start=1):
-        print(f"  q_{i} = [k {qi[0]: .4f} 1/m, phi {qi[1]: .4f} rad, s {qi[2]:.4f} m]")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

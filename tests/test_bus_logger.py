@@ -80,7 +80,10 @@ def test_bad_outputs_named(tmp_path: Path) -> None:
 
 
 def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from host.bus.logger import main
+    from hil_sim.cli import main as softarm
+
+    def main(argv: list[str]) -> int:
+        return softarm(["log", *argv])
 
     out = tmp_path / "cli.blf"
     assert main(["--interface", "virtual", "--channel", "cli0", "--duration", "0.2", str(out)]) == 0

@@ -117,9 +117,11 @@ def test_planned_leader_reaches_a_twelve_module_helix() -> None:
 
 
 def test_float_demo_prints_error_and_every_module(capsys: pytest.CaptureFixture[str]) -> None:
-    from hil_sim.reference_loop import main
+    from hil_sim.cli import main
 
-    assert main(["--n", "3", "--strategy", "consensus", "--t-max", "20"]) == 0
+    assert main(["demo", "--reference", "--modules", "3", "--strategy", "consensus",
+                 "--duration", "20"]) == 0
     out = capsys.readouterr().out
-    err_mm = float(out.split("tip error ")[1].split(" mm")[0])
-    assert err_mm < 0.5 and out.count("q_") == 3
+    assert "float64 reference agents" in out
+    err_mm = float(out.split("final tip error ")[1].split(" mm")[0])
+    assert err_mm < 0.5 and out.count("  module ") == 3

@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("hil_sim.cli.demo", "kinematic-only demo: N firmware agents, ideal communication"),
     "dbc": ("hil_sim.cli.dbc", "regenerate or --check the DBC files and docs/protocol.md"),
     "report": ("hil_sim.cli.report", "check a bus log's periods, E2E, load and budgets"),
+    "log": ("hil_sim.cli.log", "record any python-can bus into .log, .asc and .blf files"),
     "budget": ("hil_sim.cli.budget", "static bus load and CAN schedulability of a DBC"),
     "node": ("hil_sim.cli.node", "one module's firmware in wall-clock time on a python-can bus"),
     "plant": ("hil_sim.cli.plant", "the plant and tip tracker in real time on python-can buses"),

@@ -1,13 +1,20 @@
-"""``softarm demo``: N firmware agents reach a tip target, ideal communication, no plant."""
+"""``softarm demo``: N firmware agents reach a tip target, ideal communication, no plant.
+
+``--reference`` runs the float64 reference laws (hil_sim/reference_loop.py) on the same case
+instead: the loop the fixed-point agents are checked against.
+"""
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.kinematic_loop import run_kinematic
+from hil_sim.reference_loop import simulate_kinematic
+from host.reference.laws import LawConfig, default_config, paper_config
 from host.reference.shapes import PAPER_TARGETS, formation_for_target
 
 
@@ -23,18 +30,34 @@ def parse_vector(text: str, name: str) -> np.ndarray:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``softarm demo``."""
     parser.add_argument("--modules", type=int, default=3, help="N modules (default 3)")
-    parser.add_argument("--strategy", choices=STRATEGY_NAMES,
-                        default="consensus")
+    parser.add_argument("--strategy", choices=STRATEGY_NAMES, default="consensus",
+                        help="shape strategy (default consensus)")
     parser.add_argument("--target", default=None,
                         help="tip target x,y,z in {S_0} [m] (default: the paper's for N=3, 5)")
-    parser.add_argument("--law", choices=LAW_NAMES, default="default")
-    parser.add_argument("--graph", choices=GRAPH_NAMES, default=None)
-    parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the formation reference")
+    parser.add_argument("--law", choices=LAW_NAMES, default="default",
+                        help="leader law: this project's default or the paper's as printed")
+    parser.add_argument("--graph", choices=GRAPH_NAMES, default=None,
+                        help="communication graph (default: star for the default law, path "
+                             "for the paper's)")
+    parser.add_argument("--duration", type=float, default=20.0,
+                        help="simulated seconds (default 20)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the formation reference shape (default 0)")
+    parser.add_argument("--reference", action="store_true",
+                        help="run the float64 reference laws instead of the firmware agents")
+
+
+def reference_config(strategy: str, law: str, graph: str | None) -> LawConfig:
+    """The float reference's law configuration for the demo's options (graph None: the law's
+    own, as the firmware demo)."""
+    cfg = paper_config(strategy) if law == "paper" else default_config(strategy)
+    return cfg if graph is None else replace(cfg, graph=graph)
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the demo; 0 if the tip ends within 1 mm of the target, else 1."""
     if not 1 <= args.modules <= 64:
         raise ValueError(f"--modules: must be in 1..64, got {args.modules}")
     if not args.duration > 0:
@@ -48,9 +71,15 @@ def run(args: argparse.Namespace) -> int:
     p_ref = None
     if args.strategy == "formation":
         p_ref = formation_for_target(target, args.modules, np.random.default_rng(args.seed)).p_ref
-    result = run_kinematic(args.modules, args.strategy, target, law=args.law, graph=args.graph,
-                           duration_s=args.duration, p_ref=p_ref)
-    print(f"softarm demo: {args.modules} firmware agents, {args.strategy}, {args.law} law, "
+    if args.reference:
+        result = simulate_kinematic(args.modules, args.strategy, target,
+                                    cfg=reference_config(args.strategy, args.law, args.graph),
+                                    p_ref=p_ref, t_max=args.duration)
+    else:
+        result = run_kinematic(args.modules, args.strategy, target, law=args.law,
+                               graph=args.graph, duration_s=args.duration, p_ref=p_ref)
+    agents = "float64 reference agents" if args.reference else "firmware agents"
+    print(f"softarm demo: {args.modules} {agents}, {args.strategy}, {args.law} law, "
           f"target {np.round(target, 4).tolist()} m")
     step = max(1, len(result.t) // 10)
     for t, e in zip(result.t[::step], result.err[::step], strict=True):

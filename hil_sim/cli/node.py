@@ -20,8 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
     add_time_scale_argument(parser)
-    parser.add_argument("--kinematic-hz", type=float, default=100.0)
-    parser.add_argument("--dynamic-hz", type=float, default=1000.0)
+    parser.add_argument("--kinematic-hz", type=float, default=100.0,
+                        help="kinematic (consensus) loop rate [Hz] (default 100)")
+    parser.add_argument("--dynamic-hz", type=float, default=1000.0,
+                        help="dynamic (PID) loop rate [Hz] (default 1000)")
     parser.add_argument("--plant-dt-ms", type=float, default=1.0,
                         help="the plant's step (sets the sensor frames' receive timeouts)")
     parser.add_argument("--timeout-cycles", type=int, default=3,
@@ -31,9 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "a watchdog)")
     parser.add_argument("--fault-loss", type=float, default=0.0,
                         help="i.i.d. loss of received arm-bus frames, 0..1")
-    parser.add_argument("--fault-latency-ms", type=float, default=0.0)
-    parser.add_argument("--fault-jitter-ms", type=float, default=0.0)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fault-latency-ms", type=float, default=0.0,
+                        help="added latency of received arm-bus frames [ms]")
+    parser.add_argument("--fault-jitter-ms", type=float, default=0.0,
+                        help="latency jitter +- [ms]")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the live faults (with the module index)")
     parser.add_argument("--agent-json", default="{}", help="firmware [agent] options (JSON)")
     parser.add_argument("--dynamic-json", default="{}", help="firmware [dynamic] options (JSON)")
     parser.add_argument("--duration", type=float, default=None,

@@ -21,14 +21,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     add_time_scale_argument(parser)
     parser.add_argument("--plant-dt-ms", type=float, default=1.0, help="plant step [ms]")
-    parser.add_argument("--tracker-period-ms", type=float, default=10.0)
+    parser.add_argument("--tracker-period-ms", type=float, default=10.0,
+                        help="tip tracker frame period [ms] (default 10)")
     parser.add_argument("--target", default="0.0723,-0.175,0.574",
                         help="x,y,z [m]: the recorded tip error is measured against it")
-    parser.add_argument("--gravity", choices=sorted(GRAVITY), default="hanging")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration", type=float, default=None)
+    parser.add_argument("--gravity", choices=sorted(GRAVITY), default="hanging",
+                        help="how the arm is mounted (default hanging)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds of arm time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--out", default=None, help="folder for plant_history.npz, plant.json")
-    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--quiet", action="store_true", help="no loop statistics at exit")
 
 
 def run(args: argparse.Namespace) -> int:
