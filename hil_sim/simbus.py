@@ -512,18 +512,7 @@ class SimBus:
         ports = self._routes.get(can_id)
         if ports is None:
             ports = self._receivers(can_id)
-        for p in ports:
-            if p is sender or not p._up:
-                continue
-            cb = p._rx_callback
-            if cb is not None:
-                p.stats.rx_frames += 1
-                cb(m)
-            elif p._rx_limit and len(p._rx) >= p._rx_limit:
-                p.stats.rx_overflow += 1
-            else:
-                p.stats.rx_frames += 1
-                p._rx.append(m)
+        self._put(ports, m, sender)
         self._finish(m, sender)
 
     def _receivers(self, can_id: int) -> tuple[SimNodeBus, ...]:
@@ -536,7 +525,7 @@ class SimBus:
         if sender.receive_own_messages and sender._up:
             own = _copy(m, m.data, m.timestamp)
             own.is_rx = False
-            self._put(sender, own)
+            self._put((sender,), own, None)
         if self.tap is not None:
             self.tap(m)
 
@@ -550,29 +539,34 @@ class SimBus:
             if payload is not None:
                 p.stats.rx_corrupted += 1
             if release == now and payload is None:
-                self._put(p, m)
+                self._put((p,), m, None)
                 continue
             copy = _copy(m, m.data if payload is None else payload, release / NS_PER_S)
             if release == now:
-                self._put(p, copy)
+                self._put((p,), copy, None)
             else:
                 self.sched.post(release, self._late, (p, copy))
 
     def _late(self, p: SimNodeBus, m: can.Message) -> None:
-        if p._up and p in self._listeners:
-            self._put(p, m)
+        if p in self._listeners:
+            self._put((p,), m, None)
 
     @staticmethod
-    def _put(p: SimNodeBus, m: can.Message) -> None:
-        cb = p._rx_callback
-        if cb is not None:
-            p.stats.rx_frames += 1
-            cb(m)
-        elif p._rx_limit and len(p._rx) >= p._rx_limit:
-            p.stats.rx_overflow += 1
-        else:
-            p.stats.rx_frames += 1
-            p._rx.append(m)
+    def _put(ports: Sequence[SimNodeBus], m: can.Message, sender: SimNodeBus | None) -> None:
+        """Hand ``m`` to each port of ``ports`` that is up, ``sender`` excepted: to its receive
+        callback, else its queue (counted as an overflow when the queue is full)."""
+        for p in ports:
+            if p is sender or not p._up:
+                continue
+            cb = p._rx_callback
+            if cb is not None:
+                p.stats.rx_frames += 1
+                cb(m)
+            elif p._rx_limit and len(p._rx) >= p._rx_limit:
+                p.stats.rx_overflow += 1
+            else:
+                p.stats.rx_frames += 1
+                p._rx.append(m)
 
     # --- babblers -------------------------------------------------------------------------------
     def _add_babbler(self, b: Babbler) -> None:

@@ -9,8 +9,7 @@ import numpy as np
 
 from hil_sim.closed_loop import LoopResult
 from host.reference.kinematics import position
-
-W = np.array([1.0, -1.0, 1.0])  # bipartite weight: p(-k, -phi, s) = W * p(k, phi, s)
+from host.reference.laws import BIPARTITE_W
 
 
 def shape_residual(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> float:
@@ -31,7 +30,7 @@ def shape_residual(strategy: str, q: np.ndarray, p_ref: np.ndarray | None) -> fl
     if strategy == "bipartite":
         if len(q) < 2:
             return 0.0
-        return float(np.linalg.norm(p[1:] - W * p[:-1], axis=-1).max())
+        return float(np.linalg.norm(p[1:] - BIPARTITE_W * p[:-1], axis=-1).max())
     return float(np.linalg.norm(p - p.mean(axis=0), axis=-1).max())
 
 

@@ -30,7 +30,7 @@ def test_all_zero_frame_hand_checked() -> None:
     # a recessive stuff bit after every 5 zeros: 6 groups of 5, then the last 4 zeros
     expected = _s("00000 1 00000 1 00000 1 00000 1 00000 1 00000 1 0000")
     assert oracle.stuff(raw) == expected
-    assert bitlen.frame_bits(0x000, b"") == 34 + 6 + 13
+    assert bitlen.frame_length(0x000, b"").total_bits == 34 + 6 + 13
 
 
 def test_frame_0x0f0_hand_checked() -> None:
@@ -79,7 +79,7 @@ def test_remote_frame_has_dlc_but_no_data() -> None:
 )
 def test_exact_never_above_worst_case(extended: bool, ident: int, data: bytes) -> None:
     cid = ident if extended else ident & 0x7FF
-    exact = bitlen.frame_bits(cid, data, extended=extended)
+    exact = bitlen.frame_length(cid, data, extended=extended).total_bits
     unstuffed = (54 if extended else 34) + 8 * len(data) + 13
     assert unstuffed <= exact <= bitlen.worst_case_bits(len(data), extended=extended)
 
@@ -137,7 +137,7 @@ def test_fd_rejects_invalid_length_and_remote() -> None:
     with pytest.raises(ValueError, match="remote"):
         bitlen.frame_length(0x1, b"", fd=True, remote=True)
     with pytest.raises(ValueError, match="can_id"):
-        bitlen.frame_bits(0x800, b"")
+        bitlen.frame_length(0x800, b"")
     with pytest.raises(ValueError, match="data_bitrate"):
         bitlen.frame_length(0x1, bytes(8), fd=True, brs=True).duration(1e6)
 
@@ -163,7 +163,7 @@ def test_fd_exact_never_above_worst_case(
 
 def test_expected_length_matches_random_payload_mean() -> None:
     rng = random.Random(7)
-    lengths = [bitlen.frame_bits(0x101, rng.randbytes(8)) for _ in range(4000)]
+    lengths = [bitlen.frame_length(0x101, rng.randbytes(8)).total_bits for _ in range(4000)]
     mean = sum(lengths) / len(lengths)
     assert bitlen.expected_length(0x101, 8) == pytest.approx(mean, abs=0.15)
     assert 111 < bitlen.expected_length(0x101, 8) < bitlen.worst_case_bits(8)

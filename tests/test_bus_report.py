@@ -216,7 +216,8 @@ def test_bus_load_from_exact_stuffed_bits(tmp_path: Path, dbc: Path) -> None:
     log = _write_log(tmp_path / "load.log", entries + burst)
     rep = _analyse(log, dbc, bitrate=500_000)
     frames = sorted(entries + burst, key=lambda e: e[0])
-    spans = [(e[0] * 1e-6 - bitlen.frame_bits(e[1], e[2]) / 500_000, e[0] * 1e-6) for e in frames]
+    spans = [(e[0] * 1e-6 - bitlen.frame_length(e[1], e[2]).total_bits / 500_000, e[0] * 1e-6)
+             for e in frames]
     start, end = spans[0][0], spans[-1][1]
     busy = sum(b - a for a, b in spans)
     load = rep["load"]
@@ -264,7 +265,7 @@ def test_budget_file_per_node_limits(tmp_path: Path, dbc: Path) -> None:
     senders = {s["sender"]: s for s in rep["senders"]}
     assert senders["MODULE_01"]["frames"] == 110
     assert senders["MODULE_01"]["frames_per_s"] == pytest.approx(110 / rep["duration_s"])
-    first = bitlen.frame_bits(TIP1, _payload(TIP1, 0, 0)) / 1e6
+    first = bitlen.frame_length(TIP1, _payload(TIP1, 0, 0)).total_bits / 1e6
     assert rep["duration_s"] == pytest.approx(0.9903 + first)  # first frame's start..last end
     assert senders["MODULE_01"]["share"] + senders["MODULE_02"]["share"] == pytest.approx(1.0)
     assert main(["report", str(log), "--dbc", str(dbc), "--budget", str(budget)]) == 1

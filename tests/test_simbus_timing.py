@@ -32,9 +32,9 @@ def _msgs(rng: random.Random, n: int, fd: bool = False) -> list[can.Message]:
 
 
 def _expected_ns(m: can.Message, bitrate: int, data_bitrate: int | None) -> float:
-    return bitlen.frame_duration(m.arbitration_id, bytes(m.data), bitrate=bitrate,
-                                 data_bitrate=data_bitrate, extended=m.is_extended_id,
-                                 fd=m.is_fd, brs=m.bitrate_switch) * NS_PER_S
+    length = bitlen.frame_length(m.arbitration_id, bytes(m.data), extended=m.is_extended_id,
+                                 fd=m.is_fd, brs=m.bitrate_switch)
+    return length.duration(bitrate, data_bitrate) * NS_PER_S
 
 
 @pytest.mark.parametrize(("bitrate", "data_bitrate", "fd"),

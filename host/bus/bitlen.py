@@ -282,39 +282,6 @@ def frame_length(
     return FrameLength(split + nominal_stuff + TAIL_BITS, data_phase, stuff_bits)
 
 
-def frame_bits(
-    can_id: int,
-    data: bytes,
-    *,
-    extended: bool = False,
-    fd: bool = False,
-    brs: bool = False,
-    remote: bool = False,
-    dlc: int | None = None,
-) -> int:
-    """Exact total bit count of one frame (see :func:`frame_length`)."""
-    return frame_length(
-        can_id, data, extended=extended, fd=fd, brs=brs, remote=remote, dlc=dlc
-    ).total_bits
-
-
-def frame_duration(
-    can_id: int,
-    data: bytes,
-    *,
-    bitrate: float,
-    data_bitrate: float | None = None,
-    extended: bool = False,
-    fd: bool = False,
-    brs: bool = False,
-    remote: bool = False,
-    dlc: int | None = None,
-) -> float:
-    """Exact time on the wire [s] of one frame at the given bitrates [bit/s]."""
-    length = frame_length(can_id, data, extended=extended, fd=fd, brs=brs, remote=remote, dlc=dlc)
-    return length.duration(bitrate, data_bitrate)
-
-
 def message_length(msg: object) -> FrameLength:
     """Exact length of a ``can.Message`` (duck-typed: arbitration_id, data, is_extended_id,
     is_fd, bitrate_switch, is_remote_frame, dlc)."""
