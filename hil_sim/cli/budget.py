@@ -14,12 +14,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hil_sim.cli.dbc_options import add_dbc_arguments, bitrates
 from host.bus import dbc_spec, static_budget
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``softarm budget``."""
-    parser.add_argument("--dbc", required=True, help="DBC file of the bus")
+    add_dbc_arguments(parser, "DBC file of the bus")
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     parser.add_argument(
         "--rates",
@@ -27,18 +28,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PATTERN=HZ",
         help="rate overrides: 'kinematic=HZ' (the DBC's fastest frames) or a "
         "frame-name glob, e.g. 'ModuleStatus_*=20'",
-    )
-    parser.add_argument(
-        "--bitrate",
-        type=float,
-        default=None,
-        help="(arbitration) bitrate [bit/s]; default the DBC's Baudrate, else 1000000",
-    )
-    parser.add_argument(
-        "--data-bitrate",
-        type=float,
-        default=None,
-        help="CAN FD data bitrate [bit/s] (frames with CANFD_BRS); default the DBC's BaudrateCANFD",
     )
     parser.add_argument(
         "--load-ceiling",
@@ -64,8 +53,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.jitter_ms < 0:
         raise ValueError(f"jitter-ms: must be >= 0, got {args.jitter_ms}")
-    bitrate = args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000)
-    data_bitrate = args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate
+    bitrate, data_bitrate = bitrates(args, spec)
     config = static_budget.Config(
         modules=args.modules,
         rates=dbc_spec.parse_rates(args.rates),

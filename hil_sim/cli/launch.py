@@ -15,7 +15,12 @@ from hil_sim.runtime.launch import (
     LaunchOptions,
     missed_fractions,
 )
-from hil_sim.runtime.options import add_bus_arguments, add_time_scale_argument, bus_spec
+from hil_sim.runtime.options import (
+    add_bus_arguments,
+    add_rate_arguments,
+    add_time_scale_argument,
+    bus_spec,
+)
 from hil_sim.summary import summarize, table
 
 
@@ -27,16 +32,7 @@ def add_arm_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--processes", action="store_true",
                         help="one OS process per module and for the plant also on virtual "
                              "(always so on other interfaces)")
-    parser.add_argument("--kinematic-hz", type=float, default=100.0,
-                        help="kinematic (consensus) loop and tracker rate [Hz] (default 100)")
-    parser.add_argument("--dynamic-hz", type=float, default=1000.0,
-                        help="dynamic (PID) loop rate [Hz] (default 1000)")
-    parser.add_argument("--plant-dt-ms", type=float, default=1.0,
-                        help="plant step [ms] (default 1)")
-    parser.add_argument("--timeout-cycles", type=int, default=3,
-                        help="receive timeout in cycles of each frame (default 3)")
-    parser.add_argument("--trigger", choices=("timer", "sensor"), default="sensor",
-                        help="nodes' dynamic task: on each sensor sample (default) or timer")
+    add_rate_arguments(parser, trigger="sensor")
     parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                         help="calibration: the parts may use 1/MARGIN of the wall time they "
                              f"get (default {DEFAULT_MARGIN:g})")

@@ -9,6 +9,7 @@ import json
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
 from hil_sim.runtime.options import (
     add_bus_arguments,
+    add_rate_arguments,
     add_time_scale_argument,
     node_io_ids,
     run_part,
@@ -16,21 +17,12 @@ from hil_sim.runtime.options import (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``softarm node``."""
     parser.add_argument("--index", type=int, required=True, help="module index 1..N")
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
     add_time_scale_argument(parser)
-    parser.add_argument("--kinematic-hz", type=float, default=100.0,
-                        help="kinematic (consensus) loop rate [Hz] (default 100)")
-    parser.add_argument("--dynamic-hz", type=float, default=1000.0,
-                        help="dynamic (PID) loop rate [Hz] (default 1000)")
-    parser.add_argument("--plant-dt-ms", type=float, default=1.0,
-                        help="the plant's step (sets the sensor frames' receive timeouts)")
-    parser.add_argument("--timeout-cycles", type=int, default=3,
-                        help="receive timeout in cycles of each frame (default 3)")
-    parser.add_argument("--trigger", choices=("timer", "sensor"), default="timer",
-                        help="dynamic task on its timer, or on each sensor sample (timer as "
-                             "a watchdog)")
+    add_rate_arguments(parser, trigger="timer")
     parser.add_argument("--fault-loss", type=float, default=0.0,
                         help="i.i.d. loss of received arm-bus frames, 0..1")
     parser.add_argument("--fault-latency-ms", type=float, default=0.0,

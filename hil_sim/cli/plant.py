@@ -17,6 +17,7 @@ from hil_sim.scenario import vector3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``softarm plant``."""
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
     add_time_scale_argument(parser)

@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from hil_sim.cli.dbc_options import add_dbc_arguments, bitrates
 from host.bus import dbc_spec, log_analysis
 from host.bus.log_reader import LogError, normalise_channel, read_log
 
@@ -21,19 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = __doc__.split("\n\n", 1)[1]
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("log", help="candump -l .log, .asc or .blf file")
-    parser.add_argument("--dbc", required=True, help="DBC file describing the bus")
-    parser.add_argument(
-        "--bitrate",
-        type=float,
-        default=None,
-        help="(arbitration) bitrate [bit/s]; default the DBC's Baudrate, else 1000000",
-    )
-    parser.add_argument(
-        "--data-bitrate",
-        type=float,
-        default=None,
-        help="CAN FD data-phase bitrate [bit/s]; default the DBC's BaudrateCANFD",
-    )
+    add_dbc_arguments(parser, "DBC file describing the bus")
     parser.add_argument("--budget", help="TOML budget file (bus ceilings, per-node limits)")
     parser.add_argument("--json", dest="json_out", help="write the full report as JSON here")
     parser.add_argument("--plots", help="write PNG plots into this directory (needs matplotlib)")
@@ -86,9 +75,10 @@ def run(args: argparse.Namespace) -> int:
         return log_analysis.EXIT_BAD_INPUT
     budget = log_analysis.load_budget(args.budget) if args.budget else None
     ignore = frozenset(c for item in args.ignore for c in item.split(",") if c)
+    bitrate, data_bitrate = bitrates(args, spec)
     options = log_analysis.Options(
-        bitrate=args.bitrate if args.bitrate is not None else (spec.bitrate or 1_000_000),
-        data_bitrate=args.data_bitrate if args.data_bitrate is not None else spec.data_bitrate,
+        bitrate=bitrate,
+        data_bitrate=data_bitrate,
         gap_tolerance=args.gap_tolerance,
         period_tolerance=args.period_tolerance,
         window_s=args.window_ms / 1000,

@@ -50,6 +50,25 @@ def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False
                              "bus uses port + 1)")
 
 
+def add_rate_arguments(parser: argparse.ArgumentParser, trigger: str) -> None:
+    """The modules' loop rates and receive timeouts (``softarm node`` and ``launch``):
+    --kinematic-hz, --dynamic-hz, --plant-dt-ms, --timeout-cycles, and --trigger (default
+    ``trigger``: "timer" or "sensor")."""
+    parser.add_argument("--kinematic-hz", type=float, default=100.0,
+                        help="kinematic (consensus) loop rate [Hz], the tracker's too in a "
+                             "launch (default 100)")
+    parser.add_argument("--dynamic-hz", type=float, default=1000.0,
+                        help="dynamic (PID) loop rate [Hz] (default 1000)")
+    parser.add_argument("--plant-dt-ms", type=float, default=1.0,
+                        help="plant step [ms]; it sets the sensor frames' receive timeouts "
+                             "(default 1)")
+    parser.add_argument("--timeout-cycles", type=int, default=3,
+                        help="receive timeout in cycles of each frame (default 3)")
+    parser.add_argument("--trigger", choices=("timer", "sensor"), default=trigger,
+                        help="the dynamic task on each sensor sample (its timer as a watchdog) "
+                             f"or on its timer (default {trigger})")
+
+
 def add_time_scale_argument(parser: argparse.ArgumentParser, auto: bool = False) -> None:
     """--time-scale S (arm time runs S times slower than the wall clock; default 1); with
     ``auto``, also ``--time-scale auto`` (calibrated before the run)."""
