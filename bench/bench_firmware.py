@@ -128,7 +128,7 @@ def main() -> None:
     r = args.repeat
     print(f"{'step':44s} {'firmware us':>12s} {'float ref us':>13s} {'ratio':>7s}")
     for n in (3, 5, 8):
-        for strategy in ("consensus", "bipartite", "formation"):
+        for strategy in commands.STRATEGY_NAMES:
             ref_us = per_call_us(reference_law(n, strategy), max(20, r // 10)) / n
             follower = per_call_us(firmware_agent(n, strategy, 1), r)
             leader = per_call_us(firmware_agent(n, strategy, n), max(20, r // 5))
