@@ -2,7 +2,9 @@
 
 Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int``. Modules are
 imported only when their subcommand is chosen, so a broken optional tool never breaks the rest.
-Exit codes: 0 success, 1 a check failed, 2 bad input (options, files).
+Exit codes: 0 success, 1 a check failed (or the arm missed its target), 2 bad input
+(options, files), 130 interrupted (Ctrl-C: one line, the run's files closed; see
+hil_sim/outputs.py for where they go). Any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("hil_sim.cli.calibrate", "the --time-scale at which launch holds its rates "
                   "on this machine now"),
 }
+
+
+#: exit code of a run ended by Ctrl-C (128 + SIGINT, as a shell reports it)
+EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):
@@ -53,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ValueError) as exc:
         print(f"softarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"softarm {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -1,0 +1,73 @@
+"""Output folders that a failed or interrupted run never destroys.
+
+A run writes into a fresh staging folder beside ``--out`` (``.NAME.staging-PID``). When it
+completes, the staging folder replaces ``--out`` in two renames (the previous ``--out`` is
+moved aside first and removed after). When it is interrupted (Ctrl-C), its files go to
+``NAME.interrupted`` beside ``--out`` instead, so the last complete run stays where it was;
+when it fails with an error, the staging folder is removed. Either way ``--out`` holds the
+last complete run.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+#: suffix of the folder beside --out that an interrupted run's files go to
+INTERRUPTED_SUFFIX = ".interrupted"
+
+
+def check_out(out: Path, option: str = "--out") -> None:
+    """ValueError naming ``option`` if ``out`` cannot be an output folder (it is a file, or
+    its parent cannot be created or written)."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option}: {out} is a file, not a folder")
+    parent = out.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option}: cannot create {parent}: {exc.strerror}") from None
+    if not parent.is_dir():
+        raise ValueError(f"{option}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{option}: cannot write in {parent}")
+
+
+def interrupted_path(out: Path) -> Path:
+    """Where an interrupted run's files go: ``NAME.interrupted`` beside ``out``."""
+    return out.with_name(out.name + INTERRUPTED_SUFFIX)
+
+
+@contextmanager
+def staged_output(out: Path) -> Iterator[Path]:
+    """Yield a fresh staging folder for a run that will end up in ``out``.
+
+    Normal exit: the staging folder becomes ``out``. KeyboardInterrupt: it becomes
+    ``NAME.interrupted`` (replacing an older one) and the interrupt propagates. Any other
+    exception: the staging folder is removed and the exception propagates.
+    """
+    check_out(out)
+    staging = out.with_name(f".{out.name}.staging-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        yield staging
+    except KeyboardInterrupt:
+        _replace(interrupted_path(out), staging)
+        raise
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _replace(out, staging)
+
+
+def _replace(target: Path, staging: Path) -> None:
+    """Put ``staging`` at ``target``; an existing ``target`` is moved aside, then removed."""
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    if target.exists():
+        os.replace(target, old)
+    os.replace(staging, target)
+    shutil.rmtree(old, ignore_errors=True)
