@@ -1,8 +1,12 @@
 """``softarm report LOG --dbc DBC``: check a bus log's timing, E2E, load and budgets.
 
 Exit codes: 0 all checks passed; 1 a check failed (each failed check is named on stderr);
-2 bad options, DBC or budget file; 3 unreadable log; 4 DBC mismatch (identifiers in the log
-that the DBC does not define); 5 empty log.
+2 bad options, DBC or budget file; 3 unreadable log: missing, unknown suffix, not parsable,
+truncated (a .blf shorter than its header declares or with an object past its end, an .asc
+without its closing "End TriggerBlock", a .log whose last line has no line end) or with a
+malformed line (one that is not a frame, comment or header line of its format); 4 DBC mismatch
+(identifiers in the log that the DBC does not define); 5 empty log. A bad log is one line on
+stderr, "softarm report: error: log: FILE[:LINE]: problem", never a partial report.
 """
 
 from __future__ import annotations
