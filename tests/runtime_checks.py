@@ -25,11 +25,14 @@ def timing_report(summary: dict[str, Any]) -> str:
     return f"{head}; missed deadlines: {parts}"
 
 
+def fell_behind(summary: dict[str, Any]) -> bool:
+    """A part's late plus skipped periods exceed MAX_MISSED_FRACTION of a loop's deadlines."""
+    return any(v > MAX_MISSED_FRACTION for v in summary["runtime"]["missed_fraction"].values())
+
+
 def assert_kept_its_rates(summary: dict[str, Any]) -> None:
     """Late plus skipped periods of every part at most MAX_MISSED_FRACTION."""
-    missed = summary["runtime"]["missed_fraction"]
-    behind = {k: v for k, v in missed.items() if v > MAX_MISSED_FRACTION}
-    assert not behind, f"fell behind at the chosen scale: {timing_report(summary)}"
+    assert not fell_behind(summary), f"fell behind at the chosen scale: {timing_report(summary)}"
 
 
 def load_summary(out: Path, proc: subprocess.CompletedProcess) -> dict[str, Any]:

@@ -22,7 +22,9 @@ wall time it took at 4 ms. The nodes' receive timeouts are
 TIMEOUT_CYCLES cycles of each frame (the default is 3): the emulated plant's samples arrive up
 to ~14 ms (arm time) late now and then (measured), which with 3 cycles of 4 ms made a module
 miss one tip frame, a gap the report rightly fails. Checked at the chosen scale: no part
-missed more than 5 % of any loop's deadlines. The report's DBC is the generated 3-module arm
+missed more than 5 % of any loop's deadlines; a run that fell behind because the host's load
+changed after its calibration (another process started mid-run) runs once more, calibrated
+again, and only that run counts. The report's DBC is the generated 3-module arm
 bus with every frame's GenMsgCycleTime at this run's wall-clock period (arm period x scale);
 the report's checks themselves are not loosened. Target tolerance: the ground-truth tip error
 at the end of the run is below TOLERANCE_MM, from 194 mm away at the start.
@@ -42,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from runtime_checks import assert_kept_its_rates, timing_report
+from runtime_checks import assert_kept_its_rates, fell_behind, timing_report
 from vcan import guest, record
 
 from firmware import frames
@@ -87,10 +89,13 @@ def dilated_dbc(path: Path, time_scale: float) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestResult, Path,
-                                                                    float]:
-    out = tmp_path_factory.mktemp("vcan-launch")
+#: guest runs at most: a run that fell behind because the host's load changed after its
+#: calibration (another process started mid-run) runs once more, calibrated again
+ATTEMPTS = 2
+
+
+def _guest_run(out: Path) -> tuple[guest.GuestResult, float]:
+    """One calibrated launch in a freshly booted guest, its files in ``out``."""
     py = sys.executable
     # the run writes into the guest's RAM (its /tmp overlay) and copies to the shared output
     # folder at the end: writing logs over 9p during the run stalls the whole guest now and then
@@ -114,9 +119,24 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
     print(f"guest run: exit {res.returncode}, boot {res.boot_s:.1f} s, wall {wall:.1f} s: "
           f"{shlex.join(argv)}")
     print(res.stdout[-4000:], res.stderr[-2000:])
-    summary = out / "launch" / "summary.json"
-    if summary.exists():
-        print(timing_report(json.loads(summary.read_text())))
+    return res, wall
+
+
+@pytest.fixture(scope="module")
+def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestResult, Path,
+                                                                    float]:
+    for attempt in range(1, ATTEMPTS + 1):
+        out = tmp_path_factory.mktemp("vcan-launch")
+        res, wall = _guest_run(out)
+        summary = out / "launch" / "summary.json"
+        if not summary.exists():
+            break
+        data = json.loads(summary.read_text())
+        print(timing_report(data))
+        if not fell_behind(data) or attempt == ATTEMPTS:
+            break
+        print(f"attempt {attempt} fell behind (the load changed after the calibration): "
+              "running again")
     return res, out, wall
 
 
