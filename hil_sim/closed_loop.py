@@ -120,6 +120,14 @@ class LoopConfig:
             raise ValueError(f"gravity: must be hanging, upright or none, got {self.gravity!r}")
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :meth:`ClosedLoop.run`: ``result`` holds the run up to that instant."""
+
+    def __init__(self, result: LoopResult) -> None:
+        super().__init__("interrupted")
+        self.result = result
+
+
 @dataclass
 class LoopResult:
     """Histories (every record period) and end-of-run statistics of one run."""
@@ -207,13 +215,21 @@ class ClosedLoop:
         config.check()
         self.config = config
         cfg = config
-        n = cfg.modules
         self.sched = Scheduler()
         fault_list = [*cfg.faults, *loss_and_latency(cfg.loss, cfg.latency_ms, cfg.jitter_ms)]
         self.plan = FaultPlan(fault_list, seed=cfg.seed)
         self.arm = SimBus(self.sched, "arm", bitrate=cfg.bitrate, fd=cfg.fd,
                           data_bitrate=cfg.data_bitrate, faults=self.plan, tap=tap)
         self.hil = SimBus(self.sched, "hil", arbitration=False, faults=self.plan)
+        try:
+            self._build(cfg)
+        except BaseException:
+            self._shutdown()
+            raise
+
+    def _build(self, cfg: LoopConfig) -> None:
+        """The nodes, the plant, the tracker and the host on the two buses."""
+        n = cfg.modules
         rng = np.random.default_rng(cfg.seed)
         self.slots: list[ModuleSlot] = []
         for i in range(1, n + 1):
@@ -327,11 +343,18 @@ class ClosedLoop:
             sched.every(NS_PER_S // 2, lambda: progress(sched.now_s, self._records[-1][1]
                                                         if self._records else math.nan))
         wall0 = time.perf_counter()
-        sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
-        wall = time.perf_counter() - wall0
+        try:
+            sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
+        except KeyboardInterrupt:
+            raise RunInterrupted(self._result(time.perf_counter() - wall0)) from None
+        finally:
+            self._shutdown()
+        return self._result(time.perf_counter() - wall0)
+
+    def _shutdown(self) -> None:
+        """Shut down every port of both buses (their statistics stay readable)."""
         self.arm.shutdown()
         self.hil.shutdown()
-        return self._result(wall)
 
     def _result(self, wall: float) -> LoopResult:
         rec = self._records

@@ -20,6 +20,7 @@ import numpy as np
 
 from hil_sim.closed_loop import LoopConfig
 from hil_sim.faults import FaultPlan
+from hil_sim.run_schema import MAX_SEED, check_faults, check_reachable, check_run
 
 _RUN_FIELDS = {f.name for f in dataclasses.fields(LoopConfig)} - {
     "p_ref", "faults", "agent", "dynamic", "sensors"}
@@ -29,40 +30,76 @@ _TABLES = {"run", "formation", "agent", "dynamic", "faults", "description"}
 def load_scenario(path: str | Path) -> tuple[LoopConfig, dict[str, Any]]:
     """Read a scenario file; returns the config and the raw tables (for the summary)."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"scenario: no such file {str(p)!r}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario {p.name}: not valid TOML: {exc}") from None
+    data = read_scenario(p)
     return config_from_tables(data, p.name), data
 
 
+def read_scenario(path: Path) -> dict[str, Any]:
+    """The tables of a scenario file; ValueError naming the file if it cannot be read, is not
+    UTF-8 TOML, or has no [run] table."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"scenario: no such file {str(path)!r}") from None
+    except IsADirectoryError:
+        raise ValueError(f"scenario: {str(path)!r} is a folder, not a scenario file") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path.name}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ValueError(f"scenario: cannot read {str(path)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path.name}: not valid TOML: {exc}") from None
+    if "run" not in data:
+        raise ValueError(f"{path.name}: no [run] table (an empty scenario runs nothing; "
+                         "give at least [run] modules, strategy and target)")
+    return data
+
+
 def config_from_tables(data: dict[str, Any], name: str = "scenario",
-                       overrides: dict[str, Any] | None = None) -> LoopConfig:
-    """Build and check a LoopConfig from parsed TOML tables plus command-line overrides."""
+                       overrides: dict[str, Any] | None = None,
+                       options: dict[str, str] | None = None) -> LoopConfig:
+    """Build and check a LoopConfig from parsed TOML tables plus command-line overrides.
+
+    ``options`` names the command-line option of each override (default ``--key``); every
+    error names the source of the value it is about: ``NAME:run.key``, the option, or
+    ``run.key (default)``.
+    """
     unknown = set(data) - _TABLES
     if unknown:
         raise ValueError(f"{name}: unknown table(s) {sorted(unknown)}; expected {sorted(_TABLES)}")
-    run = dict(data.get("run", {}))
-    run.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    bad = set(run) - _RUN_FIELDS
+    if not isinstance(data.get("run", {}), dict):
+        raise ValueError(f"{name}:run: must be a table [run], got {data['run']!r}")
+    file_run = dict(data.get("run", {}))
+    bad = set(file_run) - _RUN_FIELDS
     if bad:
         raise ValueError(f"{name}: [run] has unknown field(s) {sorted(bad)}")
-    if "target" in run:
-        run["target"] = vector3(run["target"], f"{name}: run.target")
-    for key in ("agent", "dynamic"):
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    defaults = LoopConfig()
+    run = {key: getattr(defaults, key) for key in _RUN_FIELDS} | file_run | given
+    source = {key: f"run.{key} (default)" for key in _RUN_FIELDS}
+    source |= {key: f"{name}:run.{key}" for key in file_run}
+    source |= {key: (options or {}).get(key, "--" + key.replace("_", "-")) for key in given}
+    run["target"] = vector3(run["target"], source["target"])
+    check_run(run, source)
+    for key in ("agent", "dynamic", "formation"):
         if not isinstance(data.get(key, {}), dict):
-            raise ValueError(f"{name}: [{key}] must be a table")
+            raise ValueError(f"{name}:{key}: must be a table [{key}]")
     cfg = LoopConfig(**run, agent=dict(data.get("agent", {})),
                      dynamic=dict(data.get("dynamic", {})))
     faults = data.get("faults", [])
     if not isinstance(faults, list):
-        raise ValueError(f"{name}: faults must be an array of tables [[faults]]")
-    cfg.faults = list(FaultPlan.from_config(faults, seed=cfg.seed).faults) if faults else []
-    formation = data.get("formation", {})
+        raise ValueError(f"{name}:faults: must be an array of tables [[faults]]")
+    try:
+        cfg.faults = list(FaultPlan.from_config(faults, seed=cfg.seed).faults) if faults else []
+    except ValueError as exc:
+        raise ValueError(f"{name}:{exc}") from None
+    check_faults(cfg.faults, run, name)
     if cfg.strategy == "formation":
-        cfg.p_ref = _formation_reference(formation, cfg, name)
+        cfg.p_ref = _formation_reference(data.get("formation", {}), cfg, name, source)
+    else:
+        check_reachable(run, source)
     cfg.check()
     _check_firmware_options(cfg, name)
     return cfg
@@ -82,19 +119,32 @@ def vector3(value: Any, field: str) -> tuple[float, float, float]:
     return vec  # type: ignore[return-value]
 
 
-def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str) -> np.ndarray:
+def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str,
+                         source: dict[str, str]) -> np.ndarray:
+    """The formation's reference local tips (N, 3) [m]: given (formation.p_ref) or drawn
+    feasible for the target (formation.seed)."""
     from host.reference.shapes import formation_for_target
 
     if "p_ref" in table:
-        p = np.asarray(table["p_ref"], dtype=float)
+        try:
+            p = np.asarray(table["p_ref"], dtype=float)
+        except (TypeError, ValueError):
+            p = np.zeros(0)
         if p.shape != (cfg.modules, 3) or not np.all(np.isfinite(p)):
-            raise ValueError(f"{name}: formation.p_ref must be {cfg.modules} rows of x, y, z")
+            raise ValueError(f"{name}:formation.p_ref: must be {cfg.modules} rows of finite "
+                             f"x, y, z [m]")
         return p
     seed = table.get("seed", cfg.seed)
-    if not isinstance(seed, int):
-        raise ValueError(f"{name}: formation.seed must be an integer, got {seed!r}")
-    return formation_for_target(np.asarray(cfg.target), cfg.modules,
-                                np.random.default_rng(seed)).p_ref
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{name}:formation.seed: must be an integer in 0..{MAX_SEED}, "
+                         f"got {seed!r}")
+    try:
+        return formation_for_target(np.asarray(cfg.target), cfg.modules,
+                                    np.random.default_rng(seed)).p_ref
+    except ValueError:
+        raise ValueError(f"{source['target']}: {cfg.target} m is out of reach of "
+                         f"{cfg.modules} module(s) ({source['modules']}): no feasible "
+                         "formation found") from None
 
 
 def _check_firmware_options(cfg: LoopConfig, name: str) -> None:
@@ -104,5 +154,5 @@ def _check_firmware_options(cfg: LoopConfig, name: str) -> None:
     try:
         NodeConfig(modules=cfg.modules, index=cfg.modules, agent=dict(cfg.agent, law=cfg.law),
                    dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms))
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: [agent]/[dynamic]: {exc}") from None

@@ -153,11 +153,11 @@ def test_formation_reference_positions_are_feasible_shapes():
 @pytest.mark.parametrize(
     ("args", "field"),
     [
-        (["--modules", "0"], "modules"),
-        (["--loss", "1.5"], "loss"),
-        (["--target", "1,2"], "target"),
-        (["--duration", "-1"], "duration_s"),
-        (["--bitrate", "123"], "bitrate"),
+        (["--modules", "0"], "--modules"),
+        (["--loss", "1.5"], "--loss"),
+        (["--target", "1,2"], "--target"),
+        (["--duration", "-1"], "--duration"),
+        (["--bitrate", "123"], "--bitrate"),
     ],
 )
 def test_run_bad_options_exit_2_naming_the_field(args: list[str], field: str, tmp_path):

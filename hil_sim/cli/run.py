@@ -9,8 +9,9 @@ import sys
 from pathlib import Path
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
-from hil_sim.closed_loop import ClosedLoop, LoopConfig
-from hil_sim.scenario import config_from_tables, load_scenario
+from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
+from hil_sim.outputs import interrupted_path, staged_output
+from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_consensus.toml"
@@ -50,42 +51,60 @@ def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig
     (modules, strategy, graph, law, target, duration, seed, loss, latency, jitter: those the
     command has) and extra."""
     path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
-    _, tables = load_scenario(path)
+    tables = read_scenario(path)
     names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
              "target": "target", "duration_s": "duration", "seed": "seed", "loss": "loss",
              "latency_ms": "latency_ms", "jitter_ms": "jitter_ms"}
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
-    return path, config_from_tables(tables, path.name, overrides)
+    options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
+    return path, config_from_tables(tables, path.name, overrides, options)
 
 
 def run(args: argparse.Namespace) -> int:
+    """Validate, run, write OUT (through a staging folder); 0 if the tip ends within 1 mm."""
     path, cfg = scenario_config(args, bitrate=args.bitrate)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     from host.bus.logger import BusLogger
 
-    logs = [out / "arm.log", out / "arm.blf", out / "arm.asc"]
-    logger = BusLogger(None, logs, quiet=True, channel_map={"arm": 0})
-    loop = ClosedLoop(cfg, tap=logger.handle)
-    progress = None if args.quiet else _progress_bar(cfg.duration_s)
-    try:
-        result = loop.run(progress)
-    finally:
-        logger.close()
-    if progress is not None:
-        print(file=sys.stderr)
-    summary = summarize(result)
-    summary["scenario"] = str(path)
-    summary["logs"] = [str(p) for p in logs]
-    if not args.no_figures:
-        from hil_sim.figures import write_figures
+    with staged_output(out) as stage:
+        names = ("arm.log", "arm.blf", "arm.asc")
+        logger = BusLogger(None, [stage / n for n in names], quiet=True, channel_map={"arm": 0})
+        progress = None if args.quiet else _progress_bar(cfg.duration_s)
+        try:
+            result = ClosedLoop(cfg, tap=logger.handle).run(progress)
+        except RunInterrupted as stop:
+            logger.close()
+            summary = _summary(stop.result, path, interrupted_path(out), names,
+                               interrupted=True)
+            (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            raise
+        finally:
+            logger.close()
+            if progress is not None:
+                print(file=sys.stderr)
+        summary = _summary(result, path, out, names)
+        if not args.no_figures:
+            from hil_sim.figures import write_figures
 
-        summary["figures"] = [str(p) for p in write_figures(result, out)]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            summary["figures"] = [str(out / p.name) for p in write_figures(result, stage)]
+        (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(table(summary))
-    print(f"wrote {out / 'summary.json'}, {len(logs)} bus logs"
+    print(f"wrote {out / 'summary.json'}, {len(names)} bus logs"
           + ("" if args.no_figures else ", figures"))
     return 0 if result.final_error < 1e-3 else 1
+
+
+def _summary(result: LoopResult, scenario: Path, out: Path, logs: tuple[str, ...],
+             interrupted: bool = False) -> dict:
+    """summary.json of a run whose files end up in ``out``; an interrupted run says so and
+    how far it got (``arm_time_s``)."""
+    summary = summarize(result) if len(result.t) else {"duration_s": result.config.duration_s}
+    summary["scenario"] = str(scenario)
+    summary["logs"] = [str(out / name) for name in logs]
+    if interrupted:
+        summary["interrupted"] = True
+        summary["arm_time_s"] = float(result.t[-1]) if len(result.t) else 0.0
+    return summary
 
 
 def _progress_bar(duration_s: float):

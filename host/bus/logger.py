@@ -204,9 +204,11 @@ class BusLogger:
         return self.counters
 
     def close(self) -> None:
-        """Flush and close every output file (the bus stays open: it belongs to the caller)."""
+        """Flush and close every output file (the bus stays open: it belongs to the caller);
+        closing again does nothing."""
         for writer in self.writers:
             writer.stop()
+        self.writers = []
 
     def __enter__(self) -> BusLogger:
         return self

@@ -386,13 +386,14 @@ def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
 
 
 def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64 | None = None,
-                phi_hint: F64 | None = None, starts: int = 8, iters: int = 60
-                ) -> tuple[F64, float]:
+                phi_hint: F64 | None = None, starts: int = 8, iters: int = 60,
+                good_enough: float = 0.0) -> tuple[F64, float]:
     """Leader's model-only solve of tip_family(q) = target: (q*, model residual [m]).
 
     Multi-start damped Gauss-Newton in the leader's own family model (no motion): from q_start
     and from ``starts`` bends k = 1/(N L) at phi = 2 pi m / starts, each iterated
-    q <- clamp(q - Jn^+ (tip - target)) (scaled DLS, step <= 0.2 normalised).
+    q <- clamp(q - Jn^+ (tip - target)) (scaled DLS, step <= 0.2 normalised). A start whose
+    residual is at most ``good_enough`` [m] ends the search (0: try every start).
     """
     lo, hi = bounds(cfg)
     seeds = [np.array(q_start, dtype=np.float64)]
@@ -411,6 +412,8 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
         res = float(np.linalg.norm(tip - target))
         if res < best_r:
             best_q, best_r = q, res
+        if best_r <= good_enough:
+            break
     return best_q, best_r
 
 
