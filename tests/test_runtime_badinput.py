@@ -37,6 +37,23 @@ def _softarm(*args: str) -> subprocess.CompletedProcess[str]:
     (["calibrate", "--calibrate-s", "0"], "calibrate_s: must be in [0.05, 60]"),
     (["launch", "--time-scale", "auto", "--margin", "11", "--duration", "1"],
      "margin: must be in [1, 10]"),
+    (["launch", "--interface", "virtual", "--processes", "--duration", "1"],
+     "processes: python-can's virtual bus does not cross processes"),
+    (["launch", "--restart", "2@1", "--duration", "3"],
+     "restart: 2@1 without an earlier --kill 2@T0 (T0 < 1)"),
+    (["launch", "--kill", "2@1", "--restart", "2@1", "--duration", "3"],
+     "restart: 2@1 without an earlier --kill 2@T0 (T0 < 1)"),
+    (["launch", "--kill", "2@2", "--restart", "2@1", "--duration", "3"],
+     "restart: 2@1 without an earlier --kill 2@T0 (T0 < 1)"),
+    (["launch", "--kill", "2@1", "--kill", "2@2", "--duration", "3"],
+     "kill: module 2 is killed at 1 s and again at 2 s without a --restart 2@T between"),
+    (["launch", "--kill", "2@1", "--restart", "2@1.5", "--kill", "3@1", "--kill", "2@2",
+      "--restart", "2@2.5", "--kill", "2@2.7", "--kill", "2@2.8", "--duration", "3"],
+     "kill: module 2 is killed at 2.7 s and again at 2.8 s"),
+    (["launch", "--kill", "2@3.5", "--duration", "3"], "kill: 2@3.5 is outside the run [0, 3] s"),
+    (["launch", "--kill", "2@-1", "--duration", "3"], "kill: 2@-1 is outside the run [0, 3] s"),
+    (["launch", "--kill", "2@1", "--restart", "2@4", "--duration", "3"],
+     "restart: 2@4 is outside the run [0, 3] s"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], named: str) -> None:
     proc = _softarm(*args)

@@ -24,6 +24,8 @@ import numpy as np
 import pytest
 from runtime_checks import assert_kept_its_rates, load_summary, timing_report
 
+from hil_sim.runtime.launch import MIN_REACHED_FRACTION
+
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
 DURATION_S = 10.0
@@ -47,13 +49,24 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
 
 def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched,
                                                                record_property) -> None:
-    _, out = launched
+    proc, out = launched
     summary = json.loads((out / "summary.json").read_text())
     record_property("timing", timing_report(summary))
     assert summary["runtime"]["calibration"]["scale"] == summary["runtime"]["time_scale"]
     assert set(summary["runtime"]["missed_fraction"]) == {"PLANT", "MODULE_01", "MODULE_02",
                                                           "MODULE_03"}
     assert_kept_its_rates(summary)
+    # and says so: every part reached the run's arm time, the realtime factor is about 1/S
+    rt = summary["runtime"]
+    print(f"arm reached {rt['arm_s']:.3f} of {rt['window_s']:g} s in {rt['window_wall_s']:.2f} "
+          f"wall s: realtime factor {rt['realtime_factor']:.4f} at scale {rt['time_scale']:g}")
+    assert not summary["interrupted"] and "fell behind" not in proc.stderr
+    assert (rt["fell_behind"], rt["behind"], rt["suggested_time_scale"]) == (False, [], None)
+    assert rt["window_s"] == DURATION_S and rt["arm_s"] >= MIN_REACHED_FRACTION * DURATION_S
+    assert set(rt["parts"]) == set(rt["missed_fraction"])
+    assert all(p["reached_fraction"] >= MIN_REACHED_FRACTION for p in rt["parts"].values())
+    assert summary["realtime_factor"] == rt["realtime_factor"]
+    assert 0.95 <= rt["realtime_factor"] * rt["time_scale"] <= 1.001
 
 
 def test_virtual_launch_converges(launched) -> None:

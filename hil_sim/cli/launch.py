@@ -1,20 +1,34 @@
 """``softarm launch [SCENARIO] --interface IF --channel CH --duration S --out DIR ...``: the
-whole arm in wall-clock time on real python-can buses (see hil_sim/runtime/launch.py)."""
+whole arm in wall-clock time on real python-can buses (see hil_sim/runtime/launch.py).
+
+The options are checked and ``--time-scale auto`` calibrated first; then the run writes into
+a staging folder beside DIR that replaces DIR when it completes (hil_sim/outputs.py). Its
+summary.json says what the run really did (``runtime``: the arm time each part reached,
+skipped and late periods, the realtime factor from them; docs/runtime.md).
+
+Exit codes: 0 the run held its rates and the final tip error is below ``--tolerance-mm``;
+1 the tip error is not (or the launch failed: its parts did not come up or wrote nothing;
+DIR is left as it was); 2 bad input (one line naming the option, nothing run); 3 the run
+fell behind (a part reached less than 99 % of the arm time, or missed more than 5 % of a
+loop's deadlines: one line on stderr naming a ``--time-scale`` that would hold; this comes
+before the tolerance, whose check means nothing then); 130 interrupted (Ctrl-C: the parts
+stopped and the logs closed, summary.json with ``"interrupted": true``, all in
+DIR.interrupted; DIR is left as it was).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
+from typing import Any, NoReturn
 
 from hil_sim.cli.run import add_scenario_arguments, scenario_config
+from hil_sim.closed_loop import LoopResult
+from hil_sim.outputs import check_out, interrupted_path, staged_output
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS
-from hil_sim.runtime.launch import (
-    MAX_MISSED_FRACTION,
-    Launch,
-    LaunchOptions,
-    missed_fractions,
-)
+from hil_sim.runtime.launch import Launch, LaunchOptions, missed_fractions
 from hil_sim.runtime.options import (
     add_bus_arguments,
     add_rate_arguments,
@@ -76,6 +90,10 @@ def launch_options(args: argparse.Namespace, **extra) -> LaunchOptions:
                          calibrate_s=args.calibrate_s, **extra)
 
 
+#: exit code of a run that fell behind (docs/runtime.md)
+EXIT_FELL_BEHIND = 3
+
+
 def run(args: argparse.Namespace) -> int:
     path, cfg = scenario_config(args)
     opts = launch_options(args, time_scale=args.time_scale, ready_timeout_s=args.ready_timeout,
@@ -83,30 +101,47 @@ def run(args: argparse.Namespace) -> int:
                           kill=[_event(e, "kill") for e in args.kill],
                           restart=[_event(e, "restart") for e in args.restart])
     out = Path(args.out)
-    launch = Launch(cfg, opts, out)
+    check_out(out)
+    launch = Launch(cfg, opts)
     if launch.calibration is not None:
         print(launch.calibration.line(), flush=True)
     try:
-        result = launch.run()
+        with staged_output(out) as stage:
+            return _run(launch, args, str(path), out, stage)
     except RuntimeError as exc:
         print(f"softarm launch: {exc}")
         return 1
+
+
+def _run(launch: Launch, args: argparse.Namespace, scenario: str, out: Path,
+         stage: Path) -> int:
+    """Run ``launch`` into ``stage`` (what becomes ``out``), write its summary there and
+    return the exit code; KeyboardInterrupt (after writing the summary) if interrupted."""
+    try:
+        result = launch.run(stage)
+    except RuntimeError as exc:
+        if not launch.interrupted:
+            raise
+        _write(stage, {"interrupted": True, "error": str(exc), "scenario": scenario,
+                       "runtime": _runtime(launch, args)})
+        raise KeyboardInterrupt from None
+    timing = launch.timing(result.loop_stats)
     summary = summarize(result)
-    summary["scenario"] = str(path)
+    summary["realtime_factor"] = timing["realtime_factor"]
+    summary["interrupted"] = False
+    summary["scenario"] = scenario
     summary["logs"] = [str(out / f"arm{s}") for s in (".log", ".blf", ".asc")]
-    summary["runtime"] = {
-        "interface": opts.interface, "channel": opts.channel, "io_channel": opts.io_channel,
-        "processes": launch.processes, "kinematic_hz": args.kinematic_hz,
-        "dynamic_hz": args.dynamic_hz, "plant_dt_ms": args.plant_dt_ms,
-        "time_scale": opts.time_scale, "calibration": launch.calibration and
-        launch.calibration.to_json(), "executor": launch.executor_stats(),
-        "t0_unix": launch.t0_unix, "events": launch.events, "loops": result.loop_stats,
-        "missed_fraction": missed_fractions(result.loop_stats)}
+    summary["runtime"] = _runtime(launch, args, result) | timing
+    if launch.interrupted:
+        _interrupted(summary, out, stage)
     if not args.no_figures:
         from hil_sim.figures import write_figures
 
-        summary["figures"] = [str(p) for p in write_figures(result, out)]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        try:
+            summary["figures"] = [str(out / p.name) for p in write_figures(result, stage)]
+        except KeyboardInterrupt:  # after the run: its files are complete, its figures not
+            _interrupted(summary, out, stage)
+    _write(stage, summary)
     print(table(summary))
     for name, s in result.loop_stats.items():
         for loop, v in s["loops"].items():
@@ -114,15 +149,46 @@ def run(args: argparse.Namespace) -> int:
                   f"{v['jitter_p99_us']:.0f}/{v['jitter_max_us']:.0f} us, "
                   f"overruns {v['overruns']}, missed {v['missed']} of {v['deadlines']} "
                   f"deadlines")
-    behind = {k: v for k, v in summary["runtime"]["missed_fraction"].items()
-              if v > MAX_MISSED_FRACTION}
-    if behind:
-        print(f"softarm launch: fell behind at time scale {opts.time_scale:g}: missed "
-              + ", ".join(f"{k} {v:.1%}" for k, v in behind.items())
-              + f" of their deadlines (more than {MAX_MISSED_FRACTION:.0%}; try "
-              "--time-scale auto)")
     print(f"wrote {out / 'summary.json'}, 3 bus logs" + ("" if args.no_figures else ", figures"))
+    if timing["fell_behind"]:
+        print(f"softarm launch: fell behind at time scale {launch.timebase.scale:g} (the arm "
+              f"reached {timing['arm_s']:.2f} of {timing['window_s']:.2f} s: "
+              + "; ".join(timing["behind"])
+              + f"); try --time-scale {timing['suggested_time_scale']:g}", file=sys.stderr)
+        return EXIT_FELL_BEHIND
     return 0 if result.final_error < args.tolerance_mm * 1e-3 else 1
+
+
+def _runtime(launch: Launch, args: argparse.Namespace,
+             result: LoopResult | None = None) -> dict[str, Any]:
+    """summary.json's ``runtime`` but for the timing: the buses, rates, scale, calibration,
+    executor, events, and (with a result) every loop's statistics and missed fractions."""
+    o = launch.opts
+    runtime = {
+        "interface": o.interface, "channel": o.channel, "io_channel": o.io_channel,
+        "processes": launch.processes, "kinematic_hz": args.kinematic_hz,
+        "dynamic_hz": args.dynamic_hz, "plant_dt_ms": args.plant_dt_ms,
+        "time_scale": o.time_scale, "calibration": launch.calibration and
+        launch.calibration.to_json(), "executor": launch.executor_stats(),
+        "t0_unix": launch.t0_unix, "events": launch.events}
+    if result is not None:
+        runtime |= {"loops": result.loop_stats,
+                    "missed_fraction": missed_fractions(result.loop_stats)}
+    return runtime
+
+
+def _interrupted(summary: dict[str, Any], out: Path, stage: Path) -> NoReturn:
+    """Write ``summary`` of an interrupted run (its files go to OUT.interrupted) into
+    ``stage``, then raise KeyboardInterrupt."""
+    final = interrupted_path(out)
+    summary["interrupted"] = True
+    summary["logs"] = [str(final / Path(p).name) for p in summary["logs"]]
+    _write(stage, summary)
+    raise KeyboardInterrupt
+
+
+def _write(folder: Path, summary: dict[str, Any]) -> None:
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
 
 
 def _event(text: str, name: str) -> tuple[int, float]:

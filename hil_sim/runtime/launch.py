@@ -18,19 +18,30 @@ parts to come up and to stop are wall-clock.
 Results: the plant writes its ground truth to DIR/plant_history.npz and every node its history
 to DIR/node_II.npz (see plant_process / node_process); :func:`collect` turns them into a
 :class:`hil_sim.closed_loop.LoopResult` for ``summarize`` and ``write_figures``, on the
-plant's time grid (t = 0 when the nodes were up).
+plant's time grid (t = 0 when the nodes were up). :meth:`Launch.timing` says what the run
+really did: the arm time each part reached in the run's window (its loops' served periods,
+from their skipped deadlines), whether the run fell behind (:func:`fell_behind`) and the
+time scale that would hold it (:func:`suggest_scale`).
+
+Ctrl-C (SIGINT) during the run stops it as at its end (the parts stopped and written, the
+logs closed, the result collected) and ``run`` returns with ``interrupted`` set; a SIGINT
+during that stop, or after the run's end, only sets ``interrupted`` (the stop has its own
+timeouts).
 """
 
 from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +54,7 @@ from firmware.codec import FrameCodec
 from hil_sim.closed_loop import LoopConfig, LoopResult
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS, Calibration, calibrate
 from hil_sim.runtime.cooperative import Cooperative
+from hil_sim.runtime.deadline import reached
 from hil_sim.runtime.interfaces import check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
 from hil_sim.runtime.options import (
@@ -84,6 +96,42 @@ class LaunchOptions:
     restart: list[tuple[int, float]] = field(default_factory=list)
     quiet: bool = True
     nice: int = -10  # priority of the real-time parts (needs privilege; ignored without)
+
+    def check(self, modules: int, duration_s: float) -> None:
+        """ValueError naming the first option that cannot work in a launch of ``modules``
+        modules for ``duration_s`` arm seconds: a timeout, ``processes`` on the ``virtual``
+        interface (python-can's virtual bus does not cross processes), a kill/restart module
+        or time out of range, a restart of a module not killed before it, a second kill of a
+        module without a restart between."""
+        for name in ("ready_timeout_s", "stop_timeout_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < 1e5):
+                raise ValueError(f"{name}: must be positive (seconds), got {value!r}")
+        if self.processes and self.interface == "virtual":
+            raise ValueError("processes: python-can's virtual bus does not cross processes; "
+                             "use --processes with socketcan or udp_multicast, or leave it "
+                             "out (virtual runs every part in one thread)")
+        events = [(t, "kill", m) for m, t in self.kill] + \
+            [(t, "restart", m) for m, t in self.restart]
+        for t, what, module in events:
+            if not 1 <= module <= modules:
+                raise ValueError(f"kill/restart: module must be in 1..{modules}, got {module}")
+            if not (math.isfinite(t) and 0 <= t <= duration_s):
+                raise ValueError(f"{what}: {module}@{t:g} is outside the run [0, "
+                                 f"{duration_s:g}] s")
+        powered: dict[int, float | None] = {}  # module -> time of its kill, None: running
+        for t, what, module in sorted(events):  # the order _drive runs them in
+            killed_at = powered.get(module)
+            if what == "kill":
+                if killed_at is not None:
+                    raise ValueError(f"kill: module {module} is killed at {killed_at:g} s and "
+                                     f"again at {t:g} s without a --restart {module}@T between")
+                powered[module] = t
+            elif killed_at is None or killed_at >= t:
+                raise ValueError(f"restart: {module}@{t:g} without an earlier --kill "
+                                 f"{module}@T0 (T0 < {t:g}): module {module} is running")
+            else:
+                powered[module] = None
 
 
 def uses_processes(opts: LaunchOptions) -> bool:
@@ -143,26 +191,20 @@ class StatusMonitor:
 
 
 class Launch:
-    """One launch (see the module doc); ``run()`` returns the LoopResult."""
+    """One launch (see the module doc): the options checked and the time scale calibrated
+    when made; ``run(out)`` runs it into the folder ``out`` and returns the LoopResult."""
 
-    def __init__(self, cfg: LoopConfig, opts: LaunchOptions, out: Path) -> None:
+    def __init__(self, cfg: LoopConfig, opts: LaunchOptions) -> None:
         cfg.check()
         if cfg.faults:
             raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
                              "--latency-ms and --jitter-ms (live arm-bus faults)")
-        for name in ("ready_timeout_s", "stop_timeout_s"):
-            value = getattr(opts, name)
-            if not (isinstance(value, (int, float)) and 0 < value < 1e5):
-                raise ValueError(f"{name}: must be positive (seconds), got {value!r}")
+        opts.check(cfg.modules, cfg.duration_s)
         check_channel(opts.interface, opts.channel)
         check_channel(opts.interface, opts.io_channel, "io_channel")
-        for module, _ in opts.kill + opts.restart:
-            if not 1 <= module <= cfg.modules:
-                raise ValueError(f"kill/restart: module must be in 1..{cfg.modules}, "
-                                 f"got {module}")
         self.cfg = cfg
         self.opts = opts
-        self.out = out
+        self.out = Path()  # the output folder, set by run()
         self.processes = uses_processes(opts)
         self.calibration: Calibration | None = None
         if opts.time_scale == "auto":
@@ -177,6 +219,12 @@ class Launch:
         self.parts: dict[str, Any] = {}  # name -> runtime in the executor (virtual)
         self.t0 = 0.0  # arm time [s] when every module was up (t = 0 of the run)
         self.t0_unix = 0.0  # that instant in Unix time [s] (python-can's timestamps)
+        self.started = False  # every module was up: the run's window began
+        self.t_end = 0.0  # arm time [s] when the host stopped driving (end or interrupt)
+        self.wall_t0 = 0.0  # monotonic wall clock [s] at t0 ...
+        self.wall_end = 0.0  # ... and at t_end
+        self.interrupted = False  # Ctrl-C (SIGINT) came during the run
+        self._armed = False  # a SIGINT raises KeyboardInterrupt (while starting and driving)
         self.events: list[tuple[float, str]] = []
 
     # --- parts ----------------------------------------------------------------------------
@@ -267,8 +315,10 @@ class Launch:
         if self.executor_thread is None:
             return None
         e = self.executor
+        wall = max(e.wall_s, 1e-9)
         return {"polls": e.polls, "frames": e.frames, "cpu_s": round(e.cpu_s, 3),
-                "wall_s": round(e.wall_s, 3), "load": round(e.cpu_s / max(e.wall_s, 1e-9), 3)}
+                "wall_s": round(e.wall_s, 3), "load": round(e.cpu_s / wall, 3),
+                "busy": round(min(1.0, sum(e.busy_ns.values()) / 1e9 / wall), 3)}
 
     def _kill_node(self, index: int) -> None:
         name = frames.module_node(index)
@@ -285,8 +335,11 @@ class Launch:
         return self.timebase.now_s() - self.t0
 
     # --- run -------------------------------------------------------------------------------
-    def run(self) -> LoopResult:
+    def run(self, out: Path) -> LoopResult:
+        """Run the arm, its files into the folder ``out`` (made if missing); Ctrl-C stops
+        it early (``interrupted``, see the module doc)."""
         cfg, o = self.cfg, self.opts
+        self.out = out
         self.out.mkdir(parents=True, exist_ok=True)
         for stale in self.out.glob("node_*.npz"):
             stale.unlink()
@@ -317,26 +370,71 @@ class Launch:
         collecting = gc.isenabled()
         gc.freeze()  # no collector pauses in the executor (its loops free by reference counting)
         gc.disable()
+        with self._sigint_handled():
+            try:
+                try:
+                    self._armed = True
+                    self._start_plant()
+                    for i in range(1, cfg.modules + 1):
+                        self._start_node(i)
+                    self._wait_ready(host, host_port)
+                    self.t0 = self.timebase.now_s()
+                    self.t0_unix = time.time()  # the same instant on the bus logs' clock
+                    self.wall_t0 = time.monotonic()
+                    self.started = True
+                    self._drive(host, host_port)
+                    self._armed = False
+                except KeyboardInterrupt:
+                    self.events.append((self._t() if self.started else 0.0,
+                                        "interrupted (SIGINT)"))
+                self.t_end = self.timebase.now_s()
+                self.wall_end = time.monotonic()
+            finally:
+                self._stop_everything()
+                log_notifier.stop(timeout=o.stop_timeout_s)
+                logger.close()
+                log_bus.shutdown()
+                host_bus.shutdown()
+                sys.setswitchinterval(switch)
+                gc.unfreeze()
+                if collecting:
+                    gc.enable()
+            wall = time.monotonic() - wall0
+            return collect(self, logger, wall)
+
+    @contextmanager
+    def _sigint_handled(self) -> Iterator[None]:
+        """While armed, SIGINT raises KeyboardInterrupt once (and disarms); any SIGINT sets
+        ``interrupted``. The previous handler is back afterwards. Only in the main thread
+        (elsewhere Python's own handling stays)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def on_sigint(_sig: int, _frame: object) -> None:
+            self.interrupted = True
+            if self._armed:
+                self._armed = False
+                raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
         try:
-            self._start_plant()
-            for i in range(1, cfg.modules + 1):
-                self._start_node(i)
-            self._wait_ready(host, host_port)
-            self.t0 = self.timebase.now_s()
-            self.t0_unix = time.time()  # the same instant on the bus logs' clock
-            self._drive(host, host_port)
+            yield
         finally:
-            self._stop_everything()
-            log_notifier.stop(timeout=o.stop_timeout_s)
-            logger.close()
-            log_bus.shutdown()
-            host_bus.shutdown()
-            sys.setswitchinterval(switch)
-            gc.unfreeze()
-            if collecting:
-                gc.enable()
-        wall = time.monotonic() - wall0
-        return collect(self, logger, wall)
+            signal.signal(signal.SIGINT, signal.default_int_handler if previous is None
+                          else previous)
+
+    def timing(self, loop_stats: dict[str, dict]) -> dict[str, Any]:
+        """What the run really did, from its parts' loop statistics (``LoopResult.loop_stats``,
+        whose loops gain ``run_expected_s``, ``run_reached_s`` and ``run_skipped``, and lose
+        their ``skips_ms``): see :func:`timing_report`."""
+        end = min(self.t_end, self.t0 + self.cfg.duration_s)
+        starts = {name: self.t0 + t for t, event in self.events
+                  for what, _, name in [event.partition(" ")] if what == "restart"}
+        executor = self.executor_stats()
+        return timing_report(loop_stats, self.t0, end, starts, self.wall_end - self.wall_t0,
+                             scale=self.timebase.scale, margin=self.opts.margin,
+                             busy=executor["busy"] if executor else 1.0)
 
     def _send_host(self, host: HostCommander, port: SafeTxPort) -> None:
         for frame in host.frames():
@@ -354,17 +452,24 @@ class Launch:
                 return
             if time.monotonic() > deadline:
                 missing = sorted(set(range(1, n + 1)) - set(up))
+                said = "".join(f"; {name}: {self._last_line(name)}" for name in
+                               map(frames.module_node, missing) if name in self.children)
                 raise RuntimeError(f"launch: modules {missing} not up after "
-                                   f"{self.opts.ready_timeout_s:.0f} s (see {self.out}/*.out)")
+                                   f"{self.opts.ready_timeout_s:.0f} s{said}")
             self._send_host(host, port)
             self.timebase.sleep(self.cfg.host_period_ms / 1e3)
 
     def _check_children(self) -> None:
         for name, child in self.children.items():
             if child.poll() is not None:
-                text = (self.out / f"{name}.out").read_text(errors="replace").strip()
-                last = text.splitlines()[-1] if text else "no output"
-                raise RuntimeError(f"launch: {name} exited with code {child.returncode}: {last}")
+                raise RuntimeError(f"launch: {name} exited with code {child.returncode}: "
+                                   f"{self._last_line(name)}")
+
+    def _last_line(self, name: str) -> str:
+        """The last line part process ``name`` wrote to its DIR/NAME.out (the message names
+        it: a failed launch's folder does not stay, hil_sim/outputs.py)."""
+        text = (self.out / f"{name}.out").read_text(errors="replace").strip()
+        return text.splitlines()[-1] if text else "no output"
 
     def _drive(self, host: HostCommander, port: SafeTxPort) -> None:
         """The host's 100 ms cycle until the end; kills and restarts on time."""
@@ -423,14 +528,22 @@ def _at(times: np.ndarray, values: np.ndarray, t: np.ndarray, fill: Any) -> np.n
 
 
 def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
-    """Build the LoopResult of a finished launch from the files the parts wrote."""
+    """Build the LoopResult of a finished launch from the files the parts wrote
+    (RuntimeError if the plant wrote none or nothing after t = 0)."""
     cfg, out, t0 = launch.cfg, launch.out, launch.t0
     path = out / "plant_history.npz"
-    if not path.exists():
-        raise RuntimeError(f"launch: the plant wrote no {path} (see {out}/PLANT.out)")
+    plant_json = out / "plant.json"
+    if not launch.started:
+        raise RuntimeError("launch: stopped before every module was up")
+    if not (path.exists() and plant_json.exists()):
+        said = f": {launch._last_line('PLANT')}" if "PLANT" in launch.children else ""
+        raise RuntimeError(f"launch: the plant did not write {path.name} and "
+                           f"{plant_json.name}{said}")
     plant = np.load(path)
     t_abs = plant["t"]
     keep = t_abs >= t0
+    if not keep.any():
+        raise RuntimeError("launch: the plant recorded nothing after t = 0")
     t = t_abs[keep] - t0
     n = cfg.modules
     q_cmd = np.full((len(t), n, 3), np.nan)
@@ -466,9 +579,7 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
                         stale=stale, backbone=plant["backbone"], frame_pos=plant["frame_pos"],
                         tip=plant["tip"], arm_stats=arm_stats, node_stats=per_sender,
                         rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s)
-    plant_json = out / "plant.json"
-    if plant_json.exists():
-        node_stats["PLANT"] = {"loops": json.loads(plant_json.read_text())["loops"]}
+    node_stats["PLANT"] = {"loops": json.loads(plant_json.read_text())["loops"]}
     result.loop_stats = node_stats  # type: ignore[attr-defined]
     return result
 
@@ -484,3 +595,83 @@ def missed_fractions(loop_stats: dict[str, dict]) -> dict[str, float]:
     return {name: max((v["missed_fraction"] for loop, v in s["loops"].items()
                        if loop != "sensor"), default=0.0)
             for name, s in loop_stats.items()}
+
+
+#: a run in which a part reached less than this share of the run's arm time fell behind
+MIN_REACHED_FRACTION: float = 0.99
+#: the smallest share of its periods the plant is taken to have served (suggest_scale)
+MIN_SHARE: float = 0.01
+#: the largest time scale there is (hil_sim/runtime/timebase.py)
+MAX_SCALE: float = 1000.0
+
+
+def fell_behind(parts: dict[str, dict[str, Any]]) -> list[str]:
+    """Why a run fell behind (empty: it did not), from :func:`timing_report`'s ``parts``: a
+    part that reached less than MIN_REACHED_FRACTION of the arm time it ran for, or missed
+    more than MAX_MISSED_FRACTION of a loop's deadlines (skipped, caught up or late)."""
+    why = [f"{name} reached {p['reached_s']:.2f} of {p['expected_s']:.2f} arm s "
+           f"({p['loop']} loop)" for name, p in parts.items()
+           if p["reached_fraction"] < MIN_REACHED_FRACTION]
+    why += [f"{name} missed {p['missed_fraction']:.1%} of its {p['missed_loop']} deadlines"
+            for name, p in parts.items() if p["missed_fraction"] > MAX_MISSED_FRACTION]
+    return why
+
+
+def suggest_scale(scale: float, margin: float, busy: float, share: float) -> float:
+    """The time scale that would hold a run that fell behind at ``scale``: the parts' demand
+    ``busy`` x ``scale`` / ``share`` (wall s per arm s: the wall time they were busy per arm
+    second, ``busy`` being their share of the wall clock, divided by the share of the
+    plant's periods served on time), times ``margin`` (as the calibration), rounded up to
+    0.1, at least ``scale`` + 0.1, at most MAX_SCALE."""
+    demand = busy * scale / max(share, MIN_SHARE)
+    return min(MAX_SCALE, math.ceil(round(max(scale + 0.1, margin * demand) * 10, 6)) / 10)
+
+
+def timing_report(loop_stats: dict[str, dict], t0: float, end: float,
+                  starts: dict[str, float], wall_s: float, *, scale: float, margin: float,
+                  busy: float) -> dict[str, Any]:
+    """What a run really did in its window [t0, end] of arm time [s] (a part in ``starts``,
+    restarted, from that arm time on; ``wall_s``: the window's wall-clock length):
+
+    - ``parts``: per part, of its loop that reached the least (``loop``; a node's sensor
+      runs have no deadlines and are left out), ``expected_s`` (the window, from the part's
+      first start if later), ``reached_s`` (its served periods x period, deadline.reached)
+      and ``reached_fraction``; over all its loops ``skipped`` (periods skipped in the
+      window) and ``late`` (catch-up runs and late starts, over the part's life); and its
+      largest ``missed_fraction`` (missed_fractions) with that loop (``missed_loop``);
+    - ``arm_s``: the arm time the plant reached (its steps in the window x plant dt),
+      ``window_s`` the window's arm length (the duration, unless interrupted),
+      ``window_wall_s`` its wall-clock length, ``realtime_factor`` = arm_s / window_wall_s;
+    - ``fell_behind`` (:func:`fell_behind`), ``behind`` (why) and ``suggested_time_scale``
+      (:func:`suggest_scale` with the plant's share of periods on time: reached_fraction x
+      (1 - late fraction); None if the run held).
+    """
+    parts: dict[str, dict[str, Any]] = {}
+    for name, stats in loop_stats.items():
+        loops = {k: v for k, v in stats["loops"].items() if k != "sensor"}
+        for v in loops.values():
+            r = reached(v, starts.get(name, t0), end)
+            v.pop("skips_ms")
+            v.update(run_expected_s=r["expected_s"], run_reached_s=r["reached_s"],
+                     run_skipped=r["skipped"])
+        shares = {k: v["run_reached_s"] / v["run_expected_s"] if v["run_expected_s"] else 1.0
+                  for k, v in loops.items()}
+        worst = min(shares, key=shares.__getitem__)
+        missed = max(loops, key=lambda k: loops[k]["missed_fraction"])
+        parts[name] = {
+            "loop": worst, "expected_s": loops[worst]["run_expected_s"],
+            "reached_s": loops[worst]["run_reached_s"], "reached_fraction": shares[worst],
+            "skipped": sum(v["run_skipped"] for v in loops.values()),
+            "late": sum(v["late_steps"] + v["overruns"] for v in loops.values()),
+            "missed_fraction": loops[missed]["missed_fraction"], "missed_loop": missed}
+    plant = loop_stats["PLANT"]["loops"]["plant"]
+    arm_s = plant["run_reached_s"]
+    window = max(end - t0, 0.0)
+    why = fell_behind(parts)
+    on_time = (arm_s / window if window else 0.0) * \
+        (1 - (plant["late_steps"] + plant["overruns"]) / max(plant["deadlines"], 1))
+    return {"window_s": window, "arm_s": arm_s, "window_wall_s": wall_s,
+            "realtime_factor": arm_s / wall_s if wall_s > 0 else 0.0, "parts": parts,
+            "fell_behind": bool(why), "behind": why,
+            "suggested_time_scale": suggest_scale(scale, margin, busy, on_time) if why
+            else None}
