@@ -36,6 +36,19 @@ def check_out(out: Path, option: str = "--out") -> None:
         raise ValueError(f"{option}: cannot write in {parent}")
 
 
+def check_file_out(path: Path, option: str) -> None:
+    """ValueError naming ``option`` if ``path`` cannot be written as a file (it is a folder,
+    or its folder does not exist or cannot be written)."""
+    if path.is_dir():
+        raise ValueError(f"{option}: {path} is a folder, not a file")
+    parent = path.resolve().parent
+    if not parent.is_dir():
+        raise ValueError(f"{option}: no folder {parent}")
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists()
+                                                     and not os.access(path, os.W_OK)):
+        raise ValueError(f"{option}: cannot write {path}")
+
+
 def interrupted_path(out: Path) -> Path:
     """Where an interrupted run's files go: ``NAME.interrupted`` beside ``out``."""
     return out.with_name(out.name + INTERRUPTED_SUFFIX)

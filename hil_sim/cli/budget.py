@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
 from hil_sim.cli.dbc_options import add_dbc_arguments, bitrates
+from hil_sim.outputs import check_file_out
 from host.bus import dbc_spec, static_budget
 
 
@@ -51,8 +53,10 @@ def run(args: argparse.Namespace) -> int:
     except dbc_spec.DbcError as exc:
         print(f"softarm budget: error: {exc}", file=sys.stderr)
         return 2
-    if args.jitter_ms < 0:
-        raise ValueError(f"jitter-ms: must be >= 0, got {args.jitter_ms}")
+    if not (math.isfinite(args.jitter_ms) and args.jitter_ms >= 0):
+        raise ValueError(f"--jitter-ms: must be a finite number >= 0, got {args.jitter_ms}")
+    if args.json_out:
+        check_file_out(Path(args.json_out), "--json")
     bitrate, data_bitrate = bitrates(args, spec)
     config = static_budget.Config(
         modules=args.modules,

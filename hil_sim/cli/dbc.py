@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from firmware import frames
+from hil_sim.outputs import check_file_out, check_out
 from host.bus import dbcgen
 
 
@@ -31,8 +32,11 @@ def run(args: argparse.Namespace) -> int:
     """Regenerate or check; 0 = written / up to date, 1 = differs, 2 = bad input."""
     if not 1 <= args.modules <= frames.MAX_MODULES:
         raise ValueError(f"--modules must be in 1..{frames.MAX_MODULES}, got {args.modules}")
+    if args.out is not None:
+        check_out(args.out)
     dbc_dir = args.out if args.out is not None else dbcgen.REPO_ROOT / "dbc"
     if args.docs is not None:
+        check_file_out(args.docs, "--docs")
         doc_path = args.docs
     elif args.out is not None:
         doc_path = args.out / dbcgen.DOC_FILE

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from hil_sim.cli.dbc_options import add_dbc_arguments, bitrates
+from hil_sim.outputs import check_file_out, check_out
 from host.bus import dbc_spec, log_analysis
 from host.bus.log_reader import LogError, normalise_channel, read_log
 
@@ -77,6 +78,10 @@ def run(args: argparse.Namespace) -> int:
     except dbc_spec.DbcError as exc:
         print(f"softarm report: error: {exc}", file=sys.stderr)
         return log_analysis.EXIT_BAD_INPUT
+    if args.json_out:
+        check_file_out(Path(args.json_out), "--json")
+    if args.plots:
+        check_out(Path(args.plots), "--plots")
     budget = log_analysis.load_budget(args.budget) if args.budget else None
     ignore = frozenset(c for item in args.ignore for c in item.split(",") if c)
     bitrate, data_bitrate = bitrates(args, spec)
