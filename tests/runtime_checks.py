@@ -26,8 +26,11 @@ def timing_report(summary: dict[str, Any]) -> str:
 
 
 def fell_behind(summary: dict[str, Any]) -> bool:
-    """A part's late plus skipped periods exceed MAX_MISSED_FRACTION of a loop's deadlines."""
-    return any(v > MAX_MISSED_FRACTION for v in summary["runtime"]["missed_fraction"].values())
+    """The launch's own verdict (a part reached less than 99 % of the run, or missed more than
+    MAX_MISSED_FRACTION of a loop's deadlines: docs/runtime.md)."""
+    rt = summary["runtime"]
+    return bool(rt["fell_behind"]) or any(
+        v > MAX_MISSED_FRACTION for v in rt["missed_fraction"].values())
 
 
 def assert_kept_its_rates(summary: dict[str, Any]) -> None:

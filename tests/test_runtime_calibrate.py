@@ -137,8 +137,8 @@ def test_a_cpu_hog_on_the_same_core_raises_the_scale(record_property) -> None:
 
 def test_calibrate_prints_a_scale_launch_accepts() -> None:
     proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "calibrate", "--modules", "2",
-                           "--calibrate-s", "0.1"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120, check=False)
+                           "--target", "0.05,-0.1,0.38", "--calibrate-s", "0.1"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     first = proc.stdout.splitlines()[0]
     assert first.startswith("calibration: time scale ") and "margin 2 x demand" in first

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -148,8 +149,9 @@ def test_every_part_ran_in_its_own_process_and_stopped(run, record_property) -> 
     for name in ("node_01.json", "node_02.json", "node_03.json", "plant.json",
                  "plant_history.npz", "arm.log", "arm.blf", "arm.asc"):
         assert (out / name).stat().st_size > 0, name  # written by clean SIGTERM exits
-    leftover = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True,
-                              check=False)
+    # the parts ran with the launch's staging folder (.NAME.staging-PID) as their --out
+    leftover = subprocess.run(["pgrep", "-f", re.escape(out.name)], capture_output=True,
+                              text=True, check=False)
     assert leftover.stdout.strip() == "", "processes left behind"
     assert_kept_its_rates(summary)
 

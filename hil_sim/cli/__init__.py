@@ -3,7 +3,9 @@
 Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int``. Modules are
 imported only when their subcommand is chosen, so a broken optional tool never breaks the rest.
 Exit codes: 0 success, 1 a check failed (or the arm missed its target), 2 bad input
-(options, files), 130 interrupted (Ctrl-C: one line, the run's files closed; see
+(options, files), 3 what the command measured cannot be trusted (``softarm launch``: the run
+fell behind its rates, one line names a --time-scale that would hold; ``softarm report``: the
+log is truncated or malformed), 130 interrupted (Ctrl-C: one line, the run's files closed; see
 hil_sim/outputs.py for where they go). Any other exception is a bug and keeps its traceback.
 """
 
