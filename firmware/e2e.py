@@ -61,6 +61,33 @@ def p01_crc(buf: bytes | bytearray, length: int, data_id: int) -> int:
     return crc8_update(reg, buf, CRC_BYTE + 1, length)
 
 
+#: CRC-16/CCITT-FALSE: polynomial 0x1021, register starts at 0xFFFF, not reflected, no final
+#: XOR (check value 0x29B1 for b"123456789")
+CRC16_POLY: int = 0x1021
+
+
+def crc16_ccitt_byte(reg: int, byte: int) -> int:
+    """The CRC-16/CCITT-FALSE register after shifting in one byte (MSB first)."""
+    reg ^= (byte & 0xFF) << 8
+    k = 0
+    while k < 8:
+        reg = ((reg << 1) ^ CRC16_POLY) & 0xFFFF if reg & 0x8000 else (reg << 1) & 0xFFFF
+        k += 1
+    return reg
+
+
+def command_check(mode: int, strategy: int, graph: int, modules: int, data_id: int) -> int:
+    """HostCommand's CommandCheck: CRC-16/CCITT-FALSE of the data ID (low byte, high byte)
+    and the four command values (one byte each). With the frame's CRC-8 a random corruption
+    goes unseen with probability about 2^-24."""
+    reg = crc16_ccitt_byte(0xFFFF, data_id)
+    reg = crc16_ccitt_byte(reg, data_id >> 8)
+    reg = crc16_ccitt_byte(reg, mode)
+    reg = crc16_ccitt_byte(reg, strategy)
+    reg = crc16_ccitt_byte(reg, graph)
+    return crc16_ccitt_byte(reg, modules)
+
+
 def next_counter(counter: int) -> int:
     """The alive counter after ``counter`` (0..14, wraps 14 -> 0)."""
     return 0 if counter >= COUNTER_MAX else counter + 1

@@ -322,6 +322,10 @@ def arm_bus(n_modules: int = DEFAULT_MODULES, fd: bool = False) -> Bus:
                                "broadcast anyway)"),
                   _uint_signal("ModuleCount", 18, 7, "number of modules N the host expects",
                                minimum=1, maximum=MAX_MODULES),
+                  _uint_signal("CommandCheck", 48, 16,
+                               "CRC-16/CCITT-FALSE of the data ID and Mode, Strategy, Graph, "
+                               "ModuleCount (one byte each): the command is acted on at once "
+                               "only if it matches"),
               ), "Mode, strategy and graph for all modules; repeated every 100 ms."),
         Frame("HostTarget", KIND_HOST_TARGET, 0, ID_HOST_TARGET, CLASSIC_LENGTH,
               HOST_PERIOD_MS, HOST, (leader,),

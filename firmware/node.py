@@ -23,6 +23,13 @@ A leader whose tracker or target is stale leaves its correction out (it holds th
 the consensus takes it) and raises TRACKER_STALE; a stale neighbour is left out of the law and
 counted in the status frame. Sensor samples that fail a plausibility check (quaternion not of
 unit norm, chord beyond 2 s_max) are rejected and counted like malformed frames.
+
+HostCommand is acted on at once when its CommandCheck (a CRC-16 over its values) matches;
+HostTarget and FormationRef_i take effect once two consecutive frames of their ID carry the
+same values (firmware/command_guard.py): a corrupted frame that passes the 8-bit CRC is not
+acted on. A confirmed target beyond the arm's reach (N s_max from the
+base) or more than ``target_step_max_m`` from the adopted one, and a confirmed reference tip
+further than s_max from its module's base, are rejected and counted with the rejected frames.
 """
 
 from __future__ import annotations
@@ -33,7 +40,15 @@ from firmware import commands, frames, params
 from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
 from firmware.cc_kinematics import cc_ik_q24, cc_tip_q24
 from firmware.codec import TxFrame
+from firmware.command_guard import (
+    adopt_pending,
+    confirm_raw,
+    drop_pending,
+    guard_state,
+    target_plausible_q24,
+)
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
+from firmware.e2e import command_check
 from firmware.fixmath import isqrt_u64
 from firmware.linalg3 import quat_xyz_to_rot_q30
 from firmware.port import TxPort
@@ -64,6 +79,7 @@ class NodeConfig:
         timeouts_us: dict[int, int] | None = None,
         feedback: str = "planned",
         resync_after_ms: float = 200.0,
+        target_step_max_m: float = commands.TARGET_STEP_MAX_M,
     ) -> None:
         """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
         the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
@@ -72,13 +88,16 @@ class NodeConfig:
         local tip (the consensus then sees the dynamic layer's lag). resync_after_ms [ms]:
         a sensor fault at least this long resynchronises the command to the measurement when
         samples return (shorter ones resume the plan and keep the integrators: the pressures
-        were held meanwhile, so the arm stayed near its plan)."""
+        were held meanwhile, so the arm stayed near its plan). target_step_max_m [m]: a new
+        target further than this from the adopted one is rejected (the host ramps)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
         _check_positive("kinematic_hz", kinematic_hz)
         _check_positive("resync_after_ms", resync_after_ms)
+        _check_positive("target_step_max_m", target_step_max_m)
         self.resync_after_us = int(resync_after_ms * 1000)
+        self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
                                  **(agent or {}))
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
@@ -90,6 +109,7 @@ class NodeConfig:
         tip_timeout = int(2_000_000 / kinematic_hz)
         self.timeouts_us = {frames.KIND_MODULE_TIP: tip_timeout, **(timeouts_us or {})}
         self.chord_max_q24 = 2 * self.agent.s_max_q24
+        self.reach_q24 = modules * self.agent.s_max_q24  #: no tip is further from the base
 
 
 class ModuleNode:
@@ -148,21 +168,85 @@ class ModuleNode:
         self.u_ref = [0, 0, 0]
         self.tracker_counter = -1
         self.synced = 0  # 1 once q_cmd has been set from a measurement
+        # confirmed commands (firmware/command_guard.py): the target, the formation reference
+        # tips
+        self.target_guard = guard_state(3)
+        self.ref_guard = [guard_state(3) for _ in range(n)]
+        self.target_q24 = [0, 0, 0]  # the adopted target [Q24 m]
+        self.target_valid = 0
+        self.candidate_q24 = [0, 0, 0]
+        self.ref_q24 = [0] * (3 * n)  # the adopted reference local tips [Q24 m]
+        self.ref_valid = [0] * n
+        self.command_rejected = 0
 
     # --- receive ---------------------------------------------------------------------------
     def on_arm_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
         """Check and store one arm-bus frame; returns the rx_check code."""
-        code = self.arm_rx.receive(can_id, dlc, data, now_us)
+        rx = self.arm_rx
+        code = rx.receive(can_id, dlc, data, now_us)
         if code == frames.KIND_HOST_COMMAND:
-            raw = self.arm_rx.raw[self.slot_command]
-            self.mode = raw[2]
-            self.agent.strategy = raw[3]
-            self.agent.graph = raw[4]
-            if raw[5] != self.cfg.modules:
-                self.fault_flags |= FAULT_CONFIG
-            else:
-                self.fault_flags &= ~FAULT_CONFIG
+            self._on_command(rx.raw[self.slot_command])
+        elif code == frames.KIND_HOST_TARGET:
+            self._on_target(rx.raw[self.slot_target])
+        elif code == frames.KIND_FORMATION_REF:
+            self._on_reference(rx.last_slot)
         return code
+
+    def _on_command(self, raw: list[int]) -> None:
+        """A valid HostCommand frame: acted on at once if its CommandCheck matches."""
+        if raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], self.arm_rx.slot_id[
+                self.slot_command]):
+            self.command_rejected += 1
+            return
+        self.mode = raw[2]
+        self.agent.strategy = raw[3]
+        self.agent.graph = raw[4]
+        if raw[5] != self.cfg.modules:
+            self.fault_flags |= FAULT_CONFIG
+        else:
+            self.fault_flags &= ~FAULT_CONFIG
+
+    def _on_target(self, raw: list[int]) -> None:
+        """A valid HostTarget frame: confirmed, plausible targets are adopted."""
+        guard = self.target_guard
+        if not confirm_raw(raw, 2, 3, guard):
+            return
+        fx = self.fx
+        self.arm_rx.codecs[self.slot_target].to_fixed(raw, fx)
+        cand = self.candidate_q24
+        cand[0] = fx[2]
+        cand[1] = fx[3]
+        cand[2] = fx[4]
+        if not target_plausible_q24(cand, self.cfg.reach_q24, self.target_q24,
+                                    self.target_valid, self.cfg.target_step_max_q24):
+            drop_pending(guard, 3)
+            self.command_rejected += 1
+            return
+        adopt_pending(guard, 3)
+        self.target_q24[0] = cand[0]
+        self.target_q24[1] = cand[1]
+        self.target_q24[2] = cand[2]
+        self.target_valid = 1
+
+    def _on_reference(self, slot: int) -> None:
+        """A valid FormationRef_j frame: confirmed reference tips no further from the module's
+        base than its longest arc (s_max) are adopted."""
+        j = self.arm_rx.slot_module[slot] - 1
+        guard = self.ref_guard[j]
+        raw = self.arm_rx.raw[slot]
+        if not confirm_raw(raw, 2, 3, guard):
+            return
+        fx = self.fx
+        self.arm_rx.codecs[slot].to_fixed(raw, fx)
+        if isqrt_u64(fx[2] * fx[2] + fx[3] * fx[3] + fx[4] * fx[4]) > self.cfg.agent.s_max_q24:
+            drop_pending(guard, 3)
+            self.command_rejected += 1
+            return
+        adopt_pending(guard, 3)
+        self.ref_q24[3 * j] = fx[2]
+        self.ref_q24[3 * j + 1] = fx[3]
+        self.ref_q24[3 * j + 2] = fx[4]
+        self.ref_valid[j] = 1
 
     def on_hil_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
         """Check and store one sensor (HIL channel) frame; returns the rx_check code."""
@@ -307,11 +391,10 @@ class ModuleNode:
                 stale += 1
             st.nbr_fresh[j] = fresh
             slot = self.slot_ref[j]
-            if slot >= 0 and rx.fresh(slot, now_us):
-                rx.codecs[slot].to_fixed(rx.raw[slot], fx)
-                st.p_ref[3 * j] = fx[2]
-                st.p_ref[3 * j + 1] = fx[3]
-                st.p_ref[3 * j + 2] = fx[4]
+            if slot >= 0 and rx.fresh(slot, now_us) and self.ref_valid[j]:
+                st.p_ref[3 * j] = self.ref_q24[3 * j]
+                st.p_ref[3 * j + 1] = self.ref_q24[3 * j + 1]
+                st.p_ref[3 * j + 2] = self.ref_q24[3 * j + 2]
                 st.p_ref_fresh[j] = 1
             j += 1
         self.stale_neighbours = stale
@@ -322,11 +405,10 @@ class ModuleNode:
         if not cfg.agent.is_leader:
             return
         st.target_fresh = 0
-        if self.slot_target >= 0 and rx.fresh(self.slot_target, now_us):
-            rx.codecs[self.slot_target].to_fixed(rx.raw[self.slot_target], fx)
-            st.target[0] = fx[2]
-            st.target[1] = fx[3]
-            st.target[2] = fx[4]
+        if self.slot_target >= 0 and rx.fresh(self.slot_target, now_us) and self.target_valid:
+            st.target[0] = self.target_q24[0]
+            st.target[1] = self.target_q24[1]
+            st.target[2] = self.target_q24[2]
             st.target_fresh = 1
         pos = self.slot_tracker_pos
         rot = self.slot_tracker_rot
@@ -383,7 +465,8 @@ class ModuleNode:
         raw[2] = self.state
         raw[3] = self.fault_flags & 0xFF
         raw[4] = self.stale_neighbours
-        raw[5] = self.arm_rx.rejected() + self.hil_rx.rejected() + self.sensor_rejected
+        raw[5] = self.arm_rx.rejected() + self.hil_rx.rejected() + self.sensor_rejected + \
+            self.command_rejected
         raw[6] = self.arm_rx.lost + self.hil_rx.lost
         raw[7] = self.overruns
         self.tx_status.pack(raw)

@@ -169,14 +169,16 @@ def node_allocation_delta() -> int:
     from firmware import frames
 
     node, hil, arm_fast, arm_slow = node_rig()
-    node_steps(node, hil, arm_fast, arm_slow, 0, 3000)  # warm-up: synced and RUNNING
+    # warm-up: synced, RUNNING, and past the leader's one-off phase changes (the commands are
+    # adopted on their second frame, 100 ms after the first)
+    node_steps(node, hil, arm_fast, arm_slow, 0, 4000)
     assert node.state == frames.STATE_RUNNING
     assert node.arm_rx.rejected() == 0 and node.hil_rx.rejected() == 0
     gc.collect()
     gc.disable()
     try:
         before = sys.getallocatedblocks()
-        node_steps(node, hil, arm_fast, arm_slow, 3000, 10000)
+        node_steps(node, hil, arm_fast, arm_slow, 4000, 10000)
         after = sys.getallocatedblocks()
     finally:
         gc.enable()

@@ -228,7 +228,10 @@ def test_data_age_and_fresh_start_after_timeout() -> None:
 def test_dlc_crc_range_rejections() -> None:
     rx = RxChecker(BUS, LEADER)
     cmd = TxFrame(FRAME["HostCommand"])
-    cmd.pack([0, 0, commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N])
+    check = e2e.command_check(commands.MODE_START, commands.STRATEGY_FORMATION,
+                              commands.GRAPH_PATH, N, cmd.can_id)
+    cmd.pack([0, 0, commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N,
+              check])
     good = bytes(cmd.buf)
     assert rx.receive(cmd.can_id, 7, good[:7], 0) == REJ_DLC
     assert rx.receive(cmd.can_id, 8, good[:7], 0) == REJ_DLC  # buffer shorter than the DLC
@@ -244,7 +247,8 @@ def test_dlc_crc_range_rejections() -> None:
     assert rx.receive(cmd.can_id, 8, bad, 0) == REJ_RANGE
     assert rx.receive(cmd.can_id, 8, good, 0) == frames.KIND_HOST_COMMAND
     raw = rx.raw[rx.last_slot]
-    assert raw[2:] == [commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N]
+    assert raw[2:] == [commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N,
+                       check]
     assert [rx.counts[-c] for c in (REJ_DLC, REJ_CRC, REJ_RANGE)] == [2, 1, 2]
 
 

@@ -1,16 +1,26 @@
 """The host's command sender: mode, strategy, graph, target and formation references.
 
 Every frame repeats at its 100 ms cycle, so a module that (re)starts gets the whole command
-within one cycle. Values are validated here, before anything reaches the bus.
+within one cycle. Values are validated here, before anything reaches the bus. HostCommand
+carries a second check (CommandCheck, a CRC-16 over its values); the modules adopt a target
+or a formation reference once two consecutive frames carry it (firmware/command_guard.py),
+and the leader rejects a target further than commands.TARGET_STEP_MAX_M from its adopted one: so a
+target change is ramped, each step at most RAMP_FRACTION x that bound and sent in
+CONFIRM_FRAMES consecutive frames.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from firmware import commands, frames
+from firmware import commands, e2e, frames
 from firmware.codec import TxFrame
 from host.nodes.packing import frame_by_name, to_q24
+
+#: frames of one value a module needs before it adopts it (firmware/command_guard.py)
+CONFIRM_FRAMES: int = 2
+#: a ramp step's share of commands.TARGET_STEP_MAX_M (the rest covers the Q24 rounding)
+RAMP_FRACTION: float = 0.9
 
 
 class HostCommander:
@@ -26,7 +36,9 @@ class HostCommander:
         self.mode = commands.MODE_STOP
         self.strategy = commands.STRATEGY_CONSENSUS
         self.graph = commands.GRAPH_LEADER_STAR
-        self.target = np.zeros(3)
+        self.target = np.zeros(3)  # the target the frames carry now [m]
+        self.goal = np.zeros(3)  # the target set_target asked for [m]
+        self.sent = 0  # frames sent with the current self.target (0: none sent yet)
         self.p_ref: np.ndarray | None = None
 
     def set(self, *, mode: str | None = None, strategy: str | None = None,
@@ -44,7 +56,9 @@ class HostCommander:
         t = np.asarray(target_m, dtype=np.float64)
         if t.shape != (3,) or not np.all(np.isfinite(t)) or np.abs(t).max() >= 8.0:
             raise ValueError(f"target: expected 3 finite values within +-8 m, got {target_m!r}")
-        self.target = t
+        self.goal = t
+        if self.sent == 0:
+            self.target = t.copy()  # nothing adopted yet: no ramp
 
     def set_references(self, p_ref: np.ndarray) -> None:
         """Formation reference local tips p_i,ref (N, 3) [m], each within +-0.5 m."""
@@ -56,8 +70,11 @@ class HostCommander:
 
     def frames(self) -> list[TxFrame]:
         """Pack every host frame of one 100 ms cycle (command, target, references)."""
+        self._ramp()
         raw = [0] * self.command.codec.n_signals
         raw[2:6] = [self.mode, self.strategy, self.graph, self.modules]
+        raw[6] = e2e.command_check(self.mode, self.strategy, self.graph, self.modules,
+                                   self.command.can_id)
         self.command.pack(raw)
         fx = [0] * 5
         fx[2:5] = to_q24(self.target)
@@ -69,6 +86,18 @@ class HostCommander:
                 frame.encode(fx)
                 out.append(frame)
         return out
+
+    def _ramp(self) -> None:
+        """Once the current target went out CONFIRM_FRAMES times, step it towards the goal by
+        at most RAMP_FRACTION x commands.TARGET_STEP_MAX_M."""
+        if self.sent >= CONFIRM_FRAMES:
+            step = self.goal - self.target
+            length = float(np.linalg.norm(step))
+            if length > 0.0:
+                limit = RAMP_FRACTION * commands.TARGET_STEP_MAX_M
+                self.target = self.target + step * min(1.0, limit / length)
+                self.sent = 0
+        self.sent += 1
 
 
 def _lookup(names: tuple[str, ...], name: str, field: str) -> int:

@@ -6,7 +6,10 @@ A change that means to alter behaviour re-records them and says so in its commit
 
     python3 -m tests.golden.arm_logs record
 
-They were recorded at commit 6091013, before the host/ packages were reorganised (issue 13).
+First recorded at commit 6091013, before the host/ packages were reorganised (issue 13), and
+unchanged through it; re-recorded when HostCommand gained its CommandCheck and the leader its
+two-frame target confirmation (issue 14: the commands' bytes and the target's adoption one host
+period later changed the logs).
 """
 
 from __future__ import annotations
