@@ -13,7 +13,7 @@ from __future__ import annotations
 from fractions import Fraction
 from pathlib import Path
 
-from firmware import e2e, frames
+from firmware import commands, e2e, frames
 from firmware.frames import Bus, Frame, Signal
 from host.bus import schedulability
 
@@ -290,6 +290,35 @@ def protocol_markdown(n_modules: int) -> str:
         "Pairs sent for the same sample (TrackerPosition + TrackerOrientation, "
         "HilTipPosition_i + HilTipOrientation_i) carry the same Counter value, so a receiver "
         "combines only matching halves.",
+        "",
+        "## Residual error rates",
+        "",
+        "A corruption that CAN's CRC-15 misses (or that happens in a gateway, a buffer or "
+        "a driver) reaches the E2E check. Of random corruptions of several bits, the CRC-8 "
+        "lets about 2^-8 = 0.39 % through (`python3 bench/fuzz_node.py`: 1 to 8 random bits "
+        "flipped in 8 bytes, measured 0.25-0.27 %: every 1- and 2-bit error is caught). What a "
+        "frame that got through can do, "
+        "per frame (docs/porting.md: a port keeps every one of these checks):",
+        "",
+        "| frames | protection beyond the CRC-8 and counter | a corrupted frame is acted on |",
+        "|---|---|---|",
+        "| HostCommand | `CommandCheck`: CRC-16/CCITT-FALSE of the data ID and the four "
+        "command values | about 2^-24 = 6e-8 per corrupted frame; acted on at once (a "
+        "restarted module rejoins on the first frame) |",
+        "| HostTarget | adopted only when two consecutive frames carry the same target; "
+        "rejected (and counted) beyond N s_max from the base or more than "
+        f"{commands.TARGET_STEP_MAX_M * 100:g} cm from the adopted target; the host ramps "
+        "changes in steps of at most that, each in two frames | the next frame must be "
+        "corrupted into the very same 51 value bits and pass the CRC too: below 2^-8 x 2^-8 x "
+        "2^-51 for independent corruptions (a persistent error pattern that the CRC misses "
+        "is not covered); within the plausibility bounds in any case |",
+        "| FormationRef_i | adopted only when two consecutive frames carry the same tip; "
+        "rejected beyond s_max from the module's base | as HostTarget (51 value bits as well) |",
+        "| tip, tracker, sensor and pressure frames | overwritten by the next frame within "
+        "one period; sensor samples are checked for plausibility (unit quaternion, chord "
+        "within 2 s_max); every command the laws derive from them is rate-limited and "
+        "clamped to the configuration box | 2^-8 per corrupted frame, for one period |",
+        "| ModuleStatus | diagnostics only | 2^-8, never acted on by a module |",
         "",
         "## ID allocation and priorities",
         "",
