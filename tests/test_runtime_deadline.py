@@ -5,23 +5,11 @@ from __future__ import annotations
 import threading
 
 import pytest
+from fake_clock import FakeClock
 
 from hil_sim.runtime.deadline import DeadlineLoop, LoopStats, Periodic
 
 MS = 1_000_000
-
-
-class FakeClock:
-    """A monotonic clock [ns] that only moves when the loop waits or a task works."""
-
-    def __init__(self) -> None:
-        self.now = 0
-
-    def __call__(self) -> int:
-        return self.now
-
-    def wait(self, timeout_s: float) -> None:
-        self.now += max(1, round(timeout_s * 1e9))
 
 
 def test_deadlines_do_not_drift_when_tasks_take_time() -> None:

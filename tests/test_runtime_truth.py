@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import can
+from fake_clock import FakeClock
 
 from firmware import frames
 from firmware.codec import FrameCodec
@@ -43,19 +44,6 @@ BEHIND_TIMEOUT_S = 60.0
 #: wall-clock bounds of the Ctrl-C test: the nodes up, and the stop after SIGINT [s]
 UP_TIMEOUT_S = 90.0
 STOP_TIMEOUT_S = 60.0
-
-
-class FakeClock:
-    """A monotonic clock [ns] that only moves when the loop waits or a task works."""
-
-    def __init__(self) -> None:
-        self.now = 0
-
-    def __call__(self) -> int:
-        return self.now
-
-    def wait(self, timeout_s: float) -> None:
-        self.now += max(1, round(timeout_s * 1e9))
 
 
 def test_reached_counts_skipped_periods_and_an_early_stop_in_the_window_only() -> None:
