@@ -162,14 +162,21 @@ def check_run(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
 
 def check_reachable(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
     """ValueError unless the strategy's shape family (within the laws' limits) brings the tip
-    within REACH_TOLERANCE_M of the target (Consensus and Bipartite; a Formation's reference is
-    checked when it is drawn or given)."""
+    within REACH_TOLERANCE_M of the target (Consensus and Bipartite), or, for a Formation (whose
+    drawn reference is checked where it is drawn), unless the target lies within N s_max of the
+    base."""
     from host.reference.laws import default_config, plan_leader
 
-    if run["strategy"] == "formation":
-        return
     n, target = run["modules"], np.asarray(run["target"], dtype=float)
     cfg = default_config(run["strategy"])
+    if run["strategy"] == "formation":  # its reference is checked where it is drawn or given
+        longest = n * cfg.s_max
+        if np.linalg.norm(target) > longest:
+            raise ValueError(
+                f"{source['target']}: {tuple(float(v) for v in target)} m is out of reach of "
+                f"{n} module(s) ({source['modules']}): further than {longest:.3f} m from the "
+                "base")
+        return
     start = np.array([1e-4, 0.0, cfg.module_length])
     _, miss = plan_leader(cfg, n, target, start, good_enough=REACH_TOLERANCE_M)
     if miss > REACH_TOLERANCE_M:

@@ -96,10 +96,9 @@ def config_from_tables(data: dict[str, Any], name: str = "scenario",
     except ValueError as exc:
         raise ValueError(f"{name}:{exc}") from None
     check_faults(cfg.faults, run, name)
+    check_reachable(run, source)
     if cfg.strategy == "formation":
         cfg.p_ref = _formation_reference(data.get("formation", {}), cfg, name, source)
-    else:
-        check_reachable(run, source)
     cfg.check()
     _check_firmware_options(cfg, name)
     return cfg

@@ -70,6 +70,13 @@ SCENARIOS = [
     ("[run]\nspeed = 2\n", "{f}: [run] has unknown field(s) ['speed']"),
     ('[run]\nstrategy = "formation"\n[formation]\np_ref = "abc"\n',
      "{f}:formation.p_ref: must be 3 rows"),
+    ('[run]\nstrategy = "formation"\ntarget = [0.5, 0.5, 0.5]\n[formation]\n'
+     'p_ref = [[0.0, 0.0, 0.2], [0.0, 0.0, 0.2], [0.0, 0.0, 0.2]]\n',
+     "{f}:run.target: (0.5, 0.5, 0.5) m is out of reach of 3 module(s) (run.modules (default)): "
+     "further than 0.800 m"),
+    ('[run]\nstrategy = "formation"\ntarget = [0.0, 0.0, 0.1]\n',
+     "{f}:run.target: (0.0, 0.0, 0.1) m is out of reach of 3 module(s) (run.modules (default)): "
+     "no feasible formation found"),
     ("[run\n", "{f}: not valid TOML"),
 ]
 
