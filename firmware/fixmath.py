@@ -245,23 +245,20 @@ def _cos_poly_q30(r: int) -> int:
     return Q30_ONE + ((r2 * t + 536870912) >> 30)
 
 
-def _quadrant_reduce(angle_q24: int, out2: list[int]) -> None:
-    """Split |angle| = n pi/2 + r, |r| <= pi/4: out2[0] = n mod 4, out2[1] = r in Q30."""
+def _quadrant_reduce(angle_q24: int) -> int:
+    """Split |angle| = n pi/2 + r, |r| <= pi/4: n mod 4 in bits 32..33 of the result, r in Q30
+    biased by 2**31 in bits 0..31 (no shared scratch: safe from any task; C: two locals)."""
     mag = (-angle_q24 if angle_q24 < 0 else angle_q24) << 16  # Q40, < 2**47
     n = (mag + (HALF_PI_Q40 >> 1)) // HALF_PI_Q40
     rem = mag - n * HALF_PI_Q40
-    out2[0] = n & 3
-    out2[1] = (rem + 512) >> 10
-
-
-_REDUCE_SCRATCH: list[int] = [0, 0]
+    return ((n & 3) << 32) | (((rem + 512) >> 10) + 2147483648)
 
 
 def q24_sin_q30(angle_q24: int) -> int:
     """sin of an angle in Q24 radians (any int32 value) -> Q30."""
-    _quadrant_reduce(angle_q24, _REDUCE_SCRATCH)
-    quadrant = _REDUCE_SCRATCH[0]
-    r = _REDUCE_SCRATCH[1]
+    reduced = _quadrant_reduce(angle_q24)
+    quadrant = reduced >> 32
+    r = (reduced & 0xFFFFFFFF) - 2147483648
     if quadrant == 0:
         value = _sin_poly_q30(r)
     elif quadrant == 1:
@@ -277,9 +274,9 @@ def q24_sin_q30(angle_q24: int) -> int:
 
 def q24_cos_q30(angle_q24: int) -> int:
     """cos of an angle in Q24 radians (any int32 value) -> Q30."""
-    _quadrant_reduce(angle_q24, _REDUCE_SCRATCH)
-    quadrant = _REDUCE_SCRATCH[0]
-    r = _REDUCE_SCRATCH[1]
+    reduced = _quadrant_reduce(angle_q24)
+    quadrant = reduced >> 32
+    r = (reduced & 0xFFFFFFFF) - 2147483648
     if quadrant == 0:
         value = _cos_poly_q30(r)
     elif quadrant == 1:
@@ -289,6 +286,32 @@ def q24_cos_q30(angle_q24: int) -> int:
     else:
         value = _sin_poly_q30(r)
     return clamp(value, -Q30_ONE, Q30_ONE)
+
+
+def q24_sin_cos_q30(angle_q24: int, out2: list[int]) -> None:
+    """sin and cos of an angle in Q24 radians -> out2[0], out2[1] in Q30 (one reduction; the
+    caller's buffer, so it is safe from any task: arm_sin_cos_q31 style)."""
+    reduced = _quadrant_reduce(angle_q24)
+    quadrant = reduced >> 32
+    r = (reduced & 0xFFFFFFFF) - 2147483648
+    ps = _sin_poly_q30(r)
+    pc = _cos_poly_q30(r)
+    if quadrant == 0:
+        s = ps
+        c = pc
+    elif quadrant == 1:
+        s = pc
+        c = -ps
+    elif quadrant == 2:
+        s = -ps
+        c = -pc
+    else:
+        s = -pc
+        c = ps
+    if angle_q24 < 0:
+        s = -s
+    out2[0] = clamp(s, -Q30_ONE, Q30_ONE)
+    out2[1] = clamp(c, -Q30_ONE, Q30_ONE)
 
 
 def atan2_q29(y: int, x: int) -> int:

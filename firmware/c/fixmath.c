@@ -1,0 +1,352 @@
+/* Fixed-point primitives: see fixmath.h and firmware/fixmath.py (the reference). */
+#include "fixmath.h"
+
+#define INT32_MAX_64 ((int64_t)INT32_MAX)
+#define INT32_MIN_64 ((int64_t)INT32_MIN)
+
+/* sin / cos polynomial coefficients, Q30 */
+#define SIN_C3 INT64_C(-178956971) /* -1/6 */
+#define SIN_C5 INT64_C(8947849)    /* 1/120 */
+#define SIN_C7 INT64_C(-213044)    /* -1/5040 */
+#define SIN_C9 INT64_C(2959)       /* 1/362880 */
+#define COS_C2 INT64_C(-536870912) /* -1/2 */
+#define COS_C4 INT64_C(44739243)   /* 1/24 */
+#define COS_C6 INT64_C(-1491308)   /* -1/720 */
+#define COS_C8 INT64_C(26631)      /* 1/40320 */
+#define COS_C10 INT64_C(-296)      /* -1/3628800 */
+#define HALF_Q30 INT64_C(536870912)
+
+#define CORDIC_ITERATIONS 30
+/* atan(2^-i) in Q29, i = 0..29 */
+static const int32_t cordic_atan_q29[CORDIC_ITERATIONS] = {
+    421657428, 248918915, 131521918, 66762579, 33510843, 16771758, 8387925, 4194219,
+    2097141, 1048575, 524288, 262144, 131072, 65536, 32768, 16384,
+    8192, 4096, 2048, 1024, 512, 256, 128, 64,
+    32, 16, 8, 4, 2, 1,
+};
+
+int32_t sat32(int64_t x)
+{
+    if (x > INT32_MAX_64) {
+        return INT32_MAX;
+    }
+    if (x < INT32_MIN_64) {
+        return INT32_MIN;
+    }
+    return (int32_t)x;
+}
+
+int32_t add_sat(int32_t a, int32_t b) { return sat32((int64_t)a + b); }
+
+int32_t sub_sat(int32_t a, int32_t b) { return sat32((int64_t)a - b); }
+
+int32_t neg_sat(int32_t a) { return sat32(-(int64_t)a); }
+
+int32_t abs_sat(int32_t a) { return a < 0 ? sat32(-(int64_t)a) : a; }
+
+int32_t clamp(int32_t x, int32_t lo, int32_t hi)
+{
+    if (x < lo) {
+        return lo;
+    }
+    if (x > hi) {
+        return hi;
+    }
+    return x;
+}
+
+int64_t shr_round(int64_t x, int n) { return (x + (INT64_C(1) << (n - 1))) >> n; }
+
+int32_t shr_round_sat(int64_t x, int n) { return sat32(shr_round(x, n)); }
+
+int32_t shl_sat(int32_t x, int n)
+{
+    if (x == 0) {
+        return 0;
+    }
+    if (n > 31) {
+        return x < 0 ? INT32_MIN : INT32_MAX;
+    }
+    return sat32((int64_t)x * (INT64_C(1) << n)); /* |x| 2^n < 2^62: no overflow */
+}
+
+int32_t mul_q(int32_t a, int32_t b, int n)
+{
+    return sat32(((int64_t)a * b + (INT64_C(1) << (n - 1))) >> n);
+}
+
+int32_t q24_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + INT64_C(8388608)) >> 24); }
+
+int32_t q30_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + HALF_Q30) >> 30); }
+
+/* magnitude of an int64 as uint64 (|INT64_MIN| = 2^63 included) */
+static uint64_t magnitude_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
+
+/* a signed quotient of magnitude q saturated to int32 */
+static int32_t signed_sat(uint64_t q, int neg)
+{
+    if (neg) {
+        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
+    }
+    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+int32_t div_q(int32_t a, int32_t b, int n)
+{
+    int neg = (a < 0) != (b < 0);
+    uint64_t ua = magnitude_u64(a);
+    uint64_t ub = magnitude_u64(b);
+    if (ub == 0u) {
+        if (ua == 0u) {
+            return 0;
+        }
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    return signed_sat(((ua << n) + (ub >> 1)) / ub, neg); /* n <= 32: ua 2^n <= 2^63 */
+}
+
+int32_t div_wide_q(int64_t num, int64_t den, int n)
+{
+    int neg = (num < 0) != (den < 0);
+    uint64_t un = magnitude_u64(num);
+    uint64_t ud = magnitude_u64(den);
+    uint64_t whole;
+    uint64_t frac;
+    while (ud >= (UINT64_C(1) << 32)) {
+        un >>= 1;
+        ud >>= 1;
+    }
+    if (ud == 0u) {
+        if (un == 0u) {
+            return 0;
+        }
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    whole = un / ud;
+    if (whole >= (UINT64_C(1) << (31 - n))) {
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    frac = ((un - whole * ud) << n) + (ud >> 1);
+    return signed_sat((whole << n) + frac / ud, neg);
+}
+
+int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
+
+/* number of significant bits of x (0 for 0) */
+static int bit_length_u64(uint64_t x)
+{
+    int bits = 0;
+    while (x != 0u) {
+        x >>= 1;
+        bits++;
+    }
+    return bits;
+}
+
+uint64_t isqrt_u64(uint64_t x)
+{
+    uint64_t r;
+    uint64_t next;
+    if (x == 0u) {
+        return 0u;
+    }
+    r = UINT64_C(1) << ((bit_length_u64(x) + 1) >> 1);
+    for (;;) {
+        next = (r + x / r) >> 1;
+        if (next >= r) {
+            return r;
+        }
+        r = next;
+    }
+}
+
+int32_t q24_sqrt(int32_t x)
+{
+    if (x <= 0) {
+        return 0;
+    }
+    return sat32((int64_t)((isqrt_u64((uint64_t)x << 26) + 1u) >> 1)); /* Q50 -> Q25 -> Q24 */
+}
+
+int32_t q30_sqrt(int32_t x)
+{
+    if (x <= 0) {
+        return 0;
+    }
+    return sat32((int64_t)((isqrt_u64((uint64_t)x << 32) + 1u) >> 1)); /* Q62 -> Q31 -> Q30 */
+}
+
+/* sin(r) for |r| <= pi/4, Q30 in and out (Horner, int64 intermediates) */
+static int64_t sin_poly_q30(int64_t r)
+{
+    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t t = SIN_C9;
+    t = SIN_C7 + ((r2 * t + HALF_Q30) >> 30);
+    t = SIN_C5 + ((r2 * t + HALF_Q30) >> 30);
+    t = SIN_C3 + ((r2 * t + HALF_Q30) >> 30);
+    t = (r2 * t + HALF_Q30) >> 30;
+    return r + ((r * t + HALF_Q30) >> 30);
+}
+
+/* cos(r) for |r| <= pi/4, Q30 in and out */
+static int64_t cos_poly_q30(int64_t r)
+{
+    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t t = COS_C10;
+    t = COS_C8 + ((r2 * t + HALF_Q30) >> 30);
+    t = COS_C6 + ((r2 * t + HALF_Q30) >> 30);
+    t = COS_C4 + ((r2 * t + HALF_Q30) >> 30);
+    t = COS_C2 + ((r2 * t + HALF_Q30) >> 30);
+    return (int64_t)Q30_ONE + ((r2 * t + HALF_Q30) >> 30);
+}
+
+/* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only) */
+static int quadrant_reduce(int32_t angle_q24, int64_t *r_q30)
+{
+    int64_t mag = (int64_t)(magnitude_u64(angle_q24) << 16); /* Q40, < 2^47 */
+    int64_t n = (mag + (HALF_PI_Q40 >> 1)) / HALF_PI_Q40;     /* both positive: floor */
+    int64_t rem = mag - n * HALF_PI_Q40;
+    *r_q30 = (rem + 512) >> 10;
+    return (int)(n & 3);
+}
+
+static int32_t clamp_unit_q30(int64_t v)
+{
+    if (v > Q30_ONE) {
+        return Q30_ONE;
+    }
+    if (v < -(int64_t)Q30_ONE) {
+        return -Q30_ONE;
+    }
+    return (int32_t)v;
+}
+
+void q24_sin_cos_q30(int32_t angle_q24, int32_t *sin_q30, int32_t *cos_q30)
+{
+    int64_t r;
+    int64_t s;
+    int64_t c;
+    int quadrant = quadrant_reduce(angle_q24, &r);
+    int64_t ps = sin_poly_q30(r);
+    int64_t pc = cos_poly_q30(r);
+    switch (quadrant) {
+    case 0:
+        s = ps;
+        c = pc;
+        break;
+    case 1:
+        s = pc;
+        c = -ps;
+        break;
+    case 2:
+        s = -ps;
+        c = -pc;
+        break;
+    default:
+        s = -pc;
+        c = ps;
+        break;
+    }
+    if (angle_q24 < 0) {
+        s = -s;
+    }
+    *sin_q30 = clamp_unit_q30(s);
+    *cos_q30 = clamp_unit_q30(c);
+}
+
+int32_t q24_sin_q30(int32_t angle_q24)
+{
+    int32_t s;
+    int32_t c;
+    q24_sin_cos_q30(angle_q24, &s, &c);
+    return s;
+}
+
+int32_t q24_cos_q30(int32_t angle_q24)
+{
+    int32_t s;
+    int32_t c;
+    q24_sin_cos_q30(angle_q24, &s, &c);
+    return c;
+}
+
+int32_t atan2_q29(int64_t y, int64_t x)
+{
+    uint64_t ax;
+    uint64_t ay;
+    uint64_t big;
+    int shift = 0;
+    int64_t xv;
+    int64_t yv;
+    int64_t angle = 0;
+    int64_t x_next;
+    int i;
+    if (y == 0) {
+        return x < 0 ? PI_Q29 : 0;
+    }
+    if (x == 0) {
+        return y > 0 ? HALF_PI_Q29 : -HALF_PI_Q29;
+    }
+    ax = magnitude_u64(x);
+    ay = magnitude_u64(y);
+    big = ax > ay ? ax : ay;
+    while (big < (UINT64_C(1) << 28)) {
+        big <<= 1;
+        shift++;
+    }
+    while (big >= (UINT64_C(1) << 29)) {
+        big >>= 1;
+        shift--;
+    }
+    if (shift >= 0) {
+        xv = x * (INT64_C(1) << shift); /* |x| 2^shift < 2^29 */
+        yv = y * (INT64_C(1) << shift);
+    } else {
+        xv = x >> -shift;
+        yv = y >> -shift;
+    }
+    if (xv < 0) { /* rotate by +-pi into the right half plane */
+        angle = yv >= 0 ? PI_Q29 : -PI_Q29;
+        xv = -xv;
+        yv = -yv;
+    }
+    for (i = 0; i < CORDIC_ITERATIONS; i++) {
+        if (yv > 0) {
+            x_next = xv + (yv >> i);
+            yv = yv - (xv >> i);
+            angle += cordic_atan_q29[i];
+        } else {
+            x_next = xv - (yv >> i);
+            yv = yv + (xv >> i);
+            angle -= cordic_atan_q29[i];
+        }
+        xv = x_next;
+    }
+    if (angle > PI_Q29) {
+        angle -= 2 * (int64_t)PI_Q29;
+    } else if (angle <= -(int64_t)PI_Q29) {
+        angle += 2 * (int64_t)PI_Q29;
+    }
+    return (int32_t)angle;
+}
+
+int32_t atan2_q24(int64_t y, int64_t x) { return (int32_t)((atan2_q29(y, x) + 16) >> 5); }
+
+int32_t q30_hypot(int32_t x, int32_t y)
+{
+    uint64_t sum = (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y); /* <= 2^63 */
+    return sat32((int64_t)isqrt_u64(sum));
+}
+
+int32_t wrap_angle_q24(int32_t angle_q24)
+{
+    int32_t two_pi = 2 * PI_Q24;
+    int32_t a = angle_q24;
+    while (a > PI_Q24) {
+        a -= two_pi;
+    }
+    while (a <= -PI_Q24) {
+        a += two_pi;
+    }
+    return a;
+}

@@ -1,0 +1,93 @@
+"""The C firmware (firmware/c/) built with cffi and loaded into this process.
+
+``load()`` compiles firmware/c/*.c with the host's C compiler into an extension module (API
+mode), cached under ``~/.cache/softarm-c/`` by a hash of the sources and flags, and returns its
+``lib`` (the C functions, called with Python ints) and ``ffi``. The prototypes given to cffi
+are read from the headers, so the C sources stay the one definition. Where no compiler or no
+cffi is found, ``CBuildError`` says so in one line; under ``CI=true`` the callers (the tests)
+turn it into a failure instead of a skip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import re
+import shutil
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+C_DIR: Path = Path(__file__).resolve().parents[1] / "firmware" / "c"
+CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-c"
+MODULE_NAME = "_softarm_cfirmware"
+#: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O2")
+_PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
+
+
+class CBuildError(RuntimeError):
+    """The C firmware cannot be built or loaded here (the reason in one line)."""
+
+
+def sources() -> list[Path]:
+    """The C sources of the firmware."""
+    return sorted(C_DIR.glob("*.c"))
+
+
+def headers() -> list[Path]:
+    """The headers of the firmware (their prototypes are the binding's declarations)."""
+    return sorted(C_DIR.glob("*.h"))
+
+
+def declarations() -> str:
+    """Every function prototype of the headers, for cffi's cdef."""
+    return "\n".join(m.group(0) for h in headers() for m in _PROTOTYPE.finditer(h.read_text()))
+
+
+def _digest() -> str:
+    h = hashlib.sha256(" ".join(CFLAGS).encode())
+    for path in sources() + headers():
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def load() -> tuple[Any, Any]:
+    """(lib, ffi) of the C firmware, built now if no cached build matches the sources."""
+    try:
+        import cffi
+    except ImportError:
+        raise CBuildError("the C firmware needs cffi (pip install cffi)") from None
+    compiler = os.environ.get("CC", "cc")
+    if shutil.which(compiler) is None and shutil.which("gcc") is None:
+        raise CBuildError(f"no C compiler found ({compiler!r} or gcc on PATH)")
+    out = CACHE / _digest()
+    built = sorted(out.glob(f"{MODULE_NAME}*.so"))
+    if not built:
+        ffi = cffi.FFI()
+        ffi.cdef(declarations())
+        ffi.set_source(MODULE_NAME, "".join(f'#include "{h.name}"\n' for h in headers()),
+                       sources=[str(p) for p in sources()], include_dirs=[str(C_DIR)],
+                       extra_compile_args=list(CFLAGS))
+        out.mkdir(parents=True, exist_ok=True)
+        try:
+            ffi.compile(tmpdir=str(out), verbose=False)
+        except Exception as exc:  # distutils / setuptools raise their own compile errors
+            raise CBuildError(f"cannot build the C firmware: {exc}".splitlines()[0]) from None
+        built = sorted(out.glob(f"{MODULE_NAME}*.so"))
+        if not built:
+            raise CBuildError(f"the C firmware build left no extension in {out}")
+    module = _import(built[0])
+    return module.lib, module.ffi
+
+
+def _import(path: Path) -> ModuleType:
+    loader = importlib.machinery.ExtensionFileLoader(MODULE_NAME, str(path))
+    spec = importlib.util.spec_from_file_location(MODULE_NAME, path, loader=loader)
+    if spec is None:
+        raise CBuildError(f"cannot load {path}")
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module

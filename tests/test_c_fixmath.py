@@ -1,0 +1,163 @@
+"""The C fixed-point primitives (firmware/c/fixmath.c) against the Python firmware (issue 15):
+bit-exact on the edge cases and on 10^4 random inputs per function
+(``SOFTARM_C_SAMPLES=100000 python3 -m pytest tests/test_c_fixmath.py`` for 10^5), clean under
+the strict warning set, and clean under AddressSanitizer and UBSan.
+
+Where the C firmware cannot be built (no compiler, no cffi) the tests skip with the reason;
+under CI=true they fail instead, so a landing never passes without the C core.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from firmware import fixmath as fm
+from hil_sim import cfirmware
+
+ROOT = Path(__file__).resolve().parents[1]
+#: random inputs per function (SOFTARM_C_SAMPLES overrides: 100000 for the long check)
+SAMPLES = int(os.environ.get("SOFTARM_C_SAMPLES", "10000"))
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wshadow")
+I32 = (0, 1, -1, 2, -2, fm.INT32_MAX, fm.INT32_MIN, fm.INT32_MAX - 1, fm.INT32_MIN + 1,
+       fm.Q24_ONE, -fm.Q24_ONE, fm.Q30_ONE, -fm.Q30_ONE, fm.PI_Q24, -fm.PI_Q24,
+       fm.HALF_PI_Q24, -fm.HALF_PI_Q24, fm.PI_Q24 // 4, -fm.PI_Q24 // 4)
+
+
+def unavailable(reason: str) -> None:
+    """Skip with the reason; under CI=true the C core is required: fail."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"C firmware required under CI: {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def lib():
+    try:
+        return cfirmware.load()[0]
+    except cfirmware.CBuildError as exc:
+        unavailable(str(exc))
+
+
+def compiler() -> str:
+    found = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
+    if found is None:
+        unavailable("no C compiler")
+    return found
+
+
+def i32(rng: random.Random) -> int:
+    """An int32, a quarter of them small (near the formats' units)."""
+    if rng.random() < 0.25:
+        return rng.randint(-(1 << 26), 1 << 26)
+    return rng.randint(fm.INT32_MIN, fm.INT32_MAX)
+
+
+def i62(rng: random.Random) -> int:
+    return rng.randint(-(1 << 61), (1 << 61) - 1)
+
+
+#: name -> (input generator, edge inputs); every input is a tuple of the C arguments
+CASES = {
+    "sat32": (lambda r: (i62(r),), [(v,) for v in (*I32, 1 << 31, -(1 << 31) - 1, 1 << 61)]),
+    "add_sat": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32[:8] for b in I32[:8]]),
+    "sub_sat": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32[:8] for b in I32[:8]]),
+    "neg_sat": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "abs_sat": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "clamp": (lambda r: (i32(r), *sorted((i32(r), i32(r)))),
+              [(v, -5, 5) for v in I32] + [(v, v, v) for v in I32]),
+    "shr_round": (lambda r: (i62(r), r.randint(1, 60)), [(v, n) for v in I32 for n in (1, 30)]),
+    "shr_round_sat": (lambda r: (i62(r), r.randint(1, 60)),
+                      [(v, n) for v in I32 for n in (1, 24)]),
+    "shl_sat": (lambda r: (i32(r), r.randint(0, 40)),
+                [(v, n) for v in I32 for n in (0, 1, 31, 32)]),
+    "mul_q": (lambda r: (i32(r), i32(r), r.randint(1, 62)),
+              [(a, b, 30) for a in I32[:8] for b in I32[:8]]),
+    "q24_mul": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
+    "q30_mul": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
+    "div_q": (lambda r: (i32(r), i32(r), r.randint(0, 32)),
+              [(a, b, n) for a in I32[:8] for b in I32[:8] for n in (0, 24, 32)]),
+    "div_wide_q": (lambda r: (i62(r), i62(r) >> r.randint(0, 60), r.randint(0, 31)),
+                   [(a, b, 24) for a in I32[:8] for b in I32[:8]]
+                   + [(1 << 62, 3, 31), (-(1 << 62), 1, 0), (5, (1 << 62) + 1, 31)]),
+    "q24_div": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
+    "isqrt_u64": (lambda r: (r.randint(0, (1 << 64) - 1),),
+                  [(v,) for v in (0, 1, 2, 3, 4, (1 << 64) - 1, (1 << 32) ** 2 - 1,
+                                  (1 << 63), 10**18)]),
+    "q24_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "q30_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "q24_sin_q30": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "q24_cos_q30": (lambda r: (i32(r),), [(v,) for v in I32]),
+    "atan2_q29": (lambda r: (i62(r) >> r.randint(0, 60), i62(r) >> r.randint(0, 60)),
+                  [(a, b) for a in I32 for b in I32]),
+    "atan2_q24": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
+    "q30_hypot": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
+    "wrap_angle_q24": (lambda r: (i32(r),), [(v,) for v in I32]),
+}
+
+
+def mismatches(lib, name: str, samples: int, seed: int = 15) -> list[tuple]:
+    """Inputs (the edge cases, then ``samples`` random ones) where C and Python differ."""
+    generate, edges = CASES[name]
+    rng = random.Random(f"{name}/{seed}")
+    c_fn, py_fn = getattr(lib, name), getattr(fm, name)
+    bad = []
+    for args in [*edges, *(generate(rng) for _ in range(samples))]:
+        if c_fn(*args) != py_fn(*args):
+            bad.append(args)
+    return bad
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_c_primitive_is_bit_exact_with_the_python(lib, name: str):
+    bad = mismatches(lib, name, SAMPLES)
+    assert bad == [], f"{name}: {len(bad)} mismatches, e.g. {bad[:3]}"
+
+
+def test_sin_and_cos_in_one_call_are_the_two_functions(lib):
+    import cffi
+
+    ffi = cffi.FFI()
+    s, c = ffi.new("int32_t *"), ffi.new("int32_t *")
+    pair = [0, 0]
+    rng = random.Random(7)
+    for angle in [*I32, *(i32(rng) for _ in range(SAMPLES))]:
+        lib.q24_sin_cos_q30(angle, s, c)
+        fm.q24_sin_cos_q30(angle, pair)
+        assert [s[0], c[0]] == pair == [fm.q24_sin_q30(angle), fm.q24_cos_q30(angle)], angle
+
+
+def test_the_check_sees_a_difference(lib, monkeypatch):
+    """The comparison is not vacuous: a Python primitive off by one LSB is caught."""
+    monkeypatch.setattr(fm, "q24_mul", lambda a, b: fm.sat32(((a * b + 8388608) >> 24) + 1))
+    assert mismatches(lib, "q24_mul", 100)
+
+
+def test_c_sources_are_clean_under_the_strict_warnings(tmp_path: Path):
+    gcc = compiler()
+    for source in cfirmware.sources():
+        proc = subprocess.run([gcc, *STRICT, "-O2", "-c", str(source), "-o",
+                               str(tmp_path / f"{source.stem}.o")],
+                              capture_output=True, text=True, check=False)
+        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+
+
+def test_primitives_run_clean_under_address_and_undefined_sanitizers(tmp_path: Path):
+    gcc = compiler()
+    exe = tmp_path / "sanitize_fixmath"
+    build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
+                            *map(str, cfirmware.sources()),
+                            str(ROOT / "tests" / "c" / "sanitize_fixmath.c"), "-o", str(exe)],
+                           capture_output=True, text=True, check=False)
+    if build.returncode != 0 and "asan" in build.stderr.lower():
+        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    assert run.stdout.strip().isdigit()
