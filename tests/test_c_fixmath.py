@@ -1,7 +1,8 @@
 """The C fixed-point primitives (firmware/c/fixmath.c) against the Python firmware (issue 15):
 bit-exact on the edge cases and on 10^4 random inputs per function
 (``SOFTARM_C_SAMPLES=100000 python3 -m pytest tests/test_c_fixmath.py`` for 10^5), clean under
-the strict warning set, and clean under AddressSanitizer and UBSan.
+the strict warning set, and every tests/c/sanitize_*.c driver clean under AddressSanitizer
+and UBSan.
 
 Where the C firmware cannot be built (no compiler, no cffi) the tests skip with the reason;
 under CI=true they fail instead, so a landing never passes without the C core.
@@ -147,13 +148,17 @@ def test_c_sources_are_clean_under_the_strict_warnings(tmp_path: Path):
         assert proc.returncode == 0 and proc.stderr == "", proc.stderr
 
 
-def test_primitives_run_clean_under_address_and_undefined_sanitizers(tmp_path: Path):
+DRIVERS = sorted((ROOT / "tests" / "c").glob("sanitize_*.c"))
+
+
+@pytest.mark.parametrize("driver", DRIVERS, ids=[d.stem for d in DRIVERS])
+def test_c_core_runs_clean_under_address_and_undefined_sanitizers(driver: Path,
+                                                                   tmp_path: Path):
     gcc = compiler()
-    exe = tmp_path / "sanitize_fixmath"
+    exe = tmp_path / driver.stem
     build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
                             "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()),
-                            str(ROOT / "tests" / "c" / "sanitize_fixmath.c"), "-o", str(exe)],
+                            *map(str, cfirmware.sources()), str(driver), "-o", str(exe)],
                            capture_output=True, text=True, check=False)
     if build.returncode != 0 and "asan" in build.stderr.lower():
         unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
