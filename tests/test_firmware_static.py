@@ -15,10 +15,12 @@ import sys
 import pytest
 
 FIRMWARE = pathlib.Path(__file__).resolve().parents[1] / "firmware"
-STEP_MODULES = (
-    "fixmath", "cc_kinematics", "linalg3", "family_jacobian", "agent", "dynamic_control",
-    "codec", "e2e", "rx_check", "node",
-)
+#: modules with no code that runs in a step: configuration (tables and constants built at
+#: import), the port's interface and the package marker; every other module of firmware/ is
+#: checked, a new one included by default
+CONFIGURATION_MODULES = {"__init__", "params", "frames", "commands", "port"}
+STEP_MODULES = tuple(sorted(p.stem for p in FIRMWARE.glob("*.py")
+                            if p.stem not in CONFIGURATION_MODULES))
 #: functions that run only at init / configuration time (floats and containers allowed)
 INIT_ONLY = {
     "fixmath": {"q8_from_float", "q12_from_float", "q16_from_float", "q24_from_float",
@@ -27,6 +29,7 @@ INIT_ONLY = {
     "agent": {"_check_positive"},
     "e2e": {"_build_table"},
     "node": {"_check_positive"},
+    "command_guard": {"guard_state"},
 }
 FORBIDDEN_NODES = (ast.List, ast.Tuple, ast.Dict, ast.Set, ast.ListComp, ast.DictComp,
                    ast.SetComp, ast.GeneratorExp)
@@ -57,10 +60,13 @@ def violations(func: ast.FunctionDef) -> list[str]:
     return found
 
 
+def test_every_firmware_module_is_checked_or_named_configuration():
+    assert "command_guard" in STEP_MODULES and "node" in STEP_MODULES
+    assert CONFIGURATION_MODULES <= {p.stem for p in FIRMWARE.glob("*.py")}
+
+
 @pytest.mark.parametrize("module", STEP_MODULES)
 def test_step_functions_allocate_no_containers_and_use_no_floats(module: str):
-    if not (FIRMWARE / f"{module}.py").exists():
-        pytest.skip(f"firmware/{module}.py not written yet")
     problems = {f.name: v for f in step_functions(module) if (v := violations(f))}
     assert problems == {}
 
