@@ -1,11 +1,11 @@
 """Output folders that a failed or interrupted run never destroys.
 
 A run writes into a fresh staging folder beside ``--out`` (``.NAME.staging-PID``). When it
-completes, the staging folder replaces ``--out`` in two renames (the previous ``--out`` is
-moved aside first and removed after). When it is interrupted (Ctrl-C), its files go to
-``NAME.interrupted`` beside ``--out`` instead, so the last complete run stays where it was;
-when it fails with an error, the staging folder is removed. Either way ``--out`` holds the
-last complete run.
+completes, each of its files replaces the file of that name in ``--out`` (one rename each; files
+of ``--out`` that the run did not write, the user's own or an earlier run's, stay). When it is
+interrupted (Ctrl-C), its files go to ``NAME.interrupted`` beside ``--out`` instead, so the last
+complete run stays where it was; when it fails with an error, the staging folder is removed.
+Either way ``--out`` holds the last complete run's files.
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ def check_file_out(path: Path, option: str) -> None:
 
 def interrupted_path(out: Path) -> Path:
     """Where an interrupted run's files go: ``NAME.interrupted`` beside ``out``."""
+    out = resolved_out(out)
     return out.with_name(out.name + INTERRUPTED_SUFFIX)
 
 
@@ -58,10 +59,12 @@ def interrupted_path(out: Path) -> Path:
 def staged_output(out: Path) -> Iterator[Path]:
     """Yield a fresh staging folder for a run that will end up in ``out``.
 
-    Normal exit: the staging folder becomes ``out``. KeyboardInterrupt: it becomes
-    ``NAME.interrupted`` (replacing an older one) and the interrupt propagates. Any other
-    exception: the staging folder is removed and the exception propagates.
+    Normal exit: each file of the staging folder replaces its namesake in ``out`` (the other
+    files of ``out`` stay). KeyboardInterrupt: the staging folder becomes ``NAME.interrupted``
+    (replacing an older one) and the interrupt propagates. Any other exception: the staging
+    folder is removed and the exception propagates.
     """
+    out = resolved_out(out)
     check_out(out)
     staging = out.with_name(f".{out.name}.staging-{os.getpid()}")
     shutil.rmtree(staging, ignore_errors=True)
@@ -69,18 +72,23 @@ def staged_output(out: Path) -> Iterator[Path]:
     try:
         yield staging
     except KeyboardInterrupt:
-        _replace(interrupted_path(out), staging)
+        stopped = interrupted_path(out)
+        shutil.rmtree(stopped, ignore_errors=True)  # an earlier interrupted run's
+        os.replace(staging, stopped)
         raise
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    _replace(out, staging)
+    out.mkdir(exist_ok=True)
+    for path in sorted(staging.iterdir()):
+        os.replace(path, out / path.name)
+    staging.rmdir()
 
 
-def _replace(target: Path, staging: Path) -> None:
-    """Put ``staging`` at ``target``; an existing ``target`` is moved aside, then removed."""
-    old = target.with_name(f".{target.name}.old-{os.getpid()}")
-    if target.exists():
-        os.replace(target, old)
-    os.replace(staging, target)
-    shutil.rmtree(old, ignore_errors=True)
+def resolved_out(out: Path, option: str = "--out") -> Path:
+    """``out`` as an absolute path (``.`` and ``..`` resolved, links followed); ValueError for
+    the root folder, which has no name to stage beside."""
+    path = out.expanduser().resolve()
+    if path.parent == path:
+        raise ValueError(f"{option}: {out} cannot be an output folder (give a folder in it)")
+    return path

@@ -227,3 +227,19 @@ def test_random_scenario_tables_never_raise_anything_but_a_value_error(tables: d
         config_from_tables(tables, "random.toml")
     except ValueError as exc:
         assert str(exc) and "\n" not in str(exc)
+
+
+def test_a_complete_run_replaces_only_its_own_files_in_out(tmp_path: Path, monkeypatch) -> None:
+    out = tmp_path / "out"
+    (out / "notes").mkdir(parents=True)
+    (out / "keep.txt").write_text("the user's")
+    (out / "summary.json").write_text("{}")  # an earlier run's: replaced
+    assert cli.main(["run", "--duration", "0.5", "--quiet", "--no-figures",
+                     "--out", str(out)]) in (0, 1)
+    assert (out / "keep.txt").read_text() == "the user's" and (out / "notes").is_dir()
+    assert json.loads((out / "summary.json").read_text())["duration_s"] == 0.5
+    assert not list(tmp_path.glob(".out.*"))
+    monkeypatch.chdir(out)
+    assert cli.main(["run", "--duration", "0.5", "--quiet", "--no-figures",
+                     "--out", "."]) in (0, 1)
+    assert (out / "keep.txt").exists() and (out / "arm.log").stat().st_size > 0
