@@ -55,6 +55,18 @@ def confirm_raw(raw: list[int], first: int, n: int, state: list[int]) -> int:
     return 0
 
 
+def matches_adopted(raw: list[int], first: int, n: int, state: list[int]) -> int:
+    """1 if ``raw[first : first + n]`` are the adopted values."""
+    if not state[n]:
+        return 0
+    i = 0
+    while i < n:
+        if raw[first + i] != state[i]:
+            return 0
+        i += 1
+    return 1
+
+
 def adopt_pending(state: list[int], n: int) -> None:
     """The confirmed pending values become the adopted ones."""
     i = 0
@@ -81,7 +93,8 @@ def dist3_q24(a: list[int], b: list[int]) -> int:
 def target_plausible_q24(target: list[int], reach_q24: int, previous: list[int], had: int,
                          step_max_q24: int) -> int:
     """1 if a target [Q24 m] lies within ``reach_q24`` of the base and, when a target was
-    adopted before (``had``), within ``step_max_q24`` of that ``previous`` one."""
+    adopted before (``had``), within ``step_max_q24`` of that ``previous`` one (the caller
+    scales the step with the host periods since the adopted target was last seen)."""
     if isqrt_u64(target[0] * target[0] + target[1] * target[1]
                  + target[2] * target[2]) > reach_q24:
         return 0

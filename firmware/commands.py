@@ -27,7 +27,8 @@ LAW_DEFAULT: int = 0  #: this project's leader law (DESIGN.md)
 LAW_PAPER: int = 1  #: the paper's leader law as printed
 LAW_NAMES: tuple[str, ...] = ("default", "paper")
 
-#: the furthest a new HostTarget may lie from the target a leader has adopted [m]: a further
-#: one is rejected and counted (a corrupted target cannot throw the arm); the host commander
-#: ramps larger changes in steps of at most this, each sent in two host periods
+#: how far a new HostTarget may lie from the target a leader has adopted, per host period
+#: since that one was last sent [m]: a further one is rejected and counted (a corrupted target
+#: cannot throw the arm, a lost frame of a ramp costs nothing); the host commander ramps larger
+#: changes in steps of at most this, each sent in two host periods
 TARGET_STEP_MAX_M: float = 0.05

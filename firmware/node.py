@@ -28,7 +28,8 @@ HostCommand is acted on at once when its CommandCheck (a CRC-16 over its values)
 HostTarget and FormationRef_i take effect once two consecutive frames of their ID carry the
 same values (firmware/command_guard.py): a corrupted frame that passes the 8-bit CRC is not
 acted on. A confirmed target beyond the arm's reach (N s_max from the
-base) or more than ``target_step_max_m`` from the adopted one, and a confirmed reference tip
+base) or further from the adopted one than ``target_step_max_m`` per host period since that
+one was last sent, and a confirmed reference tip
 further than s_max from its module's base, are rejected and counted with the rejected frames.
 """
 
@@ -45,6 +46,7 @@ from firmware.command_guard import (
     confirm_raw,
     drop_pending,
     guard_state,
+    matches_adopted,
     target_plausible_q24,
 )
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
@@ -174,6 +176,7 @@ class ModuleNode:
         self.ref_guard = [guard_state(3) for _ in range(n)]
         self.target_q24 = [0, 0, 0]  # the adopted target [Q24 m]
         self.target_valid = 0
+        self.target_unseen = 0  # valid HostTarget frames since the adopted target was sent
         self.candidate_q24 = [0, 0, 0]
         self.ref_q24 = [0] * (3 * n)  # the adopted reference local tips [Q24 m]
         self.ref_valid = [0] * n
@@ -209,6 +212,10 @@ class ModuleNode:
     def _on_target(self, raw: list[int]) -> None:
         """A valid HostTarget frame: confirmed, plausible targets are adopted."""
         guard = self.target_guard
+        if matches_adopted(raw, 2, 3, guard):
+            self.target_unseen = 0
+        else:
+            self.target_unseen += 1
         if not confirm_raw(raw, 2, 3, guard):
             return
         fx = self.fx
@@ -217,12 +224,16 @@ class ModuleNode:
         cand[0] = fx[2]
         cand[1] = fx[3]
         cand[2] = fx[4]
+        # the target may have moved one step per host period since the adopted one was last
+        # seen (a lost or rejected frame of a ramp costs no more than a step)
+        step = self.cfg.target_step_max_q24 * self.target_unseen
         if not target_plausible_q24(cand, self.cfg.reach_q24, self.target_q24,
-                                    self.target_valid, self.cfg.target_step_max_q24):
+                                    self.target_valid, step):
             drop_pending(guard, 3)
             self.command_rejected += 1
             return
         adopt_pending(guard, 3)
+        self.target_unseen = 0
         self.target_q24[0] = cand[0]
         self.target_q24[1] = cand[1]
         self.target_q24[2] = cand[2]

@@ -150,3 +150,22 @@ def test_the_host_ramps_a_target_change_and_the_leader_adopts_every_step(goal):
     assert min(runs) >= CONFIRM_FRAMES  # every value goes out in two frames at least
     assert node.command_rejected == 0
     assert np.allclose(np.array(node.target_q24) / Q24, goal, atol=2e-4)
+
+
+@pytest.mark.parametrize("loss", [0.1, 0.3])
+def test_the_leader_follows_a_ramp_through_lost_frames(loss: float):
+    import random
+
+    node = ModuleNode(NodeConfig(modules=N, index=N), Port(), Port())
+    host = HostCommander(N)
+    host.set_target(np.array([0.05, -0.1, 0.6]))
+    goal = (-0.3, 0.3, 0.55)
+    rng = random.Random(int(loss * 100))
+    for period in range(200):
+        if period == 5:
+            host.set_target(np.array(goal))
+        for f in host.frames():
+            if f.can_id == frames.ID_HOST_TARGET and rng.random() < loss:
+                continue  # lost
+            node.on_arm_frame(f.can_id, f.length, f.buf, period * 100_000)
+    assert np.allclose(np.array(node.target_q24) / Q24, goal, atol=2e-4)

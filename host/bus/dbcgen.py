@@ -306,9 +306,10 @@ def protocol_markdown(n_modules: int) -> str:
         "command values | about 2^-24 = 6e-8 per corrupted frame; acted on at once (a "
         "restarted module rejoins on the first frame) |",
         "| HostTarget | adopted only when two consecutive frames carry the same target; "
-        "rejected (and counted) beyond N s_max from the base or more than "
-        f"{commands.TARGET_STEP_MAX_M * 100:g} cm from the adopted target; the host ramps "
-        "changes in steps of at most that, each in two frames | the next frame must be "
+        "rejected (and counted) beyond N s_max from the base or further from the adopted "
+        f"target than {commands.TARGET_STEP_MAX_M * 100:g} cm per host period since it was "
+        "last sent (a lost frame of a ramp costs nothing); the host ramps changes in steps "
+        "of at most that, each in two frames | the next frame must be "
         "corrupted into the very same 51 value bits and pass the CRC too: below 2^-8 x 2^-8 x "
         "2^-51 for independent corruptions (a persistent error pattern that the CRC misses "
         "is not covered); within the plausibility bounds in any case |",
