@@ -8,8 +8,8 @@ to the test output). Skipped, with the harness's reason, where the guest cannot 
 Time dilated for software emulation: under QEMU without KVM a plant step costs ~6 ms alone and
 20-60 ms beside the nodes (0.3-0.8 ms on the host; Python runs 10-70x slower there), so no rate
 the closed loop is stable with can be held in real time. The launch therefore runs at
-``--time-scale auto``, calibrated inside the guest right before the run (hil_sim/runtime/
-calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost, the guest's
+``--time-scale auto --margin 3``, calibrated inside the guest right before the run
+(hil_sim/runtime/calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost, the guest's
 free vCPUs), so the scale follows the machine the guest runs on (about 30 on a machine where
 the host plant step costs 0.6 ms; with the real-clock factor of emulation, 31 at the earlier
 4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shlex
 import shutil
@@ -90,12 +91,19 @@ def dilated_dbc(path: Path, time_scale: float) -> Path:
 
 
 #: guest runs at most: a run that fell behind because the host's load changed after its
-#: calibration (another process started mid-run) runs once more, calibrated again
+#: calibration (another process started mid-run) runs once more, calibrated again with the
+#: margin that its own lateness asks for
 ATTEMPTS = 2
+#: the calibration's margin in the guest: the emulated guest shares the host's CPUs with
+#: whatever else runs there, so it keeps more headroom than launch's default 2
+MARGIN = 3.0
+#: the retry's largest margin: two guest runs stay well within CI's 20 minutes
+MAX_MARGIN = 6.0
 
 
-def _guest_run(out: Path) -> tuple[guest.GuestResult, float]:
-    """One calibrated launch in a freshly booted guest, its files in ``out``."""
+def _guest_run(out: Path, margin: float) -> tuple[guest.GuestResult, float]:
+    """One calibrated launch (``--margin margin``) in a freshly booted guest, its files in
+    ``out``."""
     py = sys.executable
     # the run writes into the guest's RAM (its /tmp overlay) and copies to the shared output
     # folder at the end: writing logs over 9p during the run stalls the whole guest now and then
@@ -104,7 +112,8 @@ def _guest_run(out: Path) -> tuple[guest.GuestResult, float]:
               "--channel", "vcan0", "--io-channel", "vcan1", "--modules", str(MODULES),
               "--duration", str(DURATION_S), "--kinematic-hz", str(KINEMATIC_HZ),
               "--dynamic-hz", str(1000 // PLANT_DT_MS), "--plant-dt-ms", str(PLANT_DT_MS),
-              "--time-scale", "auto", "--timeout-cycles", str(TIMEOUT_CYCLES),
+              "--time-scale", "auto", "--margin", f"{margin:g}",
+              "--timeout-cycles", str(TIMEOUT_CYCLES),
               "--ready-timeout", "240", "--stop-timeout", "60",
               "--tolerance-mm", str(TOLERANCE_MM),
               "--out", f"{local}/launch", "--no-figures"]
@@ -125,9 +134,10 @@ def _guest_run(out: Path) -> tuple[guest.GuestResult, float]:
 @pytest.fixture(scope="module")
 def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestResult, Path,
                                                                     float]:
+    margin = MARGIN
     for attempt in range(1, ATTEMPTS + 1):
         out = tmp_path_factory.mktemp("vcan-launch")
-        res, wall = _guest_run(out)
+        res, wall = _guest_run(out, margin)
         summary = out / "launch" / "summary.json"
         if not summary.exists():
             break
@@ -135,8 +145,11 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
         print(timing_report(data))
         if not fell_behind(data) or attempt == ATTEMPTS:
             break
+        rt = data["runtime"]
+        wanted = rt.get("suggested_time_scale") or 1.5 * rt["time_scale"]
+        margin = min(MAX_MARGIN, math.ceil(10 * margin * wanted / rt["time_scale"]) / 10)
         print(f"attempt {attempt} fell behind (the load changed after the calibration): "
-              "running again")
+              f"running again with margin {margin:g}")
     return res, out, wall
 
 
