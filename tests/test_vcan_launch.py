@@ -11,8 +11,8 @@ the closed loop is stable with can be held in real time. The launch therefore ru
 ``--time-scale auto --margin 3``, calibrated inside the guest right before the run
 (hil_sim/runtime/calibrate.py: the parts' cost per arm second in the guest, the vcan frame
 cost, the guest's free vCPUs), so the scale follows the machine the guest runs on (about 30
-on a machine where the host plant step costs 0.6 ms; with the real-clock factor of emulation, 31 at the earlier
-4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
+on a machine where the host plant step costs 0.6 ms; with the real-clock factor of
+emulation, 31 at the earlier 4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
 (hil_sim/runtime/timebase.py); every part keeps its rates in arm time: plant 8 ms, dynamic
 task on each sensor sample = 125 Hz, kinematic loop and tracker 25 Hz, status and host
 100 ms, a quarter of the virtual run's 2 ms / 500 Hz / 50 Hz (in simulated time, `softarm
