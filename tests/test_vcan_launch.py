@@ -7,27 +7,26 @@ to the test output). Skipped, with the harness's reason, where the guest cannot 
 
 Time dilated for software emulation: under QEMU without KVM a plant step costs ~6 ms alone and
 20-60 ms beside the nodes (0.3-0.8 ms on the host; Python runs 10-70x slower there), so no rate
-the closed loop is stable with can be held in real time. The launch therefore runs at
-``--time-scale auto --margin 3``, calibrated inside the guest right before the run
-(hil_sim/runtime/calibrate.py: the parts' cost per arm second in the guest, the vcan frame
-cost, the guest's free vCPUs), so the scale follows the machine the guest runs on (about 30
-on a machine where the host plant step costs 0.6 ms; with the real-clock factor of
-emulation, 31 at the earlier 4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
-(hil_sim/runtime/timebase.py); every part keeps its rates in arm time: plant 8 ms, dynamic
-task on each sensor sample = 125 Hz, kinematic loop and tracker 25 Hz, status and host
-100 ms, a quarter of the virtual run's 2 ms / 500 Hz / 50 Hz (in simulated time, `softarm
-run`'s loop with these periods: 0.60 mm after 8 s, 1 mm at 6.76 s, against 0.62 mm and 6.82
-s at 4 ms / 250 Hz / 50 Hz and 0.53 mm at 2 ms / 500 Hz), so the guest run takes half the
-wall time it took at 4 ms. The nodes' receive timeouts are
-TIMEOUT_CYCLES cycles of each frame (the default is 3): the emulated plant's samples arrive up
-to ~14 ms (arm time) late now and then (measured), which with 3 cycles of 4 ms made a module
-miss one tip frame, a gap the report rightly fails. Checked at the chosen scale: no part
-missed more than 5 % of any loop's deadlines; a run that fell behind because the host's load
-changed after its calibration (another process started mid-run) runs once more, calibrated
-again, and only that run counts. The report's DBC is the generated 3-module arm
-bus with every frame's GenMsgCycleTime at this run's wall-clock period (arm period x scale);
-the report's checks themselves are not loosened. Target tolerance: the ground-truth tip error
-at the end of the run is below TOLERANCE_MM, from 194 mm away at the start.
+the closed loop is stable with can be held in real time. The launch therefore runs at ``--time-
+scale auto --margin 3``, calibrated inside the guest right before the run
+(hil_sim/runtime/calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost,
+the guest's free vCPUs), so the scale follows the machine the guest runs on (about 30 on a
+machine where the host plant step costs 0.6 ms; with the real-clock factor of emulation, 31 at
+the earlier 4 ms / 250 Hz / 50 Hz rates). Arm time is the wall clock divided by the scale
+(hil_sim/runtime/timebase.py); every part keeps its rates in arm time: plant 8 ms, dynamic task
+on each sensor sample = 125 Hz, kinematic loop and tracker 25 Hz, status and host 100 ms, a
+quarter of the virtual run's 2 ms / 500 Hz / 50 Hz (in simulated time, `softarm run`'s loop with
+these periods: 0.60 mm after 8 s, 1 mm at 6.76 s, against 0.62 mm and 6.82 s at 4 ms / 250 Hz /
+50 Hz and 0.53 mm at 2 ms / 500 Hz), so the guest run takes half the wall time it took at 4 ms.
+The nodes' receive timeouts are TIMEOUT_CYCLES cycles of each frame (the default is 3): the
+emulated plant's samples arrive up to ~14 ms (arm time) late now and then (measured), which with
+3 cycles of 4 ms made a module miss one tip frame, a gap the report rightly fails. Checked at
+the chosen scale: no part missed more than 5 % of any loop's deadlines; a run that fell behind
+because the host's load changed after its calibration (another process started mid-run) runs
+once more, calibrated again, and only that run counts. The report's DBC is the generated
+3-module arm bus with every frame's GenMsgCycleTime at this run's wall-clock period (arm period
+x scale); the report's checks themselves are not loosened. Target tolerance: the ground-truth
+tip error at the end of the run is below TOLERANCE_MM, from 194 mm away at the start.
 """
 
 from __future__ import annotations
