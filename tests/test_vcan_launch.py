@@ -7,8 +7,8 @@ to the test output). Skipped, with the harness's reason, where the guest cannot 
 
 Time dilated for software emulation: under QEMU without KVM a plant step costs ~6 ms alone and
 20-60 ms beside the nodes (0.3-0.8 ms on the host; Python runs 10-70x slower there), so no rate
-the closed loop is stable with can be held in real time. The launch therefore runs at ``--time-
-scale auto --margin 3``, calibrated inside the guest right before the run
+the closed loop is stable with can be held in real time. The launch therefore runs at
+``--time-scale auto --margin 3``, calibrated inside the guest right before the run
 (hil_sim/runtime/calibrate.py: the parts' cost per arm second in the guest, the vcan frame cost,
 the guest's free vCPUs), so the scale follows the machine the guest runs on (about 30 on a
 machine where the host plant step costs 0.6 ms; with the real-clock factor of emulation, 31 at
