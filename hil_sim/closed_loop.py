@@ -38,6 +38,10 @@ from host.plant.plant import Plant, PlantConfig
 from host.plant.sensors import SensorConfig
 
 MS = 1_000_000  # ns
+#: the sensor readings a StuckSensor or NoiseBurst fault can act on (their ``sensor`` names)
+FAULTY_SENSORS: tuple[str, ...] = ("tip_position",)
+#: the loop's two channels (a fault's ``channel``)
+CHANNELS: tuple[str, ...] = ("arm", "hil")
 
 
 @dataclass
@@ -297,7 +301,7 @@ class ClosedLoop:
         t = self.sched.now_s
         pos = r.module_pos.copy()
         for i in range(self.config.modules):
-            pos[i] = np.asarray(self.sensor_filter.apply(t, i + 1, "tip_position", pos[i]))
+            pos[i] = np.asarray(self.sensor_filter.apply(t, i + 1, FAULTY_SENSORS[0], pos[i]))
         return _replace_pos(r, pos)
 
     def _tracker(self) -> None:

@@ -363,12 +363,14 @@ def fault_from_dict(config: Mapping[str, Any], where: str = "fault") -> Scope:
         known = (known - {"p_good_to_bad", "p_bad_to_good", "loss_good", "loss_bad"}) | {
             "loss", "mean_burst"}
     kwargs: dict[str, Any] = {}
+    types = {f.name: f.type for f in fields(cls)} | {"loss": "float", "mean_burst": "float"}
     for key, value in config.items():
         if key == "type":
             continue
         if key not in known:
             raise ValueError(f"{where}.{key}: not a field of {cls.__name__} "
                              f"(fields: {sorted(known)})")
+        _check_field_type(value, str(types[key]), f"{where}.{key}")
         if key in ("ids", "senders", "receivers") and isinstance(value, (list, tuple, set)):
             value = frozenset(value)
         elif key == "frames" and isinstance(value, list):
@@ -385,6 +387,35 @@ def fault_from_dict(config: Mapping[str, Any], where: str = "fault") -> Scope:
         raise ValueError(f"{where}: {cls.__name__}: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"{where}.{exc}") from None
+
+
+#: what a config value of each annotated field type must be, and how to say so
+_FIELD_KINDS: dict[str, tuple[Any, str]] = {
+    "float": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+    "int": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "str": (lambda v: isinstance(v, str), "a string"),
+    "bytes": (lambda v: isinstance(v, (list, bytes, bytearray)) and all(
+        isinstance(b, int) and not isinstance(b, bool) and 0 <= b <= 255 for b in v),
+        "a list of byte values 0..255"),
+    "frozenset[int]": (lambda v: isinstance(v, (list, tuple, set, frozenset)) and all(
+        isinstance(i, int) and not isinstance(i, bool) for i in v), "a list of integers"),
+    "frozenset[str]": (lambda v: isinstance(v, (list, tuple, set, frozenset)) and all(
+        isinstance(i, str) for i in v), "a list of names"),
+    "tuple[int, int]": (lambda v: isinstance(v, (list, tuple)) and len(v) == 2 and all(
+        isinstance(i, int) and not isinstance(i, bool) for i in v), "two integers [first, stop]"),
+}
+
+
+def _check_field_type(value: Any, annotation: str, where: str) -> None:
+    """ValueError naming ``where`` unless ``value`` fits the field's annotation (``float``,
+    ``str | None`` ...)."""
+    kinds = [k.strip() for k in annotation.split("|")]
+    if value is None and "None" in kinds:
+        return
+    fits, wanted = _FIELD_KINDS[kinds[0]]
+    if not fits(value):
+        raise ValueError(f"{where}: must be {wanted}, got {value!r}")
 
 
 def _stream(seed: int, index: int, stream: str) -> random.Random:

@@ -20,7 +20,8 @@ import numpy as np
 
 from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
-from hil_sim.faults import Babbler, NodeDropout, NoiseBurst, Scope, StuckSensor
+from hil_sim.closed_loop import CHANNELS, FAULTY_SENSORS
+from hil_sim.faults import Babbler, Latency, NodeDropout, NoiseBurst, Scope, StuckSensor
 
 #: longest simulated run [s] (an hour of arm time takes over an hour here)
 MAX_DURATION_S: float = 3600.0
@@ -136,6 +137,11 @@ RUN_FIELDS: dict[str, Number | Choice | Flag | Vector3] = {
 }
 
 
+#: a Latency fault's delay [s] (as MAX_LATENCY_MS) and a NoiseBurst's sigma [m]
+LATENCY_S = Number(0, MAX_LATENCY_MS / 1e3, unit="s")
+SIGMA_M = Number(0, 1, unit="m")
+
+
 def check_run(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
     """Check every field of a [run] table (with its defaults filled in), then the fields
     against each other; ``source[key]`` names where the value came from."""
@@ -189,11 +195,29 @@ def check_reachable(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
 def check_faults(faults: list[Scope], run: Mapping[str, Any], where: str) -> None:
     """Every fault names a part of this arm and starts before the run ends."""
     n = run["modules"]
-    nodes = {frames.module_node(i) for i in range(1, n + 1)} | {
-        frames.TRACKER, frames.HOST, frames.PLANT} | {
-        f.node for f in faults if isinstance(f, Babbler)}
+    arm_nodes = {frames.module_node(i) for i in range(1, n + 1)} | {
+        frames.TRACKER, frames.HOST, frames.PLANT}
+    nodes = arm_nodes | {f.node for f in faults if isinstance(f, Babbler)}
     for i, fault in enumerate(faults):
         at = f"{where}:faults[{i}]"
+        if fault.channel is not None and fault.channel not in CHANNELS:
+            raise ValueError(f"{at}.channel: must be one of {', '.join(CHANNELS)}, "
+                             f"got {fault.channel!r}")
+        if isinstance(fault, Babbler):
+            if fault.channel != "arm":
+                raise ValueError(f"{at}.channel: a Babbler needs the arbitrated arm bus: "
+                                 f"give channel = \"arm\", got {fault.channel!r}")
+            if fault.node in arm_nodes:
+                raise ValueError(f"{at}.node: {fault.node!r} is a node of this arm: a babbler "
+                                 "needs a name of its own")
+        if isinstance(fault, Latency):
+            LATENCY_S.check(fault.latency_s, f"{at}.latency_s")
+        if isinstance(fault, (StuckSensor, NoiseBurst)) and fault.sensor is not None \
+                and fault.sensor not in FAULTY_SENSORS:
+            raise ValueError(f"{at}.sensor: must be one of {', '.join(FAULTY_SENSORS)}, "
+                             f"got {fault.sensor!r}")
+        if isinstance(fault, NoiseBurst):
+            SIGMA_M.check(fault.sigma, f"{at}.sigma")
         if fault.start_s >= run["duration_s"]:
             raise ValueError(f"{at}.start_s: {fault.start_s:g} s is not before the run ends "
                              f"({run['duration_s']:g} s)")

@@ -122,8 +122,13 @@ def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str,
                          source: dict[str, str]) -> np.ndarray:
     """The formation's reference local tips (N, 3) [m]: given (formation.p_ref) or drawn
     feasible for the target (formation.seed)."""
+    from host.reference.laws import default_config
     from host.reference.shapes import formation_for_target
 
+    unknown = set(table) - {"p_ref", "seed"}
+    if unknown:
+        raise ValueError(f"{name}:formation: unknown field(s) {sorted(unknown)}; expected p_ref "
+                         "or seed")
     if "p_ref" in table:
         try:
             p = np.asarray(table["p_ref"], dtype=float)
@@ -132,6 +137,11 @@ def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str,
         if p.shape != (cfg.modules, 3) or not np.all(np.isfinite(p)):
             raise ValueError(f"{name}:formation.p_ref: must be {cfg.modules} rows of finite "
                              f"x, y, z [m]")
+        s_max = default_config("formation").s_max
+        for i, row in enumerate(p):
+            if np.linalg.norm(row) > s_max:
+                raise ValueError(f"{name}:formation.p_ref[{i}]: {tuple(map(float, row))} m is "
+                                 f"further than a module reaches ({s_max:.4f} m)")
         return p
     seed = table.get("seed", cfg.seed)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:

@@ -78,6 +78,29 @@ SCENARIOS = [
      "{f}:run.target: (0.0, 0.0, 0.1) m is out of reach of 3 module(s) (run.modules (default)): "
      "no feasible formation found"),
     ("[run\n", "{f}: not valid TOML"),
+    ('[run]\nstrategy = "formation"\n[formation]\n'
+     'p_ref = [[0, 0, 0.3], [0, 0, 0.3], [0, 0, 0.3]]\n',
+     "{f}:formation.p_ref[0]: (0.0, 0.0, 0.3) m is further than a module reaches"),
+    ('[run]\nstrategy = "formation"\n[formation]\np_reff = 1\n',
+     "{f}:formation: unknown field(s) ['p_reff']"),
+    ('[run]\n[[faults]]\ntype = "babbler"\ncan_id = 100\nrate_hz = 10.0\n',
+     "{f}:faults[0].channel: a Babbler needs the arbitrated arm bus"),
+    ('[run]\n[[faults]]\ntype = "babbler"\ncan_id = 100\nrate_hz = 10.0\nchannel = "arm"\n'
+     'node = "MODULE_01"\n', "{f}:faults[0].node: 'MODULE_01' is a node of this arm"),
+    ('[run]\n[[faults]]\ntype = "babbler"\ncan_id = 100\nrate_hz = 10.0\nchannel = "arm"\n'
+     'data = ["a"]\n', "{f}:faults[0].data: must be a list of byte values 0..255"),
+    ('[run]\n[[faults]]\ntype = "latency"\nlatency_s = 1e9\n',
+     "{f}:faults[0].latency_s: must be in [0, 1] s"),
+    ('[run]\n[[faults]]\ntype = "latency"\nlatency_s = 0.01\nkeep_order = "no"\n',
+     "{f}:faults[0].keep_order: must be true or false"),
+    ('[run]\n[[faults]]\ntype = "iid_loss"\np = 0.1\nframes = [1]\n',
+     "{f}:faults[0].frames: must be two integers"),
+    ('[run]\n[[faults]]\ntype = "iid_loss"\np = 0.1\nchannel = "can9"\n',
+     "{f}:faults[0].channel: must be one of arm, hil"),
+    ('[run]\n[[faults]]\ntype = "noise_burst"\nsigma = 1e300\n',
+     "{f}:faults[0].sigma: must be in [0, 1] m"),
+    ('[run]\n[[faults]]\ntype = "stuck_sensor"\nsensor = "imu"\n',
+     "{f}:faults[0].sensor: must be one of tip_position"),
 ]
 
 
@@ -128,6 +151,48 @@ def test_bad_option_is_one_line_naming_the_option(args: list[str], message: str,
     assert cli.main(["run", *args, "--quiet", "--no-figures", "--out", str(out)]) == 2
     assert message in one_error_line(capsys, "run")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+COMMAND_OPTIONS = [
+    (["launch", "--kinematic-hz", "0", "--duration", "1"], "--kinematic-hz: must be in [1, 1000]"),
+    (["launch", "--dynamic-hz", "nan", "--duration", "1"], "--dynamic-hz: must be finite"),
+    (["launch", "--plant-dt-ms", "0", "--duration", "1"], "--plant-dt-ms: must be in [0.01, 100]"),
+    (["launch", "--timeout-cycles", "0", "--duration", "1"], "--timeout-cycles: must be in"),
+    (["launch", "--tolerance-mm", "nan", "--duration", "1"], "--tolerance-mm: must be finite"),
+    (["calibrate", "--kinematic-hz", "0"], "--kinematic-hz: must be in [1, 1000]"),
+    (["node", "--index", "1", "--modules", "3", "--duration", "nan"], "--duration: must be finite"),
+    (["node", "--index", "1", "--modules", "3", "--seed", "-1"], "--seed: must be in"),
+    (["node", "--index", "1", "--modules", "3", "--fault-latency-ms", "1e9"],
+     "--fault-latency-ms: must be in [0, 1000] ms"),
+    (["plant", "--modules", "3", "--seed", "-1"], "--seed: must be in"),
+    (["demo", "--duration", "1e12"], "--duration: must be in [0.001, 3600] s"),
+    (["demo", "--seed", "-1"], "--seed: must be in"),
+    (["demo", "--target", "5,5,5"], "--target: (5.0, 5.0, 5.0) m is out of reach"),
+    (["log", "--interface", "virtual", "--data-bitrate", "nan", "x.log"],
+     "--data-bitrate: must be finite"),
+]
+
+
+@pytest.mark.parametrize(("args", "message"), COMMAND_OPTIONS)
+def test_other_commands_bad_options_are_one_line(args: list[str], message: str,
+                                                capsys) -> None:
+    assert cli.main(args) == 2
+    assert message in one_error_line(capsys, args[0])
+
+
+def test_report_numbers_and_log_outputs(tmp_path: Path, last_run, capsys) -> None:
+    log = str(last_run[0] / "arm.log")
+    for option, value, message in (("--jitter-ms", "nan", "must be finite"),
+                                   ("--data-bitrate", "inf", "must be finite"),
+                                   ("--window-ms", "inf", "must be finite")):
+        assert cli.main(["report", log, "--dbc", DBC, option, value]) == 2
+        assert f"{option}: {message}" in one_error_line(capsys, "report")
+    assert cli.main(["log", "--interface", "virtual", str(tmp_path / "no" / "x.log")]) == 2
+    assert "out: no folder" in one_error_line(capsys, "log")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert cli.main(["node", "--index", "1", "--modules", "3", "--out", str(a_file)]) == 2
+    assert "--out: " in one_error_line(capsys, "node")
 
 
 def test_out_that_is_a_file_or_cannot_be_made(tmp_path: Path, capsys) -> None:
@@ -208,7 +273,11 @@ RUN_TABLES = st.dictionaries(st.sampled_from(sorted(RUN_FIELDS) + ["extra"]), FI
 FAULT_TABLES = st.lists(st.fixed_dictionaries(
     {"type": st.sampled_from(sorted(FAULT_TYPES))},
     optional={"start_s": VALUES, "end_s": VALUES, "p": VALUES, "module": VALUES,
-              "node": VALUES, "latency_s": VALUES, "channel": VALUES, "ids": VALUES}),
+              "node": VALUES, "latency_s": VALUES, "channel": VALUES, "ids": VALUES,
+              "data": VALUES, "rate_hz": VALUES, "sigma": VALUES, "sensor": VALUES,
+              "frames": VALUES, "keep_order": VALUES, "can_id": VALUES, "n_bits": VALUES,
+              "mode": VALUES, "per_receiver": VALUES, "senders": VALUES, "jitter_s": VALUES,
+              "loss": VALUES, "mean_burst": VALUES}),
     max_size=2)
 TABLES = st.fixed_dictionaries(
     {"run": st.one_of(RUN_TABLES, VALUES)},

@@ -8,6 +8,7 @@ import argparse
 import json
 
 from hil_sim.cli.launch import add_arm_arguments, launch_options
+from hil_sim.cli.option_checks import RATES, check_options
 from hil_sim.cli.run import scenario_config
 from hil_sim.runtime.launch import calibrate_launch
 
@@ -19,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args, RATES)
     _, cfg = scenario_config(args)
     cal = calibrate_launch(cfg, launch_options(args))
     if args.json:

@@ -12,8 +12,10 @@ from dataclasses import replace
 import numpy as np
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
+from hil_sim.cli.option_checks import DURATION, SEED, check_options
 from hil_sim.kinematic_loop import run_kinematic
 from hil_sim.reference_loop import simulate_kinematic
+from hil_sim.run_schema import RUN_FIELDS, check_reachable
 from host.reference.laws import LawConfig, default_config, paper_config
 from host.reference.shapes import PAPER_TARGETS, formation_for_target
 
@@ -58,19 +60,23 @@ def reference_config(strategy: str, law: str, graph: str | None) -> LawConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; 0 if the tip ends within 1 mm of the target, else 1."""
-    if not 1 <= args.modules <= 64:
-        raise ValueError(f"--modules: must be in 1..64, got {args.modules}")
-    if not args.duration > 0:
-        raise ValueError(f"--duration: must be > 0, got {args.duration}")
+    check_options(args, {"modules": RUN_FIELDS["modules"], "duration": DURATION, "seed": SEED})
     if args.target is None:
         if args.modules not in PAPER_TARGETS:
             raise ValueError(f"--target: required for {args.modules} modules")
         target = np.array(PAPER_TARGETS[args.modules])
     else:
         target = parse_vector(args.target, "--target")
+    run = {"modules": args.modules, "strategy": args.strategy, "target": tuple(target)}
+    check_reachable(run, {"modules": "--modules", "target": "--target"})
     p_ref = None
     if args.strategy == "formation":
-        p_ref = formation_for_target(target, args.modules, np.random.default_rng(args.seed)).p_ref
+        try:
+            p_ref = formation_for_target(target, args.modules,
+                                         np.random.default_rng(args.seed)).p_ref
+        except ValueError:
+            raise ValueError(f"--target: {tuple(target)} m is out of reach of {args.modules} "
+                             "module(s) (--modules): no feasible formation found") from None
     if args.reference:
         result = simulate_kinematic(args.modules, args.strategy, target,
                                     cfg=reference_config(args.strategy, args.law, args.graph),

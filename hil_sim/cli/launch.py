@@ -24,9 +24,11 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
+from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, check_options
 from hil_sim.cli.run import add_scenario_arguments, scenario_config
 from hil_sim.closed_loop import LoopResult
 from hil_sim.outputs import check_out, interrupted_path, staged_output
+from hil_sim.run_schema import Number
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS
 from hil_sim.runtime.launch import Launch, LaunchOptions, missed_fractions
 from hil_sim.runtime.options import (
@@ -95,6 +97,9 @@ EXIT_FELL_BEHIND = 3
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args, RATES | {"duration": DURATION, "ready_timeout": Number(0.1, 3600),
+                                 "tolerance_mm": Number(0, 10_000, unit="mm"),
+                                 "latency_ms": LATENCY_MS, "jitter_ms": LATENCY_MS})
     path, cfg = scenario_config(args)
     opts = launch_options(args, time_scale=args.time_scale, ready_timeout_s=args.ready_timeout,
                           stop_timeout_s=args.stop_timeout,

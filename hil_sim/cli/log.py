@@ -8,8 +8,12 @@ The bus logger of host/bus/logger.py on a bus that python-can opens (``--interfa
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from hil_sim.cli import UsageError
+from hil_sim.cli.option_checks import BITRATE, check_options
+from hil_sim.outputs import check_file_out
+from hil_sim.run_schema import Number
 from host.bus.logger import SUFFIXES, BusLogger
 
 
@@ -36,10 +40,11 @@ def run(args: argparse.Namespace) -> int:
     """Open the bus, log until a limit or Ctrl-C, print the final counts; 0, or 2 on bad input."""
     import can
 
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"duration: must be > 0 s, got {args.duration}")
-    if args.max_frames is not None and args.max_frames < 1:
-        raise UsageError(f"max_frames: must be >= 1, got {args.max_frames}")
+    check_options(args, {"bitrate": BITRATE, "data_bitrate": BITRATE,
+                         "duration": Number(1e-3, 1e9, unit="s"),
+                         "max_frames": Number(1, 10**12, integer=True)})
+    for out in args.out:
+        check_file_out(Path(out), "out")
     try:
         bus = can.Bus(interface=args.interface, channel=args.channel, fd=args.fd,
                       bitrate=int(args.bitrate))

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
+from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, SEED, check_options
+from hil_sim.outputs import check_out
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
 from hil_sim.runtime.options import (
     add_bus_arguments,
@@ -41,6 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args, RATES | {"duration": DURATION, "seed": SEED,
+                                 "fault_latency_ms": LATENCY_MS, "fault_jitter_ms": LATENCY_MS})
+    if args.out is not None:
+        check_out(Path(args.out))
     opts = NodeOptions(index=args.index, modules=args.modules, kinematic_hz=args.kinematic_hz,
                        dynamic_hz=args.dynamic_hz, plant_dt_ms=args.plant_dt_ms,
                        timeout_cycles=args.timeout_cycles, agent=_json(args.agent_json, "agent"),

@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
+from hil_sim.cli.option_checks import DURATION, RATES, SEED, check_options
+from hil_sim.outputs import check_out
+from hil_sim.run_schema import Number
 from hil_sim.runtime.options import (
     add_bus_arguments,
     add_time_scale_argument,
@@ -36,6 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_options(args, {"plant_dt_ms": RATES["plant_dt_ms"], "duration": DURATION,
+                         "seed": SEED, "tracker_period_ms": Number(1, 1000, unit="ms")})
+    if args.out is not None:
+        check_out(Path(args.out))
     opts = PlantOptions(modules=args.modules, plant_dt_ms=args.plant_dt_ms,
                         tracker_period_ms=args.tracker_period_ms,
                         target=vector3(args.target, "target"), gravity=args.gravity,

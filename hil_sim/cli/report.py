@@ -17,7 +17,9 @@ import sys
 from pathlib import Path
 
 from hil_sim.cli.dbc_options import add_dbc_arguments, bitrates
+from hil_sim.cli.option_checks import BITRATE, LATENCY_MS, check_options
 from hil_sim.outputs import check_file_out, check_out
+from hil_sim.run_schema import Number
 from host.bus import dbc_spec, log_analysis
 from host.bus.log_reader import LogError, normalise_channel, read_log
 
@@ -78,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     except dbc_spec.DbcError as exc:
         print(f"softarm report: error: {exc}", file=sys.stderr)
         return log_analysis.EXIT_BAD_INPUT
+    check_options(args, {"bitrate": BITRATE, "data_bitrate": BITRATE,
+                         "jitter_ms": LATENCY_MS, "window_ms": Number(0.01, 3_600_000, unit="ms"),
+                         "gap_tolerance": Number(0, 1000), "period_tolerance": Number(0, 1)})
     if args.json_out:
         check_file_out(Path(args.json_out), "--json")
     if args.plots:
