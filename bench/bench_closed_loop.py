@@ -18,6 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
 from host.reference.kinematics import tip_position  # noqa: E402
@@ -32,7 +33,7 @@ def main() -> None:
           f"{'ms wall per sim ms':>19s}")
     for n in args.modules:
         # a gentle bend (1.2 rad over the whole arm) that the chambers can hold for any N
-        target = tip_position(np.tile([1.2 / (n * 0.205), 0.2, 0.205], (n, 1)))
+        target = tip_position(np.tile([1.2 / (n * MODULE_LENGTH_M), 0.2, MODULE_LENGTH_M], (n, 1)))
         cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds)
         loop = ClosedLoop(cfg)
         t0 = time.perf_counter()

@@ -22,6 +22,7 @@ from firmware import agent as ag
 from firmware import commands
 from firmware.cc_kinematics import cc_ik_q24, cc_rotation_q30, cc_tip_q24
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
+from firmware.params import MODULE_LENGTH_M
 from host.reference.kinematics import position
 from host.reference.laws import LawConfig, branch_hints, law_rates
 from host.reference.shapes import random_case
@@ -63,7 +64,7 @@ def firmware_planner(n: int, strategy: str):
     cfg = ag.AgentConfig(modules=n, index=n, plan=True)
     st = ag.AgentState(n)
     st.strategy = commands.STRATEGY_NAMES.index(strategy)
-    st.q_meas[:] = [int(v * Q24) for v in (1e-4, 0.0, 0.205)]
+    st.q_meas[:] = [int(v * Q24) for v in (1e-4, 0.0, MODULE_LENGTH_M)]
     st.target[:] = [int(v * Q24) for v in case.target]
     return lambda: ag.plan_leader(cfg, st)
 
@@ -113,7 +114,7 @@ def reference_dynamic():
 
     def step() -> None:
         q = fit_cc(rot, pos, 0.3)
-        u = np.array([q[0] * np.cos(q[1]), q[0] * np.sin(q[1]), q[2] / 0.205 - 1.0])
+        u = np.array([q[0] * np.cos(q[1]), q[0] * np.sin(q[1]), q[2] / MODULE_LENGTH_M - 1.0])
         e = u_ref - u
         integ[:] += e * 1e-3
         a_inv @ (kp * e + integ)

@@ -28,6 +28,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from firmware import params  # noqa: E402
+from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from host.plant import IntegratorParams, Plant, PlantConfig, RodParams  # noqa: E402
 
 REFERENCE_MM = 85.08
@@ -76,7 +77,7 @@ def table_step_error(quick: bool) -> None:
     def tip(dt: float, every: int = 1, extrapolate: bool = False) -> np.ndarray:
         integ = IntegratorParams(dt_s=dt, evaluate_every=every, extrapolate_mass=extrapolate)
         plant = Plant(PlantConfig(n_modules=2, integrator=integ))
-        plant.reset(cc=np.array([[2.0, 0.3, 0.205], [1.0, 0.0, 0.205]]))
+        plant.reset(cc=np.array([[2.0, 0.3, MODULE_LENGTH_M], [1.0, 0.0, MODULE_LENGTH_M]]))
         for _ in range(round(0.3 / dt)):
             r = plant.step(np.full((2, 3), BIAS))
         return r.tracker_pos

@@ -33,6 +33,7 @@ from firmware import commands, frames  # noqa: E402
 from firmware.codec import FrameCodec, TxFrame  # noqa: E402
 from firmware.fixmath import PI_Q24  # noqa: E402
 from firmware.node import ModuleNode, NodeConfig  # noqa: E402
+from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from host.nodes.commander import HostCommander  # noqa: E402
 from host.nodes.plant_io import PlantIO  # noqa: E402
 from host.nodes.tracker import TipTracker  # noqa: E402
@@ -81,7 +82,7 @@ class Arm:
     """The true traffic around the leader: sensors, neighbours, tracker, host."""
 
     def __init__(self) -> None:
-        self.q = np.tile([1.0, 0.25, 0.205], (N, 1))
+        self.q = np.tile([1.0, 0.25, MODULE_LENGTH_M], (N, 1))
         self.io = PlantIO(N)
         self.tracker = TipTracker(N)
         self.host = HostCommander(N)

@@ -128,9 +128,9 @@ class AgentConfig:
         damping: float = 0.05,
         leader_damping: float = 0.05,
         rate_max: tuple[float, float, float] = (10.0, 10.0, 0.2),
-        k_max: float = 8.0,
-        s_min_m: float = 0.7 * params.MODULE_LENGTH_M,
-        s_max_m: float = 1.3 * params.MODULE_LENGTH_M,
+        k_max: float = params.K_MAX_PER_M,
+        s_min_m: float = params.S_MIN_FACTOR * params.MODULE_LENGTH_M,
+        s_max_m: float = params.S_MAX_FACTOR * params.MODULE_LENGTH_M,
         plan: bool | None = None,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:

@@ -36,6 +36,11 @@ import math
 
 # --- Reference module (paper, section V-B) -------------------------------------------------
 MODULE_LENGTH_M: float = 0.205
+#: the configuration box the laws clamp every command to: |k| <= K_MAX_PER_M [1/m],
+#: S_MIN_FACTOR L <= s <= S_MAX_FACTOR L (the chambers' stroke around the rest length)
+K_MAX_PER_M: float = 8.0
+S_MIN_FACTOR: float = 0.7
+S_MAX_FACTOR: float = 1.3
 MODULE_DIAMETER_M: float = 0.06
 YOUNG_MODULUS_PA: float = 10.0e6
 POISSON_RATIO: float = 0.5

@@ -1,7 +1,8 @@
 """The arm behaves bit for bit as recorded: one closed-loop run per strategy writes the
-candump arm.log whose sha256 tests/golden/arm_logs.json holds (recorded before the host/
-packages were reorganised, issue 13). A change that means to alter behaviour re-records the
-digests (``python3 -m tests.golden.arm_logs record``) and says why in its commit."""
+candump arm.log whose sha256 tests/golden/arm_logs.json holds (tests/golden/arm_logs.py says
+when they were recorded and why they changed). A change that means to alter behaviour
+re-records the digests (``python3 -m tests.golden.arm_logs record``) and says why in its
+commit."""
 
 from __future__ import annotations
 

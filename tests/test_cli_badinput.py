@@ -312,3 +312,9 @@ def test_a_complete_run_replaces_only_its_own_files_in_out(tmp_path: Path, monke
     assert cli.main(["run", "--duration", "0.5", "--quiet", "--no-figures",
                      "--out", "."]) in (0, 1)
     assert (out / "keep.txt").exists() and (out / "arm.log").stat().st_size > 0
+
+
+def test_softarm_traceback_shows_where_a_value_error_came_from(monkeypatch) -> None:
+    monkeypatch.setenv("SOFTARM_TRACEBACK", "1")
+    with pytest.raises(ValueError, match="--seed"):
+        cli.main(["run", "--seed", "-1", "--quiet"])

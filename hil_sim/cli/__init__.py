@@ -7,12 +7,15 @@ Exit codes: 0 success, 1 a check failed (or the arm missed its target), 2 bad in
 fell behind its rates, one line names a --time-scale that would hold; ``softarm report``: the
 log is truncated or malformed), 130 interrupted (Ctrl-C: one line, the run's files closed; see
 hil_sim/outputs.py for where they go). Any other exception is a bug and keeps its traceback.
+Bad input is reported as a ValueError across the code; ``SOFTARM_TRACEBACK=1`` shows the
+traceback of one, for a ValueError that comes from a bug rather than from the input.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: subcommand name -> (module path, one-line help)
@@ -59,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(module.run(args))
     except (UsageError, ValueError) as exc:
+        if os.environ.get("SOFTARM_TRACEBACK"):
+            raise  # a ValueError of a bug, not of the input: its traceback
         print(f"softarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

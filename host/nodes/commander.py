@@ -17,6 +17,8 @@ from firmware import commands, e2e, frames
 from firmware.codec import TxFrame
 from host.nodes.packing import frame_by_name, to_q24
 
+#: every target component lies within +-this [m] (the HostTarget signals' range)
+TARGET_LIMIT_M: float = 8.0
 #: frames of one value a module needs before it adopts it (firmware/command_guard.py)
 CONFIRM_FRAMES: int = 2
 #: a ramp step's share of commands.TARGET_STEP_MAX_M (the rest covers the Q24 rounding)
@@ -54,7 +56,7 @@ class HostCommander:
     def set_target(self, target_m: np.ndarray) -> None:
         """Target tip position p_d in {S_0} [m] (3 finite values within +-8 m)."""
         t = np.asarray(target_m, dtype=np.float64)
-        if t.shape != (3,) or not np.all(np.isfinite(t)) or np.abs(t).max() >= 8.0:
+        if t.shape != (3,) or not np.all(np.isfinite(t)) or np.abs(t).max() >= TARGET_LIMIT_M:
             raise ValueError(f"target: expected 3 finite values within +-8 m, got {target_m!r}")
         self.goal = t
         if self.sent == 0:

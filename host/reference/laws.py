@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
-from firmware.params import MODULE_LENGTH_M
+from firmware.params import K_MAX_PER_M, MODULE_LENGTH_M, S_MAX_FACTOR, S_MIN_FACTOR
 from host.reference.kinematics import (
     F64,
     dls_pinv,
@@ -76,9 +76,9 @@ class LawConfig:
     damping: float = 0.05
     leader_damping: float = 0.05
     rate_max: tuple[float, float, float] = (10.0, 10.0, 0.2)
-    k_max: float = 8.0
-    s_min: float = 0.7 * MODULE_LENGTH_M
-    s_max: float = 1.3 * MODULE_LENGTH_M
+    k_max: float = K_MAX_PER_M
+    s_min: float = S_MIN_FACTOR * MODULE_LENGTH_M
+    s_max: float = S_MAX_FACTOR * MODULE_LENGTH_M
     phi_max: float = np.pi
     plan: bool | None = None
 
