@@ -1,0 +1,468 @@
+/* Constant-curvature kinematics of one module: see cc_kinematics.h and
+ * firmware/cc_kinematics.py (the reference, with the derivation). */
+#include "cc_kinematics.h"
+
+#include "fixmath.h"
+
+#define R24 INT64_C(8388608)
+#define R30 INT64_C(536870912)
+#define R36 INT64_C(34359738368)
+#define LOW32 UINT64_C(0xFFFFFFFF)
+
+/* Series coefficients in Q30 (see firmware/cc_kinematics.py). */
+static const int32_t F1[5] = {536870912, -44739243, 1491308, -26631, 296};      /* f1 / t */
+static const int32_t F2[5] = {1073741824, -178956971, 8947849, -213044, 2959};  /* f2 */
+static const int32_t F1P[5] = {536870912, -134217728, 7456540, -186414, 2663};  /* f1' */
+static const int32_t F2P[5] = {-357913941, 35791394, -1278264, 23672, -269};    /* f2' / t */
+
+/* --- exact wide arithmetic ---------------------------------------------------------------
+ * The Python's ints are unbounded. For the default law's box every intermediate fits int64
+ * (the fast paths take it), but s beyond ~22 m (the paper law's box reaches s = 100 m) makes
+ * s^2 f1' and s2^2 pass 64 bits, and worst-case bounds over all int32 inputs let the phi
+ * DLS's b v'x and b^2, the 2x2 determinant and its numerators, and div_q's shifted dividend
+ * pass them too. Those few are formed in 128 bits (hi:lo, two's complement: C99 has no wider
+ * type), so the result is the Python's for every int32 input; the paths no configuration
+ * reaches are checked white-box (tests/test_c_kinematics.py). */
+typedef struct {
+    uint64_t hi;
+    uint64_t lo;
+} wide_t;
+
+static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
+
+/* the int64 of the two's complement bits u (no implementation-defined conversion) */
+static int64_t i64_of_bits(uint64_t u)
+{
+    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
+}
+
+/* -2^bits < v < 2^bits */
+static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
+
+static int wide_is_neg(wide_t x) { return (x.hi >> 63) != 0u; }
+
+static wide_t wide_neg(wide_t x)
+{
+    wide_t r;
+    r.lo = (uint64_t)0 - x.lo;
+    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
+    return r;
+}
+
+static wide_t wide_add(wide_t x, wide_t y)
+{
+    wide_t r;
+    r.lo = x.lo + y.lo;
+    r.hi = x.hi + y.hi + (r.lo < x.lo ? UINT64_C(1) : UINT64_C(0));
+    return r;
+}
+
+/* a b, exact (schoolbook on 32-bit halves of the magnitudes) */
+static wide_t wide_mul(int64_t a, int64_t b)
+{
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    uint64_t a0 = ua & LOW32;
+    uint64_t a1 = ua >> 32;
+    uint64_t b0 = ub & LOW32;
+    uint64_t b1 = ub >> 32;
+    uint64_t p00 = a0 * b0;
+    uint64_t p01 = a0 * b1;
+    uint64_t p10 = a1 * b0;
+    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
+    wide_t r;
+    r.lo = (mid << 32) | (p00 & LOW32);
+    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+    return (a < 0) != (b < 0) ? wide_neg(r) : r;
+}
+
+/* floor((x + 2^(n-1)) / 2^n), 1 <= n <= 63, for a result that fits int64 */
+static int64_t wide_shr_round(wide_t x, int n)
+{
+    wide_t half;
+    half.hi = 0u;
+    half.lo = UINT64_C(1) << (n - 1);
+    x = wide_add(x, half);
+    return i64_of_bits((x.lo >> n) | (x.hi << (64 - n)));
+}
+
+/* (a b + 2^(n-1)) >> n exactly; the result must fit int64 */
+static int64_t mul_shr(int64_t a, int64_t b, int n)
+{
+    if (fits(a, 31) && fits(b, 32)) {
+        return (a * b + (INT64_C(1) << (n - 1))) >> n;
+    }
+    return wide_shr_round(wide_mul(a, b), n);
+}
+
+/* (a b + c d + 2^(n-1)) >> n exactly; the result must fit int64 */
+static int64_t dot2_shr(int64_t a, int64_t b, int64_t c, int64_t d, int n)
+{
+    if (fits(a, 31) && fits(b, 31) && fits(c, 31) && fits(d, 31)) {
+        return (a * b + c * d + (INT64_C(1) << (n - 1))) >> n; /* < 2^63 - 2^33 + 2^(n-1) */
+    }
+    return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
+}
+
+/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
+static int32_t signed_sat(uint64_t q, int neg)
+{
+    if (neg) {
+        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
+    }
+    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+/* fixmath's div_q(a, b, n), 0 <= n <= 32, for int64 a and b (the Python's div_q takes any
+ * int): ((|a| 2^n + |b| / 2) / |b|) on magnitudes, the dividend in 96 bits where it passes
+ * 64; a quotient >= 2^32 saturates whatever its sign, a smaller one is found by long
+ * division (the remainder stays below |b| <= 2^63). */
+static int32_t div_q_i64(int64_t a, int64_t b, int n)
+{
+    int neg = (a < 0) != (b < 0);
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    uint64_t hi = n > 0 ? ua >> (64 - n) : 0u;
+    uint64_t lo = ua << n;
+    uint64_t rem;
+    uint64_t q = 0u;
+    int i;
+    if (ub == 0u) {
+        if (ua == 0u) {
+            return 0;
+        }
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    lo += ub >> 1;
+    if (lo < (ub >> 1)) {
+        hi++;
+    }
+    if (hi == 0u) {
+        return signed_sat(lo / ub, neg);
+    }
+    if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
+        return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
+    }
+    rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
+    for (i = 31; i >= 0; i--) {
+        rem = (rem << 1) | ((lo >> i) & 1u);
+        if (rem >= ub) {
+            rem -= ub;
+            q |= UINT64_C(1) << i;
+        }
+    }
+    return signed_sat(q, neg);
+}
+
+/* fixmath's div_wide_q(num, den, 30) for 128-bit num and den, as the Python computes it for
+ * any width: den is normalised below 2^32 (num shifted by as much), then the int64 routine */
+static int32_t div_wide_q30_wide(wide_t num, wide_t den)
+{
+    int neg = wide_is_neg(num) != wide_is_neg(den);
+    wide_t un = wide_is_neg(num) ? wide_neg(num) : num;
+    wide_t ud = wide_is_neg(den) ? wide_neg(den) : den;
+    int shift = 0;
+    uint64_t top = ud.hi != 0u ? ud.hi : ud.lo >> 32;
+    while (top != 0u) { /* the bits of |den| above 2^32 */
+        top >>= 1;
+        shift++;
+    }
+    if (ud.hi != 0u) {
+        shift += 32;
+    }
+    if (shift >= 64) {
+        un.lo = un.hi >> (shift - 64);
+        un.hi = 0u;
+        ud.lo = ud.hi >> (shift - 64);
+    } else if (shift > 0) {
+        un.lo = (un.lo >> shift) | (un.hi << (64 - shift));
+        un.hi >>= shift;
+        ud.lo = (ud.lo >> shift) | (ud.hi << (64 - shift));
+    }
+    if (un.hi != 0u || un.lo >= (UINT64_C(1) << 62)) {
+        return neg ? INT32_MIN : INT32_MAX; /* num != 0 and |quotient| >= 2^30 > 2^(31-30) */
+    }
+    return div_wide_q(neg ? -(int64_t)un.lo : (int64_t)un.lo, (int64_t)ud.lo, 30);
+}
+
+/* the angle difference wrapped to (-pi, pi] (fixmath's wrap_angle_q24 on int64: phi - hint
+ * spans two int32 ranges) */
+static int64_t wrap_angle_i64(int64_t a)
+{
+    while (a > PI_Q24) {
+        a -= 2 * (int64_t)PI_Q24;
+    }
+    while (a <= -(int64_t)PI_Q24) {
+        a += 2 * (int64_t)PI_Q24;
+    }
+    return a;
+}
+
+/* --- the module's kinematics ------------------------------------------------------------ */
+
+/* c0 + c1 u + c2 u^2 + c3 u^3 + c4 u^4 in Q30 (Horner), u in Q30 (0 <= u < 2^28 here) */
+static int64_t poly4_q30(const int32_t c[5], int64_t u)
+{
+    int64_t t = c[4];
+    t = c[3] + ((u * t + R30) >> 30);
+    t = c[2] + ((u * t + R30) >> 30);
+    t = c[1] + ((u * t + R30) >> 30);
+    return c[0] + ((u * t + R30) >> 30);
+}
+
+static int in_series(int32_t theta) { return -SERIES_LIMIT_Q24 < theta && theta < SERIES_LIMIT_Q24; }
+
+/* theta 2^6 (Q30) and its square (Q30) for the series branch, |theta| < 0.5 */
+static int64_t series_u(int32_t theta, int64_t *t)
+{
+    *t = (int64_t)theta * 64;
+    return (*t * *t + R30) >> 30;
+}
+
+int32_t cc_f1_q30(int32_t theta, int32_t sin_q30, int32_t cos_q30)
+{
+    int64_t t;
+    (void)sin_q30;
+    if (in_series(theta)) {
+        int64_t u = series_u(theta, &t);
+        return (int32_t)((t * poly4_q30(F1, u) + R30) >> 30);
+    }
+    return div_q_i64((int64_t)Q30_ONE - cos_q30, theta, 24);
+}
+
+int32_t cc_f2_q30(int32_t theta, int32_t sin_q30, int32_t cos_q30)
+{
+    int64_t t;
+    (void)cos_q30;
+    if (in_series(theta)) {
+        return (int32_t)poly4_q30(F2, series_u(theta, &t));
+    }
+    return div_q(sin_q30, theta, 24);
+}
+
+int32_t cc_f1p_q30(int32_t theta, int32_t sin_q30, int32_t f1_q30)
+{
+    int64_t t;
+    if (in_series(theta)) {
+        return (int32_t)poly4_q30(F1P, series_u(theta, &t));
+    }
+    return div_q_i64((int64_t)sin_q30 - f1_q30, theta, 24);
+}
+
+int32_t cc_f2p_q30(int32_t theta, int32_t cos_q30, int32_t f2_q30)
+{
+    int64_t t;
+    if (in_series(theta)) {
+        int64_t u = series_u(theta, &t);
+        return (int32_t)((t * poly4_q30(F2P, u) + R30) >> 30);
+    }
+    return div_q_i64((int64_t)cos_q30 - f2_q30, theta, 24);
+}
+
+int32_t cc_theta_q24(int32_t k, int32_t s) { return sat32(((int64_t)k * s + R24) >> 24); }
+
+void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3])
+{
+    int32_t theta = cc_theta_q24(k, s);
+    int32_t st;
+    int32_t ct;
+    int32_t sn;
+    int32_t c;
+    int64_t radial;
+    q24_sin_cos_q30(theta, &st, &ct);
+    q24_sin_cos_q30(phi, &sn, &c);
+    radial = ((int64_t)s * cc_f1_q30(theta, st, ct) + R30) >> 30; /* Q24: s f1, |.| <= 2^32 */
+    out3[0] = sat32((sn * radial + R30) >> 30);
+    out3[1] = sat32(-((c * radial + R30) >> 30));
+    out3[2] = sat32(((int64_t)s * cc_f2_q30(theta, st, ct) + R30) >> 30);
+}
+
+void cc_rotation_q30(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
+{
+    int32_t theta = cc_theta_q24(k, s);
+    int32_t st;
+    int32_t ct;
+    int32_t sn;
+    int32_t c;
+    q24_sin_cos_q30(theta, &st, &ct);
+    q24_sin_cos_q30(phi, &sn, &c);
+    /* products of two values within +-2^30: every entry within +-2^30 */
+    out9[0] = c;
+    out9[1] = (int32_t)(-(((int64_t)sn * ct + R30) >> 30));
+    out9[2] = (int32_t)(((int64_t)sn * st + R30) >> 30);
+    out9[3] = sn;
+    out9[4] = (int32_t)(((int64_t)c * ct + R30) >> 30);
+    out9[5] = (int32_t)(-(((int64_t)c * st + R30) >> 30));
+    out9[6] = 0;
+    out9[7] = st;
+    out9[8] = ct;
+}
+
+void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
+{
+    int32_t theta = cc_theta_q24(k, s);
+    int32_t st;
+    int32_t ct;
+    int32_t sn;
+    int32_t c;
+    int32_t f1;
+    int32_t f2;
+    int32_t f1p;
+    int32_t f2p;
+    int64_t s2;
+    int64_t ds2_f1p;
+    int64_t radial;
+    q24_sin_cos_q30(theta, &st, &ct);
+    q24_sin_cos_q30(phi, &sn, &c);
+    f1 = cc_f1_q30(theta, st, ct);
+    f2 = cc_f2_q30(theta, st, ct);
+    f1p = cc_f1p_q30(theta, st, f1);
+    f2p = cc_f2p_q30(theta, ct, f2);
+    s2 = ((int64_t)s * s + R24) >> 24;   /* Q24, <= 2^38 */
+    ds2_f1p = mul_shr(s2, f1p, 30);      /* Q24, <= 2^39 */
+    radial = ((int64_t)s * f1 + R30) >> 30; /* Q24: s f1 */
+    out9[0] = sat32(mul_shr(sn, ds2_f1p, 30));
+    out9[1] = sat32((c * radial + R30) >> 30);
+    out9[2] = sat32(((int64_t)sn * st + R36) >> 36);
+    out9[3] = sat32(-mul_shr(c, ds2_f1p, 30));
+    out9[4] = sat32((sn * radial + R30) >> 30);
+    out9[5] = sat32(-(((int64_t)c * st + R36) >> 36));
+    out9[6] = sat32(mul_shr(s2, f2p, 30));
+    out9[7] = 0;
+    out9[8] = sat32(((int64_t)ct + 32) >> 6);
+}
+
+/* Ranges for any int32 input: |f| <= 2^31, |v'x|, |v'y| <= 2^32 + 1, |b| <= 2^38, s2 <= 2^38,
+ * s4 <= 2^52, m11 in [-2^31, 2^33 + 2^31], |m12| <= 2^32, m22 in [-2^31, 2^32], |r1| <= 2^34,
+ * |r2| <= 2^33, |det| < 2^37, numerators < 2^37: every value fits int64, the products
+ * b v'x, b^2, s2^2, m11 m22, m12^2, m r go through the exact wide forms. */
+void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3])
+{
+    int32_t theta = cc_theta_q24(k, s);
+    int32_t st;
+    int32_t ct;
+    int32_t sn;
+    int32_t c;
+    int32_t f1;
+    int32_t f2;
+    int64_t f1p;
+    int64_t f2p;
+    int64_t st_col;
+    int64_t ct_col;
+    int64_t vx;
+    int64_t vy;
+    int64_t vz = v3[2];
+    int64_t b;
+    int64_t s2;
+    int64_t s4;
+    int64_t m11;
+    int64_t m12;
+    int64_t m22;
+    int64_t r1;
+    int64_t r2;
+    int64_t det;
+    int32_t x1;
+    q24_sin_cos_q30(theta, &st, &ct);
+    q24_sin_cos_q30(phi, &sn, &c);
+    f1 = cc_f1_q30(theta, st, ct);
+    f2 = cc_f2_q30(theta, st, ct);
+    f1p = free3[0] ? cc_f1p_q30(theta, st, f1) : 0;
+    f2p = free3[0] ? cc_f2p_q30(theta, ct, f2) : 0;
+    st_col = free3[2] ? st : 0;
+    ct_col = free3[2] ? ct : 0;
+    /* v' = Rz(-phi) v (Q24) */
+    vx = ((int64_t)c * v3[0] + (int64_t)sn * v3[1] + R30) >> 30;
+    vy = ((int64_t)c * v3[1] - (int64_t)sn * v3[0] + R30) >> 30;
+    /* phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 */
+    b = free3[1] ? ((int64_t)s * f1 + R24) >> 24 : 0;
+    out3[1] = div_wide_q30_wide(wide_mul(b, vx),
+                                wide_add(wide_mul(b, b), wide_mul(damp3_q30[1], Q30_ONE)));
+    /* (k, s): 2x2 DLS on the column-scaled block, unknowns (s^2 k_dot, s_dot) */
+    s2 = ((int64_t)s * s + R24) >> 24;
+    s4 = mul_shr(s2, s2, 24);
+    m11 = (int64_t)(((uint64_t)(f1p * f1p) + (uint64_t)(f2p * f2p) + (uint64_t)R30) >> 30)
+          + div_q_i64(damp3_q30[0], s4, 24);
+    m12 = (f1p * st_col + f2p * ct_col + R30) >> 30;
+    m22 = ((st_col * st_col + ct_col * ct_col + R30) >> 30) + damp3_q30[2];
+    r1 = dot2_shr(f2p, vz, -f1p, vy, 30);
+    r2 = (ct_col * vz - st_col * vy + R30) >> 30;
+    det = dot2_shr(m11, m22, -m12, m12, 30);
+    x1 = div_q_i64(dot2_shr(m22, r1, -m12, r2, 30), det, 30);
+    out3[2] = div_q_i64(dot2_shr(m11, r2, -m12, r1, 30), det, 30);
+    out3[0] = div_q_i64(x1, s2, 24);
+}
+
+/* 1 if the twin (-k, phi + pi) lies nearer the hint: |wrap(phi - hint)| > pi/2 */
+static int far_from_hint(int32_t phi, int32_t phi_hint)
+{
+    int64_t delta = wrap_angle_i64((int64_t)phi - phi_hint);
+    return delta > (PI_Q24 >> 1) || delta < -(PI_Q24 >> 1);
+}
+
+/* s from the chord |p| = s f2(theta / 2), then k = theta / s -> out3 */
+static void arc_from_chord(const int32_t p3[3], int32_t theta, int32_t phi, int32_t out3[3])
+{
+    int32_t half = theta >> 1;
+    int32_t sh;
+    int32_t ch;
+    int32_t g;
+    uint64_t chord;
+    int32_t s;
+    q24_sin_cos_q30(half, &sh, &ch);
+    g = cc_f2_q30(half, sh, ch); /* chord / arc */
+    chord = isqrt_u64((uint64_t)((int64_t)p3[0] * p3[0]) + (uint64_t)((int64_t)p3[1] * p3[1])
+                      + (uint64_t)((int64_t)p3[2] * p3[2])); /* < 2^32 */
+    s = div_q_i64((int64_t)chord, g, 30);
+    out3[0] = div_q(theta, s, 24);
+    out3[1] = phi;
+    out3[2] = s;
+}
+
+int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, int32_t out3[3])
+{
+    int64_t a = r9[2];              /* sin(theta) sin(phi) */
+    int64_t b = -(int64_t)r9[5];    /* sin(theta) cos(phi) */
+    int64_t cz = r9[8];             /* cos(theta) */
+    uint64_t sin_abs = isqrt_u64((uint64_t)(a * a) + (uint64_t)(b * b)); /* Q30 */
+    int32_t status = IK_OK;
+    int32_t theta;
+    int32_t phi;
+    if (sin_abs < STRAIGHT_SIN_Q30) {
+        int32_t sp;
+        int32_t cp;
+        phi = wrap_angle_q24(phi_hint);
+        q24_sin_cos_q30(phi, &sp, &cp);
+        theta = atan2_q24((a * sp + b * cp + R30) >> 30, cz); /* sin(theta) cos(dphi) */
+        status = IK_STRAIGHT;
+    } else {
+        theta = atan2_q24((int64_t)sin_abs, cz);
+        phi = atan2_q24(a, b);
+        if (far_from_hint(phi, phi_hint)) {
+            phi = wrap_angle_q24(phi + PI_Q24);
+            theta = -theta;
+        }
+    }
+    arc_from_chord(p3, theta, phi, out3);
+    return status;
+}
+
+int32_t cc_ik_position_q24(const int32_t p3[3], int32_t phi_hint, int32_t out3[3])
+{
+    uint64_t radial = isqrt_u64((uint64_t)((int64_t)p3[0] * p3[0])
+                                + (uint64_t)((int64_t)p3[1] * p3[1]));
+    int32_t theta = atan2_q24((int64_t)radial, p3[2]) * 2; /* |atan2| <= pi */
+    int32_t status = IK_OK;
+    int32_t phi;
+    if (radial < STRAIGHT_RADIAL_Q24) {
+        phi = wrap_angle_q24(phi_hint);
+        status = IK_STRAIGHT;
+    } else {
+        phi = atan2_q24(p3[0], -(int64_t)p3[1]);
+        if (far_from_hint(phi, phi_hint)) {
+            phi = wrap_angle_q24(phi + PI_Q24);
+            theta = -theta;
+        }
+    }
+    arc_from_chord(p3, theta, phi, out3);
+    return status;
+}
