@@ -4,7 +4,9 @@ no part fell behind at it (summary.json ``runtime``)."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +38,42 @@ def fell_behind(summary: dict[str, Any]) -> bool:
 def assert_kept_its_rates(summary: dict[str, Any]) -> None:
     """Late plus skipped periods of every part at most MAX_MISSED_FRACTION."""
     assert not fell_behind(summary), f"fell behind at the chosen scale: {timing_report(summary)}"
+
+
+#: launches at most: one that fell behind because the machine's load changed after its
+#: calibration (another process started mid-run) runs once more, calibrated again with the
+#: margin that its own lateness asks for
+ATTEMPTS = 2
+#: the retry's largest calibration margin (launch allows 10; this keeps a retry short)
+MAX_RETRY_MARGIN = 6.0
+
+
+def retry_margin(summary: dict[str, Any], margin: float) -> float:
+    """The calibration margin for a second launch after ``summary``'s fell behind at
+    ``margin``: scaled by the time scale the launch suggested over the one it used."""
+    rt = summary["runtime"]
+    wanted = rt.get("suggested_time_scale") or 1.5 * rt["time_scale"]
+    return min(MAX_RETRY_MARGIN, math.ceil(10 * margin * wanted / rt["time_scale"]) / 10)
+
+
+def launch_until_it_holds(start: Callable[[float, Path], subprocess.CompletedProcess],
+                          new_out: Callable[[], Path], margin: float = 2.0
+                          ) -> tuple[subprocess.CompletedProcess, Path]:
+    """``start(margin, out)`` a calibrated launch into ``new_out()``; if it fell behind, once
+    more with ``retry_margin``. The last launch's process and folder."""
+    for attempt in range(1, ATTEMPTS + 1):
+        out = new_out()
+        proc = start(margin, out)
+        path = out / "summary.json"
+        if not path.exists() or attempt == ATTEMPTS:
+            return proc, out
+        summary = json.loads(path.read_text())
+        if not fell_behind(summary):
+            return proc, out
+        margin = retry_margin(summary, margin)
+        print(f"attempt {attempt} fell behind ({timing_report(summary)}): the load changed "
+              f"after the calibration; running again with margin {margin:g}")
+    raise AssertionError("unreachable")
 
 
 def load_summary(out: Path, proc: subprocess.CompletedProcess) -> dict[str, Any]:

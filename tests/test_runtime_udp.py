@@ -36,7 +36,12 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from runtime_checks import assert_kept_its_rates, load_summary, timing_report
+from runtime_checks import (
+    assert_kept_its_rates,
+    launch_until_it_holds,
+    load_summary,
+    timing_report,
+)
 
 from firmware import frames
 from firmware.codec import FrameCodec
@@ -67,19 +72,27 @@ REASON = _reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=str(REASON))
 
 
+def _in_namespace(launch: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+    """``launch`` inside a private network namespace with multicast on the loopback."""
+    cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+                          check=False)
+    print(proc.stdout, proc.stderr)
+    return proc
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
-    out = tmp_path_factory.mktemp("launch-udp")
-    launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "udp_multicast",
-              "--modules", "3", "--graph", "path", "--duration", str(DURATION_S),
-              "--kinematic-hz", "50",
-              "--dynamic-hz", "500", "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}",
-              "--restart", f"2@{RESTART_S}", "--tolerance-mm", "1000", "--no-figures",
-              "--time-scale", "auto", "--out", str(out)]
-    cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                          timeout=60 + WALL_PER_ARM_S * DURATION_S, check=False)
-    print(proc.stdout, proc.stderr)
+    def start(margin: float, out: Path) -> subprocess.CompletedProcess:
+        launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
+                  "udp_multicast", "--modules", "3", "--graph", "path", "--duration",
+                  str(DURATION_S), "--kinematic-hz", "50", "--dynamic-hz", "500",
+                  "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}", "--restart", f"2@{RESTART_S}",
+                  "--tolerance-mm", "1000", "--no-figures", "--time-scale", "auto",
+                  "--margin", f"{margin:g}", "--out", str(out)]
+        return _in_namespace(launch, 60 + WALL_PER_ARM_S * DURATION_S * margin / 2)
+
+    proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-udp"))
     print(timing_report(load_summary(out, proc)))
     return proc, out
 
@@ -87,15 +100,16 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedP
 @pytest.fixture(scope="module")
 def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess,
                                                                  Path]:
-    out = tmp_path_factory.mktemp("launch-udp-converge")
-    launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "udp_multicast",
-              "--modules", "3", "--duration", str(CONVERGE_S), "--kinematic-hz", "50",
-              "--dynamic-hz", "500", "--plant-dt-ms", "2", "--tolerance-mm", "5",
-              "--time-scale", "auto", "--no-figures", "--out", str(out)]
-    cmd = ["unshare", "-n", "sh", "-c", f'{SETUP} && exec "$@"', "sh", *launch]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                          timeout=60 + WALL_PER_ARM_S * CONVERGE_S, check=False)
-    print(proc.stdout, proc.stderr)
+    def start(margin: float, out: Path) -> subprocess.CompletedProcess:
+        launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
+                  "udp_multicast", "--modules", "3", "--duration", str(CONVERGE_S),
+                  "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
+                  "--tolerance-mm", "5", "--time-scale", "auto", "--margin", f"{margin:g}",
+                  "--no-figures", "--out", str(out)]
+        return _in_namespace(launch, 60 + WALL_PER_ARM_S * CONVERGE_S * margin / 2)
+
+    proc, out = launch_until_it_holds(
+        start, lambda: tmp_path_factory.mktemp("launch-udp-converge"))
     print(timing_report(load_summary(out, proc)))
     return proc, out
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import shlex
 import shutil
@@ -44,7 +43,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from runtime_checks import assert_kept_its_rates, fell_behind, timing_report
+from runtime_checks import (
+    ATTEMPTS,
+    assert_kept_its_rates,
+    fell_behind,
+    retry_margin,
+    timing_report,
+)
 from vcan import guest, record
 
 from firmware import frames
@@ -89,15 +94,9 @@ def dilated_dbc(path: Path, time_scale: float) -> Path:
     return path
 
 
-#: guest runs at most: a run that fell behind because the host's load changed after its
-#: calibration (another process started mid-run) runs once more, calibrated again with the
-#: margin that its own lateness asks for
-ATTEMPTS = 2
 #: the calibration's margin in the guest: the emulated guest shares the host's CPUs with
 #: whatever else runs there, so it keeps more headroom than launch's default 2
 MARGIN = 3.0
-#: the retry's largest margin: two guest runs stay well within CI's 20 minutes
-MAX_MARGIN = 6.0
 
 
 def _guest_run(out: Path, margin: float) -> tuple[guest.GuestResult, float]:
@@ -144,9 +143,7 @@ def guest_launch(tmp_path_factory: pytest.TempPathFactory) -> tuple[guest.GuestR
         print(timing_report(data))
         if not fell_behind(data) or attempt == ATTEMPTS:
             break
-        rt = data["runtime"]
-        wanted = rt.get("suggested_time_scale") or 1.5 * rt["time_scale"]
-        margin = min(MAX_MARGIN, math.ceil(10 * margin * wanted / rt["time_scale"]) / 10)
+        margin = retry_margin(data, margin)
         print(f"attempt {attempt} fell behind (the load changed after the calibration): "
               f"running again with margin {margin:g}")
     return res, out, wall
