@@ -1,0 +1,219 @@
+/* The family arm's world tip Jacobian: see family_jacobian.h and firmware/family_jacobian.py
+ * (the reference, with the recursion). */
+#include "family_jacobian.h"
+
+#include <stddef.h>
+
+#include "cc_kinematics.h"
+#include "fixmath.h"
+#include "linalg3.h"
+
+#define R24 INT64_C(8388608)
+#define R30 INT64_C(536870912)
+#define HALF_UNIT INT32_C(8388608) /* 1 << 23: the formation model's half unit vectors */
+
+/* floor((p0 + p1 + p2 + 2^(n-1)) / 2^n), 1 <= n <= 30, exactly, for |p_i| <= 2^62: each
+ * product is split as h 2^n + l with 0 <= l < 2^n, so the sum (up to 3 2^62, as Python's
+ * ints form it) is never formed in int64 */
+static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
+{
+    int64_t mask = (INT64_C(1) << n) - 1;
+    int64_t high = (p0 >> n) + (p1 >> n) + (p2 >> n);
+    int64_t low = (p0 & mask) + (p1 & mask) + (p2 & mask) + (INT64_C(1) << (n - 1));
+    return high + (low >> n);
+}
+
+/* R (x cross t) = R (0, -t_z, t_y) (Q24): -t_z is 2^31 for t_z = INT32_MIN, which the
+ * Python's list holds and linalg3's int32 interface cannot, so the product is formed here
+ * (the same sum as mat3_vec_q30_q24) */
+static void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
+{
+    int64_t minus_tz = -(int64_t)t3[2];
+    int row;
+    for (row = 0; row < 3; row++) {
+        out3[row] = sat32(sum3_shr(0, r9[3 * row + 1] * minus_tz,
+                                   (int64_t)r9[3 * row + 2] * t3[1], 30));
+    }
+}
+
+/* floor((a xa + b xb + c xc + 2^22) / 2^23) exactly for |a|, |c| <= 2^38 + 1, |b| <= 2^31:
+ * a xa and c xc may pass int64, so a = ah 2^23 + al with 0 <= al < 2^23 (c alike); then
+ * |al xa|, |cl xc| < 2^54, |b xb| <= 2^62 and the low sum fits */
+static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c, int32_t xc)
+{
+    int64_t ah = a >> 23;
+    int64_t al = a - ah * HALF_UNIT;
+    int64_t ch = c >> 23;
+    int64_t cl = c - ch * HALF_UNIT;
+    int64_t low = al * xa + cl * xc + b * xb + (INT64_C(1) << 22);
+    return ah * xa + ch * xc + (low >> 23);
+}
+
+void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, int32_t out9[9], int32_t tip3[3])
+{
+    int32_t p2[2][3];
+    int32_t r2[2][9];
+    int32_t j2[2][9];
+    int32_t t[3];
+    int32_t rt[3];
+    int32_t rxt[3];
+    int32_t d[9];
+    int32_t d_next[9];
+    int32_t dist;
+    int i;
+    cc_tip_q24(k, phi, s, p2[0]);
+    cc_rotation_q30(k, phi, s, r2[0]);
+    cc_jacobian_q24(k, phi, s, j2[0]);
+    cc_tip_q24(neg_sat(k), neg_sat(phi), s, p2[1]);
+    cc_rotation_q30(neg_sat(k), neg_sat(phi), s, r2[1]);
+    cc_jacobian_q24(neg_sat(k), neg_sat(phi), s, j2[1]);
+    for (i = 0; i < 9; i++) {
+        d[i] = 0;
+    }
+    t[0] = 0;
+    t[1] = 0;
+    t[2] = 0;
+    for (dist = 0; dist < modules; dist++) {
+        int member = (alternating != 0 && (dist & 1) != 0) ? 1 : 0;
+        const int32_t *r = r2[member];
+        const int32_t *jp = j2[member];
+        const int32_t *p = p2[member];
+        int64_t km = member ? -(int64_t)k : (int64_t)k; /* 2^31 for k = INT32_MIN, as Python */
+        int row;
+        mat3_vec_q30_q24(r, t, rt);     /* R t */
+        rot_x_cross(r, t, rxt);         /* R (x cross t) */
+        mat3_mul_q30_qn(r, d, d_next);  /* R D */
+        for (row = 0; row < 3; row++) {
+            int64_t x = rxt[row];
+            int64_t col0 = jp[3 * row] + (((int64_t)s * x + R24) >> 24);
+            int64_t col1;
+            int64_t col2 = jp[3 * row + 2] + ((km * x + R24) >> 24);
+            if (row == 0) {
+                col1 = (int64_t)jp[1] - rt[1];
+            } else if (row == 1) {
+                col1 = (int64_t)jp[4] + rt[0];
+            } else {
+                col1 = jp[7];
+            }
+            if (member) {
+                col0 = -col0;
+                col1 = -col1;
+            }
+            d[3 * row] = sat32(col0 + d_next[3 * row]);
+            d[3 * row + 1] = sat32(col1 + d_next[3 * row + 1]);
+            d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
+        }
+        t[0] = sat32((int64_t)p[0] + rt[0]);
+        t[1] = sat32((int64_t)p[1] + rt[1]);
+        t[2] = sat32((int64_t)p[2] + rt[2]);
+    }
+    for (i = 0; i < 9; i++) {
+        out9[i] = d[i];
+    }
+    tip3[0] = t[0];
+    tip3[1] = t[1];
+    tip3[2] = t[2];
+}
+
+int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t out3[3])
+{
+    const int32_t *ref = p_ref + (ptrdiff_t)3 * j;
+    in3[0] = ref[0];
+    in3[1] = ref[1];
+    in3[2] = ref[2];
+    cc_ik_position_q24(in3, 0, out3);
+    return out3[1];
+}
+
+void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], int32_t out9[9], int32_t tip3[3])
+{
+    static const int32_t free3[3] = {1, 1, 1};
+    int32_t p_n[3];
+    int32_t j_n[9];
+    int32_t p_f[3];
+    int32_t q_f[3];
+    int32_t r_f[9];
+    int32_t t[3];
+    int32_t rt[3];
+    int32_t rxt[3];
+    int32_t d[9];
+    int32_t d_next[9];
+    int32_t unit[3];
+    int32_t x[3];
+    int32_t tmp3[3];
+    int32_t q_h[3];
+    int32_t j;
+    int row;
+    int i;
+    cc_tip_q24(k, phi, s, p_n);
+    cc_jacobian_q24(k, phi, s, j_n);
+    t[0] = p_n[0];
+    t[1] = p_n[1];
+    t[2] = p_n[2];
+    for (i = 0; i < 9; i++) {
+        d[i] = (i & 3) == 0 ? Q24_ONE : 0;
+    }
+    /* modules < 2: no module but the leader, the loop (and p_ref) untouched */
+    for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
+        const int32_t *ref_n = p_ref + (ptrdiff_t)3 * (modules - 1);
+        const int32_t *ref_j = p_ref + (ptrdiff_t)3 * j;
+        int32_t hint;
+        int32_t kj;
+        int32_t sj;
+        int c;
+        int e;
+        for (c = 0; c < 3; c++) {
+            p_f[c] = sat32((int64_t)p_n[c] - ref_n[c] + ref_j[c]);
+        }
+        hint = branch_hint_q24(p_ref, j, tmp3, q_h);
+        cc_ik_position_q24(p_f, hint, q_f);
+        kj = q_f[0];
+        sj = q_f[2];
+        cc_tip_q24(kj, q_f[1], sj, p_f);
+        cc_rotation_q30(kj, q_f[1], sj, r_f);
+        mat3_vec_q30_q24(r_f, t, rt);
+        rot_x_cross(r_f, t, rxt);
+        mat3_mul_q30_qn(r_f, d, d_next); /* R_j D */
+        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range) */
+        for (e = 0; e < 3; e++) {
+            unit[0] = 0;
+            unit[1] = 0;
+            unit[2] = 0;
+            unit[e] = HALF_UNIT;
+            cc_dls_solve_q24(kj, q_f[1], sj, damp3_q30, unit, x, free3);
+            for (row = 0; row < 3; row++) {
+                int64_t zrt;
+                int64_t sx = ((int64_t)sj * rxt[row] + R24) >> 24;
+                int64_t kx = ((int64_t)kj * rxt[row] + R24) >> 24;
+                int64_t ident = row == e ? Q24_ONE : 0;
+                if (row == 0) {
+                    zrt = -(int64_t)rt[1];
+                } else if (row == 1) {
+                    zrt = rt[0];
+                } else {
+                    zrt = 0;
+                }
+                /* x 2: half unit */
+                d[3 * row + e] = sat32(ident + mx_shr23(sx, x[0], zrt, x[1], kx, x[2])
+                                       + d_next[3 * row + e]);
+            }
+        }
+        t[0] = sat32((int64_t)p_f[0] + rt[0]);
+        t[1] = sat32((int64_t)p_f[1] + rt[1]);
+        t[2] = sat32((int64_t)p_f[2] + rt[2]);
+    }
+    /* J = D J_p,N (Q24 x Q24) */
+    for (row = 0; row < 3; row++) {
+        int32_t a0 = d[3 * row];
+        int32_t a1 = d[3 * row + 1];
+        int32_t a2 = d[3 * row + 2];
+        int c;
+        for (c = 0; c < 3; c++) {
+            out9[3 * row + c] = sat32(sum3_shr((int64_t)a0 * j_n[c], (int64_t)a1 * j_n[3 + c],
+                                               (int64_t)a2 * j_n[6 + c], 24));
+        }
+    }
+    tip3[0] = t[0];
+    tip3[1] = t[1];
+    tip3[2] = t[2];
+}
