@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import pytest
+from c_checks import core  # noqa: F401 - the C firmware fixture of tests/test_c_*.py
 
 #: test files that run in wall-clock time (file name prefixes)
 WALL_CLOCK: tuple[str, ...] = ("test_livefaults", "test_runtime_", "test_vcan_")

@@ -7,21 +7,9 @@ from __future__ import annotations
 import os
 import random
 
-import pytest
-from test_c_fixmath import unavailable
-
 from firmware import e2e
-from hil_sim import cfirmware
 
 SAMPLES = int(os.environ.get("SOFTARM_C_SAMPLES", "10000"))
-
-
-@pytest.fixture(scope="module")
-def c():
-    try:
-        return cfirmware.load()
-    except cfirmware.CBuildError as exc:
-        unavailable(str(exc))
 
 
 def frames(rng: random.Random, count: int):
@@ -32,8 +20,8 @@ def frames(rng: random.Random, count: int):
         yield bytearray(rng.randbytes(length)), length, rng.randrange(0x800)
 
 
-def test_crcs_and_counter_are_bit_exact(c):
-    lib, ffi = c
+def test_crcs_and_counter_are_bit_exact(core):
+    lib, ffi = core
     rng = random.Random(8)
     for buf, length, data_id in frames(rng, SAMPLES):
         cbuf = ffi.from_buffer("uint8_t[]", buf)
@@ -52,8 +40,8 @@ def test_crcs_and_counter_are_bit_exact(c):
     assert [lib.next_counter(k) for k in range(16)] == [e2e.next_counter(k) for k in range(16)]
 
 
-def test_command_check_is_bit_exact(c):
-    lib, _ = c
+def test_command_check_is_bit_exact(core):
+    lib, _ = core
     rng = random.Random(9)
     for _ in range(SAMPLES):
         args = (rng.randrange(3), rng.randrange(3), rng.randrange(3), rng.randint(1, 64),

@@ -26,10 +26,10 @@ import os
 import random
 import shutil
 import subprocess
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from c_checks import angle, any_i32, i32_tuple, q24, unavailable
 
 from firmware import cc_kinematics as ck
 from firmware import family_jacobian as fj
@@ -53,26 +53,6 @@ N_MAX = 64
 #: what an output array holds before the call
 SENTINEL = 0x5A5A5A5A
 NAMES = ("family_jacobian_q24", "branch_hint_q24", "formation_family_jacobian_q24")
-
-
-def unavailable(reason: str) -> None:
-    """Skip with the reason; under CI=true the C core is required: fail."""
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"C firmware required under CI: {reason}")
-    pytest.skip(reason)
-
-
-@pytest.fixture(scope="module")
-def core():
-    """(lib, ffi) of the C firmware."""
-    try:
-        return cfirmware.load()
-    except cfirmware.CBuildError as exc:
-        unavailable(str(exc))
-
-
-def q24(value: float) -> int:
-    return round(value * Q24)
 
 
 # --- calling both sides -------------------------------------------------------------------
@@ -119,22 +99,6 @@ def call_c(core, name: str, inputs: tuple) -> tuple:
 
 
 # --- inputs of the firmware's domain ------------------------------------------------------
-
-def any_i32(r: random.Random) -> int:
-    """An int32 of any magnitude: half uniform over int32, half log-uniform in magnitude."""
-    value = r.randint(I32_MIN, I32_MAX)
-    return value if r.random() < 0.5 else value >> r.randint(0, 31)
-
-
-def angle(r: random.Random) -> int:
-    """A bending-plane angle in (-pi, pi], a fifth of them within 4 LSB of +-pi or 0."""
-    u = r.random()
-    if u < 0.1:
-        return r.choice((PI, -PI + 1)) - r.randint(0, 4) * (1 if r.random() < 0.5 else -1)
-    if u < 0.2:
-        return r.randint(-4, 4)
-    return r.randint(-PI + 1, PI)
-
 
 def configuration(r: random.Random) -> tuple[int, int, int]:
     """(k, phi, s) Q24 of the leader's q: the default box, the paper law's box, straight, the
@@ -196,10 +160,6 @@ def agent_damping(r: random.Random) -> tuple[int, int, int]:
     law = r.choice(("default", "paper"))
     damping = r.choice((0.05, 0.05, r.uniform(1e-3, 1.0)))
     return tuple(AgentConfig(modules=2, index=2, law=law, damping=damping).damp_own_q30)
-
-
-def i32_tuple(n: int) -> Callable[[random.Random], tuple]:
-    return lambda r: tuple(any_i32(r) for _ in range(n))
 
 
 def not_min(r: random.Random) -> int:

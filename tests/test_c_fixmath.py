@@ -17,6 +17,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from c_checks import unavailable
 
 from firmware import fixmath as fm
 from hil_sim import cfirmware
@@ -30,19 +31,10 @@ I32 = (0, 1, -1, 2, -2, fm.INT32_MAX, fm.INT32_MIN, fm.INT32_MAX - 1, fm.INT32_M
        fm.HALF_PI_Q24, -fm.HALF_PI_Q24, fm.PI_Q24 // 4, -fm.PI_Q24 // 4)
 
 
-def unavailable(reason: str) -> None:
-    """Skip with the reason; under CI=true the C core is required: fail."""
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"C firmware required under CI: {reason}")
-    pytest.skip(reason)
-
-
 @pytest.fixture(scope="module")
-def lib():
-    try:
-        return cfirmware.load()[0]
-    except cfirmware.CBuildError as exc:
-        unavailable(str(exc))
+def lib(core):
+    """The C firmware's functions."""
+    return core[0]
 
 
 def compiler() -> str:

@@ -24,11 +24,11 @@ import os
 import random
 import shutil
 import subprocess
-from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 
 import pytest
+from c_checks import angle, any_i32, i32_tuple, q24, unavailable
 
 from firmware import cc_kinematics as ck
 from firmware import fixmath as fm
@@ -60,26 +60,6 @@ ARRAYS = {"m9": 9, "a9": 9, "b9": 9, "jn9": 9, "r9": 9, "out9": 9, "v3": 3, "w3"
 MODULES = {name: mod for mod in (la, ck) for name, obj in vars(mod).items()
            if inspect.isfunction(obj) and obj.__module__ == mod.__name__
            and not name.startswith("_")}
-
-
-def unavailable(reason: str) -> None:
-    """Skip with the reason; under CI=true the C core is required: fail."""
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"C firmware required under CI: {reason}")
-    pytest.skip(reason)
-
-
-@pytest.fixture(scope="module")
-def core():
-    """(lib, ffi) of the C firmware."""
-    try:
-        return cfirmware.load()
-    except cfirmware.CBuildError as exc:
-        unavailable(str(exc))
-
-
-def q24(value: float) -> int:
-    return round(value * Q24)
 
 
 # --- calling both sides -------------------------------------------------------------------
@@ -121,22 +101,6 @@ def call_c(core, name: str, inputs: tuple) -> tuple:
 
 
 # --- inputs of the firmware's domain ------------------------------------------------------
-
-def any_i32(r: random.Random) -> int:
-    """An int32 of any magnitude: half uniform over int32, half log-uniform in magnitude."""
-    value = r.randint(I32_MIN, I32_MAX)
-    return value if r.random() < 0.5 else value >> r.randint(0, 31)
-
-
-def angle(r: random.Random) -> int:
-    """A bending-plane angle in (-pi, pi], a fifth of them within 4 LSB of +-pi or 0."""
-    u = r.random()
-    if u < 0.1:
-        return r.choice((PI, -PI + 1)) - r.randint(0, 4) * (1 if r.random() < 0.5 else -1)
-    if u < 0.2:
-        return r.randint(-4, 4)
-    return r.randint(-PI + 1, PI)
-
 
 def configuration(r: random.Random) -> tuple[int, int, int]:
     """(k, phi, s) Q24 as the laws see it: the default box, the paper law's box, straight,
@@ -294,10 +258,6 @@ def ik_position_inputs(r: random.Random) -> tuple:
     else:
         p = (r.randint(-24, 24), r.randint(-24, 24), q24(r.uniform(-0.3, 0.3)))
     return p, r.choice((0, angle(r), r.randint(-HALF_PI, HALF_PI)))
-
-
-def i32_tuple(n: int) -> Callable[[random.Random], tuple]:
-    return lambda r: tuple(any_i32(r) for _ in range(n))
 
 
 def flags(r: random.Random) -> tuple[int, int, int]:

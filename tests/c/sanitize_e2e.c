@@ -4,16 +4,7 @@
 #include <stdio.h>
 
 #include "e2e.h"
-
-static uint64_t state = UINT64_C(0xD1B54A32D192ED03);
-
-static uint64_t next_u64(void)
-{
-    state ^= state << 13;
-    state ^= state >> 7;
-    state ^= state << 17;
-    return state;
-}
+#include "stream.h"
 
 int main(void)
 {

@@ -4,16 +4,7 @@
 #include <stdio.h>
 
 #include "fixmath.h"
-
-static uint64_t state = UINT64_C(0x9E3779B97F4A7C15);
-
-static uint64_t next_u64(void)
-{
-    state ^= state << 13;
-    state ^= state >> 7;
-    state ^= state << 17;
-    return state;
-}
+#include "stream.h"
 
 static int32_t next_i32(void) { return (int32_t)(uint32_t)next_u64(); }
 
