@@ -219,9 +219,11 @@ def test_asc_without_end_triggerblock_is_truncated(
     with pytest.raises(TruncatedLog, match="ends without 'End TriggerBlock'"):
         read_log(path)
     _report_fails(path, capsys, f"{path}:{len(lines) - 1}")
-    text = good["asc"].read_text()
-    half = _write(tmp_path / "half.asc", text[: len(text) // 2])
-    last = len(half.read_text().splitlines())  # the cut line
+    middle = len(lines) // 2
+    cut_line = lines[middle][:12]  # "   1.098000 " : a frame line cut in its timestamp
+    assert cut_line.strip(), cut_line
+    half = _write(tmp_path / "half.asc", "".join(lines[:middle]) + cut_line)
+    last = middle + 1  # the cut line
     with pytest.raises(TruncatedLog, match=f"half.asc:{last}: truncated"):
         read_log(half)
     _report_fails(half, capsys, f"{half}:{last}")
