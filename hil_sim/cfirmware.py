@@ -26,6 +26,12 @@ MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
 CFLAGS: tuple[str, ...] = ("-std=c99", "-O2")
 _PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
+#: an object-like integer constant (include guards have no value and are left out)
+_CONSTANT = re.compile(r"^#define ([A-Z][A-Z_0-9]*)[ \t]+[^\s/]", re.MULTILINE)
+#: a struct definition at the start of a line, up to its closing ``};``
+_STRUCT = re.compile(r"^struct \w+ \{.*?^\};", re.MULTILINE | re.DOTALL)
+_COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
+_ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
 
 
 class CBuildError(RuntimeError):
@@ -43,12 +49,20 @@ def headers() -> list[Path]:
 
 
 def declarations() -> str:
-    """Every function prototype of the headers, for cffi's cdef."""
-    return "\n".join(m.group(0) for h in headers() for m in _PROTOTYPE.finditer(h.read_text()))
+    """The headers' integer constants, struct definitions and function prototypes, for cffi's
+    cdef: each constant as ``#define NAME ...`` and each array length written with a constant
+    as ``[...]`` (cffi takes the values from the compiler), in header order."""
+    out: list[str] = []
+    for h in headers():
+        text = _COMMENT.sub("", h.read_text())
+        out += [f"#define {m.group(1)} ..." for m in _CONSTANT.finditer(text)]
+        out += [_ARRAY_LENGTH.sub("[...]", m.group(0)) for m in _STRUCT.finditer(text)]
+        out += [_ARRAY_LENGTH.sub("[]", m.group(0)) for m in _PROTOTYPE.finditer(text)]
+    return "\n".join(out)
 
 
 def _digest() -> str:
-    h = hashlib.sha256(" ".join(CFLAGS).encode())
+    h = hashlib.sha256(" ".join(CFLAGS).encode() + b"\0" + declarations().encode())
     for path in sources() + headers():
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
