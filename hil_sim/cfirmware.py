@@ -16,6 +16,7 @@ import importlib.util
 import os
 import re
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -95,6 +96,67 @@ def load() -> tuple[Any, Any]:
             raise CBuildError(f"the C firmware build left no extension in {out}")
     module = _import(built[0])
     return module.lib, module.ffi
+
+
+def copy_to_c(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | None] = {}) -> None:
+    """Set every field of the C struct ``cstruct`` (cdata of a struct, or a pointer to one)
+    from the attribute of ``obj`` of the same name: the C structs name their fields as the
+    Python objects do. ``aliases`` maps a C field name to the attribute's name where C needs
+    another (``is_signed`` for ``signed``), or to None for a C-only field (left as it is).
+    Lists fill the first len() elements of an array, nested objects nested structs; a field
+    that ``obj`` lacks raises AttributeError naming both."""
+    ctype = ffi.typeof(cstruct)
+    if ctype.kind == "pointer":
+        ctype = ctype.item
+    for name, field in ctype.fields:
+        attr = aliases.get(name, name)
+        if attr is None:
+            continue
+        if not hasattr(obj, attr):
+            raise AttributeError(f"{type(obj).__name__} has no {attr!r} for C field {name!r}")
+        value = getattr(obj, attr)
+        if field.type.kind in ("array", "struct"):
+            _fill(ffi, getattr(cstruct, name), field.type, value, aliases)
+        else:
+            setattr(cstruct, name, int(value))
+
+
+def _fill(ffi: Any, target: Any, ctype: Any, value: Any, aliases: Mapping[str, str | None]) -> None:
+    if ctype.kind == "struct":
+        copy_to_c(ffi, target, value, aliases)
+    elif ctype.item.kind in ("array", "struct"):
+        for k, item in enumerate(value):
+            _fill(ffi, target[k], ctype.item, item, aliases)
+    else:
+        target[0:len(value)] = [int(v) for v in value]
+
+
+def copy_from_c(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | None] = {}
+                ) -> None:
+    """The reverse of :func:`copy_to_c`: every attribute of ``obj`` named by a C field takes
+    the field's value (lists in place, their length kept; nested objects recursively)."""
+    ctype = ffi.typeof(cstruct)
+    if ctype.kind == "pointer":
+        ctype = ctype.item
+    for name, field in ctype.fields:
+        attr = aliases.get(name, name)
+        if attr is None:
+            continue
+        if field.type.kind in ("array", "struct"):
+            _drain(ffi, getattr(cstruct, name), field.type, getattr(obj, attr), aliases)
+        else:
+            setattr(obj, attr, int(getattr(cstruct, name)))
+
+
+def _drain(ffi: Any, source: Any, ctype: Any, value: Any, aliases: Mapping[str, str | None]
+           ) -> None:
+    if ctype.kind == "struct":
+        copy_from_c(ffi, source, value, aliases)
+    elif ctype.item.kind in ("array", "struct"):
+        for k, item in enumerate(value):
+            _drain(ffi, source[k], ctype.item, item, aliases)
+    else:
+        value[:] = [int(v) for v in source[0:len(value)]]
 
 
 def _import(path: Path) -> ModuleType:
