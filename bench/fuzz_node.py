@@ -222,7 +222,7 @@ COMMANDED = {(commands.MODE_STOP, commands.STRATEGY_CONSENSUS, commands.GRAPH_LE
 
 def _adopted_a_value_never_sent(node: ModuleNode, sent: SentValues) -> bool:
     """The node acts on a mode, strategy, graph, target or reference the host never sent."""
-    if (node.mode, node.agent.strategy, node.agent.graph) not in COMMANDED:
+    if (node.mode, node.cmd_strategy, node.cmd_graph) not in COMMANDED:
         return True
     if node.target_valid and tuple(node.target_q24) not in sent.targets:
         return True
@@ -234,8 +234,8 @@ def _reset_to_true(node: ModuleNode, sent: SentValues) -> None:
     """After a counted adoption of a corrupted value: back to values the host sent, so that
     the next one is counted on its own."""
     node.mode = commands.MODE_START
-    node.agent.strategy = commands.STRATEGY_CONSENSUS
-    node.agent.graph = commands.GRAPH_LEADER_STAR
+    node.cmd_strategy = commands.STRATEGY_CONSENSUS
+    node.cmd_graph = commands.GRAPH_LEADER_STAR
     if tuple(node.target_q24) not in sent.targets:
         node.target_q24[:] = next(iter(sent.targets))
     for j in range(N):

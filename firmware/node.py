@@ -24,6 +24,31 @@ the consensus takes it) and raises TRACKER_STALE; a stale neighbour is left out 
 counted in the status frame. Sensor samples that fail a plausibility check (quaternion not of
 unit norm, chord beyond 2 s_max) are rejected and counted like malformed frames.
 
+Contexts and what each owns (the C twin, firmware/c/node.c, runs them as interrupts: the CAN
+receive interrupt preempts both tasks, the 1 kHz dynamic task preempts the 100 Hz kinematic
+task, and the status task runs at the kinematic task's priority; docs/porting.md):
+
+- receive (``on_arm_frame``, ``on_hil_frame``): the receive checkers' slots (each behind its
+  sequence number, read with ``copy_slot``), the commanded mode, strategy and graph
+  (``cmd_*``, behind ``cmd_seq``), the adopted target (``target_seq``) and references
+  (``ref_seq``), FAULT_CONFIG (``flags_rx``), its own scratch ``fx_rx``;
+- dynamic task: the dynamic state, gravity, the pressure frame, ``fx_dyn``;
+- kinematic and status tasks: the agent state (strategy and graph copied from ``cmd_*`` at the
+  start of each period), the tip and status frames, ``flags_kin``, ``fx_kin``, and the
+  configuration reference ``u_ref``, double-buffered: the task writes the back buffer and then
+  flips ``u_ref_front`` (one word), the dynamic task reads the front one;
+- the measurement (``_measure``: pose sample -> q_meas, u_meas, FAULT_SENSOR in ``flags_meas``)
+  is run by whichever task first sees a new sample, with the dynamic task masked (a critical
+  section of the C port); the kinematic task copies what it uses (``kin_pose_p``,
+  ``kin_q_meas``) inside it. A resynchronisation asks the dynamic task to clear its state
+  (``dyn_reset_request``) instead of clearing it from the kinematic task.
+- latched flags cross contexts as counters: PRESSURE_SATURATED while the dynamic state's
+  ``saturated_steps`` differs from what the last heartbeat saw, LOOP_OVERRUN likewise for
+  ``overruns``.
+
+In Python every context runs to completion in one thread, so nothing is ever torn here; the
+ownership is what makes the C twin safe, and the two stay one design.
+
 HostCommand is acted on at once when its CommandCheck (a CRC-16 over its values) matches;
 HostTarget and FormationRef_i take effect once two consecutive frames of their ID carry the
 same values (firmware/command_guard.py): a corrupted frame that passes the 8-bit CRC is not
@@ -136,7 +161,10 @@ class ModuleNode:
         self.tip_fx = [0] * self.tx_tip.codec.n_signals
         self.status_raw = [0] * self.tx_status.codec.n_signals
         self.pressure_fx = [0] * self.tx_pressure.codec.n_signals
-        self.fx = [0] * 8  # decoded fixed-point values of one received frame
+        # decoded fixed-point values of one received frame: one buffer per context
+        self.fx_rx = [0] * 8
+        self.fx_kin = [0] * 8
+        self.fx_dyn = [0] * 8
         # receive slots (-1: this node does not receive that frame)
         self.slot_command = self.arm_rx.slot_of(frames.KIND_HOST_COMMAND)
         self.slot_target = self.arm_rx.slot_of(frames.KIND_HOST_TARGET)
@@ -152,10 +180,18 @@ class ModuleNode:
         self.agent = AgentState(n)
         self.dyn = DynamicState()
         self.state = frames.STATE_INIT
+        # the host's command as received (receive context), published under cmd_seq
         self.mode = commands.MODE_STOP
-        self.fault_flags = 0
+        self.cmd_strategy = self.agent.strategy
+        self.cmd_graph = self.agent.graph
+        self.cmd_seq = 0
+        self.flags_rx = 0  # FAULT_CONFIG
+        self.flags_meas = 0  # FAULT_SENSOR
+        self.flags_kin = 0  # NEIGHBOUR_STALE, TRACKER_STALE, COMMAND_STALE, TIP_SATURATED
         self.sensor_rejected = 0
         self.overruns = 0
+        self.overruns_seen = 0  # overruns at the last heartbeat
+        self.saturated_seen = 0  # dyn.saturated_steps at the last heartbeat
         self.stale_neighbours = 0
         self.phi_hint = 0
         self.pose_p = [0, 0, 0]
@@ -167,19 +203,25 @@ class ModuleNode:
         self.gravity = [0, 0, round(params.GRAVITY_M_S2 * (1 << 24))]
         self.q_meas = [0, 0, 0]
         self.u_meas = [0, 0, 0]
-        self.u_ref = [0, 0, 0]
+        self.kin_pose_p = [0, 0, 0]  # the kinematic task's copies of the measurement
+        self.kin_q_meas = [0, 0, 0]
+        self.u_ref_buf = ([0, 0, 0], [0, 0, 0])  # front: u_ref_buf[u_ref_front]
+        self.u_ref_front = 0
+        self.dyn_reset_request = 0
         self.tracker_counter = -1
         self.synced = 0  # 1 once q_cmd has been set from a measurement
         # confirmed commands (firmware/command_guard.py): the target, the formation reference
         # tips
         self.target_guard = guard_state(3)
         self.ref_guard = [guard_state(3) for _ in range(n)]
-        self.target_q24 = [0, 0, 0]  # the adopted target [Q24 m]
+        self.target_q24 = [0, 0, 0]  # the adopted target [Q24 m], published under target_seq
         self.target_valid = 0
+        self.target_seq = 0
         self.target_unseen = 0  # valid HostTarget frames since the adopted target was sent
         self.candidate_q24 = [0, 0, 0]
         self.ref_q24 = [0] * (3 * n)  # the adopted reference local tips [Q24 m]
         self.ref_valid = [0] * n
+        self.ref_seq = [0] * n
         self.command_rejected = 0
 
     # --- receive ---------------------------------------------------------------------------
@@ -201,13 +243,12 @@ class ModuleNode:
                 self.slot_command]):
             self.command_rejected += 1
             return
+        self.cmd_seq += 1
         self.mode = raw[2]
-        self.agent.strategy = raw[3]
-        self.agent.graph = raw[4]
-        if raw[5] != self.cfg.modules:
-            self.fault_flags |= FAULT_CONFIG
-        else:
-            self.fault_flags &= ~FAULT_CONFIG
+        self.cmd_strategy = raw[3]
+        self.cmd_graph = raw[4]
+        self.cmd_seq += 1
+        self.flags_rx = FAULT_CONFIG if raw[5] != self.cfg.modules else 0
 
     def _on_target(self, raw: list[int]) -> None:
         """A valid HostTarget frame: confirmed, plausible targets are adopted."""
@@ -218,7 +259,7 @@ class ModuleNode:
             self.target_unseen += 1
         if not confirm_raw(raw, 2, 3, guard):
             return
-        fx = self.fx
+        fx = self.fx_rx
         self.arm_rx.codecs[self.slot_target].to_fixed(raw, fx)
         cand = self.candidate_q24
         cand[0] = fx[2]
@@ -234,10 +275,12 @@ class ModuleNode:
             return
         adopt_pending(guard, 3)
         self.target_unseen = 0
+        self.target_seq += 1
         self.target_q24[0] = cand[0]
         self.target_q24[1] = cand[1]
         self.target_q24[2] = cand[2]
         self.target_valid = 1
+        self.target_seq += 1
 
     def _on_reference(self, slot: int) -> None:
         """A valid FormationRef_j frame: confirmed reference tips no further from the module's
@@ -247,30 +290,35 @@ class ModuleNode:
         raw = self.arm_rx.raw[slot]
         if not confirm_raw(raw, 2, 3, guard):
             return
-        fx = self.fx
+        fx = self.fx_rx
         self.arm_rx.codecs[slot].to_fixed(raw, fx)
         if isqrt_u64(fx[2] * fx[2] + fx[3] * fx[3] + fx[4] * fx[4]) > self.cfg.agent.s_max_q24:
             drop_pending(guard, 3)
             self.command_rejected += 1
             return
         adopt_pending(guard, 3)
+        self.ref_seq[j] += 1
         self.ref_q24[3 * j] = fx[2]
         self.ref_q24[3 * j + 1] = fx[3]
         self.ref_q24[3 * j + 2] = fx[4]
         self.ref_valid[j] = 1
+        self.ref_seq[j] += 1
 
     def on_hil_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
         """Check and store one sensor (HIL channel) frame; returns the rx_check code."""
         return self.hil_rx.receive(can_id, dlc, data, now_us)
 
     # --- measurement -----------------------------------------------------------------------
-    def _measure(self, now_us: int) -> int:
-        """Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now."""
+    def _measure(self, now_us: int, fx: list[int]) -> int:
+        """Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now.
+
+        Runs with the dynamic task masked (C: a critical section of the port); ``fx`` is the
+        calling context's scratch."""
         rx = self.hil_rx
         pos = self.slot_pose_pos
         rot = self.slot_pose_rot
         if not (rx.fresh(pos, now_us) and rx.fresh(rot, now_us)):
-            self.fault_flags |= FAULT_SENSOR
+            self.flags_meas = FAULT_SENSOR
             return 0
         counter = rx.slot_counter[pos]
         if counter != rx.slot_counter[rot]:
@@ -282,18 +330,18 @@ class ModuleNode:
             return 0
         if counter == self.pose_counter:
             return 1  # already measured this sample
-        rx.codecs[pos].to_fixed(rx.raw[pos], self.fx)
-        self.pose_p[0] = self.fx[2]
-        self.pose_p[1] = self.fx[3]
-        self.pose_p[2] = self.fx[4]
-        rx.codecs[rot].to_fixed(rx.raw[rot], self.fx)
-        bad = quat_xyz_to_rot_q30(self.fx[2], self.fx[3], self.fx[4], self.pose_rot)
+        rx.codecs[pos].to_fixed(rx.raw[pos], fx)
+        self.pose_p[0] = fx[2]
+        self.pose_p[1] = fx[3]
+        self.pose_p[2] = fx[4]
+        rx.codecs[rot].to_fixed(rx.raw[rot], fx)
+        bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], self.pose_rot)
         p = self.pose_p
         chord = isqrt_u64(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
         if bad or chord > self.cfg.chord_max_q24 or p[2] <= 0:
             self.sensor_rejected += 1
             self.pose_counter = counter
-            self.fault_flags |= FAULT_SENSOR
+            self.flags_meas = FAULT_SENSOR
             return 0
         # the branch (k, phi) / (-k, phi + pi) nearest the command, so that the agent's rates
         # (computed at q_meas) and its integrated command share one representation
@@ -304,29 +352,68 @@ class ModuleNode:
                       self.cfg.dynamic.inv_length_q24, self.u_meas)
         self.pose_counter = counter
         self.pose_measured_us = now_us
-        self.fault_flags &= ~FAULT_SENSOR
+        self.flags_meas = 0
         if not self.synced:
             self._resync()
         return 1
 
     def _resync(self) -> None:
-        """Command := measurement (start and restart), integrators cleared."""
+        """Command := measurement (start and restart); the dynamic task is asked to clear its
+        integrators before its next step."""
         st = self.agent
         st.q_cmd[0] = self.q_meas[0]
         st.q_cmd[1] = self.q_meas[1]
         st.q_cmd[2] = self.q_meas[2]
         self._update_reference()
-        self.dyn.reset()
+        self.dyn_reset_request = 1
         self.synced = 1
 
     def _update_reference(self) -> None:
+        """u_ref of q_cmd into the back buffer, then published (one word)."""
         q = self.agent.q_cmd
-        cc_strain_q24(q[0], q[1], q[2], self.cfg.dynamic.inv_length_q24, self.u_ref)
+        back = 1 - self.u_ref_front
+        cc_strain_q24(q[0], q[1], q[2], self.cfg.dynamic.inv_length_q24, self.u_ref_buf[back])
+        self.u_ref_front = back
+
+    @property
+    def u_ref(self) -> list[int]:
+        """The published configuration reference (strain, Q24) the dynamic task follows."""
+        return self.u_ref_buf[self.u_ref_front]
+
+    @property
+    def fault_flags(self) -> int:
+        """ModuleStatus.FaultFlags: every context's flags, and the latched ones since the last
+        heartbeat."""
+        flags = self.flags_rx | self.flags_meas | self.flags_kin
+        if self.dyn.saturated_steps != self.saturated_seen:
+            flags |= FAULT_PRESSURE_SATURATED
+        if self.overruns != self.overruns_seen:
+            flags |= FAULT_LOOP_OVERRUN
+        return flags
 
     # --- tasks ----------------------------------------------------------------------------
+    def _take_command(self) -> int:
+        """The host's strategy and graph into the agent, consistently; returns the mode."""
+        while True:
+            seq = self.cmd_seq
+            mode = self.mode
+            strategy = self.cmd_strategy
+            graph = self.cmd_graph
+            if seq & 1 == 0 and seq == self.cmd_seq:
+                break
+        self.agent.strategy = strategy
+        self.agent.graph = graph
+        return mode
+
     def kinematic_task(self, now_us: int) -> None:
         """Kinematic period: measure, send the local tip frame, run the agent."""
-        measured = self._measure(now_us)
+        mode = self._take_command()
+        measured = self._measure(now_us, self.fx_kin)
+        j = 0
+        while j < 3:  # still inside the measurement's critical section
+            self.kin_pose_p[j] = self.pose_p[j]
+            self.kin_q_meas[j] = self.q_meas[j]
+            j += 1
         if not self.synced:
             self.state = frames.STATE_INIT
             return
@@ -349,44 +436,68 @@ class ModuleNode:
                 fx[4] = self.tip_p[2]
             else:
                 if not self.cfg.planned:
-                    st.q_meas[0] = self.q_meas[0]
-                    st.q_meas[1] = self.q_meas[1]
-                    st.q_meas[2] = self.q_meas[2]
-                fx[2] = self.pose_p[0]
-                fx[3] = self.pose_p[1]
-                fx[4] = self.pose_p[2]
+                    st.q_meas[0] = self.kin_q_meas[0]
+                    st.q_meas[1] = self.kin_q_meas[1]
+                    st.q_meas[2] = self.kin_q_meas[2]
+                fx[2] = self.kin_pose_p[0]
+                fx[3] = self.kin_pose_p[1]
+                fx[4] = self.kin_pose_p[2]
             if self.tx_tip.encode(fx):
-                self.fault_flags |= FAULT_TIP_SATURATED
+                self.flags_kin |= FAULT_TIP_SATURATED
             self.arm_port.send(self.tx_tip.can_id, self.tx_tip.buf, self.tx_tip.length)
         self._gather(now_us)
         command_fresh = self.slot_command >= 0 and self.arm_rx.fresh(self.slot_command, now_us)
         if not command_fresh:
-            self.fault_flags |= FAULT_COMMAND_STALE
+            self.flags_kin |= FAULT_COMMAND_STALE
         else:
-            self.fault_flags &= ~FAULT_COMMAND_STALE
-        if not measured or self.fault_flags & FAULT_CONFIG:
+            self.flags_kin &= ~FAULT_COMMAND_STALE
+        if not measured or self.flags_rx & FAULT_CONFIG:
             if self.state != frames.STATE_FAULT:
                 self.fault_since_us = now_us
             self.state = frames.STATE_FAULT
         elif not command_fresh:
-            self.state = frames.STATE_HOLD if self.mode == commands.MODE_START else self.state
+            self.state = frames.STATE_HOLD if mode == commands.MODE_START else self.state
             if self.state == frames.STATE_INIT:
                 self.state = frames.STATE_STOPPED
-        elif self.mode == commands.MODE_START:
+        elif mode == commands.MODE_START:
             self.state = frames.STATE_RUNNING
             agent_step(self.cfg.agent, self.agent)
             self._update_reference()
-        elif self.mode == commands.MODE_HOLD:
+        elif mode == commands.MODE_HOLD:
             self.state = frames.STATE_HOLD
         else:
             self.state = frames.STATE_STOPPED
+
+    def _take_target(self) -> int:
+        """The adopted target into the agent, consistently; returns target_valid."""
+        st = self.agent
+        while True:
+            seq = self.target_seq
+            valid = self.target_valid
+            st.target[0] = self.target_q24[0]
+            st.target[1] = self.target_q24[1]
+            st.target[2] = self.target_q24[2]
+            if seq & 1 == 0 and seq == self.target_seq:
+                return valid
+
+    def _take_reference(self, j: int) -> int:
+        """Module j + 1's adopted reference into the agent, consistently; returns ref_valid."""
+        st = self.agent
+        while True:
+            seq = self.ref_seq[j]
+            valid = self.ref_valid[j]
+            st.p_ref[3 * j] = self.ref_q24[3 * j]
+            st.p_ref[3 * j + 1] = self.ref_q24[3 * j + 1]
+            st.p_ref[3 * j + 2] = self.ref_q24[3 * j + 2]
+            if seq & 1 == 0 and seq == self.ref_seq[j]:
+                return valid
 
     def _gather(self, now_us: int) -> None:
         """Copy fresh neighbour tips, references, tracker and target into the agent."""
         rx = self.arm_rx
         st = self.agent
         cfg = self.cfg
-        fx = self.fx
+        fx = self.fx_kin
         stale = 0
         j = 0
         while j < cfg.modules:
@@ -403,24 +514,19 @@ class ModuleNode:
             st.nbr_fresh[j] = fresh
             slot = self.slot_ref[j]
             if slot >= 0 and rx.fresh(slot, now_us) and self.ref_valid[j]:
-                st.p_ref[3 * j] = self.ref_q24[3 * j]
-                st.p_ref[3 * j + 1] = self.ref_q24[3 * j + 1]
-                st.p_ref[3 * j + 2] = self.ref_q24[3 * j + 2]
-                st.p_ref_fresh[j] = 1
+                if self._take_reference(j):
+                    st.p_ref_fresh[j] = 1
             j += 1
         self.stale_neighbours = stale
         if stale:
-            self.fault_flags |= FAULT_NEIGHBOUR_STALE
+            self.flags_kin |= FAULT_NEIGHBOUR_STALE
         else:
-            self.fault_flags &= ~FAULT_NEIGHBOUR_STALE
+            self.flags_kin &= ~FAULT_NEIGHBOUR_STALE
         if not cfg.agent.is_leader:
             return
         st.target_fresh = 0
         if self.slot_target >= 0 and rx.fresh(self.slot_target, now_us) and self.target_valid:
-            st.target[0] = self.target_q24[0]
-            st.target[1] = self.target_q24[1]
-            st.target[2] = self.target_q24[2]
-            st.target_fresh = 1
+            st.target_fresh = self._take_target()
         pos = self.slot_tracker_pos
         rot = self.slot_tracker_rot
         st.tip_fresh = 0
@@ -437,37 +543,40 @@ class ModuleNode:
             elif self.tracker_counter >= 0:
                 st.tip_fresh = 1  # halves of different samples: the last matched pair holds
         if st.tip_fresh:
-            self.fault_flags &= ~FAULT_TRACKER_STALE
+            self.flags_kin &= ~FAULT_TRACKER_STALE
         else:
-            self.fault_flags |= FAULT_TRACKER_STALE
+            self.flags_kin |= FAULT_TRACKER_STALE
 
     def dynamic_task(self, now_us: int) -> None:
         """Dynamic period: measure, PID (14) -> chamber pressures on the HIL/DAC channel."""
+        fx = self.fx_dyn
         if self.slot_gravity >= 0 and self.hil_rx.fresh(self.slot_gravity, now_us):
             self.hil_rx.codecs[self.slot_gravity].to_fixed(
-                self.hil_rx.raw[self.slot_gravity], self.fx)
-            self.gravity[0] = self.fx[2]
-            self.gravity[1] = self.fx[3]
-            self.gravity[2] = self.fx[4]
-        measured = self._measure(now_us)
-        fx = self.pressure_fx
+                self.hil_rx.raw[self.slot_gravity], fx)
+            self.gravity[0] = fx[2]
+            self.gravity[1] = fx[3]
+            self.gravity[2] = fx[4]
+        measured = self._measure(now_us, fx)
+        if self.dyn_reset_request:
+            self.dyn.reset()
+            self.dyn_reset_request = 0
+        out = self.pressure_fx
         if not self.synced:
             return
         if self.state == frames.STATE_STOPPED or self.state == frames.STATE_INIT:
             bias = self.cfg.dynamic.p_bias_q16
-            fx[2] = bias
-            fx[3] = bias
-            fx[4] = bias
+            out[2] = bias
+            out[3] = bias
+            out[4] = bias
             self.dyn.reset()
         elif measured:
-            dyn_step(self.cfg.dynamic, self.dyn, self.u_ref, self.u_meas, self.gravity)
-            fx[2] = self.dyn.pressure_kpa_q16[0]
-            fx[3] = self.dyn.pressure_kpa_q16[1]
-            fx[4] = self.dyn.pressure_kpa_q16[2]
-            if self.dyn.saturated_steps:
-                self.fault_flags |= FAULT_PRESSURE_SATURATED
+            dyn_step(self.cfg.dynamic, self.dyn, self.u_ref_buf[self.u_ref_front], self.u_meas,
+                     self.gravity)
+            out[2] = self.dyn.pressure_kpa_q16[0]
+            out[3] = self.dyn.pressure_kpa_q16[1]
+            out[4] = self.dyn.pressure_kpa_q16[2]
         # no fresh measurement: the last command is repeated (nothing integrates)
-        self.tx_pressure.encode(fx)
+        self.tx_pressure.encode(out)
         self.hil_port.send(self.tx_pressure.can_id, self.tx_pressure.buf, self.tx_pressure.length)
 
     def status_task(self, now_us: int) -> None:
@@ -482,13 +591,13 @@ class ModuleNode:
         raw[7] = self.overruns
         self.tx_status.pack(raw)
         self.arm_port.send(self.tx_status.can_id, self.tx_status.buf, self.tx_status.length)
-        self.fault_flags &= ~(FAULT_LOOP_OVERRUN | FAULT_PRESSURE_SATURATED | FAULT_TIP_SATURATED)
-        self.dyn.saturated_steps = 0
+        self.flags_kin &= ~FAULT_TIP_SATURATED
+        self.overruns_seen = raw[7]
+        self.saturated_seen = self.dyn.saturated_steps
 
     def note_overrun(self) -> None:
         """Called by the runtime when a task started after its deadline."""
         self.overruns += 1
-        self.fault_flags |= FAULT_LOOP_OVERRUN
 
 
 def _check_positive(name: str, value: float) -> None:

@@ -75,7 +75,7 @@ def test_a_host_command_is_acted_on_at_once_only_with_its_check():
     for mode, strategy in ((commands.MODE_STOP, 0), (commands.MODE_START, 1)):
         assert send_command(node, cmd, mode, strategy, check=stop_check ^ 0x0100) == \
             frames.KIND_HOST_COMMAND
-    assert node.mode == commands.MODE_START and node.agent.strategy == 0
+    assert node.mode == commands.MODE_START and node.cmd_strategy == 0
     assert node.command_rejected == 2
     send_command(node, cmd, commands.MODE_STOP)
     assert node.mode == commands.MODE_STOP

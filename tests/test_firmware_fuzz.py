@@ -57,5 +57,5 @@ def test_without_the_command_protection_the_fuzz_sees_corrupted_commands(fuzz_no
 def _unchecked_command(self, raw: list[int]) -> None:
     """HostCommand as the firmware took it before its CommandCheck: every valid frame."""
     self.mode = raw[2]
-    self.agent.strategy = raw[3]
-    self.agent.graph = raw[4]
+    self.cmd_strategy = raw[3]
+    self.cmd_graph = raw[4]

@@ -180,7 +180,11 @@ def test_short_sensor_fault_resumes_the_plan_long_one_resyncs(gap_ms: int, resyn
     rig.command()
     node.kinematic_task(rig.now_us)
     assert node.state == frames.STATE_RUNNING
-    assert (node.dyn.integral_q30 == [0, 0, 0]) == resyncs  # cleared only by a resync
+    # cleared only by a resync, by the dynamic task (it owns its state) before its next step
+    assert node.dyn.integral_q30 == integral
+    assert node.dyn_reset_request == int(resyncs)
+    node.dynamic_task(rig.now_us)
+    assert (abs(node.dyn.integral_q30[0]) < abs(integral[0]) // 100) == resyncs
     q_meas = np.array(node.q_meas) / Q24
     q_cmd = np.array(node.agent.q_cmd) / Q24
     step = np.abs(q_cmd - np.array(q_plan) / Q24).max()
