@@ -22,6 +22,8 @@ from types import ModuleType
 from typing import Any
 
 C_DIR: Path = Path(__file__).resolve().parents[1] / "firmware" / "c"
+#: the simulator's side of the port layer (firmware/c/port.h), built into the same extension
+PORT_DIR: Path = Path(__file__).resolve().parent / "c"
 CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-c"
 MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
@@ -31,6 +33,7 @@ _PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
 _CONSTANT = re.compile(r"^#define ([A-Z][A-Z_0-9]*)[ \t]+[^\s/]", re.MULTILINE)
 #: a struct definition at the start of a line, up to its closing ``};``
 _STRUCT = re.compile(r"^struct \w+ \{.*?^\};", re.MULTILINE | re.DOTALL)
+_INCLUDE = re.compile(r'^#include "([^"]+)"', re.MULTILINE)
 _COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
 _ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
 
@@ -40,13 +43,28 @@ class CBuildError(RuntimeError):
 
 
 def sources() -> list[Path]:
-    """The C sources of the firmware."""
-    return sorted(C_DIR.glob("*.c"))
+    """The C sources of the firmware, then of the simulator's port."""
+    return sorted(C_DIR.glob("*.c")) + sorted(PORT_DIR.glob("*.c"))
 
 
 def headers() -> list[Path]:
-    """The headers of the firmware (their prototypes are the binding's declarations)."""
-    return sorted(C_DIR.glob("*.h"))
+    """The headers of the firmware and of the simulator's port (their declarations are the
+    binding's), each after the headers it includes (cffi needs a struct before its use)."""
+    found = {h.name: h for h in sorted(C_DIR.glob("*.h")) + sorted(PORT_DIR.glob("*.h"))}
+    ordered: dict[str, Path] = {}
+    seen: set[str] = set()
+
+    def visit(name: str) -> None:
+        if name in seen or name not in found:
+            return
+        seen.add(name)  # before its includes: a cycle (guarded in C) cannot recurse
+        for included in _INCLUDE.findall(found[name].read_text()):
+            visit(included)
+        ordered[name] = found[name]
+
+    for name in found:
+        visit(name)
+    return list(ordered.values())
 
 
 def declarations() -> str:
@@ -84,7 +102,8 @@ def load() -> tuple[Any, Any]:
         ffi = cffi.FFI()
         ffi.cdef(declarations())
         ffi.set_source(MODULE_NAME, "".join(f'#include "{h.name}"\n' for h in headers()),
-                       sources=[str(p) for p in sources()], include_dirs=[str(C_DIR)],
+                       sources=[str(p) for p in sources()],
+                       include_dirs=[str(C_DIR), str(PORT_DIR)],
                        extra_compile_args=list(CFLAGS))
         out.mkdir(parents=True, exist_ok=True)
         try:
