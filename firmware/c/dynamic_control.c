@@ -1,0 +1,213 @@
+/* Decentralized dynamic controller of one module: see dynamic_control.h and
+ * firmware/dynamic_control.py (the reference, with the derivation). */
+#include "dynamic_control.h"
+
+#include "fixmath.h"
+
+#define R12 INT64_C(2048)
+#define R18 INT64_C(131072)
+#define R24 INT64_C(8388608)
+#define R26 INT64_C(33554432)
+#define R30 INT64_C(536870912)
+#define R36 INT64_C(34359738368)
+#define LOW32 UINT64_C(0xFFFFFFFF)
+
+/* --- exact wide arithmetic ---------------------------------------------------------------
+ * The Python's ints are unbounded. Every intermediate of dyn_step fits int64 for any int32
+ * input (the bounds are at each use) but the reference arc s_ref = L (1 + eps_ref), up to
+ * 2^39, whose square and the weight terms built on it pass 64 bits for lengths and strains
+ * far outside a module (|s_ref| beyond 2^31, 128 m). Those products are formed in 128 bits
+ * (hi:lo, two's complement: C99 has no wider type), so the result is the Python's; a module's
+ * s_ref (a few 2^22) takes the int64 fast path. */
+typedef struct {
+    uint64_t hi;
+    uint64_t lo;
+} wide_t;
+
+static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
+
+/* the int64 of the two's complement bits u (no implementation-defined conversion) */
+static int64_t i64_of_bits(uint64_t u)
+{
+    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
+}
+
+/* -2^bits < v < 2^bits */
+static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
+
+static wide_t wide_neg(wide_t x)
+{
+    wide_t r;
+    r.lo = (uint64_t)0 - x.lo;
+    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
+    return r;
+}
+
+/* a b, exact (schoolbook on 32-bit halves of the magnitudes) */
+static wide_t wide_mul(int64_t a, int64_t b)
+{
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    uint64_t a0 = ua & LOW32;
+    uint64_t a1 = ua >> 32;
+    uint64_t b0 = ub & LOW32;
+    uint64_t b1 = ub >> 32;
+    uint64_t p00 = a0 * b0;
+    uint64_t p01 = a0 * b1;
+    uint64_t p10 = a1 * b0;
+    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
+    wide_t r;
+    r.lo = (mid << 32) | (p00 & LOW32);
+    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+    return (a < 0) != (b < 0) ? wide_neg(r) : r;
+}
+
+/* floor((x + 2^(n-1)) / 2^n), 1 <= n <= 63, for a result that fits int64 */
+static int64_t wide_shr_round(wide_t x, int n)
+{
+    uint64_t half = UINT64_C(1) << (n - 1);
+    uint64_t lo = x.lo + half;
+    uint64_t hi = x.hi + (lo < half ? UINT64_C(1) : UINT64_C(0));
+    return i64_of_bits((lo >> n) | (hi << (64 - n)));
+}
+
+/* (a b + 2^(n-1)) >> n exactly, 1 <= n <= 62; the result must fit int64 */
+static int64_t mul_shr(int64_t a, int64_t b, int n)
+{
+    if (fits(a, 31) && fits(b, 31)) {
+        return (a * b + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^62 */
+    }
+    return wide_shr_round(wide_mul(a, b), n);
+}
+
+/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
+static int32_t signed_sat(uint64_t q, int neg)
+{
+    if (neg) {
+        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
+    }
+    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+/* fixmath's div_q(a, b, 24) for |a| < 2^33 (a difference of two int32: the Python's div_q
+ * takes any int): |a| 2^24 + |b| / 2 < 2^58, so the magnitudes' quotient is exact in 64 bits */
+static int32_t div_q24_i64(int64_t a, int32_t b)
+{
+    int neg = (a < 0) != (b < 0);
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    if (ub == 0u) {
+        if (ua == 0u) {
+            return 0;
+        }
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    return signed_sat(((ua << 24) + (ub >> 1)) / ub, neg);
+}
+
+/* --- the controller --------------------------------------------------------------------- */
+
+void cc_strain_q24(int32_t k, int32_t phi, int32_t s, int32_t inv_length_q24, int32_t out3[3])
+{
+    int32_t sin_q30;
+    int32_t cos_q30;
+    q24_sin_cos_q30(phi, &sin_q30, &cos_q30); /* = q24_sin_q30, q24_cos_q30 (one reduction) */
+    out3[0] = sat32(((int64_t)k * cos_q30 + R30) >> 30);
+    out3[1] = sat32(((int64_t)k * sin_q30 + R30) >> 30);
+    out3[2] = sat32((((int64_t)s * inv_length_q24 + R24) >> 24) - Q24_ONE);
+}
+
+void dynamic_state_reset(struct dynamic_state *st)
+{
+    int i;
+    for (i = 0; i < DYN_AXES; i++) {
+        st->integral_q30[i] = 0;
+        st->deriv_q24[i] = 0;
+        st->prev_u_q24[i] = 0;
+    }
+    st->primed = 0;
+}
+
+/* Store bias + dp clamped to the limits; 1 if it had to clamp (the Python's _write_pressure).
+ * |dp| < 2^52 (three Q16 terms of < 2^50). */
+static int32_t write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st, int chamber, int64_t dp_q16)
+{
+    int64_t p = (int64_t)cfg->p_bias_q16 + dp_q16;
+    if (p > cfg->p_max_q16) {
+        st->pressure_kpa_q16[chamber] = cfg->p_max_q16;
+        return 1;
+    }
+    if (p < cfg->p_min_q16) {
+        st->pressure_kpa_q16[chamber] = cfg->p_min_q16;
+        return 1;
+    }
+    st->pressure_kpa_q16[chamber] = (int32_t)p; /* p_min <= p <= p_max */
+    return 0;
+}
+
+void dyn_step(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_base_q24[3])
+{
+    int64_t load[DYN_AXES];
+    int64_t s_ref;
+    int64_t s2;
+    int64_t g_coef;
+    int64_t common;
+    int64_t bend_y;
+    int64_t bend_x;
+    int32_t saturated;
+    int i;
+    /* Derivative of the measurement, first-order filtered (Q24 per second). The difference
+     * of two int32 and alpha times a difference of two int32 fit int64 (< 2^63 - 2^31). */
+    for (i = 0; i < DYN_AXES; i++) {
+        if (st->primed != 0) {
+            int32_t raw_rate = div_q24_i64((int64_t)u_meas_q24[i] - st->prev_u_q24[i], cfg->dt_q24);
+            int64_t step = ((int64_t)cfg->deriv_alpha_q24 * ((int64_t)raw_rate - st->deriv_q24[i]) + R24) >> 24;
+            st->deriv_q24[i] = sat32(st->deriv_q24[i] + step);
+        }
+        st->prev_u_q24[i] = u_meas_q24[i];
+    }
+    st->primed = 1;
+    /* Feed-forward K(q_bar) + G(q_bar) (Q12 N m, N m, N), unsaturated as in the Python:
+     * |s_ref| < 2^39, s2 < 2^53, |g_coef| < 2^60, each weight term < 2^55. */
+    s_ref = cfg->length_q24 + (((int64_t)cfg->length_q24 * u_ref_q24[2] + R24) >> 24); /* Q24 m */
+    s2 = mul_shr(s_ref, s_ref, 24);              /* Q24 m^2 */
+    g_coef = mul_shr(cfg->mgs_6l_q24, s2, 24);   /* Q24 kg m */
+    load[0] = (((int64_t)cfg->ei_q12 * u_ref_q24[0] + R24) >> 24) + mul_shr(g_coef, g_base_q24[1], 36);
+    load[1] = (((int64_t)cfg->ei_q12 * u_ref_q24[1] + R24) >> 24) - mul_shr(g_coef, g_base_q24[0], 36);
+    load[2] = (((int64_t)cfg->ea_q12 * u_ref_q24[2] + R24) >> 24) - (((int64_t)cfg->mg_half_q24 * g_base_q24[2] + R36) >> 36);
+    /* PID per axis: P and I on the error, D on the measurement (|K_P err| < 2^63 - 2^31). */
+    for (i = 0; i < DYN_AXES; i++) {
+        int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
+        int64_t p_term = (cfg->kp_q12[i] * err + R24) >> 24;
+        int64_t d_term = ((int64_t)cfg->kd_q12[i] * st->deriv_q24[i] + R24) >> 24;
+        int64_t i_term = ((int64_t)cfg->gamma_ki_q8[i] * st->integral_q30[i] + R26) >> 26;
+        st->load_q12[i] = sat32(load[i] + p_term - d_term + i_term);
+    }
+    /* Chamber pressures dp = A^-1 [M_x, M_y, F] (kPa Q16), then absolute and clamped. */
+    common = ((int64_t)cfg->a_inv_f_q16 * st->load_q12[2] + R12) >> 12;
+    bend_y = ((int64_t)cfg->a_inv_my23_q16 * st->load_q12[1] + R12) >> 12;
+    bend_x = ((int64_t)cfg->a_inv_mx_q16 * st->load_q12[0] + R12) >> 12;
+    saturated = write_pressure(cfg, st, 0, common + (((int64_t)cfg->a_inv_my1_q16 * st->load_q12[1] + R12) >> 12));
+    saturated |= write_pressure(cfg, st, 1, common + bend_y + bend_x);
+    saturated |= write_pressure(cfg, st, 2, common + bend_y - bend_x);
+    if (saturated != 0 && st->saturated_steps < INT32_MAX) {
+        st->saturated_steps++; /* the Python's count passes int32 after 2^31 steps */
+    }
+    /* Integral of the error (Q30 strain s), frozen while any chamber saturates and clamped
+     * to +-integral_limit (|err dt| < 2^63 - 2^31; -limit in int64: the Python's 2^31 for
+     * limit = INT32_MIN saturates to INT32_MAX). */
+    if (cfg->gamma > 0 && saturated == 0) {
+        for (i = 0; i < DYN_AXES; i++) {
+            int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
+            int64_t x = st->integral_q30[i] + ((err * cfg->dt_q24 + R18) >> 18);
+            int64_t lo = -(int64_t)cfg->integral_limit_q30[i];
+            int64_t hi = cfg->integral_limit_q30[i];
+            if (x < lo) {
+                x = lo;
+            } else if (x > hi) {
+                x = hi;
+            }
+            st->integral_q30[i] = sat32(x);
+        }
+    }
+}
