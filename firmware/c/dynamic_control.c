@@ -18,7 +18,7 @@
  * 2^39, whose square and the weight terms built on it pass 64 bits for lengths and strains
  * far outside a module (|s_ref| beyond 2^31, 128 m). Those products are formed in 128 bits
  * (hi:lo, two's complement: C99 has no wider type), so the result is the Python's; a module's
- * s_ref (a few 2^22) takes the int64 fast path. */
+ * s_ref (about 2^22) takes the int64 fast path. */
 typedef struct {
     uint64_t hi;
     uint64_t lo;
