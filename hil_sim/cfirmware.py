@@ -10,6 +10,7 @@ turn it into a failure instead of a skip.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.machinery
 import importlib.util
@@ -87,8 +88,10 @@ def _digest() -> str:
     return h.hexdigest()[:16]
 
 
+@functools.cache
 def load() -> tuple[Any, Any]:
-    """(lib, ffi) of the C firmware, built now if no cached build matches the sources."""
+    """(lib, ffi) of the C firmware, built now if no cached build matches the sources (once
+    per process; a failure is not remembered)."""
     try:
         import cffi
     except ImportError:
@@ -176,6 +179,39 @@ def _drain(ffi: Any, source: Any, ctype: Any, value: Any, aliases: Mapping[str, 
             _drain(ffi, source[k], ctype.item, item, aliases)
     else:
         value[:] = [int(v) for v in source[0:len(value)]]
+
+
+def differences(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | None] = {},
+                where: str = "") -> list[str]:
+    """Where the C struct and the Python object differ, as ``field[index]: C value != Python
+    value`` lines (empty: equal), field by field as :func:`copy_to_c` pairs them; only the
+    first len() elements of an array are compared, and an unsigned C field is compared with
+    the Python value modulo its width (a 32-bit clock beside an unbounded one)."""
+    ctype = ffi.typeof(cstruct)
+    if ctype.kind == "pointer":
+        ctype = ctype.item
+    out: list[str] = []
+    for name, field in ctype.fields:
+        attr = aliases.get(name, name)
+        if attr is not None:
+            out += _compare(ffi, getattr(cstruct, name), field.type, getattr(obj, attr),
+                            aliases, f"{where}{name}")
+    return out
+
+
+def _compare(ffi: Any, c_value: Any, ctype: Any, value: Any,
+             aliases: Mapping[str, str | None], where: str) -> list[str]:
+    if ctype.kind == "struct":
+        return differences(ffi, c_value, value, aliases, where + ".")
+    if ctype.kind == "array":
+        out: list[str] = []
+        for k, item in enumerate(value):
+            out += _compare(ffi, c_value[k], ctype.item, item, aliases, f"{where}[{k}]")
+        return out
+    expected = int(value)
+    if ctype.cname.startswith(("uint", "unsigned")):
+        expected &= (1 << (8 * ffi.sizeof(ctype))) - 1
+    return [] if int(c_value) == expected else [f"{where}: C {int(c_value)} != {expected}"]
 
 
 def _import(path: Path) -> ModuleType:
