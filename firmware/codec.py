@@ -18,6 +18,10 @@ const tables of the C port. After that every method works on preallocated buffer
 
 Signals use Intel byte order: bit ``b`` of the frame is bit ``b & 7`` of byte ``b >> 3``.
 Entries 0 and 1 of ``fx``/``raw`` are the E2E header (Crc, Counter): ignored by encode/pack.
+
+Preemption: a ``FrameCodec`` is only read after init, so one codec serves the receive
+interrupt and both tasks at once, each on its own buffers; a ``TxFrame`` (its buffer and
+counter) belongs to the one task that sends it. The C twin is firmware/c/codec.{h,c}.
 """
 
 from __future__ import annotations
