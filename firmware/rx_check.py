@@ -11,6 +11,7 @@ API (all state preallocated in ``__init__``; ``receive`` allocates nothing)::
     elif code == IGNORED: ...        # known frame this node does not consume (not an error)
     else: ...                        # rejected: code is one of the REJ_* values (< 0)
     rx.fresh(slot, now_us)           # data age check: False if never received or too old
+    counter = rx.copy_slot(slot, mine)  # a task's consistent copy of raw[slot] (see below)
 
 Arguments: ``can_id`` SocketCAN style (bit 31 = CAN_EFF_FLAG for 29-bit IDs, which this
 protocol never uses), ``dlc`` = number of data bytes (python-can ``msg.dlc``; 16 for an FD tip
@@ -36,9 +37,27 @@ Checks, in order (each rejection increments ``counts[-code]``; ``counts[0]`` cou
 
 Timeouts (data age): per slot, default ``DEFAULT_TIMEOUT_CYCLES`` x the frame's cycle time;
 override per kind with ``timeouts_us={frames.KIND_MODULE_TIP: 25_000, ...}``.
+
+Preemption (task and priority model): on the MCU ``receive`` runs in the bus's CAN receive
+interrupt (the arm and the HIL receive interrupts at one priority, never nested; one checker
+per bus, so they share nothing) and preempts the 1 kHz and 100 Hz tasks that read the slots.
+``receive`` is the only writer of its checker. A task that read ``raw[slot]`` element by
+element while the interrupt rewrote it would get a torn sample (half of one frame, half of the
+next), so the hand-off is a sequence lock per slot: ``slot_seq[slot]`` is incremented before
+the slot's raw values, counter, time and valid flag are written and again after (odd while a
+write is in progress), and ``copy_slot(slot, dest)`` copies ``raw[slot]`` into the task's own
+buffer and returns the slot's alive counter of the same frame, retrying while the sequence was
+odd or changed during the copy. The writer is never preempted by a reader, so the retry ends
+(never call ``copy_slot`` from a context that preempts ``receive``). In sequential Python it
+copies once. The other fields a task reads (``counts``, ``accepted``, ``lost``, ``slot_lost``,
+``slot_time_us``, ``slot_valid``) are single words, each consistent by itself; call ``fresh``
+before ``copy_slot`` (a frame landing in between only makes the copy newer). The C twin is
+firmware/c/rx_check.{h,c}.
 """
 
 from __future__ import annotations
+
+from array import array
 
 from firmware import e2e, frames
 from firmware.codec import FrameCodec
@@ -62,6 +81,7 @@ DEFAULT_MAX_DELTA: int = 7  #: counter jumps up to 7 are losses, larger ones wro
 CAN_EFF_FLAG: int = 1 << 31
 ID_SPACE: int = 0x800  #: 11-bit identifiers
 COUNTER_MODULUS: int = e2e.COUNTER_MAX + 1
+SEQ_MASK: int = 0xFFFFFFFF  #: slot sequences are 32-bit counters, as the C's uint32_t
 _ACT_UNKNOWN: int = -1
 _ACT_WRONG_SENDER: int = -2
 _ACT_IGNORE: int = -3
@@ -107,6 +127,10 @@ class RxChecker:
         self.slot_counter: list[int] = [0] * n
         self.slot_valid: list[bool] = [False] * n
         self.slot_lost: list[int] = [0] * n
+        #: odd while receive writes the slot (copy_slot); an array of machine words, so that
+        #: incrementing it allocates nothing that stays (a list would hold a new int object
+        #: from 257 on)
+        self.slot_seq: array[int] = array("L", [0] * n)
         self.slot_timeout_us: list[int] = [
             timeouts_us.get(fr.kind, DEFAULT_TIMEOUT_CYCLES * fr.cycle_ms * 1000)
             for fr in subscribed]
@@ -161,6 +185,8 @@ class RxChecker:
                 return self._reject(REJ_WRONG_SEQUENCE)
             self.lost += delta - 1
             self.slot_lost[slot] += delta - 1
+        seq = self.slot_seq
+        seq[slot] = (seq[slot] + 1) & SEQ_MASK  # odd: the slot is being written
         dest = self.raw[slot]
         k = 0
         while k < codec.n_signals:
@@ -169,9 +195,28 @@ class RxChecker:
         self.slot_counter[slot] = counter
         self.slot_time_us[slot] = now_us
         self.slot_valid[slot] = True
+        seq[slot] = (seq[slot] + 1) & SEQ_MASK  # even: the slot is consistent again
         self.accepted += 1
         self.last_slot = slot
         return self.slot_kind[slot]
+
+    def copy_slot(self, slot: int, dest: list[int]) -> int:
+        """Copy ``raw[slot]`` into ``dest`` (the task's own buffer, at least as long) and
+        return the slot's alive counter of the same frame, consistent under preemption by
+        ``receive``: retried while the slot's sequence was odd or changed during the copy."""
+        seq = self.slot_seq
+        src = self.raw[slot]
+        n = self.codecs[slot].n_signals
+        while True:
+            begin = seq[slot]
+            if begin & 1 == 0:
+                k = 0
+                while k < n:
+                    dest[k] = src[k]
+                    k += 1
+                counter = self.slot_counter[slot]
+                if seq[slot] == begin:
+                    return counter
 
     def fresh(self, slot: int, now_us: int) -> bool:
         """True if the slot holds data no older than its timeout."""

@@ -281,3 +281,171 @@ def test_bad_configuration_names_the_field(kwargs: dict[str, object], field: str
     args = {"node": LEADER, **kwargs}
     with pytest.raises(ValueError, match=field):
         RxChecker(BUS, **args)  # type: ignore[arg-type]
+
+
+# --- the hand-off to the tasks: copy_slot and the slot's sequence lock ---------------------
+
+def _tip_frames(module: int, count: int) -> tuple[TxFrame, list[bytes]]:
+    """Module ``module``'s tip frames with counters 0, 1, ... and payloads 1000 k + 1, 2, 3."""
+    tx = _tip(module)
+    sent = []
+    for k in range(count):
+        tx.pack([0, 0, 1000 * k + 1, 1000 * k + 2, 1000 * k + 3])
+        sent.append(bytes(tx.buf))
+    return tx, sent
+
+
+def test_copy_slot_gives_the_slot_and_its_counter_and_the_sequence_counts_writes() -> None:
+    rx = RxChecker(BUS, LEADER)
+    rng = random.Random(5)
+    txs = [TxFrame(fr) for fr in BUS.frames]
+    dest = [-7] * 9
+    writes = [0] * rx.n_slots
+    now = 0
+    for _ in range(3000):
+        now += rng.randrange(0, 2000)
+        tx = rng.choice(txs)
+        data = bytearray(_random_valid(rng, tx)) if rng.random() < 0.8 else bytearray(8)
+        if rng.random() < 0.1:
+            data[rng.randrange(len(data))] ^= 0x10
+        code = rx.receive(tx.can_id, tx.length, data, now)
+        if code > 0:
+            writes[rx.last_slot] += 1
+        assert list(rx.slot_seq) == [2 * w for w in writes]  # even: no write in progress
+        slot = rng.randrange(rx.n_slots)
+        n = rx.codecs[slot].n_signals
+        dest[:] = [-7] * 9
+        assert rx.copy_slot(slot, dest) == rx.slot_counter[slot]
+        assert dest[:n] == rx.raw[slot] and dest[n:] == [-7] * (9 - n)
+    assert min(writes) > 0 and rx.accepted == sum(writes)
+
+
+class InterruptedBuffer(list):
+    """A task's buffer: writing element ``at`` lets the receive interrupt ``isr`` land (once),
+    as it may between any two instructions of the copy on the MCU."""
+
+    def __init__(self, n: int, at: int, isr) -> None:
+        super().__init__([0] * n)
+        self.at = at
+        self.isr = isr
+        self.writes = 0
+
+    def __setitem__(self, k, value) -> None:
+        super().__setitem__(k, value)
+        self.writes += 1
+        if k == self.at and self.isr is not None:
+            isr, self.isr = self.isr, None
+            isr()
+
+
+def _naive_copy(rx: RxChecker, slot: int, dest: list[int]) -> int:
+    """The hand-off without the sequence lock: element by element, then the counter."""
+    k = 0
+    while k < rx.codecs[slot].n_signals:
+        dest[k] = rx.raw[slot][k]
+        k += 1
+    return rx.slot_counter[slot]
+
+
+@pytest.mark.parametrize("at", range(5))
+def test_a_frame_landing_mid_copy_makes_copy_slot_retry_not_tear(at: int) -> None:
+    rx = RxChecker(BUS, LEADER)
+    tx, sent = _tip_frames(2, 3)
+    slot = rx.slot_of(frames.KIND_MODULE_TIP, 2)
+    assert rx.receive(tx.can_id, 8, sent[0], 0) == frames.KIND_MODULE_TIP
+    old = list(rx.raw[slot])
+
+    def isr() -> None:  # the next frame arrives while the task copies
+        assert rx.receive(tx.can_id, 8, sent[1], 1000) == frames.KIND_MODULE_TIP
+
+    # without the lock the task gets the old frame's first values and the new frame's last
+    # (or the old values with the new counter)
+    torn = InterruptedBuffer(5, at, isr)
+    counter = _naive_copy(rx, slot, torn)
+    new = list(rx.raw[slot])
+    assert (list(torn), counter) not in ((old, 0), (new, 1))
+    assert torn[2:at + 1] == old[2:at + 1] and torn[at + 1:] == new[at + 1:]
+    # with it, the copy that saw the sequence change is done again: a sample of one frame
+    assert rx.receive(tx.can_id, 8, sent[2], 2000) == frames.KIND_MODULE_TIP
+    newest = list(rx.raw[slot])
+    seq = rx.slot_seq[slot]
+
+    def isr_again() -> None:
+        tx.pack([0, 0, 7, 8, 9])
+        assert rx.receive(tx.can_id, 8, tx.buf, 3000) == frames.KIND_MODULE_TIP
+
+    dest = InterruptedBuffer(5, at, isr_again)
+    assert rx.copy_slot(slot, dest) == 3 == rx.slot_counter[slot]
+    assert list(dest) == list(rx.raw[slot]) == [rx.raw[slot][0], 3, 7, 8, 9] != newest
+    assert dest.writes == 10 and rx.slot_seq[slot] == seq + 2  # two passes, one write
+
+
+def test_a_rejected_frame_mid_copy_needs_no_retry() -> None:
+    rx = RxChecker(BUS, LEADER)
+    tx, sent = _tip_frames(2, 2)
+    slot = rx.slot_of(frames.KIND_MODULE_TIP, 2)
+    assert rx.receive(tx.can_id, 8, sent[1], 0) == frames.KIND_MODULE_TIP
+
+    def isr() -> None:  # a repeated and a corrupted frame never touch the slot
+        assert rx.receive(tx.can_id, 8, sent[1], 500) == REJ_REPEATED
+        assert rx.receive(tx.can_id, 8, bytes([sent[1][0] ^ 1]) + sent[1][1:], 600) == REJ_CRC
+
+    dest = InterruptedBuffer(5, 3, isr)
+    assert rx.copy_slot(slot, dest) == 1 and list(dest) == rx.raw[slot]
+    assert dest.writes == 5 and rx.slot_seq[slot] == 2
+
+
+class WriterInProgress(list):
+    """slot_seq as a reader on another core would see it while the writer is mid-frame: each
+    read of the sequence lets the writer take one more of its ``steps``."""
+
+    def __init__(self, values: list[int], steps: list) -> None:
+        super().__init__(values)
+        self.steps = steps
+        self.reads = 0
+
+    def __getitem__(self, k):
+        self.reads += 1
+        value = super().__getitem__(k)
+        if self.steps:
+            self.steps.pop(0)()
+        return value
+
+
+def test_copy_slot_waits_while_the_sequence_is_odd() -> None:
+    rx = RxChecker(BUS, LEADER)
+    tx, sent = _tip_frames(4, 2)
+    slot = rx.slot_of(frames.KIND_MODULE_TIP, 4)
+    assert rx.receive(tx.can_id, 8, sent[0], 0) == frames.KIND_MODULE_TIP
+    target = [0] * 5
+    rx.codecs[slot].unpack(sent[1], target)
+    raw = rx.raw[slot]
+
+    def bump() -> None:
+        list.__setitem__(seq, slot, list.__getitem__(seq, slot) + 1)
+
+    def write(k: int):
+        return lambda: raw.__setitem__(k, target[k])
+
+    # the writer has made the sequence odd and written nothing yet; it writes one element
+    # per read of the sequence, then the counter, then makes the sequence even again
+    steps = [write(k) for k in range(5)] + [lambda: rx.slot_counter.__setitem__(slot, 1), bump]
+    seq = WriterInProgress(rx.slot_seq, steps)
+    rx.slot_seq = seq
+    bump()
+    dest = [0] * 5
+    assert rx.copy_slot(slot, dest) == 1 and dest == target and raw == target
+    assert seq.reads > 7 and seq[slot] % 2 == 0 and not seq.steps
+
+
+def test_the_slot_sequence_wraps_as_a_32_bit_counter() -> None:
+    """slot_seq is the C's uint32_t: from 2^32 - 2 one accepted frame takes it to 0 (and an
+    odd value never shows after receive returns)."""
+    rx = RxChecker(BUS, LEADER)
+    tx, sent = _tip_frames(1, 2)
+    slot = rx.slot_of(frames.KIND_MODULE_TIP, 1)
+    rx.slot_seq[slot] = (1 << 32) - 2
+    assert rx.receive(tx.can_id, 8, sent[0], 0) == frames.KIND_MODULE_TIP
+    assert rx.slot_seq[slot] == 0 and rx.copy_slot(slot, [0] * 5) == 0
+    assert rx.receive(tx.can_id, 8, sent[1], 10) == frames.KIND_MODULE_TIP
+    assert rx.slot_seq[slot] == 2
