@@ -39,20 +39,20 @@ Timeouts (data age): per slot, default ``DEFAULT_TIMEOUT_CYCLES`` x the frame's 
 override per kind with ``timeouts_us={frames.KIND_MODULE_TIP: 25_000, ...}``.
 
 Preemption (task and priority model): on the MCU ``receive`` runs in the bus's CAN receive
-interrupt (the arm and the HIL receive interrupts at one priority, never nested; one checker
-per bus, so they share nothing) and preempts the 1 kHz and 100 Hz tasks that read the slots.
-``receive`` is the only writer of its checker. A task that read ``raw[slot]`` element by
-element while the interrupt rewrote it would get a torn sample (half of one frame, half of the
-next), so the hand-off is a sequence lock per slot: ``slot_seq[slot]`` is incremented before
-the slot's raw values, counter, time and valid flag are written and again after (odd while a
-write is in progress), and ``copy_slot(slot, dest)`` copies ``raw[slot]`` into the task's own
-buffer and returns the slot's alive counter of the same frame, retrying while the sequence was
-odd or changed during the copy. The writer is never preempted by a reader, so the retry ends
-(never call ``copy_slot`` from a context that preempts ``receive``). In sequential Python it
-copies once. The other fields a task reads (``counts``, ``accepted``, ``lost``, ``slot_lost``,
-``slot_time_us``, ``slot_valid``) are single words, each consistent by itself; call ``fresh``
-before ``copy_slot`` (a frame landing in between only makes the copy newer). The C twin is
-firmware/c/rx_check.{h,c}.
+interrupt (the arm and the HIL receive interrupts at one priority, never nested; one checker per
+bus, so they share nothing) and preempts the 1 kHz and 100 Hz tasks that read the slots.
+``receive`` is the only writer of its checker. A task that read ``raw[slot]`` element by element
+while the interrupt rewrote it would get a torn sample (half of one frame, half of the next), so
+the hand-off is a sequence lock per slot: ``slot_seq[slot]`` is incremented before the slot's
+raw values, counter, time and valid flag are written and again after (odd while a write is in
+progress; a 32-bit counter that wraps as the C's ``uint32_t``), and ``copy_slot(slot, dest)``
+copies ``raw[slot]`` into the task's own buffer and returns the slot's alive counter of the same
+frame, retrying while the sequence was odd or changed during the copy. The writer is never
+preempted by a reader, so the retry ends (never call ``copy_slot`` from a context that preempts
+``receive``). In sequential Python it copies once. The other fields a task reads (``counts``,
+``accepted``, ``lost``, ``slot_lost``, ``slot_time_us``, ``slot_valid``) are single words, each
+consistent by itself; call ``fresh`` before ``copy_slot`` (a frame landing in between only makes
+the copy newer). The C twin is firmware/c/rx_check.{h,c}.
 """
 
 from __future__ import annotations

@@ -562,13 +562,14 @@ def compiler() -> str:
     return found
 
 
-def run_driver(driver: str, tmp_path: Path, *args: str) -> str:
-    """Build tests/c/<driver>.c with the C core under ASan and UBSan, run it with ``args``
-    and return its standard output (a failure or any sanitizer report fails the test)."""
+def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path = cfirmware.C_DIR) -> str:
+    """Build tests/c/<driver>.c with the C core (the sources in ``c_dir``) under ASan and
+    UBSan, run it with ``args`` and return its standard output (a failure or any sanitizer
+    report fails the test)."""
     exe = tmp_path / driver
     build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()),
+                            "-fno-sanitize-recover=all", f"-I{c_dir}",
+                            *map(str, sorted(c_dir.glob("*.c"))),
                             str(ROOT / "tests" / "c" / f"{driver}.c"), "-o", str(exe)],
                            capture_output=True, text=True, check=False)
     if build.returncode != 0 and "asan" in build.stderr.lower():
