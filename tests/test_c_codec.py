@@ -374,12 +374,14 @@ def test_tx_frames_are_bit_exact_over_counter_wraps(core):
     lib, ffi = core
     r = random.Random(7)
     steps = 0
+    every = [fr for bus in BUSES.values() for fr in bus.frames]
+    per_frame = max(40, -(-SAMPLES // len(every)))  # three wraps at least
     for bus in BUSES.values():
-        for fr in bus.frames[::max(1, len(bus.frames) * 40 // SAMPLES)]:
+        for fr in bus.frames:
             tx = TxFrame(fr)
             ctx = ffi.new("struct tx_frame *")
             cfirmware.copy_to_c(ffi, ctx, tx, ALIASES)
-            for _ in range(40):
+            for _ in range(per_frame):
                 fc = tx.codec
                 if r.random() < 0.5:
                     fx = [0, 0] + [fixed_value(r, fc, k) for k in range(2, fc.n_signals)]

@@ -22,10 +22,12 @@
  * the C is bit-exact with the Python (whose clock is an unbounded int) while every age stays
  * below 2^31 us (35.8 min): age_us saturates at INT32_MAX beyond, and an age of 2^32 us or
  * more aliases (a slot silent for 71.6 min would look young again; the node's stale faults
- * fire within a few cycles). Counters (counts, accepted, lost, slot_lost, slot_seq) are
- * uint32_t and wrap modulo 2^32 where the Python's grow. can_id is SocketCAN's (bit 31 =
- * extended frame: unknown here); data_len is len(data) of the Python: the bytes readable at
- * data (a CAN driver passes its receive buffer's size; at most dlc bytes are read).
+ * fire within a few cycles). A clock that goes back (not monotonic, outside the domain)
+ * makes a slot stale here where the Python's negative age keeps it fresh. The counters
+ * (counts, accepted, lost, slot_lost) are uint32_t and wrap modulo 2^32 where the Python's
+ * grow; slot_seq wraps in both. can_id is SocketCAN's (bit 31 = extended frame: unknown
+ * here); data_len is len(data) of the Python: the bytes readable at data (a CAN driver
+ * passes its receive buffer's size; at most dlc bytes are read).
  *
  * Preemption (the same design as the Python's, see its docstring): rx_checker_receive runs in
  * the bus's CAN receive interrupt (arm and HIL interrupts at one priority, never nested, one
