@@ -1,0 +1,715 @@
+/* The kinematic agent: see agent.h and firmware/agent.py (the reference, with the law). */
+#include "agent.h"
+
+#include <string.h>
+
+#include "cc_kinematics.h"
+#include "commands.h"
+#include "family_jacobian.h"
+#include "fixmath.h"
+#include "linalg3.h"
+
+#define R24 INT64_C(8388608)
+#define R30 INT64_C(536870912)
+#define LOW32 UINT64_C(0xFFFFFFFF)
+
+/* --- exact wide arithmetic ---------------------------------------------------------------
+ * The Python's ints are unbounded; inside the configuration box every intermediate fits
+ * int64 (the fast paths), but whole-range inputs and gains pass 64 bits in a few products:
+ * those are formed in 128 bits (hi:lo, two's complement; C99 has no wider type), the same
+ * forms as cc_kinematics.c's static helpers. */
+typedef struct {
+    uint64_t hi;
+    uint64_t lo;
+} wide_t;
+
+static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
+
+/* the int64 of the two's complement bits u (no implementation-defined conversion) */
+static int64_t i64_of_bits(uint64_t u)
+{
+    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
+}
+
+/* -2^bits < v < 2^bits */
+static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
+
+static wide_t wide_neg(wide_t x)
+{
+    wide_t r;
+    r.lo = (uint64_t)0 - x.lo;
+    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
+    return r;
+}
+
+static wide_t wide_add(wide_t x, wide_t y)
+{
+    wide_t r;
+    r.lo = x.lo + y.lo;
+    r.hi = x.hi + y.hi + (r.lo < x.lo ? UINT64_C(1) : UINT64_C(0));
+    return r;
+}
+
+/* ua ub for unsigned 64-bit operands, exact (schoolbook on 32-bit halves) */
+static wide_t wide_mul_u64(uint64_t ua, uint64_t ub)
+{
+    uint64_t a0 = ua & LOW32;
+    uint64_t a1 = ua >> 32;
+    uint64_t b0 = ub & LOW32;
+    uint64_t b1 = ub >> 32;
+    uint64_t p00 = a0 * b0;
+    uint64_t p01 = a0 * b1;
+    uint64_t p10 = a1 * b0;
+    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
+    wide_t r;
+    r.lo = (mid << 32) | (p00 & LOW32);
+    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+    return r;
+}
+
+/* a b, exact, two's complement */
+static wide_t wide_mul(int64_t a, int64_t b)
+{
+    wide_t r = wide_mul_u64(mag_u64(a), mag_u64(b));
+    return (a < 0) != (b < 0) ? wide_neg(r) : r;
+}
+
+/* x y for unsigned 128-bit values (x <= y) */
+static int uwide_le(wide_t x, wide_t y) { return x.hi < y.hi || (x.hi == y.hi && x.lo <= y.lo); }
+
+/* floor((a b + 2^(n-1)) / 2^n), 1 <= n <= 63, exactly (the Python's (a * b + R) >> n); the
+ * result must fit int64 */
+static int64_t mul_shr(int64_t a, int64_t b, int n)
+{
+    wide_t x;
+    wide_t half;
+    if (fits(a, 31) && fits(b, 32)) {
+        return (a * b + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^63 - 2^32 */
+    }
+    x = wide_mul(a, b);
+    half.hi = 0u;
+    half.lo = UINT64_C(1) << (n - 1);
+    x = wide_add(x, half);
+    return i64_of_bits((x.lo >> n) | (x.hi << (64 - n)));
+}
+
+/* x^2 + y^2 + z^2 for |x|, |y|, |z| < 2^63, unsigned 128 bits (never wraps below 3 2^126) */
+static wide_t sum_sq3(int64_t x, int64_t y, int64_t z)
+{
+    wide_t sum = wide_mul_u64(mag_u64(x), mag_u64(x));
+    sum = wide_add(sum, wide_mul_u64(mag_u64(y), mag_u64(y)));
+    return wide_add(sum, wide_mul_u64(mag_u64(z), mag_u64(z)));
+}
+
+/* floor(sqrt(x)) for an unsigned 128-bit x (fixmath's isqrt_u64, which the Python's int
+ * runs for any width): isqrt_u64 below 2^64, else bit by bit (the root is < 2^64) */
+static uint64_t isqrt_wide(wide_t x)
+{
+    uint64_t root = 0u;
+    int bit;
+    if (x.hi == 0u) {
+        return isqrt_u64(x.lo);
+    }
+    for (bit = 63; bit >= 0; bit--) {
+        uint64_t trial = root | (UINT64_C(1) << bit);
+        if (uwide_le(wide_mul_u64(trial, trial), x)) {
+            root = trial;
+        }
+    }
+    return root;
+}
+
+/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
+static int32_t signed_sat(uint64_t q, int neg)
+{
+    if (neg) {
+        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
+    }
+    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+/* fixmath's div_q(a, b, n), 0 <= n <= 32, for int64 a and b (the Python's div_q takes any
+ * int): ((|a| 2^n + |b| / 2) / |b|) on magnitudes, the dividend in 96 bits where it passes
+ * 64; a quotient >= 2^32 saturates whatever its sign, a smaller one is found by long
+ * division (the remainder stays below |b| <= 2^63). As cc_kinematics.c's. */
+static int32_t div_q_i64(int64_t a, int64_t b, int n)
+{
+    int neg = (a < 0) != (b < 0);
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    uint64_t hi = n > 0 ? ua >> (64 - n) : 0u;
+    uint64_t lo = ua << n;
+    uint64_t rem;
+    uint64_t q = 0u;
+    int i;
+    if (ub == 0u) {
+        if (ua == 0u) {
+            return 0;
+        }
+        return neg ? INT32_MIN : INT32_MAX;
+    }
+    lo += ub >> 1;
+    if (lo < (ub >> 1)) {
+        hi++;
+    }
+    if (hi == 0u) {
+        return signed_sat(lo / ub, neg);
+    }
+    if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
+        return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
+    }
+    rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
+    for (i = 31; i >= 0; i--) {
+        rem = (rem << 1) | ((lo >> i) & 1u);
+        if (rem >= ub) {
+            rem -= ub;
+            q |= UINT64_C(1) << i;
+        }
+    }
+    return signed_sat(q, neg);
+}
+
+/* fixmath's wrap_angle_q24 on int64 (a difference of two int32 angles has 33 bits) */
+static int32_t wrap_angle_i64(int64_t a)
+{
+    if (fits(a, 31)) {
+        return wrap_angle_q24((int32_t)a);
+    }
+    while (a > PI_Q24) {
+        a -= 2 * (int64_t)PI_Q24;
+    }
+    while (a <= -(int64_t)PI_Q24) {
+        a += 2 * (int64_t)PI_Q24;
+    }
+    return (int32_t)a;
+}
+
+/* fixmath's clamp for an int64 x and int64 limits (the Python's clamp of any int) */
+static int64_t clamp_i64(int64_t x, int64_t lo, int64_t hi)
+{
+    if (x < lo) {
+        return lo;
+    }
+    if (x > hi) {
+        return hi;
+    }
+    return x;
+}
+
+/* out = M^T v (linalg3's mat3t_vec_q30_q24) for v of 33 bits: each product |m e| < 2^63,
+ * their sum (up to 3 2^63, as the Python's ints form it) taken as high and low parts */
+static void mat3t_vec_q30_wide(const int32_t m9[9], const int64_t v3[3], int32_t out3[3])
+{
+    int32_t narrow[3];
+    int c;
+    if (fits(v3[0], 31) && fits(v3[1], 31) && fits(v3[2], 31)) {
+        narrow[0] = (int32_t)v3[0];
+        narrow[1] = (int32_t)v3[1];
+        narrow[2] = (int32_t)v3[2];
+        mat3t_vec_q30_q24(m9, narrow, out3);
+        return;
+    }
+    for (c = 0; c < 3; c++) {
+        int64_t mask = (INT64_C(1) << 30) - 1;
+        int64_t p0 = m9[c] * v3[0];
+        int64_t p1 = m9[3 + c] * v3[1];
+        int64_t p2 = m9[6 + c] * v3[2];
+        int64_t high = (p0 >> 30) + (p1 >> 30) + (p2 >> 30);
+        int64_t low = (p0 & mask) + (p1 & mask) + (p2 & mask) + R30;
+        out3[c] = sat32(high + (low >> 30));
+    }
+}
+
+/* --- the agent --------------------------------------------------------------------------- */
+
+void agent_state_init(struct agent_state *st, int32_t modules)
+{
+    (void)modules; /* the Python sizes its lists by it; the C arrays hold AGENT_N_MAX */
+    memset(st, 0, sizeof *st);
+    st->strategy = STRATEGY_CONSENSUS;
+    st->graph = GRAPH_LEADER_STAR;
+    st->q_cmd[2] = AGENT_MODULE_LENGTH_Q24;
+    st->q_meas[2] = AGENT_MODULE_LENGTH_Q24;
+    st->tip_rot[0] = Q30_ONE;
+    st->tip_rot[4] = Q30_ONE;
+    st->tip_rot[8] = Q30_ONE;
+    st->free[0] = 1;
+    st->free[1] = 1;
+    st->free[2] = 1;
+    st->warm = 1;
+}
+
+int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j)
+{
+    int32_t i = cfg->index;
+    int32_t n = cfg->modules;
+    if (j == i || n < 2) {
+        return 0;
+    }
+    if (graph == GRAPH_PATH) {
+        if ((int64_t)j == (int64_t)i - 1 || (int64_t)j == (int64_t)i + 1) {
+            return Q24_ONE;
+        }
+        return 0;
+    }
+    if (graph == GRAPH_ALL_TO_ALL) {
+        return div_q(1, n - 1, 24);
+    }
+    if (i != n && j == n) { /* star: followers hear the leader only */
+        return Q24_ONE;
+    }
+    return 0;
+}
+
+/* Bounds: |e| <= 2^33 (two differences of int32), a <= 2^24, so a e < 2^58 and the sums of
+ * up to 64 terms stay below 2^40; c v (c int32) passes int64 and goes through mul_shr. */
+void collaborative_velocity(const struct agent_config *cfg, struct agent_state *st)
+{
+    int64_t vx = 0;
+    int64_t vy = 0;
+    int64_t vz = 0;
+    int32_t used = 0;
+    int32_t i = cfg->index;
+    int formation = st->strategy == STRATEGY_FORMATION;
+    int32_t j;
+    for (j = 1; j <= cfg->modules; j++) {
+        int32_t a = edge_weight_q24(cfg, st->graph, j);
+        int32_t slot = j - 1;
+        if (a != 0 && st->nbr_fresh[slot] != 0) {
+            const int32_t *p = st->nbr_p + 3 * slot;
+            int64_t ex = (int64_t)st->p_own[0] - p[0];
+            int64_t ey = st->p_own[1];
+            int64_t ez = (int64_t)st->p_own[2] - p[2];
+            if (st->strategy == STRATEGY_BIPARTITE && ((uint32_t)(i - j) & 1u) != 0u) {
+                ey += p[1];
+            } else {
+                ey -= p[1];
+            }
+            if (formation) {
+                const int32_t *me = st->p_ref + 3 * (i - 1);
+                const int32_t *other = st->p_ref + 3 * slot;
+                ex -= (int64_t)me[0] - other[0];
+                ey -= (int64_t)me[1] - other[1];
+                ez -= (int64_t)me[2] - other[2];
+            }
+            vx -= (a * ex + R24) >> 24;
+            vy -= (a * ey + R24) >> 24;
+            vz -= (a * ez + R24) >> 24;
+            used++;
+        }
+    }
+    st->v[0] = sat32(mul_shr(cfg->coupling_q24, vx, 24));
+    st->v[1] = sat32(mul_shr(cfg->coupling_q24, vy, 24));
+    st->v[2] = sat32(mul_shr(cfg->coupling_q24, vz, 24));
+    st->used_neighbours = used;
+}
+
+/* the leader's family model at q = (k, phi, s): st->jfam (Q24) and st->tip_model (Q24 m) */
+static void family_model(const struct agent_config *cfg, struct agent_state *st, int32_t k, int32_t phi, int32_t s)
+{
+    if (st->strategy == STRATEGY_FORMATION) {
+        formation_family_jacobian_q24(k, phi, s, cfg->modules, st->p_ref, cfg->damp_own_q30,
+                                      st->jfam, st->tip_model);
+    } else {
+        family_jacobian_q24(k, phi, s, cfg->modules,
+                            st->strategy == STRATEGY_BIPARTITE ? 1 : 0, st->jfam,
+                            st->tip_model);
+    }
+}
+
+void leader_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    int row;
+    family_model(cfg, st, q[0], q[1], q[2]);
+    for (row = 0; row < 3; row++) {
+        int col;
+        for (col = 0; col < 3; col++) {
+            int64_t m = st->free[col] != 0 ? st->jfam[3 * row + col] : 0;
+            st->jn[3 * row + col] = sat32((m * cfg->leader_col_q24[col] + R24) >> 24);
+        }
+        st->err[row] = (int64_t)st->tip[row] - st->target[row];
+        st->w[row] = sat32(mul_shr(st->err[row], cfg->leader_inv_len_q24, 24));
+    }
+    dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
+    for (row = 0; row < 3; row++) {
+        int32_t rate = sat32(((int64_t)st->y[row] * cfg->leader_out_q24[row] + R24) >> 24);
+        st->q_dot_lead[row] = st->free[row] != 0 ? rate : 0;
+    }
+}
+
+void default_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader)
+{
+    const int32_t *q = st->q_meas;
+    cc_dls_solve_q24(q[0], q[1], q[2], cfg->damp_own_q30, st->v, st->q_dot, st->free);
+    if (leader != 0) {
+        int64_t gain = cfg->leader_gain_q24;
+        int c;
+        leader_rates(cfg, st);
+        if (st->graph != GRAPH_LEADER_STAR) {
+            gain *= cfg->modules; /* < 2^37 */
+        }
+        for (c = 0; c < 3; c++) {
+            st->q_dot[c] = sat32((int64_t)st->q_dot[c] - mul_shr(gain, st->q_dot_lead[c], 24));
+        }
+    }
+}
+
+/* freeze (st->free[c] = 0) every coordinate at its limit that q_dot pushes outwards */
+static int32_t pushed_out(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t frozen = 0;
+    const int32_t *q = st->q_meas;
+    if ((q[0] >= cfg->k_max_q24 && st->q_dot[0] > 0)
+        || (q[0] <= -(int64_t)cfg->k_max_q24 && st->q_dot[0] < 0)) {
+        st->free[0] = 0;
+        frozen = 1;
+    }
+    if ((q[2] >= cfg->s_max_q24 && st->q_dot[2] > 0)
+        || (q[2] <= cfg->s_min_q24 && st->q_dot[2] < 0)) {
+        st->free[2] = 0;
+        frozen = 1;
+    }
+    return frozen;
+}
+
+void limit_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    int worst = -1;
+    int c;
+    for (c = 0; c < 3; c++) {
+        int32_t mag = abs_sat(st->q_dot[c]);
+        if (mag > cfg->rate_max_q24[c]) {
+            /* compare mag / limit with the current worst ratio without dividing */
+            if (worst < 0) {
+                worst = c;
+            } else if ((int64_t)mag * cfg->rate_max_q24[worst]
+                       > (int64_t)abs_sat(st->q_dot[worst]) * cfg->rate_max_q24[c]) {
+                worst = c;
+            }
+        }
+    }
+    st->saturated = 0;
+    if (worst >= 0) {
+        int32_t factor = div_q(cfg->rate_max_q24[worst], abs_sat(st->q_dot[worst]), 30);
+        for (c = 0; c < 3; c++) {
+            /* factor <= 2^30 for rate_max >= 0: |result| <= |q_dot| (sat32 only beyond) */
+            st->q_dot[c] = sat32(((int64_t)st->q_dot[c] * factor + R30) >> 30);
+        }
+        st->saturated = 1;
+    }
+}
+
+/* rounded Q24 increment dt q_dot[c]; the rounding remainder (in [-2^23, 2^23), 2^-48 units)
+ * is carried into the next period. |acc| <= 2^62 + 2^31: no overflow. */
+static int64_t increment(struct agent_state *st, int32_t dt_q24, int c)
+{
+    int64_t acc = (int64_t)dt_q24 * st->q_dot[c] + st->q_rem[c];
+    int64_t inc = (acc + R24) >> 24;
+    st->q_rem[c] = (int32_t)(acc - inc * Q24_ONE);
+    return inc;
+}
+
+void integrate(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t dt = cfg->dt_q24;
+    int64_t k = st->q_cmd[0] + increment(st, dt, 0);
+    int64_t phi = st->q_cmd[1] + increment(st, dt, 1);
+    int64_t s = st->q_cmd[2] + increment(st, dt, 2);
+    if (phi > PI_Q24) {
+        phi -= 2 * (int64_t)PI_Q24;
+    } else if (phi <= -(int64_t)PI_Q24) {
+        phi += 2 * (int64_t)PI_Q24;
+    }
+    st->q_cmd[0] = sat32(clamp_i64(k, -(int64_t)cfg->k_max_q24, cfg->k_max_q24));
+    st->q_cmd[1] = sat32(phi); /* int32 under agent.h's precondition */
+    st->q_cmd[2] = sat32(clamp_i64(s, cfg->s_min_q24, cfg->s_max_q24));
+}
+
+static void transpose_in_place(int32_t m9[9])
+{
+    int32_t t = m9[1];
+    m9[1] = m9[3];
+    m9[3] = t;
+    t = m9[2];
+    m9[2] = m9[6];
+    m9[6] = t;
+    t = m9[5];
+    m9[5] = m9[7];
+    m9[7] = t;
+}
+
+void paper_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader)
+{
+    const int32_t *q = st->q_meas;
+    if (leader != 0) {
+        int c;
+        cc_rotation_q30(q[0], q[1], q[2], st->rot_own);
+        transpose_in_place(st->rot_own);
+        mat3_mul_q30_qn(st->tip_rot, st->rot_own, st->rot_base);
+        st->err[0] = (int64_t)st->tip[0] - st->target[0];
+        st->err[1] = (int64_t)st->tip[1] - st->target[1];
+        st->err[2] = (int64_t)st->tip[2] - st->target[2];
+        mat3t_vec_q30_wide(st->rot_base, st->err, st->w);
+        for (c = 0; c < 3; c++) {
+            st->v[c] = sat32((int64_t)st->v[c]
+                             - (((int64_t)cfg->leader_gain_q24 * st->w[c] + R24) >> 24));
+        }
+    }
+    cc_dls_solve_q24(q[0], q[1], q[2], cfg->damp_own_q30, st->v, st->q_dot, st->free);
+}
+
+/* st->q_dot = gain (st->q_star - st->q_meas), phi difference wrapped (Q24) */
+static void toward_q_star(struct agent_state *st, int32_t gain_q24)
+{
+    const int32_t *q = st->q_meas;
+    int32_t dphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
+    st->q_dot[0] = sat32(mul_shr(gain_q24, (int64_t)st->q_star[0] - q[0], 24));
+    st->q_dot[1] = sat32(((int64_t)gain_q24 * dphi + R24) >> 24);
+    st->q_dot[2] = sat32(mul_shr(gain_q24, (int64_t)st->q_star[2] - q[2], 24));
+}
+
+/* Bounds: the sums of a (p_j + z_ij) (|.| <= 2^33 + 2^31 each, a <= 2^24) stay below 2^41;
+ * their quotient by sum a goes through div_q_i64 (the shifted dividend passes 64 bits). */
+void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t i = cfg->index - 1;
+    const int32_t *mine = st->p_ref + 3 * i;
+    int64_t ax = 0;
+    int64_t ay = 0;
+    int64_t az = 0;
+    int64_t asum = 0;
+    int32_t hint;
+    int32_t j;
+    for (j = 0; j < cfg->modules; j++) {
+        int32_t a = edge_weight_q24(cfg, st->graph, j + 1);
+        if (a != 0 && st->nbr_fresh[j] != 0) {
+            const int32_t *p = st->nbr_p + 3 * j;
+            const int32_t *ref = st->p_ref + 3 * j;
+            ax += (a * ((int64_t)p[0] + mine[0] - ref[0]) + R24) >> 24;
+            ay += (a * ((int64_t)p[1] + mine[1] - ref[1]) + R24) >> 24;
+            az += (a * ((int64_t)p[2] + mine[2] - ref[2]) + R24) >> 24;
+            asum += a;
+        }
+    }
+    if (asum == 0) {
+        st->q_dot[0] = 0;
+        st->q_dot[1] = 0;
+        st->q_dot[2] = 0;
+        return;
+    }
+    if (asum == Q24_ONE) {
+        st->ik_in[0] = sat32(ax);
+        st->ik_in[1] = sat32(ay);
+        st->ik_in[2] = sat32(az);
+    } else {
+        st->ik_in[0] = div_q_i64(ax, asum, 24);
+        st->ik_in[1] = div_q_i64(ay, asum, 24);
+        st->ik_in[2] = div_q_i64(az, asum, 24);
+    }
+    hint = branch_hint_q24(st->p_ref, i, st->q_star, st->ik_out);
+    cc_ik_position_q24(st->ik_in, hint, st->q_star);
+    toward_q_star(st, cfg->coupling_q24);
+}
+
+/* re-arm the leader's warm start when the target, its own reference or the strategy change */
+static void rearm_warm_start(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *own = st->p_ref + 3 * (cfg->modules - 1);
+    int changed = 0;
+    int c;
+    for (c = 0; c < 3; c++) {
+        if (st->seen[c] != st->target[c] || st->seen[3 + c] != own[c]) {
+            changed = 1;
+        }
+        st->seen[c] = st->target[c];
+        st->seen[3 + c] = own[c];
+    }
+    if (st->seen[6] != st->strategy) {
+        changed = 1;
+    }
+    st->seen[6] = st->strategy;
+    if (changed) {
+        st->warm = 2;
+        st->warm_count = 0;
+    }
+}
+
+/* |tip_model - target|^2 (Q48 m^2) of the last family_model call, exact (up to 3 2^64) */
+static wide_t model_residual_sq(const struct agent_state *st)
+{
+    return sum_sq3((int64_t)st->tip_model[0] - st->target[0],
+                   (int64_t)st->tip_model[1] - st->target[1],
+                   (int64_t)st->tip_model[2] - st->target[2]);
+}
+
+/* AGENT_PLAN_ITERS damped Gauss-Newton steps of st->q_iter on tip_family(q) = target (the
+ * Python's _plan_descend); returns the final model residual squared (Q48 m^2). Bounds: the
+ * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
+ * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
+static wide_t plan_descend(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t *q = st->q_iter;
+    int it;
+    for (it = 0; it < AGENT_PLAN_ITERS; it++) {
+        int64_t nk;
+        int64_t ns;
+        uint64_t norm;
+        int row;
+        family_model(cfg, st, q[0], q[1], q[2]);
+        for (row = 0; row < 3; row++) {
+            int col;
+            for (col = 0; col < 3; col++) {
+                st->jn[3 * row + col] = sat32(
+                    ((int64_t)st->jfam[3 * row + col] * cfg->leader_col_q24[col] + R24) >> 24);
+            }
+            st->w[row] = sat32(mul_shr((int64_t)st->tip_model[row] - st->target[row],
+                                       cfg->leader_inv_len_q24, 24));
+        }
+        dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
+        for (row = 0; row < 3; row++) {
+            st->ik_out[row] = sat32(((int64_t)st->y[row] * cfg->leader_out_q24[row] + R24) >> 24);
+        }
+        nk = ((int64_t)st->ik_out[0] * cfg->arm_len_q24 + R24) >> 24;
+        ns = ((int64_t)st->ik_out[2] * cfg->inv_len_q24 + R24) >> 24;
+        norm = isqrt_wide(sum_sq3(nk, st->ik_out[1], ns)); /* < 2^39 */
+        if (cfg->plan_step_q24 < 0 || norm > (uint64_t)cfg->plan_step_q24) {
+            int32_t scale = div_q_i64(cfg->plan_step_q24, (int64_t)norm, 24);
+            for (row = 0; row < 3; row++) {
+                /* scale <= 2^24 for plan_step >= 0: |result| <= |ik_out| */
+                st->ik_out[row] = sat32(((int64_t)st->ik_out[row] * scale + R24) >> 24);
+            }
+        }
+        q[0] = sat32(clamp_i64((int64_t)q[0] - st->ik_out[0], -(int64_t)cfg->k_max_q24,
+                               cfg->k_max_q24));
+        q[1] = sat32(clamp_i64((int64_t)q[1] - st->ik_out[1], -(int64_t)PI_Q24, PI_Q24));
+        q[2] = sat32(clamp_i64((int64_t)q[2] - st->ik_out[2], cfg->s_min_q24, cfg->s_max_q24));
+    }
+    family_model(cfg, st, q[0], q[1], q[2]);
+    return model_residual_sq(st);
+}
+
+void plan_leader(const struct agent_config *cfg, struct agent_state *st)
+{
+    wide_t best;
+    int have_best = 0;
+    int32_t m;
+    best.hi = 0u;
+    best.lo = 0u;
+    for (m = -1; m < AGENT_PLAN_SEEDS; m++) {
+        wide_t res;
+        if (m < 0) {
+            st->q_iter[0] = st->q_meas[0];
+            st->q_iter[1] = st->q_meas[1];
+            st->q_iter[2] = st->q_meas[2];
+        } else {
+            st->q_iter[0] = cfg->plan_k0_q24;
+            st->q_iter[1] = (int32_t)((((int64_t)PI_Q24 * m) >> 2) - PI_Q24);
+            st->q_iter[2] = cfg->module_len_q24;
+        }
+        res = plan_descend(cfg, st);
+        /* the first seed of least residual: res < best */
+        if (!have_best || !uwide_le(best, res)) {
+            have_best = 1;
+            best = res;
+            st->q_star[0] = st->q_iter[0];
+            st->q_star[1] = st->q_iter[1];
+            st->q_star[2] = st->q_iter[2];
+        }
+    }
+}
+
+/* 1 if x <= limit for an unsigned 128-bit x and an int64 limit */
+static int wide_at_most(wide_t x, int64_t limit)
+{
+    wide_t bound;
+    if (limit < 0) {
+        return 0;
+    }
+    bound.hi = 0u;
+    bound.lo = (uint64_t)limit;
+    return uwide_le(x, bound);
+}
+
+int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    int64_t nk;
+    int32_t nphi;
+    int64_t ns;
+    int near;
+    int settled;
+    if (st->warm == 0) {
+        return 0;
+    }
+    if (st->strategy == STRATEGY_FORMATION) {
+        const int32_t *own = st->p_ref + 3 * (cfg->modules - 1);
+        if (st->p_ref_fresh[cfg->modules - 1] == 0) {
+            return 0;
+        }
+        st->ik_in[0] = own[0];
+        st->ik_in[1] = own[1];
+        st->ik_in[2] = own[2];
+        cc_ik_position_q24(st->ik_in, 0, st->q_star);
+    } else if (cfg->plan == 0) {
+        st->warm = 0;
+        return 0;
+    } else if (st->warm == 2) {
+        plan_leader(cfg, st);
+    }
+    st->warm = 1;
+    family_model(cfg, st, q[0], q[1], q[2]);
+    nk = mul_shr(cfg->arm_len_q24, (int64_t)st->q_star[0] - q[0], 24);
+    nphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
+    ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
+    near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
+    settled = wide_at_most(sum_sq3((int64_t)st->tip[0] - st->tip_model[0],
+                                   (int64_t)st->tip[1] - st->tip_model[1],
+                                   (int64_t)st->tip[2] - st->tip_model[2]),
+                           cfg->warm_settle_sq)
+              || st->warm_count >= cfg->warm_steps;
+    if (near && settled) {
+        st->warm = 0;
+        return 0;
+    }
+    /* near and not settled: warm_count < warm_steps, so the increment stays int32 */
+    st->warm_count = near ? st->warm_count + 1 : 0;
+    if (st->strategy == STRATEGY_FORMATION) {
+        toward_q_star(st, cfg->coupling_q24);
+    } else {
+        toward_q_star(st, cfg->leader_gain_q24);
+    }
+    return 1;
+}
+
+void agent_step(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t leader;
+    int formation;
+    cc_tip_q24(st->q_meas[0], st->q_meas[1], st->q_meas[2], st->p_own);
+    collaborative_velocity(cfg, st);
+    leader = (cfg->is_leader != 0 && st->tip_fresh != 0 && st->target_fresh != 0) ? 1 : 0;
+    st->leader_active = leader;
+    st->free[0] = 1;
+    st->free[1] = 1;
+    st->free[2] = 1;
+    formation = st->strategy == STRATEGY_FORMATION;
+    if (cfg->law == LAW_PAPER) {
+        paper_rates(cfg, st, leader);
+    } else if (formation && cfg->is_leader == 0) {
+        formation_follower_rates(cfg, st);
+        limit_rates(cfg, st);
+    } else {
+        if (cfg->is_leader != 0) {
+            rearm_warm_start(cfg, st);
+        }
+        if (!(leader != 0 && leader_phase1(cfg, st) != 0)) {
+            default_rates(cfg, st, leader);
+            if (pushed_out(cfg, st) != 0) {
+                default_rates(cfg, st, leader);
+            }
+        }
+        limit_rates(cfg, st);
+    }
+    integrate(cfg, st);
+}

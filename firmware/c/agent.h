@@ -1,0 +1,131 @@
+/* The kinematic agent A_i of one module: the C99 twin of firmware/agent.py (the laws (4), (9),
+ * (10) with the default and the paper's leader law, the default-law Formation branch lock and
+ * warm start, the planned leader). The law, step by step, is in the Python's module docstring
+ * and docs/control_laws.md.
+ *
+ * One call of agent_step per kinematic period turns the inputs in struct agent_state (the own
+ * measured q_meas, the neighbours' local tips nbr_p / nbr_fresh, the formation references
+ * p_ref / p_ref_fresh, the tracker's world tip and orientation tip / tip_rot / tip_fresh, the
+ * target / target_fresh, strategy and graph) into q_dot and the new command q_cmd. Every
+ * public function of the Python has its C function of the same name and argument order, the
+ * config first (const) and the state second; the Python's underscore helpers are static here
+ * without the underscore (C reserves such names at file scope).
+ *
+ * Formats: q = [k, phi, s] Q24 (1/m, rad, m); positions, velocities, rates Q24 (m, m/s, 1/s,
+ * rad/s); rotations Q30; gains Q24; damping terms Q30; q_rem in 2^-48 units; warm_done_sq and
+ * warm_settle_sq Q48 (m^2 or normalised). struct agent_config holds AgentConfig's fields
+ * (AgentConfig.__slots__, the same names): the floats of its __init__ stay in Python (the
+ * config arrives here as integers). struct agent_state holds AgentState's fields but the
+ * scratch objects family and formation (family_jacobian.c works on its own stack), arrays
+ * sized for AGENT_N_MAX modules; hil_sim/cfirmware.py's copy_to_c / copy_from_c copy both by
+ * field name. Static memory only, no float, no globals: every function is reentrant.
+ *
+ * Bit-exact with the Python (tests/test_c_agent.py) for every config AgentConfig builds and
+ * every int32 state input, with these notes:
+ *  - err, warm_done_sq and warm_settle_sq are int64_t: the Python's tip - target has 33 bits
+ *    and the squared thresholds pass int32. Where the Python's ints pass 64 bits (the leader
+ *    gain times N times a rate, c times a 64-neighbour sum, |q* - q| (N L, 1, 1/L) squared,
+ *    the planner's step norm and its division) the C forms them exactly in 128 bits.
+ *  - preconditions, as AgentConfig and agent_step keep them: 1 <= modules <= AGENT_N_MAX,
+ *    1 <= index <= modules; rate_max_q24 and plan_step_q24 >= 0 (else the Python's scaled
+ *    rates could leave int32: the C saturates); free entries 0 or 1 (the Python multiplies
+ *    by them: C takes any nonzero as 1); |dt_q24| <= 2^24 / 25 (rate_hz >= 25) or q_cmd[1]
+ *    within (-pi, pi] (else the Python's once-wrapped phi could leave int32: the C saturates).
+ *  - the leader's Consensus / Bipartite family model at k or phi = INT32_MIN of its own q
+ *    inherits family_jacobian.h's one difference (the mirrored member saturated).
+ * strategy and graph take any code, as the Python (an unknown graph acts as the leader star,
+ * an unknown strategy as Consensus); index == modules is the leader.
+ */
+#ifndef SOFTARM_AGENT_H
+#define SOFTARM_AGENT_H
+
+#include <stdint.h>
+
+#define AGENT_N_MAX 64 /* modules of an arm (N_MAX) */
+#define AGENT_PLAN_SEEDS 8 /* planner: seeds beside the own q (agent.py PLAN_SEEDS) */
+#define AGENT_PLAN_ITERS 60 /* planner: Gauss-Newton iterations per seed (PLAN_ITERS) */
+#define AGENT_MODULE_LENGTH_Q24 INT32_C(3439329) /* params.MODULE_LENGTH_M (0.205 m) in Q24 */
+
+struct agent_config {
+    int32_t modules;
+    int32_t index;
+    int32_t is_leader;
+    int32_t law;
+    int32_t dt_q24;
+    int32_t coupling_q24;
+    int32_t leader_gain_q24;
+    int32_t damp_own_q30[3];
+    int32_t leader_lam_sq_q30;
+    int32_t leader_col_q24[3];
+    int32_t leader_out_q24[3];
+    int32_t leader_inv_len_q24;
+    int32_t rate_max_q24[3];
+    int32_t k_max_q24;
+    int32_t s_min_q24;
+    int32_t s_max_q24;
+    int32_t phi_max_q24;
+    int32_t arm_len_q24;
+    int32_t inv_len_q24;
+    int32_t warm_steps;
+    int64_t warm_done_sq; /* Q48 */
+    int64_t warm_settle_sq; /* Q48 m^2 */
+    int32_t plan;
+    int32_t plan_k0_q24;
+    int32_t plan_step_q24;
+    int32_t module_len_q24;
+};
+
+struct agent_state {
+    int32_t strategy;
+    int32_t graph;
+    int32_t q_cmd[3];
+    int32_t q_meas[3];
+    int32_t nbr_p[3 * AGENT_N_MAX]; /* module j + 1 at [3 j .. 3 j + 2] */
+    int32_t nbr_fresh[AGENT_N_MAX];
+    int32_t p_ref[3 * AGENT_N_MAX];
+    int32_t p_ref_fresh[AGENT_N_MAX];
+    int32_t tip[3];
+    int32_t tip_rot[9];
+    int32_t tip_fresh;
+    int32_t target[3];
+    int32_t target_fresh;
+    int32_t p_own[3];
+    int32_t v[3];
+    int32_t q_dot[3];
+    int32_t q_dot_lead[3];
+    int32_t free[3];
+    int64_t err[3]; /* tip - target: 33 bits */
+    int32_t w[3];
+    int32_t y[3];
+    int32_t jfam[9];
+    int32_t jn[9];
+    int32_t tip_model[3];
+    int32_t rot_own[9];
+    int32_t rot_base[9];
+    int32_t ik_in[3];
+    int32_t ik_out[3];
+    int32_t q_star[3];
+    int32_t q_iter[3];
+    int32_t q_rem[3];
+    int32_t warm;
+    int32_t warm_count;
+    int32_t seen[7];
+    int32_t used_neighbours;
+    int32_t leader_active;
+    int32_t saturated;
+};
+
+void agent_state_init(struct agent_state *st, int32_t modules);
+int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j);
+void collaborative_velocity(const struct agent_config *cfg, struct agent_state *st);
+void leader_rates(const struct agent_config *cfg, struct agent_state *st);
+void default_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader);
+void limit_rates(const struct agent_config *cfg, struct agent_state *st);
+void integrate(const struct agent_config *cfg, struct agent_state *st);
+void paper_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader);
+void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st);
+void plan_leader(const struct agent_config *cfg, struct agent_state *st);
+int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st);
+void agent_step(const struct agent_config *cfg, struct agent_state *st);
+
+#endif
