@@ -165,6 +165,8 @@ class ModuleNode:
         self.fx_rx = [0] * 8
         self.fx_kin = [0] * 8
         self.fx_dyn = [0] * 8
+        self.raw_kin = [0] * 8  # a received slot's raw values, copied by the task (copy_slot)
+        self.raw_dyn = [0] * 8
         # receive slots (-1: this node does not receive that frame)
         self.slot_command = self.arm_rx.slot_of(frames.KIND_HOST_COMMAND)
         self.slot_target = self.arm_rx.slot_of(frames.KIND_HOST_TARGET)
@@ -309,11 +311,11 @@ class ModuleNode:
         return self.hil_rx.receive(can_id, dlc, data, now_us)
 
     # --- measurement -----------------------------------------------------------------------
-    def _measure(self, now_us: int, fx: list[int]) -> int:
+    def _measure(self, now_us: int, fx: list[int], raw: list[int]) -> int:
         """Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now.
 
-        Runs with the dynamic task masked (C: a critical section of the port); ``fx`` is the
-        calling context's scratch."""
+        Runs with the dynamic task masked (C: a critical section of the port); ``fx`` and
+        ``raw`` are the calling context's scratch."""
         rx = self.hil_rx
         pos = self.slot_pose_pos
         rot = self.slot_pose_rot
@@ -330,11 +332,14 @@ class ModuleNode:
             return 0
         if counter == self.pose_counter:
             return 1  # already measured this sample
-        rx.codecs[pos].to_fixed(rx.raw[pos], fx)
+        counter = rx.copy_slot(pos, raw)
+        rx.codecs[pos].to_fixed(raw, fx)
         self.pose_p[0] = fx[2]
         self.pose_p[1] = fx[3]
         self.pose_p[2] = fx[4]
-        rx.codecs[rot].to_fixed(rx.raw[rot], fx)
+        if rx.copy_slot(rot, raw) != counter:
+            return 0  # a new sample landed between the two copies: measured at the next call
+        rx.codecs[rot].to_fixed(raw, fx)
         bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], self.pose_rot)
         p = self.pose_p
         chord = isqrt_u64(p[0] * p[0] + p[1] * p[1] + p[2] * p[2])
@@ -408,7 +413,7 @@ class ModuleNode:
     def kinematic_task(self, now_us: int) -> None:
         """Kinematic period: measure, send the local tip frame, run the agent."""
         mode = self._take_command()
-        measured = self._measure(now_us, self.fx_kin)
+        measured = self._measure(now_us, self.fx_kin, self.raw_kin)
         j = 0
         while j < 3:  # still inside the measurement's critical section
             self.kin_pose_p[j] = self.pose_p[j]
@@ -498,13 +503,15 @@ class ModuleNode:
         st = self.agent
         cfg = self.cfg
         fx = self.fx_kin
+        raw = self.raw_kin
         stale = 0
         j = 0
         while j < cfg.modules:
             slot = self.slot_tip[j]
             fresh = 0
             if slot >= 0 and rx.fresh(slot, now_us):
-                rx.codecs[slot].to_fixed(rx.raw[slot], fx)
+                rx.copy_slot(slot, raw)
+                rx.codecs[slot].to_fixed(raw, fx)
                 st.nbr_p[3 * j] = fx[2]
                 st.nbr_p[3 * j + 1] = fx[3]
                 st.nbr_p[3 * j + 2] = fx[4]
@@ -532,14 +539,16 @@ class ModuleNode:
         st.tip_fresh = 0
         if rx.fresh(pos, now_us) and rx.fresh(rot, now_us):
             if rx.slot_counter[pos] == rx.slot_counter[rot]:
-                self.tracker_counter = rx.slot_counter[pos]
-                rx.codecs[pos].to_fixed(rx.raw[pos], fx)
+                counter = rx.copy_slot(pos, raw)
+                self.tracker_counter = counter
+                rx.codecs[pos].to_fixed(raw, fx)
                 st.tip[0] = fx[2]
                 st.tip[1] = fx[3]
                 st.tip[2] = fx[4]
-                rx.codecs[rot].to_fixed(rx.raw[rot], fx)
-                if quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st.tip_rot) == 0:
-                    st.tip_fresh = 1
+                if rx.copy_slot(rot, raw) == counter:
+                    rx.codecs[rot].to_fixed(raw, fx)
+                    if quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st.tip_rot) == 0:
+                        st.tip_fresh = 1
             elif self.tracker_counter >= 0:
                 st.tip_fresh = 1  # halves of different samples: the last matched pair holds
         if st.tip_fresh:
@@ -551,12 +560,12 @@ class ModuleNode:
         """Dynamic period: measure, PID (14) -> chamber pressures on the HIL/DAC channel."""
         fx = self.fx_dyn
         if self.slot_gravity >= 0 and self.hil_rx.fresh(self.slot_gravity, now_us):
-            self.hil_rx.codecs[self.slot_gravity].to_fixed(
-                self.hil_rx.raw[self.slot_gravity], fx)
+            self.hil_rx.copy_slot(self.slot_gravity, self.raw_dyn)
+            self.hil_rx.codecs[self.slot_gravity].to_fixed(self.raw_dyn, fx)
             self.gravity[0] = fx[2]
             self.gravity[1] = fx[3]
             self.gravity[2] = fx[4]
-        measured = self._measure(now_us, fx)
+        measured = self._measure(now_us, fx, self.raw_dyn)
         if self.dyn_reset_request:
             self.dyn.reset()
             self.dyn_reset_request = 0
