@@ -1,0 +1,473 @@
+/* One module's firmware: the C twin of firmware/node.py (see node.h). */
+#include "node.h"
+
+#include "cc_kinematics.h"
+#include "command_guard.h"
+#include "commands.h"
+#include "e2e.h"
+#include "fixmath.h"
+#include "linalg3.h"
+
+static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
+{
+    return (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y) + (uint64_t)((int64_t)z * z);
+}
+
+/* --- receive ------------------------------------------------------------------------------ */
+static void on_command(struct module_node *node, const int32_t *raw)
+{
+    int32_t can_id = node->arm_rx.slot_id[node->slot_command];
+    if (raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
+        node->command_rejected += 1u;
+        return;
+    }
+    node->cmd_seq += 1u;
+    node->mode = raw[2];
+    node->cmd_strategy = raw[3];
+    node->cmd_graph = raw[4];
+    node->cmd_seq += 1u;
+    node->flags_rx = raw[5] != node->cfg.modules ? FAULT_CONFIG : 0;
+}
+
+static void on_target(struct module_node *node, const int32_t *raw)
+{
+    int32_t *guard = node->target_guard;
+    int32_t *fx = node->fx_rx;
+    int32_t *cand = node->candidate_q24;
+    int64_t step;
+    if (matches_adopted(raw, 2, 3, guard)) {
+        node->target_unseen = 0;
+    } else {
+        node->target_unseen += 1;
+    }
+    if (!confirm_raw(raw, 2, 3, guard)) {
+        return;
+    }
+    frame_codec_to_fixed(&node->arm_rx.codecs[node->slot_target], raw, fx);
+    cand[0] = fx[2];
+    cand[1] = fx[3];
+    cand[2] = fx[4];
+    /* one step per host period since the adopted target was last seen (int64: many periods) */
+    step = (int64_t)node->cfg.target_step_max_q24 * node->target_unseen;
+    if (!target_plausible_q24(cand, node->cfg.reach_q24, node->target_q24, node->target_valid,
+                              step)) {
+        drop_pending(guard, 3);
+        node->command_rejected += 1u;
+        return;
+    }
+    adopt_pending(guard, 3);
+    node->target_unseen = 0;
+    node->target_seq += 1u;
+    node->target_q24[0] = cand[0];
+    node->target_q24[1] = cand[1];
+    node->target_q24[2] = cand[2];
+    node->target_valid = 1;
+    node->target_seq += 1u;
+}
+
+static void on_reference(struct module_node *node, int32_t slot)
+{
+    int32_t j = node->arm_rx.slot_module[slot] - 1;
+    int32_t *guard = node->ref_guard[j];
+    const int32_t *raw = node->arm_rx.raw[slot];
+    int32_t *fx = node->fx_rx;
+    if (!confirm_raw(raw, 2, 3, guard)) {
+        return;
+    }
+    frame_codec_to_fixed(&node->arm_rx.codecs[slot], raw, fx);
+    if (isqrt_u64(norm_sq_u64(fx[2], fx[3], fx[4])) > (uint64_t)node->cfg.agent.s_max_q24) {
+        drop_pending(guard, 3);
+        node->command_rejected += 1u;
+        return;
+    }
+    adopt_pending(guard, 3);
+    node->ref_seq[j] += 1u;
+    node->ref_q24[3 * j] = fx[2];
+    node->ref_q24[3 * j + 1] = fx[3];
+    node->ref_q24[3 * j + 2] = fx[4];
+    node->ref_valid[j] = 1;
+    node->ref_seq[j] += 1u;
+}
+
+int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
+{
+    struct rx_checker *rx = &node->arm_rx;
+    int32_t code = rx_checker_receive(rx, can_id, dlc, data, data_len, now_us);
+    if (code == KIND_HOST_COMMAND) {
+        on_command(node, rx->raw[node->slot_command]);
+    } else if (code == KIND_HOST_TARGET) {
+        on_target(node, rx->raw[node->slot_target]);
+    } else if (code == KIND_FORMATION_REF) {
+        on_reference(node, rx->last_slot);
+    }
+    return code;
+}
+
+int32_t node_on_hil_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
+{
+    return rx_checker_receive(&node->hil_rx, can_id, dlc, data, data_len, now_us);
+}
+
+/* --- measurement -------------------------------------------------------------------------- */
+static void update_reference(struct module_node *node)
+{
+    const int32_t *q = node->agent.q_cmd;
+    int32_t back = 1 - node->u_ref_front;
+    cc_strain_q24(q[0], q[1], q[2], node->cfg.dynamic.inv_length_q24, node->u_ref_buf[back]);
+    node->u_ref_front = back;
+}
+
+static void resync(struct module_node *node)
+{
+    struct agent_state *st = &node->agent;
+    st->q_cmd[0] = node->q_meas[0];
+    st->q_cmd[1] = node->q_meas[1];
+    st->q_cmd[2] = node->q_meas[2];
+    update_reference(node);
+    node->dyn_reset_request = 1;
+    node->synced = 1;
+}
+
+/* Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now. The caller
+ * holds the dynamic task masked; fx and raw are the calling context's scratch. */
+static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
+{
+    struct rx_checker *rx = &node->hil_rx;
+    int32_t pos = node->slot_pose_pos;
+    int32_t rot = node->slot_pose_rot;
+    int32_t counter;
+    int32_t bad;
+    int32_t hint;
+    int32_t *p = node->pose_p;
+    if (!(rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us))) {
+        node->flags_meas = FAULT_SENSOR;
+        return 0;
+    }
+    counter = rx->slot_counter[pos];
+    if (counter != rx->slot_counter[rot]) {
+        /* halves of different samples: the last paired sample stands while it is no older
+         * than the pose frames' timeout */
+        if (node->pose_measured_valid &&
+            (uint32_t)(now_us - node->pose_measured_us) <= rx->slot_timeout_us[pos]) {
+            return 1;
+        }
+        return 0;
+    }
+    if (counter == node->pose_counter) {
+        return 1; /* already measured this sample */
+    }
+    counter = rx_checker_copy_slot(rx, pos, raw);
+    frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+    p[0] = fx[2];
+    p[1] = fx[3];
+    p[2] = fx[4];
+    if (rx_checker_copy_slot(rx, rot, raw) != counter) {
+        return 0; /* a new sample landed between the two copies: measured at the next call */
+    }
+    frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
+    bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
+    if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg.chord_max_q24 ||
+        p[2] <= 0) {
+        node->sensor_rejected += 1u;
+        node->pose_counter = counter;
+        node->flags_meas = FAULT_SENSOR;
+        return 0;
+    }
+    hint = node->synced ? node->agent.q_cmd[1] : node->phi_hint;
+    (void)cc_ik_q24(p, node->pose_rot, hint, node->q_meas);
+    node->phi_hint = node->q_meas[1];
+    cc_strain_q24(node->q_meas[0], node->q_meas[1], node->q_meas[2],
+                  node->cfg.dynamic.inv_length_q24, node->u_meas);
+    node->pose_counter = counter;
+    node->pose_measured_us = now_us;
+    node->pose_measured_valid = 1;
+    node->flags_meas = 0;
+    if (!node->synced) {
+        resync(node);
+    }
+    return 1;
+}
+
+int32_t node_fault_flags(const struct module_node *node)
+{
+    int32_t flags = node->flags_rx | node->flags_meas | node->flags_kin;
+    if (node->dyn.saturated_steps != node->saturated_seen) {
+        flags |= FAULT_PRESSURE_SATURATED;
+    }
+    if (node->overruns != node->overruns_seen) {
+        flags |= FAULT_LOOP_OVERRUN;
+    }
+    return flags;
+}
+
+/* --- tasks -------------------------------------------------------------------------------- */
+static int32_t take_command(struct module_node *node)
+{
+    uint32_t seq;
+    int32_t mode;
+    int32_t strategy;
+    int32_t graph;
+    do {
+        seq = node->cmd_seq;
+        mode = node->mode;
+        strategy = node->cmd_strategy;
+        graph = node->cmd_graph;
+    } while ((seq & 1u) != 0u || seq != node->cmd_seq);
+    node->agent.strategy = strategy;
+    node->agent.graph = graph;
+    return mode;
+}
+
+static int32_t take_target(struct module_node *node)
+{
+    struct agent_state *st = &node->agent;
+    uint32_t seq;
+    int32_t valid;
+    do {
+        seq = node->target_seq;
+        valid = node->target_valid;
+        st->target[0] = node->target_q24[0];
+        st->target[1] = node->target_q24[1];
+        st->target[2] = node->target_q24[2];
+    } while ((seq & 1u) != 0u || seq != node->target_seq);
+    return valid;
+}
+
+static int32_t take_reference(struct module_node *node, int32_t j)
+{
+    struct agent_state *st = &node->agent;
+    uint32_t seq;
+    int32_t valid;
+    do {
+        seq = node->ref_seq[j];
+        valid = node->ref_valid[j];
+        st->p_ref[3 * j] = node->ref_q24[3 * j];
+        st->p_ref[3 * j + 1] = node->ref_q24[3 * j + 1];
+        st->p_ref[3 * j + 2] = node->ref_q24[3 * j + 2];
+    } while ((seq & 1u) != 0u || seq != node->ref_seq[j]);
+    return valid;
+}
+
+/* Fresh neighbour tips, references, tracker and target into the agent. */
+static void gather(struct module_node *node, uint32_t now_us)
+{
+    struct rx_checker *rx = &node->arm_rx;
+    struct agent_state *st = &node->agent;
+    const struct node_config *cfg = &node->cfg;
+    int32_t *fx = node->fx_kin;
+    int32_t *raw = node->raw_kin;
+    int32_t stale = 0;
+    int32_t j;
+    int32_t pos;
+    int32_t rot;
+    for (j = 0; j < cfg->modules; j++) {
+        int32_t slot = node->slot_tip[j];
+        int32_t fresh = 0;
+        if (slot >= 0 && rx_checker_fresh(rx, slot, now_us)) {
+            (void)rx_checker_copy_slot(rx, slot, raw);
+            frame_codec_to_fixed(&rx->codecs[slot], raw, fx);
+            st->nbr_p[3 * j] = fx[2];
+            st->nbr_p[3 * j + 1] = fx[3];
+            st->nbr_p[3 * j + 2] = fx[4];
+            fresh = 1;
+        } else if (slot >= 0 && edge_weight_q24(&cfg->agent, st->graph, j + 1) != 0) {
+            stale += 1;
+        }
+        st->nbr_fresh[j] = fresh;
+        slot = node->slot_ref[j];
+        if (slot >= 0 && rx_checker_fresh(rx, slot, now_us) && node->ref_valid[j]) {
+            if (take_reference(node, j)) {
+                st->p_ref_fresh[j] = 1;
+            }
+        }
+    }
+    node->stale_neighbours = stale;
+    if (stale) {
+        node->flags_kin |= FAULT_NEIGHBOUR_STALE;
+    } else {
+        node->flags_kin &= ~FAULT_NEIGHBOUR_STALE;
+    }
+    if (!cfg->agent.is_leader) {
+        return;
+    }
+    st->target_fresh = 0;
+    if (node->slot_target >= 0 && rx_checker_fresh(rx, node->slot_target, now_us) &&
+        node->target_valid) {
+        st->target_fresh = take_target(node);
+    }
+    pos = node->slot_tracker_pos;
+    rot = node->slot_tracker_rot;
+    st->tip_fresh = 0;
+    if (rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us)) {
+        if (rx->slot_counter[pos] == rx->slot_counter[rot]) {
+            int32_t counter = rx_checker_copy_slot(rx, pos, raw);
+            node->tracker_counter = counter;
+            frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+            st->tip[0] = fx[2];
+            st->tip[1] = fx[3];
+            st->tip[2] = fx[4];
+            if (rx_checker_copy_slot(rx, rot, raw) == counter) {
+                frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
+                if (quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st->tip_rot) == 0) {
+                    st->tip_fresh = 1;
+                }
+            }
+        } else if (node->tracker_counter >= 0) {
+            st->tip_fresh = 1; /* halves of different samples: the last matched pair holds */
+        }
+    }
+    if (st->tip_fresh) {
+        node->flags_kin &= ~FAULT_TRACKER_STALE;
+    } else {
+        node->flags_kin |= FAULT_TRACKER_STALE;
+    }
+}
+
+static void send(const struct node_port *port, const struct tx_frame *tx)
+{
+    (void)port->can_send(port->ctx, (uint32_t)tx->can_id, tx->buf, tx->length);
+}
+
+void node_kinematic_task(struct module_node *node, uint32_t now_us)
+{
+    struct agent_state *st = &node->agent;
+    const struct node_config *cfg = &node->cfg;
+    int32_t mode = take_command(node);
+    int32_t measured;
+    int32_t command_fresh;
+    int32_t j;
+    NODE_MASK_DYNAMIC();
+    measured = measure(node, now_us, node->fx_kin, node->raw_kin);
+    for (j = 0; j < 3; j++) {
+        node->kin_pose_p[j] = node->pose_p[j];
+        node->kin_q_meas[j] = node->q_meas[j];
+    }
+    NODE_UNMASK_DYNAMIC();
+    if (!node->synced) {
+        node->state = STATE_INIT;
+        return;
+    }
+    if (measured && node->state != STATE_RUNNING && node->state != STATE_HOLD &&
+        (node->state != STATE_FAULT ||
+         (uint32_t)(now_us - node->fault_since_us) >= (uint32_t)cfg->resync_after_us)) {
+        resync(node); /* stopped or long fault: the plan starts from where the module is */
+    }
+    if (measured) {
+        int32_t *fx = node->tip_fx;
+        if (cfg->planned) {
+            st->q_meas[0] = st->q_cmd[0];
+            st->q_meas[1] = st->q_cmd[1];
+            st->q_meas[2] = st->q_cmd[2];
+        }
+        if (cfg->planned && !(cfg->agent.is_leader && st->graph == GRAPH_LEADER_STAR)) {
+            cc_tip_q24(st->q_cmd[0], st->q_cmd[1], st->q_cmd[2], node->tip_p);
+            fx[2] = node->tip_p[0];
+            fx[3] = node->tip_p[1];
+            fx[4] = node->tip_p[2];
+        } else {
+            if (!cfg->planned) {
+                st->q_meas[0] = node->kin_q_meas[0];
+                st->q_meas[1] = node->kin_q_meas[1];
+                st->q_meas[2] = node->kin_q_meas[2];
+            }
+            fx[2] = node->kin_pose_p[0];
+            fx[3] = node->kin_pose_p[1];
+            fx[4] = node->kin_pose_p[2];
+        }
+        if (tx_frame_encode(&node->tx_tip, fx)) {
+            node->flags_kin |= FAULT_TIP_SATURATED;
+        }
+        send(&node->arm_port, &node->tx_tip);
+    }
+    gather(node, now_us);
+    command_fresh = node->slot_command >= 0 &&
+                    rx_checker_fresh(&node->arm_rx, node->slot_command, now_us);
+    if (!command_fresh) {
+        node->flags_kin |= FAULT_COMMAND_STALE;
+    } else {
+        node->flags_kin &= ~FAULT_COMMAND_STALE;
+    }
+    if (!measured || (node->flags_rx & FAULT_CONFIG)) {
+        if (node->state != STATE_FAULT) {
+            node->fault_since_us = now_us;
+        }
+        node->state = STATE_FAULT;
+    } else if (!command_fresh) {
+        if (mode == MODE_START) {
+            node->state = STATE_HOLD;
+        }
+        if (node->state == STATE_INIT) {
+            node->state = STATE_STOPPED;
+        }
+    } else if (mode == MODE_START) {
+        node->state = STATE_RUNNING;
+        agent_step(&cfg->agent, st);
+        update_reference(node);
+    } else if (mode == MODE_HOLD) {
+        node->state = STATE_HOLD;
+    } else {
+        node->state = STATE_STOPPED;
+    }
+}
+
+void node_dynamic_task(struct module_node *node, uint32_t now_us)
+{
+    struct rx_checker *rx = &node->hil_rx;
+    int32_t *fx = node->fx_dyn;
+    int32_t *out = node->pressure_fx;
+    int32_t measured;
+    if (node->slot_gravity >= 0 && rx_checker_fresh(rx, node->slot_gravity, now_us)) {
+        (void)rx_checker_copy_slot(rx, node->slot_gravity, node->raw_dyn);
+        frame_codec_to_fixed(&rx->codecs[node->slot_gravity], node->raw_dyn, fx);
+        node->gravity[0] = fx[2];
+        node->gravity[1] = fx[3];
+        node->gravity[2] = fx[4];
+    }
+    measured = measure(node, now_us, fx, node->raw_dyn);
+    if (node->dyn_reset_request) {
+        dynamic_state_reset(&node->dyn);
+        node->dyn_reset_request = 0;
+    }
+    if (!node->synced) {
+        return;
+    }
+    if (node->state == STATE_STOPPED || node->state == STATE_INIT) {
+        int32_t bias = node->cfg.dynamic.p_bias_q16;
+        out[2] = bias;
+        out[3] = bias;
+        out[4] = bias;
+        dynamic_state_reset(&node->dyn);
+    } else if (measured) {
+        dyn_step(&node->cfg.dynamic, &node->dyn, node->u_ref_buf[node->u_ref_front],
+                 node->u_meas, node->gravity);
+        out[2] = node->dyn.pressure_kpa_q16[0];
+        out[3] = node->dyn.pressure_kpa_q16[1];
+        out[4] = node->dyn.pressure_kpa_q16[2];
+    }
+    /* no fresh measurement: the last command is repeated (nothing integrates) */
+    (void)tx_frame_encode(&node->tx_pressure, out);
+    send(&node->hil_port, &node->tx_pressure);
+}
+
+void node_status_task(struct module_node *node, uint32_t now_us)
+{
+    int32_t *raw = node->status_raw;
+    (void)now_us;
+    raw[2] = node->state;
+    raw[3] = node_fault_flags(node) & 0xFF;
+    raw[4] = node->stale_neighbours;
+    raw[5] = (int32_t)(rx_checker_rejected(&node->arm_rx) + rx_checker_rejected(&node->hil_rx) +
+                       node->sensor_rejected + node->command_rejected);
+    raw[6] = (int32_t)(node->arm_rx.lost + node->hil_rx.lost);
+    raw[7] = (int32_t)node->overruns;
+    (void)tx_frame_pack(&node->tx_status, raw);
+    send(&node->arm_port, &node->tx_status);
+    node->flags_kin &= ~FAULT_TIP_SATURATED;
+    node->overruns_seen = node->overruns;
+    node->saturated_seen = node->dyn.saturated_steps;
+}
+
+void node_note_overrun(struct module_node *node)
+{
+    node->overruns += 1u;
+}

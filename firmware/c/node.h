@@ -1,0 +1,146 @@
+/* One module's firmware: the C99 twin of firmware/node.py (receive checks, the kinematic
+ * agent, the dynamic controller, frames), bit-exact with it.
+ *
+ * Driven from outside as an MCU's interrupts and timers drive it (firmware/c/port.h):
+ *
+ *     node_on_arm_frame(node, can_id, dlc, data, now_us);   CAN receive interrupt, arm bus
+ *     node_on_hil_frame(node, can_id, dlc, data, now_us);   sensor ADC / HIL channel
+ *     node_kinematic_task(node, now_us);                     100 Hz timer
+ *     node_dynamic_task(node, now_us);                       1 kHz timer (preempts the 100 Hz)
+ *     node_status_task(node, now_us);                        10 Hz, at the 100 Hz priority
+ *     node_note_overrun(node);                               a task started after its deadline
+ *
+ * data holds data_len bytes (at least dlc for a frame to pass). now_us is the node's free-running 32-bit microsecond clock: every age is computed as
+ * (uint32_t)(now - then), so its wrap after 71.6 min is harmless; the Python's clock is an
+ * unbounded int, and the two agree while every age stays below 2^31 us.
+ *
+ * struct module_node holds everything (static memory, sized by NODE_N_MAX = 64 modules; no
+ * malloc, no float); its fields are ModuleNode's attributes with the same names, and
+ * struct node_config NodeConfig's, so that the binding (hil_sim/cnode.py) fills them from a
+ * Python node at boot (on an MCU the same image is generated as const data). Only the ports
+ * (struct node_port arm_port, hil_port) and pose_measured_valid (the Python's
+ * pose_measured_us = -1) have no Python counterpart of the same form.
+ *
+ * Which context owns what, and the one critical section, are the Python module's docstring:
+ * the receive interrupt preempts both tasks, the dynamic task preempts the kinematic task.
+ */
+#ifndef SOFTARM_NODE_H
+#define SOFTARM_NODE_H
+
+#include <stdint.h>
+
+#include "agent.h"
+#include "codec.h"
+#include "dynamic_control.h"
+#include "frames.h"
+#include "port.h"
+#include "rx_check.h"
+
+#define NODE_N_MAX 64 /* modules of an arm */
+#define NODE_FX_MAX 8 /* signals of the longest frame */
+#define NODE_GUARD_VALUES 3 /* values of a guarded frame (target, reference tip) */
+#define NODE_GUARD_STATE 8 /* 2 * NODE_GUARD_VALUES + 2 (firmware/command_guard.py) */
+
+#define FAULT_NEIGHBOUR_STALE 0x01
+#define FAULT_TRACKER_STALE 0x02
+#define FAULT_COMMAND_STALE 0x04
+#define FAULT_LOOP_OVERRUN 0x08
+#define FAULT_PRESSURE_SATURATED 0x10
+#define FAULT_TIP_SATURATED 0x20
+#define FAULT_SENSOR 0x40
+#define FAULT_CONFIG 0x80
+
+struct node_config {
+    int32_t planned;
+    int32_t resync_after_us;
+    int32_t target_step_max_q24;
+    struct agent_config agent;
+    struct dynamic_config dynamic;
+    int32_t modules;
+    int32_t index;
+    int32_t fd;
+    int64_t chord_max_q24; /* 2 s_max: beyond int32 under the paper law's safety box */
+    int64_t reach_q24; /* N s_max: likewise */
+};
+
+struct module_node {
+    struct node_config cfg;
+    struct node_port arm_port;
+    struct node_port hil_port;
+    struct rx_checker arm_rx;
+    struct rx_checker hil_rx;
+    struct tx_frame tx_tip;
+    struct tx_frame tx_status;
+    struct tx_frame tx_pressure;
+    int32_t tip_fx[NODE_FX_MAX];
+    int32_t status_raw[NODE_FX_MAX];
+    int32_t pressure_fx[NODE_FX_MAX];
+    int32_t fx_rx[NODE_FX_MAX];
+    int32_t fx_kin[NODE_FX_MAX];
+    int32_t fx_dyn[NODE_FX_MAX];
+    int32_t raw_kin[NODE_FX_MAX];
+    int32_t raw_dyn[NODE_FX_MAX];
+    int32_t slot_command;
+    int32_t slot_target;
+    int32_t slot_tracker_pos;
+    int32_t slot_tracker_rot;
+    int32_t slot_tip[NODE_N_MAX];
+    int32_t slot_ref[NODE_N_MAX];
+    int32_t slot_pose_pos;
+    int32_t slot_pose_rot;
+    int32_t slot_gravity;
+    struct agent_state agent;
+    struct dynamic_state dyn;
+    int32_t state;
+    int32_t mode;
+    int32_t cmd_strategy;
+    int32_t cmd_graph;
+    uint32_t cmd_seq;
+    int32_t flags_rx;
+    int32_t flags_meas;
+    int32_t flags_kin;
+    uint32_t sensor_rejected;
+    uint32_t overruns;
+    uint32_t overruns_seen;
+    int32_t saturated_seen;
+    int32_t stale_neighbours;
+    int32_t phi_hint;
+    int32_t pose_p[3];
+    int32_t tip_p[3];
+    int32_t pose_rot[9];
+    int32_t pose_counter;
+    int32_t pose_measured_valid;
+    uint32_t pose_measured_us;
+    uint32_t fault_since_us;
+    int32_t gravity[3];
+    int32_t q_meas[3];
+    int32_t u_meas[3];
+    int32_t kin_pose_p[3];
+    int32_t kin_q_meas[3];
+    int32_t u_ref_buf[2][3];
+    int32_t u_ref_front;
+    int32_t dyn_reset_request;
+    int32_t tracker_counter;
+    int32_t synced;
+    int32_t target_guard[NODE_GUARD_STATE];
+    int32_t ref_guard[NODE_N_MAX][NODE_GUARD_STATE];
+    int32_t target_q24[3];
+    int32_t target_valid;
+    uint32_t target_seq;
+    int32_t target_unseen;
+    int32_t candidate_q24[3];
+    int32_t ref_q24[3 * NODE_N_MAX];
+    int32_t ref_valid[NODE_N_MAX];
+    uint32_t ref_seq[NODE_N_MAX];
+    uint32_t command_rejected;
+};
+
+int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us);
+int32_t node_on_hil_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us);
+void node_kinematic_task(struct module_node *node, uint32_t now_us);
+void node_dynamic_task(struct module_node *node, uint32_t now_us);
+void node_status_task(struct module_node *node, uint32_t now_us);
+void node_note_overrun(struct module_node *node);
+int32_t node_fault_flags(const struct module_node *node);
+
+#endif
