@@ -26,6 +26,7 @@ from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
+from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.settling import settle_time
 from hil_sim.simbus import SimBus, SimNodeBus
@@ -79,9 +80,11 @@ class LoopConfig:
     sensors: SensorConfig = field(default_factory=lambda: SensorConfig(frames="material"))
     agent: dict = field(default_factory=dict)
     dynamic: dict = field(default_factory=dict)
+    firmware: str = "python"  # or "c": the C twin of the module firmware (hil_sim/cnode.py)
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
+        check_firmware(self.firmware)
         if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
             raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
                              f"got {self.modules!r}")
@@ -188,7 +191,7 @@ class ModuleSlot:
                               kinematic_hz=1000.0 / cfg.kinematic_period_ms,
                               agent=dict(cfg.agent, law=cfg.law),
                               dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms))
-        return ModuleNode(node_cfg, self.arm, self.hil)
+        return make_node(cfg.firmware, node_cfg, self.arm, self.hil)
 
     def on_arm(self, msg: can.Message) -> None:
         self.firmware.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data,

@@ -22,6 +22,7 @@ from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import CHANNELS, FAULTY_SENSORS
 from hil_sim.faults import Babbler, Latency, NodeDropout, NoiseBurst, Scope, StuckSensor
+from hil_sim.firmwares import FIRMWARES
 from host.nodes.commander import TARGET_LIMIT_M
 
 #: longest simulated run [s] (an hour of arm time takes over an hour here)
@@ -114,6 +115,7 @@ RUN_FIELDS: dict[str, Number | Choice | Flag | Vector3] = {
     "strategy": Choice(STRATEGY_NAMES),
     "graph": Choice(GRAPH_NAMES),
     "law": Choice(LAW_NAMES),
+    "firmware": Choice(FIRMWARES),
     "target": Vector3(TARGET_LIMIT_M, "m"),
     "duration_s": Number(1e-3, MAX_DURATION_S, unit="s"),
     "seed": Number(0, MAX_SEED, integer=True),

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, SEED, check_options
+from hil_sim.firmwares import FIRMWARES
 from hil_sim.outputs import check_out
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
 from hil_sim.runtime.options import (
@@ -35,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the live faults (with the module index)")
     parser.add_argument("--agent-json", default="{}", help="firmware [agent] options (JSON)")
+    parser.add_argument("--firmware", choices=FIRMWARES, default="python",
+                        help="the Python reference firmware (default) or its C twin")
     parser.add_argument("--dynamic-json", default="{}", help="firmware [dynamic] options (JSON)")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds of arm time (default: until SIGINT/SIGTERM)")
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
                        timeout_cycles=args.timeout_cycles, agent=_json(args.agent_json, "agent"),
                        dynamic=_json(args.dynamic_json, "dynamic"), loss=args.fault_loss,
                        latency_ms=args.fault_latency_ms, jitter_ms=args.fault_jitter_ms,
-                       seed=args.seed, trigger=args.trigger)
+                       seed=args.seed, trigger=args.trigger, firmware=args.firmware)
     opts.check()
     runtime = run_part(args, lambda arm, hil, timebase: NodeRuntime(opts, arm, hil[0], timebase),
                        node_io_ids(opts.index), [opts.index])

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
+from hil_sim.firmwares import FIRMWARES
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
@@ -29,6 +30,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help="communication graph of the consensus laws")
     parser.add_argument("--law", choices=LAW_NAMES,
                         help="leader law: this project's default or the paper's as printed")
+    parser.add_argument("--firmware", choices=FIRMWARES,
+                        help="module firmware: the Python reference (default) or its C twin")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--seed", type=int,
                         help="seed of the plant's sensor noise and the bus faults")
@@ -54,7 +57,7 @@ def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig
     tables = read_scenario(path)
     names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
              "target": "target", "duration_s": "duration", "seed": "seed", "loss": "loss",
-             "latency_ms": "latency_ms", "jitter_ms": "jitter_ms"}
+             "latency_ms": "latency_ms", "jitter_ms": "jitter_ms", "firmware": "firmware"}
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
     options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
     return path, config_from_tables(tables, path.name, overrides, options)

@@ -146,7 +146,7 @@ def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int) -> NodeOption
                        timeout_cycles=opts.timeout_cycles, fd=cfg.fd,
                        agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
                        loss=cfg.loss, latency_ms=cfg.latency_ms, jitter_ms=cfg.jitter_ms,
-                       seed=cfg.seed, trigger=opts.trigger)
+                       seed=cfg.seed, trigger=opts.trigger, firmware=cfg.firmware)
 
 
 def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
@@ -270,7 +270,7 @@ class Launch:
                                "--dynamic-hz", str(n.dynamic_hz),
                                "--plant-dt-ms", str(n.plant_dt_ms),
                                "--timeout-cycles", str(n.timeout_cycles),
-                               "--trigger", n.trigger,
+                               "--trigger", n.trigger, "--firmware", n.firmware,
                                "--fault-loss", str(n.loss),
                                "--fault-latency-ms", str(n.latency_ms),
                                "--fault-jitter-ms", str(n.jitter_ms), "--seed", str(n.seed),

@@ -30,8 +30,9 @@ import can
 import numpy as np
 
 from firmware import frames
-from firmware.node import ModuleNode, NodeConfig
+from firmware.node import NodeConfig
 from hil_sim.faults import FaultPlan, loss_and_latency
+from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.runtime.deadline import NS_PER_S, LoopStats, Periodic
 from hil_sim.runtime.livefaults import FaultyBus
 from hil_sim.runtime.part import Part
@@ -60,6 +61,7 @@ class NodeOptions:
     seed: int = 0
     record_ms: float = 20.0
     trigger: str = "timer"
+    firmware: str = "python"
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -73,6 +75,7 @@ class NodeOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value < 1e6):
                 raise ValueError(f"{name}: must be a number > 0, got {value!r}")
+        check_firmware(self.firmware)
         if self.trigger not in ("timer", "sensor"):
             raise ValueError(f"trigger: must be 'timer' or 'sensor', got {self.trigger!r}")
         if not isinstance(self.timeout_cycles, int) or self.timeout_cycles < 1:
@@ -118,7 +121,7 @@ class NodeRuntime(Part):
                          kinematic_hz=float(opts.kinematic_hz), agent=dict(opts.agent),
                          dynamic=dict(opts.dynamic, rate_hz=float(opts.dynamic_hz)),
                          timeouts_us=opts.timeouts_us())
-        self.node = ModuleNode(cfg, self.arm_port, self.hil_port)
+        self.node = make_node(opts.firmware, cfg, self.arm_port, self.hil_port)
         i = opts.index
         own_arm = frozenset((frames.ID_BASE_MODULE_TIP + i, frames.ID_BASE_MODULE_STATUS + i))
         self.sources = [RxSource(self.arm, "arm", own_arm),
