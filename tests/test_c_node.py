@@ -1,0 +1,168 @@
+"""The C node (firmware/c/node.c through hil_sim/cnode.py) against the Python node, in lockstep
+inside whole closed-loop runs (issue 15).
+
+Every module of a simulated run is a twin: the Python node drives the buses as usual, and the C
+node, booted from the same configuration, gets every call the Python node gets (each received
+frame, each task, at the same local time). After every call the two must have returned the
+same code and sent the same frames byte for byte, and every few periods their whole state must
+be equal (every field of struct module_node against the Python attribute of the same name).
+The runs cover each strategy on 3 and 5 modules, a lossy, corrupting bus with a babbling node,
+and a module that drops off the bus and reboots. tests/test_c_closed_loop.py compares the
+arm.log of whole runs in which the C nodes alone drive the buses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from firmware.node import ModuleNode
+from hil_sim import closed_loop
+from hil_sim.cnode import CModuleNode
+from hil_sim.faults import NodeDropout
+from hil_sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION_S = 2.5
+#: every how many kinematic periods the whole state is compared
+STATE_EVERY = 5
+
+
+class CapturePort:
+    """A transmit port that keeps what it is given."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[int, bytes]] = []
+
+    def send(self, can_id: int, data: bytearray, length: int) -> bool:
+        self.sent.append((can_id, bytes(data[:length])))
+        return True
+
+
+class TwinNode:
+    """The Python node on the real ports, its C twin on capture ports; every call to both."""
+
+    def __init__(self, cfg, arm_port, hil_port, core) -> None:
+        self.py_arm = CapturePort()
+        self.py_hil = CapturePort()
+        self.c_arm = CapturePort()
+        self.c_hil = CapturePort()
+        self.arm_port = arm_port
+        self.hil_port = hil_port
+        self.py = ModuleNode(cfg, self.py_arm, self.py_hil)
+        self.c = CModuleNode(cfg, self.c_arm, self.c_hil, core)
+        self.calls = 0
+        self.periods = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.py, name)
+
+    def _forward(self) -> None:
+        assert self.c_arm.sent == self.py_arm.sent and self.c_hil.sent == self.py_hil.sent, \
+            f"call {self.calls}: the C node sent other frames"
+        for can_id, data in self.py_arm.sent:
+            self.arm_port.send(can_id, bytearray(data), len(data))
+        for can_id, data in self.py_hil.sent:
+            self.hil_port.send(can_id, bytearray(data), len(data))
+        for port in (self.py_arm, self.py_hil, self.c_arm, self.c_hil):
+            port.sent.clear()
+        self.calls += 1
+
+    def on_arm_frame(self, can_id: int, dlc: int, data, now_us: int) -> int:
+        code = self.py.on_arm_frame(can_id, dlc, data, now_us)
+        assert self.c.on_arm_frame(can_id, dlc, data, now_us) == code, f"call {self.calls}"
+        self._forward()
+        return code
+
+    def on_hil_frame(self, can_id: int, dlc: int, data, now_us: int) -> int:
+        code = self.py.on_hil_frame(can_id, dlc, data, now_us)
+        assert self.c.on_hil_frame(can_id, dlc, data, now_us) == code, f"call {self.calls}"
+        self._forward()
+        return code
+
+    def kinematic_task(self, now_us: int) -> None:
+        self.py.kinematic_task(now_us)
+        self.c.kinematic_task(now_us)
+        self._forward()
+        self.periods += 1
+        if self.periods % STATE_EVERY == 0:
+            self.check_state()
+
+    def dynamic_task(self, now_us: int) -> None:
+        self.py.dynamic_task(now_us)
+        self.c.dynamic_task(now_us)
+        self._forward()
+
+    def status_task(self, now_us: int) -> None:
+        self.py.status_task(now_us)
+        self.c.status_task(now_us)
+        self._forward()
+
+    def check_state(self) -> None:
+        diffs = self.c.state_differences(self.py)
+        assert not diffs, f"after call {self.calls}: " + "; ".join(diffs[:8])
+
+
+def run_twins(cfg: closed_loop.LoopConfig, core, monkeypatch) -> list[TwinNode]:
+    """Run ``cfg`` with every module a twin; the twins (every boot) for the final checks."""
+    twins: list[TwinNode] = []
+
+    def boot(name, node_cfg, arm, hil):
+        twin = TwinNode(node_cfg, arm, hil, core)
+        twins.append(twin)
+        return twin
+
+    monkeypatch.setattr(closed_loop, "make_node", boot)
+    closed_loop.ClosedLoop(cfg).run()
+    for twin in twins:
+        twin.check_state()
+    return twins
+
+
+def scenario(name: str, **changes) -> closed_loop.LoopConfig:
+    cfg, _ = load_scenario(ROOT / "scenarios" / name)
+    return dataclasses.replace(cfg, duration_s=DURATION_S, **changes)
+
+
+RUNS = {
+    "paper_3_consensus": lambda: scenario("paper_3_consensus.toml"),
+    "paper_3_bipartite": lambda: scenario("paper_3_bipartite.toml"),
+    "paper_3_formation": lambda: scenario("paper_3_formation.toml"),
+    "sorosim_5_consensus": lambda: scenario("sorosim_5_consensus.toml"),
+    "sorosim_5_bipartite": lambda: scenario("sorosim_5_bipartite.toml"),
+    "sorosim_5_formation": lambda: scenario("sorosim_5_formation.toml"),
+    "babbler_corruption": lambda: scenario("fault_babbler_corruption.toml"),
+    "middle_dropout": lambda: scenario("fault_middle_dropout.toml", faults=[
+        NodeDropout(node="MODULE_02", start_s=1.0, end_s=1.4)]),
+}
+
+
+@pytest.mark.parametrize("run", RUNS)
+def test_the_c_node_steps_with_the_python_node_through_a_whole_run(run, core, monkeypatch):
+    cfg = RUNS[run]()
+    twins = run_twins(cfg, core, monkeypatch)
+    reboots = sum(isinstance(f, NodeDropout) for f in cfg.faults)
+    assert len(twins) == cfg.modules + reboots  # the rebooted module is a fresh twin
+    assert all(t.periods > 30 for t in twins) and sum(t.calls for t in twins) > 10_000
+
+
+@pytest.mark.parametrize(("offset", "caught"), [
+    (1, r"after call \d+: tip_fx\[4\]"),  # one Q24 LSB: below the frame's LSB, in the state
+    (1 << 7, "the C node sent other frames"),  # one LSB of the tip frame's 17-bit signal
+])
+def test_the_twin_check_sees_a_one_lsb_difference(offset, caught, core, monkeypatch):
+    """Not vacuous: a Python node whose planned tip is off by one LSB fails the lockstep."""
+    from firmware import node as python_node
+
+    tip = python_node.cc_tip_q24
+
+    def off_by_one(k, phi, s, out3):
+        tip(k, phi, s, out3)
+        out3[2] += offset
+
+    monkeypatch.setattr(python_node, "cc_tip_q24", off_by_one)
+    with pytest.raises(AssertionError, match=caught):
+        run_twins(RUNS["paper_3_consensus"](), core, monkeypatch)
