@@ -29,8 +29,9 @@ ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_
 class _RxCounters:
     """A receive checker's counters, read from the C (what the loops report)."""
 
-    def __init__(self, rx: Any) -> None:
+    def __init__(self, rx: Any, lib: Any) -> None:
         self._rx = rx
+        self._lib = lib
 
     @property
     def counts(self) -> list[int]:
@@ -45,7 +46,7 @@ class _RxCounters:
         return int(self._rx.lost)
 
     def rejected(self) -> int:
-        return sum(self._rx.counts[1:])
+        return int(self._lib.rx_checker_rejected(self._rx))
 
 
 class _AgentView:
@@ -84,8 +85,8 @@ class CModuleNode:
         node.hil_port.ctx = self._hil_box
         self._node = node
         self.agent = _AgentView(node.agent)
-        self.arm_rx = _RxCounters(node.arm_rx)
-        self.hil_rx = _RxCounters(node.hil_rx)
+        self.arm_rx = _RxCounters(ffi.addressof(node.arm_rx), lib)
+        self.hil_rx = _RxCounters(ffi.addressof(node.hil_rx), lib)
 
     def _drain(self, box: Any, port: TxPort) -> None:
         count = box.count
