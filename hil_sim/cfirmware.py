@@ -185,8 +185,8 @@ def differences(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | No
                 where: str = "") -> list[str]:
     """Where the C struct and the Python object differ, as ``field[index]: C value != Python
     value`` lines (empty: equal), field by field as :func:`copy_to_c` pairs them; only the
-    first len() elements of an array are compared, and an unsigned C field is compared with
-    the Python value modulo its width (a 32-bit clock beside an unbounded one)."""
+    first len() elements of an array are compared, and each integer modulo the C field's width
+    (a 32-bit clock or counter beside an unbounded one, a float32 bit pattern in an int32)."""
     ctype = ffi.typeof(cstruct)
     if ctype.kind == "pointer":
         ctype = ctype.item
@@ -208,10 +208,10 @@ def _compare(ffi: Any, c_value: Any, ctype: Any, value: Any,
         for k, item in enumerate(value):
             out += _compare(ffi, c_value[k], ctype.item, item, aliases, f"{where}[{k}]")
         return out
-    expected = int(value)
-    if ctype.cname.startswith(("uint", "unsigned")):
-        expected &= (1 << (8 * ffi.sizeof(ctype))) - 1
-    return [] if int(c_value) == expected else [f"{where}: C {int(c_value)} != {expected}"]
+    mask = (1 << (8 * ffi.sizeof(ctype))) - 1
+    if (int(c_value) ^ int(value)) & mask == 0:
+        return []
+    return [f"{where}: C {int(c_value)} != {int(value)}"]
 
 
 def _import(path: Path) -> ModuleType:
