@@ -6,7 +6,8 @@ node, booted from the same configuration, gets every call the Python node gets (
 frame, each task, at the same local time). After every call the two must have returned the
 same code and sent the same frames byte for byte, and every few periods their whole state must
 be equal (every field of struct module_node against the Python attribute of the same name).
-The runs cover each strategy on 3 and 5 modules, a lossy, corrupting bus with a babbling node,
+The runs cover each strategy on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting bus
+with a babbling node,
 and a module that drops off the bus and reboots. tests/test_c_closed_loop.py compares the
 arm.log of whole runs in which the C nodes alone drive the buses.
 """
@@ -134,6 +135,10 @@ RUNS = {
     "sorosim_5_consensus": lambda: scenario("sorosim_5_consensus.toml"),
     "sorosim_5_bipartite": lambda: scenario("sorosim_5_bipartite.toml"),
     "sorosim_5_formation": lambda: scenario("sorosim_5_formation.toml"),
+    "paper_3_consensus_fd": lambda: scenario("paper_3_consensus.toml", fd=True,
+                                             data_bitrate=2_000_000),
+    "paper_3_bipartite_paper_law": lambda: scenario(
+        "paper_3_bipartite.toml", agent={"law": "paper"}),
     "babbler_corruption": lambda: scenario("fault_babbler_corruption.toml"),
     "middle_dropout": lambda: scenario("fault_middle_dropout.toml", faults=[
         NodeDropout(node="MODULE_02", start_s=1.0, end_s=1.4)]),
