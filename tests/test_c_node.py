@@ -6,10 +6,10 @@ node, booted from the same configuration, gets every call the Python node gets (
 frame, each task, at the same local time). After every call the two must have returned the
 same code and sent the same frames byte for byte, and every few periods their whole state must
 be equal (every field of struct module_node against the Python attribute of the same name).
-The runs cover each strategy on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting bus
-with a babbling node,
-and a module that drops off the bus and reboots. tests/test_c_closed_loop.py compares the
-arm.log of whole runs in which the C nodes alone drive the buses.
+The runs cover each strategy on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting
+bus with a babbling node, and a module that drops off the bus and reboots.
+tests/test_c_closed_loop.py compares the arm.log of whole runs in which the C nodes alone drive
+the buses.
 """
 
 from __future__ import annotations
