@@ -146,6 +146,10 @@ class CModuleNode:
     def sensor_rejected(self) -> int:
         return int(self._node.sensor_rejected)
 
+    @property
+    def overruns(self) -> int:
+        return int(self._node.overruns)
+
     def state_differences(self, reference: ModuleNode) -> list[str]:
         """Where this node's whole C state differs from the Python node ``reference`` (every
         field of struct module_node against the attribute of the same name; empty: equal)."""
