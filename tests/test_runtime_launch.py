@@ -38,12 +38,16 @@ DURATION_S = 10.0
 TIMEOUT_S = 60 + 8 * DURATION_S
 
 
-@pytest.fixture(scope="module")
-def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess,
-                                                                Path]:
+@pytest.fixture(scope="module", params=["python", "c"])
+def launched(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+             ) -> tuple[subprocess.CompletedProcess, Path, str]:
+    """The launch with each firmware (the Python nodes, and their C twins: issue 15), its
+    output folder and the firmware's name."""
+
     def start(margin: float, out: Path) -> subprocess.CompletedProcess:
         proc = subprocess.run(
             [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "virtual",
+             "--firmware", request.param,
              "--modules", "3", "--duration", str(DURATION_S), *RATES, "--time-scale", "auto",
              "--margin", f"{margin:g}", "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT,
             capture_output=True, text=True, timeout=TIMEOUT_S * margin / 2, check=False)
@@ -52,12 +56,12 @@ def launched(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Compl
 
     proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-virtual"))
     print(timing_report(load_summary(out, proc)))
-    return proc, out
+    return proc, out, request.param
 
 
 def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched,
                                                                record_property) -> None:
-    proc, out = launched
+    proc, out, _ = launched
     summary = json.loads((out / "summary.json").read_text())
     record_property("timing", timing_report(summary))
     assert summary["runtime"]["calibration"]["scale"] == summary["runtime"]["time_scale"]
@@ -78,7 +82,7 @@ def test_virtual_launch_keeps_its_rates_at_the_calibrated_scale(launched,
 
 
 def test_virtual_launch_converges(launched) -> None:
-    proc, out = launched
+    proc, out, _ = launched
     h = np.load(out / "plant_history.npz")
     t = h["t"] - h["t"][0]
     err = h["tip_error"]
@@ -90,12 +94,13 @@ def test_virtual_launch_converges(launched) -> None:
 
 def test_virtual_launch_writes_what_run_writes(launched) -> None:
     """summary.json (the same fields as softarm run, plus runtime), bus logs, figures."""
-    proc, out = launched
+    proc, out, firmware = launched
     summary = json.loads((out / "summary.json").read_text())
     for key in ("final_tip_error_m", "time_to_1mm_s", "final_q", "shape_residual", "bus_load",
                 "nodes", "realtime_factor", "runtime"):
         assert key in summary
     assert summary["runtime"]["interface"] == "virtual" and not summary["runtime"]["processes"]
+    assert summary["firmware"] == firmware
     for name in ("arm.log", "arm.blf", "arm.asc", "q_components.png", "tip_error.png",
                  "shape_3d.png"):
         assert (out / name).stat().st_size > 0, name
