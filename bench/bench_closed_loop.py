@@ -1,16 +1,20 @@
 """Realtime factor (simulated seconds per wall second) of the closed loop in simulated time,
 for 3, 5, 10 and 20 modules at the default rates (kinematic 100 Hz, dynamic 1 kHz, plant 1 ms,
-arm bus 1 Mbit/s), one run per size in the same process.
+arm bus 1 Mbit/s), one run per size and firmware in the same process: the Python firmware
+and its C twin (``--firmware c``) side by side.
 
-    python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20]
+    python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20] [--firmware python c]
 
 Each run starts straight, hanging, and drives to a gentle Consensus bend; the figure
-includes the firmware of every node, both channels, the plant, the tracker and the host.
+includes the firmware of every node, both channels, the plant, the tracker and the host. The
+last column says whether the run put the same frames on the arm bus (IDs, bytes, times) as the
+first firmware's run of that size.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import time
 
@@ -20,6 +24,7 @@ import numpy as np  # noqa: E402
 
 from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
+from hil_sim.firmwares import FIRMWARES  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
 from host.reference.kinematics import tip_position  # noqa: E402
 
@@ -28,23 +33,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per run")
     parser.add_argument("--modules", type=int, nargs="+", default=[3, 5, 10, 20])
+    parser.add_argument("--firmware", nargs="+", choices=FIRMWARES, default=list(FIRMWARES))
     args = parser.parse_args()
-    print(f"{'modules':>7s} {'simulated s':>12s} {'wall s':>8s} {'realtime x':>11s} "
-          f"{'ms wall per sim ms':>19s}")
+    print(f"{'modules':>7s} {'firmware':>8s} {'simulated s':>12s} {'wall s':>8s} "
+          f"{'realtime x':>11s} {'ms wall per sim ms':>19s} {'tip error':>10s}  same frames")
     for n in args.modules:
         # a gentle bend (1.2 rad over the whole arm) that the chambers can hold for any N
         target = tip_position(np.tile([1.2 / (n * MODULE_LENGTH_M), 0.2, MODULE_LENGTH_M], (n, 1)))
-        cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds)
-        loop = ClosedLoop(cfg)
-        t0 = time.perf_counter()
-        try:
-            result = loop.run()
-        except DivergenceError as exc:
-            print(f"{n:7d}  plant diverged: {exc}")
-            continue
-        wall = time.perf_counter() - t0
-        print(f"{n:7d} {args.seconds:12.1f} {wall:8.2f} {result.realtime_factor:11.2f} "
-              f"{wall / args.seconds:19.3f}   tip error {result.final_error * 1e3:.1f} mm")
+        first = None
+        for firmware in args.firmware:
+            cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds,
+                             firmware=firmware)
+            frames = hashlib.sha256()
+            loop = ClosedLoop(cfg, tap=lambda msg, h=frames: h.update(
+                b"%.6f %x " % (msg.timestamp, msg.arbitration_id) + bytes(msg.data)))
+            t0 = time.perf_counter()
+            try:
+                result = loop.run()
+            except DivergenceError as exc:
+                print(f"{n:7d} {firmware:>8s}  plant diverged: {exc}")
+                continue
+            wall = time.perf_counter() - t0
+            first = first or frames.hexdigest()
+            print(f"{n:7d} {firmware:>8s} {args.seconds:12.1f} {wall:8.2f} "
+                  f"{result.realtime_factor:11.2f} {wall / args.seconds:19.3f} "
+                  f"{result.final_error * 1e3:7.1f} mm  "
+                  f"{'yes' if frames.hexdigest() == first else 'NO'}")
 
 
 if __name__ == "__main__":
