@@ -13,8 +13,10 @@ afterwards, bit for bit.
   (every state input any int32, the config's gains any int32 within agent.h's
   preconditions). The planner costs 540 family evaluations per call (about 50-300 ms in
   CPython), so plan_leader has ``PLAN_SAMPLES`` calls per domain and the other functions run
-  it in at most ``PLAN_SAMPLES // 2`` of their samples; Formation leaders (their family model
-  costs about 0.15 ms per module in CPython) are drawn on arms of mostly 2..8 modules.
+  it in at most ``PLAN_SAMPLES // 6`` of their samples; Formation leaders (their family model
+  costs about 0.15 ms per module in CPython) and the other leaders are drawn on arms of mostly
+  2..8 modules (2..5 in the whole-range domain; one in forty beyond 16). The functions of one
+  role (GROUPS) share each random case, each on its own copy of the state.
 * Trajectories: hundreds of consecutive agent_step calls of every module of a kinematic arm
   (each module's measured q is its last command, its tip cc_tip of it, the tracker's tip and
   orientation the chain of the modules), for every strategy x graph x law, the planner
@@ -76,7 +78,7 @@ N_MAX = 64
 STRATEGIES = (STRATEGY_CONSENSUS, STRATEGY_BIPARTITE, STRATEGY_FORMATION)
 GRAPHS = (GRAPH_PATH, GRAPH_ALL_TO_ALL, GRAPH_LEADER_STAR)
 LAWS = ("default", "paper")
-#: the public functions of firmware/agent.py but agent_step -> their extra arguments
+#: the public functions of firmware/agent.py that take (cfg, st, ...)
 STATE_FUNCTIONS = ("collaborative_velocity", "leader_rates", "default_rates", "limit_rates",
                    "integrate", "paper_rates", "formation_follower_rates", "plan_leader",
                    "leader_phase1", "agent_step")
@@ -141,9 +143,18 @@ class Twin:
         return out
 
     def differing(self, c, st: ag.AgentState) -> list[str]:
+        """The fields where the C state and the Python state differ. Fast path: the Python
+        state copied into a new struct and compared byte for byte (both zero in the unused
+        slots and the padding); field by field only where that differs or cannot be copied
+        (a Python value beyond the C field)."""
+        try:
+            if self.ffi.buffer(c)[:] == self.ffi.buffer(self.state(st))[:]:
+                return []
+        except OverflowError:
+            pass
         got = self.read(c)
         want = self.expected(st)
-        return [name for name in got if got[name] != want[name]]
+        return [name for name in got if got[name] != want[name]] or ["bytes"]
 
 
 @pytest.fixture(scope="module")
@@ -222,18 +233,18 @@ def default_config(modules: int, index: int, law: str, plan: bool) -> ag.AgentCo
     return ag.AgentConfig(modules=modules, index=index, law=law, plan=plan)
 
 
-def arm(r: random.Random, heavy: bool = False) -> int:
-    """Modules of the arm, 1..64, 2..16 frequent; ``heavy`` (a Formation leader, whose
-    Python family model costs about 0.15 ms per module): mostly 2..8."""
+def arm(r: random.Random, heavy: bool = False, short: int = 8) -> int:
+    """Modules of the arm, 1..64, 2..16 frequent; ``heavy`` (a leader, whose Python family
+    model costs up to 0.15 ms per module): mostly 2..short, one in forty beyond 16."""
     u = r.random()
     if u < 0.05:
         return 1
     if heavy:
-        if u < 0.8:
-            return r.randint(2, 8)
-        if u < 0.94:
+        if u < 0.82:
+            return r.randint(2, short)
+        if u < 0.975:
             return r.randint(9, 16)
-        return r.randint(17, N_MAX) if u < 0.99 else N_MAX
+        return r.randint(17, N_MAX) if u < 0.995 else N_MAX
     if u < 0.75:
         return r.randint(2, 16)
     return r.randint(17, N_MAX) if u < 0.96 else N_MAX
@@ -287,6 +298,12 @@ def wide_config(r: random.Random, cfg: ag.AgentConfig) -> ag.AgentConfig:
 
 # --- states of the firmware's domain --------------------------------------------------------
 
+def uni(r: random.Random, lo: int, hi: int) -> int:
+    """An integer uniform in lo..hi (random.randint's distribution, from one float: the
+    states hold dozens of them)."""
+    return lo + int(r.random() * (hi - lo + 1))
+
+
 def box_q(r: random.Random, cfg: ag.AgentConfig) -> list[int]:
     """A measured q: within the config's box (k within 12 1/m, s within 0.6..1.4 L: the
     paper law's safety box is wider than any module bends), k = 0, at the limits, a little
@@ -299,16 +316,16 @@ def box_q(r: random.Random, cfg: ag.AgentConfig) -> list[int]:
     elif u < 0.2:
         k = r.choice((kmax, -kmax))
     elif u < 0.25:
-        k = r.choice((1, -1)) * (kmax + r.randint(1, q24(0.5)))
+        k = r.choice((1, -1)) * (kmax + uni(r, 1, q24(0.5)))
     else:
-        k = r.randint(-klim, klim)
+        k = uni(r, -klim, klim)
     u = r.random()
     if u < 0.1:
         s = r.choice((smin, smax))
     elif u < 0.15:
-        s = max(1, r.choice((smin - r.randint(1, length // 20), smax + r.randint(1, length // 20))))
+        s = max(1, r.choice((smin - uni(r, 1, length // 20), smax + uni(r, 1, length // 20))))
     else:
-        s = r.randint(max(smin, length * 6 // 10), min(smax, length * 14 // 10))
+        s = uni(r, max(smin, length * 6 // 10), min(smax, length * 14 // 10))
     return [k, angle(r), s]
 
 
@@ -347,7 +364,7 @@ def within(r: random.Random, radius: int) -> list[int]:
     """A point within radius of the base (Q24)."""
     radius = max(radius, 1)
     while True:
-        p = [r.randint(-radius, radius) for _ in range(3)]
+        p = [uni(r, -radius, radius) for _ in range(3)]
         if p[0] * p[0] + p[1] * p[1] + p[2] * p[2] <= radius * radius:
             return p
 
@@ -364,7 +381,7 @@ def rates(r: random.Random, cfg: ag.AgentConfig) -> list[int]:
         elif u < 0.15:
             out.append(r.choice((I32_MAX, I32_MIN, -I32_MAX)))
         else:
-            out.append(r.randint(-2 * limit, 2 * limit))
+            out.append(uni(r, -2 * limit, 2 * limit))
     return out
 
 
@@ -387,14 +404,14 @@ def firmware_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.A
     if r.random() < 0.4:
         st.q_cmd = list(st.q_meas)
     else:
-        st.q_cmd = [st.q_meas[0] + r.randint(-Q24 // 4, Q24 // 4),
-                    fm.wrap_angle_q24(st.q_meas[1] + r.randint(-Q24 // 8, Q24 // 8)),
-                    st.q_meas[2] + r.randint(-Q24 // 200, Q24 // 200)]
+        st.q_cmd = [st.q_meas[0] + uni(r, -Q24 // 4, Q24 // 4),
+                    fm.wrap_angle_q24(st.q_meas[1] + uni(r, -Q24 // 8, Q24 // 8)),
+                    st.q_meas[2] + uni(r, -Q24 // 200, Q24 // 200)]
     tips = tip_pool()
     stale = r.choice((0.0, 0.0, 0.0, 0.1, 0.5, 1.0))
     st.nbr_p = [v for p in r.choices(tips, k=n) for v in p]
     st.nbr_fresh = [0 if r.random() < stale else 1 for _ in range(n)]
-    st.nbr_fresh[cfg.index - 1] = r.randint(0, 1)  # the own slot: unused
+    st.nbr_fresh[cfg.index - 1] = uni(r, 0, 1)  # the own slot: unused
     if r.random() < 0.3:  # one shape for every module
         st.p_ref = list(tips[r.randrange(len(tips))]) * n
     else:
@@ -404,40 +421,40 @@ def firmware_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.A
     st.target = within(r, reach * 9 // 10)
     u = r.random()
     if u < 0.3:
-        st.tip = [fm.sat32(v + r.randint(-q24(0.003), q24(0.003))) for v in st.target]
+        st.tip = [fm.sat32(v + uni(r, -q24(0.003), q24(0.003))) for v in st.target]
     elif u < 0.45 and cfg.is_leader:  # the tracker agreeing with the leader's family model
         ag._family_model(cfg, st, *st.q_meas)
-        st.tip = [fm.sat32(v + r.randint(-q24(0.003), q24(0.003))) for v in st.tip_model]
+        st.tip = [fm.sat32(v + uni(r, -q24(0.003), q24(0.003))) for v in st.tip_model]
     else:
         st.tip = within(r, reach)
     st.tip_rot = list(rotation_pool()[r.randrange(512)])
     st.tip_fresh = 1 if r.random() < 0.85 else 0
     st.target_fresh = 1 if r.random() < 0.85 else 0
     ck.cc_tip_q24(*st.q_meas, st.p_own)
-    st.v = [r.randint(-q24(3.0), q24(3.0)) >> r.randint(0, 12) for _ in range(3)]
+    st.v = [uni(r, -q24(3.0), q24(3.0)) >> uni(r, 0, 12) for _ in range(3)]
     if r.random() < 0.03:
         st.v = [r.choice((I32_MAX, I32_MIN, 0)) for _ in range(3)]
     st.q_dot = rates(r, cfg)
-    st.free = [1, 1, 1] if r.random() < 0.8 else [r.randint(0, 1) for _ in range(3)]
-    st.err = [fast_i32(r) * r.randint(-2, 2) for _ in range(3)]
+    st.free = [1, 1, 1] if r.random() < 0.8 else [uni(r, 0, 1) for _ in range(3)]
+    st.err = [fast_i32(r) * uni(r, -2, 2) for _ in range(3)]
     junk = garbage_pool()
     for name in GARBAGE:
         setattr(st, name, junk[r.getrandbits(10)][:len(getattr(st, name))])
     if r.random() < 0.5:
-        st.q_star = [fm.sat32(v + r.randint(-Q24 // 100, Q24 // 100)) for v in st.q_meas]
+        st.q_star = [fm.sat32(v + uni(r, -Q24 // 100, Q24 // 100)) for v in st.q_meas]
     else:
         st.q_star = box_q(r, cfg)
-    st.q_rem = [r.randint(-(1 << 23), (1 << 23) - 1) for _ in range(3)]
+    st.q_rem = [uni(r, -(1 << 23), (1 << 23) - 1) for _ in range(3)]
     st.warm = r.choice((0, 1, 2))
     steps = cfg.warm_steps
-    st.warm_count = r.choice((0, r.randint(0, steps), steps - 1, steps, steps + 1))
+    st.warm_count = r.choice((0, uni(r, 0, steps), steps - 1, steps, steps + 1))
     if r.random() < 0.7:
         st.seen = [*st.target, *st.p_ref[3 * n - 3:3 * n], st.strategy]
     else:
         st.seen = [fast_i32(r) for _ in range(7)]
-    st.used_neighbours = r.randint(0, n)
-    st.leader_active = r.randint(0, 1)
-    st.saturated = r.randint(0, 1)
+    st.used_neighbours = uni(r, 0, n)
+    st.leader_active = uni(r, 0, 1)
+    st.saturated = uni(r, 0, 1)
     return st
 
 
@@ -482,11 +499,11 @@ def vars_of(st: ag.AgentState) -> dict:
 
 
 class PlannerBudget:
-    """How many samples of a test may run the planner (PLAN_SAMPLES // 2, one in a hundred
-    eligible samples at most)."""
+    """How many samples of a test may run the planner (PLAN_SAMPLES // 6: plan_leader's own
+    tests and the planned trajectories run it more), one in a hundred samples at most."""
 
     def __init__(self) -> None:
-        self.left = max(5, PLAN_SAMPLES // 2)
+        self.left = max(3, PLAN_SAMPLES // 6)
 
     def take(self, r: random.Random) -> bool:
         if self.left > 0 and r.random() < 0.01:
@@ -513,7 +530,7 @@ def agent_case(r: random.Random, wide: bool, role: str, budget: PlannerBudget | 
     if plan_now:
         n = r.randint(1, 12) if r.random() < 0.97 else r.choice((16, N_MAX))
     else:
-        n = arm(r, heavy=leader)
+        n = arm(r, heavy=leader, short=5 if wide else 8)  # the magnitudes matter there
     if not leader and n == 1:
         n = 2
     index = n if leader else r.randint(1, n - 1)
@@ -529,7 +546,7 @@ def agent_case(r: random.Random, wide: bool, role: str, budget: PlannerBudget | 
         st.warm = 2
         if r.random() < 0.5:
             st.seen[0] = fm.sat32(st.target[0] + 1) if st.target[0] != I32_MAX else 0
-    elif cfg.plan and cfg.is_leader and strategy != STRATEGY_FORMATION:
+    elif cfg.plan and cfg.is_leader and st.strategy != STRATEGY_FORMATION:
         # the planner would run: keep it out (warm not 2, no re-arm)
         st.warm = r.choice((0, 1))
         st.seen = [*st.target, *st.p_ref[3 * n - 3:3 * n], st.strategy]
@@ -779,8 +796,8 @@ def test_the_random_domain_reaches_the_branches():
     """The firmware domain's cases reach what the law does at its corners: a frozen
     coordinate (active set), the rate limit, phi wrapped by integrate, the warm start's
     every phase change, the planner, a Formation follower holding (no fresh neighbour) and
-    averaging over a non-unit weight sum; the whole-range cases reach the 128-bit forms
-    (|tip - target| beyond int32, c v beyond int64)."""
+    averaging over a non-unit weight sum; the whole-range cases reach the wide forms
+    (|tip - target| beyond int32, neighbour sums beyond 32 bits)."""
     seen = set()
     r = random.Random(9)
     for _ in range(3000):
@@ -802,9 +819,11 @@ def test_the_random_domain_reaches_the_branches():
     planned = [c for c in random_cases("any", False, 3000)
                if c["cfg"].plan and c["st"].warm == 2 and c["cfg"].is_leader]
     assert planned
-    follower = [clone(c["st"]) for c in random_cases("formation_follower", False, 500)]
-    holds = sum(st.nbr_fresh.count(1) == 0 for st in follower)
-    assert holds > 0
+    follower = list(random_cases("formation_follower", False, 500))
+    holds = sum(c["st"].nbr_fresh.count(1) == 0 for c in follower)
+    weights = {sum(ag.edge_weight_q24(c["cfg"], c["st"].graph, j + 1)
+                   for j in range(c["cfg"].modules) if c["st"].nbr_fresh[j]) for c in follower}
+    assert holds > 0 and {0, Q24} < weights  # and sums of 1/(N - 1) that are not 1
     r = random.Random(10)
     wide = 0
     for _ in range(500):
@@ -812,13 +831,16 @@ def test_the_random_domain_reaches_the_branches():
         st = case["st"]
         wide += any(abs(a - b) >= 1 << 31 for a, b in zip(st.tip, st.target, strict=True))
     assert wide > 50
-    big = 0
-    for _ in range(500):
-        case = agent_case(r, True, "any")
-        st = clone(case["st"])
-        vx = st.p_own[0] * 3 - sum(st.nbr_p[0::3])
-        big += abs(case["cfg"].coupling_q24 * vx) >= 1 << 63
-    assert big > 0
+    sums = []
+    sat32 = fm.sat32
+    with pytest.MonkeyPatch.context() as patch:  # with c = 1 sat32 sees the sum v itself
+        patch.setattr(ag, "sat32", lambda x: sums.append(abs(x)) or sat32(x))
+        for _ in range(500):
+            case = agent_case(r, True, "any")
+            cfg = wide_config(r, case["cfg"])
+            cfg.coupling_q24 = Q24
+            ag.collaborative_velocity(cfg, clone(case["st"]))
+    assert sum(x >= 1 << 32 for x in sums) > 10  # the C's wide product c v
 
 
 # --- trajectories ---------------------------------------------------------------------------
@@ -1180,8 +1202,7 @@ def test_the_check_sees_a_difference(twin: Twin, monkeypatch, name: str):
     helper, index = PATCHES[name]
     off_by_one(monkeypatch, helper, index)
     group = next((g for g, names in GROUPS.items() if name in names), name)
-    wide = name == "paper_rates"  # |tip - target| beyond int32: mat3t_vec of the Python
-    cases = random_cases(group, wide, 6 if name == "plan_leader" else 300)
+    cases = random_cases(group, False, 6 if name == "plan_leader" else 300)
     assert mismatches(twin, name, cases)[1]
 
 

@@ -9,7 +9,9 @@
  * target / target_fresh, strategy and graph) into q_dot and the new command q_cmd. Every
  * public function of the Python has its C function of the same name and argument order, the
  * config first (const) and the state second; the Python's underscore helpers are static here
- * without the underscore (C reserves such names at file scope).
+ * without the underscore (C reserves such names at file scope). agent_state_init is the twin of
+ * AgentState(modules) (the C arrays always hold AGENT_N_MAX modules: the slots beyond
+ * modules are zero, and no function touches them).
  *
  * Formats: q = [k, phi, s] Q24 (1/m, rad, m); positions, velocities, rates Q24 (m, m/s, 1/s,
  * rad/s); rotations Q30; gains Q24; damping terms Q30; q_rem in 2^-48 units; warm_done_sq and
