@@ -556,8 +556,10 @@ def agent_case(r: random.Random, wide: bool, role: str, budget: PlannerBudget | 
 def edge_case(r: random.Random, wide: bool) -> dict:
     n = arm(r)
     cfg = default_config(n, r.randint(1, n) if r.random() < 0.7 else n, "default", False)
-    if wide:
+    if wide:  # any int32 j and graph, and a tenth of the arms any index and size
         cfg = wide_config(r, cfg)
+        if r.random() < 0.1:
+            cfg.index, cfg.modules = any_i32(r), any_i32(r)
         return {"cfg": cfg, "graph": any_i32(r) if r.random() < 0.3 else r.choice(GRAPHS),
                 "j": any_i32(r) if r.random() < 0.3 else r.randint(-1, N_MAX + 1)}
     return {"cfg": cfg, "graph": r.choice(GRAPHS) if r.random() < 0.95 else r.randint(3, 255),
@@ -843,6 +845,37 @@ def test_the_random_domain_reaches_the_branches():
     assert sum(x >= 1 << 32 for x in sums) > 10  # the C's wide product c v
 
 
+def test_the_family_model_at_int32_min_is_the_python_with_saturated_arguments(
+        twin: Twin, monkeypatch):
+    """k or phi of a Consensus / Bipartite leader's own q at INT32_MIN: the Python's family
+    model hands the mirrored member 2^31 (not an int32); the C saturates it (agent.h,
+    family_jacobian.h) and is otherwise the Python bit for bit."""
+    r = random.Random(21)
+    cases = []
+    while len(cases) < 200:
+        case = agent_case(r, True, "leader")
+        st = case["st"]
+        st.strategy = r.choice((STRATEGY_CONSENSUS, STRATEGY_BIPARTITE))
+        st.q_meas[r.randint(0, 1)] = I32_MIN
+        if r.random() < 0.5:
+            st.q_meas[0] = st.q_meas[1] = I32_MIN
+        n = case["cfg"].modules
+        st.warm = r.choice((0, 1))  # no planner (plan_leader starts from q_meas as well)
+        st.seen = [*st.target, *st.p_ref[3 * n - 3:3 * n], st.strategy]
+        cases.append(case)
+    names = ("leader_rates", "leader_phase1", "default_rates", "agent_step")
+    differ = sum(bool(run_case(twin, name, dict(c, st=clone(c["st"])))) for c in cases
+                 for name in names)
+    assert differ > 0  # the documented difference is real
+    for fn in ("cc_tip_q24", "cc_rotation_q30", "cc_jacobian_q24"):
+        original = getattr(fj, fn)
+        monkeypatch.setattr(fj, fn, lambda k, phi, s, out, f=original: f(
+            fm.sat32(k), fm.sat32(phi), s, out))
+    bad = [(name, summary(c)) for c in cases for name in names
+           if run_case(twin, name, dict(c, st=clone(c["st"])))]
+    assert bad == [], f"{len(bad)} differ, e.g. {bad[:3]}"
+
+
 # --- trajectories ---------------------------------------------------------------------------
 
 #: what the node writes into the agent before each step (firmware/node.py _gather)
@@ -884,6 +917,7 @@ class Arm:
         self.cfgs = [ag.AgentConfig(modules=n, index=i, law=law, plan=plan,
                                     leader_gain=leader_gain) for i in range(1, n + 1)]
         self.c_cfgs = [twin.config(cfg) for cfg in self.cfgs]
+        self.inputs = [(name, length) for name, length in twin.st_fields if name in INPUTS]
         self.py = [ag.AgentState(n) for _ in range(n)]
         self.c = []
         for st in self.py:
@@ -953,8 +987,7 @@ class Arm:
                 st.tip_fresh = 0 if t in self.stale_tracker else 1
                 st.target = list(self.targets[target])
                 st.target_fresh = 0 if t in self.stale_target else 1
-            self.twin.write(c, st, [(name, length) for name, length in self.twin.st_fields
-                                    if name in INPUTS])
+            self.twin.write(c, st, self.inputs)
             ag.agent_step(cfg, st)
             self.twin.lib.agent_step(c_cfg, c)
             fields = self.twin.differing(c, st)

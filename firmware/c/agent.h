@@ -29,14 +29,17 @@
  *    gain times N times a rate, c times a 64-neighbour sum, |q* - q| (N L, 1, 1/L) squared,
  *    the planner's step norm and its division) the C forms them exactly in 128 bits.
  *  - preconditions, as AgentConfig and agent_step keep them: 1 <= modules <= AGENT_N_MAX,
- *    1 <= index <= modules; rate_max_q24 and plan_step_q24 >= 0 (else the Python's scaled
+ *    1 <= index <= modules; k_max_q24 != INT32_MIN (its negation is the box's lower
+ *    bound); rate_max_q24 and plan_step_q24 >= 0 (else the Python's scaled
  *    rates could leave int32: the C saturates); free entries 0 or 1 (the Python multiplies
- *    by them: C takes any nonzero as 1); |dt_q24| <= 2^24 / 25 (rate_hz >= 25) or q_cmd[1]
- *    within (-pi, pi] (else the Python's once-wrapped phi could leave int32: the C saturates).
+ *    by them: C takes any nonzero as 1); |dt_q24| <= 2^24 / 25 (rate_hz >= 25), or
+ *    |dt_q24| < 2^24 with q_cmd[1] within (-pi, pi] as integrate and the node keep it (else
+ *    the Python's once-wrapped phi could leave int32: the C saturates).
  *  - the leader's Consensus / Bipartite family model at k or phi = INT32_MIN of its own q
  *    inherits family_jacobian.h's one difference (the mirrored member saturated).
- * strategy and graph take any code, as the Python (an unknown graph acts as the leader star,
- * an unknown strategy as Consensus); index == modules is the leader.
+ * edge_weight_q24 is exact for any int32 index, modules, graph and j. strategy and graph take
+ * any code, as the Python (an unknown graph acts as the leader star, an unknown strategy as
+ * Consensus); index == modules is the leader.
  */
 #ifndef SOFTARM_AGENT_H
 #define SOFTARM_AGENT_H
