@@ -845,6 +845,24 @@ def test_the_random_domain_reaches_the_branches():
     assert sum(x >= 1 << 32 for x in sums) > 10  # the C's wide product c v
 
 
+def test_integrate_at_slow_rates_is_bit_exact(twin: Twin):
+    """agent.h's second phi precondition: periods up to 1 s (|dt| < 2^24) with q_cmd[1]
+    within (-pi, pi], any rate and remainder: one wrap keeps phi in int32."""
+    r = random.Random(22)
+    cases = []
+    for rate_hz in (1.001, 1.5, 2.0, 5.0, 10.0, 24.0):
+        cfg = ag.AgentConfig(modules=2, index=1, rate_hz=rate_hz)
+        assert abs(cfg.dt_q24) < Q24
+        for _ in range(300):
+            st = clone(fresh_state(2))
+            st.q_cmd = [fast_i32(r), r.choice((PI, -PI + 1, angle(r))), fast_i32(r)]
+            st.q_dot = [r.choice((I32_MAX, I32_MIN, fast_i32(r))) for _ in range(3)]
+            st.q_rem = [fast_i32(r) for _ in range(3)]
+            cases.append({"cfg": cfg, "st": st})
+    count, bad = mismatches(twin, "integrate", cases)
+    assert bad == [], f"{len(bad)} of {count} differ, e.g. {bad[:3]}"
+
+
 def test_the_family_model_at_int32_min_is_the_python_with_saturated_arguments(
         twin: Twin, monkeypatch):
     """k or phi of a Consensus / Bipartite leader's own q at INT32_MIN: the Python's family
