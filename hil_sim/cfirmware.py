@@ -29,6 +29,15 @@ CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "
 MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
 CFLAGS: tuple[str, ...] = ("-std=c99", "-O2")
+#: SOFTARM_C_SANITIZE=1 builds the extension under AddressSanitizer and UBSan instead (its own
+#: cache entry; the process must preload the ASan runtime: tests/test_c_node.py does)
+SANITIZE_FLAGS: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+                                   "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
+
+
+def flags() -> tuple[str, ...]:
+    """The compile (and link) flags of this process's build."""
+    return SANITIZE_FLAGS if os.environ.get("SOFTARM_C_SANITIZE") == "1" else CFLAGS
 _PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
 #: an object-like integer constant (include guards have no value and are left out)
 _CONSTANT = re.compile(r"^#define ([A-Z][A-Z_0-9]*)[ \t]+[^\s/]", re.MULTILINE)
@@ -82,7 +91,7 @@ def declarations() -> str:
 
 
 def _digest() -> str:
-    h = hashlib.sha256(" ".join(CFLAGS).encode() + b"\0" + declarations().encode())
+    h = hashlib.sha256(" ".join(flags()).encode() + b"\0" + declarations().encode())
     for path in sources() + headers():
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
@@ -107,7 +116,7 @@ def load() -> tuple[Any, Any]:
         ffi.set_source(MODULE_NAME, "".join(f'#include "{h.name}"\n' for h in headers()),
                        sources=[str(p) for p in sources()],
                        include_dirs=[str(C_DIR), str(PORT_DIR)],
-                       extra_compile_args=list(CFLAGS))
+                       extra_compile_args=list(flags()), extra_link_args=list(flags()))
         out.mkdir(parents=True, exist_ok=True)
         try:
             ffi.compile(tmpdir=str(out), verbose=False)

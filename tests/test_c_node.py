@@ -15,10 +15,14 @@ the buses.
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from c_checks import unavailable
 
 from firmware.node import ModuleNode
 from hil_sim import closed_loop
@@ -171,3 +175,21 @@ def test_the_twin_check_sees_a_one_lsb_difference(offset, caught, core, monkeypa
     monkeypatch.setattr(python_node, "cc_tip_q24", off_by_one)
     with pytest.raises(AssertionError, match=caught):
         run_twins(RUNS["paper_3_consensus"](), core, monkeypatch)
+
+
+def test_the_lockstep_runs_clean_under_address_and_undefined_sanitizers(core):
+    """The whole C firmware (node.c with everything it calls), built with
+    -fsanitize=address,undefined (SOFTARM_C_SANITIZE=1) and driven by real closed-loop traffic:
+    the Formation run and the corrupting, babbling bus end in lockstep and without a report."""
+    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
+                             text=True, check=False).stdout.strip()
+    if not Path(runtime).is_file():
+        unavailable(f"no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {runtime!r})")
+    env = dict(os.environ, SOFTARM_C_SANITIZE="1", LD_PRELOAD=runtime,
+               ASAN_OPTIONS="detect_leaks=0")
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                           "no:cacheprovider", str(Path(__file__)), "-k",
+                           "whole_run and (paper_3_formation or babbler_corruption)"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+                          check=False)
+    assert proc.returncode == 0 and "2 passed" in proc.stdout, proc.stdout + proc.stderr
