@@ -1,12 +1,12 @@
 """Scenario files (TOML, scenarios/*.toml) -> LoopConfig, with errors that name the field.
 
 A scenario file has a [run] table (any LoopConfig field: modules, strategy, graph, law,
-target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods ...), an
-optional [formation] table (p_ref = [[x, y, z], ...] per module, or seed = K to draw a
-feasible reference shape for the target), optional [agent] and [dynamic] tables (firmware
-gains, passed to firmware.agent.AgentConfig / firmware.dynamic_control.DynamicConfig), and
-[[faults]] entries (hil_sim.faults vocabulary, e.g. {type = "NodeDropout", node =
-"MODULE_02", start_s = 5.0, end_s = 6.0}).
+target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods, firmware =
+"python" or "c" ...), an optional [formation] table (p_ref = [[x, y, z], ...] per module, or
+seed = K to draw a feasible reference shape for the target), optional [agent] and [dynamic]
+tables (firmware gains, passed to firmware.agent.AgentConfig /
+firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
+e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}).
 """
 
 from __future__ import annotations

@@ -1,11 +1,9 @@
-"""Whole runs with the C firmware alone on the buses (``--firmware c``) against the Python
-firmware (issue 15): at the same seed the candump arm.log is byte-identical, for each strategy
-on 3 and 5 modules and for a bus with loss, corruption and a babbling node; and the command
-line writes the same bus logs either way. tests/test_c_node.py steps the two in lockstep."""
+"""``--firmware c`` on the command line (issue 15): ``softarm run`` writes the same bus logs
+(.log, .blf, .asc) with either firmware, and a firmware that cannot run stops in one line.
+tests/test_c_node.py compares the two firmwares in lockstep and the arm.log of whole runs."""
 
 from __future__ import annotations
 
-import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -13,35 +11,9 @@ from pathlib import Path
 import pytest
 
 from hil_sim import cfirmware, firmwares
-from hil_sim.closed_loop import ClosedLoop, LoopConfig
-from hil_sim.scenario import load_scenario
-from host.bus.logger import BusLogger
+from hil_sim.closed_loop import LoopConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-DURATION_S = 3.0
-SCENARIOS = ("paper_3_consensus.toml", "paper_3_bipartite.toml", "paper_3_formation.toml",
-             "sorosim_5_consensus.toml", "sorosim_5_bipartite.toml",
-             "sorosim_5_formation.toml", "fault_babbler_corruption.toml")
-
-
-def arm_log(cfg: LoopConfig, path: Path) -> bytes:
-    """The candump arm.log of a run of ``cfg``."""
-    logger = BusLogger(None, [path], quiet=True, channel_map={"arm": 0})
-    try:
-        ClosedLoop(cfg, tap=logger.handle).run()
-    finally:
-        logger.close()
-    return path.read_bytes()
-
-
-@pytest.mark.parametrize("scenario", SCENARIOS)
-def test_the_c_firmware_writes_the_byte_identical_arm_log(scenario: str, core, tmp_path: Path):
-    cfg, _ = load_scenario(ROOT / "scenarios" / scenario)
-    cfg = dataclasses.replace(cfg, duration_s=DURATION_S)
-    python = arm_log(cfg, tmp_path / "python.log")
-    c = arm_log(dataclasses.replace(cfg, firmware="c"), tmp_path / "c.log")
-    assert len(python.splitlines()) > 100 * cfg.modules * DURATION_S  # the tips alone
-    assert c == python, f"{scenario}: the C firmware's arm.log differs"
 
 
 def test_softarm_run_writes_the_same_bus_logs_with_either_firmware(core, tmp_path: Path):

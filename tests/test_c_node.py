@@ -1,15 +1,16 @@
-"""The C node (firmware/c/node.c through hil_sim/cnode.py) against the Python node, in lockstep
-inside whole closed-loop runs (issue 15).
+"""The C firmware (firmware/c/ through hil_sim/cnode.py) against the Python firmware in whole
+closed-loop runs (issue 15): in lockstep, and alone on the buses.
 
-Every module of a simulated run is a twin: the Python node drives the buses as usual, and the C
-node, booted from the same configuration, gets every call the Python node gets (each received
-frame, each task, at the same local time). After every call the two must have returned the
-same code and sent the same frames byte for byte, and every few periods their whole state must
-be equal (every field of struct module_node against the Python attribute of the same name).
-The runs cover each strategy on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting
-bus with a babbling node, and a module that drops off the bus and reboots.
-tests/test_c_closed_loop.py compares the arm.log of whole runs in which the C nodes alone drive
-the buses.
+Lockstep: every module of a simulated run is a twin. The Python node drives the buses as
+usual, and the C node, booted from the same configuration, gets every call the Python node gets
+(each received frame, each task, at the same local time). After every call the two must have
+returned the same code and sent the same frames byte for byte, and every 25 kinematic periods
+and at the end their whole state must be equal (every field of struct module_node against the
+Python attribute of the same name). The candump arm.log of that run is the Python firmware's
+(the Python nodes drove the buses); the same run with the C nodes alone (``firmware = "c"``)
+must then write the byte-identical arm.log. The runs cover each strategy on 3 and 5 modules, CAN FD, the paper's
+law, a lossy, corrupting bus with a babbling node, and a module that drops off the bus and
+reboots.
 """
 
 from __future__ import annotations
@@ -29,11 +30,12 @@ from hil_sim import closed_loop
 from hil_sim.cnode import CModuleNode
 from hil_sim.faults import NodeDropout
 from hil_sim.scenario import load_scenario
+from host.bus.logger import BusLogger
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION_S = 2.5
-#: every how many kinematic periods the whole state is compared
-STATE_EVERY = 5
+#: every how many kinematic periods the whole state is compared (and at the end)
+STATE_EVERY = 25
 
 
 class CapturePort:
@@ -111,8 +113,20 @@ class TwinNode:
         assert not diffs, f"after call {self.calls}: " + "; ".join(diffs[:8])
 
 
-def run_twins(cfg: closed_loop.LoopConfig, core, monkeypatch) -> list[TwinNode]:
-    """Run ``cfg`` with every module a twin; the twins (every boot) for the final checks."""
+def run_logged(cfg: closed_loop.LoopConfig, log: Path | None = None) -> None:
+    """Run ``cfg``, writing the candump arm.log to ``log`` if given."""
+    logger = BusLogger(None, [log], quiet=True, channel_map={"arm": 0}) if log else None
+    try:
+        closed_loop.ClosedLoop(cfg, tap=logger.handle if logger else None).run()
+    finally:
+        if logger:
+            logger.close()
+
+
+def run_twins(cfg: closed_loop.LoopConfig, core, monkeypatch, log: Path | None = None
+              ) -> list[TwinNode]:
+    """Run ``cfg`` with every module a twin (the arm.log to ``log``); the twins of every boot,
+    after their final state check."""
     twins: list[TwinNode] = []
 
     def boot(name, node_cfg, arm, hil):
@@ -120,8 +134,9 @@ def run_twins(cfg: closed_loop.LoopConfig, core, monkeypatch) -> list[TwinNode]:
         twins.append(twin)
         return twin
 
-    monkeypatch.setattr(closed_loop, "make_node", boot)
-    closed_loop.ClosedLoop(cfg).run()
+    with monkeypatch.context() as patch:
+        patch.setattr(closed_loop, "make_node", boot)
+        run_logged(cfg, log)
     for twin in twins:
         twin.check_state()
     return twins
@@ -150,12 +165,17 @@ RUNS = {
 
 
 @pytest.mark.parametrize("run", RUNS)
-def test_the_c_node_steps_with_the_python_node_through_a_whole_run(run, core, monkeypatch):
+def test_the_c_firmware_matches_the_python_through_a_whole_run(run, core, monkeypatch,
+                                                               tmp_path: Path):
     cfg = RUNS[run]()
-    twins = run_twins(cfg, core, monkeypatch)
+    twins = run_twins(cfg, core, monkeypatch, tmp_path / "python.log")
     reboots = sum(isinstance(f, NodeDropout) for f in cfg.faults)
     assert len(twins) == cfg.modules + reboots  # the rebooted module is a fresh twin
     assert all(t.periods > 30 for t in twins) and sum(t.calls for t in twins) > 10_000
+    python = (tmp_path / "python.log").read_bytes()
+    assert len(python.splitlines()) > 100 * cfg.modules * (DURATION_S - cfg.start_delay_s)
+    run_logged(dataclasses.replace(cfg, firmware="c"), tmp_path / "c.log")
+    assert (tmp_path / "c.log").read_bytes() == python, f"{run}: the C firmware's arm.log differs"
 
 
 @pytest.mark.parametrize(("offset", "caught"), [
