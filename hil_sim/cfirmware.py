@@ -43,6 +43,8 @@ _PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
 _CONSTANT = re.compile(r"^#define ([A-Z][A-Z_0-9]*)[ \t]+[^\s/]", re.MULTILINE)
 #: a struct definition at the start of a line, up to its closing ``};``
 _STRUCT = re.compile(r"^struct \w+ \{.*?^\};", re.MULTILINE | re.DOTALL)
+#: a struct type's other name (``typedef struct wide wide_t;``)
+_TYPEDEF = re.compile(r"^typedef struct \w+ \w+;$", re.MULTILINE)
 _INCLUDE = re.compile(r'^#include "([^"]+)"', re.MULTILINE)
 _COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
 _ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
@@ -78,14 +80,16 @@ def headers() -> list[Path]:
 
 
 def declarations() -> str:
-    """The headers' integer constants, struct definitions and function prototypes, for cffi's
-    cdef: each constant as ``#define NAME ...`` and each array length written with a constant
-    as ``[...]`` (cffi takes the values from the compiler), in header order."""
+    """The headers' integer constants, struct definitions, struct typedefs and function
+    prototypes, for cffi's cdef: each constant as ``#define NAME ...`` and each array length
+    written with a constant as ``[...]`` (cffi takes the values from the compiler), in header
+    order."""
     out: list[str] = []
     for h in headers():
         text = _COMMENT.sub("", h.read_text())
         out += [f"#define {m.group(1)} ..." for m in _CONSTANT.finditer(text)]
         out += [_ARRAY_LENGTH.sub("[...]", m.group(0)) for m in _STRUCT.finditer(text)]
+        out += [m.group(0) for m in _TYPEDEF.finditer(text)]
         out += [_ARRAY_LENGTH.sub("[]", m.group(0)) for m in _PROTOTYPE.finditer(text)]
     return "\n".join(out)
 

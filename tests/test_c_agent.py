@@ -1140,7 +1140,7 @@ def helpers(core, tmp_path_factory):
     ffi.cdef(HELPER_CDEF)
     ffi.set_source(name, '#include "agent.c"\n' + HELPERS,
                    sources=[str(cfirmware.C_DIR / f) for f in (
-                       "fixmath.c", "linalg3.c", "cc_kinematics.c", "family_jacobian.c")],
+                       "fixmath.c", "linalg3.c", "cc_kinematics.c", "family_jacobian.c", "wide.c")],
                    include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
     out = tmp_path_factory.mktemp("agent_helpers")
     try:

@@ -512,7 +512,13 @@ int32_t t_guard_state_len(int32_t n);
 """
 
 HELPERS = """
-uint64_t t_isqrt_u128(uint64_t hi, uint64_t lo) { return isqrt_u128(hi, lo); }
+uint64_t t_isqrt_u128(uint64_t hi, uint64_t lo)
+{
+    wide_t x;
+    x.hi = hi;
+    x.lo = lo;
+    return isqrt_wide(x);
+}
 int32_t t_guard_state_len(int32_t n) { return GUARD_STATE_LEN(n); }
 """
 
@@ -526,7 +532,7 @@ def helpers(core, tmp_path_factory):
     ffi = cffi.FFI()
     ffi.cdef(HELPER_CDEF)
     ffi.set_source(name, '#include "command_guard.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c")],
+                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
                    include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
     out = tmp_path_factory.mktemp("guard_helpers")
     try:
@@ -547,9 +553,9 @@ def test_the_state_length_is_guard_states(helpers):
 
 
 def test_the_128_bit_square_root_is_the_pythons(helpers):
-    """isqrt_u128 against the Python's isqrt_u64 (exact for any int) below 3 2^64 (what
-    three squares of int32 differences reach): random values, perfect squares and their
-    neighbours, the limits."""
+    """dist3_q24's root (wide.c's isqrt_wide) against the Python's isqrt_u64 (exact for any
+    int) below 3 2^64 (what three squares of int32 differences reach): random values, perfect
+    squares and their neighbours, the limits."""
     r = random.Random(21)
     limit = 3 * ((1 << 32) - 1) ** 2
     values = [0, 1, (1 << 64) - 1, 1 << 64, limit, (1 << 66) - 1]

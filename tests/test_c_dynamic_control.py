@@ -716,7 +716,7 @@ def helpers(core, tmp_path_factory):
     ffi = cffi.FFI()
     ffi.cdef(HELPER_CDEF)
     ffi.set_source(name, '#include "dynamic_control.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c")],
+                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
                    include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
     out = tmp_path_factory.mktemp("dynamic_helpers")
     try:

@@ -510,7 +510,7 @@ def helpers(core, tmp_path_factory):
     ffi = cffi.FFI()
     ffi.cdef(HELPER_CDEF)
     ffi.set_source(name, '#include "cc_kinematics.c"\n#include "linalg3.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c")],
+                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
                    include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
     out = tmp_path_factory.mktemp("helpers")
     try:

@@ -8,171 +8,19 @@
 #include "family_jacobian.h"
 #include "fixmath.h"
 #include "linalg3.h"
+#include "wide.h"
 
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
-#define LOW32 UINT64_C(0xFFFFFFFF)
 
 /* --- exact wide arithmetic ---------------------------------------------------------------
  * The Python's ints are unbounded; inside the configuration box every intermediate fits
  * int64 (the fast paths), but whole-range inputs and gains pass 64 bits in a few products:
- * those are formed in 128 bits (hi:lo, two's complement; C99 has no wider type), the same
- * forms as cc_kinematics.c's static helpers. */
-typedef struct {
-    uint64_t hi;
-    uint64_t lo;
-} wide_t;
-
-static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
-
-/* the int64 of the two's complement bits u (no implementation-defined conversion) */
-static int64_t i64_of_bits(uint64_t u)
-{
-    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
-}
-
-/* -2^bits < v < 2^bits */
-static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
-
-static wide_t wide_neg(wide_t x)
-{
-    wide_t r;
-    r.lo = (uint64_t)0 - x.lo;
-    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
-    return r;
-}
-
-static wide_t wide_add(wide_t x, wide_t y)
-{
-    wide_t r;
-    r.lo = x.lo + y.lo;
-    r.hi = x.hi + y.hi + (r.lo < x.lo ? UINT64_C(1) : UINT64_C(0));
-    return r;
-}
-
-/* ua ub for unsigned 64-bit operands, exact (schoolbook on 32-bit halves) */
-static wide_t wide_mul_u64(uint64_t ua, uint64_t ub)
-{
-    uint64_t a0 = ua & LOW32;
-    uint64_t a1 = ua >> 32;
-    uint64_t b0 = ub & LOW32;
-    uint64_t b1 = ub >> 32;
-    uint64_t p00 = a0 * b0;
-    uint64_t p01 = a0 * b1;
-    uint64_t p10 = a1 * b0;
-    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
-    wide_t r;
-    r.lo = (mid << 32) | (p00 & LOW32);
-    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
-    return r;
-}
-
-/* a b, exact, two's complement */
-static wide_t wide_mul(int64_t a, int64_t b)
-{
-    wide_t r = wide_mul_u64(mag_u64(a), mag_u64(b));
-    return (a < 0) != (b < 0) ? wide_neg(r) : r;
-}
-
-/* x y for unsigned 128-bit values (x <= y) */
-static int uwide_le(wide_t x, wide_t y) { return x.hi < y.hi || (x.hi == y.hi && x.lo <= y.lo); }
-
-/* floor((a b + 2^(n-1)) / 2^n), 1 <= n <= 63, exactly (the Python's (a * b + R) >> n); the
- * result must fit int64 */
-static int64_t mul_shr(int64_t a, int64_t b, int n)
-{
-    wide_t x;
-    wide_t half;
-    if (fits(a, 31) && fits(b, 32)) {
-        return (a * b + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^63 - 2^32 */
-    }
-    x = wide_mul(a, b);
-    half.hi = 0u;
-    half.lo = UINT64_C(1) << (n - 1);
-    x = wide_add(x, half);
-    return i64_of_bits((x.lo >> n) | (x.hi << (64 - n)));
-}
-
-/* x^2 + y^2 + z^2 for |x|, |y|, |z| < 2^63, unsigned 128 bits (never wraps below 3 2^126) */
-static wide_t sum_sq3(int64_t x, int64_t y, int64_t z)
-{
-    wide_t sum = wide_mul_u64(mag_u64(x), mag_u64(x));
-    sum = wide_add(sum, wide_mul_u64(mag_u64(y), mag_u64(y)));
-    return wide_add(sum, wide_mul_u64(mag_u64(z), mag_u64(z)));
-}
-
-/* floor(sqrt(x)) for an unsigned 128-bit x (fixmath's isqrt_u64, which the Python's int
- * runs for any width): isqrt_u64 below 2^64, else bit by bit (the root is < 2^64) */
-static uint64_t isqrt_wide(wide_t x)
-{
-    uint64_t root = 0u;
-    int bit;
-    if (x.hi == 0u) {
-        return isqrt_u64(x.lo);
-    }
-    for (bit = 63; bit >= 0; bit--) {
-        uint64_t trial = root | (UINT64_C(1) << bit);
-        if (uwide_le(wide_mul_u64(trial, trial), x)) {
-            root = trial;
-        }
-    }
-    return root;
-}
-
-/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
-static int32_t signed_sat(uint64_t q, int neg)
-{
-    if (neg) {
-        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
-    }
-    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
-}
-
-/* fixmath's div_q(a, b, n), 0 <= n <= 32, for int64 a and b (the Python's div_q takes any
- * int): ((|a| 2^n + |b| / 2) / |b|) on magnitudes, the dividend in 96 bits where it passes
- * 64; a quotient >= 2^32 saturates whatever its sign, a smaller one is found by long
- * division (the remainder stays below |b| <= 2^63). As cc_kinematics.c's. */
-static int32_t div_q_i64(int64_t a, int64_t b, int n)
-{
-    int neg = (a < 0) != (b < 0);
-    uint64_t ua = mag_u64(a);
-    uint64_t ub = mag_u64(b);
-    uint64_t hi = n > 0 ? ua >> (64 - n) : 0u;
-    uint64_t lo = ua << n;
-    uint64_t rem;
-    uint64_t q = 0u;
-    int i;
-    if (ub == 0u) {
-        if (ua == 0u) {
-            return 0;
-        }
-        return neg ? INT32_MIN : INT32_MAX;
-    }
-    lo += ub >> 1;
-    if (lo < (ub >> 1)) {
-        hi++;
-    }
-    if (hi == 0u) {
-        return signed_sat(lo / ub, neg);
-    }
-    if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
-        return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
-    }
-    rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
-    for (i = 31; i >= 0; i--) {
-        rem = (rem << 1) | ((lo >> i) & 1u);
-        if (rem >= ub) {
-            rem -= ub;
-            q |= UINT64_C(1) << i;
-        }
-    }
-    return signed_sat(q, neg);
-}
-
+ * those are formed in 128 bits with wide.h's helpers (C99 has no wider type). */
 /* fixmath's wrap_angle_q24 on int64 (a difference of two int32 angles has 33 bits) */
 static int32_t wrap_angle_i64(int64_t a)
 {
-    if (fits(a, 31)) {
+    if (fits_bits(a, 31)) {
         return wrap_angle_q24((int32_t)a);
     }
     while (a > PI_Q24) {
@@ -202,7 +50,7 @@ static void mat3t_vec_q30_wide(const int32_t m9[9], const int64_t v3[3], int32_t
 {
     int32_t narrow[3];
     int c;
-    if (fits(v3[0], 31) && fits(v3[1], 31) && fits(v3[2], 31)) {
+    if (fits_bits(v3[0], 31) && fits_bits(v3[1], 31) && fits_bits(v3[2], 31)) {
         narrow[0] = (int32_t)v3[0];
         narrow[1] = (int32_t)v3[1];
         narrow[2] = (int32_t)v3[2];

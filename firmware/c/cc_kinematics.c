@@ -3,11 +3,11 @@
 #include "cc_kinematics.h"
 
 #include "fixmath.h"
+#include "wide.h"
 
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
 #define R36 INT64_C(34359738368)
-#define LOW32 UINT64_C(0xFFFFFFFF)
 
 /* Series coefficients in Q30 (see firmware/cc_kinematics.py). */
 static const int32_t F1[5] = {536870912, -44739243, 1491308, -26631, 296};      /* f1 / t */
@@ -20,138 +20,16 @@ static const int32_t F2P[5] = {-357913941, 35791394, -1278264, 23672, -269};    
  * (the fast paths take it), but s beyond ~22 m (the paper law's box reaches s = 100 m) makes
  * s^2 f1' and s2^2 pass 64 bits, and worst-case bounds over all int32 inputs let the phi
  * DLS's b v'x and b^2, the 2x2 determinant and its numerators, and div_q's shifted dividend
- * pass them too. Those few are formed in 128 bits (hi:lo, two's complement: C99 has no wider
+ * pass them too. Those few are formed in 128 bits with wide.h's helpers (C99 has no wider
  * type), so the result is the Python's for every int32 input; the paths no configuration
  * reaches are checked white-box (tests/test_c_kinematics.py). */
-typedef struct {
-    uint64_t hi;
-    uint64_t lo;
-} wide_t;
-
-static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
-
-/* the int64 of the two's complement bits u (no implementation-defined conversion) */
-static int64_t i64_of_bits(uint64_t u)
-{
-    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
-}
-
-/* -2^bits < v < 2^bits */
-static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
-
-static int wide_is_neg(wide_t x) { return (x.hi >> 63) != 0u; }
-
-static wide_t wide_neg(wide_t x)
-{
-    wide_t r;
-    r.lo = (uint64_t)0 - x.lo;
-    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
-    return r;
-}
-
-static wide_t wide_add(wide_t x, wide_t y)
-{
-    wide_t r;
-    r.lo = x.lo + y.lo;
-    r.hi = x.hi + y.hi + (r.lo < x.lo ? UINT64_C(1) : UINT64_C(0));
-    return r;
-}
-
-/* a b, exact (schoolbook on 32-bit halves of the magnitudes) */
-static wide_t wide_mul(int64_t a, int64_t b)
-{
-    uint64_t ua = mag_u64(a);
-    uint64_t ub = mag_u64(b);
-    uint64_t a0 = ua & LOW32;
-    uint64_t a1 = ua >> 32;
-    uint64_t b0 = ub & LOW32;
-    uint64_t b1 = ub >> 32;
-    uint64_t p00 = a0 * b0;
-    uint64_t p01 = a0 * b1;
-    uint64_t p10 = a1 * b0;
-    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
-    wide_t r;
-    r.lo = (mid << 32) | (p00 & LOW32);
-    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
-    return (a < 0) != (b < 0) ? wide_neg(r) : r;
-}
-
-/* floor((x + 2^(n-1)) / 2^n), 1 <= n <= 63, for a result that fits int64 */
-static int64_t wide_shr_round(wide_t x, int n)
-{
-    wide_t half;
-    half.hi = 0u;
-    half.lo = UINT64_C(1) << (n - 1);
-    x = wide_add(x, half);
-    return i64_of_bits((x.lo >> n) | (x.hi << (64 - n)));
-}
-
-/* (a b + 2^(n-1)) >> n exactly; the result must fit int64 */
-static int64_t mul_shr(int64_t a, int64_t b, int n)
-{
-    if (fits(a, 31) && fits(b, 32)) {
-        return (a * b + (INT64_C(1) << (n - 1))) >> n;
-    }
-    return wide_shr_round(wide_mul(a, b), n);
-}
-
 /* (a b + c d + 2^(n-1)) >> n exactly; the result must fit int64 */
 static int64_t dot2_shr(int64_t a, int64_t b, int64_t c, int64_t d, int n)
 {
-    if (fits(a, 31) && fits(b, 31) && fits(c, 31) && fits(d, 31)) {
+    if (fits_bits(a, 31) && fits_bits(b, 31) && fits_bits(c, 31) && fits_bits(d, 31)) {
         return (a * b + c * d + (INT64_C(1) << (n - 1))) >> n; /* < 2^63 - 2^33 + 2^(n-1) */
     }
     return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
-}
-
-/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
-static int32_t signed_sat(uint64_t q, int neg)
-{
-    if (neg) {
-        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
-    }
-    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
-}
-
-/* fixmath's div_q(a, b, n), 0 <= n <= 32, for int64 a and b (the Python's div_q takes any
- * int): ((|a| 2^n + |b| / 2) / |b|) on magnitudes, the dividend in 96 bits where it passes
- * 64; a quotient >= 2^32 saturates whatever its sign, a smaller one is found by long
- * division (the remainder stays below |b| <= 2^63). */
-static int32_t div_q_i64(int64_t a, int64_t b, int n)
-{
-    int neg = (a < 0) != (b < 0);
-    uint64_t ua = mag_u64(a);
-    uint64_t ub = mag_u64(b);
-    uint64_t hi = n > 0 ? ua >> (64 - n) : 0u;
-    uint64_t lo = ua << n;
-    uint64_t rem;
-    uint64_t q = 0u;
-    int i;
-    if (ub == 0u) {
-        if (ua == 0u) {
-            return 0;
-        }
-        return neg ? INT32_MIN : INT32_MAX;
-    }
-    lo += ub >> 1;
-    if (lo < (ub >> 1)) {
-        hi++;
-    }
-    if (hi == 0u) {
-        return signed_sat(lo / ub, neg);
-    }
-    if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
-        return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
-    }
-    rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
-    for (i = 31; i >= 0; i--) {
-        rem = (rem << 1) | ((lo >> i) & 1u);
-        if (rem >= ub) {
-            rem -= ub;
-            q |= UINT64_C(1) << i;
-        }
-    }
-    return signed_sat(q, neg);
 }
 
 /* fixmath's div_wide_q(num, den, 30) for 128-bit num and den, as the Python computes it for

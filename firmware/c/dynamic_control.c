@@ -3,6 +3,7 @@
 #include "dynamic_control.h"
 
 #include "fixmath.h"
+#include "wide.h"
 
 #define R12 INT64_C(2048)
 #define R18 INT64_C(131072)
@@ -10,85 +11,14 @@
 #define R26 INT64_C(33554432)
 #define R30 INT64_C(536870912)
 #define R36 INT64_C(34359738368)
-#define LOW32 UINT64_C(0xFFFFFFFF)
 
 /* --- exact wide arithmetic ---------------------------------------------------------------
  * The Python's ints are unbounded. Every intermediate of dyn_step fits int64 for any int32
  * input (the bounds are at each use) but the reference arc s_ref = L (1 + eps_ref), up to
  * 2^39, whose square and the weight terms built on it pass 64 bits for lengths and strains
  * far outside a module (|s_ref| beyond 2^31, 128 m). Those products are formed in 128 bits
- * (hi:lo, two's complement: C99 has no wider type), so the result is the Python's; a module's
+ * with wide.h's helpers (C99 has no wider type), so the result is the Python's; a module's
  * s_ref (about 2^22) takes the int64 fast path. */
-typedef struct {
-    uint64_t hi;
-    uint64_t lo;
-} wide_t;
-
-static uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
-
-/* the int64 of the two's complement bits u (no implementation-defined conversion) */
-static int64_t i64_of_bits(uint64_t u)
-{
-    return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
-}
-
-/* -2^bits < v < 2^bits */
-static int fits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
-
-static wide_t wide_neg(wide_t x)
-{
-    wide_t r;
-    r.lo = (uint64_t)0 - x.lo;
-    r.hi = ~x.hi + (x.lo == 0u ? UINT64_C(1) : UINT64_C(0));
-    return r;
-}
-
-/* a b, exact (schoolbook on 32-bit halves of the magnitudes) */
-static wide_t wide_mul(int64_t a, int64_t b)
-{
-    uint64_t ua = mag_u64(a);
-    uint64_t ub = mag_u64(b);
-    uint64_t a0 = ua & LOW32;
-    uint64_t a1 = ua >> 32;
-    uint64_t b0 = ub & LOW32;
-    uint64_t b1 = ub >> 32;
-    uint64_t p00 = a0 * b0;
-    uint64_t p01 = a0 * b1;
-    uint64_t p10 = a1 * b0;
-    uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
-    wide_t r;
-    r.lo = (mid << 32) | (p00 & LOW32);
-    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
-    return (a < 0) != (b < 0) ? wide_neg(r) : r;
-}
-
-/* floor((x + 2^(n-1)) / 2^n), 1 <= n <= 63, for a result that fits int64 */
-static int64_t wide_shr_round(wide_t x, int n)
-{
-    uint64_t half = UINT64_C(1) << (n - 1);
-    uint64_t lo = x.lo + half;
-    uint64_t hi = x.hi + (lo < half ? UINT64_C(1) : UINT64_C(0));
-    return i64_of_bits((lo >> n) | (hi << (64 - n)));
-}
-
-/* (a b + 2^(n-1)) >> n exactly, 1 <= n <= 62; the result must fit int64 */
-static int64_t mul_shr(int64_t a, int64_t b, int n)
-{
-    if (fits(a, 31) && fits(b, 31)) {
-        return (a * b + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^62 */
-    }
-    return wide_shr_round(wide_mul(a, b), n);
-}
-
-/* a quotient of magnitude q with its sign, saturated to int32 (fixmath's sat32(+-q)) */
-static int32_t signed_sat(uint64_t q, int neg)
-{
-    if (neg) {
-        return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
-    }
-    return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
-}
-
 /* fixmath's div_q(a, b, 24) for |a| < 2^33 (a difference of two int32: the Python's div_q
  * takes any int): |a| 2^24 + |b| / 2 < 2^58, so the magnitudes' quotient is exact in 64 bits */
 static int32_t div_q24_i64(int64_t a, int32_t b)
