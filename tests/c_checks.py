@@ -57,3 +57,69 @@ def angle(r: random.Random) -> int:
 def i32_tuple(n: int) -> Callable[[random.Random], tuple]:
     """Inputs of ``n`` int32 of any magnitude."""
     return lambda r: tuple(any_i32(r) for _ in range(n))
+
+
+class Stream:
+    """The pseudo-random stream of the sanitizer drivers, tests/c/stream.h (xorshift64 from its
+    fixed seed), drawn in Python so that a test recomputes a driver's checksum with the Python
+    firmware. The tests of each module extend it with that driver's own draws."""
+
+    MASK = (1 << 64) - 1
+
+    def __init__(self) -> None:
+        self.state = 0x2545F4914F6CDD1D
+
+    def u64(self) -> int:
+        """next_u64()."""
+        x = self.state
+        x ^= (x << 13) & self.MASK
+        x ^= x >> 7
+        x ^= (x << 17) & self.MASK
+        self.state = x
+        return x
+
+    def value(self) -> int:
+        """next_value(): 32 uniform bits as an int32, shifted right by 0..31."""
+        v = self.u64() & 0xFFFFFFFF
+        v = v - (1 << 32) if v >= 1 << 31 else v
+        return v >> (self.u64() % 32)
+
+    def values(self, n: int) -> list[int]:
+        """fill(): ``n`` values."""
+        return [self.value() for _ in range(n)]
+
+    def not_min(self) -> int:
+        """A value, INT32_MIN moved to INT32_MIN + 1."""
+        v = self.value()
+        return v + 1 if v == I32_MIN else v
+
+
+def build_white_box(tmp_path_factory: pytest.TempPathFactory, name: str, cdef: str,
+                    includes: tuple[str, ...], wrappers: str, sources: tuple[str, ...]):
+    """(lib, ffi) of an extension ``name`` that includes the firmware's ``includes`` (C files:
+    their static helpers become visible) and ``wrappers`` (C functions declared in ``cdef``
+    that call them), linked with the firmware's ``sources``: how the tests reach paths the
+    public functions cannot."""
+    import importlib.machinery
+    import importlib.util
+
+    import cffi
+
+    from hil_sim import cfirmware
+
+    ffi = cffi.FFI()
+    ffi.cdef(cdef)
+    ffi.set_source(name, "".join(f'#include "{c}"\n' for c in includes) + wrappers,
+                   sources=[str(cfirmware.C_DIR / c) for c in sources],
+                   include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
+    out = tmp_path_factory.mktemp(name)
+    try:
+        ffi.compile(tmpdir=str(out), verbose=False)
+    except Exception as exc:  # distutils / setuptools raise their own compile errors
+        unavailable(f"cannot build the white-box helpers {name}: {exc}".splitlines()[0])
+    path = next(out.glob(f"{name}*.so"))
+    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(
+        name, path, loader=loader))
+    loader.exec_module(module)
+    return module.lib, module.ffi

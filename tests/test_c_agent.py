@@ -41,8 +41,9 @@ import subprocess
 from functools import cache
 from pathlib import Path
 
+import c_checks
 import pytest
-from c_checks import angle, any_i32, q24, unavailable
+from c_checks import angle, any_i32, build_white_box, q24, unavailable
 
 from firmware import agent as ag
 from firmware import cc_kinematics as ck
@@ -1130,29 +1131,10 @@ int t_wide_at_most(uint64_t hi, uint64_t lo, int64_t limit)
 def helpers(core, tmp_path_factory):
     """agent.c's static wide helpers, callable (one translation unit with them): their
     128-bit paths are beyond what most random cases of the public functions reach."""
-    import importlib.machinery
-    import importlib.util
-
-    import cffi
-
-    name = "_softarm_agent_helpers"
-    ffi = cffi.FFI()
-    ffi.cdef(HELPER_CDEF)
-    ffi.set_source(name, '#include "agent.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / f) for f in (
-                       "fixmath.c", "linalg3.c", "cc_kinematics.c", "family_jacobian.c", "wide.c")],
-                   include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
-    out = tmp_path_factory.mktemp("agent_helpers")
-    try:
-        ffi.compile(tmpdir=str(out), verbose=False)
-    except Exception as exc:  # distutils / setuptools raise their own compile errors
-        unavailable(f"cannot build the helpers: {exc}".splitlines()[0])
-    path = next(out.glob(f"{name}*.so"))
-    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
-    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(
-        name, path, loader=loader))
-    loader.exec_module(module)
-    return module.lib, module.ffi
+    lib, ffi = build_white_box(
+        tmp_path_factory, "_softarm_agent_helpers", HELPER_CDEF, ("agent.c",), HELPERS,
+        ("fixmath.c", "linalg3.c", "cc_kinematics.c", "family_jacobian.c", "wide.c"))
+    return lib, ffi
 
 
 def any_i64(r: random.Random, bits: int = 63) -> int:
@@ -1264,34 +1246,9 @@ def test_the_trajectory_check_sees_a_difference(twin: Twin, monkeypatch):
 
 # --- the sanitizer driver's stream ----------------------------------------------------------
 
-class Stream:
+class Stream(c_checks.Stream):
     """The pseudo-random stream of tests/c/stream.h (xorshift64) and the draws of
     tests/c/sanitize_agent.c."""
-
-    MASK = (1 << 64) - 1
-
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & self.MASK
-        x ^= x >> 7
-        x ^= (x << 17) & self.MASK
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        v = self.u64() & 0xFFFFFFFF
-        v = v - (1 << 32) if v >= 1 << 31 else v
-        return v >> (self.u64() % 32)
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
-
-    def not_min(self) -> int:
-        v = self.value()
-        return v + 1 if v == I32_MIN else v
 
     def positive(self) -> int:
         return self.value() & 0x7FFFFFFF

@@ -26,6 +26,7 @@ import struct
 import subprocess
 from pathlib import Path
 
+import c_checks
 import pytest
 from c_checks import any_i32, unavailable
 
@@ -451,30 +452,12 @@ def test_the_check_sees_a_difference(core, monkeypatch):
 
 # --- the sanitizer driver's stream --------------------------------------------------------
 
-class Stream:
+class Stream(c_checks.Stream):
     """The pseudo-random stream of tests/c/stream.h (xorshift64) and the draws of
     tests/c/sanitize_codec.c and tests/c/sanitize_rx_check.c."""
 
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & U64
-        x ^= x >> 7
-        x ^= (x << 17) & U64
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        """next_value(): 32 uniform bits as int32, shifted right by 0..31."""
-        return i32(self.u64()) >> (self.u64() % 32)
-
     def i62(self) -> int:
         return (self.u64() >> 2) - (1 << 61)
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
 
 
 def random_codec(g: Stream, can_id: int) -> FrameCodec:

@@ -20,8 +20,6 @@ under CI=true they fail instead.
 
 from __future__ import annotations
 
-import importlib.machinery
-import importlib.util
 import inspect
 import math
 import os
@@ -31,8 +29,9 @@ import subprocess
 from functools import cache
 from pathlib import Path
 
+import c_checks
 import pytest
-from c_checks import any_i32, unavailable
+from c_checks import any_i32, build_white_box, unavailable
 
 from firmware import command_guard as cg
 from firmware import fixmath as fm
@@ -526,25 +525,10 @@ int32_t t_guard_state_len(int32_t n) { return GUARD_STATE_LEN(n); }
 @pytest.fixture(scope="module")
 def helpers(core, tmp_path_factory):
     """command_guard.c's static helpers and the state length macro, callable."""
-    import cffi
-
-    name = "_softarm_guard_helpers"
-    ffi = cffi.FFI()
-    ffi.cdef(HELPER_CDEF)
-    ffi.set_source(name, '#include "command_guard.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
-                   include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
-    out = tmp_path_factory.mktemp("guard_helpers")
-    try:
-        ffi.compile(tmpdir=str(out), verbose=False)
-    except Exception as exc:  # distutils / setuptools raise their own compile errors
-        unavailable(f"cannot build the helpers: {exc}".splitlines()[0])
-    path = next(out.glob(f"{name}*.so"))
-    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
-    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(
-        name, path, loader=loader))
-    loader.exec_module(module)
-    return module.lib
+    lib, ffi = build_white_box(
+        tmp_path_factory, "_softarm_guard_helpers", HELPER_CDEF, ("command_guard.c",), HELPERS,
+        ("fixmath.c", "wide.c"))
+    return lib
 
 
 def test_the_state_length_is_guard_states(helpers):
@@ -573,29 +557,8 @@ def test_the_128_bit_square_root_is_the_pythons(helpers):
 
 # --- the sanitizer driver's stream ------------------------------------------------------------
 
-class Stream:
+class Stream(c_checks.Stream):
     """The pseudo-random stream of tests/c/stream.h (xorshift64)."""
-
-    MASK = (1 << 64) - 1
-
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & self.MASK
-        x ^= x >> 7
-        x ^= (x << 17) & self.MASK
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        v = self.u64() & 0xFFFFFFFF
-        v = v - (1 << 32) if v >= 1 << 31 else v
-        return v >> (self.u64() % 32)
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
 
     def i64(self) -> int:
         v = self.u64() >> (1 + self.u64() % 63)

@@ -25,8 +25,6 @@ under CI=true they fail instead.
 
 from __future__ import annotations
 
-import importlib.machinery
-import importlib.util
 import inspect
 import math
 import os
@@ -37,7 +35,7 @@ from functools import cache
 from pathlib import Path
 
 import pytest
-from c_checks import angle, any_i32, q24, unavailable
+from c_checks import Stream, angle, any_i32, build_white_box, q24, unavailable
 
 from firmware import dynamic_control as dc
 from firmware import fixmath as fm
@@ -710,25 +708,10 @@ int32_t t_div_q24_i64(int64_t a, int32_t b) { return div_q24_i64(a, b); }
 @pytest.fixture(scope="module")
 def helpers(core, tmp_path_factory):
     """dynamic_control.c's static helpers, callable (lib, ffi)."""
-    import cffi
-
-    name = "_softarm_dynamic_helpers"
-    ffi = cffi.FFI()
-    ffi.cdef(HELPER_CDEF)
-    ffi.set_source(name, '#include "dynamic_control.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
-                   include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
-    out = tmp_path_factory.mktemp("dynamic_helpers")
-    try:
-        ffi.compile(tmpdir=str(out), verbose=False)
-    except Exception as exc:  # distutils / setuptools raise their own compile errors
-        unavailable(f"cannot build the helpers: {exc}".splitlines()[0])
-    path = next(out.glob(f"{name}*.so"))
-    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
-    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(
-        name, path, loader=loader))
-    loader.exec_module(module)
-    return module.lib, module.ffi
+    lib, ffi = build_white_box(
+        tmp_path_factory, "_softarm_dynamic_helpers", HELPER_CDEF, ("dynamic_control.c",), HELPERS,
+        ("fixmath.c", "wide.c"))
+    return lib, ffi
 
 
 def test_write_pressure_is_the_python_at_and_beyond_the_limits(helpers):
@@ -797,35 +780,6 @@ def test_the_wide_helpers_are_exact(helpers):
 
 
 # --- the sanitizer driver's stream ------------------------------------------------------------
-
-class Stream:
-    """The pseudo-random stream of tests/c/stream.h (xorshift64)."""
-
-    MASK = (1 << 64) - 1
-
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & self.MASK
-        x ^= x >> 7
-        x ^= (x << 17) & self.MASK
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        v = self.u64() & 0xFFFFFFFF
-        v = v - (1 << 32) if v >= 1 << 31 else v
-        return v >> (self.u64() % 32)
-
-    def not_min(self) -> int:
-        v = self.value()
-        return v + 1 if v == I32_MIN else v
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
-
 
 def stream_checksum(rounds: int) -> int:
     """The driver's checksum computed with the Python firmware."""

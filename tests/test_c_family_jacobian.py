@@ -29,7 +29,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from c_checks import angle, any_i32, i32_tuple, q24, unavailable
+from c_checks import Stream, angle, any_i32, i32_tuple, q24, unavailable
 
 from firmware import cc_kinematics as ck
 from firmware import family_jacobian as fj
@@ -315,35 +315,6 @@ def test_the_check_sees_a_difference(core, monkeypatch):
 
 
 # --- the sanitizer driver's stream --------------------------------------------------------
-
-class Stream:
-    """The pseudo-random stream of tests/c/sanitize_family_jacobian.c (xorshift64)."""
-
-    MASK = (1 << 64) - 1
-
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & self.MASK
-        x ^= x >> 7
-        x ^= (x << 17) & self.MASK
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        v = self.u64() & 0xFFFFFFFF
-        v = v - (1 << 32) if v >= 1 << 31 else v
-        return v >> (self.u64() % 32)
-
-    def not_min(self) -> int:
-        v = self.value()
-        return v + 1 if v == I32_MIN else v
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
-
 
 def stream_checksum(rounds: int) -> int:
     """The driver's checksum computed with the Python firmware."""

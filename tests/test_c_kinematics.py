@@ -28,7 +28,7 @@ from functools import cache
 from pathlib import Path
 
 import pytest
-from c_checks import angle, any_i32, i32_tuple, q24, unavailable
+from c_checks import Stream, angle, any_i32, build_white_box, i32_tuple, q24, unavailable
 
 from firmware import cc_kinematics as ck
 from firmware import fixmath as fm
@@ -501,28 +501,10 @@ def helpers(core, tmp_path_factory):
     """The static helpers of cc_kinematics.c and linalg3.c, callable: their wide paths guard
     against intermediates that the configurations the laws reach never produce, so the
     public functions' tests cannot show that those paths are right."""
-    import importlib.machinery
-    import importlib.util
-
-    import cffi
-
-    name = "_softarm_kinematics_helpers"
-    ffi = cffi.FFI()
-    ffi.cdef(HELPER_CDEF)
-    ffi.set_source(name, '#include "cc_kinematics.c"\n#include "linalg3.c"\n' + HELPERS,
-                   sources=[str(cfirmware.C_DIR / "fixmath.c"), str(cfirmware.C_DIR / "wide.c")],
-                   include_dirs=[str(cfirmware.C_DIR)], extra_compile_args=["-std=c99", "-O2"])
-    out = tmp_path_factory.mktemp("helpers")
-    try:
-        ffi.compile(tmpdir=str(out), verbose=False)
-    except Exception as exc:  # distutils / setuptools raise their own compile errors
-        unavailable(f"cannot build the helpers: {exc}".splitlines()[0])
-    path = next(out.glob(f"{name}*.so"))
-    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
-    module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(
-        name, path, loader=loader))
-    loader.exec_module(module)
-    return module.lib
+    lib, ffi = build_white_box(
+        tmp_path_factory, "_softarm_kinematics_helpers", HELPER_CDEF,
+        ("cc_kinematics.c", "linalg3.c"), HELPERS, ("fixmath.c", "wide.c"))
+    return lib
 
 
 def any_i64(r: random.Random) -> int:
@@ -575,31 +557,6 @@ def test_the_wide_helpers_are_exact(helpers):
 
 
 # --- the sanitizer driver's stream --------------------------------------------------------
-
-class Stream:
-    """The pseudo-random stream of tests/c/sanitize_kinematics.c (xorshift64)."""
-
-    MASK = (1 << 64) - 1
-
-    def __init__(self) -> None:
-        self.state = 0x2545F4914F6CDD1D
-
-    def u64(self) -> int:
-        x = self.state
-        x ^= (x << 13) & self.MASK
-        x ^= x >> 7
-        x ^= (x << 17) & self.MASK
-        self.state = x
-        return x
-
-    def value(self) -> int:
-        v = self.u64() & 0xFFFFFFFF
-        v = v - (1 << 32) if v >= 1 << 31 else v
-        return v >> (self.u64() % 32)
-
-    def values(self, n: int) -> list[int]:
-        return [self.value() for _ in range(n)]
-
 
 def stream_checksum(rounds: int) -> int:
     """The driver's checksum computed with the Python firmware."""
