@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
+import subprocess
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -123,3 +126,33 @@ def build_white_box(tmp_path_factory: pytest.TempPathFactory, name: str, cdef: s
         name, path, loader=loader))
     loader.exec_module(module)
     return module.lib, module.ffi
+
+
+def compiler() -> str:
+    """The C compiler ($CC, else gcc); unavailable() if there is none."""
+    found = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
+    if found is None:
+        unavailable("no C compiler")
+    return found
+
+
+def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = None) -> str:
+    """Build tests/c/<driver>.c with the C core (the .c files of ``c_dir``, by default the
+    firmware's and the simulator port's) under ASan and UBSan, run it with ``args`` and return
+    its standard output (a failure or any sanitizer report fails the test)."""
+    from hil_sim import cfirmware
+
+    sources = sorted(c_dir.glob("*.c")) if c_dir is not None else cfirmware.sources()
+    include = c_dir if c_dir is not None else cfirmware.C_DIR
+    exe = tmp_path / driver
+    build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", f"-I{include}", *map(str, sources),
+                            str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe)],
+                           capture_output=True, text=True, check=False)
+    if build.returncode != 0 and "asan" in build.stderr.lower():
+        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300,
+                         check=False)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    return run.stdout

@@ -21,14 +21,12 @@ from __future__ import annotations
 import math
 import os
 import random
-import shutil
 import struct
-import subprocess
 from pathlib import Path
 
 import c_checks
 import pytest
-from c_checks import any_i32, unavailable
+from c_checks import any_i32, run_driver
 
 from firmware import codec, e2e, frames
 from firmware.codec import FrameCodec, TxFrame
@@ -538,32 +536,6 @@ def codec_stream_checksum(rounds: int) -> int:
         for _ in range(4):
             total += tx.encode(g.values(8)) + tx.pack(g.values(8)) + sum(tx.buf) + tx.counter
     return total & U64
-
-
-def compiler() -> str:
-    found = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
-    if found is None:
-        unavailable("no C compiler")
-    return found
-
-
-def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path = cfirmware.C_DIR) -> str:
-    """Build tests/c/<driver>.c with the C core (the sources in ``c_dir``) under ASan and
-    UBSan, run it with ``args`` and return its standard output (a failure or any sanitizer
-    report fails the test)."""
-    exe = tmp_path / driver
-    build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{c_dir}",
-                            *map(str, sorted(c_dir.glob("*.c"))),
-                            str(ROOT / "tests" / "c" / f"{driver}.c"), "-o", str(exe)],
-                           capture_output=True, text=True, check=False)
-    if build.returncode != 0 and "asan" in build.stderr.lower():
-        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
-    assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300,
-                         check=False)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    return run.stdout
 
 
 def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):

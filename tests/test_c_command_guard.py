@@ -24,19 +24,16 @@ import inspect
 import math
 import os
 import random
-import shutil
-import subprocess
 from functools import cache
 from pathlib import Path
 
 import c_checks
 import pytest
-from c_checks import any_i32, build_white_box, unavailable
+from c_checks import any_i32, build_white_box, run_driver
 
 from firmware import command_guard as cg
 from firmware import fixmath as fm
 from firmware.node import NodeConfig
-from hil_sim import cfirmware
 
 ROOT = Path(__file__).resolve().parents[1]
 #: random inputs per function and domain (SOFTARM_C_SAMPLES overrides: 100000 for the long check)
@@ -598,19 +595,5 @@ def stream_checksum(rounds: int) -> int:
 
 
 def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):
-    gcc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
-    if gcc is None:
-        unavailable("no C compiler")
-    exe = tmp_path / "sanitize_command_guard"
-    build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()),
-                            str(ROOT / "tests" / "c" / "sanitize_command_guard.c"), "-o",
-                            str(exe)], capture_output=True, text=True, check=False)
-    if build.returncode != 0 and "asan" in build.stderr.lower():
-        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
-    assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe), str(STREAM_ROUNDS)], capture_output=True, text=True,
-                         timeout=300, check=False)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    assert int(run.stdout) == stream_checksum(STREAM_ROUNDS)
+    out = run_driver("sanitize_command_guard", tmp_path, str(STREAM_ROUNDS))
+    assert int(out) == stream_checksum(STREAM_ROUNDS)

@@ -29,13 +29,11 @@ import inspect
 import math
 import os
 import random
-import shutil
-import subprocess
 from functools import cache
 from pathlib import Path
 
 import pytest
-from c_checks import Stream, angle, any_i32, build_white_box, q24, unavailable
+from c_checks import Stream, angle, any_i32, build_white_box, q24, run_driver
 
 from firmware import dynamic_control as dc
 from firmware import fixmath as fm
@@ -816,19 +814,5 @@ def stream_checksum(rounds: int) -> int:
 
 
 def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):
-    gcc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
-    if gcc is None:
-        unavailable("no C compiler")
-    exe = tmp_path / "sanitize_dynamic_control"
-    build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()),
-                            str(ROOT / "tests" / "c" / "sanitize_dynamic_control.c"), "-o",
-                            str(exe)], capture_output=True, text=True, check=False)
-    if build.returncode != 0 and "asan" in build.stderr.lower():
-        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
-    assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe), str(STREAM_ROUNDS)], capture_output=True, text=True,
-                         timeout=300, check=False)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    assert int(run.stdout) == stream_checksum(STREAM_ROUNDS)
+    out = run_driver("sanitize_dynamic_control", tmp_path, str(STREAM_ROUNDS))
+    assert int(out) == stream_checksum(STREAM_ROUNDS)

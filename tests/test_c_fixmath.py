@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import os
 import random
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
-from c_checks import unavailable
+from c_checks import compiler, run_driver
 
 from firmware import fixmath as fm
 from hil_sim import cfirmware
@@ -35,13 +34,6 @@ I32 = (0, 1, -1, 2, -2, fm.INT32_MAX, fm.INT32_MIN, fm.INT32_MAX - 1, fm.INT32_M
 def lib(core):
     """The C firmware's functions."""
     return core[0]
-
-
-def compiler() -> str:
-    found = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
-    if found is None:
-        unavailable("no C compiler")
-    return found
 
 
 def i32(rng: random.Random) -> int:
@@ -146,15 +138,4 @@ DRIVERS = sorted((ROOT / "tests" / "c").glob("sanitize_*.c"))
 @pytest.mark.parametrize("driver", DRIVERS, ids=[d.stem for d in DRIVERS])
 def test_c_core_runs_clean_under_address_and_undefined_sanitizers(driver: Path,
                                                                    tmp_path: Path):
-    gcc = compiler()
-    exe = tmp_path / driver.stem
-    build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()), str(driver), "-o", str(exe)],
-                           capture_output=True, text=True, check=False)
-    if build.returncode != 0 and "asan" in build.stderr.lower():
-        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
-    assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120, check=False)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    assert run.stdout.strip().isdigit()
+    assert run_driver(driver.stem, tmp_path).strip().isdigit()

@@ -22,13 +22,19 @@ import inspect
 import math
 import os
 import random
-import shutil
-import subprocess
 from functools import cache
 from pathlib import Path
 
 import pytest
-from c_checks import Stream, angle, any_i32, build_white_box, i32_tuple, q24, unavailable
+from c_checks import (
+    Stream,
+    angle,
+    any_i32,
+    build_white_box,
+    i32_tuple,
+    q24,
+    run_driver,
+)
 
 from firmware import cc_kinematics as ck
 from firmware import fixmath as fm
@@ -36,7 +42,6 @@ from firmware import linalg3 as la
 from firmware import params
 from firmware.agent import AgentConfig
 from firmware.family_jacobian import FamilyScratch, family_jacobian_q24
-from hil_sim import cfirmware
 
 ROOT = Path(__file__).resolve().parents[1]
 #: random inputs per function and domain (SOFTARM_C_SAMPLES overrides: 100000 for the long check)
@@ -602,19 +607,5 @@ def stream_checksum(rounds: int) -> int:
 
 
 def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):
-    gcc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("gcc")
-    if gcc is None:
-        unavailable("no C compiler")
-    exe = tmp_path / "sanitize_kinematics"
-    build = subprocess.run([gcc, "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{cfirmware.C_DIR}",
-                            *map(str, cfirmware.sources()),
-                            str(ROOT / "tests" / "c" / "sanitize_kinematics.c"), "-o", str(exe)],
-                           capture_output=True, text=True, check=False)
-    if build.returncode != 0 and "asan" in build.stderr.lower():
-        unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
-    assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe), str(STREAM_ROUNDS)], capture_output=True, text=True,
-                         timeout=300, check=False)
-    assert run.returncode == 0 and run.stderr == "", run.stderr
-    assert int(run.stdout) == stream_checksum(STREAM_ROUNDS)
+    out = run_driver("sanitize_kinematics", tmp_path, str(STREAM_ROUNDS))
+    assert int(out) == stream_checksum(STREAM_ROUNDS)

@@ -27,7 +27,8 @@ import random
 from pathlib import Path
 
 import pytest
-from test_c_codec import Stream, c_raw, random_codec, run_driver
+from c_checks import run_driver
+from test_c_codec import Stream, c_raw, random_codec
 
 from firmware import codec, e2e, frames, rx_check
 from firmware.codec import TxFrame
