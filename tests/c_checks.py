@@ -156,3 +156,21 @@ def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = Non
                          check=False)
     assert run.returncode == 0 and run.stderr == "", run.stderr
     return run.stdout
+
+
+def count_mismatches(c_result: Callable, python_result: Callable, cases) -> tuple[int, list]:
+    """(inputs compared, the inputs where ``c_result(inputs)`` and ``python_result(inputs)``
+    differ)."""
+    count = 0
+    bad = []
+    for inputs in cases:
+        count += 1
+        if c_result(inputs) != python_result(inputs):
+            bad.append(inputs)
+    return count, bad
+
+
+def random_cases(domain: dict, name: str, samples: int):
+    """``samples`` inputs of function ``name`` from its ``domain`` draw, seeded by its name."""
+    r = random.Random(f"{name}/15")
+    return (domain[name](r) for _ in range(samples))

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import c_checks
 import pytest
-from c_checks import any_i32, build_white_box, run_driver
+from c_checks import any_i32, build_white_box, count_mismatches, random_cases, run_driver
 
 from firmware import command_guard as cg
 from firmware import fixmath as fm
@@ -315,18 +315,8 @@ EDGES = {
 
 def mismatches(core, name: str, cases) -> tuple[int, list[tuple]]:
     """(inputs compared, the inputs where C and Python differ)."""
-    count = 0
-    bad = []
-    for inputs in cases:
-        count += 1
-        if call_c(core, name, inputs) != call_py(name, inputs):
-            bad.append(inputs)
-    return count, bad
-
-
-def random_cases(domain: dict, name: str, samples: int):
-    r = random.Random(f"{name}/15")
-    return (domain[name](r) for _ in range(samples))
+    return count_mismatches(lambda inputs: call_c(core, name, inputs),
+                            lambda inputs: call_py(name, inputs), cases)
 
 
 # --- the tests -----------------------------------------------------------------------------------

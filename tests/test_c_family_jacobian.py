@@ -27,7 +27,16 @@ import random
 from pathlib import Path
 
 import pytest
-from c_checks import Stream, angle, any_i32, i32_tuple, q24, run_driver
+from c_checks import (
+    Stream,
+    angle,
+    any_i32,
+    count_mismatches,
+    i32_tuple,
+    q24,
+    random_cases,
+    run_driver,
+)
 
 from firmware import cc_kinematics as ck
 from firmware import family_jacobian as fj
@@ -223,18 +232,8 @@ EDGES = edges()
 
 def mismatches(core, name: str, cases) -> tuple[int, list[tuple]]:
     """(inputs compared, the inputs where C and Python differ)."""
-    count = 0
-    bad = []
-    for inputs in cases:
-        count += 1
-        if call_c(core, name, inputs) != call_py(name, inputs):
-            bad.append(inputs)
-    return count, bad
-
-
-def random_cases(domain: dict, name: str, samples: int):
-    r = random.Random(f"{name}/15")
-    return (domain[name](r) for _ in range(samples))
+    return count_mismatches(lambda inputs: call_c(core, name, inputs),
+                            lambda inputs: call_py(name, inputs), cases)
 
 
 def test_every_function_of_the_module_is_covered():

@@ -31,8 +31,10 @@ from c_checks import (
     angle,
     any_i32,
     build_white_box,
+    count_mismatches,
     i32_tuple,
     q24,
+    random_cases,
     run_driver,
 )
 
@@ -411,18 +413,8 @@ EDGES = edges()
 
 def mismatches(core, name: str, cases) -> tuple[int, list[tuple]]:
     """(inputs compared, the inputs where C and Python differ)."""
-    count = 0
-    bad = []
-    for inputs in cases:
-        count += 1
-        if call_c(core, name, inputs) != call_py(name, inputs):
-            bad.append(inputs)
-    return count, bad
-
-
-def random_cases(domain: dict, name: str, samples: int):
-    r = random.Random(f"{name}/15")
-    return (domain[name](r) for _ in range(samples))
+    return count_mismatches(lambda inputs: call_c(core, name, inputs),
+                            lambda inputs: call_py(name, inputs), cases)
 
 
 def test_every_function_of_the_two_modules_is_covered():
