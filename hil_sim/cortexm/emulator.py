@@ -1,0 +1,164 @@
+"""A linked firmware image run on an emulated Cortex-M core (the unicorn engine: Thumb-1 for
+the M0+, ARMv6-M, as QEMU's Cortex-M0 model; Thumb-2 for the M4F).
+
+``Emulator.call(function, *args)`` calls a firmware function as the AAPCS says (r0..r3, the
+rest on the stack, the return address a trap just past the image) and returns r0. Each call
+records how many instructions ran (counted per translated block: a Thumb instruction whose
+first halfword is 0b11101/0b11110/0b11111... is 32 bits, every other 16) and how deep the
+stack went (the stack is painted with 0xA5 before the call and scanned after it, the way a
+watermark is measured on a part). Interrupts are modelled by ``run_until`` (stop a call after
+k instructions) and ``interrupt`` (push the 8-word exception frame the core stacks, run a
+handler on the same stack, restore the interrupted context), see hil_sim/cortexm/preempt.py.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import unicorn
+from unicorn import arm_const as arm
+
+from hil_sim.cortexm import elf
+from hil_sim.cortexm.toolchain import TARGETS
+
+FLASH_BASE = 0x0000_0000
+FLASH_SIZE = 0x0010_0000
+RAM_BASE = 0x2000_0000
+RAM_SIZE = 0x0010_0000
+STACK_TOP = RAM_BASE + RAM_SIZE
+#: the painted part of the stack; a call that goes deeper fails
+STACK_PAINT = 0x8000
+#: a call returns here (in flash, beyond any image): the emulator stops on it
+RETURN_TRAP = FLASH_BASE + FLASH_SIZE - 0x100
+PAINT = 0xA5
+#: the core's exception frame: r0-r3, r12, lr, pc, xPSR (no FPU context: the firmware has no
+#: float, so an M4F never sets CONTROL.FPCA and stacks no S registers)
+EXCEPTION_FRAME_BYTES = 32
+_ARGS = (arm.UC_ARM_REG_R0, arm.UC_ARM_REG_R1, arm.UC_ARM_REG_R2, arm.UC_ARM_REG_R3)
+
+
+class EmulatorError(RuntimeError):
+    """The emulated call faulted, ran away or overflowed the painted stack."""
+
+
+def instruction_lengths(code: bytes) -> list[int]:
+    """Byte lengths (2 or 4) of the Thumb instructions that make up ``code``."""
+    lengths = []
+    at = 0
+    while at + 1 < len(code):
+        top = code[at + 1] >> 3
+        step = 4 if top in (0b11101, 0b11110, 0b11111) else 2
+        lengths.append(step)
+        at += step
+    return lengths
+
+
+class Emulator:
+    """One image on one core (``key`` of hil_sim.cortexm.toolchain.TARGETS)."""
+
+    def __init__(self, elf_path: Path, key: str) -> None:
+        self.image = elf.read(elf_path)
+        self.target = TARGETS[key]
+        uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+        uc.ctl_set_cpu_model(getattr(arm, self.target.unicorn_cpu))
+        uc.mem_map(FLASH_BASE, FLASH_SIZE, unicorn.UC_PROT_READ | unicorn.UC_PROT_EXEC)
+        uc.mem_map(RAM_BASE, RAM_SIZE, unicorn.UC_PROT_READ | unicorn.UC_PROT_WRITE)
+        for seg in self.image.segments:
+            uc.mem_write(seg.address, seg.data + bytes(seg.size - len(seg.data)))
+        uc.mem_write(RETURN_TRAP, b"\x00\xbe" * 8)  # bkpt: never executed, the stop address
+        self.uc = uc
+        self._block_len: dict[int, int] = {}
+        #: executions of each translated block (start address -> count) since reset_profile
+        self.blocks: Counter[int] = Counter()
+        self.instructions = 0
+        self.stack_bytes = 0
+        uc.hook_add(unicorn.UC_HOOK_BLOCK, self._on_block)
+
+    # --- memory -------------------------------------------------------------------------
+    def address(self, symbol: str) -> int:
+        """Address of a symbol of the image; KeyError names it."""
+        try:
+            return self.image.symbols[symbol].address
+        except KeyError:
+            raise KeyError(f"the image has no symbol {symbol!r}") from None
+
+    def read(self, symbol: str, size: int | None = None) -> bytes:
+        """The bytes of a data symbol (its whole size unless ``size``)."""
+        sym = self.image.symbols[symbol]
+        return bytes(self.uc.mem_read(sym.address, sym.size if size is None else size))
+
+    def write(self, symbol: str, data: bytes) -> None:
+        """Overwrite the start of a data symbol."""
+        self.uc.mem_write(self.address(symbol), data)
+
+    def read_u32(self, address: int) -> int:
+        return int.from_bytes(self.uc.mem_read(address, 4), "little")
+
+    def ram(self) -> bytes:
+        """The RAM image (without the stack area)."""
+        return bytes(self.uc.mem_read(RAM_BASE, RAM_SIZE - STACK_PAINT))
+
+    def restore_ram(self, ram: bytes) -> None:
+        self.uc.mem_write(RAM_BASE, ram)
+
+    # --- calls --------------------------------------------------------------------------
+    def _on_block(self, uc: unicorn.Uc, address: int, size: int, _data: object) -> None:
+        n = self._block_len.get(address)
+        if n is None:
+            n = len(instruction_lengths(bytes(uc.mem_read(address, size))))
+            self._block_len[address] = n
+        self.instructions += n
+        self.blocks[address] += 1
+
+    def block_instructions(self, address: int) -> int:
+        """Instructions of the translated block that starts at ``address``."""
+        return self._block_len[address]
+
+    def _paint(self, below: int) -> None:
+        low = STACK_TOP - STACK_PAINT
+        self.uc.mem_write(low, bytes([PAINT]) * (below - low))
+
+    def _deepest(self) -> int:
+        low = STACK_TOP - STACK_PAINT
+        painted = bytes(self.uc.mem_read(low, STACK_PAINT))
+        untouched = len(painted) - len(painted.lstrip(bytes([PAINT])))
+        if untouched == 0:
+            raise EmulatorError(f"the call used more than the {STACK_PAINT} painted bytes")
+        return STACK_TOP - (low + untouched)
+
+    def prepare(self, function: str, args: tuple[int, ...], sp: int = STACK_TOP) -> None:
+        """Set up the registers and stack for a call of ``function`` from stack pointer ``sp``."""
+        uc = self.uc
+        stacked = list(args[4:])
+        sp -= 4 * len(stacked)
+        sp &= ~7
+        for k, value in enumerate(stacked):
+            uc.mem_write(sp + 4 * k, (value & 0xFFFFFFFF).to_bytes(4, "little"))
+        for reg, value in zip(_ARGS, args[:4], strict=False):
+            uc.reg_write(reg, value & 0xFFFFFFFF)
+        uc.reg_write(arm.UC_ARM_REG_SP, sp)
+        uc.reg_write(arm.UC_ARM_REG_LR, RETURN_TRAP | 1)
+        uc.reg_write(arm.UC_ARM_REG_PC, self.address(function) | 1)
+
+    def resume(self, count: int = 0) -> bool:
+        """Run from the current PC: to the return trap, or ``count`` instructions if > 0;
+        True if the call returned."""
+        pc = self.uc.reg_read(arm.UC_ARM_REG_PC)
+        try:
+            self.uc.emu_start(pc | 1, RETURN_TRAP, count=count)
+        except unicorn.UcError as exc:
+            raise EmulatorError(f"fault at 0x{self.uc.reg_read(arm.UC_ARM_REG_PC):08x}: "
+                                f"{exc}") from None
+        return self.uc.reg_read(arm.UC_ARM_REG_PC) & ~1 == RETURN_TRAP
+
+    def call(self, function: str, *args: int) -> int:
+        """Call ``function``; its r0 (unsigned 32-bit). Sets ``instructions`` and
+        ``stack_bytes`` (deepest stack of the call, the stacked arguments included)."""
+        self._paint(STACK_TOP)
+        self.instructions = 0
+        self.prepare(function, args)
+        if not self.resume():
+            raise EmulatorError(f"{function} did not return")
+        self.stack_bytes = self._deepest()
+        return self.uc.reg_read(arm.UC_ARM_REG_R0)

@@ -1,0 +1,133 @@
+"""A recorded period (hil_sim/cortexm/workload.py) as a node image on a core, replayed call by
+call: each call's instructions and stack depth, the frames it sent, and the node's final
+state compared byte for byte with the host build's (both as target memory images).
+
+The image: the node's structs as initialised data (hil_sim/cortexm/image.py), its ports on the
+emulator's outboxes (hil_sim/cortexm/c/emu_port.c). The host build's final state is written as
+an image too and linked the same way, so the two ``node`` objects have one layout and are
+compared as bytes, padding included (both zero).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hil_sim import cfirmware
+from hil_sim.cortexm import image, toolchain
+from hil_sim.cortexm.emulator import Emulator
+from hil_sim.cortexm.workload import Call, Period
+
+#: what the harness calls (kept by the linker)
+ENTRY_POINTS: tuple[str, ...] = ("node_on_arm_frame", "node_on_hil_frame", "node_kinematic_task",
+                                 "node_dynamic_task", "node_status_task", "node", "emu_arm_box",
+                                 "emu_hil_box", "emu_frame", "emu_dynamic_masked")
+PORT_OVERRIDES = {"node.arm_port": "{sim_outbox_send, &emu_arm_box}",
+                  "node.hil_port": "{sim_outbox_send, &emu_hil_box}"}
+PREAMBLE = ('#include "sim_port.h"\n'
+            "extern struct sim_outbox emu_arm_box;\nextern struct sim_outbox emu_hil_box;")
+
+
+def node_objects(node: Any) -> list[tuple[str, Any, bool]]:
+    """The C objects of a CModuleNode's image: its own list where it has one."""
+    objects = getattr(node, "c_objects", None)
+    return objects() if objects is not None else [("node", node._node, False)]
+
+
+def write_image(node: Any, path: Path) -> Path:
+    """The C source of ``node``'s current state as a target image, written to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(image.c_source(node._ffi, node_objects(node), PORT_OVERRIDES,
+                                   preamble=PREAMBLE))
+    return path
+
+
+@dataclass(frozen=True)
+class CallCost:
+    """One call on the core: instructions executed and deepest stack [bytes]."""
+
+    function: str
+    instructions: int
+    stack_bytes: int
+
+
+class NodeOnCore:
+    """A node image loaded on an emulated core, driven as its interrupts would drive it."""
+
+    def __init__(self, elf: Path, key: str) -> None:
+        self.emu = Emulator(elf, key)
+        self.node = self.emu.address("node")
+        self.frame = self.emu.address("emu_frame")
+        self.boxes = (self.emu.address("emu_arm_box"), self.emu.address("emu_hil_box"))
+        _, ffi = cfirmware.load()
+        self._box_offsets = tuple(ffi.offsetof("struct sim_outbox", name)
+                                  for name in ("can_id", "length", "data"))
+        data = dict(ffi.typeof("struct sim_outbox").fields)["data"]
+        self._frame_bytes = ffi.sizeof(data.type.item)
+
+    def args(self, call: Call) -> tuple[int, ...]:
+        """The call's arguments (a frame's bytes written to the receive buffer first)."""
+        if call.function in ("node_on_arm_frame", "node_on_hil_frame"):
+            self.emu.uc.mem_write(self.frame, call.data)
+            return (self.node, call.can_id, call.dlc, self.frame, len(call.data), call.now_us)
+        return (self.node, call.now_us)
+
+    def call(self, call: Call) -> CallCost:
+        """Run one call to its end."""
+        self.emu.call(call.function, *self.args(call))
+        return CallCost(call.function, self.emu.instructions, self.emu.stack_bytes)
+
+    def drain(self) -> list[tuple[int, int, bytes]]:
+        """The frames in both outboxes, as (port, can_id, data), emptied."""
+        sent = []
+        off_id, off_len, off_data = self._box_offsets
+        read = self.emu.read_u32
+        for port, box in enumerate(self.boxes):
+            count = read(box)
+            for k in range(count):
+                length = read(box + off_len + 4 * k)
+                data = bytes(self.emu.uc.mem_read(box + off_data + self._frame_bytes * k,
+                                                  length))
+                sent.append((port, read(box + off_id + 4 * k), data))
+            self.emu.uc.mem_write(box, bytes(4))
+        return sent
+
+    def state(self) -> bytes:
+        """The node's bytes."""
+        return self.emu.read("node")
+
+
+@dataclass
+class Replay:
+    """A period replayed on a core beside the host build."""
+
+    costs: list[CallCost]
+    sent: list[tuple[int, int, bytes]]
+    host_sent: list[tuple[int, int, bytes]]
+    state_equal: bool
+
+    @property
+    def matches_host(self) -> bool:
+        return self.state_equal and self.sent == self.host_sent
+
+
+def build(period: Period, key: str, folder: Path, name: str) -> Path:
+    """The ELF of ``period``'s node at the period's start, for TARGETS[key]."""
+    period.restore()
+    return toolchain.link(key, write_image(period.node, folder / f"{name}.c"), ENTRY_POINTS)
+
+
+def replay(period: Period, key: str, folder: Path, name: str) -> Replay:
+    """Replay ``period`` on TARGETS[key] and on the host; their frames and final states."""
+    core = NodeOnCore(build(period, key, folder, name), key)
+    costs, sent = [], []
+    for call in period.calls:
+        costs.append(core.call(call))
+        sent += core.drain()
+    host_sent = period.replay_on_host()  # leaves the host node in its final state
+    expected = toolchain.link(key, write_image(period.node, folder / f"{name}_expected.c"),
+                              ENTRY_POINTS)
+    expected_state = Emulator(expected, key).read("node")
+    period.restore()
+    return Replay(costs, sent, host_sent, core.state() == expected_state)

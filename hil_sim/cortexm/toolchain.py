@@ -1,0 +1,137 @@
+"""Cross-builds of the C firmware for Cortex-M0+ and Cortex-M4F with arm-none-eabi-gcc.
+
+``firmware_library(target)`` compiles firmware/c/*.c (and the simulator port's outbox,
+hil_sim/c/sim_port.c, plus extra C files such as the centralized baseline) with the strict
+warning set at ``-Os`` into a static library, cached under ``~/.cache/softarm-cortexm/`` by a
+hash of sources and flags. ``link(target, image_c, keep)`` compiles one generated node image
+(hil_sim/cortexm/image.py) and links it with that library, libc's memcpy/memset and libgcc's
+helpers (the M0+ has no 64-bit multiply or divide: ``__aeabi_lmul``, ``__aeabi_ldivmod``...)
+into an ELF with flash at 0x0000_0000 and RAM at 0x2000_0000 (hil_sim/cortexm/c/image.ld).
+Unused functions are dropped (``--gc-sections``), as a product build would.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from hil_sim import cfirmware
+
+HERE = Path(__file__).resolve().parent
+EMU_C = HERE / "c"
+CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-cortexm"
+GCC = "arm-none-eabi-gcc"
+#: the host build's strict warning set (tests/test_c_fixmath.py), on the firmware's sources
+STRICT: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                           "-Wconversion", "-Wshadow")
+#: every object: size-optimised, one section per function and object (for --gc-sections)
+COMMON: tuple[str, ...] = ("-Os", "-ffunction-sections", "-fdata-sections")
+
+
+class CrossBuildError(RuntimeError):
+    """The cross toolchain is missing or a build failed (the reason in one line)."""
+
+
+@dataclass(frozen=True)
+class Target:
+    """A core: gcc's flags, unicorn's CPU model name and the clock of the table's part."""
+
+    name: str
+    flags: tuple[str, ...]
+    unicorn_cpu: str
+    clock_hz: int
+
+
+TARGETS: dict[str, Target] = {
+    "m0plus": Target("Cortex-M0+", ("-mcpu=cortex-m0plus", "-mthumb"),
+                     "UC_CPU_ARM_CORTEX_M0", 48_000_000),
+    "m4f": Target("Cortex-M4F", ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16",
+                                 "-mfloat-abi=hard"), "UC_CPU_ARM_CORTEX_M4", 168_000_000),
+}
+
+
+def available() -> str | None:
+    """None if the cross compiler is on PATH, else why not (one line)."""
+    if shutil.which(GCC) is None:
+        return (f"no {GCC} on PATH (Debian: apt-get install gcc-arm-none-eabi "
+                "libnewlib-arm-none-eabi)")
+    return None
+
+
+def firmware_sources(extra: tuple[Path, ...] = ()) -> list[Path]:
+    """The firmware's C files, the simulator's outbox port, the emulator's port, ``extra``."""
+    return (sorted(cfirmware.C_DIR.glob("*.c")) + [cfirmware.PORT_DIR / "sim_port.c",
+                                                   EMU_C / "emu_port.c"] + list(extra))
+
+
+def _run(args: list[str]) -> None:
+    done = subprocess.run(args, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        message = (done.stderr or done.stdout).strip().splitlines() or [str(done.returncode)]
+        raise CrossBuildError(f"{Path(args[0]).name} failed: "
+                              + "\n".join(line[:300] for line in message[:6]))
+
+
+def _include_flags() -> list[str]:
+    return [f"-I{cfirmware.C_DIR}", f"-I{cfirmware.PORT_DIR}", f"-I{EMU_C}",
+            "-include", str(EMU_C / "emu_port.h")]
+
+
+def firmware_library(key: str, extra: tuple[Path, ...] = ()) -> Path:
+    """The static library of the firmware for TARGETS[key] (built now if not cached)."""
+    reason = available()
+    if reason:
+        raise CrossBuildError(reason)
+    target = TARGETS[key]
+    sources = firmware_sources(extra)
+    flags = [*target.flags, *COMMON, *STRICT]
+    digest = hashlib.sha256(" ".join(flags).encode())
+    for path in sources + sorted(cfirmware.C_DIR.glob("*.h")) + sorted(EMU_C.glob("*.h")) + [
+            cfirmware.PORT_DIR / "sim_port.h"]:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    out = CACHE / f"{key}-{digest.hexdigest()[:16]}"
+    library = out / "libsoftarm.a"
+    if library.exists():
+        return library
+    out.mkdir(parents=True, exist_ok=True)
+    objects = []
+    for source in sources:
+        obj = out / f"{source.stem}.o"
+        _run([GCC, *flags, *_include_flags(), "-c", str(source), "-o", str(obj)])
+        objects.append(str(obj))
+    partial = out / "libsoftarm.a.part"
+    _run(["arm-none-eabi-ar", "rcs", str(partial), *objects])
+    partial.rename(library)
+    return library
+
+
+def link(key: str, image_c: Path, keep: tuple[str, ...], extra: tuple[Path, ...] = ()) -> Path:
+    """Compile ``image_c`` for TARGETS[key] and link it with the firmware into
+    ``image_c``'s folder as ``<stem>.<key>.elf``; the functions and objects named in ``keep``
+    (and what they reach) stay, the rest is garbage-collected."""
+    target = TARGETS[key]
+    library = firmware_library(key, extra)
+    obj = image_c.with_suffix(f".{key}.o")
+    elf = image_c.with_suffix(f".{key}.elf")
+    _run([GCC, *target.flags, *COMMON, "-std=c99", "-Wall", "-Wextra", "-Werror",
+          *_include_flags(), "-c", str(image_c), "-o", str(obj)])
+    _run([GCC, *target.flags, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
+          f"-T{EMU_C / 'image.ld'}", *[f"-Wl,--undefined={name}" for name in keep],
+          str(obj), str(library), "-lc", "-lgcc", "-o", str(elf)])
+    return elf
+
+
+def section_sizes(elf: Path) -> dict[str, int]:
+    """Bytes of .text, .rodata, .data and .bss of a linked image."""
+    done = subprocess.run(["arm-none-eabi-size", "-A", str(elf)], capture_output=True,
+                          text=True, check=True)
+    sizes = {".text": 0, ".rodata": 0, ".data": 0, ".bss": 0}
+    for line in done.stdout.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] in sizes:
+            sizes[parts[0]] = int(parts[1])
+    return sizes
