@@ -28,10 +28,12 @@ RAM_BASE = 0x2000_0000
 RAM_SIZE = 0x0010_0000
 STACK_TOP = RAM_BASE + RAM_SIZE
 #: the painted part of the stack; a call that goes deeper fails
-STACK_PAINT = 0x8000
+STACK_PAINT = 0x1000
 #: a call returns here (in flash, beyond any image): the emulator stops on it
 RETURN_TRAP = FLASH_BASE + FLASH_SIZE - 0x100
 PAINT = 0xA5
+#: a call that runs longer has run away
+MAX_INSTRUCTIONS = 1 << 28
 #: the core's exception frame: r0-r3, r12, lr, pc, xPSR (no FPU context: the firmware has no
 #: float, so an M4F never sets CONTROL.FPCA and stacks no S registers)
 EXCEPTION_FRAME_BYTES = 32
@@ -73,7 +75,22 @@ class Emulator:
         self.blocks: Counter[int] = Counter()
         self.instructions = 0
         self.stack_bytes = 0
-        uc.hook_add(unicorn.UC_HOOK_BLOCK, self._on_block)
+        self._hook: int | None = None
+        self.counting = True
+
+    @property
+    def counting(self) -> bool:
+        """Whether executed instructions are counted (a Python call per translated block:
+        off for long runs that need no count, such as the preemption trials)."""
+        return self._hook is not None
+
+    @counting.setter
+    def counting(self, on: bool) -> None:
+        if on and self._hook is None:
+            self._hook = self.uc.hook_add(unicorn.UC_HOOK_BLOCK, self._on_block)
+        elif not on and self._hook is not None:
+            self.uc.hook_del(self._hook)
+            self._hook = None
 
     # --- memory -------------------------------------------------------------------------
     def address(self, symbol: str) -> int:
@@ -95,12 +112,29 @@ class Emulator:
     def read_u32(self, address: int) -> int:
         return int.from_bytes(self.uc.mem_read(address, 4), "little")
 
+    def ram_end(self) -> int:
+        """End of the image's RAM (initialised data and bss)."""
+        return max(seg.address + seg.size for seg in self.image.segments
+                   if seg.address >= RAM_BASE)
+
     def ram(self) -> bytes:
-        """The RAM image (without the stack area)."""
-        return bytes(self.uc.mem_read(RAM_BASE, RAM_SIZE - STACK_PAINT))
+        """The image's RAM contents (data and bss, not the stack)."""
+        return bytes(self.uc.mem_read(RAM_BASE, self.ram_end() - RAM_BASE))
 
     def restore_ram(self, ram: bytes) -> None:
+        """Put back RAM contents taken with :meth:`ram`."""
         self.uc.mem_write(RAM_BASE, ram)
+
+    def context(self) -> object:
+        """The core's registers (to come back to after an interrupt)."""
+        return self.uc.context_save()
+
+    def restore_context(self, context: object) -> None:
+        self.uc.context_restore(context)
+
+    @property
+    def sp(self) -> int:
+        return self.uc.reg_read(arm.UC_ARM_REG_SP)
 
     # --- calls --------------------------------------------------------------------------
     def _on_block(self, uc: unicorn.Uc, address: int, size: int, _data: object) -> None:
@@ -115,11 +149,13 @@ class Emulator:
         """Instructions of the translated block that starts at ``address``."""
         return self._block_len[address]
 
-    def _paint(self, below: int) -> None:
+    def paint(self, below: int = STACK_TOP) -> None:
+        """Paint the stack below ``below`` (the watermark's start)."""
         low = STACK_TOP - STACK_PAINT
         self.uc.mem_write(low, bytes([PAINT]) * (below - low))
 
-    def _deepest(self) -> int:
+    def deepest(self) -> int:
+        """Deepest stack [bytes below STACK_TOP] written since the last paint."""
         low = STACK_TOP - STACK_PAINT
         painted = bytes(self.uc.mem_read(low, STACK_PAINT))
         untouched = len(painted) - len(painted.lstrip(bytes([PAINT])))
@@ -143,10 +179,12 @@ class Emulator:
 
     def resume(self, count: int = 0) -> bool:
         """Run from the current PC: to the return trap, or ``count`` instructions if > 0;
-        True if the call returned."""
+        True if the call returned. Every run passes a count (MAX_INSTRUCTIONS by default):
+        unicorn instruments a translated block for counting only when it is translated under
+        a count, so one run without would leave blocks that later counts run past."""
         pc = self.uc.reg_read(arm.UC_ARM_REG_PC)
         try:
-            self.uc.emu_start(pc | 1, RETURN_TRAP, count=count)
+            self.uc.emu_start(pc | 1, RETURN_TRAP, count=count or MAX_INSTRUCTIONS)
         except unicorn.UcError as exc:
             raise EmulatorError(f"fault at 0x{self.uc.reg_read(arm.UC_ARM_REG_PC):08x}: "
                                 f"{exc}") from None
@@ -155,10 +193,10 @@ class Emulator:
     def call(self, function: str, *args: int) -> int:
         """Call ``function``; its r0 (unsigned 32-bit). Sets ``instructions`` and
         ``stack_bytes`` (deepest stack of the call, the stacked arguments included)."""
-        self._paint(STACK_TOP)
+        self.paint(STACK_TOP)
         self.instructions = 0
         self.prepare(function, args)
         if not self.resume():
-            raise EmulatorError(f"{function} did not return")
-        self.stack_bytes = self._deepest()
+            raise EmulatorError(f"{function} ran more than {MAX_INSTRUCTIONS} instructions")
+        self.stack_bytes = self.deepest()
         return self.uc.reg_read(arm.UC_ARM_REG_R0)
