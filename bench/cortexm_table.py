@@ -1,0 +1,106 @@
+"""The Cortex-M table of docs/porting.md: one module's flash, RAM, deepest stack, instructions
+per task and CPU load on a Cortex-M0+ and a Cortex-M4F, measured on the emulator.
+
+    python3 bench/cortexm_table.py                      # the whole table (a few minutes)
+    python3 bench/cortexm_table.py --modules 2 4 --cores m0plus --preempt 10000
+
+For every core, N and strategy (and law), one control period of the leader (module N) and of
+a follower (module 1, the base) is recorded from the closed loop with the plant
+(hil_sim/cortexm/workload.py), replayed on the core and checked against the host build
+(frames and final state byte for byte; a mismatch fails the run). Flash is .text + .rodata of
+the leader's image at N = max(--modules) (its receive tables are the largest), RAM .data +
+.bss of that image. The CPU load of one module is
+
+    load = CPI * (K + 10 D + R) / (clock * 10 ms)
+
+with K the kinematic task's instructions, D the mean dynamic task's (ten per 100 Hz period),
+R the receive handlers' of the period's frames, and CPI the bound of docs/porting.md
+(CPI_BOUND below). --preempt T runs T preemption trials (hil_sim/cortexm/preempt.py) per core
+on the first N's leader and reports the differences (must be 0) and the deepest nested stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from hil_sim.cortexm import preempt, replay, toolchain, workload
+
+#: cycles per instruction assumed for the load column (docs/porting.md, "CPU load")
+CPI_BOUND = {"m0plus": 2.0, "m4f": 2.0}
+STRATEGIES = (("consensus", "default"), ("consensus", "paper"), ("bipartite", "default"),
+              ("formation", "default"))
+PERIOD_S = 0.010
+
+
+def measure(arm: workload.Arm, key: str, folder: Path) -> dict[str, float]:
+    """K, mean D, R per period, the deepest stack of any one call, for ``arm`` on ``key``."""
+    period = workload.record(arm)
+    result = replay.replay(period, key, folder, f"n{arm.modules}_{arm.index}_{arm.strategy}"
+                           f"_{arm.law}")
+    if not result.matches_host:
+        raise SystemExit(f"{key} {arm}: the core's frames or state differ from the host build")
+    k = sum(c.instructions for c in result.costs if c.function == "node_kinematic_task")
+    d = [c.instructions for c in result.costs if c.function == "node_dynamic_task"]
+    r = sum(c.instructions for c in result.costs if c.function.startswith("node_on_"))
+    return {"K": k, "D": sum(d) / len(d), "Dmax": max(d), "R": r,
+            "stack": max(c.stack_bytes for c in result.costs)}
+
+
+def load_percent(row: dict[str, float], key: str) -> float:
+    target = toolchain.TARGETS[key]
+    instructions = row["K"] + 10 * row["D"] + row["R"]
+    return 100 * CPI_BOUND[key] * instructions / (target.clock_hz * PERIOD_S)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--modules", type=int, nargs="+", default=[2, 4, 8, 16, 32, 64])
+    parser.add_argument("--cores", nargs="+", default=list(toolchain.TARGETS),
+                        choices=list(toolchain.TARGETS))
+    parser.add_argument("--preempt", type=int, default=0, metavar="TRIALS")
+    args = parser.parse_args(argv)
+    reason = toolchain.available()
+    if reason:
+        print(reason, file=sys.stderr)
+        return 2
+    started = time.time()
+    folder = Path(tempfile.mkdtemp(prefix="softarm-cortexm-"))
+    n_max = max(args.modules)
+    for key in args.cores:
+        target = toolchain.TARGETS[key]
+        sizes = toolchain.section_sizes(replay.build(
+            workload.record(workload.Arm(modules=n_max, index=n_max)), key, folder,
+            f"size_{n_max}"))
+        print(f"\n## {target.name} ({target.clock_hz / 1e6:.0f} MHz, CPI bound "
+              f"{CPI_BOUND[key]})")
+        print(f"flash (text + rodata) {sizes['.text'] + sizes['.rodata']} B, RAM (data + bss) "
+              f"{sizes['.data'] + sizes['.bss']} B, leader image at N = {n_max}")
+        print("\n| N | strategy | law | role | K instr | D instr (mean / max) | R instr | "
+              "stack B | load % |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for n in args.modules:
+            for strategy, law in STRATEGIES:
+                for role, index in (("leader", n), ("follower", 1)):
+                    row = measure(workload.Arm(modules=n, index=index, strategy=strategy,
+                                               law=law), key, folder)
+                    print(f"| {n} | {strategy} | {law} | {role} | {row['K']} | "
+                          f"{row['D']:.0f} / {row['Dmax']} | {row['R']} | {row['stack']} | "
+                          f"{load_percent(row, key):.1f} |", flush=True)
+        if args.preempt:
+            n = args.modules[0]
+            period = workload.record(workload.Arm(modules=n, index=n))
+            core = replay.NodeOnCore(replay.build(period, key, folder, f"preempt_{n}"), key)
+            trial = preempt.Preemption(core, period).run(args.preempt)
+            print(f"\npreemption, N = {n} leader: {trial.trials} trials, "
+                  f"{len(trial.mismatches)} differences, deepest nested stack "
+                  f"{trial.deepest_stack} B, orders {dict(trial.orders)}")
+    print(f"\n{time.time() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
