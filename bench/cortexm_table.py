@@ -22,6 +22,7 @@ on the first N's leader and reports the differences (must be 0) and the deepest 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
 import time
@@ -36,9 +37,13 @@ STRATEGIES = (("consensus", "default"), ("consensus", "paper"), ("bipartite", "d
 PERIOD_S = 0.010
 
 
+#: one recording per arm, replayed on every core
+record = functools.cache(workload.record)
+
+
 def measure(arm: workload.Arm, key: str, folder: Path) -> dict[str, float]:
     """K, mean D, R per period, the deepest stack of any one call, for ``arm`` on ``key``."""
-    period = workload.record(arm)
+    period = record(arm)
     result = replay.replay(period, key, folder, f"n{arm.modules}_{arm.index}_{arm.strategy}"
                            f"_{arm.law}")
     if not result.matches_host:
@@ -73,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     for key in args.cores:
         target = toolchain.TARGETS[key]
         sizes = toolchain.section_sizes(replay.build(
-            workload.record(workload.Arm(modules=n_max, index=n_max)), key, folder,
+            record(workload.Arm(modules=n_max, index=n_max)), key, folder,
             f"size_{n_max}"))
         print(f"\n## {target.name} ({target.clock_hz / 1e6:.0f} MHz, CPI bound "
               f"{CPI_BOUND[key]})")
@@ -92,12 +97,18 @@ def main(argv: list[str] | None = None) -> int:
                           f"{load_percent(row, key):.1f} |", flush=True)
         if args.preempt:
             n = args.modules[0]
-            period = workload.record(workload.Arm(modules=n, index=n))
+            period = record(workload.Arm(modules=n, index=n))
             core = replay.NodeOnCore(replay.build(period, key, folder, f"preempt_{n}"), key)
-            trial = preempt.Preemption(core, period).run(args.preempt)
+            trials = preempt.Preemption(core, period)
+            trial = trials.run(args.preempt)
+            trial_frames = trials.frames
             print(f"\npreemption, N = {n} leader: {trial.trials} trials, "
                   f"{len(trial.mismatches)} differences, deepest nested stack "
                   f"{trial.deepest_stack} B, orders {dict(trial.orders)}")
+            for k1, k2, frame in trial.mismatches[:10]:
+                call = trial_frames[frame]
+                print(f"  difference: K stopped after {k1}, D after {k2}, then {call.function} "
+                      f"0x{call.can_id:03x}")
     print(f"\n{time.time() - started:.0f} s")
     return 0
 

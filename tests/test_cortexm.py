@@ -101,7 +101,7 @@ def test_follower_kinematic_cost_grows_less_than_the_leaders(periods, tmp_path: 
 
 
 @pytest.mark.parametrize("key", CORES)
-def test_interrupts_at_random_boundaries_change_no_outcome(key, periods, tmp_path: Path):
+def test_300_seeded_interrupt_boundaries_each_match_a_serial_order(key, periods, tmp_path: Path):
     from hil_sim.cortexm import preempt, replay
     period = periods(3, 3)
     core = replay.NodeOnCore(replay.build(period, key, tmp_path, "preempt"), key)
@@ -124,3 +124,20 @@ def test_the_preemption_check_sees_a_race(periods, tmp_path: Path):
     trials._masked = lambda: False  # from here the injector ignores the mask
     result = [trials.trial(k1, 1, 0) for k1 in range(max(1, start - 400), start - 1, 40)]
     assert any(order is None for order in result)
+
+
+@pytest.mark.xfail(strict=True, reason="known race (issue 16): the leader reads the tracker's "
+                   "position and rotation slots one after the other and writes the position "
+                   "before it has checked the rotation's counter, so a tracker frame landing "
+                   "in between leaves a tip that no serial order gives")
+def test_a_tracker_frame_between_the_leaders_two_slot_reads_changes_no_outcome(periods,
+                                                                                 tmp_path: Path):
+    from hil_sim.cortexm import preempt, replay
+    period = periods(2, 2)
+    core = replay.NodeOnCore(replay.build(period, "m4f", tmp_path, "tracker"), "m4f")
+    trials = preempt.Preemption(core, period)
+    tracker = [k for k, call in enumerate(trials.frames) if call.can_id in (0x20, 0x21)]
+    assert tracker, "the period holds no tracker frame"
+    outcomes = [trials.trial(k1, 1, frame) for frame in tracker
+                for k1 in range(1, trials.k_length, 7)]
+    assert all(order is not None for order in outcomes)
