@@ -6,14 +6,16 @@ N modules from the module firmware's own functions.
   R = Rz(phi) Rx(k s)) against central differences of the float64 reference rotation.
 * The fixed-point tip Jacobian against central differences of the float64 chain model
   (host/reference/kinematics.py, written independently of the firmware) at random
-  configurations, N = 1, 2, 5, 16 and 64: within JACOBIAN_TOL (measured: <= 4e-7 up to
-  N = 16, <= 2e-6 at N = 64); the tip within TIP_TOL of the float chain's.
+  configurations, N = 1, 2, 5, 16 and 64: within JACOBIAN_TOL (measured: <= 3.2e-7 up to
+  N = 16, 2.1e-6 at N = 64); the tip within TIP_TOL of the float chain's (measured 1.7e-6
+  at N = 64).
 * One step's y and q_dot against the float64 damped pseudo-inverse of the same J and error
   (the same uniform rate scaling), also on the rank-deficient straight arm.
 * From the straight arm, iterating the kinematic step on the kinematic model (q integrated,
   no plant) reaches 1 mm of a reachable target (the tip of a random configuration inside the
-  agents' box) for N = 2, 4, 8, 16 within STEP_LIMIT steps (6 s at 100 Hz; measured over 40
-  targets per N: at most 362 steps, N = 4), and q stays inside the box.
+  agents' box) for N = 2, 4, 8, 16 and 64 within STEP_LIMIT steps (4 s at 100 Hz; measured
+  over 100 other targets per N = 2..16: at most 234 steps, N = 8; median 73-119; N = 64: at
+  most 80 of 40), and q stays inside the box.
 * The active set: a coordinate at its box limit pushed outwards is frozen.
 * central_dynamic_step equals N separate dyn_step calls on copies of the same states, bit for
   bit, over consecutive steps.
@@ -58,7 +60,9 @@ Q24 = fm.Q24_ONE
 Q30 = fm.Q30_ONE
 L = params.MODULE_LENGTH_M
 N_MAX = 64
-#: the law's gain K [1/s] and damping lambda of the tests (K dt = 0.1 at 100 Hz)
+#: the law's gain K [1/s] and damping lambda of the tests (K dt = 0.1 at 100 Hz; lambda = 0.05
+#: left a few targets crawling for ~900 steps where the free columns' singular value along the
+#: error, with s at its limits, fell below lambda)
 GAIN = 10.0
 DAMPING = 0.02
 #: |J_fixed - J_float| bound per entry (m per unit of q): Q24 and Q30 rounding along the chain
@@ -66,7 +70,7 @@ JACOBIAN_TOL = 5e-6
 #: |tip_fixed - tip_float| bound [m]
 TIP_TOL = 5e-6
 #: kinematic steps (100 Hz) within which every test target is reached to 1 mm
-STEP_LIMIT = 600
+STEP_LIMIT = 400
 REACHED = 1e-3
 
 
@@ -197,7 +201,7 @@ def test_one_step_is_the_float_damped_pseudo_inverse(core, n: int, shape: str):
         assert np.abs(c_q_dot - q_dot).max() <= 1e-5 * np.abs(q_dot).max()
 
 
-@pytest.mark.parametrize("n", [2, 4, 8, 16])
+@pytest.mark.parametrize("n", [2, 4, 8, 16, 64])
 def test_the_straight_arm_reaches_a_reachable_target(core, n: int):
     lib, ffi = core
     rng = np.random.default_rng(1000 + n)

@@ -24,7 +24,8 @@
  *   6. Euler: q_i <- q_i + dt q_dot_i, k clamped to [-k_max, k_max], phi wrapped to (-pi, pi],
  *      s clamped to [s_min, s_max] (the agents' box: firmware/agent.py's AgentConfig).
  * The law linearises at and integrates the same q (st->q): the commanded configuration,
- * which is also the arm's in a kinematic-only run.
+ * which is also the arm's in a kinematic-only run. central_forward runs steps 1-2 alone
+ * (tip, rot, origin, jac of st->q; q unchanged).
  *
  * Dynamic layer, eq. (14) for all N modules: central_dynamic_step calls the module
  * firmware's dyn_step once per module, each with its own struct dynamic_config and struct
@@ -33,7 +34,7 @@
  *
  * Formats: q = [k, phi, s] Q24 (1/m, rad, m); positions Q24 [m]; rotations Q30; J Q24 (m per
  * unit of q); gains and rates Q24; lambda^2 Q30 (in J J^T's units, m^2 for the phi and s
- * columns); y Q24 as int64_t (1/s per m of J J^T). Arrays per module hold module i + 1 at
+ * columns); y Q24 as int64_t (K err [m/s] over J J^T's units). Arrays per module hold module i + 1 at
  * [3 i .. 3 i + 2] (rotations at [9 i .. 9 i + 8]); only the first N modules' slots are
  * touched. Fixed point only (int32_t / int64_t, the exact 128-bit helpers of wide.h where a
  * product can pass 64 bits), no float, no malloc, no globals: static, reentrant. No undefined
