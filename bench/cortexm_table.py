@@ -41,23 +41,16 @@ PERIOD_S = 0.010
 record = functools.cache(workload.record)
 
 
-def measure(arm: workload.Arm, key: str, folder: Path) -> dict[str, float]:
-    """K, mean D, R per period, the deepest stack of any one call, for ``arm`` on ``key``."""
-    period = record(arm)
-    result = replay.replay(period, key, folder, f"n{arm.modules}_{arm.index}_{arm.strategy}"
-                           f"_{arm.law}")
-    if not result.matches_host:
-        raise SystemExit(f"{key} {arm}: the core's frames or state differ from the host build")
-    k = sum(c.instructions for c in result.costs if c.function == "node_kinematic_task")
-    d = [c.instructions for c in result.costs if c.function == "node_dynamic_task"]
-    r = sum(c.instructions for c in result.costs if c.function.startswith("node_on_"))
-    return {"K": k, "D": sum(d) / len(d), "Dmax": max(d), "R": r,
-            "stack": max(c.stack_bytes for c in result.costs)}
+def measure(arm: workload.Arm, key: str, folder: Path) -> replay.PeriodCost:
+    """The costs of ``arm``'s recorded period on ``key`` (checked against the host build)."""
+    return replay.period_cost(record(arm), key, folder,
+                              f"n{arm.modules}_{arm.index}_{arm.strategy}_{arm.law}")
 
 
-def load_percent(row: dict[str, float], key: str) -> float:
+def load_percent(row: replay.PeriodCost, key: str) -> float:
+    """CPU load [%] of one module at the CPI bound."""
     target = toolchain.TARGETS[key]
-    instructions = row["K"] + 10 * row["D"] + row["R"]
+    instructions = row.control + row.receive
     return 100 * CPI_BOUND[key] * instructions / (target.clock_hz * PERIOD_S)
 
 
@@ -92,9 +85,9 @@ def main(argv: list[str] | None = None) -> int:
                 for role, index in (("leader", n), ("follower", 1)):
                     row = measure(workload.Arm(modules=n, index=index, strategy=strategy,
                                                law=law), key, folder)
-                    print(f"| {n} | {strategy} | {law} | {role} | {row['K']} | "
-                          f"{row['D']:.0f} / {row['Dmax']} | {row['R']} | {row['stack']} | "
-                          f"{load_percent(row, key):.1f} |", flush=True)
+                    print(f"| {n} | {strategy} | {law} | {role} | {row.kinematic} | "
+                          f"{row.dynamic_mean:.0f} / {row.dynamic_max} | {row.receive} | "
+                          f"{row.stack_bytes} | {load_percent(row, key):.1f} |", flush=True)
         if args.preempt:
             n = args.modules[0]
             period = record(workload.Arm(modules=n, index=n))

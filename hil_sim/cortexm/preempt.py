@@ -53,21 +53,28 @@ class PreemptionResult:
 class Preemption:
     """Preemption trials of one recorded period on one core."""
 
-    def __init__(self, core: NodeOnCore, period: Period) -> None:
+    def __init__(self, core: NodeOnCore, period: Period, prefix: int = 0) -> None:
+        """Trials from the period's start, or from after its first ``prefix`` calls (their
+        clock then the trials' clock: e.g. a pose sample received and not yet measured)."""
         self.core = core
         self.emu = core.emu
+        for call in period.calls[:prefix]:
+            core.call(call)
+        core.drain()
         self.emu.counting = False
         self.start = self.emu.ram()
-        self.now = next(c.now_us for c in period.calls if c.function == KINEMATIC)
+        self.now = max([c.now_us for c in period.calls[:prefix]] +
+                       [next(c.now_us for c in period.calls if c.function == KINEMATIC)])
         self.frames = [Call(c.function, self.now, c.can_id, c.dlc, c.data)
                        for c in period.calls if c.function in FRAME_CALLS]
         self.kinematic = Call(KINEMATIC, self.now)
         self.dynamic = Call(DYNAMIC, self.now)
+        self._in_kinematic = False
         self.k_length = self._length(self.kinematic)
         self.d_length = self._length(self.dynamic)
         self._serial: dict[int, dict[Outcome, str]] = {}
-        self.k1_length: int | None = None
-        self._in_kinematic = False
+        #: instructions of K1 (the kinematic task to the end of its masked section)
+        self.k1_length = self._unmask_point()
         self.deepest = 0
 
     def _length(self, call: Call) -> int:
@@ -100,8 +107,6 @@ class Preemption:
     def serial(self, frame: int) -> dict[Outcome, str]:
         """The outcomes of the 12 orders of K1 < K2, D and R = frame, named like "K1 D K2 R"."""
         if frame not in self._serial:
-            if self.k1_length is None:
-                self.k1_length = self._unmask_point()
             outcomes: dict[Outcome, str] = {}
             for order in itertools.permutations(("K1", "K2", "D", "R")):
                 if order.index("K1") > order.index("K2"):
@@ -143,10 +148,12 @@ class Preemption:
         sp = (emu.sp - EXCEPTION_FRAME_BYTES) & ~7
         emu.uc.mem_write(sp, bytes(EXCEPTION_FRAME_BYTES))
         emu.prepare(call.function, self.core.args(call), sp=sp)
-        if nested is not None and count > 0 and not emu.resume(count):
-            self._interrupt(nested, 0, None, 0)
-        elif nested is not None:
-            self._interrupt(nested, 0, None, 0)
+        if nested is not None:
+            returned = count > 0 and emu.resume(count)
+            self._interrupt(nested, 0, None, 0)  # within the call, or right after it
+            if returned:
+                emu.restore_context(saved)
+                return
         self._finish()
         emu.restore_context(saved)
 
@@ -155,20 +162,27 @@ class Preemption:
             raise RuntimeError("a preempted call did not return")
 
     def trial(self, k1: int, k2: int, frame: int) -> str | None:
-        """One trial; the serial order it matched, None if none."""
+        """One trial; the serial order it matched, None if none. At boundary k1 of the
+        kinematic task the 1 kHz interrupt comes, and k2 instructions into it the receive
+        interrupt; if k1 falls in the masked section, the receive interrupt (never masked)
+        takes the kinematic task there and the 1 kHz one waits for the unmask."""
         emu = self.emu
         references = self.serial(frame)
         emu.restore_ram(self.start)
         emu.paint()
         emu.prepare(KINEMATIC, self.core.args(self.kinematic))
         returned = emu.resume(k1) if k1 > 0 else False
-        while not returned and self._masked():
-            returned = emu.resume(1)
-        if not returned:
-            self._interrupt(self.dynamic, k2, self.frames[frame], 0)
+        nested: Call | None = self.frames[frame]
+        if not returned and self._masked():
+            self._interrupt(nested, 0, None, 0)
+            nested = None
+            while not returned and self._masked():
+                returned = emu.resume(1)
+        if returned:  # the task ended first: the interrupts come after it
+            self._interrupt(self.dynamic, k2, nested, 0)
+        else:
+            self._interrupt(self.dynamic, k2, nested, 0)
             self._finish()
-        else:  # the task ended inside the masked section: the interrupt comes after it
-            self._interrupt(self.dynamic, k2, self.frames[frame], 0)
         self.deepest = emu.deepest()
         return references.get(self._outcome())
 

@@ -131,3 +131,35 @@ def replay(period: Period, key: str, folder: Path, name: str) -> Replay:
     expected_state = Emulator(expected, key).read("node")
     period.restore()
     return Replay(costs, sent, host_sent, core.state() == expected_state)
+
+
+@dataclass(frozen=True)
+class PeriodCost:
+    """One recorded period on a core: instructions of the kinematic task (K), of one dynamic
+    task (mean and most; ten per period), of the period's receive handlers (R), and the
+    deepest stack of any one call [bytes]."""
+
+    kinematic: int
+    dynamic_mean: float
+    dynamic_max: int
+    receive: int
+    stack_bytes: int
+
+    @property
+    def control(self) -> float:
+        """The control computation of the period: K + 10 D."""
+        return self.kinematic + 10 * self.dynamic_mean
+
+
+def period_cost(period: Period, key: str, folder: Path, name: str) -> PeriodCost:
+    """Replay ``period`` on TARGETS[key] (RuntimeError if it differs from the host build) and
+    sum its costs."""
+    result = replay(period, key, folder, name)
+    if not result.matches_host:
+        raise RuntimeError(f"{key}, {name}: the core's frames or state differ from the host's")
+    dynamic = [c.instructions for c in result.costs if c.function == "node_dynamic_task"]
+    return PeriodCost(
+        sum(c.instructions for c in result.costs if c.function == "node_kinematic_task"),
+        sum(dynamic) / len(dynamic), max(dynamic),
+        sum(c.instructions for c in result.costs if c.function.startswith("node_on_")),
+        max(c.stack_bytes for c in result.costs))
