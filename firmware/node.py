@@ -322,8 +322,13 @@ class ModuleNode:
         if not (rx.fresh(pos, now_us) and rx.fresh(rot, now_us)):
             self.flags_meas = FAULT_SENSOR
             return 0
-        counter = rx.slot_counter[pos]
-        if counter != rx.slot_counter[rot]:
+        # both halves are copied before anything is decided or stored (the receive interrupt
+        # may land a frame between the copies: their counters then differ, as if it had come
+        # before this call, and no half of a sample reaches the state)
+        counter = rx.copy_slot(pos, raw)
+        rx.codecs[pos].to_fixed(raw, fx)
+        x, y, z = fx[2], fx[3], fx[4]
+        if rx.copy_slot(rot, raw) != counter:
             # halves of different samples (the other half is on its way): the last paired
             # sample stands while it is no older than the pose frames' timeout
             if self.pose_measured_us >= 0 and \
@@ -332,13 +337,9 @@ class ModuleNode:
             return 0
         if counter == self.pose_counter:
             return 1  # already measured this sample
-        counter = rx.copy_slot(pos, raw)
-        rx.codecs[pos].to_fixed(raw, fx)
-        self.pose_p[0] = fx[2]
-        self.pose_p[1] = fx[3]
-        self.pose_p[2] = fx[4]
-        if rx.copy_slot(rot, raw) != counter:
-            return 0  # a new sample landed between the two copies: measured at the next call
+        self.pose_p[0] = x
+        self.pose_p[1] = y
+        self.pose_p[2] = z
         rx.codecs[rot].to_fixed(raw, fx)
         bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], self.pose_rot)
         p = self.pose_p
@@ -538,17 +539,20 @@ class ModuleNode:
         rot = self.slot_tracker_rot
         st.tip_fresh = 0
         if rx.fresh(pos, now_us) and rx.fresh(rot, now_us):
-            if rx.slot_counter[pos] == rx.slot_counter[rot]:
-                counter = rx.copy_slot(pos, raw)
+            # both halves are copied before anything is decided or stored: a tracker frame
+            # that the receive interrupt lands between the two copies makes their counters
+            # differ (as if it had come before this task), never half a sample in the state
+            counter = rx.copy_slot(pos, raw)
+            rx.codecs[pos].to_fixed(raw, fx)
+            x, y, z = fx[2], fx[3], fx[4]
+            if rx.copy_slot(rot, raw) == counter:
                 self.tracker_counter = counter
-                rx.codecs[pos].to_fixed(raw, fx)
-                st.tip[0] = fx[2]
-                st.tip[1] = fx[3]
-                st.tip[2] = fx[4]
-                if rx.copy_slot(rot, raw) == counter:
-                    rx.codecs[rot].to_fixed(raw, fx)
-                    if quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st.tip_rot) == 0:
-                        st.tip_fresh = 1
+                st.tip[0] = x
+                st.tip[1] = y
+                st.tip[2] = z
+                rx.codecs[rot].to_fixed(raw, fx)
+                if quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st.tip_rot) == 0:
+                    st.tip_fresh = 1
             elif self.tracker_counter >= 0:
                 st.tip_fresh = 1  # halves of different samples: the last matched pair holds
         if st.tip_fresh:

@@ -118,26 +118,41 @@ def test_the_preemption_check_sees_a_race(periods, tmp_path: Path):
     period = periods(3, 3)
     core = replay.NodeOnCore(replay.build(period, "m4f", tmp_path, "race"), "m4f")
     trials = preempt.Preemption(core, period)
-    start = trials._unmask_point()
-    trials.k1_length = start
+    start = trials.k1_length
     trials.serial(0)
     trials._masked = lambda: False  # from here the injector ignores the mask
     result = [trials.trial(k1, 1, 0) for k1 in range(max(1, start - 400), start - 1, 40)]
     assert any(order is None for order in result)
 
 
-@pytest.mark.xfail(strict=True, reason="known race (issue 16): the leader reads the tracker's "
-                   "position and rotation slots one after the other and writes the position "
-                   "before it has checked the rotation's counter, so a tracker frame landing "
-                   "in between leaves a tip that no serial order gives")
-def test_a_tracker_frame_between_the_leaders_two_slot_reads_changes_no_outcome(periods,
-                                                                                 tmp_path: Path):
+def test_a_frame_between_two_slot_reads_of_a_pair_changes_no_outcome(periods, tmp_path: Path):
+    """The leader reads the tracker's position and rotation slots, the measurement the pose's,
+    one after the other. Each copies both halves before it decides or stores anything, so a
+    new half landing between the two copies (a receive interrupt) is the same run as that frame
+    coming first; a version that stored the position before checking the rotation's counter
+    failed here (a tip no serial order gives)."""
     from hil_sim.cortexm import preempt, replay
     period = periods(2, 2)
-    core = replay.NodeOnCore(replay.build(period, "m4f", tmp_path, "tracker"), "m4f")
+    core = replay.NodeOnCore(replay.build(period, "m4f", tmp_path, "pairs"), "m4f")
     trials = preempt.Preemption(core, period)
-    tracker = [k for k, call in enumerate(trials.frames) if call.can_id in (0x20, 0x21)]
-    assert tracker, "the period holds no tracker frame"
-    outcomes = [trials.trial(k1, 1, frame) for frame in tracker
-                for k1 in range(1, trials.k_length, 7)]
-    assert all(order is not None for order in outcomes)
+    ids = {0x020, 0x021, 0x202, 0x302}  # tracker position, rotation; the leader's pose halves
+    halves = {trials.frames[k].can_id: k for k in range(len(trials.frames))
+              if trials.frames[k].can_id in ids}
+    assert set(halves) == ids, f"the period lacks some of {sorted(map(hex, ids))}"
+    tracker = [trials.trial(k1, 1, halves[can_id]) for can_id in (0x020, 0x021)
+               for k1 in range(1, trials.k_length, 29)]  # into the kinematic task
+    # the measurement of a new sample: from just after a pose pair arrived (the first after
+    # the period's first dynamic task), its halves' next frames land in the dynamic task
+    first_dynamic = next(k for k, c in enumerate(period.calls) if c.function == "node_dynamic_task")
+    pair_end = next(k for k in range(first_dynamic, len(period.calls))
+                    if period.calls[k].can_id == 0x302) + 1
+    measuring = preempt.Preemption(core, period, prefix=pair_end)
+    frame_calls = [k for k, c in enumerate(period.calls) if c.function.startswith("node_on_")]
+    later = {}  # each half's next frame (counter + 1: a later one would be a counter jump)
+    for frame, k in enumerate(frame_calls):
+        if k >= pair_end and period.calls[k].can_id in (0x202, 0x302):
+            later.setdefault(period.calls[k].can_id, frame)
+    pose = [measuring.trial(k1, 1, later[can_id]) for can_id in (0x202, 0x302)
+            for k1 in range(1, measuring.k1_length + 8, 11)]  # into the masked measurement
+    assert all(order is not None for order in tracker), "a tracker half made a torn tip"
+    assert all(order is not None for order in pose), "a pose half made a torn measurement"

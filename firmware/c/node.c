@@ -138,13 +138,23 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
     int32_t counter;
     int32_t bad;
     int32_t hint;
+    int32_t x;
+    int32_t y;
+    int32_t z;
     int32_t *p = node->pose_p;
     if (!(rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us))) {
         node->flags_meas = FAULT_SENSOR;
         return 0;
     }
-    counter = rx->slot_counter[pos];
-    if (counter != rx->slot_counter[rot]) {
+    /* both halves are copied before anything is decided or stored (a frame the receive
+     * interrupt lands between the copies makes their counters differ, as if it had come
+     * before this call; no half of a sample reaches the state) */
+    counter = rx_checker_copy_slot(rx, pos, raw);
+    frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+    x = fx[2];
+    y = fx[3];
+    z = fx[4];
+    if (rx_checker_copy_slot(rx, rot, raw) != counter) {
         /* halves of different samples: the last paired sample stands while it is no older
          * than the pose frames' timeout */
         if (node->pose_measured_valid &&
@@ -156,14 +166,9 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
     if (counter == node->pose_counter) {
         return 1; /* already measured this sample */
     }
-    counter = rx_checker_copy_slot(rx, pos, raw);
-    frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
-    p[0] = fx[2];
-    p[1] = fx[3];
-    p[2] = fx[4];
-    if (rx_checker_copy_slot(rx, rot, raw) != counter) {
-        return 0; /* a new sample landed between the two copies: measured at the next call */
-    }
+    p[0] = x;
+    p[1] = y;
+    p[2] = z;
     frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
     bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
     if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg.chord_max_q24 ||
@@ -299,18 +304,23 @@ static void gather(struct module_node *node, uint32_t now_us)
     rot = node->slot_tracker_rot;
     st->tip_fresh = 0;
     if (rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us)) {
-        if (rx->slot_counter[pos] == rx->slot_counter[rot]) {
-            int32_t counter = rx_checker_copy_slot(rx, pos, raw);
+        /* both halves copied before anything is decided or stored (see measure) */
+        int32_t counter = rx_checker_copy_slot(rx, pos, raw);
+        int32_t x;
+        int32_t y;
+        int32_t z;
+        frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+        x = fx[2];
+        y = fx[3];
+        z = fx[4];
+        if (rx_checker_copy_slot(rx, rot, raw) == counter) {
             node->tracker_counter = counter;
-            frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
-            st->tip[0] = fx[2];
-            st->tip[1] = fx[3];
-            st->tip[2] = fx[4];
-            if (rx_checker_copy_slot(rx, rot, raw) == counter) {
-                frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
-                if (quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st->tip_rot) == 0) {
-                    st->tip_fresh = 1;
-                }
+            st->tip[0] = x;
+            st->tip[1] = y;
+            st->tip[2] = z;
+            frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
+            if (quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st->tip_rot) == 0) {
+                st->tip_fresh = 1;
             }
         } else if (node->tracker_counter >= 0) {
             st->tip_fresh = 1; /* halves of different samples: the last matched pair holds */
