@@ -50,6 +50,12 @@ _COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
 _ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
 
 
+#: field kinds that are wiring, not values: a pointer to a const table or codec, a port's
+#: function and context; copy_to_c, copy_from_c and differences leave them out (whoever
+#: builds the image sets them: hil_sim/cimage.py, hil_sim/cnode.py)
+_WIRING: frozenset[str] = frozenset({"pointer", "function"})
+
+
 class CBuildError(RuntimeError):
     """The C firmware cannot be built or loaded here (the reason in one line)."""
 
@@ -139,13 +145,14 @@ def copy_to_c(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | None
     Python objects do. ``aliases`` maps a C field name to the attribute's name where C needs
     another (``is_signed`` for ``signed``), or to None for a C-only field (left as it is).
     Lists fill the first len() elements of an array, nested objects nested structs; a field
-    that ``obj`` lacks raises AttributeError naming both."""
+    that ``obj`` lacks raises AttributeError naming both. Pointer fields (the const tables a
+    state struct points to, a port's function) are wiring, not values: left as they are."""
     ctype = ffi.typeof(cstruct)
     if ctype.kind == "pointer":
         ctype = ctype.item
     for name, field in ctype.fields:
         attr = aliases.get(name, name)
-        if attr is None:
+        if attr is None or field.type.kind in _WIRING:
             continue
         if not hasattr(obj, attr):
             raise AttributeError(f"{type(obj).__name__} has no {attr!r} for C field {name!r}")
@@ -175,7 +182,7 @@ def copy_from_c(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | No
         ctype = ctype.item
     for name, field in ctype.fields:
         attr = aliases.get(name, name)
-        if attr is None:
+        if attr is None or field.type.kind in _WIRING:
             continue
         if field.type.kind in ("array", "struct"):
             _drain(ffi, getattr(cstruct, name), field.type, getattr(obj, attr), aliases)
@@ -206,7 +213,7 @@ def differences(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | No
     out: list[str] = []
     for name, field in ctype.fields:
         attr = aliases.get(name, name)
-        if attr is not None:
+        if attr is not None and field.type.kind not in _WIRING:
             out += _compare(ffi, getattr(cstruct, name), field.type, getattr(obj, attr),
                             aliases, f"{where}{name}")
     return out

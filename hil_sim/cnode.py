@@ -74,6 +74,12 @@ class CModuleNode:
         image = ModuleNode(cfg, NullPort(), NullPort())
         node = ffi.new("struct module_node *")
         cfirmware.copy_to_c(ffi, node, image, ALIASES)
+        self._codecs = []
+        for name in ("tx_tip", "tx_status", "tx_pressure"):
+            codec = ffi.new("struct frame_codec *")
+            cfirmware.copy_to_c(ffi, codec, getattr(image, name).codec, ALIASES)
+            getattr(node, name).codec = codec
+            self._codecs.append(codec)
         node.pose_measured_valid = 1 if image.pose_measured_us >= 0 else 0
         node.pose_measured_us = max(image.pose_measured_us, 0) & U32
         self._arm_box = ffi.new("struct sim_outbox *")

@@ -282,7 +282,7 @@ def check_encode(core, fc, r) -> bool:
     buf = bytearray(junk[:fc.length])
     cbuf = ffi.new("uint8_t[]", list(junk))
     ret = fc.encode(fx, buf, counter)
-    cret = lib.frame_codec_encode(c_codec_of(core, fc), fx, cbuf, counter)
+    cret = lib.frame_codec_encode(c_codec_of(core, fc), fc.can_id, fx, cbuf, counter)
     return cret == ret and bytes(cbuf) == bytes(buf) + junk[fc.length:]
 
 
@@ -294,7 +294,7 @@ def check_pack(core, fc, r) -> bool:
     buf = bytearray(junk[:fc.length])
     cbuf = ffi.new("uint8_t[]", list(junk))
     ret = fc.pack(raw, buf, counter)
-    cret = lib.frame_codec_pack(c_codec_of(core, fc), c_raw(fc, raw), cbuf, counter)
+    cret = lib.frame_codec_pack(c_codec_of(core, fc), fc.can_id, c_raw(fc, raw), cbuf, counter)
     return cret == ret and bytes(cbuf) == bytes(buf) + junk[fc.length:]
 
 
@@ -380,6 +380,8 @@ def test_tx_frames_are_bit_exact_over_counter_wraps(core):
             tx = TxFrame(fr)
             ctx = ffi.new("struct tx_frame *")
             cfirmware.copy_to_c(ffi, ctx, tx, ALIASES)
+            layout = c_codec(core, tx.codec)  # the const codec the frame points to
+            ctx.codec = layout
             for _ in range(per_frame):
                 fc = tx.codec
                 if r.random() < 0.5:
@@ -395,11 +397,14 @@ def test_tx_frames_are_bit_exact_over_counter_wraps(core):
 
 
 def test_the_codec_struct_holds_the_python_tables(core):
-    """copy_to_c fills every table of the codec and copy_from_c gives them back; the C
-    sizes hold every frame of the protocol and its layouts stay in the C's domain (integer
-    signals of at most 31 bits unsigned or 32 signed, float32 signals of 32 bits, shifts
-    within -31..31, to_fixed's raw << shift within int32)."""
+    """copy_to_c fills every table of the codec and copy_from_c gives them back (the C
+    codec is the layout: FrameCodec's fields but the name and the CAN ID); the C sizes hold
+    every frame of the protocol and its layouts stay in the C's domain (integer signals of
+    at most 31 bits unsigned or 32 signed, float32 signals of 32 bits, shifts within
+    -31..31, to_fixed's raw << shift within int32)."""
     lib, ffi = core
+    c_fields = {ALIASES.get(name, name) for name, _ in ffi.typeof("struct frame_codec").fields}
+    assert c_fields == set(vars(FrameCodec(frames.arm_bus(1).frames[0]))) - {"name", "can_id"}
     assert (lib.CODEC_HEADER_SIGNALS, lib.F32_SIGN, lib.F32_MANT_MASK, lib.F32_HIDDEN,
             lib.F32_EXP_BIAS) == (frames.E2E_HEADER_SIGNALS, codec.F32_SIGN,
                                   codec.F32_MANT_MASK, codec.F32_HIDDEN, codec.F32_EXP_BIAS)
@@ -412,7 +417,7 @@ def test_the_codec_struct_holds_the_python_tables(core):
         for name in ("start", "size", "signed", "is_float", "wraps", "shift", "fw_frac_bits",
                      "raw_min", "raw_max"):
             setattr(back, name, [-99] * fc.n_signals)
-        back.can_id = back.length = back.n_signals = -99
+        back.length = back.n_signals = -99
         cfirmware.copy_from_c(ffi, c_codec(core, fc), back, ALIASES)
         assert vars(back) == vars(fc), fr.name
         for k in range(fc.n_signals):

@@ -183,7 +183,7 @@ static int put_fixed_as_f32(const struct frame_codec *codec, uint8_t *buf, int k
     return sat;
 }
 
-int frame_codec_encode(const struct frame_codec *codec, const int32_t *fx, uint8_t *buf, int32_t counter)
+int frame_codec_encode(const struct frame_codec *codec, int32_t can_id, const int32_t *fx, uint8_t *buf, int32_t counter)
 {
     int sat = 0;
     int k;
@@ -195,11 +195,11 @@ int frame_codec_encode(const struct frame_codec *codec, const int32_t *fx, uint8
             sat += put_int(codec, buf, k, round_shift(fx[k], codec->shift[k]));
         }
     }
-    protect(buf, codec->length, codec->can_id, counter);
+    protect(buf, codec->length, can_id, counter);
     return sat;
 }
 
-int frame_codec_pack(const struct frame_codec *codec, const int32_t *raw, uint8_t *buf, int32_t counter)
+int frame_codec_pack(const struct frame_codec *codec, int32_t can_id, const int32_t *raw, uint8_t *buf, int32_t counter)
 {
     int sat = 0;
     int k;
@@ -211,7 +211,7 @@ int frame_codec_pack(const struct frame_codec *codec, const int32_t *raw, uint8_
             sat += put_int(codec, buf, k, raw[k]);
         }
     }
-    protect(buf, codec->length, codec->can_id, counter);
+    protect(buf, codec->length, can_id, counter);
     return sat;
 }
 
@@ -259,11 +259,11 @@ void frame_codec_to_fixed(const struct frame_codec *codec, const int32_t *raw, i
 int tx_frame_encode(struct tx_frame *tx, const int32_t *fx)
 {
     tx->counter = next_counter(tx->counter);
-    return frame_codec_encode(&tx->codec, fx, tx->buf, tx->counter);
+    return frame_codec_encode(tx->codec, tx->can_id, fx, tx->buf, tx->counter);
 }
 
 int tx_frame_pack(struct tx_frame *tx, const int32_t *raw)
 {
     tx->counter = next_counter(tx->counter);
-    return frame_codec_pack(&tx->codec, raw, tx->buf, tx->counter);
+    return frame_codec_pack(tx->codec, tx->can_id, raw, tx->buf, tx->counter);
 }

@@ -2,13 +2,16 @@
  * firmware/codec.py (FrameCodec, TxFrame and the float32 helpers; the layout rules are in
  * its docstring and in firmware/frames.py).
  *
- * A struct frame_codec holds the flattened signal tables of one frame (FrameCodec's fields,
- * same names; Python's `signed` is `is_signed` here, the frame's name is left out). Here the
- * tables are filled at init from the Python objects (hil_sim/cfirmware.py copy_to_c, built
- * from firmware/frames.py); on an MCU they are const data generated the same way (a
- * generator writes the struct's initialiser from the same Python objects). Every function
- * only reads its codec, so one codec serves any number of tasks at once (reentrant, no
- * globals); a struct tx_frame (its buffer and alive counter) belongs to the one task that
+ * A struct frame_codec holds the flattened signal tables of one frame layout (FrameCodec's
+ * fields, same names; Python's `signed` is `is_signed` here; the frame's name and CAN ID are
+ * left out: frames of one layout share one codec, ModuleTip_01 .. ModuleTip_64 and
+ * FormationRef_i among them; encode and pack take the frame's CAN ID, the E2E data ID). It is const data:
+ * on an MCU a generator writes its initialiser from the Python objects (firmware/frames.py)
+ * into flash; in the simulator hil_sim/cimage.py fills one with ffi.new. 124 bytes (8
+ * signals of 7 one-byte fields and 2 int32 limits, 2 bytes of sizes). Every function only
+ * reads its codec, so one codec serves any number of tasks at once (reentrant, no globals).
+ * A struct tx_frame is the RAM of one transmitted frame (its buffer and alive counter; 28
+ * bytes on a 32-bit MCU) and points to its const codec; it belongs to the one task that
  * sends it.
  *
  * Formats (index = signal index of the frame; 0 and 1 are the E2E header Crc and Counter,
@@ -46,9 +49,8 @@
 #define F32_EXP_BIAS 127
 
 struct frame_codec {
-    int32_t can_id;                          /* 11-bit identifier (the E2E data ID) */
-    int32_t length;                          /* bytes, <= CODEC_BYTES_MAX */
-    int32_t n_signals;                       /* <= CODEC_SIGNALS_MAX */
+    uint8_t length;                          /* bytes, <= CODEC_BYTES_MAX */
+    uint8_t n_signals;                       /* <= CODEC_SIGNALS_MAX */
     uint8_t start[CODEC_SIGNALS_MAX];        /* LSB bit position (Intel) */
     uint8_t size[CODEC_SIGNALS_MAX];         /* bits */
     uint8_t is_signed[CODEC_SIGNALS_MAX];    /* 1: two's complement, sign-extended by unpack */
@@ -61,11 +63,10 @@ struct frame_codec {
 };
 
 struct tx_frame {
-    struct frame_codec codec;
-    int32_t can_id;
-    int32_t length;
-    uint8_t buf[CODEC_BYTES_MAX]; /* send buf[0 .. length-1] with ID can_id */
-    int32_t counter;              /* alive counter of the last frame packed (starts at 14) */
+    const struct frame_codec *codec; /* the frame's layout: const data (flash) */
+    int32_t can_id;                  /* 11-bit identifier, also the E2E data ID */
+    int32_t counter;                 /* alive counter of the last frame packed (starts at 14) */
+    uint8_t buf[CODEC_BYTES_MAX];    /* send buf[0 .. codec->length - 1] with ID can_id */
 };
 
 /* round-half-up arithmetic shift right by n bits (n <= 0: exact left shift) */
@@ -77,10 +78,11 @@ uint32_t fixed_to_f32(int32_t fx, int frac_bits);
 /* fixed point (frac_bits fractional bits) of a float32 pattern, round-half-up, saturated;
  * NaN and infinities saturate by sign, zero and subnormals give 0 */
 int32_t f32_to_fixed(uint32_t bits, int frac_bits);
-/* pack fx (saturated to each signal's range), then counter and CRC; returns saturated count */
-int frame_codec_encode(const struct frame_codec *codec, const int32_t *fx, uint8_t *buf, int32_t counter);
+/* pack fx (saturated to each signal's range), then counter and CRC with data ID can_id;
+ * returns the saturated count */
+int frame_codec_encode(const struct frame_codec *codec, int32_t can_id, const int32_t *fx, uint8_t *buf, int32_t counter);
 /* pack raw (integer signals saturate, rolling counters wrap), then counter and CRC */
-int frame_codec_pack(const struct frame_codec *codec, const int32_t *raw, uint8_t *buf, int32_t counter);
+int frame_codec_pack(const struct frame_codec *codec, int32_t can_id, const int32_t *raw, uint8_t *buf, int32_t counter);
 /* every signal of buf (Crc and Counter included) into raw */
 void frame_codec_unpack(const struct frame_codec *codec, const uint8_t *buf, int32_t *raw);
 /* 1 if every signal of raw (from unpack) lies within its range (float32: finite, in range) */

@@ -325,7 +325,7 @@ static void gather(struct module_node *node, uint32_t now_us)
 
 static void send(const struct node_port *port, const struct tx_frame *tx)
 {
-    (void)port->can_send(port->ctx, (uint32_t)tx->can_id, tx->buf, tx->length);
+    (void)port->can_send(port->ctx, (uint32_t)tx->can_id, tx->buf, tx->codec->length);
 }
 
 void node_kinematic_task(struct module_node *node, uint32_t now_us)

@@ -10,13 +10,12 @@
 #include "codec.h"
 #include "stream.h"
 
-static void random_codec(struct frame_codec *c, int32_t can_id)
+static void random_codec(struct frame_codec *c)
 {
     int pos = 12;
     int k = CODEC_HEADER_SIGNALS;
     memset(c, 0, sizeof *c);
-    c->can_id = can_id;
-    c->length = 2 + (int32_t)(next_u64() % 15u);
+    c->length = (uint8_t)(2u + next_u64() % 15u);
     c->size[0] = 8;
     c->raw_max[0] = 255;
     c->start[1] = 8;
@@ -64,7 +63,7 @@ static void random_codec(struct frame_codec *c, int32_t can_id)
         pos += size + (int)(next_u64() % 3u);
         k++;
     }
-    c->n_signals = k;
+    c->n_signals = (uint8_t)k;
 }
 
 #endif

@@ -45,6 +45,7 @@ int main(int argc, char **argv)
         uint32_t u;
         int32_t v;
         int32_t counter;
+        int32_t can_id;
         int i;
         int pass;
         sum += (uint64_t)round_shift(x, n);
@@ -55,14 +56,15 @@ int main(int argc, char **argv)
         sum += fixed_to_f32(v, (int)(next_u64() % 127u));
         u = (uint32_t)next_u64();
         sum += (uint64_t)f32_to_fixed(u, (int)(next_u64() % 64u) - 16);
-        random_codec(&c, (int32_t)(next_u64() % 0x800u));
+        can_id = (int32_t)(next_u64() % 0x800u);
+        random_codec(&c);
         fill(fx, CODEC_SIGNALS_MAX);
         counter = (int32_t)(next_u64() % 16u);
         memset(buf, 0xA5, sizeof buf);
-        sum += (uint64_t)frame_codec_encode(&c, fx, buf, counter) + sum_bytes(buf, CODEC_BYTES_MAX);
+        sum += (uint64_t)frame_codec_encode(&c, can_id, fx, buf, counter) + sum_bytes(buf, CODEC_BYTES_MAX);
         fill(raw, CODEC_SIGNALS_MAX);
         memset(buf, 0xA5, sizeof buf);
-        sum += (uint64_t)frame_codec_pack(&c, raw, buf, counter) + sum_bytes(buf, CODEC_BYTES_MAX);
+        sum += (uint64_t)frame_codec_pack(&c, can_id, raw, buf, counter) + sum_bytes(buf, CODEC_BYTES_MAX);
         for (i = 0; i < CODEC_BYTES_MAX; i++) {
             rnd[i] = (uint8_t)next_u64();
         }
@@ -72,16 +74,15 @@ int main(int argc, char **argv)
             frame_codec_to_fixed(&c, out, fx);
             sum += sum_of(fx, c.n_signals);
         }
-        tx.codec = c;
-        tx.can_id = c.can_id;
-        tx.length = c.length;
+        tx.codec = &c;
+        tx.can_id = can_id;
         tx.counter = (int32_t)(next_u64() % 15u);
         for (i = 0; i < 4; i++) {
             fill(fx, CODEC_SIGNALS_MAX);
             sum += (uint64_t)tx_frame_encode(&tx, fx);
             fill(raw, CODEC_SIGNALS_MAX);
             sum += (uint64_t)tx_frame_pack(&tx, raw);
-            sum += sum_bytes(tx.buf, tx.length) + (uint64_t)tx.counter;
+            sum += sum_bytes(tx.buf, c.length) + (uint64_t)tx.counter;
         }
     }
     printf("%llu\n", (unsigned long long)sum);

@@ -46,7 +46,7 @@ static void random_checker(struct rx_checker *rx)
     rx->n_slots = 1 + (int32_t)(next_u64() % 8u);
     for (slot = 0; slot < rx->n_slots; slot++) {
         int32_t can_id = (int32_t)(next_u64() % 0x800u);
-        random_codec(&rx->codecs[slot], can_id);
+        random_codec(&rx->codecs[slot]);
         rx->slot_kind[slot] = 1 + (int32_t)(next_u64() % 11u);
         rx->slot_module[slot] = (int32_t)(next_u64() % 65u);
         rx->slot_id[slot] = can_id;
@@ -111,9 +111,9 @@ static uint64_t stream(long rounds)
                 int32_t value = (int32_t)(c->raw_min[k] + (int64_t)(next_u64() % span));
                 raw[k] = c->is_float[k] ? bits_as_i32(fixed_to_f32(value, c->fw_frac_bits[k])) : value;
             }
-            can_id = (uint32_t)c->can_id;
+            can_id = (uint32_t)rx.slot_id[slot];
             dlc = c->length;
-            frame_codec_pack(c, raw, buf, tx_counter[slot]);
+            frame_codec_pack(c, (int32_t)can_id, raw, buf, tx_counter[slot]);
             data_len = dlc;
             mutation = next_u64() % 10u;
             if (mutation == 0u) {
@@ -169,6 +169,7 @@ static uint64_t stream(long rounds)
 
 #define PREEMPT_PERIOD_US 50
 #define PREEMPT_VALUE_SPAN 60000 /* sequence numbers stay within the 17-bit signals */
+#define TIP_ID 0x102 /* the frame the "interrupt" receives: ModuleTip_02 */
 
 static struct rx_checker shared; /* written by the "interrupt", read by the "task" */
 static struct frame_codec tip;   /* a tip frame: three 17-bit signed values */
@@ -184,8 +185,8 @@ static void on_alarm(int signo)
     raw[2] = v;
     raw[3] = -v;
     raw[4] = v + 1;
-    frame_codec_pack(&tip, raw, frame, n % 15);
-    if (rx_checker_receive(&shared, (uint32_t)tip.can_id, tip.length, frame, tip.length, (uint32_t)n * 1000u) > 0) {
+    frame_codec_pack(&tip, TIP_ID, raw, frame, n % 15);
+    if (rx_checker_receive(&shared, (uint32_t)TIP_ID, tip.length, frame, tip.length, (uint32_t)n * 1000u) > 0) {
         interrupts = n;
     }
 }
@@ -213,7 +214,6 @@ static int preempt(long target)
     long copies;
     memset(&shared, 0, sizeof shared);
     memset(&tip, 0, sizeof tip);
-    tip.can_id = 0x102;
     tip.length = 8;
     tip.n_signals = 5;
     tip.size[0] = 8;
@@ -240,9 +240,9 @@ static int preempt(long target)
     shared.codecs[0] = tip;
     shared.slot_kind[0] = 5;
     shared.slot_module[0] = 2;
-    shared.slot_id[0] = tip.can_id;
+    shared.slot_id[0] = TIP_ID;
     shared.slot_timeout_us[0] = 1000000u;
-    shared.id_action[tip.can_id] = 0;
+    shared.id_action[TIP_ID] = 0;
     shared.last_slot = -1;
     memset(&action, 0, sizeof action);
     action.sa_handler = on_alarm;
