@@ -19,11 +19,13 @@ from typing import Any
 from firmware.node import ModuleNode, NodeConfig
 from firmware.port import NullPort, TxPort
 from hil_sim import cfirmware
+from hil_sim.cimage import Image
 
 U32 = 0xFFFFFFFF
 #: C fields without a Python attribute of the same form (set by hand below)
 ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_port": None,
-                                  "pose_measured_valid": None, "pose_measured_us": None}
+                                  "rx_store": None, "pose_measured_valid": None,
+                                  "pose_measured_us": None}
 
 
 class _RxCounters:
@@ -74,12 +76,13 @@ class CModuleNode:
         image = ModuleNode(cfg, NullPort(), NullPort())
         node = ffi.new("struct module_node *")
         cfirmware.copy_to_c(ffi, node, image, ALIASES)
-        self._codecs = []
+        self._image = Image((lib, ffi), ffi.addressof(node, "rx_store"))
+        self._arm_image = self._image.checker("arm_rx", image.arm_rx,
+                                              ffi.addressof(node, "arm_rx"))
+        self._hil_image = self._image.checker("hil_rx", image.hil_rx,
+                                              ffi.addressof(node, "hil_rx"))
         for name in ("tx_tip", "tx_status", "tx_pressure"):
-            codec = ffi.new("struct frame_codec *")
-            cfirmware.copy_to_c(ffi, codec, getattr(image, name).codec, ALIASES)
-            getattr(node, name).codec = codec
-            self._codecs.append(codec)
+            getattr(node, name).codec = self._image.codec(getattr(image, name).codec)
         node.pose_measured_valid = 1 if image.pose_measured_us >= 0 else 0
         node.pose_measured_us = max(image.pose_measured_us, 0) & U32
         self._arm_box = ffi.new("struct sim_outbox *")
@@ -161,6 +164,8 @@ class CModuleNode:
         field of struct module_node against the attribute of the same name; empty: equal)."""
         node = self._node
         diffs = cfirmware.differences(self._ffi, node, reference, ALIASES)
+        diffs += self._arm_image.differences(reference.arm_rx, "arm_rx.")
+        diffs += self._hil_image.differences(reference.hil_rx, "hil_rx.")
         measured = reference.pose_measured_us
         if (node.pose_measured_valid, node.pose_measured_us) != \
                 (int(measured >= 0), max(measured, 0) & U32):

@@ -34,6 +34,7 @@ from firmware import codec, e2e, frames, rx_check
 from firmware.codec import TxFrame
 from firmware.rx_check import RxChecker
 from hil_sim import cfirmware
+from hil_sim.cimage import CheckerImage, Image, id_ranges, layout, signal_bytes
 
 #: SOFTARM_C_SAMPLES / 5 frames per node (10^4 -> 2000, 10^5 -> 20000)
 SAMPLES = int(os.environ.get("SOFTARM_C_SAMPLES", "10000"))
@@ -44,7 +45,6 @@ STREAM_ROUNDS = max(2000, SAMPLES)
 PREEMPT_INTERRUPTS = 20000
 U32 = 0xFFFFFFFF
 U64 = (1 << 64) - 1
-ALIASES = {"is_signed": "signed"}
 TIP = frames.KIND_MODULE_TIP
 
 
@@ -80,50 +80,18 @@ def node_id(node: tuple) -> str:
         (f"-t{t0}" if t0 else "")
 
 
-def c_checker(core, rx: RxChecker):
-    """A struct rx_checker filled from the Python checker."""
+def c_checker(core, rx: RxChecker) -> CheckerImage:
+    """The C checker of the Python checker: its struct rx_checker, const tables and codecs
+    and a slot store of its own (hil_sim/cimage.py), the Python's state copied in."""
     _, ffi = core
-    c = ffi.new("struct rx_checker *")
-    cfirmware.copy_to_c(ffi, c, rx, ALIASES)
-    return c
+    image = Image(core)
+    return image.checker("rx", rx, ffi.new("struct rx_checker *"))
 
 
-def python_state(rx: RxChecker) -> dict:
-    """The Python checker's state in the C's types (32-bit counters, clock and patterns)."""
-    return {"counts": [v & U32 for v in rx.counts], "accepted": rx.accepted & U32,
-            "lost": rx.lost & U32, "last_slot": rx.last_slot,
-            "slot_time_us": [t & U32 for t in rx.slot_time_us],
-            "slot_counter": list(rx.slot_counter), "slot_valid": [int(v) for v in rx.slot_valid],
-            "slot_lost": [v & U32 for v in rx.slot_lost],
-            "slot_seq": [v & U32 for v in rx.slot_seq],
-            "raw": [[v & U32 for v in row] for row in rx.raw]}
-
-
-def c_state(core, c, rx: RxChecker) -> dict:
-    """The same fields of the C checker (raw rows as long as the Python's)."""
-    lib, ffi = core
-    n = rx.n_slots
-    width = lib.CODEC_SIGNALS_MAX
-    flat = ffi.unpack(ffi.cast("uint32_t *", c.raw), n * width)
-    return {"counts": ffi.unpack(c.counts, lib.RX_N_CODES), "accepted": c.accepted,
-            "lost": c.lost, "last_slot": c.last_slot,
-            "slot_time_us": ffi.unpack(c.slot_time_us, n),
-            "slot_counter": ffi.unpack(c.slot_counter, n),
-            "slot_valid": ffi.unpack(c.slot_valid, n), "slot_lost": ffi.unpack(c.slot_lost, n),
-            "slot_seq": ffi.unpack(c.slot_seq, n),
-            "raw": [flat[s * width:s * width + len(row)] for s, row in enumerate(rx.raw)]}
-
-
-def tables(core, c) -> dict:
-    """The C checker's tables, for the comparison with the Python's."""
-    lib, ffi = core
-    n = c.n_slots
-    return {"n_modules": c.n_modules, "max_delta": c.max_delta, "n_slots": n,
-            "id_action": ffi.unpack(c.id_action, lib.RX_ID_SPACE),
-            "slot_kind": ffi.unpack(c.slot_kind, n), "slot_module": ffi.unpack(c.slot_module, n),
-            "slot_id": ffi.unpack(c.slot_id, n),
-            "slot_timeout_us": ffi.unpack(c.slot_timeout_us, n),
-            "codecs": [bytes(ffi.buffer(c.codecs + s)) for s in range(n)]}
+def tables(core, c: CheckerImage) -> bytes:
+    """Every byte of the C checker's const structs (tables, slot tables, codecs)."""
+    _, ffi = core
+    return b"".join(bytes(ffi.buffer(obj)) for _, obj, const in c.image.objects if const)
 
 
 # --- the frame stream -----------------------------------------------------------------------
@@ -231,6 +199,7 @@ def first_difference(core, node: tuple, count: int) -> str | None:
     bus_name, n, name, timeouts, max_delta, t0 = node
     rx = RxChecker(bus_of(bus_name, n), name, timeouts_us=timeouts, max_delta=max_delta)
     c = c_checker(core, rx)
+    crx, store = c.c_rx, c.image.store
     before = tables(core, c)
     src = FrameSource(bus_name, n, rx, t0, node_id(node))
     r = random.Random(node_id(node) + "/slots")
@@ -243,14 +212,14 @@ def first_difference(core, node: tuple, count: int) -> str | None:
         seen.add(case)
         now = src.now
         code = rx.receive(can_id, dlc, data, now)
-        ccode = lib.rx_checker_receive(c, can_id & U32, dlc, ffi.from_buffer("uint8_t[]", data),
-                                       len(data), now & U32)
+        ccode = lib.rx_checker_receive(crx, store, can_id & U32, dlc,
+                                       ffi.from_buffer("uint8_t[]", data), len(data), now & U32)
         where = f"frame {step} ({case}, ID {can_id:#x}, DLC {dlc}, t {now})"
         if ccode != code:
             return f"{where}: C returned {ccode}, the Python {code}"
-        if c_state(core, c, rx) != python_state(rx):
+        if c.state() != c.python_state(rx):
             return f"{where}: the states differ"
-        if lib.rx_checker_rejected(c) != rx.rejected() & U32:
+        if lib.rx_checker_rejected(crx) != rx.rejected() & U32:
             return f"{where}: rejected() differs"
         slots = [rx.last_slot, r.randrange(rx.n_slots)]
         if step % 97 == 0:
@@ -258,13 +227,13 @@ def first_difference(core, node: tuple, count: int) -> str | None:
         for slot in slots:
             if slot < 0:
                 continue
-            if (bool(lib.rx_checker_fresh(c, slot, now & U32)), lib.rx_checker_age_us(
-                    c, slot, now & U32)) != (rx.fresh(slot, now), rx.age_us(slot, now)):
+            if (bool(lib.rx_checker_fresh(crx, store, slot, now & U32)), lib.rx_checker_age_us(
+                    crx, store, slot, now & U32)) != (rx.fresh(slot, now), rx.age_us(slot, now)):
                 return f"{where}: fresh / age_us of slot {slot} differ"
         slot = slots[1]
         fc = rx.codecs[slot]
         counter = rx.copy_slot(slot, mine)
-        ccounter = lib.rx_checker_copy_slot(c, slot, dest)
+        ccounter = lib.rx_checker_copy_slot(crx, store, slot, dest)
         if (ccounter, list(dest)[:fc.n_signals]) != (counter, c_raw(fc, mine[:fc.n_signals])) \
                 or mine[:fc.n_signals] != rx.raw[slot] or counter != rx.slot_counter[slot]:
             return f"{where}: copy_slot of slot {slot} differs"
@@ -285,33 +254,46 @@ def test_c_receive_is_bit_exact_over_a_random_stream(core, node: tuple):
 
 
 def test_the_tables_and_slot_of_are_the_pythons(core):
-    """copy_to_c copies every table (codecs included: the C's codec struct is the one
-    copy_to_c makes of the Python codec) and slot_of gives the Python's slot for every kind
-    and module index."""
-    lib, ffi = core
+    """The C's compact tables give the Python's for every node: the action of every 11-bit
+    ID through the C's range lookup (RxChecker.id_action), n_modules, max_delta, n_slots,
+    every slot's ID, kind, module and timeout, its codec (the const codec of its layout is
+    byte for byte the one copy_to_c makes of the Python codec) and room for its signals; and
+    slot_of gives the Python's slot for every kind and module index. Receive never writes
+    the const structs (first_difference checks that too)."""
+    lib, _ = core
     for node in NODES:
         bus_name, n, name, timeouts, max_delta, _ = node
         rx = RxChecker(bus_of(bus_name, n), name, timeouts_us=timeouts, max_delta=max_delta)
         c = c_checker(core, rx)
-        got = tables(core, c)
-        codecs = []
-        for fc in rx.codecs:
-            one = ffi.new("struct frame_codec *")
-            cfirmware.copy_to_c(ffi, one, fc, ALIASES)
-            codecs.append(bytes(ffi.buffer(one)))
-        assert got == {"n_modules": rx.n_modules, "max_delta": rx.max_delta,
-                       "n_slots": rx.n_slots, "id_action": rx.id_action,
-                       "slot_kind": rx.slot_kind, "slot_module": rx.slot_module,
-                       "slot_id": rx.slot_id, "slot_timeout_us": rx.slot_timeout_us,
-                       "codecs": codecs}, node_id(node)
+        assert c.table_differences(rx) == [], node_id(node)
+        assert c.differences(rx) == [], node_id(node)
         for kind in range(-1, frames.KIND_COUNT + 1):
             for module in range(-1, frames.MAX_MODULES + 2):
-                assert lib.rx_checker_slot_of(c, kind, module) == rx.slot_of(kind, module)
+                assert lib.rx_checker_slot_of(c.c_rx, kind, module) == rx.slot_of(kind, module)
+
+
+def test_the_table_check_sees_a_difference(core):
+    """table_differences is not vacuous: one range's action, a slot's timeout or a codec's
+    limit changed in the C is caught."""
+    rx = RxChecker(frames.arm_bus(5), "MODULE_02")
+    for change in ("range", "timeout", "codec"):
+        c = c_checker(core, rx)
+        if change == "range":
+            c.tables.ranges[3].action = -3 if c.tables.ranges[3].action != -3 else -2
+        elif change == "timeout":
+            c.image.slot_tables.timeouts_us[0] += 1
+        else:
+            c.image.slot_tables.codecs[0].raw_max[2] -= 1
+        assert c.table_differences(rx), change
 
 
 def test_the_sizes_hold_every_node_of_the_largest_arm(core):
     """RX_SLOTS_MAX is the most slots of any node on any bus of a 64-module arm (the leader on
-    the arm bus: 2 N + 3), RX_ID_SPACE and the codes are the Python's."""
+    the arm bus: 2 N + 3); RX_STORE_SLOTS and RX_STORE_BYTES are the most slots and frame
+    bytes of a module's two checkers (the leader's, on the FD arm bus); RX_RANGES_MAX,
+    RX_CODECS_MAX and RX_TIMEOUTS_MAX hold every node of arms of 1 to 64 modules (sampled:
+    the first, second, middle, second-to-last and last module, the host, the tracker and the
+    plant); RX_ID_SPACE and the codes are the Python's."""
     lib, _ = core
     most = {}
     for bus in (frames.arm_bus(64), frames.arm_bus(64, fd=True), frames.hil_bus(64)):
@@ -322,6 +304,31 @@ def test_the_sizes_hold_every_node_of_the_largest_arm(core):
     assert most[("softarm", frames.HOST)] == 130 and most[("softarm", "MODULE_01")] == 128
     assert most[("hil_io", frames.PLANT)] == 64 and most[("hil_io", "MODULE_01")] == 3
     assert lib.RX_MODULES_MAX == frames.MAX_MODULES
+    store = {"slots": 0, "bytes": 0, "ranges": 0, "codecs": 0, "timeouts": 0}
+    for n in (1, 2, 3, 5, 17, 63, 64):
+        tip = frames.KIND_MODULE_TIP
+        for fd in (False, True):
+            arm, hil = frames.arm_bus(n, fd=fd), frames.hil_bus(n)
+            for i in sorted({1, min(2, n), (n + 1) // 2, max(1, n - 1), n}):
+                me = frames.module_node(i)
+                pair = [RxChecker(arm, me, timeouts_us={tip: 20_000}), RxChecker(hil, me)]
+                slots = [(rx, slot) for rx in pair for slot in range(rx.n_slots)]
+                used = {"slots": len(slots),
+                        "bytes": sum(signal_bytes(rx.codecs[k]) for rx, k in slots),
+                        "ranges": max(len(id_ranges(rx.id_action)) for rx in pair),
+                        "codecs": len({layout(rx.codecs[k]) for rx, k in slots}),
+                        "timeouts": len({rx.slot_timeout_us[k] for rx, k in slots})}
+                store = {key: max(store[key], used[key]) for key in store}
+            for node in (frames.HOST, frames.TRACKER, frames.PLANT):
+                for bus in (arm, hil):
+                    if node in bus.nodes:
+                        rx = RxChecker(bus, node)
+                        assert len(id_ranges(rx.id_action)) <= lib.RX_RANGES_MAX
+                        assert sum(map(signal_bytes, rx.codecs)) <= lib.RX_STORE_BYTES
+    assert (store["slots"], store["bytes"]) == (lib.RX_STORE_SLOTS, lib.RX_STORE_BYTES) == \
+        (2 * 64 + 3 + 3, 63 * 14 + 68 * 8 + 3 * 8)
+    assert store["ranges"] == 16 <= lib.RX_RANGES_MAX
+    assert store["codecs"] <= lib.RX_CODECS_MAX and store["timeouts"] <= lib.RX_TIMEOUTS_MAX
     assert (lib.RX_ID_SPACE, lib.RX_N_CODES, lib.RX_COUNTER_MODULUS, lib.RX_DEFAULT_MAX_DELTA,
             lib.RX_DEFAULT_TIMEOUT_CYCLES) == (rx_check.ID_SPACE, rx_check.N_CODES,
                                                rx_check.COUNTER_MODULUS,
@@ -340,20 +347,21 @@ def test_ages_across_the_clock_wrap_and_beyond_2_31_us(core):
     lib, ffi = core
     rx = RxChecker(frames.arm_bus(3), "MODULE_03")
     c = c_checker(core, rx)
+    crx, store = c.c_rx, c.image.store
     tx = TxFrame(next(fr for fr in frames.arm_bus(3).frames if fr.name == "ModuleTip_01"))
     tx.pack([0, 0, 1, 2, 3])
     slot = rx.slot_of(TIP, 1)
     t = (1 << 32) - 5
-    assert lib.rx_checker_age_us(c, slot, 0) == -1 == rx.age_us(slot, 0)
+    assert lib.rx_checker_age_us(crx, store, slot, 0) == -1 == rx.age_us(slot, 0)
     assert rx.receive(tx.can_id, 8, tx.buf, t) == TIP == lib.rx_checker_receive(
-        c, tx.can_id, 8, ffi.from_buffer("uint8_t[]", tx.buf), 8, t & U32)
+        crx, store, tx.can_id, 8, ffi.from_buffer("uint8_t[]", tx.buf), 8, t & U32)
     for age in (0, 4, 5, 6, 30_000, 30_001, (1 << 31) - 1):
         now = t + age
-        assert lib.rx_checker_age_us(c, slot, now & U32) == rx.age_us(slot, now) == age
-        assert lib.rx_checker_fresh(c, slot, now & U32) == rx.fresh(slot, now)
+        assert lib.rx_checker_age_us(crx, store, slot, now & U32) == rx.age_us(slot, now) == age
+        assert lib.rx_checker_fresh(crx, store, slot, now & U32) == rx.fresh(slot, now)
     for age in (1 << 31, (1 << 32) - 1):
-        assert lib.rx_checker_age_us(c, slot, (t + age) & U32) == (1 << 31) - 1
-        assert not lib.rx_checker_fresh(c, slot, (t + age) & U32)
+        assert lib.rx_checker_age_us(crx, store, slot, (t + age) & U32) == (1 << 31) - 1
+        assert not lib.rx_checker_fresh(crx, store, slot, (t + age) & U32)
 
 
 def test_the_slot_sequence_wraps_at_2_32_in_both(core):
@@ -366,9 +374,9 @@ def test_the_slot_sequence_wraps_at_2_32_in_both(core):
     for t in (0, 1000):
         tx.pack([0, 0, 7, -8, 9])
         assert rx.receive(tx.can_id, 8, tx.buf, t) == lib.rx_checker_receive(
-            c, tx.can_id, 8, ffi.from_buffer("uint8_t[]", tx.buf), 8, t)
-        assert c_state(core, c, rx) == python_state(rx)
-    assert rx.slot_seq[slot] == c.slot_seq[slot] == 2
+            c.c_rx, c.image.store, tx.can_id, 8, ffi.from_buffer("uint8_t[]", tx.buf), 8, t)
+        assert c.state() == c.python_state(rx)
+    assert rx.slot_seq[slot] == c.image.store.slot_seq[c.first + slot] == 2
 
 
 def test_the_check_sees_a_difference(core, monkeypatch):
@@ -394,6 +402,10 @@ def test_the_check_sees_a_difference(core, monkeypatch):
 
 # --- the sanitizer driver -----------------------------------------------------------------
 
+#: IDs random_checker gives a random action (the C's tables hold them as ID ranges)
+RANDOM_ACTIONS = 12
+
+
 def random_checker(g: Stream) -> RxChecker:
     """random_checker() of tests/c/sanitize_rx_check.c: up to 8 slots of random frame
     layouts, random ID actions, timeouts, kinds and counter jumps."""
@@ -402,7 +414,7 @@ def random_checker(g: Stream) -> RxChecker:
     rx.n_modules = 1 + g.u64() % 64
     rx.max_delta = 1 + g.u64() % 13
     rx.id_action = [rx_check._ACT_UNKNOWN] * rx_check.ID_SPACE
-    for _ in range(64):
+    for _ in range(RANDOM_ACTIONS):
         can_id = g.u64() % 0x800
         rx.id_action[can_id] = -3 + g.u64() % 3
     n = rx.n_slots = 1 + g.u64() % 8

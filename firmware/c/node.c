@@ -16,7 +16,7 @@ static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
 /* --- receive ------------------------------------------------------------------------------ */
 static void on_command(struct module_node *node, const int32_t *raw)
 {
-    int32_t can_id = node->arm_rx.slot_id[node->slot_command];
+    int32_t can_id = rx_checker_slot_id(&node->arm_rx, node->slot_command);
     if (raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
         node->command_rejected += 1u;
         return;
@@ -43,7 +43,7 @@ static void on_target(struct module_node *node, const int32_t *raw)
     if (!confirm_raw(raw, 2, 3, guard)) {
         return;
     }
-    frame_codec_to_fixed(&node->arm_rx.codecs[node->slot_target], raw, fx);
+    frame_codec_to_fixed(rx_checker_codec(&node->arm_rx, node->slot_target), raw, fx);
     cand[0] = fx[2];
     cand[1] = fx[3];
     cand[2] = fx[4];
@@ -65,16 +65,15 @@ static void on_target(struct module_node *node, const int32_t *raw)
     node->target_seq += 1u;
 }
 
-static void on_reference(struct module_node *node, int32_t slot)
+static void on_reference(struct module_node *node, int32_t slot, const int32_t *raw)
 {
-    int32_t j = node->arm_rx.slot_module[slot] - 1;
+    int32_t j = rx_checker_slot_module(&node->arm_rx, slot) - 1;
     int32_t *guard = node->ref_guard[j];
-    const int32_t *raw = node->arm_rx.raw[slot];
     int32_t *fx = node->fx_rx;
     if (!confirm_raw(raw, 2, 3, guard)) {
         return;
     }
-    frame_codec_to_fixed(&node->arm_rx.codecs[slot], raw, fx);
+    frame_codec_to_fixed(rx_checker_codec(&node->arm_rx, slot), raw, fx);
     if (isqrt_u64(norm_sq_u64(fx[2], fx[3], fx[4])) > (uint64_t)node->cfg.agent.s_max_q24) {
         drop_pending(guard, 3);
         node->command_rejected += 1u;
@@ -92,20 +91,24 @@ static void on_reference(struct module_node *node, int32_t slot)
 int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
 {
     struct rx_checker *rx = &node->arm_rx;
-    int32_t code = rx_checker_receive(rx, can_id, dlc, data, data_len, now_us);
+    int32_t raw[CODEC_SIGNALS_MAX]; /* the accepted frame's raw values */
+    int32_t code = rx_checker_receive(rx, &node->rx_store, can_id, dlc, data, data_len, now_us);
+    if (code == KIND_HOST_COMMAND || code == KIND_HOST_TARGET || code == KIND_FORMATION_REF) {
+        (void)rx_checker_copy_slot(rx, &node->rx_store, rx->last_slot, raw);
+    }
     if (code == KIND_HOST_COMMAND) {
-        on_command(node, rx->raw[node->slot_command]);
+        on_command(node, raw);
     } else if (code == KIND_HOST_TARGET) {
-        on_target(node, rx->raw[node->slot_target]);
+        on_target(node, raw);
     } else if (code == KIND_FORMATION_REF) {
-        on_reference(node, rx->last_slot);
+        on_reference(node, rx->last_slot, raw);
     }
     return code;
 }
 
 int32_t node_on_hil_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
 {
-    return rx_checker_receive(&node->hil_rx, can_id, dlc, data, data_len, now_us);
+    return rx_checker_receive(&node->hil_rx, &node->rx_store, can_id, dlc, data, data_len, now_us);
 }
 
 /* --- measurement -------------------------------------------------------------------------- */
@@ -132,23 +135,24 @@ static void resync(struct module_node *node)
  * holds the dynamic task masked; fx and raw are the calling context's scratch. */
 static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
 {
-    struct rx_checker *rx = &node->hil_rx;
+    const struct rx_checker *rx = &node->hil_rx;
+    const struct rx_store *store = &node->rx_store;
     int32_t pos = node->slot_pose_pos;
     int32_t rot = node->slot_pose_rot;
     int32_t counter;
     int32_t bad;
     int32_t hint;
     int32_t *p = node->pose_p;
-    if (!(rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us))) {
+    if (!(rx_checker_fresh(rx, store, pos, now_us) && rx_checker_fresh(rx, store, rot, now_us))) {
         node->flags_meas = FAULT_SENSOR;
         return 0;
     }
-    counter = rx->slot_counter[pos];
-    if (counter != rx->slot_counter[rot]) {
+    counter = rx_checker_counter(rx, store, pos);
+    if (counter != rx_checker_counter(rx, store, rot)) {
         /* halves of different samples: the last paired sample stands while it is no older
          * than the pose frames' timeout */
         if (node->pose_measured_valid &&
-            (uint32_t)(now_us - node->pose_measured_us) <= rx->slot_timeout_us[pos]) {
+            (uint32_t)(now_us - node->pose_measured_us) <= rx_checker_timeout_us(rx, pos)) {
             return 1;
         }
         return 0;
@@ -156,15 +160,15 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
     if (counter == node->pose_counter) {
         return 1; /* already measured this sample */
     }
-    counter = rx_checker_copy_slot(rx, pos, raw);
-    frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+    counter = rx_checker_copy_slot(rx, store, pos, raw);
+    frame_codec_to_fixed(rx_checker_codec(rx, pos), raw, fx);
     p[0] = fx[2];
     p[1] = fx[3];
     p[2] = fx[4];
-    if (rx_checker_copy_slot(rx, rot, raw) != counter) {
+    if (rx_checker_copy_slot(rx, store, rot, raw) != counter) {
         return 0; /* a new sample landed between the two copies: measured at the next call */
     }
-    frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
+    frame_codec_to_fixed(rx_checker_codec(rx, rot), raw, fx);
     bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
     if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg.chord_max_q24 ||
         p[2] <= 0) {
@@ -251,7 +255,8 @@ static int32_t take_reference(struct module_node *node, int32_t j)
 /* Fresh neighbour tips, references, tracker and target into the agent. */
 static void gather(struct module_node *node, uint32_t now_us)
 {
-    struct rx_checker *rx = &node->arm_rx;
+    const struct rx_checker *rx = &node->arm_rx;
+    const struct rx_store *store = &node->rx_store;
     struct agent_state *st = &node->agent;
     const struct node_config *cfg = &node->cfg;
     int32_t *fx = node->fx_kin;
@@ -263,9 +268,9 @@ static void gather(struct module_node *node, uint32_t now_us)
     for (j = 0; j < cfg->modules; j++) {
         int32_t slot = node->slot_tip[j];
         int32_t fresh = 0;
-        if (slot >= 0 && rx_checker_fresh(rx, slot, now_us)) {
-            (void)rx_checker_copy_slot(rx, slot, raw);
-            frame_codec_to_fixed(&rx->codecs[slot], raw, fx);
+        if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us)) {
+            (void)rx_checker_copy_slot(rx, store, slot, raw);
+            frame_codec_to_fixed(rx_checker_codec(rx, slot), raw, fx);
             st->nbr_p[3 * j] = fx[2];
             st->nbr_p[3 * j + 1] = fx[3];
             st->nbr_p[3 * j + 2] = fx[4];
@@ -275,7 +280,7 @@ static void gather(struct module_node *node, uint32_t now_us)
         }
         st->nbr_fresh[j] = fresh;
         slot = node->slot_ref[j];
-        if (slot >= 0 && rx_checker_fresh(rx, slot, now_us) && node->ref_valid[j]) {
+        if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us) && node->ref_valid[j]) {
             if (take_reference(node, j)) {
                 st->p_ref_fresh[j] = 1;
             }
@@ -291,23 +296,23 @@ static void gather(struct module_node *node, uint32_t now_us)
         return;
     }
     st->target_fresh = 0;
-    if (node->slot_target >= 0 && rx_checker_fresh(rx, node->slot_target, now_us) &&
+    if (node->slot_target >= 0 && rx_checker_fresh(rx, store, node->slot_target, now_us) &&
         node->target_valid) {
         st->target_fresh = take_target(node);
     }
     pos = node->slot_tracker_pos;
     rot = node->slot_tracker_rot;
     st->tip_fresh = 0;
-    if (rx_checker_fresh(rx, pos, now_us) && rx_checker_fresh(rx, rot, now_us)) {
-        if (rx->slot_counter[pos] == rx->slot_counter[rot]) {
-            int32_t counter = rx_checker_copy_slot(rx, pos, raw);
+    if (rx_checker_fresh(rx, store, pos, now_us) && rx_checker_fresh(rx, store, rot, now_us)) {
+        if (rx_checker_counter(rx, store, pos) == rx_checker_counter(rx, store, rot)) {
+            int32_t counter = rx_checker_copy_slot(rx, store, pos, raw);
             node->tracker_counter = counter;
-            frame_codec_to_fixed(&rx->codecs[pos], raw, fx);
+            frame_codec_to_fixed(rx_checker_codec(rx, pos), raw, fx);
             st->tip[0] = fx[2];
             st->tip[1] = fx[3];
             st->tip[2] = fx[4];
-            if (rx_checker_copy_slot(rx, rot, raw) == counter) {
-                frame_codec_to_fixed(&rx->codecs[rot], raw, fx);
+            if (rx_checker_copy_slot(rx, store, rot, raw) == counter) {
+                frame_codec_to_fixed(rx_checker_codec(rx, rot), raw, fx);
                 if (quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], st->tip_rot) == 0) {
                     st->tip_fresh = 1;
                 }
@@ -381,7 +386,7 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
     }
     gather(node, now_us);
     command_fresh = node->slot_command >= 0 &&
-                    rx_checker_fresh(&node->arm_rx, node->slot_command, now_us);
+                    rx_checker_fresh(&node->arm_rx, &node->rx_store, node->slot_command, now_us);
     if (!command_fresh) {
         node->flags_kin |= FAULT_COMMAND_STALE;
     } else {
@@ -412,13 +417,14 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
 
 void node_dynamic_task(struct module_node *node, uint32_t now_us)
 {
-    struct rx_checker *rx = &node->hil_rx;
+    const struct rx_checker *rx = &node->hil_rx;
+    const struct rx_store *store = &node->rx_store;
     int32_t *fx = node->fx_dyn;
     int32_t *out = node->pressure_fx;
     int32_t measured;
-    if (node->slot_gravity >= 0 && rx_checker_fresh(rx, node->slot_gravity, now_us)) {
-        (void)rx_checker_copy_slot(rx, node->slot_gravity, node->raw_dyn);
-        frame_codec_to_fixed(&rx->codecs[node->slot_gravity], node->raw_dyn, fx);
+    if (node->slot_gravity >= 0 && rx_checker_fresh(rx, store, node->slot_gravity, now_us)) {
+        (void)rx_checker_copy_slot(rx, store, node->slot_gravity, node->raw_dyn);
+        frame_codec_to_fixed(rx_checker_codec(rx, node->slot_gravity), node->raw_dyn, fx);
         node->gravity[0] = fx[2];
         node->gravity[1] = fx[3];
         node->gravity[2] = fx[4];

@@ -69,6 +69,7 @@ struct module_node {
     struct node_port hil_port;
     struct rx_checker arm_rx;
     struct rx_checker hil_rx;
+    struct rx_store rx_store;
     struct tx_frame tx_tip;
     struct tx_frame tx_status;
     struct tx_frame tx_pressure;

@@ -5,13 +5,36 @@
 
 int32_t rx_checker_slot_of(const struct rx_checker *rx, int32_t kind, int32_t module)
 {
+    const struct rx_tables *t = rx->tables;
+    const struct rx_slot_tables *st = t->slots;
     int32_t slot;
-    for (slot = 0; slot < rx->n_slots; slot++) {
-        if (rx->slot_kind[slot] == kind && rx->slot_module[slot] == module) {
+    for (slot = 0; slot < t->n_slots; slot++) {
+        if (st->slot_kind[t->first + slot] == kind && st->slot_module[t->first + slot] == module) {
             return slot;
         }
     }
     return -1;
+}
+
+int32_t rx_checker_action(const struct rx_checker *rx, uint32_t can_id)
+{
+    const struct rx_tables *t = rx->tables;
+    int32_t lo = 0;
+    int32_t hi = t->n_ranges - 1;
+    while (lo <= hi) { /* the range holding can_id, if any: they are sorted and disjoint */
+        int32_t mid = (lo + hi) / 2;
+        const struct rx_range *r = &t->ranges[mid];
+        if (can_id < r->first_id) {
+            hi = mid - 1;
+        } else if (can_id > r->last_id) {
+            lo = mid + 1;
+        } else if (r->action < 0) {
+            return r->action;
+        } else {
+            return r->action + (int32_t)(can_id - r->first_id);
+        }
+    }
+    return RX_ACT_UNKNOWN;
 }
 
 static int32_t reject(struct rx_checker *rx, int32_t code)
@@ -20,19 +43,24 @@ static int32_t reject(struct rx_checker *rx, int32_t code)
     return code;
 }
 
-int32_t rx_checker_receive(struct rx_checker *rx, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
+int32_t rx_checker_receive(struct rx_checker *rx, struct rx_store *store, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
 {
+    const struct rx_tables *t = rx->tables;
+    const struct rx_slot_tables *st = t->slots;
     int32_t scratch[CODEC_SIGNALS_MAX];
     const struct frame_codec *codec;
     volatile uint32_t *seq;
-    volatile int32_t *dest;
+    volatile uint8_t *dest;
     int32_t slot;
+    int32_t s;
+    int32_t at;
+    int32_t n;
     int32_t counter;
-    int k;
+    int32_t k;
     if (can_id >= RX_ID_SPACE) {
         return reject(rx, RX_REJ_UNKNOWN_ID);
     }
-    slot = rx->id_action[can_id];
+    slot = rx_checker_action(rx, can_id);
     if (slot < 0) {
         if (slot == RX_ACT_IGNORE) {
             rx->counts[0] += 1u;
@@ -43,7 +71,8 @@ int32_t rx_checker_receive(struct rx_checker *rx, uint32_t can_id, int32_t dlc, 
         }
         return reject(rx, RX_REJ_UNKNOWN_ID);
     }
-    codec = &rx->codecs[slot];
+    s = t->first + slot;
+    codec = st->codecs[st->slot_codec[s]];
     if (dlc != codec->length || data_len < dlc) {
         return reject(rx, RX_REJ_DLC);
     }
@@ -55,47 +84,51 @@ int32_t rx_checker_receive(struct rx_checker *rx, uint32_t can_id, int32_t dlc, 
         return reject(rx, RX_REJ_RANGE);
     }
     counter = scratch[1];
-    if (rx_checker_fresh(rx, slot, now_us)) {
-        int32_t delta = counter - rx->slot_counter[slot];
+    at = st->slot_data[s];
+    if (rx_checker_fresh(rx, store, slot, now_us)) {
+        int32_t delta = counter - counter_of(&store->data[at]);
         if (delta < 0) {
             delta += RX_COUNTER_MODULUS;
         }
         if (delta == 0) {
             return reject(rx, RX_REJ_REPEATED);
         }
-        if (delta > rx->max_delta) {
+        if (delta > t->max_delta) {
             return reject(rx, RX_REJ_WRONG_SEQUENCE);
         }
         rx->lost += (uint32_t)(delta - 1);
-        rx->slot_lost[slot] += (uint32_t)(delta - 1);
+        store->slot_lost[s] += (uint32_t)(delta - 1);
     }
-    seq = &rx->slot_seq[slot];
+    n = st->slot_data[s + 1] - at;
+    seq = &store->slot_seq[s];
     *seq = *seq + 1u; /* odd: the slot is being written */
-    dest = rx->raw[slot];
-    for (k = 0; k < codec->n_signals; k++) {
-        dest[k] = scratch[k];
+    dest = &store->data[at];
+    for (k = 0; k < n; k++) {
+        dest[k] = data[k];
     }
-    *(volatile int32_t *)&rx->slot_counter[slot] = counter;
-    *(volatile uint32_t *)&rx->slot_time_us[slot] = now_us;
-    *(volatile uint8_t *)&rx->slot_valid[slot] = 1u;
+    *(volatile uint32_t *)&store->slot_time_us[s] = now_us;
+    *(volatile uint8_t *)&store->slot_valid[s] = 1u;
     *seq = *seq + 1u; /* even: the slot is consistent again */
     rx->accepted += 1u;
     rx->last_slot = slot;
-    return rx->slot_kind[slot];
+    return st->slot_kind[s];
 }
 
-int rx_checker_fresh(const struct rx_checker *rx, int32_t slot, uint32_t now_us)
+int rx_checker_fresh(const struct rx_checker *rx, const struct rx_store *store, int32_t slot, uint32_t now_us)
 {
-    return rx->slot_valid[slot] && (uint32_t)(now_us - rx->slot_time_us[slot]) <= rx->slot_timeout_us[slot];
+    const struct rx_slot_tables *st = rx->tables->slots;
+    int32_t s = rx->tables->first + slot;
+    return store->slot_valid[s] && (uint32_t)(now_us - store->slot_time_us[s]) <= st->timeouts_us[st->slot_timeout[s]];
 }
 
-int32_t rx_checker_age_us(const struct rx_checker *rx, int32_t slot, uint32_t now_us)
+int32_t rx_checker_age_us(const struct rx_checker *rx, const struct rx_store *store, int32_t slot, uint32_t now_us)
 {
+    int32_t s = rx->tables->first + slot;
     uint32_t age;
-    if (!rx->slot_valid[slot]) {
+    if (!store->slot_valid[s]) {
         return -1;
     }
-    age = (uint32_t)(now_us - rx->slot_time_us[slot]);
+    age = (uint32_t)(now_us - store->slot_time_us[s]);
     return age > (uint32_t)INT32_MAX ? INT32_MAX : (int32_t)age;
 }
 
@@ -109,23 +142,56 @@ uint32_t rx_checker_rejected(const struct rx_checker *rx)
     return total;
 }
 
-int32_t rx_checker_copy_slot(const struct rx_checker *rx, int32_t slot, int32_t *dest)
+int32_t rx_checker_copy_slot(const struct rx_checker *rx, const struct rx_store *store, int32_t slot, int32_t *dest)
 {
-    const volatile uint32_t *seq = &rx->slot_seq[slot];
-    const volatile int32_t *src = rx->raw[slot];
-    int32_t n = rx->codecs[slot].n_signals;
+    const struct rx_slot_tables *st = rx->tables->slots;
+    int32_t s = rx->tables->first + slot;
+    int32_t at = st->slot_data[s];
+    int32_t n = st->slot_data[s + 1] - at;
+    const volatile uint32_t *seq = &store->slot_seq[s];
+    const volatile uint8_t *src = &store->data[at];
+    uint8_t frame[CODEC_BYTES_MAX];
     for (;;) {
         uint32_t begin = *seq;
         if ((begin & 1u) == 0u) {
-            int32_t counter;
             int32_t k;
             for (k = 0; k < n; k++) {
-                dest[k] = src[k];
+                frame[k] = src[k];
             }
-            counter = *(const volatile int32_t *)&rx->slot_counter[slot];
             if (*seq == begin) {
-                return counter;
+                break;
             }
         }
     }
+    frame_codec_unpack(st->codecs[st->slot_codec[s]], frame, dest);
+    return dest[1];
+}
+
+int32_t rx_checker_counter(const struct rx_checker *rx, const struct rx_store *store, int32_t slot)
+{
+    const struct rx_slot_tables *st = rx->tables->slots;
+    const volatile uint8_t *frame = &store->data[st->slot_data[rx->tables->first + slot]];
+    return frame[E2E_COUNTER_BYTE] & E2E_COUNTER_MASK;
+}
+
+const struct frame_codec *rx_checker_codec(const struct rx_checker *rx, int32_t slot)
+{
+    const struct rx_slot_tables *st = rx->tables->slots;
+    return st->codecs[st->slot_codec[rx->tables->first + slot]];
+}
+
+int32_t rx_checker_slot_id(const struct rx_checker *rx, int32_t slot)
+{
+    return rx->tables->slots->slot_id[rx->tables->first + slot];
+}
+
+int32_t rx_checker_slot_module(const struct rx_checker *rx, int32_t slot)
+{
+    return rx->tables->slots->slot_module[rx->tables->first + slot];
+}
+
+uint32_t rx_checker_timeout_us(const struct rx_checker *rx, int32_t slot)
+{
+    const struct rx_slot_tables *st = rx->tables->slots;
+    return st->timeouts_us[st->slot_timeout[rx->tables->first + slot]];
 }

@@ -2,7 +2,8 @@
  * (tests/test_c_rx_check.py, and tests/test_c_fixmath.py, which runs every tests/c/sanitize_*.c).
  *
  * Default mode, `sanitize_rx_check [rounds]` (default 20000): a random checker (random_checker:
- * up to 8 slots of random frame layouts, random ID actions, timeouts, kinds and counter jumps)
+ * up to 8 slots of random frame layouts, random ID actions as ID ranges, timeouts, kinds and
+ * counter jumps, with its own const tables and slot store)
  * fed a random stream: valid frames with counters advancing or jumping, bit flips, wrong DLCs,
  * short buffers, repeats, random and extended IDs, valid CRCs over random values, silences
  * beyond every timeout, on a clock that wraps past 2^32 us. Prints a checksum of every return
@@ -12,8 +13,8 @@
  * Preemption mode, `sanitize_rx_check preempt [interrupts]` (default 20000): SIGALRM every
  * 50 us plays the CAN receive interrupt, packing and receiving a frame whose three values and
  * counter all follow from one sequence number; the main loop plays the task, copying the slot
- * with rx_checker_copy_slot and, every other time, without the lock (element by element,
- * slowed so that an interrupt hits it as often). Prints the interrupts, the locked copies an
+ * with rx_checker_copy_slot and, every other time, without the lock (byte by byte, slowed
+ * so that an interrupt hits it as often, then unpacked). Prints the interrupts, the locked copies an
  * interrupt overlapped (the slot's sequence changed during the call), the torn samples
  * copy_slot returned (must be 0) and those the unlocked copy got. */
 #define _XOPEN_SOURCE 700
@@ -29,31 +30,97 @@
 #include "rx_check.h"
 #include "stream.h"
 
-static void random_checker(struct rx_checker *rx)
+#define RANDOM_ACTIONS 12 /* IDs given a random action (beside the slots' IDs) */
+
+/* one checker with its const structs and a slot store of its own */
+struct checker {
+    struct rx_checker rx;
+    struct rx_tables tables;
+    struct rx_slot_tables slots;
+    struct rx_store store;
+    struct frame_codec codecs[RX_CODECS_MAX];
+};
+
+/* bytes of a frame of codec c that hold its signals */
+static int32_t signal_bytes(const struct frame_codec *c)
+{
+    int32_t most = 0;
+    int k;
+    for (k = 0; k < c->n_signals; k++) {
+        int32_t end = (c->start[k] + c->size[k] + 7) / 8;
+        most = end > most ? end : most;
+    }
+    return most;
+}
+
+/* action[] (one per 11-bit ID) as the tables' ID ranges (hil_sim/cimage.py id_ranges) */
+static void set_ranges(struct rx_tables *t, const int16_t *action)
+{
+    int id;
+    t->n_ranges = 0;
+    for (id = 0; id < RX_ID_SPACE; id++) {
+        struct rx_range *last = t->n_ranges > 0 ? &t->ranges[t->n_ranges - 1] : NULL;
+        if (action[id] == RX_ACT_UNKNOWN) {
+            continue;
+        }
+        if (last != NULL && last->last_id == id - 1 &&
+            ((action[id] < 0 && action[id] == last->action) ||
+             (last->action >= 0 && action[id] == last->action + id - last->first_id))) {
+            last->last_id = (uint16_t)id;
+            continue;
+        }
+        t->ranges[t->n_ranges].first_id = (uint16_t)id;
+        t->ranges[t->n_ranges].last_id = (uint16_t)id;
+        t->ranges[t->n_ranges].action = action[id];
+        t->n_ranges++;
+    }
+}
+
+/* the tables point to each other; every slot has its own codec and timeout entry */
+static void wire(struct checker *c)
 {
     int32_t slot;
+    int32_t at = 0;
+    c->rx.tables = &c->tables;
+    c->tables.slots = &c->slots;
+    for (slot = 0; slot < c->tables.n_slots; slot++) {
+        c->slots.codecs[slot] = &c->codecs[slot];
+        c->slots.slot_codec[slot] = (uint8_t)slot;
+        c->slots.slot_timeout[slot] = (uint8_t)slot;
+        c->slots.slot_data[slot] = (uint16_t)at;
+        at += signal_bytes(&c->codecs[slot]);
+    }
+    c->slots.slot_data[slot] = (uint16_t)at;
+    c->rx.last_slot = -1;
+}
+
+static void random_checker(struct checker *c)
+{
+    static int16_t action[RX_ID_SPACE];
+    int32_t slot;
     int i;
-    memset(rx, 0, sizeof *rx);
-    rx->n_modules = 1 + (int32_t)(next_u64() % 64u);
-    rx->max_delta = 1 + (int32_t)(next_u64() % 13u);
+    memset(c, 0, sizeof *c);
+    c->tables.n_modules = 1 + (int32_t)(next_u64() % 64u);
+    c->tables.max_delta = 1 + (int32_t)(next_u64() % 13u);
     for (i = 0; i < RX_ID_SPACE; i++) {
-        rx->id_action[i] = RX_ACT_UNKNOWN;
+        action[i] = RX_ACT_UNKNOWN;
     }
-    for (i = 0; i < 64; i++) {
+    for (i = 0; i < RANDOM_ACTIONS; i++) {
         int can_id = (int)(next_u64() % 0x800u);
-        rx->id_action[can_id] = (int16_t)(-3 + (int)(next_u64() % 3u));
+        action[can_id] = (int16_t)(-3 + (int)(next_u64() % 3u));
     }
-    rx->n_slots = 1 + (int32_t)(next_u64() % 8u);
-    for (slot = 0; slot < rx->n_slots; slot++) {
+    c->tables.n_slots = 1 + (int32_t)(next_u64() % 8u);
+    for (slot = 0; slot < c->tables.n_slots; slot++) {
         int32_t can_id = (int32_t)(next_u64() % 0x800u);
-        random_codec(&rx->codecs[slot]);
-        rx->slot_kind[slot] = 1 + (int32_t)(next_u64() % 11u);
-        rx->slot_module[slot] = (int32_t)(next_u64() % 65u);
-        rx->slot_id[slot] = can_id;
-        rx->slot_timeout_us[slot] = 1u + (uint32_t)(next_u64() % 50000u);
-        rx->id_action[can_id] = (int16_t)slot;
+        random_codec(&c->codecs[slot]);
+        c->slots.slot_kind[slot] = (uint8_t)(1u + next_u64() % 11u);
+        c->slots.slot_module[slot] = (uint8_t)(next_u64() % 65u);
+        c->slots.slot_id[slot] = (uint16_t)can_id;
+        c->slots.timeouts_us[slot] = 1u + (uint32_t)(next_u64() % 50000u);
+        action[can_id] = (int16_t)slot;
     }
-    rx->last_slot = -1;
+    set_ranges(&c->tables, action);
+    wire(c);
 }
 
 /* the int32_t with the bits of a float32 pattern */
@@ -66,7 +133,9 @@ static int32_t bits_as_i32(uint32_t v)
 
 static uint64_t stream(long rounds)
 {
-    static struct rx_checker rx;
+    static struct checker c;
+    struct rx_checker *rx = &c.rx;
+    struct rx_store *store = &c.store;
     int32_t tx_counter[RX_SLOTS_MAX];
     int32_t raw[CODEC_SIGNALS_MAX];
     int32_t dest[CODEC_SIGNALS_MAX];
@@ -79,8 +148,8 @@ static uint64_t stream(long rounds)
     uint64_t sum = 0;
     long r;
     int i;
-    random_checker(&rx);
-    for (i = 0; i < rx.n_slots; i++) {
+    random_checker(&c);
+    for (i = 0; i < c.tables.n_slots; i++) {
         tx_counter[i] = E2E_COUNTER_MAX;
     }
     memset(last_buf, 0, sizeof last_buf);
@@ -97,23 +166,23 @@ static uint64_t stream(long rounds)
         }
         memset(buf, 0, sizeof buf);
         if (choice <= 8u || choice == 15u) {
-            const struct frame_codec *c;
+            const struct frame_codec *f;
             int32_t steps;
             int k;
             uint64_t mutation;
-            slot = (int32_t)(next_u64() % (uint64_t)rx.n_slots);
-            c = &rx.codecs[slot];
+            slot = (int32_t)(next_u64() % (uint64_t)c.tables.n_slots);
+            f = &c.codecs[slot];
             steps = next_u64() % 8u == 0u ? 1 + (int32_t)(next_u64() % 14u) : 1;
             tx_counter[slot] = (tx_counter[slot] + steps) % 15;
             memset(raw, 0, sizeof raw);
-            for (k = CODEC_HEADER_SIGNALS; k < c->n_signals; k++) {
-                uint64_t span = (uint64_t)((int64_t)c->raw_max[k] - c->raw_min[k] + 1);
-                int32_t value = (int32_t)(c->raw_min[k] + (int64_t)(next_u64() % span));
-                raw[k] = c->is_float[k] ? bits_as_i32(fixed_to_f32(value, c->fw_frac_bits[k])) : value;
+            for (k = CODEC_HEADER_SIGNALS; k < f->n_signals; k++) {
+                uint64_t span = (uint64_t)((int64_t)f->raw_max[k] - f->raw_min[k] + 1);
+                int32_t value = (int32_t)(f->raw_min[k] + (int64_t)(next_u64() % span));
+                raw[k] = f->is_float[k] ? bits_as_i32(fixed_to_f32(value, f->fw_frac_bits[k])) : value;
             }
-            can_id = (uint32_t)rx.slot_id[slot];
-            dlc = c->length;
-            frame_codec_pack(c, (int32_t)can_id, raw, buf, tx_counter[slot]);
+            can_id = c.slots.slot_id[slot];
+            dlc = f->length;
+            frame_codec_pack(f, (int32_t)can_id, raw, buf, tx_counter[slot]);
             data_len = dlc;
             mutation = next_u64() % 10u;
             if (mutation == 0u) {
@@ -141,9 +210,9 @@ static uint64_t stream(long rounds)
             }
             data_len = CODEC_BYTES_MAX;
         } else {
-            slot = (int32_t)(next_u64() % (uint64_t)rx.n_slots);
-            can_id = (uint32_t)rx.slot_id[slot];
-            dlc = rx.codecs[slot].length;
+            slot = (int32_t)(next_u64() % (uint64_t)c.tables.n_slots);
+            can_id = c.slots.slot_id[slot];
+            dlc = c.codecs[slot].length;
             for (i = 0; i < CODEC_BYTES_MAX; i++) {
                 buf[i] = (uint8_t)next_u64();
             }
@@ -154,13 +223,13 @@ static uint64_t stream(long rounds)
         last_dlc = dlc;
         last_len = data_len;
         memcpy(last_buf, buf, sizeof buf);
-        code = rx_checker_receive(&rx, can_id, dlc, buf, data_len, now);
-        sum += (uint64_t)code + rx.accepted + rx.lost + rx_checker_rejected(&rx) + (uint64_t)rx.last_slot;
-        slot = (int32_t)(next_u64() % (uint64_t)rx.n_slots);
-        sum += (uint64_t)rx_checker_fresh(&rx, slot, now) + (uint64_t)rx_checker_age_us(&rx, slot, now);
-        sum += (uint64_t)rx_checker_copy_slot(&rx, slot, dest) + sum_of(dest, rx.codecs[slot].n_signals);
-        sum += rx.slot_lost[slot] + rx.slot_seq[slot] + rx.slot_time_us[slot];
-        sum += (uint64_t)rx.slot_counter[slot] + rx.slot_valid[slot];
+        code = rx_checker_receive(rx, store, can_id, dlc, buf, data_len, now);
+        sum += (uint64_t)code + rx->accepted + rx->lost + rx_checker_rejected(rx) + (uint64_t)rx->last_slot;
+        slot = (int32_t)(next_u64() % (uint64_t)c.tables.n_slots);
+        sum += (uint64_t)rx_checker_fresh(rx, store, slot, now) + (uint64_t)rx_checker_age_us(rx, store, slot, now);
+        sum += (uint64_t)rx_checker_copy_slot(rx, store, slot, dest) + sum_of(dest, c.codecs[slot].n_signals);
+        sum += store->slot_lost[slot] + store->slot_seq[slot] + store->slot_time_us[slot];
+        sum += (uint64_t)rx_checker_counter(rx, store, slot) + store->slot_valid[slot];
     }
     return sum;
 }
@@ -171,8 +240,8 @@ static uint64_t stream(long rounds)
 #define PREEMPT_VALUE_SPAN 60000 /* sequence numbers stay within the 17-bit signals */
 #define TIP_ID 0x102 /* the frame the "interrupt" receives: ModuleTip_02 */
 
-static struct rx_checker shared; /* written by the "interrupt", read by the "task" */
-static struct frame_codec tip;   /* a tip frame: three 17-bit signed values */
+static struct checker shared; /* written by the "interrupt", read by the "task" */
+static struct frame_codec tip; /* a tip frame: three 17-bit signed values */
 static volatile sig_atomic_t interrupts;
 
 static void on_alarm(int signo)
@@ -186,7 +255,7 @@ static void on_alarm(int signo)
     raw[3] = -v;
     raw[4] = v + 1;
     frame_codec_pack(&tip, TIP_ID, raw, frame, n % 15);
-    if (rx_checker_receive(&shared, (uint32_t)TIP_ID, tip.length, frame, tip.length, (uint32_t)n * 1000u) > 0) {
+    if (rx_checker_receive(&shared.rx, &shared.store, (uint32_t)TIP_ID, tip.length, frame, tip.length, (uint32_t)n * 1000u) > 0) {
         interrupts = n;
     }
 }
@@ -228,22 +297,19 @@ static int preempt(long target)
         tip.raw_min[copies] = -65536;
         tip.raw_max[copies] = 65535;
     }
-    {
-        int i;
-        for (i = 0; i < RX_ID_SPACE; i++) {
-            shared.id_action[i] = RX_ACT_UNKNOWN;
-        }
-    }
-    shared.n_modules = 3;
-    shared.max_delta = RX_DEFAULT_MAX_DELTA;
-    shared.n_slots = 1;
+    shared.tables.n_modules = 3;
+    shared.tables.max_delta = RX_DEFAULT_MAX_DELTA;
+    shared.tables.n_slots = 1;
+    shared.tables.n_ranges = 1;
+    shared.tables.ranges[0].first_id = TIP_ID; /* every other ID unknown */
+    shared.tables.ranges[0].last_id = TIP_ID;
+    shared.tables.ranges[0].action = 0;
     shared.codecs[0] = tip;
-    shared.slot_kind[0] = 5;
-    shared.slot_module[0] = 2;
-    shared.slot_id[0] = TIP_ID;
-    shared.slot_timeout_us[0] = 1000000u;
-    shared.id_action[TIP_ID] = 0;
-    shared.last_slot = -1;
+    shared.slots.slot_kind[0] = 5;
+    shared.slots.slot_module[0] = 2;
+    shared.slots.slot_id[0] = TIP_ID;
+    shared.slots.timeouts_us[0] = 1000000u;
+    wire(&shared);
     memset(&action, 0, sizeof action);
     action.sa_handler = on_alarm;
     sigemptyset(&action.sa_mask);
@@ -259,20 +325,22 @@ static int preempt(long target)
     for (copies = 0; interrupts < target; copies++) {
         int32_t counter;
         if (copies % 2 == 0) {
-            uint32_t before = *(volatile uint32_t *)&shared.slot_seq[0];
-            counter = rx_checker_copy_slot(&shared, 0, dest);
-            overlapped += *(volatile uint32_t *)&shared.slot_seq[0] != before;
+            uint32_t before = *(volatile uint32_t *)&shared.store.slot_seq[0];
+            counter = rx_checker_copy_slot(&shared.rx, &shared.store, 0, dest);
+            overlapped += *(volatile uint32_t *)&shared.store.slot_seq[0] != before;
             torn_locked += torn(dest, counter);
         } else {
-            const volatile int32_t *src = shared.raw[0];
+            const volatile uint8_t *src = shared.store.data;
+            uint8_t bytes[CODEC_BYTES_MAX];
             volatile long spin;
             int k;
-            for (k = 0; k < tip.n_signals; k++) {
-                dest[k] = src[k];
-                for (spin = 0; spin < 20; spin++) {
+            for (k = 0; k < tip.length; k++) {
+                bytes[k] = src[k];
+                for (spin = 0; spin < 12; spin++) {
                 }
             }
-            counter = *(volatile int32_t *)&shared.slot_counter[0];
+            frame_codec_unpack(&tip, bytes, dest);
+            counter = dest[1];
             torn_naive += torn(dest, counter);
         }
     }
