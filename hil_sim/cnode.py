@@ -3,11 +3,14 @@
 ``CModuleNode(cfg, arm_port, hil_port)`` takes the Python node's arguments and offers what its
 drivers use (the receive handlers, the tasks, ``note_overrun``, and the state the loops
 record: ``state``, ``stale_neighbours``, ``fault_flags``, ``agent.q_cmd``, the receive
-counters). At boot a Python node is built from the same configuration and its whole image
-(configuration, frame tables, initial state) is copied into one ``struct module_node``, as a
-generator would write the const image of an MCU; from then on the C runs alone. Every frame the
-C sends lands in an outbox (hil_sim/c/sim_port.c) that is drained, in order, into the Python
-port right after the call that sent it, so the buses see what the Python node would send.
+counters). At boot a Python node is built from the same configuration and its image is made
+as a generator would write an MCU's: the const structs (configuration, receive slots and
+tables, one codec per frame layout; hil_sim/cimage.py) each allocated once, the state (one
+``struct module_node``, its receive store included) filled from the Python's initial state
+and pointed at them. ``c_objects()`` lists every one. From then on the C runs alone. Every
+frame the C sends lands in an outbox (hil_sim/c/sim_port.c) that is drained, in order, into
+the Python port right after the call that sent it, so the buses see what the Python node
+would send.
 
 The clock: ``now_us`` is handed to the C modulo 2^32 (its free-running 32-bit counter).
 """
@@ -16,16 +19,32 @@ from __future__ import annotations
 
 from typing import Any
 
+from firmware.codec import FrameCodec
 from firmware.node import ModuleNode, NodeConfig
 from firmware.port import NullPort, TxPort
 from hil_sim import cfirmware
-from hil_sim.cimage import Image
+from hil_sim.cimage import Image, frame_bytes
 
 U32 = 0xFFFFFFFF
-#: C fields without a Python attribute of the same form (set by hand below)
+#: C fields without a Python attribute of the same form (set and compared by hand below:
+#: the receive store through hil_sim/cimage.py, the references' frames as ref_guard and
+#: ref_q24, the measurement time as pose_measured_us)
 ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_port": None,
-                                  "rx_store": None, "pose_measured_valid": None,
+                                  "rx_store": None, "ref_adopted": None, "ref_pending": None,
+                                  "ref_pending_flag": None, "pose_measured_valid": None,
                                   "pose_measured_us": None}
+#: ModuleNode's attributes without a C field of the same name, and where the C holds them
+ELSEWHERE: dict[str, str] = {
+    "cfg": "const node_config", "arm_port": "the port", "hil_port": "the port",
+    "slot_command": "const node_slots", "slot_target": "const node_slots",
+    "slot_tracker_pos": "const node_slots", "slot_tracker_rot": "const node_slots",
+    "slot_tip": "const node_slots", "slot_ref": "const node_slots",
+    "slot_pose_pos": "const node_slots", "slot_pose_rot": "const node_slots",
+    "slot_gravity": "const node_slots", "ref_guard": "ref_adopted, ref_pending, ref_valid, "
+    "ref_pending_flag", "ref_q24": "ref_adopted",
+    "pose_measured_us": "pose_measured_valid, pose_measured_us (0 while the Python's is -1)"}
+#: the transmitted frames (their lengths are their const codecs')
+TX_FRAMES = ("tx_tip", "tx_status", "tx_pressure")
 
 
 class _RxCounters:
@@ -75,14 +94,22 @@ class CModuleNode:
         self.hil_port = hil_port
         image = ModuleNode(cfg, NullPort(), NullPort())
         node = ffi.new("struct module_node *")
-        cfirmware.copy_to_c(ffi, node, image, ALIASES)
+        self._node = node
         self._image = Image((lib, ffi), ffi.addressof(node, "rx_store"))
+        config = self._image.new("node_config", "struct node_config *")
+        cfirmware.copy_to_c(ffi, config, image.cfg, ALIASES)
+        slots = self._image.new("node_slots", "struct node_slots *")
+        cfirmware.copy_to_c(ffi, slots, image, ALIASES)
+        node.cfg = config
+        node.slots = slots
+        cfirmware.copy_to_c(ffi, node, image, ALIASES)
         self._arm_image = self._image.checker("arm_rx", image.arm_rx,
                                               ffi.addressof(node, "arm_rx"))
         self._hil_image = self._image.checker("hil_rx", image.hil_rx,
                                               ffi.addressof(node, "hil_rx"))
-        for name in ("tx_tip", "tx_status", "tx_pressure"):
+        for name in TX_FRAMES:
             getattr(node, name).codec = self._image.codec(getattr(image, name).codec)
+        self._load_references(image)
         node.pose_measured_valid = 1 if image.pose_measured_us >= 0 else 0
         node.pose_measured_us = max(image.pose_measured_us, 0) & U32
         self._arm_box = ffi.new("struct sim_outbox *")
@@ -92,10 +119,65 @@ class CModuleNode:
         node.arm_port.ctx = self._arm_box
         node.hil_port.can_send = send
         node.hil_port.ctx = self._hil_box
-        self._node = node
         self.agent = _AgentView(node.agent)
         self.arm_rx = _RxCounters(ffi.addressof(node.arm_rx), lib)
         self.hil_rx = _RxCounters(ffi.addressof(node.hil_rx), lib)
+        self._const = self._const_bytes()
+
+    def c_objects(self) -> list[tuple[str, Any, bool]]:
+        """Every separately allocated top-level C object of this node as (C identifier, cdata
+        pointer to the struct, is_const): the node's state first (``node``: all of its RAM,
+        the receive store included), then the const structs it reaches (``node_config``,
+        ``node_slots``, ``rx_slot_tables``, ``arm_rx_tables``, ``hil_rx_tables``, and
+        ``codec_0`` .. one per frame layout). Every pointer field of these structs points to
+        the start of one of them, or is a port's function or context (the simulator's
+        outboxes, not firmware), or NULL."""
+        return [("node", self._node, False), *self._image.objects]
+
+    def _ref_codec(self, image: ModuleNode, j: int) -> FrameCodec:
+        """The codec of module j + 1's FormationRef frame."""
+        return image.arm_rx.codecs[image.slot_ref[j]]
+
+    def _load_references(self, image: ModuleNode) -> None:
+        """The Python's guard states of the references into the C's frames and flags (the
+        adopted values in the frame ref_adopted, of which ref_q24 is the fixed point)."""
+        node = self._node
+        for j, guard in enumerate(image.ref_guard):
+            if image.slot_ref[j] < 0:
+                continue
+            fc = self._ref_codec(image, j)
+            adopted = frame_bytes(fc, [0, 0, *guard[0:3]], self._lib.NODE_REF_BYTES)
+            pending = frame_bytes(fc, [0, 0, *guard[4:7]], self._lib.NODE_REF_BYTES)
+            node.ref_adopted[j][0:len(adopted)] = list(adopted)
+            node.ref_pending[j][0:len(pending)] = list(pending)
+            node.ref_pending_flag[j] = guard[7]
+            if self._references(image)[j][1] != image.ref_q24[3 * j:3 * j + 3]:
+                raise ValueError(f"ref_q24 of module {j + 1} is not its adopted values: the C "
+                                 "image cannot hold that state")
+
+    def _references(self, image: ModuleNode) -> list[tuple[list[int], list[int]]]:
+        """Each module's reference in the C as the Python holds it: (ref_guard[j],
+        ref_q24[3 j .. 3 j + 2])."""
+        node, ffi = self._node, self._ffi
+        out = []
+        for j in range(len(image.ref_guard)):
+            if image.slot_ref[j] < 0:
+                out.append((list(image.ref_guard[j]), image.ref_q24[3 * j:3 * j + 3]))
+                continue
+            fc = self._ref_codec(image, j)
+            adopted = [0] * fc.n_signals
+            pending = [0] * fc.n_signals
+            fc.unpack(bytes(ffi.buffer(node.ref_adopted[j])), adopted)
+            fc.unpack(bytes(ffi.buffer(node.ref_pending[j])), pending)
+            fx = [0] * fc.n_signals
+            fc.to_fixed(adopted, fx)
+            out.append(([*adopted[2:5], int(node.ref_valid[j]), *pending[2:5],
+                         int(node.ref_pending_flag[j])], fx[2:5]))
+        return out
+
+    def _const_bytes(self) -> bytes:
+        return b"".join(bytes(self._ffi.buffer(obj)) for _, obj, const in self.c_objects()
+                        if const)
 
     def _drain(self, box: Any, port: TxPort) -> None:
         count = box.count
@@ -161,14 +243,39 @@ class CModuleNode:
 
     def state_differences(self, reference: ModuleNode) -> list[str]:
         """Where this node's whole C state differs from the Python node ``reference`` (every
-        field of struct module_node against the attribute of the same name; empty: equal)."""
+        field of struct module_node against the attribute of the same name, and through
+        explicit conversions those the C holds in other forms: the receive checkers' slots,
+        the references' guards and fixed-point values, the measurement time; and the const
+        structs unchanged since boot; empty: equal)."""
         node = self._node
         diffs = cfirmware.differences(self._ffi, node, reference, ALIASES)
         diffs += self._arm_image.differences(reference.arm_rx, "arm_rx.")
         diffs += self._hil_image.differences(reference.hil_rx, "hil_rx.")
+        for j, (guard, ref) in enumerate(self._references(reference)):
+            if guard != reference.ref_guard[j]:
+                diffs.append(f"ref_guard[{j}]: C {guard} != {reference.ref_guard[j]}")
+            if ref != reference.ref_q24[3 * j:3 * j + 3]:
+                diffs.append(f"ref_q24[{3 * j}:{3 * j + 3}]: C {ref} != "
+                             f"{reference.ref_q24[3 * j:3 * j + 3]}")
+        for name in TX_FRAMES:
+            length = getattr(node, name).codec.length
+            if length != getattr(reference, name).length:
+                diffs.append(f"{name}.length: C {length} != {getattr(reference, name).length}")
         measured = reference.pose_measured_us
         if (node.pose_measured_valid, node.pose_measured_us) != \
                 (int(measured >= 0), max(measured, 0) & U32):
             diffs.append(f"pose_measured_us: C {node.pose_measured_us} (valid "
                          f"{node.pose_measured_valid}) != {measured}")
+        if self._const_bytes() != self._const:
+            diffs.append("a const struct changed since boot")
         return diffs
+
+    def const_differences(self, reference: ModuleNode) -> list[str]:
+        """Where the C's const structs differ from the Python node's configuration and
+        tables: node_config against cfg, node_slots against the slot_* attributes, each
+        receive checker's tables (every ID's action, every slot's constants and codec)."""
+        ffi, node = self._ffi, self._node
+        return (cfirmware.differences(ffi, node.cfg, reference.cfg, ALIASES, "cfg.")
+                + cfirmware.differences(ffi, node.slots, reference, ALIASES)
+                + self._arm_image.table_differences(reference.arm_rx, "arm_rx.")
+                + self._hil_image.table_differences(reference.hil_rx, "hil_rx."))

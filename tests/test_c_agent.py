@@ -470,8 +470,8 @@ GARBAGE = ("q_dot_lead", "w", "y", "jfam", "jn", "tip_model", "rot_own", "rot_ba
 
 def wide_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.AgentState:
     """Every state field any int32 (k and phi of q_meas not INT32_MIN: family_jacobian.h's
-    documented exception; free 0 or 1; err any 33-bit value), flags any int32, the seen
-    values sometimes the current ones."""
+    documented exception; free 0 or 1; err any 33-bit value), flags any int32 (the per-module
+    fresh flags, uint8_t in the C, any byte), the seen values sometimes the current ones."""
     n = cfg.modules
     st = clone(fresh_state(n))
     for name, value in vars_of(st).items():
@@ -486,7 +486,7 @@ def wide_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.Agent
     st.free = [r.randint(0, 1) for _ in range(3)]
     st.err = [fast_i32(r) - fast_i32(r) for _ in range(3)]
     for name in ("nbr_fresh", "p_ref_fresh"):
-        setattr(st, name, [r.choice((0, 1, fast_i32(r))) for _ in range(n)])
+        setattr(st, name, [r.choice((0, 1, fast_i32(r) & 0xFF)) for _ in range(n)])
     if r.random() < 0.5:
         st.seen = [*st.target, *st.p_ref[3 * n - 3:3 * n], st.strategy]
     return st

@@ -86,9 +86,9 @@ struct agent_state {
     int32_t q_cmd[3];
     int32_t q_meas[3];
     int32_t nbr_p[3 * AGENT_N_MAX]; /* module j + 1 at [3 j .. 3 j + 2] */
-    int32_t nbr_fresh[AGENT_N_MAX];
+    uint8_t nbr_fresh[AGENT_N_MAX]; /* flags: 0 stale, any other value fresh */
     int32_t p_ref[3 * AGENT_N_MAX];
-    int32_t p_ref_fresh[AGENT_N_MAX];
+    uint8_t p_ref_fresh[AGENT_N_MAX];
     int32_t tip[3];
     int32_t tip_rot[9];
     int32_t tip_fresh;

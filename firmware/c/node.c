@@ -1,6 +1,8 @@
 /* One module's firmware: the C twin of firmware/node.py (see node.h). */
 #include "node.h"
 
+#include <string.h>
+
 #include "cc_kinematics.h"
 #include "command_guard.h"
 #include "commands.h"
@@ -16,7 +18,7 @@ static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
 /* --- receive ------------------------------------------------------------------------------ */
 static void on_command(struct module_node *node, const int32_t *raw)
 {
-    int32_t can_id = rx_checker_slot_id(&node->arm_rx, node->slot_command);
+    int32_t can_id = rx_checker_slot_id(&node->arm_rx, node->slots->slot_command);
     if (raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
         node->command_rejected += 1u;
         return;
@@ -26,7 +28,7 @@ static void on_command(struct module_node *node, const int32_t *raw)
     node->cmd_strategy = raw[3];
     node->cmd_graph = raw[4];
     node->cmd_seq += 1u;
-    node->flags_rx = raw[5] != node->cfg.modules ? FAULT_CONFIG : 0;
+    node->flags_rx = raw[5] != node->cfg->modules ? FAULT_CONFIG : 0;
 }
 
 static void on_target(struct module_node *node, const int32_t *raw)
@@ -43,13 +45,13 @@ static void on_target(struct module_node *node, const int32_t *raw)
     if (!confirm_raw(raw, 2, 3, guard)) {
         return;
     }
-    frame_codec_to_fixed(rx_checker_codec(&node->arm_rx, node->slot_target), raw, fx);
+    frame_codec_to_fixed(rx_checker_codec(&node->arm_rx, node->slots->slot_target), raw, fx);
     cand[0] = fx[2];
     cand[1] = fx[3];
     cand[2] = fx[4];
     /* one step per host period since the adopted target was last seen (int64: many periods) */
-    step = (int64_t)node->cfg.target_step_max_q24 * node->target_unseen;
-    if (!target_plausible_q24(cand, node->cfg.reach_q24, node->target_q24, node->target_valid,
+    step = (int64_t)node->cfg->target_step_max_q24 * node->target_unseen;
+    if (!target_plausible_q24(cand, node->cfg->reach_q24, node->target_q24, node->target_valid,
                               step)) {
         drop_pending(guard, 3);
         node->command_rejected += 1u;
@@ -65,26 +67,56 @@ static void on_target(struct module_node *node, const int32_t *raw)
     node->target_seq += 1u;
 }
 
-static void on_reference(struct module_node *node, int32_t slot, const int32_t *raw)
+/* command_guard.c's state of module j + 1's reference (the adopted values, 1 once adopted,
+ * the pending values, 1 while pending: firmware/command_guard.py), which the node keeps as
+ * the two frames that carried the values and the two flags */
+static void ref_guard_of(const struct module_node *node, int32_t j, const struct frame_codec *codec, int32_t *guard)
 {
+    int32_t raw[CODEC_SIGNALS_MAX];
+    int32_t k;
+    frame_codec_unpack(codec, node->ref_adopted[j], raw);
+    for (k = 0; k < NODE_GUARD_VALUES; k++) {
+        guard[k] = raw[2 + k];
+    }
+    guard[NODE_GUARD_VALUES] = node->ref_valid[j];
+    frame_codec_unpack(codec, node->ref_pending[j], raw);
+    for (k = 0; k < NODE_GUARD_VALUES; k++) {
+        guard[NODE_GUARD_VALUES + 1 + k] = raw[2 + k];
+    }
+    guard[2 * NODE_GUARD_VALUES + 1] = node->ref_pending_flag[j];
+}
+
+/* A valid FormationRef_j frame (its bytes and raw values): confirmed reference tips no
+ * further from the module's base than its longest arc (s_max) are adopted. The guard works
+ * on its state unpacked on the stack; what it changes goes back into the frames: a value
+ * that becomes pending is this frame's (confirm_raw), an adopted one the pending one, which
+ * confirm_raw has just found equal to this frame's. */
+static void on_reference(struct module_node *node, int32_t slot, const uint8_t *frame, const int32_t *raw)
+{
+    const struct frame_codec *codec = rx_checker_codec(&node->arm_rx, slot);
     int32_t j = rx_checker_slot_module(&node->arm_rx, slot) - 1;
-    int32_t *guard = node->ref_guard[j];
+    int32_t guard[NODE_GUARD_STATE];
     int32_t *fx = node->fx_rx;
+    ref_guard_of(node, j, codec, guard);
     if (!confirm_raw(raw, 2, 3, guard)) {
+        if (guard[2 * NODE_GUARD_VALUES + 1] != 0) {
+            memcpy(node->ref_pending[j], frame, NODE_REF_BYTES);
+        }
+        node->ref_pending_flag[j] = (uint8_t)guard[2 * NODE_GUARD_VALUES + 1];
         return;
     }
-    frame_codec_to_fixed(rx_checker_codec(&node->arm_rx, slot), raw, fx);
-    if (isqrt_u64(norm_sq_u64(fx[2], fx[3], fx[4])) > (uint64_t)node->cfg.agent.s_max_q24) {
+    frame_codec_to_fixed(codec, raw, fx);
+    if (isqrt_u64(norm_sq_u64(fx[2], fx[3], fx[4])) > (uint64_t)node->cfg->agent.s_max_q24) {
         drop_pending(guard, 3);
+        node->ref_pending_flag[j] = (uint8_t)guard[2 * NODE_GUARD_VALUES + 1];
         node->command_rejected += 1u;
         return;
     }
     adopt_pending(guard, 3);
+    node->ref_pending_flag[j] = (uint8_t)guard[2 * NODE_GUARD_VALUES + 1];
     node->ref_seq[j] += 1u;
-    node->ref_q24[3 * j] = fx[2];
-    node->ref_q24[3 * j + 1] = fx[3];
-    node->ref_q24[3 * j + 2] = fx[4];
-    node->ref_valid[j] = 1;
+    memcpy(node->ref_adopted[j], frame, NODE_REF_BYTES);
+    node->ref_valid[j] = (uint8_t)guard[NODE_GUARD_VALUES];
     node->ref_seq[j] += 1u;
 }
 
@@ -101,7 +133,7 @@ int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc
     } else if (code == KIND_HOST_TARGET) {
         on_target(node, raw);
     } else if (code == KIND_FORMATION_REF) {
-        on_reference(node, rx->last_slot, raw);
+        on_reference(node, rx->last_slot, data, raw);
     }
     return code;
 }
@@ -116,7 +148,7 @@ static void update_reference(struct module_node *node)
 {
     const int32_t *q = node->agent.q_cmd;
     int32_t back = 1 - node->u_ref_front;
-    cc_strain_q24(q[0], q[1], q[2], node->cfg.dynamic.inv_length_q24, node->u_ref_buf[back]);
+    cc_strain_q24(q[0], q[1], q[2], node->cfg->dynamic.inv_length_q24, node->u_ref_buf[back]);
     node->u_ref_front = back;
 }
 
@@ -137,8 +169,8 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
 {
     const struct rx_checker *rx = &node->hil_rx;
     const struct rx_store *store = &node->rx_store;
-    int32_t pos = node->slot_pose_pos;
-    int32_t rot = node->slot_pose_rot;
+    int32_t pos = node->slots->slot_pose_pos;
+    int32_t rot = node->slots->slot_pose_rot;
     int32_t counter;
     int32_t bad;
     int32_t hint;
@@ -170,7 +202,7 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
     }
     frame_codec_to_fixed(rx_checker_codec(rx, rot), raw, fx);
     bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
-    if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg.chord_max_q24 ||
+    if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg->chord_max_q24 ||
         p[2] <= 0) {
         node->sensor_rejected += 1u;
         node->pose_counter = counter;
@@ -181,7 +213,7 @@ static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, i
     (void)cc_ik_q24(p, node->pose_rot, hint, node->q_meas);
     node->phi_hint = node->q_meas[1];
     cc_strain_q24(node->q_meas[0], node->q_meas[1], node->q_meas[2],
-                  node->cfg.dynamic.inv_length_q24, node->u_meas);
+                  node->cfg->dynamic.inv_length_q24, node->u_meas);
     node->pose_counter = counter;
     node->pose_measured_us = now_us;
     node->pose_measured_valid = 1;
@@ -240,15 +272,27 @@ static int32_t take_target(struct module_node *node)
 static int32_t take_reference(struct module_node *node, int32_t j)
 {
     struct agent_state *st = &node->agent;
-    uint32_t seq;
+    const struct frame_codec *codec = rx_checker_codec(&node->arm_rx, node->slots->slot_ref[j]);
+    const volatile uint32_t *seq = &node->ref_seq[j];
+    const volatile uint8_t *adopted = node->ref_adopted[j];
+    uint8_t frame[NODE_REF_BYTES];
+    int32_t raw[CODEC_SIGNALS_MAX];
+    int32_t fx[CODEC_SIGNALS_MAX];
+    uint32_t begin;
     int32_t valid;
+    int32_t k;
     do {
-        seq = node->ref_seq[j];
-        valid = node->ref_valid[j];
-        st->p_ref[3 * j] = node->ref_q24[3 * j];
-        st->p_ref[3 * j + 1] = node->ref_q24[3 * j + 1];
-        st->p_ref[3 * j + 2] = node->ref_q24[3 * j + 2];
-    } while ((seq & 1u) != 0u || seq != node->ref_seq[j]);
+        begin = *seq;
+        valid = *(const volatile uint8_t *)&node->ref_valid[j];
+        for (k = 0; k < NODE_REF_BYTES; k++) {
+            frame[k] = adopted[k];
+        }
+    } while ((begin & 1u) != 0u || begin != *seq);
+    frame_codec_unpack(codec, frame, raw);
+    frame_codec_to_fixed(codec, raw, fx);
+    st->p_ref[3 * j] = fx[2];
+    st->p_ref[3 * j + 1] = fx[3];
+    st->p_ref[3 * j + 2] = fx[4];
     return valid;
 }
 
@@ -258,7 +302,7 @@ static void gather(struct module_node *node, uint32_t now_us)
     const struct rx_checker *rx = &node->arm_rx;
     const struct rx_store *store = &node->rx_store;
     struct agent_state *st = &node->agent;
-    const struct node_config *cfg = &node->cfg;
+    const struct node_config *cfg = node->cfg;
     int32_t *fx = node->fx_kin;
     int32_t *raw = node->raw_kin;
     int32_t stale = 0;
@@ -266,7 +310,7 @@ static void gather(struct module_node *node, uint32_t now_us)
     int32_t pos;
     int32_t rot;
     for (j = 0; j < cfg->modules; j++) {
-        int32_t slot = node->slot_tip[j];
+        int32_t slot = node->slots->slot_tip[j];
         int32_t fresh = 0;
         if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us)) {
             (void)rx_checker_copy_slot(rx, store, slot, raw);
@@ -278,11 +322,11 @@ static void gather(struct module_node *node, uint32_t now_us)
         } else if (slot >= 0 && edge_weight_q24(&cfg->agent, st->graph, j + 1) != 0) {
             stale += 1;
         }
-        st->nbr_fresh[j] = fresh;
-        slot = node->slot_ref[j];
+        st->nbr_fresh[j] = (uint8_t)fresh;
+        slot = node->slots->slot_ref[j];
         if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us) && node->ref_valid[j]) {
             if (take_reference(node, j)) {
-                st->p_ref_fresh[j] = 1;
+                st->p_ref_fresh[j] = 1u;
             }
         }
     }
@@ -296,12 +340,12 @@ static void gather(struct module_node *node, uint32_t now_us)
         return;
     }
     st->target_fresh = 0;
-    if (node->slot_target >= 0 && rx_checker_fresh(rx, store, node->slot_target, now_us) &&
+    if (node->slots->slot_target >= 0 && rx_checker_fresh(rx, store, node->slots->slot_target, now_us) &&
         node->target_valid) {
         st->target_fresh = take_target(node);
     }
-    pos = node->slot_tracker_pos;
-    rot = node->slot_tracker_rot;
+    pos = node->slots->slot_tracker_pos;
+    rot = node->slots->slot_tracker_rot;
     st->tip_fresh = 0;
     if (rx_checker_fresh(rx, store, pos, now_us) && rx_checker_fresh(rx, store, rot, now_us)) {
         if (rx_checker_counter(rx, store, pos) == rx_checker_counter(rx, store, rot)) {
@@ -336,7 +380,7 @@ static void send(const struct node_port *port, const struct tx_frame *tx)
 void node_kinematic_task(struct module_node *node, uint32_t now_us)
 {
     struct agent_state *st = &node->agent;
-    const struct node_config *cfg = &node->cfg;
+    const struct node_config *cfg = node->cfg;
     int32_t mode = take_command(node);
     int32_t measured;
     int32_t command_fresh;
@@ -385,8 +429,8 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
         send(&node->arm_port, &node->tx_tip);
     }
     gather(node, now_us);
-    command_fresh = node->slot_command >= 0 &&
-                    rx_checker_fresh(&node->arm_rx, &node->rx_store, node->slot_command, now_us);
+    command_fresh = node->slots->slot_command >= 0 &&
+                    rx_checker_fresh(&node->arm_rx, &node->rx_store, node->slots->slot_command, now_us);
     if (!command_fresh) {
         node->flags_kin |= FAULT_COMMAND_STALE;
     } else {
@@ -422,9 +466,9 @@ void node_dynamic_task(struct module_node *node, uint32_t now_us)
     int32_t *fx = node->fx_dyn;
     int32_t *out = node->pressure_fx;
     int32_t measured;
-    if (node->slot_gravity >= 0 && rx_checker_fresh(rx, store, node->slot_gravity, now_us)) {
-        (void)rx_checker_copy_slot(rx, store, node->slot_gravity, node->raw_dyn);
-        frame_codec_to_fixed(rx_checker_codec(rx, node->slot_gravity), node->raw_dyn, fx);
+    if (node->slots->slot_gravity >= 0 && rx_checker_fresh(rx, store, node->slots->slot_gravity, now_us)) {
+        (void)rx_checker_copy_slot(rx, store, node->slots->slot_gravity, node->raw_dyn);
+        frame_codec_to_fixed(rx_checker_codec(rx, node->slots->slot_gravity), node->raw_dyn, fx);
         node->gravity[0] = fx[2];
         node->gravity[1] = fx[3];
         node->gravity[2] = fx[4];
@@ -438,13 +482,13 @@ void node_dynamic_task(struct module_node *node, uint32_t now_us)
         return;
     }
     if (node->state == STATE_STOPPED || node->state == STATE_INIT) {
-        int32_t bias = node->cfg.dynamic.p_bias_q16;
+        int32_t bias = node->cfg->dynamic.p_bias_q16;
         out[2] = bias;
         out[3] = bias;
         out[4] = bias;
         dynamic_state_reset(&node->dyn);
     } else if (measured) {
-        dyn_step(&node->cfg.dynamic, &node->dyn, node->u_ref_buf[node->u_ref_front],
+        dyn_step(&node->cfg->dynamic, &node->dyn, node->u_ref_buf[node->u_ref_front],
                  node->u_meas, node->gravity);
         out[2] = node->dyn.pressure_kpa_q16[0];
         out[3] = node->dyn.pressure_kpa_q16[1];

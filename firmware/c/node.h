@@ -40,6 +40,7 @@
 #define NODE_FX_MAX 8 /* signals of the longest frame */
 #define NODE_GUARD_VALUES 3 /* values of a guarded frame (target, reference tip) */
 #define NODE_GUARD_STATE 8 /* 2 * NODE_GUARD_VALUES + 2 (firmware/command_guard.py) */
+#define NODE_REF_BYTES 8 /* a FormationRef frame (classic on either bus profile) */
 
 #define FAULT_NEIGHBOUR_STALE 0x01
 #define FAULT_TRACKER_STALE 0x02
@@ -63,8 +64,22 @@ struct node_config {
     int64_t reach_q24; /* N s_max: likewise */
 };
 
+/* const: the node's receive slots (ModuleNode's slot_* attributes; -1: not received) */
+struct node_slots {
+    int16_t slot_command;                /* arm bus */
+    int16_t slot_target;
+    int16_t slot_tracker_pos;
+    int16_t slot_tracker_rot;
+    int16_t slot_tip[NODE_N_MAX];        /* ModuleTip_{j + 1} */
+    int16_t slot_ref[NODE_N_MAX];        /* FormationRef_{j + 1} */
+    int16_t slot_pose_pos;               /* HIL bus */
+    int16_t slot_pose_rot;
+    int16_t slot_gravity;
+};
+
 struct module_node {
-    struct node_config cfg;
+    const struct node_config *cfg;
+    const struct node_slots *slots;
     struct node_port arm_port;
     struct node_port hil_port;
     struct rx_checker arm_rx;
@@ -81,15 +96,6 @@ struct module_node {
     int32_t fx_dyn[NODE_FX_MAX];
     int32_t raw_kin[NODE_FX_MAX];
     int32_t raw_dyn[NODE_FX_MAX];
-    int32_t slot_command;
-    int32_t slot_target;
-    int32_t slot_tracker_pos;
-    int32_t slot_tracker_rot;
-    int32_t slot_tip[NODE_N_MAX];
-    int32_t slot_ref[NODE_N_MAX];
-    int32_t slot_pose_pos;
-    int32_t slot_pose_rot;
-    int32_t slot_gravity;
     struct agent_state agent;
     struct dynamic_state dyn;
     int32_t state;
@@ -124,15 +130,16 @@ struct module_node {
     int32_t tracker_counter;
     int32_t synced;
     int32_t target_guard[NODE_GUARD_STATE];
-    int32_t ref_guard[NODE_N_MAX][NODE_GUARD_STATE];
     int32_t target_q24[3];
     int32_t target_valid;
     uint32_t target_seq;
     int32_t target_unseen;
     int32_t candidate_q24[3];
-    int32_t ref_q24[3 * NODE_N_MAX];
-    int32_t ref_valid[NODE_N_MAX];
-    uint32_t ref_seq[NODE_N_MAX];
+    uint8_t ref_adopted[NODE_N_MAX][NODE_REF_BYTES]; /* FormationRef_{j + 1} adopted */
+    uint8_t ref_pending[NODE_N_MAX][NODE_REF_BYTES]; /* ... waiting for confirmation */
+    uint8_t ref_valid[NODE_N_MAX];                   /* 1 once one was adopted */
+    uint8_t ref_pending_flag[NODE_N_MAX];            /* 1 while one is pending */
+    uint32_t ref_seq[NODE_N_MAX];                    /* odd while receive adopts one */
     uint32_t command_rejected;
 };
 

@@ -29,6 +29,16 @@ static int32_t next_positive(void) { return (int32_t)((uint32_t)next_value() & 0
 
 static int32_t next_flag(void) { return next_u64() % 4u != 0u ? 1 : 0; }
 
+static uint64_t sum_of_bytes(const uint8_t *v, int n)
+{
+    uint64_t sum = 0;
+    int i;
+    for (i = 0; i < n; i++) {
+        sum += v[i];
+    }
+    return sum;
+}
+
 static void draw_config(struct agent_config *cfg)
 {
     uint64_t wide = next_u64() % 8u;
@@ -84,11 +94,11 @@ static void draw_state(const struct agent_config *cfg, struct agent_state *st)
     st->q_meas[2] = next_value();
     fill(st->nbr_p, 3 * n);
     for (j = 0; j < n; j++) {
-        st->nbr_fresh[j] = next_flag();
+        st->nbr_fresh[j] = (uint8_t)next_flag();
     }
     fill(st->p_ref, 3 * n);
     for (j = 0; j < n; j++) {
-        st->p_ref_fresh[j] = next_flag();
+        st->p_ref_fresh[j] = (uint8_t)next_flag();
     }
     fill(st->tip, 3);
     fill(st->tip_rot, 9);
@@ -137,8 +147,8 @@ static uint64_t state_sum(const struct agent_state *st)
     uint64_t sum = (uint64_t)st->strategy + (uint64_t)st->graph;
     int c;
     sum += sum_of(st->q_cmd, 3) + sum_of(st->q_meas, 3);
-    sum += sum_of(st->nbr_p, 3 * AGENT_N_MAX) + sum_of(st->nbr_fresh, AGENT_N_MAX);
-    sum += sum_of(st->p_ref, 3 * AGENT_N_MAX) + sum_of(st->p_ref_fresh, AGENT_N_MAX);
+    sum += sum_of(st->nbr_p, 3 * AGENT_N_MAX) + sum_of_bytes(st->nbr_fresh, AGENT_N_MAX);
+    sum += sum_of(st->p_ref, 3 * AGENT_N_MAX) + sum_of_bytes(st->p_ref_fresh, AGENT_N_MAX);
     sum += sum_of(st->tip, 3) + sum_of(st->tip_rot, 9) + (uint64_t)st->tip_fresh;
     sum += sum_of(st->target, 3) + (uint64_t)st->target_fresh;
     sum += sum_of(st->p_own, 3) + sum_of(st->v, 3) + sum_of(st->q_dot, 3);
