@@ -19,11 +19,13 @@
  * (AgentConfig.__slots__, the same names): the floats of its __init__ stay in Python (the
  * config arrives here as integers). struct agent_state holds AgentState's fields but the
  * scratch objects family and formation (family_jacobian.c works on its own stack), arrays
- * sized for AGENT_N_MAX modules; hil_sim/cfirmware.py's copy_to_c / copy_from_c copy both by
- * field name. Static memory only, no float, no globals: every function is reentrant.
+ * sized for AGENT_N_MAX modules (2,136 bytes; nbr_p and p_ref 768 each); the per-module
+ * flags nbr_fresh and p_ref_fresh are uint8_t (0 stale, any other value fresh, as the
+ * Python tests its ints for truth). hil_sim/cfirmware.py's copy_to_c / copy_from_c copy both
+ * by field name. Static memory only, no float, no globals: every function is reentrant.
  *
  * Bit-exact with the Python (tests/test_c_agent.py) for every config AgentConfig builds and
- * every int32 state input, with these notes:
+ * every int32 state input (the per-module fresh flags: any byte), with these notes:
  *  - err, warm_done_sq and warm_settle_sq are int64_t: the Python's tip - target has 33 bits
  *    and the squared thresholds pass int32. Where the Python's ints pass 64 bits (the leader
  *    gain times N times a rate, c times a 64-neighbour sum, |q* - q| (N L, 1, 1/L) squared,

@@ -10,16 +10,37 @@
  *     node_status_task(node, now_us);                        10 Hz, at the 100 Hz priority
  *     node_note_overrun(node);                               a task started after its deadline
  *
- * data holds data_len bytes (at least dlc for a frame to pass). now_us is the node's free-running 32-bit microsecond clock: every age is computed as
- * (uint32_t)(now - then), so its wrap after 71.6 min is harmless; the Python's clock is an
- * unbounded int, and the two agree while every age stays below 2^31 us.
+ * data holds data_len bytes (at least dlc for a frame to pass). now_us is the node's
+ * free-running 32-bit microsecond clock: every age is computed as (uint32_t)(now - then), so
+ * its wrap after 71.6 min is harmless; the Python's clock is an unbounded int, and the two
+ * agree while every age stays below 2^31 us.
  *
- * struct module_node holds everything (static memory, sized by NODE_N_MAX = 64 modules; no
- * malloc, no float); its fields are ModuleNode's attributes with the same names, and
- * struct node_config NodeConfig's, so that the binding (hil_sim/cnode.py) fills them from a
- * Python node at boot (on an MCU the same image is generated as const data). Only the ports
- * (struct node_port arm_port, hil_port) and pose_measured_valid (the Python's
- * pose_measured_us = -1) have no Python counterpart of the same form.
+ * Memory: static only (sized by NODE_N_MAX = 64 modules; no malloc, no float), state and
+ * const data apart. struct module_node is the whole RAM of a module, everything that
+ * changes at run time: 7,576 bytes on a Cortex-M0+ at N_MAX = 64 (7,624 on a 64-bit host),
+ * of which the receive store 3,192 (every slot of both buses: rx_check.h), the agent's state
+ * 2,136, the formation references 1,408, the frame buffers and per-context scratch 340, the
+ * rest 500. It points to const structs an MCU keeps in flash: struct node_config
+ * (NodeConfig's fields, 304 bytes), struct node_slots (the receive slots the node reads,
+ * ModuleNode's slot_* attributes, int16_t, 270 bytes), each bus's struct rx_tables and the
+ * node's struct rx_slot_tables (rx_check.h), and one struct frame_codec per frame layout
+ * (codec.h, the tx frames' included): 3.0 KB for the largest node of a 64-module arm (the FD
+ * leader: 2,994 bytes with its 8 codecs). The binding (hil_sim/cnode.py, hil_sim/cimage.py)
+ * allocates each once, fills it from a Python node at boot and lists them all
+ * (CModuleNode.c_objects), as a generator of the MCU's initialisers would; every pointer
+ * points to the start of one of them (or is a port's, or NULL).
+ *
+ * The fields of struct module_node are ModuleNode's attributes with the same names (and
+ * struct node_config NodeConfig's), compared by name, but for these, which the binding
+ * converts: the ports (struct node_port arm_port, hil_port); pose_measured_valid (the
+ * Python's pose_measured_us = -1); the receive store (the Python's RxChecker slots, each
+ * frame as its bytes: rx_check.h); and the references: the Python's guard state ref_guard[j]
+ * (command_guard.h: adopted values, flag, pending values, flag) and the adopted values' fixed
+ * point ref_q24[3 j ..] are here ref_adopted[j] and ref_pending[j], the FormationRef frames
+ * that carried the adopted and the pending values (8 bytes each), with ref_valid[j] and
+ * ref_pending_flag[j]; the receive interrupt unpacks them for command_guard.c and stores back
+ * what it changed, the kinematic task takes ref_adopted[j] under ref_seq[j] and converts it
+ * (node.c on_reference, take_reference).
  *
  * Which context owns what, and the one critical section, are the Python module's docstring:
  * the receive interrupt preempts both tasks, the dynamic task preempts the kinematic task.
@@ -51,6 +72,7 @@
 #define FAULT_SENSOR 0x40
 #define FAULT_CONFIG 0x80
 
+/* const: NodeConfig's fields */
 struct node_config {
     int32_t planned;
     int32_t resync_after_us;
@@ -77,15 +99,16 @@ struct node_slots {
     int16_t slot_gravity;
 };
 
+/* RAM: one module's whole state */
 struct module_node {
-    const struct node_config *cfg;
-    const struct node_slots *slots;
+    const struct node_config *cfg;       /* const */
+    const struct node_slots *slots;      /* const */
     struct node_port arm_port;
     struct node_port hil_port;
-    struct rx_checker arm_rx;
+    struct rx_checker arm_rx;            /* -> const rx_tables */
     struct rx_checker hil_rx;
-    struct rx_store rx_store;
-    struct tx_frame tx_tip;
+    struct rx_store rx_store;            /* both checkers' slots, the arm bus's first */
+    struct tx_frame tx_tip;              /* -> const frame_codec */
     struct tx_frame tx_status;
     struct tx_frame tx_pressure;
     int32_t tip_fx[NODE_FX_MAX];

@@ -2,8 +2,9 @@
  * checks, their order and the return codes are in its docstring).
  *
  * Memory: the Python's RxChecker is split four ways, const data (flash) and state (RAM) apart,
- * so that an MCU keeps only what changes in RAM. No globals, no malloc; every function is
- * reentrant and works on the structs it is given.
+ * so that an MCU keeps only what changes in RAM (the sizes below are a Cortex-M0+'s at
+ * N_MAX = 64; a 64-bit host's pointers add a few bytes). No globals, no malloc; every
+ * function is reentrant and works on the structs it is given.
  *
  * - struct rx_checker (RAM, 48 bytes on a 32-bit MCU): one bus's counters (counts, accepted,
  *   lost, last_slot: RxChecker's fields of the same names) and a pointer to its const tables.
@@ -14,7 +15,7 @@
  *   first_id). rx_checker_receive finds an ID by binary search (at most 5 steps for the 20
  *   ranges). A node of the protocol needs at most 16 ranges (the HIL bus of a module; 13 on
  *   the arm bus), whatever N.
- * - struct rx_slot_tables (const, 1,120 bytes): the per-slot constants of every slot of a
+ * - struct rx_slot_tables (const, 1,140 bytes): the per-slot constants of every slot of a
  *   node's checkers, by store index (the checker's first + the slot): ID, kind, sender's
  *   module, the index of its codec in codecs[] (one const struct frame_codec per frame
  *   layout: at most 8 in a node, ModuleTip_01 .. _64 and FormationRef_i share one), the index
@@ -100,8 +101,11 @@
 #define RX_SLOTS_MAX (2 * RX_MODULES_MAX + 3) /* slots of one checker: the leader's arm bus */
 #define RX_STORE_SLOTS (RX_SLOTS_MAX + 3) /* a module's arm slots and its 3 sensor frames */
 /* bytes of those slots' frames: the FD arm bus's leader (63 tips of 14 bytes, 68 frames of
- * 8) and its 3 sensor frames of 8; the host's FD arm bus needs 1,424 */
+ * 8) and its 3 sensor frames of 8 (the host's FD arm bus needs 1,424); a port that runs the
+ * classic profile only may define it as 1,072 (131 + 3 frames of 8): 378 bytes less RAM */
+#ifndef RX_STORE_BYTES
 #define RX_STORE_BYTES ((RX_MODULES_MAX - 1) * 14 + (RX_MODULES_MAX + 4) * 8 + 3 * 8)
+#endif
 #define RX_RANGES_MAX 20 /* ID ranges of one checker (a node of the protocol needs 16) */
 #define RX_CODECS_MAX 8 /* frame layouts a node receives */
 #define RX_TIMEOUTS_MAX 8 /* distinct timeouts of a node's slots */
