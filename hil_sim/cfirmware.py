@@ -206,7 +206,8 @@ def differences(ffi: Any, cstruct: Any, obj: Any, aliases: Mapping[str, str | No
     """Where the C struct and the Python object differ, as ``field[index]: C value != Python
     value`` lines (empty: equal), field by field as :func:`copy_to_c` pairs them; only the
     first len() elements of an array are compared, and each integer modulo the C field's width
-    (a 32-bit clock or counter beside an unbounded one, a float32 bit pattern in an int32)."""
+    (a 32-bit clock or counter beside an unbounded one, a float32 bit pattern in an int32);
+    pointer fields are wiring and left out (what they point to is compared on its own)."""
     ctype = ffi.typeof(cstruct)
     if ctype.kind == "pointer":
         ctype = ctype.item

@@ -6,11 +6,12 @@ usual, and the C node, booted from the same configuration, gets every call the P
 (each received frame, each task, at the same local time). After every call the two must have
 returned the same code and sent the same frames byte for byte, and every 25 kinematic periods
 and at the end their whole state must be equal (every field of struct module_node against the
-Python attribute of the same name). The candump arm.log of that run is the Python firmware's
-(the Python nodes drove the buses); the same run with the C nodes alone (``firmware = "c"``)
-must then write the byte-identical arm.log. The runs cover each strategy on 3 and 5 modules,
-CAN FD, the paper's law, a lossy, corrupting bus with a babbling node, and a module that drops
-off the bus and reboots.
+Python attribute of the same name, the receive slots and the references through the C's
+compact forms: CModuleNode.state_differences). The candump arm.log of that run is the Python
+firmware's (the Python nodes drove the buses); the same run with the C nodes alone
+(``firmware = "c"``) must then write the byte-identical arm.log. The runs cover each strategy
+on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting bus with a babbling node, and
+a module that drops off the bus and reboots.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """The C receive checks (firmware/c/rx_check.c) against the Python firmware (firmware/rx_check.py,
-issue 15): the tables copy_to_c fills from the Python, the sizes for N_MAX = 64, slot_of, and
+issue 15): the compact const tables hil_sim/cimage.py builds from the Python (the action of
+every 11-bit ID through the C's range lookup, every slot's constants and codec), the sizes for
+N_MAX = 64 (slots, store bytes, ranges, codecs, timeouts of every node), slot_of, and
 rx_checker_receive on long random streams for nodes of 3, 5 and 64 module arms (base module,
 middle, leader, the host and the plant; classic and FD arm bus and the HIL bus; default and
 custom timeouts and counter jumps; a node clock that wraps past 2^32 us): valid frames of every
@@ -8,7 +10,8 @@ wrong DLCs and short buffers, valid CRCs over out-of-range values, unknown, exte
 foreign IDs, the node's own IDs, frames of modules beyond N, the other bus's frames and time
 passing beyond every timeout. After every frame the return code and the whole state
 (counts, accepted, lost, last_slot, every slot's time, counter, valid flag, losses, sequence
-and raw values) are equal, so are fresh, age_us, rejected and copy_slot (SOFTARM_C_SAMPLES
+and raw values: the C's stored frame bytes unpacked) are equal, and receive wrote no const
+struct; so are fresh, age_us, rejected and copy_slot (SOFTARM_C_SAMPLES
 sets the stream length: 10^4 -> 2000 frames per node, 15 nodes). And the same checksum as the
 Python over the stream of tests/c/sanitize_rx_check.c (random checkers and frame layouts)
 under AddressSanitizer and UBSan, and the same driver's preemption run: a timer signal playing
