@@ -15,8 +15,9 @@ the leader's image at N = max(--modules) (its receive tables are the largest), R
 
 with K the kinematic task's instructions, D the mean dynamic task's (ten per 100 Hz period),
 R the receive handlers' of the period's frames, and CPI the bound of docs/porting.md
-(CPI_BOUND below). --preempt T runs T preemption trials (hil_sim/cortexm/preempt.py) per core
-on the first N's leader and reports the differences (must be 0) and the deepest nested stack.
+(CPI_BOUND below); the planner's one-shot cost is listed apart. --preempt T runs T
+preemption trials (hil_sim/cortexm/preempt.py) per core on the first N's leader and reports
+the differences (must be 0) and the deepest nested stack.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ CPI_BOUND = {"m0plus": 2.0, "m4f": 2.0}
 STRATEGIES = (("consensus", "default"), ("consensus", "paper"), ("bipartite", "default"),
               ("formation", "default"))
 PERIOD_S = 0.010
+#: periods recorded for the planner: START comes at 0.2 s; the largest kinematic task is it
+PLAN_STARTS = (0.20, 0.21, 0.22)
 
 
 #: one recording per arm, replayed on every core
@@ -71,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     for key in args.cores:
         target = toolchain.TARGETS[key]
         sizes = toolchain.section_sizes(replay.build(
-            record(workload.Arm(modules=n_max, index=n_max)), key, folder,
+            record(workload.Arm.reachable(n_max, n_max)), key, folder,
             f"size_{n_max}"))
         print(f"\n## {target.name} ({target.clock_hz / 1e6:.0f} MHz, CPI bound "
               f"{CPI_BOUND[key]})")
@@ -83,14 +86,22 @@ def main(argv: list[str] | None = None) -> int:
         for n in args.modules:
             for strategy, law in STRATEGIES:
                 for role, index in (("leader", n), ("follower", 1)):
-                    row = measure(workload.Arm(modules=n, index=index, strategy=strategy,
-                                               law=law), key, folder)
+                    row = measure(workload.Arm.reachable(n, index, strategy=strategy,
+                                                         law=law), key, folder)
                     print(f"| {n} | {strategy} | {law} | {role} | {row.kinematic} | "
                           f"{row.dynamic_mean:.0f} / {row.dynamic_max} | {row.receive} | "
                           f"{row.stack_bytes} | {load_percent(row, key):.1f} |", flush=True)
+        print("\nThe planner (AgentConfig plan=True: on by default from 10 modules), once per "
+              "target, in the first kinematic task after START (Consensus leader):")
+        for n in args.modules:
+            step = max(measure(workload.Arm.reachable(n, n, plan=True, record_at_s=at), key,
+                               folder).kinematic for at in PLAN_STARTS)
+            ms = 1e3 * CPI_BOUND[key] * step / target.clock_hz
+            print(f"- N = {n}: {step:,} instructions, {ms:.0f} ms at the CPI bound "
+                  f"({ms / (1e3 * PERIOD_S):.1f} kinematic periods)", flush=True)
         if args.preempt:
             n = args.modules[0]
-            period = record(workload.Arm(modules=n, index=n))
+            period = record(workload.Arm.reachable(n, n))
             core = replay.NodeOnCore(replay.build(period, key, folder, f"preempt_{n}"), key)
             trials = preempt.Preemption(core, period)
             trial = trials.run(args.preempt)

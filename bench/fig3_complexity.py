@@ -29,18 +29,16 @@ ROOT = Path(__file__).resolve().parents[1]
 FLAT = 0.10
 
 
-def arm(n: int, index: int, law: str) -> workload.Arm:
-    """The recorded arm: the 1-rad arc's tip as the target, a 4-rad arc beyond 32 modules (a
-    longer arm's straight reach passes the +-8 m range of the HostTarget frame)."""
-    return workload.Arm(modules=n, index=index, law=law, bend_rad=1.0 if n <= 32 else 4.0)
-
-
-def verdict(values: list[float]) -> str:
+def verdict(values: list[float], constant: bool) -> str:
+    """The claim (constant, or growing with N) against the measured curve: constant means
+    within +-10 % of the N = 2 value everywhere; growing, at least 2x from first to last."""
     spread = max(abs(v / values[0] - 1) for v in values)
     grows = values[-1] / values[0]
-    if spread <= FLAT:
-        return f"constant (within {100 * spread:.0f} %)"
-    return f"grows {grows:.2f}x"
+    if constant:
+        word = "confirmed" if spread <= FLAT else "refuted"
+        return f"{word}: at most {100 * spread:.0f} % from N = {{first}}, last/first {grows:.2f}"
+    word = "confirmed" if grows >= 2 else "refuted"
+    return f"{word}: last/first {grows:.2f}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,9 +59,9 @@ def main(argv: list[str] | None = None) -> int:
         for role in ("follower", "leader"):
             name = f"distributed, {law} law, {role}"
             for n in args.modules:
-                cost = replay.period_cost(workload.record(arm(n, 1 if role == "follower" else n,
-                                                              law)), args.core, folder,
-                                          f"{law}_{role}_{n}")
+                index = 1 if role == "follower" else n
+                period = workload.record(workload.Arm.reachable(n, index, law=law))
+                cost = replay.period_cost(period, args.core, folder, f"{law}_{role}_{n}")
                 curves.setdefault(name, []).append(cost.control)
                 receive.setdefault(name, []).append(cost.receive)
     central = [baseline.measure(n, args.core, folder) for n in args.modules]
@@ -73,9 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     print("| curve | " + " | ".join(f"N = {n}" for n in args.modules) + " | the paper's claim |")
     print("|---|" + "---|" * (len(args.modules) + 1))
     for name, values in curves.items():
-        claim = "constant" if name.startswith("distributed") else "grows with N"
+        constant = name.startswith("distributed")
+        claim = "constant" if constant else "grows with N"
+        found = verdict(values, constant).replace("{first}", str(args.modules[0]))
         print(f"| {name} | " + " | ".join(f"{v:,.0f}" for v in values) +
-              f" | {claim}: {verdict(values)} |")
+              f" | {claim}: {found} |")
     print("\nReceive handlers per period (every frame on the bus): " + "; ".join(
         f"{name}: " + ", ".join(f"{v:,}" for v in values) for name, values in receive.items()))
     plot(args.modules, curves, target.name, args.out)

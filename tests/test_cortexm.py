@@ -156,3 +156,29 @@ def test_a_frame_between_two_slot_reads_of_a_pair_changes_no_outcome(periods, tm
             for k1 in range(1, measuring.k1_length + 8, 11)]  # into the masked measurement
     assert all(order is not None for order in tracker), "a tracker half made a torn tip"
     assert all(order is not None for order in pose), "a pose half made a torn measurement"
+
+
+@pytest.mark.parametrize("key", CORES)
+def test_the_centralized_baseline_runs_on_the_core_as_on_the_host(key, tmp_path: Path):
+    """The baseline's structs hold no pointer, so the core's bytes and the host's compare
+    directly after the same steps; its kinematic cost grows with N (the 3 x 3N Jacobian)."""
+    from hil_sim import cfirmware
+    from hil_sim.cortexm import baseline
+    from hil_sim.cortexm.emulator import Emulator
+    lib, ffi = cfirmware.load()
+    costs = {}
+    for n in (2, 8):
+        cost = baseline.measure(n, key, tmp_path, steps=3)
+        costs[n] = cost.kinematic
+        elf = sorted(tmp_path.glob(f"central_{n}.{key}.elf"))[0]
+        emu = Emulator(elf, key)
+        host = ffi.new("struct central_kinematic_state *")
+        ffi.memmove(host, emu.read("central_kin"), ffi.sizeof(host[0]))
+        config = ffi.new("struct central_kinematic_config *")
+        ffi.memmove(config, emu.read("central_kin_cfg"), ffi.sizeof(config[0]))
+        for _ in range(3):
+            assert emu.call("central_kinematic_step", emu.address("central_kin_cfg"),
+                            emu.address("central_kin")) == 0
+            assert lib.central_kinematic_step(config, host) == 0
+        assert emu.read("central_kin") == bytes(ffi.buffer(host)), f"N = {n}"
+    assert costs[8] > 3 * costs[2]

@@ -39,6 +39,16 @@ class Arm:
     phi_rad: float = 0.4
     record_at_s: float = 0.5
     gravity: str = "hanging"
+    #: the leader's planner (AgentConfig plan): None = the firmware's default
+    plan: bool | None = None
+
+    @classmethod
+    def reachable(cls, modules: int, index: int, **fields: object) -> Arm:
+        """An arm whose target the HostTarget frame can carry (+-8 m): the 1-rad arc up to
+        32 modules, beyond a planar 4-rad arc (a longer arm's nearly straight tip is farther)."""
+        if modules > 32:
+            fields = {"bend_rad": 4.0, "phi_rad": 0.0, **fields}
+        return cls(modules=modules, index=index, **fields)  # type: ignore[arg-type]
 
     def loop_config(self) -> closed_loop.LoopConfig:
         """The closed loop that produces the period."""
@@ -50,7 +60,8 @@ class Arm:
         return closed_loop.LoopConfig(
             modules=n, strategy=self.strategy, law=self.law, graph=self.graph,
             target=tuple(float(v) for v in tip), p_ref=p_ref,
-            duration_s=self.record_at_s + 0.0201, gravity=self.gravity, firmware="c")
+            duration_s=self.record_at_s + 0.0201, gravity=self.gravity, firmware="c",
+            agent={} if self.plan is None else {"plan": self.plan})
 
 
 @dataclass(frozen=True)
