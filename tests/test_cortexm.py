@@ -182,3 +182,24 @@ def test_the_centralized_baseline_runs_on_the_core_as_on_the_host(key, tmp_path:
             assert lib.central_kinematic_step(config, host) == 0
         assert emu.read("central_kin") == bytes(ffi.buffer(host)), f"N = {n}"
     assert costs[8] > 3 * costs[2]
+
+
+def test_softarm_image_writes_a_boot_image_a_port_compiles(tmp_path: Path):
+    """`softarm image`: the boot image compiles for the M0+ under -Werror, its state is the
+    RAM (.data, within 8 KB at N_MAX 64) and its tables are const (.rodata); bad options stop
+    with exit 2 and write nothing."""
+    import subprocess
+
+    from hil_sim.cli import main
+    out = tmp_path / "node_image.c"
+    assert main(["image", "--modules", "5", "--index", "3", "--out", str(out)]) == 0
+    obj = tmp_path / "node_image.o"
+    subprocess.run([toolchain.GCC, *toolchain.TARGETS["m0plus"].flags, "-Os", *toolchain.STRICT,
+                    f"-I{toolchain.cfirmware.C_DIR}", "-c", str(out), "-o", str(obj)],
+                   check=True, capture_output=True)
+    sizes = toolchain.section_sizes(obj)
+    assert 0 < sizes[".data"] <= 8192 and sizes[".bss"] == 0
+    assert 0 < sizes[".rodata"] <= 4096
+    bad = tmp_path / "bad.c"
+    assert main(["image", "--modules", "5", "--index", "6", "--out", str(bad)]) == 2
+    assert not bad.exists()

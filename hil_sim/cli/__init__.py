@@ -31,6 +31,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "launch": ("hil_sim.cli.launch", "the whole arm in wall-clock time on python-can buses"),
     "calibrate": ("hil_sim.cli.calibrate", "the --time-scale at which launch holds its rates "
                   "on this machine now"),
+    "image": ("hil_sim.cli.image", "one module's firmware image (config, tables, boot state) "
+              "as C for a microcontroller port"),
 }
 
 
