@@ -8,8 +8,9 @@ Cortex-M0+ or M4F, N = 2..64.
 
 A period's control computation is one kinematic step and ten dynamic steps (K + 10 D): for a
 module, its recorded period replayed on the core (hil_sim/cortexm/workload.py, replay.py;
-Consensus, checked against the host build); for the baseline, its kinematic law over the 3 x 3N
-Jacobian and eq. (14) for all N modules (hil_sim/cortexm/baseline.py). The receive handlers of
+Consensus, checked against the host build; its dynamic tasks include measuring its own pose);
+for the baseline, its kinematic law over the 3 x 3N Jacobian, eq. (14) for all N modules and
+measuring all N poses, ten times (hil_sim/cortexm/baseline.py). The receive handlers of
 a module's period (every frame of the bus: a module hears every tip frame) are listed apart.
 Writes docs/figures/fig3_complexity.png and prints the table with the paper's claim
 (distributed constant, centralized growing with N) checked for each curve: "constant" means

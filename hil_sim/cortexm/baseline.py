@@ -7,7 +7,8 @@ bent as a uniform planar arc of 0.5 rad in total, the target the tip of the 1-ra
 distributed runs of hil_sim/cortexm/workload.py reach; gain 10 1/s, lambda 0.02, the agents'
 period, rate limits and box; every module's DynamicConfig), the dynamic step's inputs (the
 commanded q is the kinematic state's, the measured strains those of q, gravity 9.81 m/s^2
-along each module's axis).
+along each module's axis), and every module's local tip pose, from which the central computer
+measures q as each module does (cc_ik_q24), so that both sides count the same work.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ Q24 = 1 << 24
 Q30 = 1 << 30
 ENTRY_POINTS = ("central_kinematic_step", "central_dynamic_step", "central_kin_cfg",
                 "central_kin", "central_dyn_cfg", "central_dyn", "central_u_meas",
-                "central_g_base")
+                "central_g_base", "cc_ik_q24", "cc_strain_q24", "central_pose_p",
+                "central_pose_r", "central_q_meas")
 
 
 def _arc(n: int, bend_rad: float, phi_rad: float = 0.4) -> np.ndarray:
@@ -72,8 +74,13 @@ def write_image(n: int, path: Path) -> Path:
         lib.cc_strain_q24(*kst.q[3 * i:3 * i + 3], dcfg.module[i].inv_length_q24, u_meas)
         strains += list(u_meas)
     gravity = [0, 0, round(9.81 * Q24)] * n
-    arrays = (f"int32_t central_u_meas[{3 * n}] = {{{', '.join(map(str, strains))}}};\n"
-              f"int32_t central_g_base[{3 * n}] = {{{', '.join(map(str, gravity))}}};")
+    pose_p = [round(v * Q24) for v in np.ravel(kinematics.position(start))]
+    pose_r = [round(v * Q30) for v in np.ravel(kinematics.rotation(start))]
+    arrays = "\n".join(
+        f"int32_t {name}[{len(values)}] = {{{', '.join(map(str, values))}}};"
+        for name, values in (("central_u_meas", strains), ("central_g_base", gravity),
+                             ("central_pose_p", pose_p), ("central_pose_r", pose_r),
+                             ("central_q_meas", [0] * 3 * n)))
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(image.c_source(
         ffi, [("central_kin_cfg", kcfg, True), ("central_kin", kst, False),
@@ -85,18 +92,21 @@ def write_image(n: int, path: Path) -> Path:
 @dataclass(frozen=True)
 class BaselineCost:
     """Instructions of one kinematic step and one dynamic step (means of ``steps``) of the
-    centralized controller for N modules, and the image's sizes."""
+    centralized controller for N modules, of measuring the N modules once (each module's pose
+    to q and strains: cc_ik_q24 and cc_strain_q24, what each module firmware does in its
+    dynamic task), and the image's sizes."""
 
     modules: int
     kinematic: float
     dynamic: float
+    measurement: int
     flash: int
     ram: int
 
     @property
     def per_period(self) -> float:
-        """One 100 Hz period: one kinematic step and ten dynamic steps."""
-        return self.kinematic + 10 * self.dynamic
+        """One 100 Hz period: one kinematic step, ten dynamic steps and ten measurements."""
+        return self.kinematic + 10 * (self.dynamic + self.measurement)
 
 
 def measure(n: int, key: str, folder: Path, steps: int = 5) -> BaselineCost:
@@ -115,6 +125,18 @@ def measure(n: int, key: str, folder: Path, steps: int = 5) -> BaselineCost:
                     sym("central_kin"), sym("central_u_meas"), sym("central_g_base")) != 0:
             raise RuntimeError(f"central_dynamic_step refused N = {n}")
         dynamic += emu.instructions
+    measurement = 0
+    inv_length = round(Q24 / params.MODULE_LENGTH_M)
+    start = _fixed(_arc(n, 0.5))
+    for i in range(n):
+        q_meas = sym("central_q_meas") + 12 * i
+        emu.call("cc_ik_q24", sym("central_pose_p") + 12 * i, sym("central_pose_r") + 36 * i,
+                 start[3 * i + 1], q_meas)
+        measurement += emu.instructions
+        k, phi, s = (int.from_bytes(emu.uc.mem_read(q_meas + 4 * c, 4), "little", signed=True)
+                     for c in range(3))
+        emu.call("cc_strain_q24", k, phi, s, inv_length, sym("central_u_meas") + 12 * i)
+        measurement += emu.instructions
     sizes = toolchain.section_sizes(elf)
-    return BaselineCost(n, kinematic / steps, dynamic / steps,
+    return BaselineCost(n, kinematic / steps, dynamic / steps, measurement,
                         sizes[".text"] + sizes[".rodata"], sizes[".data"] + sizes[".bss"])
