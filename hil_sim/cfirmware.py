@@ -41,8 +41,8 @@ def flags() -> tuple[str, ...]:
 _PROTOTYPE = re.compile(r"^[a-z_0-9 ]+[ *]\w+\([^;]*\);$", re.MULTILINE)
 #: an object-like integer constant (include guards have no value and are left out)
 _CONSTANT = re.compile(r"^#define ([A-Z][A-Z_0-9]*)[ \t]+[^\s/]", re.MULTILINE)
-#: a struct definition at the start of a line, up to its closing ``};``
-_STRUCT = re.compile(r"^struct \w+ \{.*?^\};", re.MULTILINE | re.DOTALL)
+#: a struct (or union) definition at the start of a line, up to its closing ``};``
+_STRUCT = re.compile(r"^(?:struct|union) \w+ \{.*?^\};", re.MULTILINE | re.DOTALL)
 #: a struct type's other name (``typedef struct wide wide_t;``)
 _TYPEDEF = re.compile(r"^typedef struct \w+ \w+;$", re.MULTILINE)
 _INCLUDE = re.compile(r'^#include "([^"]+)"', re.MULTILINE)

@@ -28,11 +28,12 @@ from hil_sim.cimage import Image, frame_bytes
 U32 = 0xFFFFFFFF
 #: C fields without a Python attribute of the same form (set and compared by hand below:
 #: the receive store through hil_sim/cimage.py, the references' frames as ref_guard and
-#: ref_q24, the measurement time as pose_measured_us)
+#: ref_q24, the measurement time as pose_measured_us; the agent's scratch, the family
+#: model's work space, is intermediates only, neither set nor compared)
 ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_port": None,
                                   "rx_store": None, "ref_adopted": None, "ref_pending": None,
                                   "ref_pending_flag": None, "pose_measured_valid": None,
-                                  "pose_measured_us": None}
+                                  "pose_measured_us": None, "scratch": None}
 #: ModuleNode's attributes without a C field of the same name, and where the C holds them
 ELSEWHERE: dict[str, str] = {
     "cfg": "const node_config", "arm_port": "the port", "hil_port": "the port",

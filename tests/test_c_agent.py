@@ -87,6 +87,11 @@ WITH_LEADER_FLAG = ("default_rates", "paper_rates")
 
 # --- the two sides --------------------------------------------------------------------------
 
+#: struct agent_state's C-only fields (copy_to_c's aliases: left as they are): the family
+#: model's work space, the Python's scratch objects family and formation
+C_ONLY: dict[str, str | None] = {"scratch": None}
+
+
 class Twin:
     """The C side: the agent's structs field by field (what hil_sim.cfirmware's copy_to_c and
     copy_from_c do, with the field lists read once: test_the_fast_copies_are_copy_to_c
@@ -96,11 +101,13 @@ class Twin:
         self.lib, self.ffi = core
         self.cfg_fields = self._fields("struct agent_config")
         self.st_fields = self._fields("struct agent_state")
+        #: the bytes of a state but its C-only tail (the scratch: intermediates, not state)
+        self.st_bytes = self.ffi.offsetof("struct agent_state", *C_ONLY)
 
     def _fields(self, name: str) -> list[tuple[str, int]]:
-        """(field, array length or 0) in declaration order."""
+        """(field, array length or 0) in declaration order, the C-only fields left out."""
         return [(f, t.type.length if t.type.kind == "array" else 0)
-                for f, t in self.ffi.typeof(name).fields]
+                for f, t in self.ffi.typeof(name).fields if f not in C_ONLY]
 
     def config(self, cfg: ag.AgentConfig):
         c = self.ffi.new("struct agent_config *")
@@ -144,10 +151,11 @@ class Twin:
     def differing(self, c, st: ag.AgentState) -> list[str]:
         """The fields where the C state and the Python state differ. Fast path: the Python
         state copied into a new struct and compared byte for byte (both zero in the unused
-        slots and the padding); field by field only where that differs or cannot be copied
-        (a Python value beyond the C field)."""
+        slots and the padding; the C-only scratch left out); field by field only where that
+        differs or cannot be copied (a Python value beyond the C field)."""
         try:
-            if self.ffi.buffer(c)[:] == self.ffi.buffer(self.state(st))[:]:
+            end = self.st_bytes
+            if self.ffi.buffer(c)[:end] == self.ffi.buffer(self.state(st))[:end]:
                 return []
         except OverflowError:
             pass
@@ -716,10 +724,12 @@ def test_every_public_function_of_the_agent_is_covered(core):
 
 def test_the_structs_hold_the_python_fields(twin: Twin):
     """struct agent_config has AgentConfig's fields, struct agent_state AgentState's but the
-    two scratch objects, in the Python's order; arrays sized for 64 modules."""
+    two scratch objects, in the Python's order, then the C-only scratch union (the family
+    model's work space, sized for both scratch objects); arrays sized for 64 modules."""
     assert [name for name, _ in twin.cfg_fields] == list(ag.AgentConfig.__slots__)
     assert [name for name, _ in twin.st_fields] == [
         name for name in ag.AgentState.__slots__ if name not in ("family", "formation")]
+    assert [name for name, _ in twin.ffi.typeof("struct agent_state").fields][-1:] == list(C_ONLY)
     cfg = ag.AgentConfig(modules=N_MAX, index=N_MAX)
     st = ag.AgentState(N_MAX)
     lengths = dict(twin.cfg_fields) | dict(twin.st_fields)
@@ -740,14 +750,14 @@ def test_the_fast_copies_are_copy_to_c(twin: Twin):
             c_cfg = twin.ffi.new("struct agent_config *")
             cfirmware.copy_to_c(twin.ffi, c_cfg, cfg)
             c_st = twin.ffi.new("struct agent_state *")
-            cfirmware.copy_to_c(twin.ffi, c_st, st)
+            cfirmware.copy_to_c(twin.ffi, c_st, st, C_ONLY)
             assert twin.ffi.buffer(c_cfg)[:] == twin.ffi.buffer(twin.config(cfg))[:]
             assert twin.ffi.buffer(c_st)[:] == twin.ffi.buffer(twin.state(st))[:]
             back = clone(st)
             for name in vars_of(back):
                 value = getattr(back, name)
                 setattr(back, name, [0] * len(value) if isinstance(value, list) else 0)
-            cfirmware.copy_from_c(twin.ffi, c_st, back)
+            cfirmware.copy_from_c(twin.ffi, c_st, back, C_ONLY)
             assert vars_of(back) == vars_of(st)
 
 

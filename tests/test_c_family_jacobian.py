@@ -10,8 +10,9 @@ safety box (|k| <= 100 1/m, s in [1 mm, 100 m]), arms of 1..64 modules, every st
 (Consensus: alternating 0; Bipartite: 1; Formation: the formation model with the modules'
 reference local tips within s_max and the agent's own damping, either law's).
 
-The C takes no scratch argument (its work space is on its stack: reentrant) and p_ref as a
-pointer to 3 modules int32. One documented difference: the mirrored member (-k, -phi, s) at
+The C takes its scratch as a struct family_scratch / formation_scratch pointer (fresh for
+each call here: the functions read none of it before writing it) and p_ref as a pointer to 3
+modules int32. One documented difference: the mirrored member (-k, -phi, s) at
 k or phi = INT32_MIN, where the Python hands 2^31 to cc_kinematics and the C saturates it
 (checked against the Python with that saturation).
 
@@ -91,7 +92,7 @@ def call_c(core, name: str, inputs: tuple) -> tuple:
 
     if name == "family_jacobian_q24":
         out9, tip3 = new(9), new(3)
-        ret = lib.family_jacobian_q24(*inputs, out9, tip3)
+        ret = lib.family_jacobian_q24(*inputs, ffi.new("struct family_scratch *"), out9, tip3)
         return ret, list(out9), list(tip3)
     if name == "branch_hint_q24":
         p_ref, j = inputs
@@ -100,7 +101,8 @@ def call_c(core, name: str, inputs: tuple) -> tuple:
     k, phi, s, modules, p_ref, damp3 = inputs
     out9, tip3 = new(9), new(3)
     ret = lib.formation_family_jacobian_q24(k, phi, s, modules, new(max(len(p_ref), 1), p_ref),
-                                            new(3, damp3), out9, tip3)
+                                            new(3, damp3), ffi.new("struct formation_scratch *"),
+                                            out9, tip3)
     return ret, list(out9), list(tip3)
 
 

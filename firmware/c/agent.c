@@ -157,11 +157,11 @@ static void family_model(const struct agent_config *cfg, struct agent_state *st,
 {
     if (st->strategy == STRATEGY_FORMATION) {
         formation_family_jacobian_q24(k, phi, s, cfg->modules, st->p_ref, cfg->damp_own_q30,
-                                      st->jfam, st->tip_model);
+                                      &st->scratch.formation, st->jfam, st->tip_model);
     } else {
         family_jacobian_q24(k, phi, s, cfg->modules,
-                            st->strategy == STRATEGY_BIPARTITE ? 1 : 0, st->jfam,
-                            st->tip_model);
+                            st->strategy == STRATEGY_BIPARTITE ? 1 : 0, &st->scratch.family,
+                            st->jfam, st->tip_model);
     }
 }
 

@@ -17,9 +17,11 @@
  * rad/s); rotations Q30; gains Q24; damping terms Q30; q_rem in 2^-48 units; warm_done_sq and
  * warm_settle_sq Q48 (m^2 or normalised). struct agent_config holds AgentConfig's fields
  * (AgentConfig.__slots__, the same names): the floats of its __init__ stay in Python (the
- * config arrives here as integers). struct agent_state holds AgentState's fields but the
- * scratch objects family and formation (family_jacobian.c works on its own stack), arrays
- * sized for AGENT_N_MAX modules (2,136 bytes; nbr_p and p_ref 768 each); the per-module
+ * config arrives here as integers). struct agent_state holds AgentState's fields in their
+ * order but the scratch objects family and formation, which share the C-only union scratch
+ * at its end (the family model's work space: intermediates, not state, never compared nor
+ * copied by the binding), arrays sized for AGENT_N_MAX modules (2,412 bytes; nbr_p and
+ * p_ref 768 each, scratch 276); the per-module
  * flags nbr_fresh and p_ref_fresh are uint8_t (0 stale, any other value fresh, as the
  * Python tests its ints for truth). hil_sim/cfirmware.py's copy_to_c / copy_from_c copy both
  * by field name. Static memory only, no float, no globals: every function is reentrant.
@@ -47,6 +49,8 @@
 #define SOFTARM_AGENT_H
 
 #include <stdint.h>
+
+#include "family_jacobian.h"
 
 #define AGENT_N_MAX 64 /* modules of an arm (N_MAX) */
 #define AGENT_PLAN_SEEDS 8 /* planner: seeds beside the own q (agent.py PLAN_SEEDS) */
@@ -80,6 +84,16 @@ struct agent_config {
     int32_t plan_k0_q24;
     int32_t plan_step_q24;
     int32_t module_len_q24;
+};
+
+/* The leader's family model's work space (the Python's AgentState.family / .formation
+ * scratch objects): one of the two per call, never live across agent_step's calls, so they
+ * share their bytes (276 on Cortex-M0+). Kept here rather than on family_jacobian.c's stack:
+ * the family model is the kinematic task's deepest frame, under which the dynamic task and a
+ * receive interrupt nest. */
+union agent_scratch {
+    struct family_scratch family;
+    struct formation_scratch formation;
 };
 
 struct agent_state {
@@ -120,6 +134,7 @@ struct agent_state {
     int32_t used_neighbours;
     int32_t leader_active;
     int32_t saturated;
+    union agent_scratch scratch; /* C only: the family model's work space (not state) */
 };
 
 void agent_state_init(struct agent_state *st, int32_t modules);

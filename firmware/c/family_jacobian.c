@@ -12,6 +12,15 @@
 #define R30 INT64_C(536870912)
 #define HALF_UNIT INT32_C(8388608) /* 1 << 23: the formation model's half unit vectors */
 
+/* the recursion's arithmetic (int64, many live values) is kept out of the frames that call
+ * cc_kinematics (cc_dls_solve_q24's is deep): a compiler inlining it would put its spills
+ * under those calls */
+#if defined(__GNUC__)
+#define FJ_NOINLINE __attribute__((noinline))
+#else
+#define FJ_NOINLINE
+#endif
+
 /* floor((p0 + p1 + p2 + 2^(n-1)) / 2^n), 1 <= n <= 30, exactly, for |p_i| <= 2^62: each
  * product is split as h 2^n + l with 0 <= l < 2^n, so the sum (up to 3 2^62, as Python's
  * ints form it) is never formed in int64 */
@@ -26,7 +35,7 @@ static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
 /* R (x cross t) = R (0, -t_z, t_y) (Q24): -t_z is 2^31 for t_z = INT32_MIN, which the
  * Python's list holds and linalg3's int32 interface cannot, so the product is formed here
  * (the same sum as mat3_vec_q30_q24) */
-static void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
+static FJ_NOINLINE void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
 {
     int64_t minus_tz = -(int64_t)t3[2];
     int row;
@@ -49,70 +58,73 @@ static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c,
     return ah * xa + ch * xc + (low >> 23);
 }
 
-void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, int32_t out9[9], int32_t tip3[3])
+/* one module of the family recursion (module at distance dist, member 0 or 1): t = p + R t,
+ * D = R D + [J_p + (x cross t) cols] with the member's sign (see firmware/family_jacobian.py) */
+static FJ_NOINLINE void family_step(struct family_scratch *sc, int member, int32_t k, int32_t s)
 {
-    int32_t p2[2][3];
-    int32_t r2[2][9];
-    int32_t j2[2][9];
-    int32_t t[3];
-    int32_t rt[3];
-    int32_t rxt[3];
-    int32_t d[9];
-    int32_t d_next[9];
+    const int32_t *r = sc->r2[member];
+    const int32_t *jp = sc->j2[member];
+    const int32_t *p = sc->p2[member];
+    int32_t *t = sc->t;
+    int32_t *rt = sc->rt;
+    int32_t *rxt = sc->rxt;
+    int32_t *d = sc->d;
+    int32_t *d_next = sc->d_next;
+    int64_t km = member ? -(int64_t)k : (int64_t)k; /* 2^31 for k = INT32_MIN, as Python */
+    int row;
+    mat3_vec_q30_q24(r, t, rt);     /* R t */
+    rot_x_cross(r, t, rxt);         /* R (x cross t) */
+    mat3_mul_q30_qn(r, d, d_next);  /* R D */
+    for (row = 0; row < 3; row++) {
+        int64_t x = rxt[row];
+        int64_t col0 = jp[3 * row] + (((int64_t)s * x + R24) >> 24);
+        int64_t col1;
+        int64_t col2 = jp[3 * row + 2] + ((km * x + R24) >> 24);
+        if (row == 0) {
+            col1 = (int64_t)jp[1] - rt[1];
+        } else if (row == 1) {
+            col1 = (int64_t)jp[4] + rt[0];
+        } else {
+            col1 = jp[7];
+        }
+        if (member) {
+            col0 = -col0;
+            col1 = -col1;
+        }
+        d[3 * row] = sat32(col0 + d_next[3 * row]);
+        d[3 * row + 1] = sat32(col1 + d_next[3 * row + 1]);
+        d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
+    }
+    t[0] = sat32((int64_t)p[0] + rt[0]);
+    t[1] = sat32((int64_t)p[1] + rt[1]);
+    t[2] = sat32((int64_t)p[2] + rt[2]);
+}
+
+void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3])
+{
     int32_t dist;
     int i;
-    cc_tip_q24(k, phi, s, p2[0]);
-    cc_rotation_q30(k, phi, s, r2[0]);
-    cc_jacobian_q24(k, phi, s, j2[0]);
-    cc_tip_q24(neg_sat(k), neg_sat(phi), s, p2[1]);
-    cc_rotation_q30(neg_sat(k), neg_sat(phi), s, r2[1]);
-    cc_jacobian_q24(neg_sat(k), neg_sat(phi), s, j2[1]);
+    cc_tip_q24(k, phi, s, sc->p2[0]);
+    cc_rotation_q30(k, phi, s, sc->r2[0]);
+    cc_jacobian_q24(k, phi, s, sc->j2[0]);
+    cc_tip_q24(neg_sat(k), neg_sat(phi), s, sc->p2[1]);
+    cc_rotation_q30(neg_sat(k), neg_sat(phi), s, sc->r2[1]);
+    cc_jacobian_q24(neg_sat(k), neg_sat(phi), s, sc->j2[1]);
     for (i = 0; i < 9; i++) {
-        d[i] = 0;
+        sc->d[i] = 0;
     }
-    t[0] = 0;
-    t[1] = 0;
-    t[2] = 0;
+    sc->t[0] = 0;
+    sc->t[1] = 0;
+    sc->t[2] = 0;
     for (dist = 0; dist < modules; dist++) {
-        int member = (alternating != 0 && (dist & 1) != 0) ? 1 : 0;
-        const int32_t *r = r2[member];
-        const int32_t *jp = j2[member];
-        const int32_t *p = p2[member];
-        int64_t km = member ? -(int64_t)k : (int64_t)k; /* 2^31 for k = INT32_MIN, as Python */
-        int row;
-        mat3_vec_q30_q24(r, t, rt);     /* R t */
-        rot_x_cross(r, t, rxt);         /* R (x cross t) */
-        mat3_mul_q30_qn(r, d, d_next);  /* R D */
-        for (row = 0; row < 3; row++) {
-            int64_t x = rxt[row];
-            int64_t col0 = jp[3 * row] + (((int64_t)s * x + R24) >> 24);
-            int64_t col1;
-            int64_t col2 = jp[3 * row + 2] + ((km * x + R24) >> 24);
-            if (row == 0) {
-                col1 = (int64_t)jp[1] - rt[1];
-            } else if (row == 1) {
-                col1 = (int64_t)jp[4] + rt[0];
-            } else {
-                col1 = jp[7];
-            }
-            if (member) {
-                col0 = -col0;
-                col1 = -col1;
-            }
-            d[3 * row] = sat32(col0 + d_next[3 * row]);
-            d[3 * row + 1] = sat32(col1 + d_next[3 * row + 1]);
-            d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
-        }
-        t[0] = sat32((int64_t)p[0] + rt[0]);
-        t[1] = sat32((int64_t)p[1] + rt[1]);
-        t[2] = sat32((int64_t)p[2] + rt[2]);
+        family_step(sc, (alternating != 0 && (dist & 1) != 0) ? 1 : 0, k, s);
     }
     for (i = 0; i < 9; i++) {
-        out9[i] = d[i];
+        out9[i] = sc->d[i];
     }
-    tip3[0] = t[0];
-    tip3[1] = t[1];
-    tip3[2] = t[2];
+    tip3[0] = sc->t[0];
+    tip3[1] = sc->t[1];
+    tip3[2] = sc->t[2];
 }
 
 int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t out3[3])
@@ -125,84 +137,38 @@ int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t
     return out3[1];
 }
 
-void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], int32_t out9[9], int32_t tip3[3])
+/* column e of D for module j (kj, sj its k, s Q24): D[:, e] = e_e + M_j x + R_j D [:, e] with
+ * x = J^+ (e_e / 2) in sc->x (half unit: x 2) and R_j D in sc->d_next */
+static FJ_NOINLINE void formation_column(struct formation_scratch *sc, int e, int32_t kj, int32_t sj)
 {
-    static const int32_t free3[3] = {1, 1, 1};
-    int32_t p_n[3];
-    int32_t j_n[9];
-    int32_t p_f[3];
-    int32_t q_f[3];
-    int32_t r_f[9];
-    int32_t t[3];
-    int32_t rt[3];
-    int32_t rxt[3];
-    int32_t d[9];
-    int32_t d_next[9];
-    int32_t unit[3];
-    int32_t x[3];
-    int32_t tmp3[3];
-    int32_t q_h[3];
-    int32_t j;
+    const int32_t *rt = sc->rt;
+    const int32_t *rxt = sc->rxt;
+    const int32_t *x = sc->x;
     int row;
-    int i;
-    cc_tip_q24(k, phi, s, p_n);
-    cc_jacobian_q24(k, phi, s, j_n);
-    t[0] = p_n[0];
-    t[1] = p_n[1];
-    t[2] = p_n[2];
-    for (i = 0; i < 9; i++) {
-        d[i] = (i & 3) == 0 ? Q24_ONE : 0;
-    }
-    /* modules < 2: no module but the leader, the loop (and p_ref) untouched */
-    for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
-        const int32_t *ref_n = p_ref + (ptrdiff_t)3 * (modules - 1);
-        const int32_t *ref_j = p_ref + (ptrdiff_t)3 * j;
-        int32_t hint;
-        int32_t kj;
-        int32_t sj;
-        int c;
-        int e;
-        for (c = 0; c < 3; c++) {
-            p_f[c] = sat32((int64_t)p_n[c] - ref_n[c] + ref_j[c]);
+    for (row = 0; row < 3; row++) {
+        int64_t zrt;
+        int64_t sx = ((int64_t)sj * rxt[row] + R24) >> 24;
+        int64_t kx = ((int64_t)kj * rxt[row] + R24) >> 24;
+        int64_t ident = row == e ? Q24_ONE : 0;
+        if (row == 0) {
+            zrt = -(int64_t)rt[1];
+        } else if (row == 1) {
+            zrt = rt[0];
+        } else {
+            zrt = 0;
         }
-        hint = branch_hint_q24(p_ref, j, tmp3, q_h);
-        cc_ik_position_q24(p_f, hint, q_f);
-        kj = q_f[0];
-        sj = q_f[2];
-        cc_tip_q24(kj, q_f[1], sj, p_f);
-        cc_rotation_q30(kj, q_f[1], sj, r_f);
-        mat3_vec_q30_q24(r_f, t, rt);
-        rot_x_cross(r_f, t, rxt);
-        mat3_mul_q30_qn(r_f, d, d_next); /* R_j D */
-        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range) */
-        for (e = 0; e < 3; e++) {
-            unit[0] = 0;
-            unit[1] = 0;
-            unit[2] = 0;
-            unit[e] = HALF_UNIT;
-            cc_dls_solve_q24(kj, q_f[1], sj, damp3_q30, unit, x, free3);
-            for (row = 0; row < 3; row++) {
-                int64_t zrt;
-                int64_t sx = ((int64_t)sj * rxt[row] + R24) >> 24;
-                int64_t kx = ((int64_t)kj * rxt[row] + R24) >> 24;
-                int64_t ident = row == e ? Q24_ONE : 0;
-                if (row == 0) {
-                    zrt = -(int64_t)rt[1];
-                } else if (row == 1) {
-                    zrt = rt[0];
-                } else {
-                    zrt = 0;
-                }
-                /* x 2: half unit */
-                d[3 * row + e] = sat32(ident + mx_shr23(sx, x[0], zrt, x[1], kx, x[2])
-                                       + d_next[3 * row + e]);
-            }
-        }
-        t[0] = sat32((int64_t)p_f[0] + rt[0]);
-        t[1] = sat32((int64_t)p_f[1] + rt[1]);
-        t[2] = sat32((int64_t)p_f[2] + rt[2]);
+        /* x 2: half unit */
+        sc->d[3 * row + e] = sat32(ident + mx_shr23(sx, x[0], zrt, x[1], kx, x[2])
+                                   + sc->d_next[3 * row + e]);
     }
-    /* J = D J_p,N (Q24 x Q24) */
+}
+
+/* out9 = D J_p,N (Q24 x Q24) */
+static FJ_NOINLINE void formation_product(const struct formation_scratch *sc, int32_t out9[9])
+{
+    const int32_t *d = sc->d;
+    const int32_t *j_n = sc->j_n;
+    int row;
     for (row = 0; row < 3; row++) {
         int32_t a0 = d[3 * row];
         int32_t a1 = d[3 * row + 1];
@@ -213,7 +179,66 @@ void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t mo
                                                (int64_t)a2 * j_n[6 + c], 24));
         }
     }
-    tip3[0] = t[0];
-    tip3[1] = t[1];
-    tip3[2] = t[2];
+}
+
+/* module j of the formation recursion but its columns: its configuration q_f on the hint's
+ * branch, its tip p_f and rotation r_f, R_j t, R_j (x cross t), R_j D (sc->d_next), then
+ * t = p_f + R_j t (the columns read none of t) */
+static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t modules, const int32_t *p_ref, int32_t j)
+{
+    const int32_t *ref_n = p_ref + (ptrdiff_t)3 * (modules - 1);
+    const int32_t *ref_j = p_ref + (ptrdiff_t)3 * j;
+    int32_t *p_f = sc->p_f;
+    int32_t *q_f = sc->q_f;
+    int32_t *t = sc->t;
+    int32_t *rt = sc->rt;
+    int32_t hint;
+    int c;
+    for (c = 0; c < 3; c++) {
+        p_f[c] = sat32((int64_t)sc->p_n[c] - ref_n[c] + ref_j[c]);
+    }
+    hint = branch_hint_q24(p_ref, j, sc->tmp3, sc->q_h);
+    cc_ik_position_q24(p_f, hint, q_f);
+    cc_tip_q24(q_f[0], q_f[1], q_f[2], p_f);
+    cc_rotation_q30(q_f[0], q_f[1], q_f[2], sc->r_f);
+    mat3_vec_q30_q24(sc->r_f, t, rt);
+    rot_x_cross(sc->r_f, t, sc->rxt);
+    mat3_mul_q30_qn(sc->r_f, sc->d, sc->d_next); /* R_j D */
+    t[0] = sat32((int64_t)p_f[0] + rt[0]);
+    t[1] = sat32((int64_t)p_f[1] + rt[1]);
+    t[2] = sat32((int64_t)p_f[2] + rt[2]);
+}
+
+void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], struct formation_scratch *sc, int32_t out9[9], int32_t tip3[3])
+{
+    static const int32_t free3[3] = {1, 1, 1};
+    int32_t *unit = sc->unit;
+    int32_t j;
+    int i;
+    cc_tip_q24(k, phi, s, sc->p_n);
+    cc_jacobian_q24(k, phi, s, sc->j_n);
+    sc->t[0] = sc->p_n[0];
+    sc->t[1] = sc->p_n[1];
+    sc->t[2] = sc->p_n[2];
+    for (i = 0; i < 9; i++) {
+        sc->d[i] = (i & 3) == 0 ? Q24_ONE : 0;
+    }
+    /* modules < 2: no module but the leader, the loop (and p_ref) untouched */
+    for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
+        int e;
+        formation_module(sc, modules, p_ref, j);
+        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range) */
+        for (e = 0; e < 3; e++) {
+            unit[0] = 0;
+            unit[1] = 0;
+            unit[2] = 0;
+            unit[e] = HALF_UNIT;
+            cc_dls_solve_q24(sc->q_f[0], sc->q_f[1], sc->q_f[2], damp3_q30, unit, sc->x, free3);
+            formation_column(sc, e, sc->q_f[0], sc->q_f[2]);
+        }
+    }
+    formation_product(sc, out9);
+    tip3[0] = sc->t[0];
+    tip3[1] = sc->t[1];
+    tip3[2] = sc->t[2];
 }

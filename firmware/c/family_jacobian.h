@@ -2,10 +2,13 @@
  * firmware/family_jacobian.py (the recursion is in its docstring).
  *
  * q = [k, phi, s] Q24; out9 the world tip Jacobian d tip / d q (row-major, Q24), tip3 the
- * family arm's tip (Q24 m). The Python's FamilyScratch / FormationScratch arguments have no
- * C counterpart: the work space is the function's own stack arrays (about 70 int32_t), so
- * the functions are static and reentrant, no malloc, no float. The other arguments keep the
- * Python's names and order. p_ref holds 3 modules int32_t (the modules' reference local
+ * family arm's tip (Q24 m). The Python's FamilyScratch / FormationScratch arguments are the
+ * caller's struct family_scratch / struct formation_scratch (about 70 int32_t each, in the
+ * caller's static memory: the agent keeps one in struct agent_state), so the functions keep
+ * only a few words on the stack (the deep frames of the leader's kinematic task once; see
+ * docs/porting.md) and are reentrant for distinct scratch, no malloc, no float. The scratch
+ * holds intermediates only: nothing in it is read before it is written in the same call. The
+ * arguments keep the Python's names and order. p_ref holds 3 modules int32_t (the modules' reference local
  * tips, Q24; modules <= FAMILY_N_MAX in the firmware); branch_hint_q24 reads p_ref[3 j ..
  * 3 j + 2] (0 <= j < modules) and writes in3 and out3 as the Python does.
  *
@@ -21,8 +24,42 @@
 
 #define FAMILY_N_MAX 64 /* modules of an arm (N_MAX) */
 
-void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, int32_t out9[9], int32_t tip3[3]);
+/* family_jacobian_q24's work space: the two members' tips p2 (Q24 m), rotations r2 (Q30),
+ * Jacobians j2 (Q24); the running tip t, R t, R (x cross t) (Q24 m); D and R D (Q24) */
+struct family_scratch {
+    int32_t p2[2][3];
+    int32_t r2[2][9];
+    int32_t j2[2][9];
+    int32_t t[3];
+    int32_t rt[3];
+    int32_t rxt[3];
+    int32_t d[9];
+    int32_t d_next[9];
+};
+
+/* formation_family_jacobian_q24's work space: the leader's tip p_n (Q24 m) and Jacobian j_n
+ * (Q24); module j's tip p_f (Q24 m), configuration q_f (Q24) and rotation r_f (Q30); t, rt,
+ * rxt, d, d_next as in struct family_scratch; the half unit vector unit and its solve x
+ * (Q24); the branch hint's in / out tmp3, q_h (Q24) */
+struct formation_scratch {
+    int32_t p_n[3];
+    int32_t j_n[9];
+    int32_t p_f[3];
+    int32_t q_f[3];
+    int32_t r_f[9];
+    int32_t t[3];
+    int32_t rt[3];
+    int32_t rxt[3];
+    int32_t d[9];
+    int32_t d_next[9];
+    int32_t unit[3];
+    int32_t x[3];
+    int32_t tmp3[3];
+    int32_t q_h[3];
+};
+
+void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3]);
 int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t out3[3]);
-void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], int32_t out9[9], int32_t tip3[3]);
+void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], struct formation_scratch *sc, int32_t out9[9], int32_t tip3[3]);
 
 #endif

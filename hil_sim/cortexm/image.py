@@ -51,6 +51,13 @@ class _Writer:
                       for name, f in ctype.fields]
             written = [f".{name} = {text}" for name, text in fields if text is not None]
             return "{" + ", ".join(written) + "}" if written else None
+        if ctype.kind == "union":
+            # through its first member as large as the union (every byte written; C99's
+            # designated initialiser of one member)
+            name, member = next((n, f) for n, f in ctype.fields
+                                if self.ffi.sizeof(f.type) == self.ffi.sizeof(ctype))
+            text = self.value(member.type, getattr(value, name), f"{where}.{name}")
+            return "{" + f".{name} = {text}" + "}" if text is not None else None
         if ctype.kind == "array":
             items = [(k, self.value(ctype.item, value[k], f"{where}[{k}]"))
                      for k in range(len(value))]

@@ -30,6 +30,8 @@ int main(int argc, char **argv)
     int32_t out3[3];
     int32_t out9[9];
     int32_t tip3[3];
+    struct family_scratch family;
+    struct formation_scratch formation;
     for (n = 0; n < rounds; n++) {
         int32_t k = next_not_min();
         int32_t phi = next_not_min();
@@ -37,7 +39,7 @@ int main(int argc, char **argv)
         int32_t modules = (int32_t)(next_u64() % 67u) - 2;
         int32_t alternating = next_value();
         int32_t j;
-        family_jacobian_q24(k, phi, s, modules, alternating, out9, tip3);
+        family_jacobian_q24(k, phi, s, modules, alternating, &family, out9, tip3);
         sum += sum_of(out9, 9) + sum_of(tip3, 3);
         fill(p_ref, 3 * FAMILY_N_MAX);
         j = (int32_t)(next_u64() % FAMILY_N_MAX);
@@ -48,7 +50,7 @@ int main(int argc, char **argv)
         if (next_u64() % 8u == 0) {
             modules = FAMILY_N_MAX;
         }
-        formation_family_jacobian_q24(k, phi, s, modules, p_ref, damp3, out9, tip3);
+        formation_family_jacobian_q24(k, phi, s, modules, p_ref, damp3, &formation, out9, tip3);
         sum += sum_of(out9, 9) + sum_of(tip3, 3);
     }
     printf("%llu\n", (unsigned long long)sum);
