@@ -10,13 +10,21 @@
 #include "fixmath.h"
 #include "linalg3.h"
 
+/* the handlers' and the measurement's work stays in their own frames, out of the tasks'
+ * frames under which the agent's deep calls run and the interrupts nest */
+#if defined(__GNUC__)
+#define NODE_NOINLINE __attribute__((noinline))
+#else
+#define NODE_NOINLINE
+#endif
+
 static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
 {
     return (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y) + (uint64_t)((int64_t)z * z);
 }
 
 /* --- receive ------------------------------------------------------------------------------ */
-static void on_command(struct module_node *node, const int32_t *raw)
+static NODE_NOINLINE void on_command(struct module_node *node, const int32_t *raw)
 {
     int32_t can_id = rx_checker_slot_id(&node->arm_rx, node->slots->slot_command);
     if (raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
@@ -31,7 +39,7 @@ static void on_command(struct module_node *node, const int32_t *raw)
     node->flags_rx = raw[5] != node->cfg->modules ? FAULT_CONFIG : 0;
 }
 
-static void on_target(struct module_node *node, const int32_t *raw)
+static NODE_NOINLINE void on_target(struct module_node *node, const int32_t *raw)
 {
     int32_t *guard = node->target_guard;
     int32_t *fx = node->fx_rx;
@@ -70,7 +78,7 @@ static void on_target(struct module_node *node, const int32_t *raw)
 /* command_guard.c's state of module j + 1's reference (the adopted values, 1 once adopted,
  * the pending values, 1 while pending: firmware/command_guard.py), which the node keeps as
  * the two frames that carried the values and the two flags */
-static void ref_guard_of(const struct module_node *node, int32_t j, const struct frame_codec *codec, int32_t *guard)
+static NODE_NOINLINE void ref_guard_of(const struct module_node *node, int32_t j, const struct frame_codec *codec, int32_t *guard)
 {
     int32_t raw[CODEC_SIGNALS_MAX];
     int32_t k;
@@ -91,7 +99,7 @@ static void ref_guard_of(const struct module_node *node, int32_t j, const struct
  * on its state unpacked on the stack; what it changes goes back into the frames: a value
  * that becomes pending is this frame's (confirm_raw), an adopted one the pending one, which
  * confirm_raw has just found equal to this frame's. */
-static void on_reference(struct module_node *node, int32_t slot, const uint8_t *frame, const int32_t *raw)
+static NODE_NOINLINE void on_reference(struct module_node *node, int32_t slot, const uint8_t *frame, const int32_t *raw)
 {
     const struct frame_codec *codec = rx_checker_codec(&node->arm_rx, slot);
     int32_t j = rx_checker_slot_module(&node->arm_rx, slot) - 1;
@@ -165,7 +173,7 @@ static void resync(struct module_node *node)
 
 /* Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now. The caller
  * holds the dynamic task masked; fx and raw are the calling context's scratch. */
-static int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
+static NODE_NOINLINE int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
 {
     const struct rx_checker *rx = &node->hil_rx;
     const struct rx_store *store = &node->rx_store;
@@ -242,7 +250,7 @@ int32_t node_fault_flags(const struct module_node *node)
 }
 
 /* --- tasks -------------------------------------------------------------------------------- */
-static int32_t take_command(struct module_node *node)
+static NODE_NOINLINE int32_t take_command(struct module_node *node)
 {
     uint32_t seq;
     int32_t mode;
@@ -259,7 +267,7 @@ static int32_t take_command(struct module_node *node)
     return mode;
 }
 
-static int32_t take_target(struct module_node *node)
+static NODE_NOINLINE int32_t take_target(struct module_node *node)
 {
     struct agent_state *st = &node->agent;
     uint32_t seq;
@@ -274,7 +282,7 @@ static int32_t take_target(struct module_node *node)
     return valid;
 }
 
-static int32_t take_reference(struct module_node *node, int32_t j)
+static NODE_NOINLINE int32_t take_reference(struct module_node *node, int32_t j)
 {
     struct agent_state *st = &node->agent;
     const struct frame_codec *codec = rx_checker_codec(&node->arm_rx, node->slots->slot_ref[j]);
@@ -302,7 +310,7 @@ static int32_t take_reference(struct module_node *node, int32_t j)
 }
 
 /* Fresh neighbour tips, references, tracker and target into the agent. */
-static void gather(struct module_node *node, uint32_t now_us)
+static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
 {
     const struct rx_checker *rx = &node->arm_rx;
     const struct rx_store *store = &node->rx_store;
