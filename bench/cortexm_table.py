@@ -29,6 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from hil_sim.cortexm import elf as elf_reader
 from hil_sim.cortexm import preempt, replay, toolchain, workload
 
 #: cycles per instruction assumed for the load column (docs/porting.md, "CPU load")
@@ -73,13 +74,15 @@ def main(argv: list[str] | None = None) -> int:
     n_max = max(args.modules)
     for key in args.cores:
         target = toolchain.TARGETS[key]
-        sizes = toolchain.section_sizes(replay.build(
-            record(workload.Arm.reachable(n_max, n_max)), key, folder,
-            f"size_{n_max}"))
+        elf = replay.build(record(workload.Arm.reachable(n_max, n_max)), key, folder,
+                           f"size_{n_max}")
+        sizes = toolchain.section_sizes(elf)
+        node_bytes = elf_reader.read(elf).symbols["node"].size
         print(f"\n## {target.name} ({target.clock_hz / 1e6:.0f} MHz, CPI bound "
               f"{CPI_BOUND[key]})")
         print(f"flash (text + rodata) {sizes['.text'] + sizes['.rodata']} B, RAM (data + bss) "
-              f"{sizes['.data'] + sizes['.bss']} B, leader image at N = {n_max}")
+              f"{sizes['.data'] + sizes['.bss']} B, of which the module's state (node) "
+              f"{node_bytes} B and the emulator's port the rest; leader image at N = {n_max}")
         print("\n| N | strategy | law | role | K instr | D instr (mean / max) | R instr | "
               "stack B | load % |")
         print("|---|---|---|---|---|---|---|---|---|")
