@@ -28,6 +28,8 @@ import random
 from collections import Counter
 from dataclasses import dataclass, field
 
+from unicorn.arm_const import UC_ARM_REG_PC
+
 from hil_sim.cortexm.emulator import EXCEPTION_FRAME_BYTES
 from hil_sim.cortexm.replay import NodeOnCore
 from hil_sim.cortexm.workload import Call, Period
@@ -73,6 +75,7 @@ class Preemption:
         self.k_length = self._length(self.kinematic)
         self.d_length = self._length(self.dynamic)
         self._serial: dict[int, dict[Outcome, str]] = {}
+        self._unmask_pc = -1
         #: instructions of K1 (the kinematic task to the end of its masked section)
         self.k1_length = self._unmask_point()
         self.deepest = 0
@@ -90,18 +93,39 @@ class Preemption:
                 tuple(f for f in sent if f[0] == 1))
 
     def _unmask_point(self) -> int:
-        """Instructions of K1: the kinematic task stepped until its critical section ends."""
+        """Instructions of K1 (the kinematic task until its critical section ends), in the
+        units of ``emu.resume(count)``. Single steps find the unmask, but a step and a counted
+        run disagree on a Thumb-2 IT block (a step takes the IT instruction with the one it
+        conditions), so a step count runs ahead of a counted run's by one per IT passed: the
+        count starts at the steps and grows by the steps still missing after a counted run
+        from the start, until none are (each step adds at least one counted instruction, so
+        it never passes the unmask)."""
+        count = self._steps_to_unmask(0)
+        while True:
+            missing = self._steps_to_unmask(count)
+            if missing == 0:
+                return count
+            count += missing
+
+    def _steps_to_unmask(self, count: int) -> int:
+        """Single steps from ``count`` counted instructions into the kinematic task (0: its
+        start) to the first boundary after its critical section; 0 if it is there."""
         emu = self.emu
         emu.restore_ram(self.start)
         emu.prepare(KINEMATIC, self.core.args(self.kinematic))
-        count, was_masked = 0, False
+        if count > 0 and emu.resume(count):
+            raise RuntimeError("the kinematic task ended before its unmask")
+        if count > 0 and not self._masked() and emu.uc.reg_read(UC_ARM_REG_PC) == self._unmask_pc:
+            return 0
+        steps, was_masked = 0, self._masked()
         while True:
             if emu.resume(1):
                 raise RuntimeError("the kinematic task never masked the dynamic task")
-            count += 1
+            steps += 1
             masked = self._masked()
             if was_masked and not masked:
-                return count
+                self._unmask_pc = emu.uc.reg_read(UC_ARM_REG_PC)
+                return steps
             was_masked = masked
 
     def serial(self, frame: int) -> dict[Outcome, str]:
