@@ -132,32 +132,53 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
 
-/* number of significant bits of x (0 for 0) */
-static int bit_length_u64(uint64_t x)
-{
-    int bits = 0;
-    while (x != 0u) {
-        x >>= 1;
-        bits++;
-    }
-    return bits;
-}
-
+/* floor(sqrt(x)) exactly, digit by digit (two bits of x per root bit, no division): the
+ * invariant is rem = x' - root^2 <= 2 root for the bits x' of x taken so far, so after
+ * k pairs root < 2^k and the next 4 rem + 3 < 2^(k+3). The first 30 pairs (16 of the high
+ * word, 14 of the low one) thus run in 32-bit arithmetic, the last two with a 64-bit
+ * remainder. The same result as the Python's Newton iteration (both are the exact integer
+ * square root). */
 uint64_t isqrt_u64(uint64_t x)
 {
-    uint64_t r;
-    uint64_t next;
-    if (x == 0u) {
-        return 0u;
+    uint32_t hi = (uint32_t)(x >> 32);
+    uint32_t lo = (uint32_t)x;
+    uint32_t root = 0u;
+    uint32_t rem32 = 0u;
+    uint64_t rem;
+    int i = 16;
+    while (i > 0 && hi < (UINT32_C(1) << 30)) { /* leading zero pairs of hi */
+        hi <<= 2;
+        i--;
     }
-    r = UINT64_C(1) << ((bit_length_u64(x) + 1) >> 1);
-    for (;;) {
-        next = (r + x / r) >> 1;
-        if (next >= r) {
-            return r;
+    for (; i > 0; i--) {
+        rem32 = (rem32 << 2) | (hi >> 30);
+        hi <<= 2;
+        root <<= 1;
+        if (rem32 > 2u * root) { /* rem >= 2 root + 1: the root bit is 1 */
+            rem32 -= 2u * root + 1u;
+            root++;
         }
-        r = next;
     }
+    for (i = 14; i > 0; i--) {
+        rem32 = (rem32 << 2) | (lo >> 30);
+        lo <<= 2;
+        root <<= 1;
+        if (rem32 > 2u * root) {
+            rem32 -= 2u * root + 1u;
+            root++;
+        }
+    }
+    rem = rem32;
+    for (i = 2; i > 0; i--) {
+        rem = (rem << 2) | (lo >> 30);
+        lo <<= 2;
+        root <<= 1;
+        if (rem > 2u * (uint64_t)root) {
+            rem -= 2u * (uint64_t)root + 1u;
+            root++;
+        }
+    }
+    return root;
 }
 
 int32_t q24_sqrt(int32_t x)
@@ -200,13 +221,24 @@ static int64_t cos_poly_q30(int64_t r)
     return (int64_t)Q30_ONE + ((r2 * t + HALF_Q30) >> 30);
 }
 
-/* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only) */
+/* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only).
+ * n = floor((|angle| 2^16 + H / 2) / H) with H = HALF_PI_Q40 exactly: a 32-bit estimate
+ * (|angle| 2^-12 2608 2^-24 = |angle| / (pi/2 2^24), off by at most one) corrected until
+ * 0 <= t < H for t = |angle| 2^16 + H / 2 - n H; n <= 82. */
 static int quadrant_reduce(int32_t angle_q24, int64_t *r_q30)
 {
-    int64_t mag = (int64_t)(magnitude_u64(angle_q24) << 16); /* Q40, < 2^47 */
-    int64_t n = (mag + (HALF_PI_Q40 >> 1)) / HALF_PI_Q40;     /* both positive: floor */
-    int64_t rem = mag - n * HALF_PI_Q40;
-    *r_q30 = (rem + 512) >> 10;
+    uint32_t mag_q24 = (uint32_t)magnitude_u64(angle_q24);
+    int32_t n = (int32_t)(((mag_q24 >> 12) * 2608u) >> 24);
+    int64_t t = ((int64_t)mag_q24 << 16) + (HALF_PI_Q40 >> 1) - n * HALF_PI_Q40;
+    while (t < 0) {
+        t += HALF_PI_Q40;
+        n--;
+    }
+    while (t >= HALF_PI_Q40) {
+        t -= HALF_PI_Q40;
+        n++;
+    }
+    *r_q30 = (t - (HALF_PI_Q40 >> 1) + 512) >> 10;
     return (int)(n & 3);
 }
 
@@ -270,16 +302,21 @@ int32_t q24_cos_q30(int32_t angle_q24)
     return c;
 }
 
+/* The CORDIC runs in int32: after the normalisation |x|, |y| < 2^29, the rotations grow the
+ * vector by at most the CORDIC gain 1.65 (plus one unit per floor shift), so every xv, yv
+ * stays below 2^30.3; the sum of the table is below 2^30. The int64 Python's values are the
+ * same. */
 int32_t atan2_q29(int64_t y, int64_t x)
 {
     uint64_t ax;
     uint64_t ay;
     uint64_t big;
     int shift = 0;
-    int64_t xv;
-    int64_t yv;
+    int32_t xv;
+    int32_t yv;
     int64_t angle = 0;
-    int64_t x_next;
+    int32_t turn = 0;
+    int32_t x_next;
     int i;
     if (y == 0) {
         return x < 0 ? PI_Q29 : 0;
@@ -298,12 +335,12 @@ int32_t atan2_q29(int64_t y, int64_t x)
         big >>= 1;
         shift--;
     }
-    if (shift >= 0) {
-        xv = x * (INT64_C(1) << shift); /* |x| 2^shift < 2^29 */
-        yv = y * (INT64_C(1) << shift);
+    if (shift >= 0) { /* |x| 2^shift < 2^29 */
+        xv = (int32_t)x * (INT32_C(1) << shift);
+        yv = (int32_t)y * (INT32_C(1) << shift);
     } else {
-        xv = x >> -shift;
-        yv = y >> -shift;
+        xv = (int32_t)(x >> -shift);
+        yv = (int32_t)(y >> -shift);
     }
     if (xv < 0) { /* rotate by +-pi into the right half plane */
         angle = yv >= 0 ? PI_Q29 : -PI_Q29;
@@ -314,14 +351,15 @@ int32_t atan2_q29(int64_t y, int64_t x)
         if (yv > 0) {
             x_next = xv + (yv >> i);
             yv = yv - (xv >> i);
-            angle += cordic_atan_q29[i];
+            turn += cordic_atan_q29[i];
         } else {
             x_next = xv - (yv >> i);
             yv = yv + (xv >> i);
-            angle -= cordic_atan_q29[i];
+            turn -= cordic_atan_q29[i];
         }
         xv = x_next;
     }
+    angle += turn;
     if (angle > PI_Q29) {
         angle -= 2 * (int64_t)PI_Q29;
     } else if (angle <= -(int64_t)PI_Q29) {
