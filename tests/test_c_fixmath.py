@@ -117,6 +117,18 @@ def test_sin_and_cos_in_one_call_are_the_two_functions(lib):
         assert [s[0], c[0]] == pair == [fm.q24_sin_q30(angle), fm.q24_cos_q30(angle)], angle
 
 
+def test_the_32x32_products_are_exact(lib):
+    """mul_i32_halves (Cortex-M0+'s product from 16-bit halves, no Python twin: Python's a * b
+    is the reference) and mul_i32 (the target's choice) on the edges and random int32s."""
+    rng = random.Random(32)
+    edges = [*I32, 1 << 16, -(1 << 16), (1 << 16) - 1, -(1 << 16) + 1, 1 << 15, -(1 << 15)]
+    pairs = [(a, b) for a in edges for b in edges]
+    pairs += [(i32(rng), i32(rng)) for _ in range(SAMPLES)]
+    bad = [(a, b) for a, b in pairs
+           if not lib.mul_i32_halves(a, b) == lib.mul_i32(a, b) == a * b]
+    assert bad == [], bad[:3]
+
+
 def test_the_check_sees_a_difference(lib, monkeypatch):
     """The comparison is not vacuous: a Python primitive off by one LSB is caught."""
     monkeypatch.setattr(fm, "q24_mul", lambda a, b: fm.sat32(((a * b + 8388608) >> 24) + 1))

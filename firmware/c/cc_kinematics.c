@@ -78,23 +78,25 @@ static int64_t wrap_angle_i64(int64_t a)
 
 /* --- the module's kinematics ------------------------------------------------------------ */
 
-/* c0 + c1 u + c2 u^2 + c3 u^3 + c4 u^4 in Q30 (Horner), u in Q30 (0 <= u < 2^28 here) */
+/* c0 + c1 u + c2 u^2 + c3 u^3 + c4 u^4 in Q30 (Horner), u in Q30 (0 <= u < 2^28 here, every
+ * t below 2^30: each product is one of two int32 values) */
 static int64_t poly4_q30(const int32_t c[5], int64_t u)
 {
+    int32_t u32 = (int32_t)u;
     int64_t t = c[4];
-    t = c[3] + ((u * t + R30) >> 30);
-    t = c[2] + ((u * t + R30) >> 30);
-    t = c[1] + ((u * t + R30) >> 30);
-    return c[0] + ((u * t + R30) >> 30);
+    t = c[3] + ((mul_i32(u32, (int32_t)t) + R30) >> 30);
+    t = c[2] + ((mul_i32(u32, (int32_t)t) + R30) >> 30);
+    t = c[1] + ((mul_i32(u32, (int32_t)t) + R30) >> 30);
+    return c[0] + ((mul_i32(u32, (int32_t)t) + R30) >> 30);
 }
 
 static int in_series(int32_t theta) { return -SERIES_LIMIT_Q24 < theta && theta < SERIES_LIMIT_Q24; }
 
-/* theta 2^6 (Q30) and its square (Q30) for the series branch, |theta| < 0.5 */
+/* theta 2^6 (Q30, below 2^29) and its square (Q30) for the series branch, |theta| < 0.5 */
 static int64_t series_u(int32_t theta, int64_t *t)
 {
     *t = (int64_t)theta * 64;
-    return (*t * *t + R30) >> 30;
+    return (mul_i32((int32_t)*t, (int32_t)*t) + R30) >> 30;
 }
 
 int32_t cc_f1_q30(int32_t theta, int32_t sin_q30, int32_t cos_q30)
@@ -103,7 +105,7 @@ int32_t cc_f1_q30(int32_t theta, int32_t sin_q30, int32_t cos_q30)
     (void)sin_q30;
     if (in_series(theta)) {
         int64_t u = series_u(theta, &t);
-        return (int32_t)((t * poly4_q30(F1, u) + R30) >> 30);
+        return (int32_t)((mul_i32((int32_t)t, (int32_t)poly4_q30(F1, u)) + R30) >> 30);
     }
     return div_q_i64((int64_t)Q30_ONE - cos_q30, theta, 24);
 }
@@ -132,12 +134,12 @@ int32_t cc_f2p_q30(int32_t theta, int32_t cos_q30, int32_t f2_q30)
     int64_t t;
     if (in_series(theta)) {
         int64_t u = series_u(theta, &t);
-        return (int32_t)((t * poly4_q30(F2P, u) + R30) >> 30);
+        return (int32_t)((mul_i32((int32_t)t, (int32_t)poly4_q30(F2P, u)) + R30) >> 30);
     }
     return div_q_i64((int64_t)cos_q30 - f2_q30, theta, 24);
 }
 
-int32_t cc_theta_q24(int32_t k, int32_t s) { return sat32(((int64_t)k * s + R24) >> 24); }
+int32_t cc_theta_q24(int32_t k, int32_t s) { return sat32((mul_i32(k, s) + R24) >> 24); }
 
 void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3])
 {
@@ -288,8 +290,8 @@ static void arc_from_chord(const int32_t p3[3], int32_t theta, int32_t phi, int3
     int32_t s;
     q24_sin_cos_q30(half, &sh, &ch);
     g = cc_f2_q30(half, sh, ch); /* chord / arc */
-    chord = isqrt_u64((uint64_t)((int64_t)p3[0] * p3[0]) + (uint64_t)((int64_t)p3[1] * p3[1])
-                      + (uint64_t)((int64_t)p3[2] * p3[2])); /* < 2^32 */
+    chord = isqrt_u64((uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1])
+                      + (uint64_t)mul_i32(p3[2], p3[2])); /* < 2^32 */
     s = div_q_i64((int64_t)chord, g, 30);
     out3[0] = div_q(theta, s, 24);
     out3[1] = phi;
@@ -301,7 +303,7 @@ int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, in
     int64_t a = r9[2];              /* sin(theta) sin(phi) */
     int64_t b = -(int64_t)r9[5];    /* sin(theta) cos(phi) */
     int64_t cz = r9[8];             /* cos(theta) */
-    uint64_t sin_abs = isqrt_u64((uint64_t)(a * a) + (uint64_t)(b * b)); /* Q30 */
+    uint64_t sin_abs = isqrt_u64((uint64_t)mul_i32(r9[2], r9[2]) + (uint64_t)mul_i32(r9[5], r9[5])); /* Q30 */
     int32_t status = IK_OK;
     int32_t theta;
     int32_t phi;
@@ -310,7 +312,7 @@ int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, in
         int32_t cp;
         phi = wrap_angle_q24(phi_hint);
         q24_sin_cos_q30(phi, &sp, &cp);
-        theta = atan2_q24((a * sp + b * cp + R30) >> 30, cz); /* sin(theta) cos(dphi) */
+        theta = atan2_q24((mul_i32(r9[2], sp) - mul_i32(r9[5], cp) + R30) >> 30, cz); /* a sp + b cp */
         status = IK_STRAIGHT;
     } else {
         theta = atan2_q24((int64_t)sin_abs, cz);
@@ -326,8 +328,7 @@ int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, in
 
 int32_t cc_ik_position_q24(const int32_t p3[3], int32_t phi_hint, int32_t out3[3])
 {
-    uint64_t radial = isqrt_u64((uint64_t)((int64_t)p3[0] * p3[0])
-                                + (uint64_t)((int64_t)p3[1] * p3[1]));
+    uint64_t radial = isqrt_u64((uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1]));
     int32_t theta = atan2_q24((int64_t)radial, p3[2]) * 2; /* |atan2| <= pi */
     int32_t status = IK_OK;
     int32_t phi;

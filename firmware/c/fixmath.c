@@ -36,6 +36,42 @@ int32_t sat32(int64_t x)
     return (int32_t)x;
 }
 
+/* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
+ * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
+ * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
+ * products m = ah bl, al bh fit int32; each m = mh 2^16 + ml (mh = m >> 16, 0 <= ml < 2^16)
+ * and a b = (ah bh + m1h + m2h) 2^32 + (m1l + m2l) 2^16 + al bl, whose high word
+ * floor(a b / 2^32) fits int32 (|a b| <= 2^62) */
+static int64_t mul_halves(int32_t a, int32_t b)
+{
+    int32_t ah = a >> 16;
+    uint32_t al = (uint32_t)a & 0xFFFFu;
+    int32_t bh = b >> 16;
+    uint32_t bl = (uint32_t)b & 0xFFFFu;
+    int32_t m1 = ah * (int32_t)bl;
+    int32_t m2 = (int32_t)al * bh;
+    uint32_t lo = al * bl;
+    uint32_t mid = ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu); /* < 2^17 */
+    uint32_t sum = lo + (mid << 16);
+    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16)
+                 + (sum < lo ? 1 : 0);
+    return (int64_t)hi * INT64_C(4294967296) + sum;
+}
+
+/* the same on every target (the host tests it) */
+int64_t mul_i32_halves(int32_t a, int32_t b) { return mul_halves(a, b); }
+
+/* a b exactly for int32 a and b: mul_i32_halves on ARMv6-M (no 32x32->64 multiply), the
+ * compiler's product (one SMULL on the M4F) elsewhere */
+int64_t mul_i32(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mul_halves(a, b);
+#else
+    return (int64_t)a * b;
+#endif
+}
+
 int32_t add_sat(int32_t a, int32_t b) { return sat32((int64_t)a + b); }
 
 int32_t sub_sat(int32_t a, int32_t b) { return sat32((int64_t)a - b); }
@@ -72,12 +108,12 @@ int32_t shl_sat(int32_t x, int n)
 
 int32_t mul_q(int32_t a, int32_t b, int n)
 {
-    return sat32(((int64_t)a * b + (INT64_C(1) << (n - 1))) >> n);
+    return sat32((mul_i32(a, b) + (INT64_C(1) << (n - 1))) >> n);
 }
 
-int32_t q24_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + INT64_C(8388608)) >> 24); }
+int32_t q24_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + INT64_C(8388608)) >> 24); }
 
-int32_t q30_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + HALF_Q30) >> 30); }
+int32_t q30_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + HALF_Q30) >> 30); }
 
 /* magnitude of an int64 as uint64 (|INT64_MIN| = 2^63 included) */
 static uint64_t magnitude_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
@@ -197,28 +233,32 @@ int32_t q30_sqrt(int32_t x)
     return sat32((int64_t)((isqrt_u64((uint64_t)x << 32) + 1u) >> 1)); /* Q62 -> Q31 -> Q30 */
 }
 
-/* sin(r) for |r| <= pi/4, Q30 in and out (Horner, int64 intermediates) */
+/* (a b + 2^29) >> 30 for |a|, |b| < 2^31 */
+static int64_t q30_mul_i64(int64_t a, int64_t b) { return (mul_i32((int32_t)a, (int32_t)b) + HALF_Q30) >> 30; }
+
+/* sin(r) for |r| <= pi/4, Q30 in and out (Horner; |r| < 2^30 and every t, r2 below 2^30, so
+ * each product is one of two int32 values) */
 static int64_t sin_poly_q30(int64_t r)
 {
-    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t r2 = q30_mul_i64(r, r);
     int64_t t = SIN_C9;
-    t = SIN_C7 + ((r2 * t + HALF_Q30) >> 30);
-    t = SIN_C5 + ((r2 * t + HALF_Q30) >> 30);
-    t = SIN_C3 + ((r2 * t + HALF_Q30) >> 30);
-    t = (r2 * t + HALF_Q30) >> 30;
-    return r + ((r * t + HALF_Q30) >> 30);
+    t = SIN_C7 + q30_mul_i64(r2, t);
+    t = SIN_C5 + q30_mul_i64(r2, t);
+    t = SIN_C3 + q30_mul_i64(r2, t);
+    t = q30_mul_i64(r2, t);
+    return r + q30_mul_i64(r, t);
 }
 
-/* cos(r) for |r| <= pi/4, Q30 in and out */
+/* cos(r) for |r| <= pi/4, Q30 in and out (the same bounds) */
 static int64_t cos_poly_q30(int64_t r)
 {
-    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t r2 = q30_mul_i64(r, r);
     int64_t t = COS_C10;
-    t = COS_C8 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C6 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C4 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C2 + ((r2 * t + HALF_Q30) >> 30);
-    return (int64_t)Q30_ONE + ((r2 * t + HALF_Q30) >> 30);
+    t = COS_C8 + q30_mul_i64(r2, t);
+    t = COS_C6 + q30_mul_i64(r2, t);
+    t = COS_C4 + q30_mul_i64(r2, t);
+    t = COS_C2 + q30_mul_i64(r2, t);
+    return (int64_t)Q30_ONE + q30_mul_i64(r2, t);
 }
 
 /* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only).
@@ -372,7 +412,7 @@ int32_t atan2_q24(int64_t y, int64_t x) { return (int32_t)((atan2_q29(y, x) + 16
 
 int32_t q30_hypot(int32_t x, int32_t y)
 {
-    uint64_t sum = (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y); /* <= 2^63 */
+    uint64_t sum = (uint64_t)mul_i32(x, x) + (uint64_t)mul_i32(y, y); /* <= 2^63 */
     return sat32((int64_t)isqrt_u64(sum));
 }
 

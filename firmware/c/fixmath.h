@@ -19,6 +19,8 @@
 #define HALF_PI_Q40 INT64_C(1727108826179)
 
 int32_t sat32(int64_t x);
+int64_t mul_i32_halves(int32_t a, int32_t b);
+int64_t mul_i32(int32_t a, int32_t b);
 int32_t add_sat(int32_t a, int32_t b);
 int32_t sub_sat(int32_t a, int32_t b);
 int32_t neg_sat(int32_t a);
