@@ -25,15 +25,16 @@ static const int32_t cordic_atan_q29[CORDIC_ITERATIONS] = {
     32, 16, 8, 4, 2, 1,
 };
 
+/* x fits int32 exactly when its high word is the sign extension of its low word's top bit
+ * (one 32-bit compare on a 32-bit core instead of two 64-bit ones) */
 int32_t sat32(int64_t x)
 {
-    if (x > INT32_MAX_64) {
-        return INT32_MAX;
+    uint32_t hi = (uint32_t)((uint64_t)x >> 32);
+    uint32_t top = (uint32_t)x >> 31;
+    if (hi == 0u - top) {
+        return (int32_t)x; /* -2^31 <= x < 2^31 */
     }
-    if (x < INT32_MIN_64) {
-        return INT32_MIN;
-    }
-    return (int32_t)x;
+    return x < 0 ? INT32_MIN : INT32_MAX;
 }
 
 /* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS

@@ -14,8 +14,18 @@ int64_t i64_of_bits(uint64_t u)
     return u <= (uint64_t)INT64_MAX ? (int64_t)u : -(int64_t)(~u) - 1;
 }
 
-/* 1 if -2^bits < v < 2^bits, 0 <= bits <= 62 */
-int fits_bits(int64_t v, int bits) { return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits); }
+/* 1 if -2^bits < v < 2^bits, 0 <= bits <= 62; bits = 31 (every caller's fast-path test) is
+ * read off the words: the high word the sign extension of the low word's top bit, v != -2^31
+ * (no 64-bit variable shift, a library call on a 32-bit core) */
+int fits_bits(int64_t v, int bits)
+{
+    if (bits == 31) {
+        uint32_t hi = (uint32_t)((uint64_t)v >> 32);
+        uint32_t top = (uint32_t)v >> 31;
+        return hi == 0u - top && v != -(INT64_C(1) << 31);
+    }
+    return v > -(INT64_C(1) << bits) && v < (INT64_C(1) << bits);
+}
 
 /* 1 if x < 0 (two's complement) */
 int wide_is_neg(wide_t x) { return (x.hi >> 63) != 0u; }
