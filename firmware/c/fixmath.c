@@ -25,15 +25,52 @@ static const int32_t cordic_atan_q29[CORDIC_ITERATIONS] = {
     32, 16, 8, 4, 2, 1,
 };
 
+/* x fits int32 exactly when its high word is the sign extension of its low word's top bit
+ * (one 32-bit compare on a 32-bit core instead of two 64-bit ones) */
 int32_t sat32(int64_t x)
 {
-    if (x > INT32_MAX_64) {
-        return INT32_MAX;
+    uint32_t hi = (uint32_t)((uint64_t)x >> 32);
+    uint32_t top = (uint32_t)x >> 31;
+    if (hi == 0u - top) {
+        return (int32_t)x; /* -2^31 <= x < 2^31 */
     }
-    if (x < INT32_MIN_64) {
-        return INT32_MIN;
-    }
-    return (int32_t)x;
+    return x < 0 ? INT32_MIN : INT32_MAX;
+}
+
+/* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
+ * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
+ * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
+ * products m = ah bl, al bh fit int32; each m = mh 2^16 + ml (mh = m >> 16, 0 <= ml < 2^16)
+ * and a b = (ah bh + m1h + m2h) 2^32 + (m1l + m2l) 2^16 + al bl, whose high word
+ * floor(a b / 2^32) fits int32 (|a b| <= 2^62) */
+static int64_t mul_halves(int32_t a, int32_t b)
+{
+    int32_t ah = a >> 16;
+    uint32_t al = (uint32_t)a & 0xFFFFu;
+    int32_t bh = b >> 16;
+    uint32_t bl = (uint32_t)b & 0xFFFFu;
+    int32_t m1 = ah * (int32_t)bl;
+    int32_t m2 = (int32_t)al * bh;
+    uint32_t lo = al * bl;
+    uint32_t mid = ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu); /* < 2^17 */
+    uint32_t sum = lo + (mid << 16);
+    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16)
+                 + (sum < lo ? 1 : 0);
+    return (int64_t)hi * INT64_C(4294967296) + sum;
+}
+
+/* the same on every target (the host tests it) */
+int64_t mul_i32_halves(int32_t a, int32_t b) { return mul_halves(a, b); }
+
+/* a b exactly for int32 a and b: mul_i32_halves on ARMv6-M (no 32x32->64 multiply), the
+ * compiler's product (one SMULL on the M4F) elsewhere */
+int64_t mul_i32(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mul_halves(a, b);
+#else
+    return (int64_t)a * b;
+#endif
 }
 
 int32_t add_sat(int32_t a, int32_t b) { return sat32((int64_t)a + b); }
@@ -72,12 +109,12 @@ int32_t shl_sat(int32_t x, int n)
 
 int32_t mul_q(int32_t a, int32_t b, int n)
 {
-    return sat32(((int64_t)a * b + (INT64_C(1) << (n - 1))) >> n);
+    return sat32((mul_i32(a, b) + (INT64_C(1) << (n - 1))) >> n);
 }
 
-int32_t q24_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + INT64_C(8388608)) >> 24); }
+int32_t q24_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + INT64_C(8388608)) >> 24); }
 
-int32_t q30_mul(int32_t a, int32_t b) { return sat32(((int64_t)a * b + HALF_Q30) >> 30); }
+int32_t q30_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + HALF_Q30) >> 30); }
 
 /* magnitude of an int64 as uint64 (|INT64_MIN| = 2^63 included) */
 static uint64_t magnitude_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
@@ -132,32 +169,53 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
 
-/* number of significant bits of x (0 for 0) */
-static int bit_length_u64(uint64_t x)
-{
-    int bits = 0;
-    while (x != 0u) {
-        x >>= 1;
-        bits++;
-    }
-    return bits;
-}
-
+/* floor(sqrt(x)) exactly, digit by digit (two bits of x per root bit, no division): the
+ * invariant is rem = x' - root^2 <= 2 root for the bits x' of x taken so far, so after
+ * k pairs root < 2^k and the next 4 rem + 3 < 2^(k+3). The first 30 pairs (16 of the high
+ * word, 14 of the low one) thus run in 32-bit arithmetic, the last two with a 64-bit
+ * remainder. The same result as the Python's Newton iteration (both are the exact integer
+ * square root). */
 uint64_t isqrt_u64(uint64_t x)
 {
-    uint64_t r;
-    uint64_t next;
-    if (x == 0u) {
-        return 0u;
+    uint32_t hi = (uint32_t)(x >> 32);
+    uint32_t lo = (uint32_t)x;
+    uint32_t root = 0u;
+    uint32_t rem32 = 0u;
+    uint64_t rem;
+    int i = 16;
+    while (i > 0 && hi < (UINT32_C(1) << 30)) { /* leading zero pairs of hi */
+        hi <<= 2;
+        i--;
     }
-    r = UINT64_C(1) << ((bit_length_u64(x) + 1) >> 1);
-    for (;;) {
-        next = (r + x / r) >> 1;
-        if (next >= r) {
-            return r;
+    for (; i > 0; i--) {
+        rem32 = (rem32 << 2) | (hi >> 30);
+        hi <<= 2;
+        root <<= 1;
+        if (rem32 > 2u * root) { /* rem >= 2 root + 1: the root bit is 1 */
+            rem32 -= 2u * root + 1u;
+            root++;
         }
-        r = next;
     }
+    for (i = 14; i > 0; i--) {
+        rem32 = (rem32 << 2) | (lo >> 30);
+        lo <<= 2;
+        root <<= 1;
+        if (rem32 > 2u * root) {
+            rem32 -= 2u * root + 1u;
+            root++;
+        }
+    }
+    rem = rem32;
+    for (i = 2; i > 0; i--) {
+        rem = (rem << 2) | (lo >> 30);
+        lo <<= 2;
+        root <<= 1;
+        if (rem > 2u * (uint64_t)root) {
+            rem -= 2u * (uint64_t)root + 1u;
+            root++;
+        }
+    }
+    return root;
 }
 
 int32_t q24_sqrt(int32_t x)
@@ -176,37 +234,52 @@ int32_t q30_sqrt(int32_t x)
     return sat32((int64_t)((isqrt_u64((uint64_t)x << 32) + 1u) >> 1)); /* Q62 -> Q31 -> Q30 */
 }
 
-/* sin(r) for |r| <= pi/4, Q30 in and out (Horner, int64 intermediates) */
+/* (a b + 2^29) >> 30 for |a|, |b| < 2^31 */
+static int64_t q30_mul_i64(int64_t a, int64_t b) { return (mul_i32((int32_t)a, (int32_t)b) + HALF_Q30) >> 30; }
+
+/* sin(r) for |r| <= pi/4, Q30 in and out (Horner; |r| < 2^30 and every t, r2 below 2^30, so
+ * each product is one of two int32 values) */
 static int64_t sin_poly_q30(int64_t r)
 {
-    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t r2 = q30_mul_i64(r, r);
     int64_t t = SIN_C9;
-    t = SIN_C7 + ((r2 * t + HALF_Q30) >> 30);
-    t = SIN_C5 + ((r2 * t + HALF_Q30) >> 30);
-    t = SIN_C3 + ((r2 * t + HALF_Q30) >> 30);
-    t = (r2 * t + HALF_Q30) >> 30;
-    return r + ((r * t + HALF_Q30) >> 30);
+    t = SIN_C7 + q30_mul_i64(r2, t);
+    t = SIN_C5 + q30_mul_i64(r2, t);
+    t = SIN_C3 + q30_mul_i64(r2, t);
+    t = q30_mul_i64(r2, t);
+    return r + q30_mul_i64(r, t);
 }
 
-/* cos(r) for |r| <= pi/4, Q30 in and out */
+/* cos(r) for |r| <= pi/4, Q30 in and out (the same bounds) */
 static int64_t cos_poly_q30(int64_t r)
 {
-    int64_t r2 = (r * r + HALF_Q30) >> 30;
+    int64_t r2 = q30_mul_i64(r, r);
     int64_t t = COS_C10;
-    t = COS_C8 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C6 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C4 + ((r2 * t + HALF_Q30) >> 30);
-    t = COS_C2 + ((r2 * t + HALF_Q30) >> 30);
-    return (int64_t)Q30_ONE + ((r2 * t + HALF_Q30) >> 30);
+    t = COS_C8 + q30_mul_i64(r2, t);
+    t = COS_C6 + q30_mul_i64(r2, t);
+    t = COS_C4 + q30_mul_i64(r2, t);
+    t = COS_C2 + q30_mul_i64(r2, t);
+    return (int64_t)Q30_ONE + q30_mul_i64(r2, t);
 }
 
-/* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only) */
+/* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only).
+ * n = floor((|angle| 2^16 + H / 2) / H) with H = HALF_PI_Q40 exactly: a 32-bit estimate
+ * (|angle| 2^-12 2608 2^-24 = |angle| / (pi/2 2^24), off by at most one) corrected until
+ * 0 <= t < H for t = |angle| 2^16 + H / 2 - n H; n <= 82. */
 static int quadrant_reduce(int32_t angle_q24, int64_t *r_q30)
 {
-    int64_t mag = (int64_t)(magnitude_u64(angle_q24) << 16); /* Q40, < 2^47 */
-    int64_t n = (mag + (HALF_PI_Q40 >> 1)) / HALF_PI_Q40;     /* both positive: floor */
-    int64_t rem = mag - n * HALF_PI_Q40;
-    *r_q30 = (rem + 512) >> 10;
+    uint32_t mag_q24 = (uint32_t)magnitude_u64(angle_q24);
+    int32_t n = (int32_t)(((mag_q24 >> 12) * 2608u) >> 24);
+    int64_t t = ((int64_t)mag_q24 << 16) + (HALF_PI_Q40 >> 1) - n * HALF_PI_Q40;
+    while (t < 0) {
+        t += HALF_PI_Q40;
+        n--;
+    }
+    while (t >= HALF_PI_Q40) {
+        t -= HALF_PI_Q40;
+        n++;
+    }
+    *r_q30 = (t - (HALF_PI_Q40 >> 1) + 512) >> 10;
     return (int)(n & 3);
 }
 
@@ -270,16 +343,21 @@ int32_t q24_cos_q30(int32_t angle_q24)
     return c;
 }
 
+/* The CORDIC runs in int32: after the normalisation |x|, |y| < 2^29, the rotations grow the
+ * vector by at most the CORDIC gain 1.65 (plus one unit per floor shift), so every xv, yv
+ * stays below 2^30.3; the sum of the table is below 2^30. The int64 Python's values are the
+ * same. */
 int32_t atan2_q29(int64_t y, int64_t x)
 {
     uint64_t ax;
     uint64_t ay;
     uint64_t big;
     int shift = 0;
-    int64_t xv;
-    int64_t yv;
+    int32_t xv;
+    int32_t yv;
     int64_t angle = 0;
-    int64_t x_next;
+    int32_t turn = 0;
+    int32_t x_next;
     int i;
     if (y == 0) {
         return x < 0 ? PI_Q29 : 0;
@@ -298,12 +376,12 @@ int32_t atan2_q29(int64_t y, int64_t x)
         big >>= 1;
         shift--;
     }
-    if (shift >= 0) {
-        xv = x * (INT64_C(1) << shift); /* |x| 2^shift < 2^29 */
-        yv = y * (INT64_C(1) << shift);
+    if (shift >= 0) { /* |x| 2^shift < 2^29 */
+        xv = (int32_t)x * (INT32_C(1) << shift);
+        yv = (int32_t)y * (INT32_C(1) << shift);
     } else {
-        xv = x >> -shift;
-        yv = y >> -shift;
+        xv = (int32_t)(x >> -shift);
+        yv = (int32_t)(y >> -shift);
     }
     if (xv < 0) { /* rotate by +-pi into the right half plane */
         angle = yv >= 0 ? PI_Q29 : -PI_Q29;
@@ -314,14 +392,15 @@ int32_t atan2_q29(int64_t y, int64_t x)
         if (yv > 0) {
             x_next = xv + (yv >> i);
             yv = yv - (xv >> i);
-            angle += cordic_atan_q29[i];
+            turn += cordic_atan_q29[i];
         } else {
             x_next = xv - (yv >> i);
             yv = yv + (xv >> i);
-            angle -= cordic_atan_q29[i];
+            turn -= cordic_atan_q29[i];
         }
         xv = x_next;
     }
+    angle += turn;
     if (angle > PI_Q29) {
         angle -= 2 * (int64_t)PI_Q29;
     } else if (angle <= -(int64_t)PI_Q29) {
@@ -334,7 +413,7 @@ int32_t atan2_q24(int64_t y, int64_t x) { return (int32_t)((atan2_q29(y, x) + 16
 
 int32_t q30_hypot(int32_t x, int32_t y)
 {
-    uint64_t sum = (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y); /* <= 2^63 */
+    uint64_t sum = (uint64_t)mul_i32(x, x) + (uint64_t)mul_i32(y, y); /* <= 2^63 */
     return sat32((int64_t)isqrt_u64(sum));
 }
 
