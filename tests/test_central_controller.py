@@ -44,9 +44,9 @@ from c_checks import compiler, run_driver
 
 from firmware import fixmath as fm
 from firmware import params
-from firmware.agent import AgentConfig
 from firmware.dynamic_control import DynamicConfig, cc_strain_q24
 from hil_sim import cfirmware
+from hil_sim.cortexm import baseline
 from host.reference.kinematics import rotation, tip_position
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,19 +88,8 @@ def fixed(values) -> list[int]:
 
 
 def kinematic_config(ffi, n: int, damping: float = DAMPING):
-    """The law's config for N modules: the agents' period, rate limits and box (AgentConfig's
-    defaults: 100 Hz, (10 1/(m s), 10 rad/s, 0.2 m/s), |k| <= 8 1/m, s in [0.7 L, 1.3 L])."""
-    agent = AgentConfig(modules=max(1, min(n, N_MAX)), index=max(1, min(n, N_MAX)))
-    cfg = ffi.new("struct central_kinematic_config *")
-    cfg.modules = n
-    cfg.dt_q24 = agent.dt_q24
-    cfg.gain_q24 = round(GAIN * Q24)
-    cfg.lam_sq_q30 = round(damping * damping * Q30)
-    cfg.rate_max_q24 = list(agent.rate_max_q24)
-    cfg.k_max_q24 = agent.k_max_q24
-    cfg.s_min_q24 = agent.s_min_q24
-    cfg.s_max_q24 = agent.s_max_q24
-    return cfg
+    """The law's config for N modules (hil_sim/cortexm/baseline.py's, the benchmark's)."""
+    return baseline.kinematic_config(ffi, n, GAIN, damping)
 
 
 def kinematic_state(ffi, q: np.ndarray, target) -> object:

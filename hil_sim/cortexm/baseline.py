@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,6 @@ from firmware.agent import AgentConfig
 from firmware.dynamic_control import DynamicConfig
 from hil_sim import cfirmware
 from hil_sim.cortexm import image, toolchain
-from hil_sim.cortexm.emulator import Emulator
 from host.reference import kinematics
 
 SOURCE = cfirmware.PORT_DIR / "central_controller.c"
@@ -46,19 +46,28 @@ def _fixed(values: np.ndarray) -> list[int]:
     return [round(v * Q24) for v in np.ravel(values)]
 
 
+def kinematic_config(ffi: Any, n: int, gain_per_s: float = GAIN_PER_S,
+                     damping: float = DAMPING) -> Any:
+    """The baseline law's config for N modules (``modules`` as given, even out of range): the
+    agents' period, rate limits and box (AgentConfig's defaults: 100 Hz, (10 1/(m s),
+    10 rad/s, 0.2 m/s), |k| <= 8 1/m, s in [0.7 L, 1.3 L]), gain K [1/s], damping lambda."""
+    agent = AgentConfig(modules=max(1, min(n, 64)), index=max(1, min(n, 64)))
+    cfg = ffi.new("struct central_kinematic_config *")
+    cfg.modules = n
+    cfg.dt_q24 = agent.dt_q24
+    cfg.gain_q24 = round(gain_per_s * Q24)
+    cfg.lam_sq_q30 = round(damping * damping * Q30)
+    cfg.rate_max_q24 = list(agent.rate_max_q24)
+    cfg.k_max_q24 = agent.k_max_q24
+    cfg.s_min_q24 = agent.s_min_q24
+    cfg.s_max_q24 = agent.s_max_q24
+    return cfg
+
+
 def write_image(n: int, path: Path) -> Path:
     """The C source of the baseline's image for N modules."""
     lib, ffi = cfirmware.load()
-    agent = AgentConfig(modules=n, index=n)
-    kcfg = ffi.new("struct central_kinematic_config *")
-    kcfg.modules = n
-    kcfg.dt_q24 = agent.dt_q24
-    kcfg.gain_q24 = round(GAIN_PER_S * Q24)
-    kcfg.lam_sq_q30 = round(DAMPING * DAMPING * Q30)
-    kcfg.rate_max_q24 = list(agent.rate_max_q24)
-    kcfg.k_max_q24 = agent.k_max_q24
-    kcfg.s_min_q24 = agent.s_min_q24
-    kcfg.s_max_q24 = agent.s_max_q24
+    kcfg = kinematic_config(ffi, n)
     kst = ffi.new("struct central_kinematic_state *")
     start = _arc(n, 0.5)
     kst.q[0:3 * n] = _fixed(start)
@@ -112,6 +121,7 @@ class BaselineCost:
 def measure(n: int, key: str, folder: Path, steps: int = 5) -> BaselineCost:
     """Run ``steps`` kinematic and dynamic steps of the baseline for N modules on TARGETS[key]
     (each returning CENTRAL_OK, else RuntimeError)."""
+    from hil_sim.cortexm.emulator import Emulator  # unicorn: only where a core runs
     elf = toolchain.link(key, write_image(n, folder / f"central_{n}.c"), ENTRY_POINTS,
                          extra=(SOURCE,))
     emu = Emulator(elf, key)
