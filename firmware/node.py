@@ -327,7 +327,9 @@ class ModuleNode:
         # before this call, and no half of a sample reaches the state)
         counter = rx.copy_slot(pos, raw)
         rx.codecs[pos].to_fixed(raw, fx)
-        x, y, z = fx[2], fx[3], fx[4]
+        x = fx[2]
+        y = fx[3]
+        z = fx[4]
         if rx.copy_slot(rot, raw) != counter:
             # halves of different samples (the other half is on its way): the last paired
             # sample stands while it is no older than the pose frames' timeout
@@ -544,7 +546,9 @@ class ModuleNode:
             # differ (as if it had come before this task), never half a sample in the state
             counter = rx.copy_slot(pos, raw)
             rx.codecs[pos].to_fixed(raw, fx)
-            x, y, z = fx[2], fx[3], fx[4]
+            x = fx[2]
+            y = fx[3]
+            z = fx[4]
             if rx.copy_slot(rot, raw) == counter:
                 self.tracker_counter = counter
                 st.tip[0] = x
