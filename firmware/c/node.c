@@ -252,16 +252,19 @@ int32_t node_fault_flags(const struct module_node *node)
 /* --- tasks -------------------------------------------------------------------------------- */
 static NODE_NOINLINE int32_t take_command(struct module_node *node)
 {
+    /* volatile reads: the receive interrupt may rewrite the command between them, and the
+     * compiler must neither merge the two reads of cmd_seq nor move the others out */
+    const volatile uint32_t *cmd_seq = &node->cmd_seq;
     uint32_t seq;
     int32_t mode;
     int32_t strategy;
     int32_t graph;
     do {
-        seq = node->cmd_seq;
-        mode = node->mode;
-        strategy = node->cmd_strategy;
-        graph = node->cmd_graph;
-    } while ((seq & 1u) != 0u || seq != node->cmd_seq);
+        seq = *cmd_seq;
+        mode = *(const volatile int32_t *)&node->mode;
+        strategy = *(const volatile int32_t *)&node->cmd_strategy;
+        graph = *(const volatile int32_t *)&node->cmd_graph;
+    } while ((seq & 1u) != 0u || seq != *cmd_seq);
     node->agent.strategy = strategy;
     node->agent.graph = graph;
     return mode;
@@ -270,15 +273,17 @@ static NODE_NOINLINE int32_t take_command(struct module_node *node)
 static NODE_NOINLINE int32_t take_target(struct module_node *node)
 {
     struct agent_state *st = &node->agent;
+    const volatile uint32_t *target_seq = &node->target_seq;
+    const volatile int32_t *target = node->target_q24;
     uint32_t seq;
     int32_t valid;
-    do {
-        seq = node->target_seq;
-        valid = node->target_valid;
-        st->target[0] = node->target_q24[0];
-        st->target[1] = node->target_q24[1];
-        st->target[2] = node->target_q24[2];
-    } while ((seq & 1u) != 0u || seq != node->target_seq);
+    do { /* volatile reads, as in take_command */
+        seq = *target_seq;
+        valid = *(const volatile int32_t *)&node->target_valid;
+        st->target[0] = target[0];
+        st->target[1] = target[1];
+        st->target[2] = target[2];
+    } while ((seq & 1u) != 0u || seq != *target_seq);
     return valid;
 }
 
