@@ -127,14 +127,21 @@ def load() -> tuple[Any, Any]:
                        sources=[str(p) for p in sources()],
                        include_dirs=[str(C_DIR), str(PORT_DIR)],
                        extra_compile_args=list(flags()), extra_link_args=list(flags()))
-        out.mkdir(parents=True, exist_ok=True)
+        # each process builds in its own folder and renames the finished extension into the
+        # cache (atomic): two processes that miss the cache at once (pytest's workers) never
+        # load a half-written file
+        work = out / f"build-{os.getpid()}"
+        work.mkdir(parents=True, exist_ok=True)
         try:
-            ffi.compile(tmpdir=str(out), verbose=False)
+            ffi.compile(tmpdir=str(work), verbose=False)
         except Exception as exc:  # distutils / setuptools raise their own compile errors
             raise CBuildError(f"cannot build the C firmware: {exc}".splitlines()[0]) from None
-        built = sorted(out.glob(f"{MODULE_NAME}*.so"))
-        if not built:
-            raise CBuildError(f"the C firmware build left no extension in {out}")
+        made = sorted(work.glob(f"{MODULE_NAME}*.so"))
+        if not made:
+            raise CBuildError(f"the C firmware build left no extension in {work}")
+        os.replace(made[0], out / made[0].name)
+        shutil.rmtree(work, ignore_errors=True)
+        built = [out / made[0].name]
     module = _import(built[0])
     return module.lib, module.ffi
 

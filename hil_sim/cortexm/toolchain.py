@@ -97,15 +97,17 @@ def firmware_library(key: str, extra: tuple[Path, ...] = ()) -> Path:
     library = out / "libsoftarm.a"
     if library.exists():
         return library
-    out.mkdir(parents=True, exist_ok=True)
+    work = out / f"build-{os.getpid()}"  # per process; the finished library is renamed in
+    work.mkdir(parents=True, exist_ok=True)
     objects = []
     for source in sources:
-        obj = out / f"{source.stem}.o"
+        obj = work / f"{source.stem}.o"
         _run([GCC, *flags, *_include_flags(), "-c", str(source), "-o", str(obj)])
         objects.append(str(obj))
-    partial = out / "libsoftarm.a.part"
+    partial = work / "libsoftarm.a"
     _run(["arm-none-eabi-ar", "rcs", str(partial), *objects])
-    partial.rename(library)
+    os.replace(partial, library)
+    shutil.rmtree(work, ignore_errors=True)
     return library
 
 
