@@ -100,14 +100,10 @@ class Emulator:
         except KeyError:
             raise KeyError(f"the image has no symbol {symbol!r}") from None
 
-    def read(self, symbol: str, size: int | None = None) -> bytes:
-        """The bytes of a data symbol (its whole size unless ``size``)."""
+    def read(self, symbol: str) -> bytes:
+        """The bytes of a data symbol."""
         sym = self.image.symbols[symbol]
-        return bytes(self.uc.mem_read(sym.address, sym.size if size is None else size))
-
-    def write(self, symbol: str, data: bytes) -> None:
-        """Overwrite the start of a data symbol."""
-        self.uc.mem_write(self.address(symbol), data)
+        return bytes(self.uc.mem_read(sym.address, sym.size))
 
     def read_u32(self, address: int) -> int:
         return int.from_bytes(self.uc.mem_read(address, 4), "little")

@@ -157,14 +157,14 @@ class Preemption:
         else:
             call = self.dynamic if unit == "D" else self.frames[frame]
             if self._in_kinematic:
-                self._interrupt(call, 0, None, 0)
+                self._interrupt(call)
             else:
                 self.core.call(call)
 
     def _masked(self) -> bool:
         return self.emu.read_u32(self.emu.address("emu_dynamic_masked")) != 0
 
-    def _interrupt(self, call: Call, count: int, nested: Call | None, nested_count: int) -> None:
+    def _interrupt(self, call: Call, count: int = 0, nested: Call | None = None) -> None:
         """Take ``call`` as an interrupt at the current boundary: push the exception frame, run
         it (``count`` > 0: stop after count instructions and take ``nested`` there), return."""
         emu = self.emu
@@ -174,7 +174,7 @@ class Preemption:
         emu.prepare(call.function, self.core.args(call), sp=sp)
         if nested is not None:
             returned = count > 0 and emu.resume(count)
-            self._interrupt(nested, 0, None, 0)  # within the call, or right after it
+            self._interrupt(nested)  # within the call, or right after it
             if returned:
                 emu.restore_context(saved)
                 return
@@ -198,14 +198,12 @@ class Preemption:
         returned = emu.resume(k1) if k1 > 0 else False
         nested: Call | None = self.frames[frame]
         if not returned and self._masked():
-            self._interrupt(nested, 0, None, 0)
+            self._interrupt(nested)
             nested = None
             while not returned and self._masked():
                 returned = emu.resume(1)
-        if returned:  # the task ended first: the interrupts come after it
-            self._interrupt(self.dynamic, k2, nested, 0)
-        else:
-            self._interrupt(self.dynamic, k2, nested, 0)
+        self._interrupt(self.dynamic, k2, nested)  # after the task if it ended first
+        if not returned:
             self._finish()
         self.deepest = emu.deepest()
         return references.get(self._outcome())
