@@ -10,6 +10,8 @@ compared as bytes, padding included (both zero).
 
 from __future__ import annotations
 
+import bisect
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,3 +165,24 @@ def period_cost(period: Period, key: str, folder: Path, name: str) -> PeriodCost
         sum(dynamic) / len(dynamic), max(dynamic),
         sum(c.instructions for c in result.costs if c.function.startswith("node_on_")),
         max(c.stack_bytes for c in result.costs))
+
+
+def function_profile(period: Period, key: str, folder: Path, function: str
+                     ) -> tuple[int, Counter[str]]:
+    """Instructions of every call of ``function`` in ``period`` on TARGETS[key], in all, and
+    by the firmware (or libgcc) function they ran in (each translated block attributed to
+    the symbol it starts in)."""
+    core = NodeOnCore(build(period, key, folder, f"profile_{key}"), key)
+    starts = sorted((sym.address, name) for name, sym in core.emu.image.symbols.items()
+                    if sym.is_function)
+    addresses = [address for address, _ in starts]
+    shares: Counter[str] = Counter()
+    for call in period.calls:
+        core.emu.blocks.clear()
+        core.call(call)
+        if call.function != function:
+            continue
+        for address, runs in core.emu.blocks.items():
+            name = starts[bisect.bisect_right(addresses, address) - 1][1]
+            shares[name] += runs * core.emu.block_instructions(address)
+    return sum(shares.values()), shares
