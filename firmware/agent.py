@@ -205,9 +205,11 @@ class AgentState:
     """Preallocated state of one agent: inputs written by the node, outputs read by it.
 
     Inputs: q_meas (own measured q), nbr_p[3 j .. 3 j + 2] and nbr_fresh[j] for module j + 1
-    (0-based slots, own slot unused), p_ref (formation references of every module, with
-    p_ref_fresh), tip (tracker world tip position), tip_rot (tracker world orientation, Q30),
-    tip_fresh, target, target_fresh, strategy, graph. Output: q_cmd, and q_dot of the step.
+    (0-based slots, own slot unused; written and read for the neighbours of the current graph
+    only, next_neighbour), p_ref (formation references: a follower's own and its neighbours',
+    the leader's of every module, with p_ref_fresh), tip (tracker world tip position),
+    tip_rot (tracker world orientation, Q30), tip_fresh, target, target_fresh, strategy,
+    graph. Output: q_cmd, and q_dot of the step.
     """
 
     __slots__ = (
@@ -277,6 +279,36 @@ def edge_weight_q24(cfg: AgentConfig, graph: int, j: int) -> int:
     return 0
 
 
+def next_neighbour(cfg: AgentConfig, graph: int, j: int) -> int:
+    """The smallest module k > j (1-based) with a_ik != 0, or cfg.modules + 1 if none.
+
+    Walks the graph's edges of this agent in ascending order, so that a loop over the
+    neighbours costs the agent's degree (2 on the path, 1 on the star), not the module count:
+    ``j = next_neighbour(cfg, g, 0)`` then ``while j <= cfg.modules``. Domain: the configured
+    1 <= cfg.index <= cfg.modules and 0 <= j <= cfg.modules; agrees with edge_weight_q24 there.
+    """
+    i = cfg.index
+    n = cfg.modules
+    if n < 2:
+        return n + 1
+    if graph == GRAPH_PATH:
+        if j < i - 1:
+            return i - 1
+        if j < i + 1 and i + 1 <= n:
+            return i + 1
+        return n + 1
+    if graph == GRAPH_ALL_TO_ALL:
+        k = j + 1
+        if k == i:
+            k += 1
+        if k > n:
+            return n + 1
+        return k
+    if i != n and j < n:  # star: followers hear the leader only
+        return n
+    return n + 1
+
+
 def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
     """st.v = -c sum_j a_ij (p_i - w_ij * p_j - z_ij) over fresh neighbours (Q24 m/s)."""
     vx = 0
@@ -285,11 +317,11 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
     used = 0
     i = cfg.index
     formation = st.strategy == STRATEGY_FORMATION
-    j = 1
+    j = next_neighbour(cfg, st.graph, 0)
     while j <= cfg.modules:
         a = edge_weight_q24(cfg, st.graph, j)
         slot = j - 1
-        if a != 0 and st.nbr_fresh[slot]:
+        if st.nbr_fresh[slot]:
             ex = st.p_own[0] - st.nbr_p[3 * slot]
             ey = st.p_own[1]
             if st.strategy == STRATEGY_BIPARTITE and ((i - j) & 1):
@@ -306,7 +338,7 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
             vy = vy - ((a * ey + _R24) >> 24)
             vz = vz - ((a * ez + _R24) >> 24)
             used += 1
-        j += 1
+        j = next_neighbour(cfg, st.graph, j)
     c = cfg.coupling_q24
     st.v[0] = sat32((c * vx + _R24) >> 24)
     st.v[1] = sat32((c * vy + _R24) >> 24)
@@ -454,17 +486,18 @@ def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
     ay = 0
     az = 0
     asum = 0
-    j = 0
-    while j < cfg.modules:
-        a = edge_weight_q24(cfg, st.graph, j + 1)
-        if a != 0 and st.nbr_fresh[j]:
+    k = next_neighbour(cfg, st.graph, 0)
+    while k <= cfg.modules:
+        a = edge_weight_q24(cfg, st.graph, k)
+        j = k - 1
+        if st.nbr_fresh[j]:
             ax += (a * (st.nbr_p[3 * j] + st.p_ref[3 * i] - st.p_ref[3 * j]) + _R24) >> 24
             ay += (a * (st.nbr_p[3 * j + 1] + st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1])
                    + _R24) >> 24
             az += (a * (st.nbr_p[3 * j + 2] + st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2])
                    + _R24) >> 24
             asum += a
-        j += 1
+        k = next_neighbour(cfg, st.graph, k)
     if asum == 0:
         st.q_dot[0] = 0
         st.q_dot[1] = 0

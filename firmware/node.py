@@ -63,7 +63,13 @@ from __future__ import annotations
 import math
 
 from firmware import commands, frames, params
-from firmware.agent import AgentConfig, AgentState, agent_step, edge_weight_q24
+from firmware.agent import (
+    AgentConfig,
+    AgentState,
+    agent_step,
+    edge_weight_q24,
+    next_neighbour,
+)
 from firmware.cc_kinematics import cc_ik_q24, cc_tip_q24
 from firmware.codec import TxFrame
 from firmware.command_guard import (
@@ -500,6 +506,13 @@ class ModuleNode:
             if seq & 1 == 0 and seq == self.ref_seq[j]:
                 return valid
 
+    def _gather_reference(self, j: int, now_us: int) -> None:
+        """Module j + 1's adopted reference into the agent if its frame is fresh and valid."""
+        slot = self.slot_ref[j]
+        if slot >= 0 and self.arm_rx.fresh(slot, now_us) and self.ref_valid[j]:
+            if self._take_reference(j):
+                self.agent.p_ref_fresh[j] = 1
+
     def _gather(self, now_us: int) -> None:
         """Copy fresh neighbour tips, references, tracker and target into the agent."""
         rx = self.arm_rx
@@ -508,8 +521,10 @@ class ModuleNode:
         fx = self.fx_kin
         raw = self.raw_kin
         stale = 0
-        j = 0
-        while j < cfg.modules:
+        # the neighbours only (the graph's degree, not N): no law reads another module's tip
+        k = next_neighbour(cfg.agent, st.graph, 0)
+        while k <= cfg.modules:
+            j = k - 1
             slot = self.slot_tip[j]
             fresh = 0
             if slot >= 0 and rx.fresh(slot, now_us):
@@ -519,14 +534,19 @@ class ModuleNode:
                 st.nbr_p[3 * j + 1] = fx[3]
                 st.nbr_p[3 * j + 2] = fx[4]
                 fresh = 1
-            elif slot >= 0 and edge_weight_q24(cfg.agent, st.graph, j + 1) != 0:
+            elif slot >= 0:
                 stale += 1
             st.nbr_fresh[j] = fresh
-            slot = self.slot_ref[j]
-            if slot >= 0 and rx.fresh(slot, now_us) and self.ref_valid[j]:
-                if self._take_reference(j):
-                    st.p_ref_fresh[j] = 1
-            j += 1
+            self._gather_reference(j, now_us)
+            k = next_neighbour(cfg.agent, st.graph, k)
+        # references: the leader's family model reads every module's, a follower its own
+        if cfg.agent.is_leader:
+            j = 0
+            while j < cfg.modules - 1:
+                if edge_weight_q24(cfg.agent, st.graph, j + 1) == 0:
+                    self._gather_reference(j, now_us)
+                j += 1
+        self._gather_reference(cfg.agent.index - 1, now_us)
         self.stale_neighbours = stale
         if stale:
             self.flags_kin |= FAULT_NEIGHBOUR_STALE

@@ -82,6 +82,8 @@ STATE_FUNCTIONS = ("collaborative_velocity", "leader_rates", "default_rates", "l
                    "integrate", "paper_rates", "formation_follower_rates", "plan_leader",
                    "leader_phase1", "agent_step")
 FUNCTIONS = ("edge_weight_q24", *STATE_FUNCTIONS)
+#: the graph walk, compared over its whole domain by test_c_next_neighbour_is_the_python
+WALKS = ("next_neighbour",)
 WITH_LEADER_FLAG = ("default_rates", "paper_rates")
 
 
@@ -715,8 +717,8 @@ def test_every_public_function_of_the_agent_is_covered(core):
     public = sorted(name for name, obj in vars(ag).items() if callable(obj)
                     and getattr(obj, "__module__", "") == ag.__name__
                     and not isinstance(obj, type) and not name.startswith("_"))
-    assert public == sorted(FUNCTIONS)
-    assert all(hasattr(lib, name) for name in FUNCTIONS)
+    assert public == sorted(FUNCTIONS + WALKS)
+    assert all(hasattr(lib, name) for name in FUNCTIONS + WALKS)
     assert (lib.AGENT_N_MAX, lib.AGENT_PLAN_SEEDS, lib.AGENT_PLAN_ITERS) == (
         N_MAX, ag.PLAN_SEEDS, ag.PLAN_ITERS)
     assert lib.AGENT_MODULE_LENGTH_Q24 == fm.q24_from_float(LENGTH, "length")
@@ -767,6 +769,35 @@ def test_agent_state_init_is_the_python_state(twin: Twin, modules: int):
     twin.ffi.buffer(c)[:] = b"\xa5" * twin.ffi.sizeof("struct agent_state")
     twin.lib.agent_state_init(c, modules)
     assert twin.differing(c, ag.AgentState(modules)) == []
+
+
+def neighbour_domain():
+    """(cfg, graph) over next_neighbour's domain: every index of small arms and of N_MAX,
+    every graph and codes beyond them (an unknown graph acts as the star)."""
+    for n in (1, 2, 3, 4, 7, 16, N_MAX):
+        for i in range(1, n + 1):
+            cfg = default_config(n, i, "default", False)
+            for g in (*GRAPHS, 3, 255, -1):
+                yield cfg, g
+
+
+def test_next_neighbour_walks_the_edges_of_edge_weight():
+    """The Python's walk visits exactly the modules with a nonzero weight, in order."""
+    for cfg, g in neighbour_domain():
+        walked = []
+        j = ag.next_neighbour(cfg, g, 0)
+        while j <= cfg.modules:
+            walked.append(j)
+            j = ag.next_neighbour(cfg, g, j)
+        edges = [j for j in range(1, cfg.modules + 1) if ag.edge_weight_q24(cfg, g, j) != 0]
+        assert walked == edges, (cfg.modules, cfg.index, g)
+
+
+def test_c_next_neighbour_is_the_python(twin: Twin):
+    bad = [(cfg.modules, cfg.index, g, j) for cfg, g in neighbour_domain()
+           for j in range(cfg.modules + 1)
+           if twin.lib.next_neighbour(twin.config(cfg), g, j) != ag.next_neighbour(cfg, g, j)]
+    assert bad == []
 
 
 @pytest.mark.parametrize("name", FUNCTIONS)

@@ -85,19 +85,19 @@ def test_the_m0plus_image_holds_no_thumb2_only_instruction(periods, tmp_path: Pa
     assert counts["m0plus"] > 1.5 * counts["m4f"]
 
 
-def test_follower_kinematic_cost_grows_less_than_the_leaders(periods, tmp_path: Path):
-    """Both grow with N: every task walks the N-entry neighbour and reference tables (the
-    follower's kinematic task by 1.35x from N = 2 to 8 on the M4F, against the issue's flat
-    +-10 % target), and the leader also models the whole arm (family Jacobian over N modules),
-    so it grows more."""
+def test_follower_kinematic_cost_is_flat_in_n_and_the_leaders_grows(periods, tmp_path: Path):
+    """The follower's kinematic task walks its neighbours only (the default star: the
+    leader), so its cost holds within the issue's +-10 % from N = 2 to 16 on the M4F; the
+    leader models the whole arm (family Jacobian over N modules) and reads every module's
+    reference, so it grows."""
     from hil_sim.cortexm import replay
 
     def k(modules: int, index: int) -> int:
         result = replay.replay(periods(modules, index), "m4f", tmp_path, f"k{modules}_{index}")
         return sum(c.instructions for c in result.costs if c.function == "node_kinematic_task")
-    follower = k(8, 1) / k(2, 1)
-    leader = k(8, 8) / k(2, 2)
-    assert 1.0 < follower < leader, (follower, leader)
+    follower = k(16, 1) / k(2, 1)
+    leader = k(16, 16) / k(2, 2)
+    assert 0.9 <= follower <= 1.1 and leader > 1.5, (follower, leader)
 
 
 @pytest.mark.parametrize("key", CORES)

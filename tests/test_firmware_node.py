@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware import commands, frames
+from firmware import frames
 from firmware.node import FAULT_NEIGHBOUR_STALE, FAULT_SENSOR, ModuleNode, NodeConfig
 from host.nodes.commander import HostCommander
 from host.nodes.plant_io import PlantIO
@@ -215,7 +215,7 @@ def test_malformed_frames_are_rejected_by_reason_and_state_is_untouched():
 
 def test_stale_neighbour_is_flagged_and_left_out():
     rig = Rig()
-    rig.node.agent.graph = commands.GRAPH_PATH
+    rig.host.set(graph="path")  # the middle module's neighbours: modules 1 and 3
     for _ in range(3):
         rig.period()
     for _ in range(4):  # module 3 goes silent

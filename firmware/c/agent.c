@@ -109,6 +109,38 @@ int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j
     return 0;
 }
 
+/* The smallest module k > j with a_ik != 0, or modules + 1 if none: a loop over the
+ * neighbours costs the agent's degree (2 on the path, 1 on the star), not the module count. */
+int32_t next_neighbour(const struct agent_config *cfg, int32_t graph, int32_t j)
+{
+    int32_t i = cfg->index;
+    int32_t n = cfg->modules;
+    int32_t k;
+    if (n < 2) {
+        return n + 1;
+    }
+    if (graph == GRAPH_PATH) {
+        if (j < i - 1) {
+            return i - 1;
+        }
+        if (j < i + 1 && i + 1 <= n) {
+            return i + 1;
+        }
+        return n + 1;
+    }
+    if (graph == GRAPH_ALL_TO_ALL) {
+        k = j + 1;
+        if (k == i) {
+            k++;
+        }
+        return k > n ? n + 1 : k;
+    }
+    if (i != n && j < n) { /* star: followers hear the leader only */
+        return n;
+    }
+    return n + 1;
+}
+
 /* Bounds: |e| <= 2^33 (two differences of int32), a <= 2^24, so a e < 2^58 and the sums of
  * up to 64 terms stay below 2^40; c v (c int32) passes int64 and goes through mul_shr. */
 void collaborative_velocity(const struct agent_config *cfg, struct agent_state *st)
@@ -120,10 +152,11 @@ void collaborative_velocity(const struct agent_config *cfg, struct agent_state *
     int32_t i = cfg->index;
     int formation = st->strategy == STRATEGY_FORMATION;
     int32_t j;
-    for (j = 1; j <= cfg->modules; j++) {
+    for (j = next_neighbour(cfg, st->graph, 0); j <= cfg->modules;
+         j = next_neighbour(cfg, st->graph, j)) {
         int32_t a = edge_weight_q24(cfg, st->graph, j);
         int32_t slot = j - 1;
-        if (a != 0 && st->nbr_fresh[slot] != 0) {
+        if (st->nbr_fresh[slot] != 0) {
             const int32_t *p = st->nbr_p + 3 * slot;
             int64_t ex = (int64_t)st->p_own[0] - p[0];
             int64_t ey = st->p_own[1];
@@ -328,10 +361,12 @@ void formation_follower_rates(const struct agent_config *cfg, struct agent_state
     int64_t az = 0;
     int64_t asum = 0;
     int32_t hint;
-    int32_t j;
-    for (j = 0; j < cfg->modules; j++) {
-        int32_t a = edge_weight_q24(cfg, st->graph, j + 1);
-        if (a != 0 && st->nbr_fresh[j] != 0) {
+    int32_t k;
+    for (k = next_neighbour(cfg, st->graph, 0); k <= cfg->modules;
+         k = next_neighbour(cfg, st->graph, k)) {
+        int32_t a = edge_weight_q24(cfg, st->graph, k);
+        int32_t j = k - 1;
+        if (st->nbr_fresh[j] != 0) {
             const int32_t *p = st->nbr_p + 3 * j;
             const int32_t *ref = st->p_ref + 3 * j;
             ax += (a * ((int64_t)p[0] + mine[0] - ref[0]) + R24) >> 24;

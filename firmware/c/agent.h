@@ -41,7 +41,8 @@
  *    the Python's once-wrapped phi could leave int32: the C saturates).
  *  - the leader's Consensus / Bipartite family model at k or phi = INT32_MIN of its own q
  *    inherits family_jacobian.h's one difference (the mirrored member saturated).
- * edge_weight_q24 is exact for any int32 index, modules, graph and j. strategy and graph take
+ * edge_weight_q24 is exact for any int32 index, modules, graph and j; next_neighbour equals
+ * the Python for 1 <= index <= modules <= AGENT_N_MAX and 0 <= j <= modules. strategy and graph take
  * any code, as the Python (an unknown graph acts as the leader star, an unknown strategy as
  * Consensus); index == modules is the leader.
  */
@@ -139,6 +140,7 @@ struct agent_state {
 
 void agent_state_init(struct agent_state *st, int32_t modules);
 int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j);
+int32_t next_neighbour(const struct agent_config *cfg, int32_t graph, int32_t j);
 void collaborative_velocity(const struct agent_config *cfg, struct agent_state *st);
 void leader_rates(const struct agent_config *cfg, struct agent_state *st);
 void default_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader);

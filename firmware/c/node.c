@@ -314,6 +314,18 @@ static NODE_NOINLINE int32_t take_reference(struct module_node *node, int32_t j)
     return valid;
 }
 
+/* Module j + 1's adopted reference into the agent if its frame is fresh and valid. */
+static void gather_reference(struct module_node *node, int32_t j, uint32_t now_us)
+{
+    int32_t slot = node->slots->slot_ref[j];
+    if (slot >= 0 && rx_checker_fresh(&node->arm_rx, &node->rx_store, slot, now_us)
+        && node->ref_valid[j]) {
+        if (take_reference(node, j)) {
+            node->agent.p_ref_fresh[j] = 1u;
+        }
+    }
+}
+
 /* Fresh neighbour tips, references, tracker and target into the agent. */
 static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
 {
@@ -327,9 +339,14 @@ static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
     int32_t j;
     int32_t pos;
     int32_t rot;
-    for (j = 0; j < cfg->modules; j++) {
-        int32_t slot = node->slots->slot_tip[j];
+    int32_t k;
+    /* the neighbours only (the graph's degree, not N): no law reads another module's tip */
+    for (k = next_neighbour(&cfg->agent, st->graph, 0); k <= cfg->modules;
+         k = next_neighbour(&cfg->agent, st->graph, k)) {
+        int32_t slot;
         int32_t fresh = 0;
+        j = k - 1;
+        slot = node->slots->slot_tip[j];
         if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us)) {
             (void)rx_checker_copy_slot(rx, store, slot, raw);
             frame_codec_to_fixed(rx_checker_codec(rx, slot), raw, fx);
@@ -337,17 +354,21 @@ static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
             st->nbr_p[3 * j + 1] = fx[3];
             st->nbr_p[3 * j + 2] = fx[4];
             fresh = 1;
-        } else if (slot >= 0 && edge_weight_q24(&cfg->agent, st->graph, j + 1) != 0) {
+        } else if (slot >= 0) {
             stale += 1;
         }
         st->nbr_fresh[j] = (uint8_t)fresh;
-        slot = node->slots->slot_ref[j];
-        if (slot >= 0 && rx_checker_fresh(rx, store, slot, now_us) && node->ref_valid[j]) {
-            if (take_reference(node, j)) {
-                st->p_ref_fresh[j] = 1u;
+        gather_reference(node, j, now_us);
+    }
+    /* references: the leader's family model reads every module's, a follower its own */
+    if (cfg->agent.is_leader) {
+        for (j = 0; j < cfg->modules - 1; j++) {
+            if (edge_weight_q24(&cfg->agent, st->graph, j + 1) == 0) {
+                gather_reference(node, j, now_us);
             }
         }
     }
+    gather_reference(node, cfg->agent.index - 1, now_us);
     node->stale_neighbours = stale;
     if (stale) {
         node->flags_kin |= FAULT_NEIGHBOUR_STALE;
