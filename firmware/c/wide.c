@@ -5,6 +5,19 @@
 
 #define LOW32 UINT64_C(0xFFFFFFFF)
 
+#if defined(__GNUC__)
+#define WIDE_INLINE inline __attribute__((always_inline))
+#else
+#define WIDE_INLINE inline
+#endif
+
+/* a deep or wide path in a frame of its own, not under its caller's other calls */
+#if defined(__GNUC__)
+#define WIDE_NOINLINE __attribute__((noinline))
+#else
+#define WIDE_NOINLINE
+#endif
+
 /* |v| as uint64 (INT64_MIN included) */
 uint64_t mag_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
 
@@ -48,28 +61,56 @@ wide_t wide_add(wide_t x, wide_t y)
     return r;
 }
 
-/* ua ub for unsigned 64-bit operands, exact (schoolbook on 32-bit halves) */
-wide_t wide_mul_u64(uint64_t ua, uint64_t ub)
+/* a b for unsigned 32-bit operands, exact: from 16-bit halves on ARMv6-M (which has no
+ * 32x32->64 multiply; a leaf, where libgcc's 64x64 __aeabi_lmul is a call and a frame), the
+ * compiler's product (one UMULL) elsewhere */
+static uint64_t mul_u32(uint32_t a, uint32_t b)
 {
-    uint64_t a0 = ua & LOW32;
-    uint64_t a1 = ua >> 32;
-    uint64_t b0 = ub & LOW32;
-    uint64_t b1 = ub >> 32;
-    uint64_t p00 = a0 * b0;
-    uint64_t p01 = a0 * b1;
-    uint64_t p10 = a1 * b0;
+#if defined(__ARM_ARCH_6M__)
+    uint32_t al = a & 0xFFFFu;
+    uint32_t ah = a >> 16;
+    uint32_t bl = b & 0xFFFFu;
+    uint32_t bh = b >> 16;
+    uint32_t lo = al * bl;
+    uint32_t m1 = ah * bl;
+    uint32_t m2 = al * bh;
+    uint32_t mid = (lo >> 16) + (m1 & 0xFFFFu) + (m2 & 0xFFFFu); /* < 3 2^16 */
+    uint32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (mid >> 16);
+    return ((uint64_t)hi << 32) | ((mid << 16) | (lo & 0xFFFFu));
+#else
+    return (uint64_t)a * b;
+#endif
+}
+
+/* ua ub for unsigned 64-bit operands, exact (schoolbook on 32-bit halves); its body is
+ * inlined into wide_mul too, one frame instead of two under the callers of wide_mul */
+static WIDE_INLINE wide_t mul_u64_wide(uint64_t ua, uint64_t ub)
+{
+    uint32_t a0 = (uint32_t)ua;
+    uint32_t a1 = (uint32_t)(ua >> 32);
+    uint32_t b0 = (uint32_t)ub;
+    uint32_t b1 = (uint32_t)(ub >> 32);
+    uint64_t p00 = mul_u32(a0, b0);
+    uint64_t p01 = mul_u32(a0, b1);
+    uint64_t p10 = mul_u32(a1, b0);
     uint64_t mid = (p00 >> 32) + (p01 & LOW32) + (p10 & LOW32);
     wide_t r;
     r.lo = (mid << 32) | (p00 & LOW32);
-    r.hi = a1 * b1 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+    r.hi = mul_u32(a1, b1) + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
     return r;
 }
 
-/* a b, exact, two's complement */
+wide_t wide_mul_u64(uint64_t ua, uint64_t ub) { return mul_u64_wide(ua, ub); }
+
+/* a b, exact, two's complement (wide_neg's negation in place: no call under this frame) */
 wide_t wide_mul(int64_t a, int64_t b)
 {
-    wide_t r = wide_mul_u64(mag_u64(a), mag_u64(b));
-    return (a < 0) != (b < 0) ? wide_neg(r) : r;
+    wide_t r = mul_u64_wide(mag_u64(a), mag_u64(b));
+    if ((a < 0) != (b < 0)) {
+        r.hi = ~r.hi + (r.lo == 0u ? UINT64_C(1) : UINT64_C(0));
+        r.lo = (uint64_t)0 - r.lo;
+    }
+    return r;
 }
 
 /* 1 if x <= y for unsigned 128-bit values */
@@ -98,9 +139,9 @@ int64_t mul_shr(int64_t a, int64_t b, int n)
 /* x^2 + y^2 + z^2 for |x|, |y|, |z| < 2^63, unsigned 128 bits (never wraps below 3 2^126) */
 wide_t sum_sq3(int64_t x, int64_t y, int64_t z)
 {
-    wide_t sum = wide_mul_u64(mag_u64(x), mag_u64(x));
-    sum = wide_add(sum, wide_mul_u64(mag_u64(y), mag_u64(y)));
-    return wide_add(sum, wide_mul_u64(mag_u64(z), mag_u64(z)));
+    wide_t sum = mul_u64_wide(mag_u64(x), mag_u64(x));
+    sum = wide_add(sum, mul_u64_wide(mag_u64(y), mag_u64(y)));
+    return wide_add(sum, mul_u64_wide(mag_u64(z), mag_u64(z)));
 }
 
 /* floor(sqrt(x)) for an unsigned 128-bit x (fixmath's isqrt_u64, which the Python's int
@@ -114,7 +155,7 @@ uint64_t isqrt_wide(wide_t x)
     }
     for (bit = 63; bit >= 0; bit--) {
         uint64_t trial = root | (UINT64_C(1) << bit);
-        if (uwide_le(wide_mul_u64(trial, trial), x)) {
+        if (uwide_le(mul_u64_wide(trial, trial), x)) {
             root = trial;
         }
     }
@@ -130,10 +171,27 @@ int32_t signed_sat(uint64_t q, int neg)
     return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
 }
 
+/* div_q_i64's long division of the 96-bit dividend hi:lo (hi != 0, hi:lo < ub 2^32) by ub:
+ * the quotient (< 2^32), a frame of its own */
+static WIDE_NOINLINE uint64_t div_96_by_64(uint64_t hi, uint64_t lo, uint64_t ub)
+{
+    uint64_t rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
+    uint64_t q = 0u;
+    int i;
+    for (i = 31; i >= 0; i--) {
+        rem = (rem << 1) | ((lo >> i) & 1u);
+        if (rem >= ub) {
+            rem -= ub;
+            q |= UINT64_C(1) << i;
+        }
+    }
+    return q;
+}
+
 /* fixmath's div_q(a, b, n), 0 <= n <= 32, for int64 a and b (the Python's div_q takes any
  * int): ((|a| 2^n + |b| / 2) / |b|) on magnitudes, the dividend in 96 bits where it passes
  * 64; a quotient >= 2^32 saturates whatever its sign, a smaller one is found by long
- * division (the remainder stays below |b| <= 2^63). */
+ * division (div_96_by_64: the remainder stays below |b| <= 2^63). */
 int32_t div_q_i64(int64_t a, int64_t b, int n)
 {
     int neg = (a < 0) != (b < 0);
@@ -141,9 +199,6 @@ int32_t div_q_i64(int64_t a, int64_t b, int n)
     uint64_t ub = mag_u64(b);
     uint64_t hi = n > 0 ? ua >> (64 - n) : 0u;
     uint64_t lo = ua << n;
-    uint64_t rem;
-    uint64_t q = 0u;
-    int i;
     if (ub == 0u) {
         if (ua == 0u) {
             return 0;
@@ -160,13 +215,5 @@ int32_t div_q_i64(int64_t a, int64_t b, int n)
     if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
         return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
     }
-    rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
-    for (i = 31; i >= 0; i--) {
-        rem = (rem << 1) | ((lo >> i) & 1u);
-        if (rem >= ub) {
-            rem -= ub;
-            q |= UINT64_C(1) << i;
-        }
-    }
-    return signed_sat(q, neg);
+    return signed_sat(div_96_by_64(hi, lo, ub), neg);
 }
