@@ -9,6 +9,19 @@
 #define R30 INT64_C(536870912)
 #define R36 INT64_C(34359738368)
 
+/* the solves' and the inverse kinematics' int64 work stays in leaf frames of its own, out of
+ * the frames under which the deep calls (wide products, divisions) run */
+#if defined(__GNUC__)
+#define CC_NOINLINE __attribute__((noinline))
+#else
+#define CC_NOINLINE
+#endif
+#if defined(__GNUC__)
+#define CC_INLINE inline __attribute__((always_inline))
+#else
+#define CC_INLINE inline
+#endif
+
 /* Series coefficients in Q30 (see firmware/cc_kinematics.py). */
 static const int32_t F1[5] = {536870912, -44739243, 1491308, -26631, 296};      /* f1 / t */
 static const int32_t F2[5] = {1073741824, -178956971, 8947849, -213044, 2959};  /* f2 */
@@ -23,18 +36,26 @@ static const int32_t F2P[5] = {-357913941, 35791394, -1278264, 23672, -269};    
  * pass them too. Those few are formed in 128 bits with wide.h's helpers (C99 has no wider
  * type), so the result is the Python's for every int32 input; the paths no configuration
  * reaches are checked white-box (tests/test_c_kinematics.py). */
+/* (a b + c d + 2^(n-1)) >> n exactly in 128 bits (dot2_shr's wide path, a frame of its own) */
+static CC_NOINLINE int64_t dot2_shr_wide(int64_t a, int64_t b, int64_t c, int64_t d, int n)
+{
+    return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
+}
+
 /* (a b + c d + 2^(n-1)) >> n exactly; the result must fit int64 */
 static int64_t dot2_shr(int64_t a, int64_t b, int64_t c, int64_t d, int n)
 {
     if (fits_bits(a, 31) && fits_bits(b, 31) && fits_bits(c, 31) && fits_bits(d, 31)) {
-        return (a * b + c * d + (INT64_C(1) << (n - 1))) >> n; /* < 2^63 - 2^33 + 2^(n-1) */
+        /* < 2^63 - 2^33 + 2^(n-1); the operands are int32 */
+        return (mul_i32((int32_t)a, (int32_t)b) + mul_i32((int32_t)c, (int32_t)d)
+                + (INT64_C(1) << (n - 1))) >> n;
     }
-    return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
+    return dot2_shr_wide(a, b, c, d, n);
 }
 
 /* fixmath's div_wide_q(num, den, 30) for 128-bit num and den, as the Python computes it for
  * any width: den is normalised below 2^32 (num shifted by as much), then the int64 routine */
-static int32_t div_wide_q30_wide(wide_t num, wide_t den)
+static CC_NOINLINE int32_t div_wide_q30_wide(wide_t num, wide_t den)
 {
     int neg = wide_is_neg(num) != wide_is_neg(den);
     wide_t un = wide_is_neg(num) ? wide_neg(num) : num;
@@ -215,7 +236,56 @@ void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
 /* Ranges for any int32 input: |f| <= 2^31, |v'x|, |v'y| <= 2^32 + 1, |b| <= 2^38, s2 <= 2^38,
  * s4 <= 2^52, m11 in [-2^31, 2^33 + 2^31], |m12| <= 2^32, m22 in [-2^31, 2^32], |r1| <= 2^34,
  * |r2| <= 2^33, |det| < 2^37, numerators < 2^37: every value fits int64, the products
- * b v'x, b^2, s2^2, m11 m22, m12^2, m r go through the exact wide forms. */
+ * b v'x, b^2, s2^2, m11 m22, m12^2, m r go through the exact wide forms. The two solves are
+ * leaves of their own (dls_phi_rate, dls_ks_rates), so their int64 and 128-bit temporaries
+ * are never under one another's calls. */
+
+/* dls_phi_rate's quotient in 128 bits, for b or v'x beyond int32 (a frame of its own) */
+static CC_NOINLINE int32_t dls_phi_rate_wide(int64_t b, int64_t vx, int32_t damp_phi_q30)
+{
+    return div_wide_q30_wide(wide_mul(b, vx),
+                             wide_add(wide_mul(b, b), wide_mul(damp_phi_q30, Q30_ONE)));
+}
+
+/* phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 (0 if phi is frozen);
+ * v'x of v' = Rz(-phi) v (Q24), c and sn phi's cosine and sine. With b and v'x within int32
+ * (every configuration of the box) b v'x < 2^62 and b^2 + d_phi 2^30 < 2^62 + 2^61 fit
+ * int64, where fixmath's div_wide_q is the Python's; else the 128-bit form. */
+static CC_NOINLINE int32_t dls_phi_rate(int32_t c, int32_t sn, const int32_t v3[3], int32_t s, int32_t f1, int32_t damp_phi_q30, int32_t free_phi)
+{
+    int64_t vx = ((int64_t)c * v3[0] + (int64_t)sn * v3[1] + R30) >> 30;
+    int64_t b = free_phi ? ((int64_t)s * f1 + R24) >> 24 : 0;
+    if (fits_bits(b, 31) && fits_bits(vx, 31)) {
+        return div_wide_q(mul_i32((int32_t)b, (int32_t)vx),
+                          mul_i32((int32_t)b, (int32_t)b) + (int64_t)damp_phi_q30 * Q30_ONE, 30);
+    }
+    return dls_phi_rate_wide(b, vx, damp_phi_q30);
+}
+
+/* (k, s): 2x2 DLS on the column-scaled block, unknowns (s^2 k_dot, s_dot) -> out3[0], out3[2];
+ * col4 = f1', f2' (0 if k is frozen), st, ct (0 if s is frozen); v'y, v'z of v' = Rz(-phi) v */
+static CC_NOINLINE void dls_ks_rates(int32_t c, int32_t sn, const int32_t v3[3], const int32_t col4[4], int32_t s, const int32_t damp3_q30[3], int32_t out3[3])
+{
+    int64_t vy = ((int64_t)c * v3[1] - (int64_t)sn * v3[0] + R30) >> 30;
+    int64_t vz = v3[2];
+    int64_t f1p = col4[0];
+    int64_t f2p = col4[1];
+    int64_t st_col = col4[2];
+    int64_t ct_col = col4[3];
+    int64_t s2 = ((int64_t)s * s + R24) >> 24;
+    int64_t s4 = mul_shr(s2, s2, 24);
+    int64_t m11 = (int64_t)(((uint64_t)(f1p * f1p) + (uint64_t)(f2p * f2p) + (uint64_t)R30) >> 30)
+                  + div_q_i64(damp3_q30[0], s4, 24);
+    int64_t m12 = (f1p * st_col + f2p * ct_col + R30) >> 30;
+    int64_t m22 = ((st_col * st_col + ct_col * ct_col + R30) >> 30) + damp3_q30[2];
+    int64_t r1 = dot2_shr(f2p, vz, -f1p, vy, 30);
+    int64_t r2 = (ct_col * vz - st_col * vy + R30) >> 30;
+    int64_t det = dot2_shr(m11, m22, -m12, m12, 30);
+    int32_t x1 = div_q_i64(dot2_shr(m22, r1, -m12, r2, 30), det, 30);
+    out3[2] = div_q_i64(dot2_shr(m11, r2, -m12, r1, 30), det, 30);
+    out3[0] = div_q_i64(x1, s2, 24);
+}
+
 void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3])
 {
     int32_t theta = cc_theta_q24(k, s);
@@ -225,51 +295,17 @@ void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30
     int32_t c;
     int32_t f1;
     int32_t f2;
-    int64_t f1p;
-    int64_t f2p;
-    int64_t st_col;
-    int64_t ct_col;
-    int64_t vx;
-    int64_t vy;
-    int64_t vz = v3[2];
-    int64_t b;
-    int64_t s2;
-    int64_t s4;
-    int64_t m11;
-    int64_t m12;
-    int64_t m22;
-    int64_t r1;
-    int64_t r2;
-    int64_t det;
-    int32_t x1;
+    int32_t col4[4];
     q24_sin_cos_q30(theta, &st, &ct);
     q24_sin_cos_q30(phi, &sn, &c);
     f1 = cc_f1_q30(theta, st, ct);
     f2 = cc_f2_q30(theta, st, ct);
-    f1p = free3[0] ? cc_f1p_q30(theta, st, f1) : 0;
-    f2p = free3[0] ? cc_f2p_q30(theta, ct, f2) : 0;
-    st_col = free3[2] ? st : 0;
-    ct_col = free3[2] ? ct : 0;
-    /* v' = Rz(-phi) v (Q24) */
-    vx = ((int64_t)c * v3[0] + (int64_t)sn * v3[1] + R30) >> 30;
-    vy = ((int64_t)c * v3[1] - (int64_t)sn * v3[0] + R30) >> 30;
-    /* phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 */
-    b = free3[1] ? ((int64_t)s * f1 + R24) >> 24 : 0;
-    out3[1] = div_wide_q30_wide(wide_mul(b, vx),
-                                wide_add(wide_mul(b, b), wide_mul(damp3_q30[1], Q30_ONE)));
-    /* (k, s): 2x2 DLS on the column-scaled block, unknowns (s^2 k_dot, s_dot) */
-    s2 = ((int64_t)s * s + R24) >> 24;
-    s4 = mul_shr(s2, s2, 24);
-    m11 = (int64_t)(((uint64_t)(f1p * f1p) + (uint64_t)(f2p * f2p) + (uint64_t)R30) >> 30)
-          + div_q_i64(damp3_q30[0], s4, 24);
-    m12 = (f1p * st_col + f2p * ct_col + R30) >> 30;
-    m22 = ((st_col * st_col + ct_col * ct_col + R30) >> 30) + damp3_q30[2];
-    r1 = dot2_shr(f2p, vz, -f1p, vy, 30);
-    r2 = (ct_col * vz - st_col * vy + R30) >> 30;
-    det = dot2_shr(m11, m22, -m12, m12, 30);
-    x1 = div_q_i64(dot2_shr(m22, r1, -m12, r2, 30), det, 30);
-    out3[2] = div_q_i64(dot2_shr(m11, r2, -m12, r1, 30), det, 30);
-    out3[0] = div_q_i64(x1, s2, 24);
+    col4[0] = free3[0] ? cc_f1p_q30(theta, st, f1) : 0; /* f1p */
+    col4[1] = free3[0] ? cc_f2p_q30(theta, ct, f2) : 0; /* f2p */
+    col4[2] = free3[2] ? st : 0;                        /* st_col */
+    col4[3] = free3[2] ? ct : 0;                        /* ct_col */
+    out3[1] = dls_phi_rate(c, sn, v3, s, f1, damp3_q30[1], free3[1]);
+    dls_ks_rates(c, sn, v3, col4, s, damp3_q30, out3);
 }
 
 /* 1 if the twin (-k, phi + pi) lies nearer the hint: |wrap(phi - hint)| > pi/2 */
@@ -279,26 +315,40 @@ static int far_from_hint(int32_t phi, int32_t phi_hint)
     return delta > (PI_Q24 >> 1) || delta < -(PI_Q24 >> 1);
 }
 
-/* s from the chord |p| = s f2(theta / 2), then k = theta / s -> out3 */
-static void arc_from_chord(const int32_t p3[3], int32_t theta, int32_t phi, int32_t out3[3])
+/* f2(half) = chord / arc (Q30) */
+static CC_NOINLINE int32_t chord_per_arc_q30(int32_t half)
 {
-    int32_t half = theta >> 1;
     int32_t sh;
     int32_t ch;
-    int32_t g;
-    uint64_t chord;
-    int32_t s;
     q24_sin_cos_q30(half, &sh, &ch);
-    g = cc_f2_q30(half, sh, ch); /* chord / arc */
-    chord = isqrt_u64((uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1])
-                      + (uint64_t)mul_i32(p3[2], p3[2])); /* < 2^32 */
-    s = div_q_i64((int64_t)chord, g, 30);
+    return cc_f2_q30(half, sh, ch);
+}
+
+/* |p| (Q24), < 2^32 */
+static CC_NOINLINE uint64_t chord_q24(const int32_t p3[3])
+{
+    return isqrt_u64((uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1])
+                     + (uint64_t)mul_i32(p3[2], p3[2]));
+}
+
+/* s from the chord |p| = s f2(theta / 2), then k = theta / s -> out3 (the chord and f2 in
+ * leaf frames of their own: this frame, under which the division runs, stays small) */
+static CC_INLINE void arc_from_chord(const int32_t p3[3], int32_t theta, int32_t phi, int32_t out3[3])
+{
+    int32_t g = chord_per_arc_q30(theta >> 1); /* chord / arc */
+    uint64_t chord = chord_q24(p3);
+    /* the Python's div_q(chord, g, 30): fixmath's int32 div_q (a smaller frame than
+     * div_q_i64's, the same quotient) for every chord below 2^31 (128 m) */
+    int32_t s = chord <= (uint64_t)INT32_MAX ? div_q((int32_t)chord, g, 30)
+                                             : div_q_i64((int64_t)chord, g, 30);
     out3[0] = div_q(theta, s, 24);
     out3[1] = phi;
     out3[2] = s;
 }
 
-int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, int32_t out3[3])
+/* cc_ik_q24's angles from R's third column: theta -> angles2[0], phi -> angles2[1]; the
+ * status (a frame of its own, not under arc_from_chord's division) */
+static CC_NOINLINE int32_t ik_angles(const int32_t r9[9], int32_t phi_hint, int32_t angles2[2])
 {
     int64_t a = r9[2];              /* sin(theta) sin(phi) */
     int64_t b = -(int64_t)r9[5];    /* sin(theta) cos(phi) */
@@ -322,7 +372,16 @@ int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, in
             theta = -theta;
         }
     }
-    arc_from_chord(p3, theta, phi, out3);
+    angles2[0] = theta;
+    angles2[1] = phi;
+    return status;
+}
+
+int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, int32_t out3[3])
+{
+    int32_t angles2[2]; /* theta, phi */
+    int32_t status = ik_angles(r9, phi_hint, angles2);
+    arc_from_chord(p3, angles2[0], angles2[1], out3);
     return status;
 }
 
