@@ -58,46 +58,61 @@ static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c,
     return ah * xa + ch * xc + (low >> 23);
 }
 
+/* row `row` of the new D in family_step (R t, R (x cross t), R D already in sc->rt, sc->rxt,
+ * sc->d_next): a leaf of its own, so its int64 spills are never under the products' calls */
+static FJ_NOINLINE void family_row(struct family_scratch *sc, int member, int32_t k, int32_t s, int row)
+{
+    const int32_t *jp = sc->j2[member];
+    const int32_t *rt = sc->rt;
+    const int32_t *d_next = sc->d_next;
+    int32_t *d = sc->d;
+    int32_t x = sc->rxt[row];
+    /* km x with km = -k for member 1: -(k x), |k x| <= 2^62 (2^31 x for k = INT32_MIN, as
+     * Python) */
+    int64_t kx = mul_i32(k, x);
+    int64_t col0 = jp[3 * row] + ((mul_i32(s, x) + R24) >> 24);
+    int64_t col1;
+    int64_t col2 = jp[3 * row + 2] + (((member ? -kx : kx) + R24) >> 24);
+    if (row == 0) {
+        col1 = (int64_t)jp[1] - rt[1];
+    } else if (row == 1) {
+        col1 = (int64_t)jp[4] + rt[0];
+    } else {
+        col1 = jp[7];
+    }
+    if (member) {
+        col0 = -col0;
+        col1 = -col1;
+    }
+    d[3 * row] = sat32(col0 + d_next[3 * row]);
+    d[3 * row + 1] = sat32(col1 + d_next[3 * row + 1]);
+    d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
+}
+
+/* family_step's new D (row by row) and new t, from the products in sc->rt, sc->rxt, sc->d_next */
+static FJ_NOINLINE void family_columns(struct family_scratch *sc, int member, int32_t k, int32_t s)
+{
+    const int32_t *p = sc->p2[member];
+    int32_t *t = sc->t;
+    const int32_t *rt = sc->rt;
+    int row;
+    for (row = 0; row < 3; row++) {
+        family_row(sc, member, k, s, row);
+    }
+    t[0] = sat32((int64_t)p[0] + rt[0]);
+    t[1] = sat32((int64_t)p[1] + rt[1]);
+    t[2] = sat32((int64_t)p[2] + rt[2]);
+}
+
 /* one module of the family recursion (module at distance dist, member 0 or 1): t = p + R t,
  * D = R D + [J_p + (x cross t) cols] with the member's sign (see firmware/family_jacobian.py) */
 static FJ_NOINLINE void family_step(struct family_scratch *sc, int member, int32_t k, int32_t s)
 {
     const int32_t *r = sc->r2[member];
-    const int32_t *jp = sc->j2[member];
-    const int32_t *p = sc->p2[member];
-    int32_t *t = sc->t;
-    int32_t *rt = sc->rt;
-    int32_t *rxt = sc->rxt;
-    int32_t *d = sc->d;
-    int32_t *d_next = sc->d_next;
-    int64_t km = member ? -(int64_t)k : (int64_t)k; /* 2^31 for k = INT32_MIN, as Python */
-    int row;
-    mat3_vec_q30_q24(r, t, rt);     /* R t */
-    rot_x_cross(r, t, rxt);         /* R (x cross t) */
-    mat3_mul_q30_qn(r, d, d_next);  /* R D */
-    for (row = 0; row < 3; row++) {
-        int64_t x = rxt[row];
-        int64_t col0 = jp[3 * row] + (((int64_t)s * x + R24) >> 24);
-        int64_t col1;
-        int64_t col2 = jp[3 * row + 2] + ((km * x + R24) >> 24);
-        if (row == 0) {
-            col1 = (int64_t)jp[1] - rt[1];
-        } else if (row == 1) {
-            col1 = (int64_t)jp[4] + rt[0];
-        } else {
-            col1 = jp[7];
-        }
-        if (member) {
-            col0 = -col0;
-            col1 = -col1;
-        }
-        d[3 * row] = sat32(col0 + d_next[3 * row]);
-        d[3 * row + 1] = sat32(col1 + d_next[3 * row + 1]);
-        d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
-    }
-    t[0] = sat32((int64_t)p[0] + rt[0]);
-    t[1] = sat32((int64_t)p[1] + rt[1]);
-    t[2] = sat32((int64_t)p[2] + rt[2]);
+    mat3_vec_q30_q24(r, sc->t, sc->rt);     /* R t */
+    rot_x_cross(r, sc->t, sc->rxt);         /* R (x cross t) */
+    mat3_mul_q30_qn(r, sc->d, sc->d_next);  /* R D */
+    family_columns(sc, member, k, s);
 }
 
 void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3])
