@@ -6,18 +6,28 @@
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
 
+#if defined(__GNUC__)
+#define LINALG_NOINLINE __attribute__((noinline))
+#else
+#define LINALG_NOINLINE
+#endif
+
 /* floor((a0 b0 + a1 b1 + a2 b2 + 2^(n-1)) / 2^n), 1 <= n <= 30, exactly: each product
  * (|p| <= 2^62) is split as h 2^n + l with 0 <= l < 2^n, so the sum of three, up to 3 2^62
  * for int32 operands, is never formed in int64 */
 static int64_t dot3_shr(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t a2, int32_t b2,
                         int n)
 {
-    int64_t p0 = (int64_t)a0 * b0;
-    int64_t p1 = (int64_t)a1 * b1;
-    int64_t p2 = (int64_t)a2 * b2;
     int64_t mask = (INT64_C(1) << n) - 1;
-    int64_t high = (p0 >> n) + (p1 >> n) + (p2 >> n);
-    int64_t low = (p0 & mask) + (p1 & mask) + (p2 & mask) + (INT64_C(1) << (n - 1));
+    int64_t p = (int64_t)a0 * b0; /* one product live at a time: fewer int64 values to spill */
+    int64_t high = p >> n;
+    int64_t low = (p & mask) + (INT64_C(1) << (n - 1));
+    p = (int64_t)a1 * b1;
+    high += p >> n;
+    low += p & mask;
+    p = (int64_t)a2 * b2;
+    high += p >> n;
+    low += p & mask;
     return high + (low >> n);
 }
 
@@ -131,43 +141,47 @@ void dls3_solve_q24(const int32_t jn9[9], int32_t lam_sq_q30, const int32_t w3[3
     out3[2] = y2;
 }
 
+/* quat_xyz_to_rot_q30's matrix from the unit quaternion (w, x, y, z), |x|, |y|, |z| <= 2^30 +
+ * 2^15, 0 <= w <= 2^30 (a leaf frame of its own: its nine int64 products are not under
+ * dot3_shr's call) */
+static LINALG_NOINLINE void quat_rot_entries(int32_t w, int32_t x, int32_t y, int32_t z, int32_t out9[9])
+{
+    int64_t one = Q30_ONE;
+    int64_t xx = (mul_i32(x, x) + R30) >> 30;
+    int64_t yy = (mul_i32(y, y) + R30) >> 30;
+    int64_t zz = (mul_i32(z, z) + R30) >> 30;
+    out9[0] = sat32(one - 2 * (yy + zz));
+    out9[4] = sat32(one - 2 * (xx + zz));
+    out9[8] = sat32(one - 2 * (xx + yy));
+    /* the off-diagonal entries pair by pair: two int64 products live at a time */
+    {
+        int64_t xy = (mul_i32(x, y) + R30) >> 30;
+        int64_t wz = (mul_i32(w, z) + R30) >> 30;
+        out9[1] = sat32(2 * (xy - wz));
+        out9[3] = sat32(2 * (xy + wz));
+    }
+    {
+        int64_t xz = (mul_i32(x, z) + R30) >> 30;
+        int64_t wy = (mul_i32(w, y) + R30) >> 30;
+        out9[2] = sat32(2 * (xz + wy));
+        out9[6] = sat32(2 * (xz - wy));
+    }
+    {
+        int64_t yz = (mul_i32(y, z) + R30) >> 30;
+        int64_t wx = (mul_i32(w, x) + R30) >> 30;
+        out9[5] = sat32(2 * (yz - wx));
+        out9[7] = sat32(2 * (yz + wx));
+    }
+}
+
 int32_t quat_xyz_to_rot_q30(int32_t x, int32_t y, int32_t z, int32_t out9[9])
 {
     int64_t n2 = dot3_shr(x, x, y, y, z, z, 30); /* Q30; exact up to 3 2^32 */
     int64_t rest;
-    int64_t w;
-    int64_t xx;
-    int64_t yy;
-    int64_t zz;
-    int64_t xy;
-    int64_t xz;
-    int64_t yz;
-    int64_t wx;
-    int64_t wy;
-    int64_t wz;
-    int64_t one = Q30_ONE;
     if (n2 > (int64_t)Q30_ONE + (1 << 16)) {
         return 1;
     }
-    rest = one - n2; /* in [-2^16, 2^30]: |x|, |y|, |z| <= 2^30 + 2^15 from here on */
-    w = rest > 0 ? q30_sqrt((int32_t)rest) : 0;
-    xx = ((int64_t)x * x + R30) >> 30;
-    yy = ((int64_t)y * y + R30) >> 30;
-    zz = ((int64_t)z * z + R30) >> 30;
-    xy = ((int64_t)x * y + R30) >> 30;
-    xz = ((int64_t)x * z + R30) >> 30;
-    yz = ((int64_t)y * z + R30) >> 30;
-    wx = (w * x + R30) >> 30;
-    wy = (w * y + R30) >> 30;
-    wz = (w * z + R30) >> 30;
-    out9[0] = sat32(one - 2 * (yy + zz));
-    out9[1] = sat32(2 * (xy - wz));
-    out9[2] = sat32(2 * (xz + wy));
-    out9[3] = sat32(2 * (xy + wz));
-    out9[4] = sat32(one - 2 * (xx + zz));
-    out9[5] = sat32(2 * (yz - wx));
-    out9[6] = sat32(2 * (xz - wy));
-    out9[7] = sat32(2 * (yz + wx));
-    out9[8] = sat32(one - 2 * (xx + yy));
+    rest = (int64_t)Q30_ONE - n2; /* in [-2^16, 2^30]: |x|, |y|, |z| <= 2^30 + 2^15 from here on */
+    quat_rot_entries(rest > 0 ? q30_sqrt((int32_t)rest) : 0, x, y, z, out9);
     return 0;
 }
