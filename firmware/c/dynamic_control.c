@@ -12,6 +12,12 @@
 #define R30 INT64_C(536870912)
 #define R36 INT64_C(34359738368)
 
+#if defined(__GNUC__)
+#define DYN_NOINLINE __attribute__((noinline))
+#else
+#define DYN_NOINLINE
+#endif
+
 /* --- exact wide arithmetic ---------------------------------------------------------------
  * The Python's ints are unbounded. Every intermediate of dyn_step fits int64 for any int32
  * input (the bounds are at each use) but the reference arc s_ref = L (1 + eps_ref), up to
@@ -75,19 +81,14 @@ static int32_t write_pressure(const struct dynamic_config *cfg, struct dynamic_s
     return 0;
 }
 
-void dyn_step(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_base_q24[3])
+/* dyn_step's sections, one leaf frame each (their int64 values are many and the M0+ spills
+ * them; one frame holding them all sat under every call of the step) */
+
+/* Derivative of the measurement, first-order filtered (Q24 per second). The difference
+ * of two int32 and alpha times a difference of two int32 fit int64 (< 2^63 - 2^31). */
+static DYN_NOINLINE void filter_derivative(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_meas_q24[3])
 {
-    int64_t load[DYN_AXES];
-    int64_t s_ref;
-    int64_t s2;
-    int64_t g_coef;
-    int64_t common;
-    int64_t bend_y;
-    int64_t bend_x;
-    int32_t saturated;
     int i;
-    /* Derivative of the measurement, first-order filtered (Q24 per second). The difference
-     * of two int32 and alpha times a difference of two int32 fit int64 (< 2^63 - 2^31). */
     for (i = 0; i < DYN_AXES; i++) {
         if (st->primed != 0) {
             int32_t raw_rate = div_q24_i64((int64_t)u_meas_q24[i] - st->prev_u_q24[i], cfg->dt_q24);
@@ -97,47 +98,79 @@ void dyn_step(const struct dynamic_config *cfg, struct dynamic_state *st, const 
         st->prev_u_q24[i] = u_meas_q24[i];
     }
     st->primed = 1;
-    /* Feed-forward K(q_bar) + G(q_bar) (Q12 N m, N m, N), unsaturated as in the Python:
-     * |s_ref| < 2^39, s2 < 2^53, |g_coef| < 2^60, each weight term < 2^55. */
-    s_ref = cfg->length_q24 + (((int64_t)cfg->length_q24 * u_ref_q24[2] + R24) >> 24); /* Q24 m */
-    s2 = mul_shr(s_ref, s_ref, 24);              /* Q24 m^2 */
-    g_coef = mul_shr(cfg->mgs_6l_q24, s2, 24);   /* Q24 kg m */
-    load[0] = (((int64_t)cfg->ei_q12 * u_ref_q24[0] + R24) >> 24) + mul_shr(g_coef, g_base_q24[1], 36);
-    load[1] = (((int64_t)cfg->ei_q12 * u_ref_q24[1] + R24) >> 24) - mul_shr(g_coef, g_base_q24[0], 36);
-    load[2] = (((int64_t)cfg->ea_q12 * u_ref_q24[2] + R24) >> 24) - (((int64_t)cfg->mg_half_q24 * g_base_q24[2] + R36) >> 36);
-    /* PID per axis: P and I on the error, D on the measurement (|K_P err| < 2^63 - 2^31). */
+}
+
+/* Feed-forward K(q_bar) + G(q_bar) (Q12 N m, N m, N) -> load3, unsaturated as in the Python:
+ * |s_ref| < 2^39, s2 < 2^53, |g_coef| < 2^60, each weight term < 2^55. */
+static DYN_NOINLINE void feed_forward(const struct dynamic_config *cfg, const int32_t u_ref_q24[3], const int32_t g_base_q24[3], int64_t load3[3])
+{
+    int64_t s_ref = cfg->length_q24 + (((int64_t)cfg->length_q24 * u_ref_q24[2] + R24) >> 24); /* Q24 m */
+    int64_t s2 = mul_shr(s_ref, s_ref, 24);              /* Q24 m^2 */
+    int64_t g_coef = mul_shr(cfg->mgs_6l_q24, s2, 24);   /* Q24 kg m */
+    load3[0] = (((int64_t)cfg->ei_q12 * u_ref_q24[0] + R24) >> 24) + mul_shr(g_coef, g_base_q24[1], 36);
+    load3[1] = (((int64_t)cfg->ei_q12 * u_ref_q24[1] + R24) >> 24) - mul_shr(g_coef, g_base_q24[0], 36);
+    load3[2] = (((int64_t)cfg->ea_q12 * u_ref_q24[2] + R24) >> 24) - (((int64_t)cfg->mg_half_q24 * g_base_q24[2] + R36) >> 36);
+}
+
+/* PID per axis on top of the feed-forward load3 -> st->load_q12: P and I on the error, D on
+ * the measurement (|K_P err| < 2^63 - 2^31). */
+static DYN_NOINLINE void pid_loads(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int64_t load3[3])
+{
+    int i;
     for (i = 0; i < DYN_AXES; i++) {
         int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
         int64_t p_term = (cfg->kp_q12[i] * err + R24) >> 24;
         int64_t d_term = ((int64_t)cfg->kd_q12[i] * st->deriv_q24[i] + R24) >> 24;
         int64_t i_term = ((int64_t)cfg->gamma_ki_q8[i] * st->integral_q30[i] + R26) >> 26;
-        st->load_q12[i] = sat32(load[i] + p_term - d_term + i_term);
+        st->load_q12[i] = sat32(load3[i] + p_term - d_term + i_term);
     }
-    /* Chamber pressures dp = A^-1 [M_x, M_y, F] (kPa Q16), then absolute and clamped. */
-    common = ((int64_t)cfg->a_inv_f_q16 * st->load_q12[2] + R12) >> 12;
-    bend_y = ((int64_t)cfg->a_inv_my23_q16 * st->load_q12[1] + R12) >> 12;
-    bend_x = ((int64_t)cfg->a_inv_mx_q16 * st->load_q12[0] + R12) >> 12;
-    saturated = write_pressure(cfg, st, 0, common + (((int64_t)cfg->a_inv_my1_q16 * st->load_q12[1] + R12) >> 12));
+}
+
+/* Chamber pressures dp = A^-1 [M_x, M_y, F] (kPa Q16), then absolute and clamped; 1 if any
+ * chamber saturated. */
+static DYN_NOINLINE int32_t chamber_pressures(const struct dynamic_config *cfg, struct dynamic_state *st)
+{
+    int64_t common = ((int64_t)cfg->a_inv_f_q16 * st->load_q12[2] + R12) >> 12;
+    int64_t bend_y = ((int64_t)cfg->a_inv_my23_q16 * st->load_q12[1] + R12) >> 12;
+    int64_t bend_x = ((int64_t)cfg->a_inv_mx_q16 * st->load_q12[0] + R12) >> 12;
+    int32_t saturated = write_pressure(cfg, st, 0, common + (((int64_t)cfg->a_inv_my1_q16 * st->load_q12[1] + R12) >> 12));
     saturated |= write_pressure(cfg, st, 1, common + bend_y + bend_x);
     saturated |= write_pressure(cfg, st, 2, common + bend_y - bend_x);
+    return saturated;
+}
+
+/* Integral of the error (Q30 strain s), clamped to +-integral_limit (|err dt| < 2^63 - 2^31;
+ * -limit in int64: the Python's 2^31 for limit = INT32_MIN saturates to INT32_MAX). */
+static DYN_NOINLINE void integrate_error(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3])
+{
+    int i;
+    for (i = 0; i < DYN_AXES; i++) {
+        int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
+        int64_t x = st->integral_q30[i] + ((err * cfg->dt_q24 + R18) >> 18);
+        int64_t lo = -(int64_t)cfg->integral_limit_q30[i];
+        int64_t hi = cfg->integral_limit_q30[i];
+        if (x < lo) {
+            x = lo;
+        } else if (x > hi) {
+            x = hi;
+        }
+        st->integral_q30[i] = sat32(x);
+    }
+}
+
+void dyn_step(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_base_q24[3])
+{
+    int64_t load[DYN_AXES];
+    int32_t saturated;
+    filter_derivative(cfg, st, u_meas_q24);
+    feed_forward(cfg, u_ref_q24, g_base_q24, load);
+    pid_loads(cfg, st, u_ref_q24, u_meas_q24, load);
+    saturated = chamber_pressures(cfg, st);
     if (saturated != 0 && st->saturated_steps < INT32_MAX) {
         st->saturated_steps++; /* the Python's count passes int32 after 2^31 steps */
     }
-    /* Integral of the error (Q30 strain s), frozen while any chamber saturates and clamped
-     * to +-integral_limit (|err dt| < 2^63 - 2^31; -limit in int64: the Python's 2^31 for
-     * limit = INT32_MIN saturates to INT32_MAX). */
+    /* the integral is frozen while any chamber saturates (conditional anti-windup) */
     if (cfg->gamma > 0 && saturated == 0) {
-        for (i = 0; i < DYN_AXES; i++) {
-            int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
-            int64_t x = st->integral_q30[i] + ((err * cfg->dt_q24 + R18) >> 18);
-            int64_t lo = -(int64_t)cfg->integral_limit_q30[i];
-            int64_t hi = cfg->integral_limit_q30[i];
-            if (x < lo) {
-                x = lo;
-            } else if (x > hi) {
-                x = hi;
-            }
-            st->integral_q30[i] = sat32(x);
-        }
+        integrate_error(cfg, st, u_ref_q24, u_meas_q24);
     }
 }
