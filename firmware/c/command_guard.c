@@ -5,6 +5,12 @@
 #include "fixmath.h"
 #include "wide.h"
 
+#if defined(__GNUC__)
+#define GUARD_NOINLINE __attribute__((noinline))
+#else
+#define GUARD_NOINLINE
+#endif
+
 int32_t confirm_raw(const int32_t *raw, int32_t first, int32_t n, int32_t *state)
 {
     int32_t i;
@@ -61,12 +67,26 @@ void adopt_pending(int32_t *state, int32_t n)
 
 void drop_pending(int32_t *state, int32_t n) { state[2 * n + 1] = 0; }
 
+/* dist3_q24 for differences beyond int32: each has 33 bits, the sum of squares up to 3 2^64,
+ * exact in 128 bits, its root < 2^33 (the Python's isqrt_u64 is exact for any int); a frame
+ * of its own */
+static GUARD_NOINLINE int64_t dist3_wide(int64_t dx, int64_t dy, int64_t dz)
+{
+    return (int64_t)isqrt_wide(sum_sq3(dx, dy, dz));
+}
+
 int64_t dist3_q24(const int32_t a[3], const int32_t b[3])
 {
-    /* each difference has 33 bits, the sum of squares up to 3 2^64: exact in 128 bits, its
-     * root < 2^33 (the Python's isqrt_u64 is exact for any int) */
-    return (int64_t)isqrt_wide(sum_sq3((int64_t)a[0] - b[0], (int64_t)a[1] - b[1],
-                                       (int64_t)a[2] - b[2]));
+    int64_t dx = (int64_t)a[0] - b[0];
+    int64_t dy = (int64_t)a[1] - b[1];
+    int64_t dz = (int64_t)a[2] - b[2];
+    if (fits_bits(dx, 31) && fits_bits(dy, 31) && fits_bits(dz, 31)) {
+        /* each square < 2^62, the sum < 3 2^62 < 2^64 */
+        return (int64_t)isqrt_u64((uint64_t)mul_i32((int32_t)dx, (int32_t)dx)
+                                  + (uint64_t)mul_i32((int32_t)dy, (int32_t)dy)
+                                  + (uint64_t)mul_i32((int32_t)dz, (int32_t)dz));
+    }
+    return dist3_wide(dx, dy, dz);
 }
 
 int32_t target_plausible_q24(const int32_t target[3], int64_t reach_q24, const int32_t previous[3], int32_t had, int64_t step_max_q24)
