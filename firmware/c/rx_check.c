@@ -47,7 +47,7 @@ int32_t rx_checker_receive(struct rx_checker *rx, struct rx_store *store, uint32
 {
     const struct rx_tables *t = rx->tables;
     const struct rx_slot_tables *st = t->slots;
-    int32_t scratch[CODEC_SIGNALS_MAX];
+    int32_t *scratch = rx->scratch;
     const struct frame_codec *codec;
     volatile uint32_t *seq;
     volatile uint8_t *dest;

@@ -158,6 +158,9 @@ struct rx_checker {
     uint32_t accepted;
     uint32_t lost;
     int32_t last_slot;                  /* slot of the last accepted frame, -1 before */
+    /* receive's unpacked frame (the Python's _scratch): only this checker's receive, in its
+     * bus's receive interrupt, uses it, so it is not on that interrupt's stack */
+    int32_t scratch[CODEC_SIGNALS_MAX];
 };
 
 /* slot of (kind, module index), -1 if this node does not receive it */
