@@ -111,6 +111,30 @@ def test_300_seeded_interrupt_boundaries_each_match_a_serial_order(key, periods,
     assert 0 < trials.deepest_stack < 4096
 
 
+@pytest.mark.parametrize("key", CORES)
+def test_the_deepest_nested_stack_fits_1kb(key, periods, tmp_path: Path):
+    """Issue 16's stack target on both cores: the 2-module leader's kinematic task preempted at
+    its deepest by the dynamic task at its deepest, preempted by the deepest receive handler,
+    with both exception frames (8-byte aligned: up to 4 bytes more each) is at most 1 KB. The
+    sum bounds every preemption trial of the period, which the trials check."""
+    from hil_sim.cortexm import preempt, replay
+    from hil_sim.cortexm.emulator import EXCEPTION_FRAME_BYTES
+    period = periods(2, 2)
+    result = replay.replay(period, key, tmp_path, "nested")
+    assert result.matches_host
+    deepest: dict[str, int] = {}
+    for cost in result.costs:
+        deepest[cost.function] = max(deepest.get(cost.function, 0), cost.stack_bytes)
+    bound = (deepest[preempt.KINEMATIC] + deepest[preempt.DYNAMIC]
+             + max(deepest.get(f, 0) for f in preempt.FRAME_CALLS)
+             + 2 * (EXCEPTION_FRAME_BYTES + 4))
+    assert bound <= 1024, (bound, deepest)
+    core = replay.NodeOnCore(replay.build(period, key, tmp_path, "nested_trials"), key)
+    trials = preempt.Preemption(core, period).run(200, seed=1024)
+    assert not trials.mismatches and 0 < trials.deepest_stack <= bound, (trials.deepest_stack,
+                                                                         bound)
+
+
 def test_the_preemption_check_sees_a_race(periods, tmp_path: Path):
     """Taking the 1 kHz task inside the kinematic task's masked section (as if the mask did
     nothing) produces outcomes that match no serial order: the check can fail."""
