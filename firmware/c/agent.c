@@ -13,6 +13,15 @@
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
 
+/* a law's int64 sections in leaf frames of their own, so that the deep calls (the DLS
+ * solves, the family model, the inverse kinematics) run under small frames: each such helper
+ * is a section of the Python function it is named after (the Python lines in its comment) */
+#if defined(__GNUC__)
+#define AGENT_NOINLINE __attribute__((noinline))
+#else
+#define AGENT_NOINLINE
+#endif
+
 /* --- exact wide arithmetic ---------------------------------------------------------------
  * The Python's ints are unbounded; inside the configuration box every intermediate fits
  * int64 (the fast paths), but whole-range inputs and gains pass 64 bits in a few products:
@@ -198,11 +207,10 @@ static void family_model(const struct agent_config *cfg, struct agent_state *st,
     }
 }
 
-void leader_rates(const struct agent_config *cfg, struct agent_state *st)
+/* leader_rates' scaled Jacobian and error (agent.py, leader_rates: the first while loop) */
+static AGENT_NOINLINE void leader_inputs(const struct agent_config *cfg, struct agent_state *st)
 {
-    const int32_t *q = st->q_meas;
     int row;
-    family_model(cfg, st, q[0], q[1], q[2]);
     for (row = 0; row < 3; row++) {
         int col;
         for (col = 0; col < 3; col++) {
@@ -212,10 +220,38 @@ void leader_rates(const struct agent_config *cfg, struct agent_state *st)
         st->err[row] = (int64_t)st->tip[row] - st->target[row];
         st->w[row] = sat32(mul_shr(st->err[row], cfg->leader_inv_len_q24, 24));
     }
-    dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
+}
+
+/* leader_rates' masked output (agent.py, leader_rates: the last while loop) */
+static AGENT_NOINLINE void leader_outputs(const struct agent_config *cfg, struct agent_state *st)
+{
+    int row;
     for (row = 0; row < 3; row++) {
         int32_t rate = sat32(((int64_t)st->y[row] * cfg->leader_out_q24[row] + R24) >> 24);
         st->q_dot_lead[row] = st->free[row] != 0 ? rate : 0;
+    }
+}
+
+void leader_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    family_model(cfg, st, q[0], q[1], q[2]);
+    leader_inputs(cfg, st);
+    dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
+    leader_outputs(cfg, st);
+}
+
+/* default_rates' leader correction q_dot -= gain q_dot_lead (agent.py, default_rates: the
+ * lines after leader_rates) */
+static AGENT_NOINLINE void lead_correction(const struct agent_config *cfg, struct agent_state *st)
+{
+    int64_t gain = cfg->leader_gain_q24;
+    int c;
+    if (st->graph != GRAPH_LEADER_STAR) {
+        gain *= cfg->modules; /* < 2^37 */
+    }
+    for (c = 0; c < 3; c++) {
+        st->q_dot[c] = sat32((int64_t)st->q_dot[c] - mul_shr(gain, st->q_dot_lead[c], 24));
     }
 }
 
@@ -224,15 +260,8 @@ void default_rates(const struct agent_config *cfg, struct agent_state *st, int32
     const int32_t *q = st->q_meas;
     cc_dls_solve_q24(q[0], q[1], q[2], cfg->damp_own_q30, st->v, st->q_dot, st->free);
     if (leader != 0) {
-        int64_t gain = cfg->leader_gain_q24;
-        int c;
         leader_rates(cfg, st);
-        if (st->graph != GRAPH_LEADER_STAR) {
-            gain *= cfg->modules; /* < 2^37 */
-        }
-        for (c = 0; c < 3; c++) {
-            st->q_dot[c] = sat32((int64_t)st->q_dot[c] - mul_shr(gain, st->q_dot_lead[c], 24));
-        }
+        lead_correction(cfg, st);
     }
 }
 
@@ -320,22 +349,30 @@ static void transpose_in_place(int32_t m9[9])
     m9[7] = t;
 }
 
+/* paper_rates' leader term v -= K_p R^T E, R = R_tip R(q_N)^T (agent.py, paper_rates: the
+ * body of "if leader") */
+static AGENT_NOINLINE void paper_leader_velocity(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    int c;
+    cc_rotation_q30(q[0], q[1], q[2], st->rot_own);
+    transpose_in_place(st->rot_own);
+    mat3_mul_q30_qn(st->tip_rot, st->rot_own, st->rot_base);
+    st->err[0] = (int64_t)st->tip[0] - st->target[0];
+    st->err[1] = (int64_t)st->tip[1] - st->target[1];
+    st->err[2] = (int64_t)st->tip[2] - st->target[2];
+    mat3t_vec_q30_wide(st->rot_base, st->err, st->w);
+    for (c = 0; c < 3; c++) {
+        st->v[c] = sat32((int64_t)st->v[c]
+                         - (((int64_t)cfg->leader_gain_q24 * st->w[c] + R24) >> 24));
+    }
+}
+
 void paper_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader)
 {
     const int32_t *q = st->q_meas;
     if (leader != 0) {
-        int c;
-        cc_rotation_q30(q[0], q[1], q[2], st->rot_own);
-        transpose_in_place(st->rot_own);
-        mat3_mul_q30_qn(st->tip_rot, st->rot_own, st->rot_base);
-        st->err[0] = (int64_t)st->tip[0] - st->target[0];
-        st->err[1] = (int64_t)st->tip[1] - st->target[1];
-        st->err[2] = (int64_t)st->tip[2] - st->target[2];
-        mat3t_vec_q30_wide(st->rot_base, st->err, st->w);
-        for (c = 0; c < 3; c++) {
-            st->v[c] = sat32((int64_t)st->v[c]
-                             - (((int64_t)cfg->leader_gain_q24 * st->w[c] + R24) >> 24));
-        }
+        paper_leader_velocity(cfg, st);
     }
     cc_dls_solve_q24(q[0], q[1], q[2], cfg->damp_own_q30, st->v, st->q_dot, st->free);
 }
@@ -430,43 +467,63 @@ static wide_t model_residual_sq(const struct agent_state *st)
  * Python's _plan_descend); returns the final model residual squared (Q48 m^2). Bounds: the
  * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
  * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
-static wide_t plan_descend(const struct agent_config *cfg, struct agent_state *st)
+/* _plan_descend's scaled Jacobian and residual of one step (agent.py, _plan_descend: the
+ * first inner while loop) */
+static AGENT_NOINLINE void plan_inputs(const struct agent_config *cfg, struct agent_state *st)
+{
+    int row;
+    for (row = 0; row < 3; row++) {
+        int col;
+        for (col = 0; col < 3; col++) {
+            st->jn[3 * row + col] = sat32(
+                ((int64_t)st->jfam[3 * row + col] * cfg->leader_col_q24[col] + R24) >> 24);
+        }
+        st->w[row] = sat32(mul_shr((int64_t)st->tip_model[row] - st->target[row],
+                                   cfg->leader_inv_len_q24, 24));
+    }
+}
+
+/* _plan_descend's step of q from the solve's st->y (agent.py, _plan_descend: from the
+ * second inner while loop to the clamps) */
+static AGENT_NOINLINE void plan_update(const struct agent_config *cfg, struct agent_state *st)
 {
     int32_t *q = st->q_iter;
+    int64_t nk;
+    int64_t ns;
+    uint64_t norm;
+    int row;
+    for (row = 0; row < 3; row++) {
+        st->ik_out[row] = sat32(((int64_t)st->y[row] * cfg->leader_out_q24[row] + R24) >> 24);
+    }
+    nk = ((int64_t)st->ik_out[0] * cfg->arm_len_q24 + R24) >> 24;
+    ns = ((int64_t)st->ik_out[2] * cfg->inv_len_q24 + R24) >> 24;
+    norm = isqrt_wide(sum_sq3(nk, st->ik_out[1], ns)); /* < 2^39 */
+    if (cfg->plan_step_q24 < 0 || norm > (uint64_t)cfg->plan_step_q24) {
+        int32_t scale = div_q_i64(cfg->plan_step_q24, (int64_t)norm, 24);
+        for (row = 0; row < 3; row++) {
+            /* scale <= 2^24 for plan_step >= 0: |result| <= |ik_out| */
+            st->ik_out[row] = sat32(((int64_t)st->ik_out[row] * scale + R24) >> 24);
+        }
+    }
+    q[0] = sat32(clamp_i64((int64_t)q[0] - st->ik_out[0], -(int64_t)cfg->k_max_q24,
+                           cfg->k_max_q24));
+    q[1] = sat32(clamp_i64((int64_t)q[1] - st->ik_out[1], -(int64_t)PI_Q24, PI_Q24));
+    q[2] = sat32(clamp_i64((int64_t)q[2] - st->ik_out[2], cfg->s_min_q24, cfg->s_max_q24));
+}
+
+/* AGENT_PLAN_ITERS damped Gauss-Newton steps of st->q_iter on tip_family(q) = target (the
+ * Python's _plan_descend); returns the final model residual squared (Q48 m^2). Bounds: the
+ * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
+ * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
+static AGENT_NOINLINE wide_t plan_descend(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_iter;
     int it;
     for (it = 0; it < AGENT_PLAN_ITERS; it++) {
-        int64_t nk;
-        int64_t ns;
-        uint64_t norm;
-        int row;
         family_model(cfg, st, q[0], q[1], q[2]);
-        for (row = 0; row < 3; row++) {
-            int col;
-            for (col = 0; col < 3; col++) {
-                st->jn[3 * row + col] = sat32(
-                    ((int64_t)st->jfam[3 * row + col] * cfg->leader_col_q24[col] + R24) >> 24);
-            }
-            st->w[row] = sat32(mul_shr((int64_t)st->tip_model[row] - st->target[row],
-                                       cfg->leader_inv_len_q24, 24));
-        }
+        plan_inputs(cfg, st);
         dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
-        for (row = 0; row < 3; row++) {
-            st->ik_out[row] = sat32(((int64_t)st->y[row] * cfg->leader_out_q24[row] + R24) >> 24);
-        }
-        nk = ((int64_t)st->ik_out[0] * cfg->arm_len_q24 + R24) >> 24;
-        ns = ((int64_t)st->ik_out[2] * cfg->inv_len_q24 + R24) >> 24;
-        norm = isqrt_wide(sum_sq3(nk, st->ik_out[1], ns)); /* < 2^39 */
-        if (cfg->plan_step_q24 < 0 || norm > (uint64_t)cfg->plan_step_q24) {
-            int32_t scale = div_q_i64(cfg->plan_step_q24, (int64_t)norm, 24);
-            for (row = 0; row < 3; row++) {
-                /* scale <= 2^24 for plan_step >= 0: |result| <= |ik_out| */
-                st->ik_out[row] = sat32(((int64_t)st->ik_out[row] * scale + R24) >> 24);
-            }
-        }
-        q[0] = sat32(clamp_i64((int64_t)q[0] - st->ik_out[0], -(int64_t)cfg->k_max_q24,
-                               cfg->k_max_q24));
-        q[1] = sat32(clamp_i64((int64_t)q[1] - st->ik_out[1], -(int64_t)PI_Q24, PI_Q24));
-        q[2] = sat32(clamp_i64((int64_t)q[2] - st->ik_out[2], cfg->s_min_q24, cfg->s_max_q24));
+        plan_update(cfg, st);
     }
     family_model(cfg, st, q[0], q[1], q[2]);
     return model_residual_sq(st);
@@ -514,14 +571,37 @@ static int wide_at_most(wide_t x, int64_t limit)
     return uwide_le(x, bound);
 }
 
+/* leader_phase1's end test and rates once the family model is at q_N (agent.py,
+ * leader_phase1: from nk to the return 1): 1 while phase 1 runs */
+static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    int64_t nk = mul_shr(cfg->arm_len_q24, (int64_t)st->q_star[0] - q[0], 24);
+    int32_t nphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
+    int64_t ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
+    int near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
+    int settled = wide_at_most(sum_sq3((int64_t)st->tip[0] - st->tip_model[0],
+                                       (int64_t)st->tip[1] - st->tip_model[1],
+                                       (int64_t)st->tip[2] - st->tip_model[2]),
+                               cfg->warm_settle_sq)
+                  || st->warm_count >= cfg->warm_steps;
+    if (near && settled) {
+        st->warm = 0;
+        return 0;
+    }
+    /* near and not settled: warm_count < warm_steps, so the increment stays int32 */
+    st->warm_count = near ? st->warm_count + 1 : 0;
+    if (st->strategy == STRATEGY_FORMATION) {
+        toward_q_star(st, cfg->coupling_q24);
+    } else {
+        toward_q_star(st, cfg->leader_gain_q24);
+    }
+    return 1;
+}
+
 int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
 {
     const int32_t *q = st->q_meas;
-    int64_t nk;
-    int32_t nphi;
-    int64_t ns;
-    int near;
-    int settled;
     if (st->warm == 0) {
         return 0;
     }
@@ -542,27 +622,7 @@ int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
     }
     st->warm = 1;
     family_model(cfg, st, q[0], q[1], q[2]);
-    nk = mul_shr(cfg->arm_len_q24, (int64_t)st->q_star[0] - q[0], 24);
-    nphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
-    ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
-    near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
-    settled = wide_at_most(sum_sq3((int64_t)st->tip[0] - st->tip_model[0],
-                                   (int64_t)st->tip[1] - st->tip_model[1],
-                                   (int64_t)st->tip[2] - st->tip_model[2]),
-                           cfg->warm_settle_sq)
-              || st->warm_count >= cfg->warm_steps;
-    if (near && settled) {
-        st->warm = 0;
-        return 0;
-    }
-    /* near and not settled: warm_count < warm_steps, so the increment stays int32 */
-    st->warm_count = near ? st->warm_count + 1 : 0;
-    if (st->strategy == STRATEGY_FORMATION) {
-        toward_q_star(st, cfg->coupling_q24);
-    } else {
-        toward_q_star(st, cfg->leader_gain_q24);
-    }
-    return 1;
+    return phase1_progress(cfg, st);
 }
 
 void agent_step(const struct agent_config *cfg, struct agent_state *st)
