@@ -18,8 +18,10 @@
  * is a section of the Python function it is named after (the Python lines in its comment) */
 #if defined(__GNUC__)
 #define AGENT_NOINLINE __attribute__((noinline))
+#define AGENT_INLINE inline __attribute__((always_inline))
 #else
 #define AGENT_NOINLINE
+#define AGENT_INLINE inline
 #endif
 
 /* --- exact wide arithmetic ---------------------------------------------------------------
@@ -194,8 +196,9 @@ void collaborative_velocity(const struct agent_config *cfg, struct agent_state *
     st->used_neighbours = used;
 }
 
-/* the leader's family model at q = (k, phi, s): st->jfam (Q24) and st->tip_model (Q24 m) */
-static void family_model(const struct agent_config *cfg, struct agent_state *st, int32_t k, int32_t phi, int32_t s)
+/* the leader's family model at q = (k, phi, s): st->jfam (Q24) and st->tip_model (Q24 m);
+ * inlined into its small callers (its stacked arguments in their frames, no frame between) */
+static AGENT_INLINE void family_model(const struct agent_config *cfg, struct agent_state *st, int32_t k, int32_t phi, int32_t s)
 {
     if (st->strategy == STRATEGY_FORMATION) {
         formation_family_jacobian_q24(k, phi, s, cfg->modules, st->p_ref, cfg->damp_own_q30,
