@@ -29,11 +29,13 @@ U32 = 0xFFFFFFFF
 #: C fields without a Python attribute of the same form (set and compared by hand below:
 #: the receive store through hil_sim/cimage.py, the references' frames as ref_guard and
 #: ref_q24, the measurement time as pose_measured_us; the agent's scratch, the family
-#: model's work space, is intermediates only, neither set nor compared)
+#: model's work space, and the arm receive's raw_rx, guard_rx and raw_ref_rx are
+#: intermediates only, neither set nor compared)
 ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_port": None,
                                   "rx_store": None, "ref_adopted": None, "ref_pending": None,
                                   "ref_pending_flag": None, "pose_measured_valid": None,
-                                  "pose_measured_us": None, "scratch": None}
+                                  "pose_measured_us": None, "scratch": None,
+                                  "raw_rx": None, "guard_rx": None, "raw_ref_rx": None}
 #: ModuleNode's attributes without a C field of the same name, and where the C holds them
 ELSEWHERE: dict[str, str] = {
     "cfg": "const node_config", "arm_port": "the port", "hil_port": "the port",

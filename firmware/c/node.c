@@ -78,9 +78,9 @@ static NODE_NOINLINE void on_target(struct module_node *node, const int32_t *raw
 /* command_guard.c's state of module j + 1's reference (the adopted values, 1 once adopted,
  * the pending values, 1 while pending: firmware/command_guard.py), which the node keeps as
  * the two frames that carried the values and the two flags */
-static NODE_NOINLINE void ref_guard_of(const struct module_node *node, int32_t j, const struct frame_codec *codec, int32_t *guard)
+static NODE_NOINLINE void ref_guard_of(struct module_node *node, int32_t j, const struct frame_codec *codec, int32_t *guard)
 {
-    int32_t raw[CODEC_SIGNALS_MAX];
+    int32_t *raw = node->raw_ref_rx;
     int32_t k;
     frame_codec_unpack(codec, node->ref_adopted[j], raw);
     for (k = 0; k < NODE_GUARD_VALUES; k++) {
@@ -96,14 +96,14 @@ static NODE_NOINLINE void ref_guard_of(const struct module_node *node, int32_t j
 
 /* A valid FormationRef_j frame (its bytes and raw values): confirmed reference tips no
  * further from the module's base than its longest arc (s_max) are adopted. The guard works
- * on its state unpacked on the stack; what it changes goes back into the frames: a value
- * that becomes pending is this frame's (confirm_raw), an adopted one the pending one, which
- * confirm_raw has just found equal to this frame's. */
+ * on its state unpacked into node->guard_rx; what it changes goes back into the frames: a
+ * value that becomes pending is this frame's (confirm_raw), an adopted one the pending one,
+ * which confirm_raw has just found equal to this frame's. */
 static NODE_NOINLINE void on_reference(struct module_node *node, int32_t slot, const uint8_t *frame, const int32_t *raw)
 {
     const struct frame_codec *codec = rx_checker_codec(&node->arm_rx, slot);
     int32_t j = rx_checker_slot_module(&node->arm_rx, slot) - 1;
-    int32_t guard[NODE_GUARD_STATE];
+    int32_t *guard = node->guard_rx;
     int32_t *fx = node->fx_rx;
     ref_guard_of(node, j, codec, guard);
     if (!confirm_raw(raw, 2, 3, guard)) {
@@ -131,7 +131,7 @@ static NODE_NOINLINE void on_reference(struct module_node *node, int32_t slot, c
 int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us)
 {
     struct rx_checker *rx = &node->arm_rx;
-    int32_t raw[CODEC_SIGNALS_MAX]; /* the accepted frame's raw values */
+    int32_t *raw = node->raw_rx; /* the accepted frame's raw values */
     int32_t code = rx_checker_receive(rx, &node->rx_store, can_id, dlc, data, data_len, now_us);
     if (code == KIND_HOST_COMMAND || code == KIND_HOST_TARGET || code == KIND_FORMATION_REF) {
         (void)rx_checker_copy_slot(rx, &node->rx_store, rx->last_slot, raw);
@@ -171,24 +171,26 @@ static void resync(struct module_node *node)
     node->synced = 1;
 }
 
-/* Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now. The caller
- * holds the dynamic task masked; fx and raw are the calling context's scratch. */
-static NODE_NOINLINE int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
+/* measure's copy of the two halves (node.py, _measure: to the second to_fixed): the
+ * sample's counter (>= 0, a 4-bit alive counter) with fx the rotation half's values if a new
+ * paired sample is to be checked, else MEASURE_NOW (-1: 1 without a new sample) or
+ * MEASURE_NONE (-2: 0). A frame of its own: measure's result decides nothing under it. */
+#define MEASURE_NOW (-1)
+#define MEASURE_NONE (-2)
+static NODE_NOINLINE int32_t measure_pair(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
 {
     const struct rx_checker *rx = &node->hil_rx;
     const struct rx_store *store = &node->rx_store;
     int32_t pos = node->slots->slot_pose_pos;
     int32_t rot = node->slots->slot_pose_rot;
     int32_t counter;
-    int32_t bad;
-    int32_t hint;
     int32_t x;
     int32_t y;
     int32_t z;
     int32_t *p = node->pose_p;
     if (!(rx_checker_fresh(rx, store, pos, now_us) && rx_checker_fresh(rx, store, rot, now_us))) {
         node->flags_meas = FAULT_SENSOR;
-        return 0;
+        return MEASURE_NONE;
     }
     /* both halves are copied before anything is decided or stored (a frame the receive
      * interrupt lands between the copies makes their counters differ, as if it had come
@@ -203,27 +205,47 @@ static NODE_NOINLINE int32_t measure(struct module_node *node, uint32_t now_us, 
          * than the pose frames' timeout */
         if (node->pose_measured_valid &&
             (uint32_t)(now_us - node->pose_measured_us) <= rx_checker_timeout_us(rx, pos)) {
-            return 1;
+            return MEASURE_NOW;
         }
-        return 0;
+        return MEASURE_NONE;
     }
     if (counter == node->pose_counter) {
-        return 1; /* already measured this sample */
+        return MEASURE_NOW; /* already measured this sample */
     }
     p[0] = x;
     p[1] = y;
     p[2] = z;
     frame_codec_to_fixed(rx_checker_codec(rx, rot), raw, fx);
-    bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
-    if (bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg->chord_max_q24 ||
-        p[2] <= 0) {
+    return counter;
+}
+
+/* 1 if the pose sample (the rotation half's values fx, node->pose_p) is implausible; the
+ * rotation into node->pose_rot (node.py, _measure: bad and the chord test) */
+static NODE_NOINLINE int32_t pose_rejected(struct module_node *node, const int32_t *fx)
+{
+    const int32_t *p = node->pose_p;
+    int32_t bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
+    return bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg->chord_max_q24 ||
+           p[2] <= 0;
+}
+
+/* Fresh, paired, plausible pose sample -> q_meas and u_meas; 1 if measured now. The caller
+ * holds the dynamic task masked; fx and raw are the calling context's scratch. */
+static NODE_NOINLINE int32_t measure(struct module_node *node, uint32_t now_us, int32_t *fx, int32_t *raw)
+{
+    int32_t counter = measure_pair(node, now_us, fx, raw);
+    int32_t hint;
+    if (counter < 0) {
+        return counter == MEASURE_NOW ? 1 : 0;
+    }
+    if (pose_rejected(node, fx)) {
         node->sensor_rejected += 1u;
         node->pose_counter = counter;
         node->flags_meas = FAULT_SENSOR;
         return 0;
     }
     hint = node->synced ? node->agent.q_cmd[1] : node->phi_hint;
-    (void)cc_ik_q24(p, node->pose_rot, hint, node->q_meas);
+    (void)cc_ik_q24(node->pose_p, node->pose_rot, hint, node->q_meas);
     node->phi_hint = node->q_meas[1];
     cc_strain_q24(node->q_meas[0], node->q_meas[1], node->q_meas[2],
                   node->cfg->dynamic.inv_length_q24, node->u_meas);

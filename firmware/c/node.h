@@ -119,6 +119,12 @@ struct module_node {
     int32_t fx_dyn[NODE_FX_MAX];
     int32_t raw_kin[NODE_FX_MAX];
     int32_t raw_dyn[NODE_FX_MAX];
+    /* the arm bus's receive interrupt's scratch (only that interrupt uses them): the
+     * accepted frame's raw values (the Python's arm_rx.raw[slot]), a reference's guard state
+     * (the Python's ref_guard[j]) and the frames it is unpacked from */
+    int32_t raw_rx[NODE_FX_MAX];
+    int32_t guard_rx[NODE_GUARD_STATE];
+    int32_t raw_ref_rx[NODE_FX_MAX];
     struct agent_state agent;
     struct dynamic_state dyn;
     int32_t state;
