@@ -689,7 +689,7 @@ struct dynamic_state { int32_t integral_q30[3]; int32_t deriv_q24[3]; int32_t pr
 int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st,
                          int chamber, int64_t dp_q16);
 int64_t t_mul_shr(int64_t a, int64_t b, int n);
-int32_t t_div_q24_i64(int64_t a, int32_t b);
+int32_t t_div_q24_diff(int32_t x, int32_t y, int32_t b);
 """
 
 HELPERS = """
@@ -699,7 +699,7 @@ int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state 
     return write_pressure(cfg, st, chamber, dp_q16);
 }
 int64_t t_mul_shr(int64_t a, int64_t b, int n) { return mul_shr(a, b, n); }
-int32_t t_div_q24_i64(int64_t a, int32_t b) { return div_q24_i64(a, b); }
+int32_t t_div_q24_diff(int32_t x, int32_t y, int32_t b) { return div_q24_diff(x, y, b); }
 """
 
 
@@ -752,8 +752,8 @@ def any_i64(r: random.Random) -> int:
 
 def test_the_wide_helpers_are_exact(helpers):
     """mul_shr against the Python's unbounded ints (products up to 2^126, its int64 fast
-    path at |a|, |b| < 2^31 included) and div_q24_i64 against fixmath.div_q on the
-    differences of two int32 it gets."""
+    path at |a|, |b| < 2^31 included) and div_q24_diff against fixmath.div_q on the
+    difference of the two int32 it gets."""
     lib, _ = helpers
     r = random.Random(15)
     checked = 0
@@ -768,11 +768,11 @@ def test_the_wide_helpers_are_exact(helpers):
         small = (any_i32(r), any_i32(r), r.choice((24, 36)))
         if lib.t_mul_shr(*small) != (small[0] * small[1] + (1 << (small[2] - 1))) >> small[2]:
             bad.append(("mul_shr", *small))
-        d = any_i32(r) - any_i32(r) if r.random() < 0.9 else r.choice(
-            (I32_MAX - I32_MIN, I32_MIN - I32_MAX, 0))
+        x, y = (any_i32(r), any_i32(r)) if r.random() < 0.9 else r.choice(
+            ((I32_MAX, I32_MIN), (I32_MIN, I32_MAX), (0, 0)))
         b32 = any_i32(r) if r.random() < 0.9 else r.choice((0, 1, -1, I32_MIN))
-        if lib.t_div_q24_i64(d, b32) != fm.div_q(d, b32, 24):
-            bad.append(("div_q24_i64", d, b32))
+        if lib.t_div_q24_diff(x, y, b32) != fm.div_q(x - y, b32, 24):
+            bad.append(("div_q24_diff", x, y, b32))
     assert bad == [], f"{len(bad)} differ, e.g. {bad[:3]}"
     assert checked > SAMPLES // 4
 

@@ -25,10 +25,13 @@
  * far outside a module (|s_ref| beyond 2^31, 128 m). Those products are formed in 128 bits
  * with wide.h's helpers (C99 has no wider type), so the result is the Python's; a module's
  * s_ref (about 2^22) takes the int64 fast path. */
-/* fixmath's div_q(a, b, 24) for |a| < 2^33 (a difference of two int32: the Python's div_q
- * takes any int): |a| 2^24 + |b| / 2 < 2^58, so the magnitudes' quotient is exact in 64 bits */
-static int32_t div_q24_i64(int64_t a, int32_t b)
+/* fixmath's div_q(x - y, b, 24) for int32 x, y (the Python's div_q takes any int, here a
+ * difference |a| < 2^32): |a| 2^24 + |b| / 2 < 2^58, so the magnitudes' quotient is exact in
+ * 64 bits; a frame of its own (the difference formed in it), so that filter_derivative's
+ * loop is not under the division */
+static DYN_NOINLINE int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
 {
+    int64_t a = (int64_t)x - y;
     int neg = (a < 0) != (b < 0);
     uint64_t ua = mag_u64(a);
     uint64_t ub = mag_u64(b);
@@ -84,16 +87,23 @@ static int32_t write_pressure(const struct dynamic_config *cfg, struct dynamic_s
 /* dyn_step's sections, one leaf frame each (their int64 values are many and the M0+ spills
  * them; one frame holding them all sat under every call of the step) */
 
-/* Derivative of the measurement, first-order filtered (Q24 per second). The difference
- * of two int32 and alpha times a difference of two int32 fit int64 (< 2^63 - 2^31). */
+/* One axis of the filtered derivative: deriv + alpha (raw_rate - deriv) (Q24 per second);
+ * alpha times a difference of two int32 fits int64 (< 2^63 - 2^31). A leaf, so that its
+ * int64 values are not in filter_derivative's frame under the division. */
+static DYN_NOINLINE int32_t filtered_rate(const struct dynamic_config *cfg, int32_t deriv_q24, int32_t raw_rate)
+{
+    int64_t step = ((int64_t)cfg->deriv_alpha_q24 * ((int64_t)raw_rate - deriv_q24) + R24) >> 24;
+    return sat32(deriv_q24 + step);
+}
+
+/* Derivative of the measurement, first-order filtered (Q24 per second). */
 static DYN_NOINLINE void filter_derivative(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_meas_q24[3])
 {
     int i;
     for (i = 0; i < DYN_AXES; i++) {
         if (st->primed != 0) {
-            int32_t raw_rate = div_q24_i64((int64_t)u_meas_q24[i] - st->prev_u_q24[i], cfg->dt_q24);
-            int64_t step = ((int64_t)cfg->deriv_alpha_q24 * ((int64_t)raw_rate - st->deriv_q24[i]) + R24) >> 24;
-            st->deriv_q24[i] = sat32(st->deriv_q24[i] + step);
+            int32_t raw_rate = div_q24_diff(u_meas_q24[i], st->prev_u_q24[i], cfg->dt_q24);
+            st->deriv_q24[i] = filtered_rate(cfg, st->deriv_q24[i], raw_rate);
         }
         st->prev_u_q24[i] = u_meas_q24[i];
     }
