@@ -42,8 +42,9 @@ static CC_NOINLINE int64_t dot2_shr_wide(int64_t a, int64_t b, int64_t c, int64_
     return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
 }
 
-/* (a b + c d + 2^(n-1)) >> n exactly; the result must fit int64 */
-static int64_t dot2_shr(int64_t a, int64_t b, int64_t c, int64_t d, int n)
+/* (a b + c d + 2^(n-1)) >> n exactly; the result must fit int64 (inlined into dls_ks_rates,
+ * so that the wide path's frame is the only one between the solve and the products) */
+static CC_INLINE int64_t dot2_shr(int64_t a, int64_t b, int64_t c, int64_t d, int n)
 {
     if (fits_bits(a, 31) && fits_bits(b, 31) && fits_bits(c, 31) && fits_bits(d, 31)) {
         /* < 2^63 - 2^33 + 2^(n-1); the operands are int32 */
@@ -247,14 +248,19 @@ static CC_NOINLINE int32_t dls_phi_rate_wide(int64_t b, int64_t vx, int32_t damp
                              wide_add(wide_mul(b, b), wide_mul(damp_phi_q30, Q30_ONE)));
 }
 
+/* the solve's terms at q, one int32 array in cc_dls_solve_q24's frame that its two solves
+ * read (four arguments each, none on the stack): phi's cosine and sine, s, f1, and the
+ * column-scaled block's f1', f2' (0 if k is frozen), st, ct (0 if s is frozen) */
+enum { DLS_C, DLS_SN, DLS_S, DLS_F1, DLS_F1P, DLS_F2P, DLS_ST, DLS_CT, DLS_TERMS };
+
 /* phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 (0 if phi is frozen);
- * v'x of v' = Rz(-phi) v (Q24), c and sn phi's cosine and sine. With b and v'x within int32
- * (every configuration of the box) b v'x < 2^62 and b^2 + d_phi 2^30 < 2^62 + 2^61 fit
- * int64, where fixmath's div_wide_q is the Python's; else the 128-bit form. */
-static CC_NOINLINE int32_t dls_phi_rate(int32_t c, int32_t sn, const int32_t v3[3], int32_t s, int32_t f1, int32_t damp_phi_q30, int32_t free_phi)
+ * v'x of v' = Rz(-phi) v (Q24). With b and v'x within int32 (every configuration of the
+ * box) b v'x < 2^62 and b^2 + d_phi 2^30 < 2^62 + 2^61 fit int64, where fixmath's
+ * div_wide_q is the Python's; else the 128-bit form. */
+static CC_NOINLINE int32_t dls_phi_rate(const int32_t t[DLS_TERMS], const int32_t v3[3], int32_t damp_phi_q30, int32_t free_phi)
 {
-    int64_t vx = ((int64_t)c * v3[0] + (int64_t)sn * v3[1] + R30) >> 30;
-    int64_t b = free_phi ? ((int64_t)s * f1 + R24) >> 24 : 0;
+    int64_t vx = ((int64_t)t[DLS_C] * v3[0] + (int64_t)t[DLS_SN] * v3[1] + R30) >> 30;
+    int64_t b = free_phi ? ((int64_t)t[DLS_S] * t[DLS_F1] + R24) >> 24 : 0;
     if (fits_bits(b, 31) && fits_bits(vx, 31)) {
         return div_wide_q(mul_i32((int32_t)b, (int32_t)vx),
                           mul_i32((int32_t)b, (int32_t)b) + (int64_t)damp_phi_q30 * Q30_ONE, 30);
@@ -263,16 +269,16 @@ static CC_NOINLINE int32_t dls_phi_rate(int32_t c, int32_t sn, const int32_t v3[
 }
 
 /* (k, s): 2x2 DLS on the column-scaled block, unknowns (s^2 k_dot, s_dot) -> out3[0], out3[2];
- * col4 = f1', f2' (0 if k is frozen), st, ct (0 if s is frozen); v'y, v'z of v' = Rz(-phi) v */
-static CC_NOINLINE void dls_ks_rates(int32_t c, int32_t sn, const int32_t v3[3], const int32_t col4[4], int32_t s, const int32_t damp3_q30[3], int32_t out3[3])
+ * v'y, v'z of v' = Rz(-phi) v */
+static CC_NOINLINE void dls_ks_rates(const int32_t t[DLS_TERMS], const int32_t v3[3], const int32_t damp3_q30[3], int32_t out3[3])
 {
-    int64_t vy = ((int64_t)c * v3[1] - (int64_t)sn * v3[0] + R30) >> 30;
+    int64_t vy = ((int64_t)t[DLS_C] * v3[1] - (int64_t)t[DLS_SN] * v3[0] + R30) >> 30;
     int64_t vz = v3[2];
-    int64_t f1p = col4[0];
-    int64_t f2p = col4[1];
-    int64_t st_col = col4[2];
-    int64_t ct_col = col4[3];
-    int64_t s2 = ((int64_t)s * s + R24) >> 24;
+    int64_t f1p = t[DLS_F1P];
+    int64_t f2p = t[DLS_F2P];
+    int64_t st_col = t[DLS_ST];
+    int64_t ct_col = t[DLS_CT];
+    int64_t s2 = ((int64_t)t[DLS_S] * t[DLS_S] + R24) >> 24;
     int64_t s4 = mul_shr(s2, s2, 24);
     int64_t m11 = (int64_t)(((uint64_t)(f1p * f1p) + (uint64_t)(f2p * f2p) + (uint64_t)R30) >> 30)
                   + div_q_i64(damp3_q30[0], s4, 24);
@@ -289,23 +295,21 @@ static CC_NOINLINE void dls_ks_rates(int32_t c, int32_t sn, const int32_t v3[3],
 void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3])
 {
     int32_t theta = cc_theta_q24(k, s);
-    int32_t st;
-    int32_t ct;
-    int32_t sn;
-    int32_t c;
-    int32_t f1;
     int32_t f2;
-    int32_t col4[4];
-    q24_sin_cos_q30(theta, &st, &ct);
-    q24_sin_cos_q30(phi, &sn, &c);
-    f1 = cc_f1_q30(theta, st, ct);
-    f2 = cc_f2_q30(theta, st, ct);
-    col4[0] = free3[0] ? cc_f1p_q30(theta, st, f1) : 0; /* f1p */
-    col4[1] = free3[0] ? cc_f2p_q30(theta, ct, f2) : 0; /* f2p */
-    col4[2] = free3[2] ? st : 0;                        /* st_col */
-    col4[3] = free3[2] ? ct : 0;                        /* ct_col */
-    out3[1] = dls_phi_rate(c, sn, v3, s, f1, damp3_q30[1], free3[1]);
-    dls_ks_rates(c, sn, v3, col4, s, damp3_q30, out3);
+    int32_t t[DLS_TERMS];
+    q24_sin_cos_q30(theta, &t[DLS_ST], &t[DLS_CT]);
+    q24_sin_cos_q30(phi, &t[DLS_SN], &t[DLS_C]);
+    t[DLS_S] = s;
+    t[DLS_F1] = cc_f1_q30(theta, t[DLS_ST], t[DLS_CT]);
+    f2 = cc_f2_q30(theta, t[DLS_ST], t[DLS_CT]);
+    t[DLS_F1P] = free3[0] ? cc_f1p_q30(theta, t[DLS_ST], t[DLS_F1]) : 0;
+    t[DLS_F2P] = free3[0] ? cc_f2p_q30(theta, t[DLS_CT], f2) : 0;
+    if (!free3[2]) {
+        t[DLS_ST] = 0; /* st_col */
+        t[DLS_CT] = 0; /* ct_col */
+    }
+    out3[1] = dls_phi_rate(t, v3, damp3_q30[1], free3[1]);
+    dls_ks_rates(t, v3, damp3_q30, out3);
 }
 
 /* 1 if the twin (-k, phi + pi) lies nearer the hint: |wrap(phi - hint)| > pi/2 */
