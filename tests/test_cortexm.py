@@ -28,15 +28,16 @@ CORES = tuple(toolchain.TARGETS)
 
 @pytest.fixture(scope="module")
 def periods():
-    """Recorded periods by (modules, index, strategy), recorded once."""
+    """Recorded periods by (modules, index, strategy, law), recorded once."""
     from hil_sim.cortexm import workload
-    cache: dict[tuple[int, int, str], workload.Period] = {}
+    cache: dict[tuple[int, int, str, str], workload.Period] = {}
 
-    def get(modules: int, index: int, strategy: str = "consensus") -> workload.Period:
-        key = (modules, index, strategy)
+    def get(modules: int, index: int, strategy: str = "consensus",
+            law: str = "default") -> workload.Period:
+        key = (modules, index, strategy, law)
         if key not in cache:
             cache[key] = workload.record(workload.Arm(modules=modules, index=index,
-                                                      strategy=strategy))
+                                                      strategy=strategy, law=law))
         return cache[key]
     return get
 
@@ -111,24 +112,48 @@ def test_300_seeded_interrupt_boundaries_each_match_a_serial_order(key, periods,
     assert 0 < trials.deepest_stack < 4096
 
 
-@pytest.mark.parametrize("key", CORES)
-def test_the_deepest_nested_stack_fits_1kb(key, periods, tmp_path: Path):
-    """Issue 16's stack target on both cores: the 2-module leader's kinematic task preempted at
-    its deepest by the dynamic task at its deepest, preempted by the deepest receive handler,
-    with both exception frames (8-byte aligned: up to 4 bytes more each) is at most 1 KB. The
-    sum bounds every preemption trial of the period, which the trials check."""
+def nested_bound(period, key: str, folder: Path, name: str) -> tuple[int, dict[str, int]]:
+    """The period's kinematic task at its deepest, preempted by the dynamic task at its
+    deepest, preempted by the deepest receive handler, with both exception frames (8-byte
+    aligned: up to 4 bytes more each) [bytes], and each entry point's deepest."""
     from hil_sim.cortexm import preempt, replay
     from hil_sim.cortexm.emulator import EXCEPTION_FRAME_BYTES
-    period = periods(2, 2)
-    result = replay.replay(period, key, tmp_path, "nested")
+    result = replay.replay(period, key, folder, name)
     assert result.matches_host
     deepest: dict[str, int] = {}
     for cost in result.costs:
         deepest[cost.function] = max(deepest.get(cost.function, 0), cost.stack_bytes)
-    bound = (deepest[preempt.KINEMATIC] + deepest[preempt.DYNAMIC]
-             + max(deepest.get(f, 0) for f in preempt.FRAME_CALLS)
-             + 2 * (EXCEPTION_FRAME_BYTES + 4))
+    return (deepest[preempt.KINEMATIC] + deepest[preempt.DYNAMIC]
+            + max(deepest.get(f, 0) for f in preempt.FRAME_CALLS)
+            + 2 * (EXCEPTION_FRAME_BYTES + 4)), deepest
+
+
+#: the laws' deepest kinematic paths at N = 2: the consensus leader (family model and the
+#: leader's 3x3 DLS), the paper law's leader (its 2x2 DLS in 128 bits) and follower, the
+#: formation leader (warm start through the formation family model; its receive path, a
+#: reference's guard, is the deepest)
+NESTED = [(2, 2, "consensus", "default"), (2, 2, "consensus", "paper"),
+          (2, 1, "consensus", "paper"), (2, 2, "formation", "default")]
+
+
+@pytest.mark.parametrize("key", CORES)
+@pytest.mark.parametrize("modules, index, strategy, law", NESTED)
+def test_the_deepest_nested_stack_fits_1kb(key, modules, index, strategy, law, periods,
+                                           tmp_path: Path):
+    """Issue 16's stack target on both cores, for each law's deepest role: K + D + R at their
+    deepest with both exception frames is at most 1 KB."""
+    bound, deepest = nested_bound(periods(modules, index, strategy, law), key, tmp_path,
+                                  "nested")
     assert bound <= 1024, (bound, deepest)
+
+
+@pytest.mark.parametrize("key", CORES)
+def test_preemption_trials_stay_within_the_nested_bound(key, periods, tmp_path: Path):
+    """The sum bounds every preemption trial of the period (200 trials on the 2-module
+    consensus leader)."""
+    from hil_sim.cortexm import preempt, replay
+    period = periods(2, 2)
+    bound, _ = nested_bound(period, key, tmp_path, "nested")
     core = replay.NodeOnCore(replay.build(period, key, tmp_path, "nested_trials"), key)
     trials = preempt.Preemption(core, period).run(200, seed=1024)
     assert not trials.mismatches and 0 < trials.deepest_stack <= bound, (trials.deepest_stack,

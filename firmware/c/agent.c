@@ -458,18 +458,15 @@ static void rearm_warm_start(const struct agent_config *cfg, struct agent_state 
     }
 }
 
-/* |tip_model - target|^2 (Q48 m^2) of the last family_model call, exact (up to 3 2^64) */
-static wide_t model_residual_sq(const struct agent_state *st)
+/* |tip_model - target|^2 (Q48 m^2) of the last family_model call, exact (up to 3 2^64); a
+ * frame of its own beside the family model's */
+static AGENT_NOINLINE wide_t model_residual_sq(const struct agent_state *st)
 {
     return sum_sq3((int64_t)st->tip_model[0] - st->target[0],
                    (int64_t)st->tip_model[1] - st->target[1],
                    (int64_t)st->tip_model[2] - st->target[2]);
 }
 
-/* AGENT_PLAN_ITERS damped Gauss-Newton steps of st->q_iter on tip_family(q) = target (the
- * Python's _plan_descend); returns the final model residual squared (Q48 m^2). Bounds: the
- * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
- * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
 /* _plan_descend's scaled Jacobian and residual of one step (agent.py, _plan_descend: the
  * first inner while loop) */
 static AGENT_NOINLINE void plan_inputs(const struct agent_config *cfg, struct agent_state *st)
@@ -514,51 +511,78 @@ static AGENT_NOINLINE void plan_update(const struct agent_config *cfg, struct ag
     q[2] = sat32(clamp_i64((int64_t)q[2] - st->ik_out[2], cfg->s_min_q24, cfg->s_max_q24));
 }
 
-/* AGENT_PLAN_ITERS damped Gauss-Newton steps of st->q_iter on tip_family(q) = target (the
- * Python's _plan_descend); returns the final model residual squared (Q48 m^2). Bounds: the
- * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
- * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
-static AGENT_NOINLINE wide_t plan_descend(const struct agent_config *cfg, struct agent_state *st)
+/* _plan_descend's family model at st->q_iter and the step's inputs (agent.py, _plan_descend:
+ * _family_model and the first inner while loop): a frame of its own beside the solve's */
+static AGENT_NOINLINE void plan_model(const struct agent_config *cfg, struct agent_state *st)
 {
     const int32_t *q = st->q_iter;
+    family_model(cfg, st, q[0], q[1], q[2]);
+    plan_inputs(cfg, st);
+}
+
+/* _plan_descend's final model residual squared into *res (agent.py, _plan_descend: its last
+ * two lines) */
+static AGENT_NOINLINE void plan_residual(const struct agent_config *cfg, struct agent_state *st, wide_t *res)
+{
+    const int32_t *q = st->q_iter;
+    family_model(cfg, st, q[0], q[1], q[2]);
+    *res = model_residual_sq(st);
+}
+
+/* AGENT_PLAN_ITERS damped Gauss-Newton steps of st->q_iter on tip_family(q) = target (the
+ * Python's _plan_descend); the final model residual squared (Q48 m^2) into *res. Bounds: the
+ * normalised step's squares reach 2^77 (a saturated rate times N L): its norm is formed in
+ * 128 bits and may pass int32, so its quotient goes through div_q_i64. */
+static AGENT_NOINLINE void plan_descend(const struct agent_config *cfg, struct agent_state *st, wide_t *res)
+{
     int it;
     for (it = 0; it < AGENT_PLAN_ITERS; it++) {
-        family_model(cfg, st, q[0], q[1], q[2]);
-        plan_inputs(cfg, st);
+        plan_model(cfg, st);
         dls3_solve_q24(st->jn, cfg->leader_lam_sq_q30, st->w, st->y);
         plan_update(cfg, st);
     }
-    family_model(cfg, st, q[0], q[1], q[2]);
-    return model_residual_sq(st);
+    plan_residual(cfg, st, res);
+}
+
+/* plan_leader's start of seed m in st->q_iter (agent.py, plan_leader: the if and else) */
+static AGENT_NOINLINE void plan_seed(const struct agent_config *cfg, struct agent_state *st, int32_t m)
+{
+    if (m < 0) {
+        st->q_iter[0] = st->q_meas[0];
+        st->q_iter[1] = st->q_meas[1];
+        st->q_iter[2] = st->q_meas[2];
+    } else {
+        st->q_iter[0] = cfg->plan_k0_q24;
+        st->q_iter[1] = (int32_t)((((int64_t)PI_Q24 * m) >> 2) - PI_Q24);
+        st->q_iter[2] = cfg->module_len_q24;
+    }
+}
+
+/* plan_leader's choice (agent.py, plan_leader: the last if): the first seed of least
+ * residual, res < best, is kept in *best and st->q_star; 1 from then on */
+static AGENT_NOINLINE int plan_keep(struct agent_state *st, int have_best, wide_t *best, const wide_t *res)
+{
+    if (!have_best || !uwide_le(*best, *res)) {
+        *best = *res;
+        st->q_star[0] = st->q_iter[0];
+        st->q_star[1] = st->q_iter[1];
+        st->q_star[2] = st->q_iter[2];
+    }
+    return 1;
 }
 
 void plan_leader(const struct agent_config *cfg, struct agent_state *st)
 {
     wide_t best;
+    wide_t res;
     int have_best = 0;
     int32_t m;
     best.hi = 0u;
     best.lo = 0u;
     for (m = -1; m < AGENT_PLAN_SEEDS; m++) {
-        wide_t res;
-        if (m < 0) {
-            st->q_iter[0] = st->q_meas[0];
-            st->q_iter[1] = st->q_meas[1];
-            st->q_iter[2] = st->q_meas[2];
-        } else {
-            st->q_iter[0] = cfg->plan_k0_q24;
-            st->q_iter[1] = (int32_t)((((int64_t)PI_Q24 * m) >> 2) - PI_Q24);
-            st->q_iter[2] = cfg->module_len_q24;
-        }
-        res = plan_descend(cfg, st);
-        /* the first seed of least residual: res < best */
-        if (!have_best || !uwide_le(best, res)) {
-            have_best = 1;
-            best = res;
-            st->q_star[0] = st->q_iter[0];
-            st->q_star[1] = st->q_iter[1];
-            st->q_star[2] = st->q_iter[2];
-        }
+        plan_seed(cfg, st, m);
+        plan_descend(cfg, st, &res);
+        have_best = plan_keep(st, have_best, &best, &res);
     }
 }
 
