@@ -81,21 +81,43 @@ class IntegratorParams:
             )
 
 
+def step_constants(model: ArmModel, params: IntegratorParams) -> tuple[F64, F64, F64]:
+    """The step's constant diagonals (n,) each: h^2 / 4 K + th h D (added to M in the solve),
+    the explicit damping (1 - th) D, and the |q| limits (strain_limit / L [1/m] for bending
+    and torsion coordinates, 0.95 for stretch and shear)."""
+    h = params.dt_s
+    th = params.damping_theta
+    k, d = model.stiffness, model.damping
+    comps = np.tile(model.basis.components(), model.n_modules)
+    limit = np.where(comps < 3, params.strain_limit / model.rod.length_m, 0.95)
+    return h * h / 4.0 * k + th * h * d, (1.0 - th) * d, limit
+
+
+def check_state(q1: F64, v1: F64, limit: F64, time_s: float, dt_s: float) -> None:
+    """DivergenceError (naming the time and the coordinate) unless q1 is within limit (n,)
+    and q1, v1 are finite."""
+    ok = np.abs(q1) <= limit  # False for NaN too
+    if ok.all() and np.isfinite(v1).all():
+        return
+    where = f"integrator diverged at t = {time_s:.6f} s (dt = {dt_s} s): "
+    keep = "; step rejected, state left at the last good step"
+    if not (np.isfinite(q1).all() and np.isfinite(v1).all()):
+        raise DivergenceError(where + "non-finite state" + keep)
+    i = int(np.argmin(ok))
+    raise DivergenceError(
+        where + f"strain coordinate {i} = {q1[i]:.4g} beyond the limit {limit[i]:.4g}" + keep
+    )
+
+
 class MidpointIntegrator:
     """Steps an ArmModel; holds the constant matrices for its step size."""
 
     def __init__(self, model: ArmModel, params: IntegratorParams | None = None) -> None:
         self.model = model
         self.params = params if params is not None else IntegratorParams()
-        h = self.params.dt_s
-        th = self.params.damping_theta
-        k, d = model.stiffness, model.damping
-        self._implicit = np.diag(h * h / 4.0 * k + th * h * d)  # added to M
-        self._k = k
-        self._d_explicit = (1.0 - th) * d
-        # |strain| scale per coordinate: bending/torsion coordinates are curvatures [1/m]
-        comps = np.tile(model.basis.components(), model.n_modules)
-        self._limit = np.where(comps < 3, self.params.strain_limit / model.rod.length_m, 0.95)
+        implicit, self._d_explicit, self._limit = step_constants(model, self.params)
+        self._implicit = np.diag(implicit)  # added to M
+        self._k = model.stiffness
         self._cache: tuple[F64, F64, Evaluation] | None = None
         self._hist: list[tuple[float, Evaluation]] = []
 
@@ -171,16 +193,4 @@ class MidpointIntegrator:
         self._hist = []
 
     def _check(self, q1: F64, v1: F64, time_s: float) -> None:
-        ok = np.abs(q1) <= self._limit  # False for NaN too
-        if ok.all() and np.isfinite(v1).all():
-            return
-        where = f"integrator diverged at t = {time_s:.6f} s (dt = {self.params.dt_s} s): "
-        keep = "; step rejected, state left at the last good step"
-        if not (np.isfinite(q1).all() and np.isfinite(v1).all()):
-            raise DivergenceError(where + "non-finite state" + keep)
-        i = int(np.argmin(ok))
-        raise DivergenceError(
-            where
-            + f"strain coordinate {i} = {q1[i]:.4g} beyond the limit {self._limit[i]:.4g}"
-            + keep
-        )
+        check_state(q1, v1, self._limit, time_s, self.params.dt_s)

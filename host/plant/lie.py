@@ -82,7 +82,8 @@ def _series_table() -> F64:
     return out
 
 
-_SERIES = _series_table()
+#: (SERIES_TERMS, 11) Taylor table of coefficients() (also the C kernel's, kernel_c/)
+SERIES_TABLE: F64 = _series_table()
 _POWERS = np.arange(SERIES_TERMS)
 
 
@@ -121,7 +122,7 @@ def coefficients(w: F64) -> tuple[F64, F64]:
     t < SERIES_LIMIT, closed forms above.
     """
     th2 = np.einsum("...i,...i->...", w, w)
-    coef = (th2[..., None] ** _POWERS) @ _SERIES
+    coef = (th2[..., None] ** _POWERS) @ SERIES_TABLE
     big = th2 >= SERIES_LIMIT * SERIES_LIMIT
     if big.any():
         coef[big] = _closed_coefficients(np.sqrt(th2[big]))

@@ -21,7 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from host.plant.actuation import ChamberActuation, ChamberParams
 from host.plant.basis import DEFAULT_ORDERS, StrainBasis
-from host.plant.integrator import DivergenceError, IntegratorParams, MidpointIntegrator
+from host.plant.integrator import DivergenceError, IntegratorParams
+from host.plant.kernels import check_kernel, make_integrator
 from host.plant.rod import ArmModel, RodParams
 from host.plant.sensors import SensorConfig, SensorReadings, SensorSuite, fit_cc
 
@@ -40,6 +41,12 @@ class PlantConfig:
     chambers: ChamberParams = field(default_factory=ChamberParams)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     seed: int = 0
+    #: what steps the physics: "numpy" (the reference, default) or "c" (the compiled kernel,
+    #: host/plant/kernel_c/; falls back to numpy with a notice where it cannot be built)
+    kernel: str = "numpy"
+
+    def __post_init__(self) -> None:
+        check_kernel(self.kernel)
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,8 @@ class Plant:
         c = self.config
         self.model = ArmModel(c.n_modules, c.rod, StrainBasis(dict(c.orders)), c.n_gauss)
         self.actuation = ChamberActuation(c.n_modules, c.chambers)
-        self.integrator = MidpointIntegrator(self.model, c.integrator)
+        #: kernel: the one that runs ("numpy" where "c" was asked for but cannot be built)
+        self.integrator, self.kernel = make_integrator(c.kernel, self.model, c.integrator)
         self.dt_s = c.integrator.dt_s
         self.n_modules = c.n_modules
         self.rng = np.random.default_rng(c.seed)

@@ -194,6 +194,15 @@ class ArmModel:
         big[idx, :, :, idx, :] = local.reshape(self.n_modules, self.nn, 6, self.nm)
         return big.reshape(self.n_nodes * 6, self.n)
 
+    def module_tables(self) -> tuple[F64, F64, F64, F64, F64]:
+        """The per-module constants (every module is the same) the C kernel takes:
+        Phi at each interval's two Magnus points (n_gauss + 1, 6, nm) each, half interval
+        lengths h / 2 (n_gauss + 1,) [m], Magnus commutator weights sqrt(3)/12 h^2
+        (n_gauss + 1,) [m^2], Gauss weight x section inertia (n_gauss, 6) [kg m, kg/m]."""
+        nn, ng = self.nn, self.n_gauss
+        return (self._phi1[:nn], self._phi2[:nn], self._half_h[:nn, 0],
+                self._c_h2[:nn, 0, 0], self._wms[:ng])
+
     # --- coordinates --------------------------------------------------------------------
     def module_slice(self, i: int) -> slice:
         """Slice of module i (0-based) in the stacked coordinates."""
