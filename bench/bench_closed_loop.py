@@ -1,20 +1,24 @@
 """Realtime factor (simulated seconds per wall second) of the closed loop in simulated time,
 for 3, 5, 10 and 20 modules at the default rates (kinematic 100 Hz, dynamic 1 kHz, plant 1 ms,
-arm bus 1 Mbit/s), one run per size and firmware in the same process: the Python firmware
-and its C twin (``--firmware c``) side by side.
+arm bus 1 Mbit/s), one run per size, firmware and plant kernel in the same process: the Python
+firmware and its C twin (``--firmware c``), the numpy plant and its C kernel
+(``--plant-kernel c``) side by side.
 
     python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20] [--firmware python c]
+                                       [--plant-kernel numpy c]
 
 Each run starts straight, hanging, and drives to a gentle Consensus bend; the figure
 includes the firmware of every node, both channels, the plant, the tracker and the host. The
 last column says whether the run put the same frames on the arm bus (IDs, bytes, times) as the
-first firmware's run of that size.
+first run of that size (the C plant kernel rounds differently from numpy in the last bits, so its
+runs may differ where a sensor value sits on a fixed-point rounding edge).
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import itertools
 import os
 import time
 
@@ -26,6 +30,7 @@ from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
 from hil_sim.firmwares import FIRMWARES  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
+from host.plant.kernels import KERNELS  # noqa: E402
 from host.reference.kinematics import tip_position  # noqa: E402
 
 
@@ -34,16 +39,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per run")
     parser.add_argument("--modules", type=int, nargs="+", default=[3, 5, 10, 20])
     parser.add_argument("--firmware", nargs="+", choices=FIRMWARES, default=list(FIRMWARES))
+    parser.add_argument("--plant-kernel", nargs="+", choices=KERNELS, default=list(KERNELS))
     args = parser.parse_args()
-    print(f"{'modules':>7s} {'firmware':>8s} {'simulated s':>12s} {'wall s':>8s} "
+    print(f"{'modules':>7s} {'firmware':>8s} {'plant':>5s} {'simulated s':>12s} {'wall s':>8s} "
           f"{'realtime x':>11s} {'ms wall per sim ms':>19s} {'tip error':>10s}  same frames")
     for n in args.modules:
         # a gentle bend (1.2 rad over the whole arm) that the chambers can hold for any N
         target = tip_position(np.tile([1.2 / (n * MODULE_LENGTH_M), 0.2, MODULE_LENGTH_M], (n, 1)))
         first = None
-        for firmware in args.firmware:
+        for firmware, kernel in itertools.product(args.firmware, args.plant_kernel):
             cfg = LoopConfig(modules=n, target=tuple(target), duration_s=args.seconds,
-                             firmware=firmware)
+                             firmware=firmware, plant_kernel=kernel)
             frames = hashlib.sha256()
             loop = ClosedLoop(cfg, tap=lambda msg, h=frames: h.update(
                 b"%.6f %x " % (msg.timestamp, msg.arbitration_id) + bytes(msg.data)))
@@ -51,11 +57,12 @@ def main() -> None:
             try:
                 result = loop.run()
             except DivergenceError as exc:
-                print(f"{n:7d} {firmware:>8s}  plant diverged: {exc}")
+                print(f"{n:7d} {firmware:>8s} {kernel:>5s}  plant diverged: {exc}")
                 continue
             wall = time.perf_counter() - t0
             first = first or frames.hexdigest()
-            print(f"{n:7d} {firmware:>8s} {args.seconds:12.1f} {wall:8.2f} "
+            print(f"{n:7d} {firmware:>8s} {result.plant_kernel:>5s} {args.seconds:12.1f} "
+                  f"{wall:8.2f} "
                   f"{result.realtime_factor:11.2f} {wall / args.seconds:19.3f} "
                   f"{result.final_error * 1e3:7.1f} mm  "
                   f"{'yes' if frames.hexdigest() == first else 'NO'}")

@@ -2,11 +2,13 @@
 
     python3 bench/bench_plant.py            # full run (~2-4 min on 2 cores)
     python3 bench/bench_plant.py --quick    # shorter runs, same tables
+    python3 bench/bench_plant.py --kernels  # only the numpy and C kernels side by side
 
 Prints: (1) static accuracy of the 3-module clamped cantilever vs the basis order (reference
 85.08 mm); (2) integrator error vs step size; (3) simulated seconds per wall second of 3- and
 5-module hanging arms driven by time-varying pressures at the default settings; (4) the step
-cost for N = 2, 4, 8, 16, 32; (5) PyElastica (optional extra `[peers]`; skipped cleanly if not
+cost of the numpy and the C kernel side by side for N = 3, 5, 8, 16, 32 (``--kernels``: only
+this table); (5) PyElastica (optional extra `[peers]`; skipped cleanly if not
 installed) on the same cantilever: its static error and its speed at the time step its
 explicit integrator needs, and the speed ratio at equal or better static accuracy.
 Wall times are measured here and now; the machine may be shared, so the ratio in one run is
@@ -30,6 +32,7 @@ import numpy as np  # noqa: E402
 from firmware import params  # noqa: E402
 from firmware.params import MODULE_LENGTH_M  # noqa: E402
 from host.plant import IntegratorParams, Plant, PlantConfig, RodParams  # noqa: E402
+from host.plant.actuation import ChamberActuation  # noqa: E402
 
 REFERENCE_MM = 85.08
 HORIZONTAL_G = (params.GRAVITY_M_S2, 0.0, 0.0)
@@ -98,24 +101,42 @@ def table_step_error(quick: bool) -> None:
     )
 
 
+def pressure_sequence(n_modules: int, steps: int, dt: float) -> np.ndarray:
+    """(steps, N, 3) chamber pressures [Pa]: moments of 5 and 3 N m turning at 0.5 / 0.3 Hz."""
+    t = np.arange(steps) * dt
+    wr = np.zeros((steps, n_modules, 3))
+    wr[:, :, 0] = 5.0 * np.sin(2 * np.pi * 0.5 * t[:, None] + np.arange(n_modules))
+    wr[:, :, 1] = 3.0 * np.cos(2 * np.pi * 0.3 * t)[:, None]
+    return ChamberActuation(n_modules).pressures_for(wr)
+
+
 def run_arm(
-    n_modules: int, sim_s: float, dt: float = 1e-3, every: int = 1
+    n_modules: int, sim_s: float, dt: float = 1e-3, every: int = 1, kernel: str = "numpy"
 ) -> tuple[float, float, float]:
-    """(simulated s per wall s, wall and CPU us per step) of a hanging arm, varying pressures."""
+    """(simulated s per wall s, wall and CPU us per step) of a hanging arm, varying pressures
+    (made before the timed loop)."""
     integ = IntegratorParams(dt_s=dt, evaluate_every=every)
-    plant = Plant(PlantConfig(n_modules=n_modules, integrator=integ))
+    plant = Plant(PlantConfig(n_modules=n_modules, integrator=integ, kernel=kernel))
     plant.reset()
-    act = plant.actuation
-    steps = round(sim_s / dt)
-    wr = np.zeros((n_modules, 3))
+    pressures = pressure_sequence(n_modules, round(sim_s / dt), dt)
     t0, c0 = time.perf_counter(), time.process_time()
-    for k in range(steps):
-        t = k * dt
-        wr[:, 0] = 5.0 * np.sin(2 * np.pi * 0.5 * t + np.arange(n_modules))
-        wr[:, 1] = 3.0 * np.cos(2 * np.pi * 0.3 * t)
-        plant.step(act.pressures_for(wr))
+    for p in pressures:
+        plant.step(p)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return sim_s / wall, wall / steps * 1e6, cpu / steps * 1e6
+    return sim_s / wall, wall / len(pressures) * 1e6, cpu / len(pressures) * 1e6
+
+
+def physics_cpu_us(n_modules: int, sim_s: float, kernel: str) -> float:
+    """CPU us per integrator step alone (no valves, no sensors) along the same sequence."""
+    plant = Plant(PlantConfig(n_modules=n_modules, kernel=kernel))
+    plant.reset()
+    pressures = pressure_sequence(n_modules, round(sim_s / plant.dt_s), plant.dt_s)
+    forces = (pressures - BIAS).reshape(len(pressures), -1) @ plant._actuation_map().T
+    q, v, integ = plant.q, plant.v, plant.integrator
+    c0 = time.process_time()
+    for k, f in enumerate(forces):
+        q, v = integ.step(q, v, f, k * plant.dt_s)
+    return (time.process_time() - c0) / len(forces) * 1e6
 
 
 def table_speed(quick: bool) -> dict[int, float]:
@@ -134,13 +155,22 @@ def table_speed(quick: bool) -> dict[int, float]:
             f"  5 modules, dt = {dt * 1e3:.0f} ms, evaluate_every = {every}: {rt:6.2f} simulated s"
             f" per wall s ({us:6.1f} us per step, CPU {cpu:6.1f} us)"
         )
-    print("\n(4) Step cost vs N (dt = 1 ms)")
-    base = None
-    for n in (2, 4, 8, 16, 32):
-        _, us, cpu = run_arm(n, 0.3 if quick else 1.0)
-        base = base or cpu
-        print(f"  N = {n:2d}: {us:8.1f} us per step, CPU {cpu:8.1f} us ({cpu / base:5.2f} x N = 2)")
     return out
+
+
+def table_kernels(quick: bool) -> None:
+    """Step cost of the numpy and the C kernel side by side, and their ratio."""
+    print("\n(4) Step cost vs N, numpy and C kernels (dt = 1 ms, CPU us per step; the plant step"
+          " includes valves and sensors, physics is the integrator step alone)")
+    print(f"  {'N':>3} {'plant numpy':>12} {'plant C':>9} {'ratio':>6} {'physics numpy':>14}"
+          f" {'physics C':>10} {'ratio':>6} {'C x RT':>7}")
+    for n in (3, 5, 8, 16, 32):
+        sim_s = (0.3 if quick else 1.0) * (0.5 if n >= 16 else 1.0)
+        _, _, cpu_np = run_arm(n, sim_s)
+        _, _, cpu_c = run_arm(n, sim_s, kernel="c")
+        ph_np, ph_c = physics_cpu_us(n, sim_s, "numpy"), physics_cpu_us(n, sim_s, "c")
+        print(f"  {n:3d} {cpu_np:12.1f} {cpu_c:9.1f} {cpu_np / cpu_c:6.1f} {ph_np:14.1f}"
+              f" {ph_c:10.1f} {ph_np / ph_c:6.1f} {1e3 / cpu_c:7.1f}")
 
 
 def plant_cantilever_speed(sim_s: float) -> tuple[float, float]:
@@ -255,10 +285,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs")
     parser.add_argument("--skip-peer", action="store_true", help="do not run PyElastica")
+    parser.add_argument("--kernels", action="store_true",
+                        help="only table (4): the numpy and C kernels side by side")
     args = parser.parse_args()
+    if args.kernels:
+        table_kernels(args.quick)
+        return 0
     ours_mm = table_basis_order()
     table_step_error(args.quick)
     table_speed(args.quick)
+    table_kernels(args.quick)
     if not args.skip_peer:
         table_peer(args.quick, ours_mm)
     return 0

@@ -35,6 +35,7 @@ from host.nodes.commander import HostCommander
 from host.nodes.plant_io import PlantIO
 from host.nodes.tracker import TipTracker
 from host.plant.integrator import IntegratorParams
+from host.plant.kernels import KERNELS
 from host.plant.plant import Plant, PlantConfig
 from host.plant.sensors import SensorConfig
 
@@ -81,10 +82,15 @@ class LoopConfig:
     agent: dict = field(default_factory=dict)
     dynamic: dict = field(default_factory=dict)
     firmware: str = "python"  # or "c": the C twin of the module firmware (hil_sim/cnode.py)
+    #: what steps the plant's physics: "numpy" (the reference) or "c" (host/plant/kernel_c/;
+    #: where it cannot be built the plant falls back to numpy with a notice, CI=true fails)
+    plant_kernel: str = "numpy"
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
         check_firmware(self.firmware)
+        if self.plant_kernel not in KERNELS:
+            raise ValueError(f"plant_kernel: must be one of {KERNELS}, got {self.plant_kernel!r}")
         if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
             raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
                              f"got {self.modules!r}")
@@ -155,6 +161,7 @@ class LoopResult:
     rx_counts: dict[str, dict[str, int]]
     wall_s: float
     start_time_s: float
+    plant_kernel: str = "numpy"  # the kernel that stepped the plant (numpy if "c" fell back)
 
     @property
     def final_error(self) -> float:
@@ -277,7 +284,7 @@ class ClosedLoop:
         gravity = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}[cfg.gravity]
         return PlantConfig(n_modules=cfg.modules, rod=RodParams(gravity_m_s2=gravity),
                            integrator=IntegratorParams(dt_s=cfg.plant_dt_ms / 1e3),
-                           sensors=cfg.sensors, seed=cfg.seed)
+                           sensors=cfg.sensors, seed=cfg.seed, kernel=cfg.plant_kernel)
 
     def _arm_receiver(self, index: int) -> Callable[[can.Message], None]:
         return lambda msg: self.slots[index - 1].on_arm(msg)
@@ -382,7 +389,8 @@ class ClosedLoop:
             pressures_kpa=np.array([r[4] for r in rec]), states=np.array([r[5] for r in rec]),
             stale=np.array([r[6] for r in rec]), backbone=gt.backbone, frame_pos=gt.frame_pos,
             tip=gt.frame_pos[-1], arm_stats=arm_stats, node_stats=node_stats,
-            rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s)
+            rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s,
+            plant_kernel=self.plant.kernel)
 
 
 def frame_message(frame) -> can.Message:

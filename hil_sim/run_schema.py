@@ -24,6 +24,7 @@ from hil_sim.closed_loop import CHANNELS, FAULTY_SENSORS
 from hil_sim.faults import Babbler, Latency, NodeDropout, NoiseBurst, Scope, StuckSensor
 from hil_sim.firmwares import FIRMWARES
 from host.nodes.commander import TARGET_LIMIT_M
+from host.plant.kernels import KERNELS
 
 #: longest simulated run [s] (an hour of arm time takes over an hour here)
 MAX_DURATION_S: float = 3600.0
@@ -116,6 +117,7 @@ RUN_FIELDS: dict[str, Number | Choice | Flag | Vector3] = {
     "graph": Choice(GRAPH_NAMES),
     "law": Choice(LAW_NAMES),
     "firmware": Choice(FIRMWARES),
+    "plant_kernel": Choice(KERNELS),
     "target": Vector3(TARGET_LIMIT_M, "m"),
     "duration_s": Number(1e-3, MAX_DURATION_S, unit="s"),
     "seed": Number(0, MAX_SEED, integer=True),

@@ -50,6 +50,7 @@ def summarize(result: LoopResult) -> dict[str, Any]:
         "graph": cfg.graph,
         "law": cfg.law,
         "firmware": cfg.firmware,
+        "plant_kernel": result.plant_kernel,
         "target_m": list(cfg.target),
         "seed": cfg.seed,
         "duration_s": cfg.duration_s,
@@ -87,7 +88,8 @@ def table(summary: dict[str, Any]) -> str:
     t1_text = f"{t1:.2f} s" if t1 is not None else "never"
     lines = [
         f"{summary['modules']} modules, {summary['strategy']}, {summary['law']} law, "
-        f"{summary['graph']} graph, seed {summary['seed']}, {summary['firmware']} firmware",
+        f"{summary['graph']} graph, seed {summary['seed']}, {summary['firmware']} firmware, "
+        f"{summary['plant_kernel']} plant",
         f"  final tip error     {summary['final_tip_error_m'] * 1e3:10.4f} mm",
         f"  time to 1 mm        {t1_text:>13}",
         f"  shape residual      {_mm(summary['shape_residual']):>10s} mm (measured), "

@@ -14,6 +14,7 @@ from hil_sim.firmwares import FIRMWARES
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
+from host.plant.kernels import KERNELS
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_consensus.toml"
 
@@ -44,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
     parser.add_argument("--bitrate", type=int, help="arm bus bitrate [bit/s]")
+    parser.add_argument("--plant-kernel", choices=KERNELS,
+                        help="plant physics: the numpy reference (default) or the C kernel")
     parser.add_argument("--out", default="out/run", help="output folder (default out/run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -57,7 +60,8 @@ def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig
     tables = read_scenario(path)
     names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
              "target": "target", "duration_s": "duration", "seed": "seed", "loss": "loss",
-             "latency_ms": "latency_ms", "jitter_ms": "jitter_ms", "firmware": "firmware"}
+             "latency_ms": "latency_ms", "jitter_ms": "jitter_ms", "firmware": "firmware",
+             "plant_kernel": "plant_kernel"}
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
     options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
     return path, config_from_tables(tables, path.name, overrides, options)
