@@ -541,6 +541,24 @@ void sp_dynamics(sp_plant *p, const double *q, const double *v)
 
 /* --- integrator.py: the step --------------------------------------------------------------- */
 
+/* sum_{k < n} a_k b_k in four interleaved partial sums (independent chains the compiler can
+ * pipeline and pack into vector registers: the dot products are the solve's O(n^3) work) */
+static double dot(const double *a, const double *b, int n)
+{
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int k = 0;
+    for (; k + 4 <= n; k += 4) {
+        s0 += a[k] * b[k];
+        s1 += a[k + 1] * b[k + 1];
+        s2 += a[k + 2] * b[k + 2];
+        s3 += a[k + 3] * b[k + 3];
+    }
+    for (; k < n; ++k) {
+        s0 += a[k] * b[k];
+    }
+    return (s0 + s1) + (s2 + s3);
+}
+
 /* (M + implicit) v1 = M v + h (F + f - K (q + h v / 4) - D_explicit v), by Cholesky (the
  * matrix is symmetric positive definite for a finite state; otherwise v1 becomes NaN). */
 static void solve(sp_plant *p, const layout *l, const double *mass, const double *force)
@@ -549,11 +567,7 @@ static void solve(sp_plant *p, const layout *l, const double *mass, const double
     const double h = p->dt_s;
     double *a = p->work + l->solve, *b = p->work + l->rhs;
     for (int r = 0; r < n; ++r) {
-        double acc = 0.0;
-        for (int c = 0; c < n; ++c) {
-            acc += mass[(size_t)r * (size_t)n + (size_t)c] * p->v[c];
-        }
-        b[r] = acc + h * (force[r] + p->f[r] - p->stiffness[r] * (p->q[r] + 0.25 * h * p->v[r])
+        b[r] = dot(mass + (size_t)r * (size_t)n, p->v, n) + h * (force[r] + p->f[r] - p->stiffness[r] * (p->q[r] + 0.25 * h * p->v[r])
                           - p->d_explicit[r] * p->v[r]);
     }
     memcpy(a, mass, sizeof(double) * (size_t)n * (size_t)n);
@@ -562,10 +576,7 @@ static void solve(sp_plant *p, const layout *l, const double *mass, const double
     }
     for (int c = 0; c < n; ++c) { /* lower factor L in place, L L^T = a */
         double *ac = a + (size_t)c * (size_t)n;
-        double d = ac[c];
-        for (int k = 0; k < c; ++k) {
-            d -= ac[k] * ac[k];
-        }
+        const double d = ac[c] - dot(ac, ac, c);
         if (!(d > 0.0)) {
             for (int r = 0; r < n; ++r) {
                 p->v1[r] = NAN;
@@ -575,26 +586,19 @@ static void solve(sp_plant *p, const layout *l, const double *mass, const double
         ac[c] = sqrt(d);
         for (int r = c + 1; r < n; ++r) {
             double *ar = a + (size_t)r * (size_t)n;
-            double s = ar[c];
-            for (int k = 0; k < c; ++k) {
-                s -= ar[k] * ac[k];
-            }
-            ar[c] = s / ac[c];
+            ar[c] = (ar[c] - dot(ar, ac, c)) / ac[c];
         }
     }
     for (int r = 0; r < n; ++r) { /* L y = b */
-        double s = b[r];
-        for (int k = 0; k < r; ++k) {
-            s -= a[(size_t)r * (size_t)n + (size_t)k] * b[k];
-        }
-        b[r] = s / a[(size_t)r * (size_t)(n + 1)];
+        b[r] = (b[r] - dot(a + (size_t)r * (size_t)n, b, r)) / a[(size_t)r * (size_t)(n + 1)];
     }
-    for (int r = n - 1; r >= 0; --r) { /* L^T v1 = y */
-        double s = b[r];
-        for (int k = r + 1; k < n; ++k) {
-            s -= a[(size_t)k * (size_t)n + (size_t)r] * p->v1[k];
+    for (int r = n - 1; r >= 0; --r) { /* L^T v1 = y, by rows of L */
+        const double *ar = a + (size_t)r * (size_t)n;
+        const double x = b[r] / ar[r];
+        p->v1[r] = x;
+        for (int k = 0; k < r; ++k) {
+            b[k] -= ar[k] * x;
         }
-        p->v1[r] = s / a[(size_t)r * (size_t)(n + 1)];
     }
     for (int r = 0; r < n; ++r) {
         p->q1[r] = p->q[r] + 0.5 * h * (p->v[r] + p->v1[r]);
