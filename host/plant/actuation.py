@@ -84,12 +84,13 @@ class ChamberActuation:
         p = np.array(pressures_pa, dtype=np.float64)
         if p.shape != (self.n_modules, 3):
             raise ValueError(f"{name} must have shape ({self.n_modules}, 3), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            bad = np.argwhere(~np.isfinite(p))[0]
+        finite = np.isfinite(p)
+        if not finite.all():
+            bad = np.argwhere(~finite)[0]
             raise ValueError(f"{name}[{bad[0]}, {bad[1]}] is not finite ({p[tuple(bad)]!r})")
         c = self.chambers
-        clamped = np.clip(p, c.p_min_pa, c.p_max_pa)
-        return clamped, bool(np.any(clamped != p))
+        clamped = np.minimum(np.maximum(p, c.p_min_pa), c.p_max_pa)  # np.clip, without its overhead
+        return clamped, bool((clamped != p).any())
 
     def valve_step(self, p_now: F64, p_cmd: F64, dt: float) -> tuple[F64, F64]:
         """(pressure after dt, mean pressure over the step) [Pa] for commands held over dt [s]."""

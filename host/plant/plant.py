@@ -27,6 +27,7 @@ from host.plant.rod import ArmModel, RodParams
 from host.plant.sensors import SensorConfig, SensorReadings, SensorSuite, fit_cc
 
 F64 = NDArray[np.float64]
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -214,9 +215,10 @@ class Plant:
         """Material frames {S_0..S_N} (rot (N+1, 3, 3), pos (N+1, 3)) and caches the nodes."""
         if self._frames is None:
             ev = self.integrator.frames_at(self.q, self.v)
-            tips = self.model.tip_nodes
-            rot = np.concatenate([np.eye(3)[None], ev.rot[tips]])
-            pos = np.concatenate([np.zeros((1, 3)), ev.pos[tips]])
+            rot = np.empty((self.n_modules + 1, 3, 3))
+            pos = np.empty((self.n_modules + 1, 3))
+            rot[0], pos[0] = _EYE3, 0.0
+            rot[1:], pos[1:] = ev.rot[self.model.tip_nodes], ev.pos[self.model.tip_nodes]
             self._frames = (rot, pos)
             self._nodes = ev.pos
         return self._frames

@@ -88,20 +88,25 @@ def position(q: ArrayLike) -> F64:
 
 def rot_x(a: ArrayLike) -> F64:
     """Rotation matrices about x by angle a [rad], shape (..., 3, 3)."""
-    a = np.asarray(a, dtype=np.float64)
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1),
-                     np.stack([z, s, c], -1)], -2)
+    return _planar_rotation(a, 1, 2)
 
 
 def rot_z(a: ArrayLike) -> F64:
     """Rotation matrices about z by angle a [rad], shape (..., 3, 3)."""
+    return _planar_rotation(a, 0, 1)
+
+
+def _planar_rotation(a: ArrayLike, i: int, j: int) -> F64:
+    """Rotations (..., 3, 3) by angle a [rad] in the plane of axes i < j (x -> y for 0, 1)."""
     a = np.asarray(a, dtype=np.float64)
+    out = np.zeros(a.shape + (3, 3))
     c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
-                     np.stack([z, z, o], -1)], -2)
+    out[..., i, i] = c
+    out[..., i, j] = -s
+    out[..., j, i] = s
+    out[..., j, j] = c
+    out[..., 3 - i - j, 3 - i - j] = 1.0
+    return out
 
 
 def rotation(q: ArrayLike) -> F64:
