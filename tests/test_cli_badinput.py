@@ -51,6 +51,7 @@ SCENARIOS = [
     ("", "{f}: no [run] table"),
     ('[run]\nfd = "yes"\n', "{f}:run.fd: must be true or false"),
     ('[run]\nfirmware = "rust"\n', "{f}:run.firmware: must be one of"),
+    ('[run]\nplant_kernel = "fortran"\n', "{f}:run.plant_kernel: must be one of"),
     ("[run]\nkinematic_period_ms = 100000\n", "{f}:run.kinematic_period_ms: must be in [1, 1000]"),
     ("[run]\nstart_delay_s = 1e9\n", "{f}:run.start_delay_s: must be in [0, 3600] s"),
     ("[run]\nstart_delay_s = 30.0\nduration_s = 10.0\n",

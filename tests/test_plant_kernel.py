@@ -6,7 +6,7 @@ within 1e-9 m over 10 simulated s at 1 ms for 3 and 5 modules (measured: 1e-15 m
 the numpy reference takes ~17 s per run here). Also: the model evaluation (frames, M, F) at
 random states through both branches of the coefficient functions and for other strain bases,
 the integrator's options, energy and ground truth, DivergenceError, the kernel's choice and
-fallback, and the C source under the strict warning set.
+fallback, the closed loop's plant_kernel, and the C source under the strict warning set.
 """
 
 from __future__ import annotations
@@ -20,10 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil_sim.closed_loop import ClosedLoop, LoopConfig
 from host.plant import DivergenceError, IntegratorParams, Plant, PlantConfig
 from host.plant import kernels as kernel_choice
 from host.plant.actuation import ChamberActuation
 from host.plant.kernel_c import build
+from host.plant.kernels import KERNELS
 
 TIP_BOUND_M = 1e-9
 DT_S = 1e-3
@@ -213,6 +215,17 @@ def test_a_kernel_that_cannot_be_built_falls_back_or_fails_under_ci(monkeypatch,
     with pytest.raises(build.KernelBuildError, match="no C compiler"):
         Plant(PlantConfig(n_modules=2, kernel="c"))
     assert kernel_choice.KERNELS == ("numpy", "c")
+
+
+def test_the_closed_loop_runs_the_c_kernel() -> None:
+    with pytest.raises(ValueError, match="plant_kernel: must be one of"):
+        LoopConfig(plant_kernel="fortran").check()
+    tips = {}
+    for kernel in KERNELS:
+        result = ClosedLoop(LoopConfig(duration_s=0.5, plant_kernel=kernel)).run()
+        assert result.plant_kernel == kernel
+        tips[kernel] = result.tip
+    np.testing.assert_allclose(tips["c"], tips["numpy"], rtol=0, atol=1e-9)
 
 
 def test_source_is_clean_under_the_strict_warning_set(tmp_path: Path) -> None:
