@@ -21,11 +21,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from host.plant.actuation import ChamberActuation, ChamberParams
 from host.plant.basis import DEFAULT_ORDERS, StrainBasis
-from host.plant.integrator import DivergenceError, IntegratorParams, MidpointIntegrator
+from host.plant.integrator import DivergenceError, IntegratorParams
+from host.plant.kernels import check_kernel, make_integrator
 from host.plant.rod import ArmModel, RodParams
 from host.plant.sensors import SensorConfig, SensorReadings, SensorSuite, fit_cc
 
 F64 = NDArray[np.float64]
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,12 @@ class PlantConfig:
     chambers: ChamberParams = field(default_factory=ChamberParams)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     seed: int = 0
+    #: what steps the physics: "numpy" (the reference, default) or "c" (the compiled kernel,
+    #: host/plant/kernel_c/; falls back to numpy with a notice where it cannot be built)
+    kernel: str = "numpy"
+
+    def __post_init__(self) -> None:
+        check_kernel(self.kernel)
 
 
 @dataclass(frozen=True)
@@ -87,7 +95,8 @@ class Plant:
         c = self.config
         self.model = ArmModel(c.n_modules, c.rod, StrainBasis(dict(c.orders)), c.n_gauss)
         self.actuation = ChamberActuation(c.n_modules, c.chambers)
-        self.integrator = MidpointIntegrator(self.model, c.integrator)
+        #: kernel: the one that runs ("numpy" where "c" was asked for but cannot be built)
+        self.integrator, self.kernel = make_integrator(c.kernel, self.model, c.integrator)
         self.dt_s = c.integrator.dt_s
         self.n_modules = c.n_modules
         self.rng = np.random.default_rng(c.seed)
@@ -206,9 +215,10 @@ class Plant:
         """Material frames {S_0..S_N} (rot (N+1, 3, 3), pos (N+1, 3)) and caches the nodes."""
         if self._frames is None:
             ev = self.integrator.frames_at(self.q, self.v)
-            tips = self.model.tip_nodes
-            rot = np.concatenate([np.eye(3)[None], ev.rot[tips]])
-            pos = np.concatenate([np.zeros((1, 3)), ev.pos[tips]])
+            rot = np.empty((self.n_modules + 1, 3, 3))
+            pos = np.empty((self.n_modules + 1, 3))
+            rot[0], pos[0] = _EYE3, 0.0
+            rot[1:], pos[1:] = ev.rot[self.model.tip_nodes], ev.pos[self.model.tip_nodes]
             self._frames = (rot, pos)
             self._nodes = ev.pos
         return self._frames
