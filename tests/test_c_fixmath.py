@@ -47,6 +47,16 @@ def i62(rng: random.Random) -> int:
     return rng.randint(-(1 << 61), (1 << 61) - 1)
 
 
+#: isqrt_u64's edges: 2^k - 1, 2^k, 2^k + 1 and r^2 - 1, r^2, r^2 + 1 for roots r at the
+#: digit loops' boundaries (a root of 1, 16, 17, 30, 31 and 32 bits) and 2^32 - 1
+SQRT_EDGES = sorted({v for v in [(1 << k) + d for k in range(65) for d in (-1, 0, 1)]
+                     + [r * r + d for r in (1, 2, 3, (1 << 15) - 1, 1 << 15, (1 << 16) - 1,
+                                            1 << 16, (1 << 29) + 1, (1 << 30) - 1, 1 << 30,
+                                            (1 << 31) - 1, 1 << 31, 3037000499, 3037000500,
+                                            (1 << 32) - 1) for d in (-1, 0, 1)]
+                     if 0 <= v < (1 << 64)})
+
+
 #: name -> (input generator, edge inputs); every input is a tuple of the C arguments
 CASES = {
     "sat32": (lambda r: (i62(r),), [(v,) for v in (*I32, 1 << 31, -(1 << 31) - 1, 1 << 61)]),
@@ -71,9 +81,10 @@ CASES = {
                    [(a, b, 24) for a in I32[:8] for b in I32[:8]]
                    + [(1 << 62, 3, 31), (-(1 << 62), 1, 0), (5, (1 << 62) + 1, 31)]),
     "q24_div": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
-    "isqrt_u64": (lambda r: (r.randint(0, (1 << 64) - 1),),
+    "isqrt_u64": (lambda r: (r.randint(0, (1 << r.randint(1, 64)) - 1),),
                   [(v,) for v in (0, 1, 2, 3, 4, (1 << 64) - 1, (1 << 32) ** 2 - 1,
-                                  (1 << 63), 10**18)]),
+                                  (1 << 63), 10**18)]
+                  + [(v,) for v in SQRT_EDGES]),
     "q24_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
     "q30_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
     "q24_sin_q30": (lambda r: (i32(r),), [(v,) for v in I32]),

@@ -16,6 +16,13 @@
 #define COS_C10 INT64_C(-296)      /* -1/3628800 */
 #define HALF_Q30 INT64_C(536870912)
 
+/* a small helper body in its caller (no call, no frame) */
+#if defined(__GNUC__)
+#define FIX_INLINE inline __attribute__((always_inline))
+#else
+#define FIX_INLINE inline
+#endif
+
 #define CORDIC_ITERATIONS 30
 /* atan(2^-i) in Q29, i = 0..29 */
 static const int32_t cordic_atan_q29[CORDIC_ITERATIONS] = {
@@ -169,53 +176,88 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
 
-/* floor(sqrt(x)) exactly, digit by digit (two bits of x per root bit, no division): the
- * invariant is rem = x' - root^2 <= 2 root for the bits x' of x taken so far, so after
- * k pairs root < 2^k and the next 4 rem + 3 < 2^(k+3). The first 30 pairs (16 of the high
- * word, 14 of the low one) thus run in 32-bit arithmetic, the last two with a 64-bit
- * remainder. The same result as the Python's Newton iteration (both are the exact integer
- * square root). */
+/* one digit of a square root taken two bits at a time (the pencil-and-paper method in base 4):
+ * the top two bits of the stream *bits shift into the remainder *rem, and the next root bit
+ * into *twice (= 2 root): with root' = 2 root, the bit is 1 exactly when rem' >= 2 root' + 1,
+ * i.e. rem' > twice'. The invariant rem = x' - root^2 <= 2 root for the bits x' taken so far
+ * gives rem < 2^(k+1) after k digits, so 4 rem + 3 fits 32 bits for the first 30. */
+static FIX_INLINE void sqrt_digit(uint32_t *bits, uint32_t *rem, uint32_t *twice)
+{
+    uint32_t r = (*rem << 2) | (*bits >> 30);
+    uint32_t t = *twice << 1;
+    *bits <<= 2;
+    if (r > t) {
+        r -= t + 1u;
+        t += 2u;
+    }
+    *rem = r;
+    *twice = t;
+}
+
+/* floor(sqrt(x)) exactly, digit by digit (no division, 32-bit words): the leading zero pairs
+ * of x are skipped by a binary search on its first nonzero word, whose pairs then run two
+ * digits per loop; below 2^32 that is all. Otherwise the low word's first 14 pairs follow
+ * (30 in all), then pair 31, whose 4 rem + 3 may reach 2^33 (rem < 2^31: the carry out of
+ * the shift is bit 30 of rem, and with it the digit is 1 and the new remainder
+ * <= 2 root < 2^32 is right modulo 2^32), then pair 32, of which only the root bit is
+ * needed: (2 root + 1)^2 <= 4 x' + p exactly when rem >= root + (p == 0 ? 1 : 0). The same
+ * result as the Python's Newton iteration (both are the exact integer square root). */
 uint64_t isqrt_u64(uint64_t x)
 {
     uint32_t hi = (uint32_t)(x >> 32);
     uint32_t lo = (uint32_t)x;
-    uint32_t root = 0u;
-    uint32_t rem32 = 0u;
-    uint64_t rem;
-    int i = 16;
-    while (i > 0 && hi < (UINT32_C(1) << 30)) { /* leading zero pairs of hi */
-        hi <<= 2;
-        i--;
+    uint32_t bits = hi != 0u ? hi : lo;
+    uint32_t rem = 0u;
+    uint32_t twice = 0u;
+    uint32_t carry;
+    uint32_t root;
+    int pairs = 16;
+    int i;
+    if (bits == 0u) {
+        return 0u;
     }
-    for (; i > 0; i--) {
-        rem32 = (rem32 << 2) | (hi >> 30);
-        hi <<= 2;
-        root <<= 1;
-        if (rem32 > 2u * root) { /* rem >= 2 root + 1: the root bit is 1 */
-            rem32 -= 2u * root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 16)) { /* the leading zero pairs of the first word */
+        bits <<= 16;
+        pairs -= 8;
     }
-    for (i = 14; i > 0; i--) {
-        rem32 = (rem32 << 2) | (lo >> 30);
-        lo <<= 2;
-        root <<= 1;
-        if (rem32 > 2u * root) {
-            rem32 -= 2u * root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 24)) {
+        bits <<= 8;
+        pairs -= 4;
     }
-    rem = rem32;
-    for (i = 2; i > 0; i--) {
-        rem = (rem << 2) | (lo >> 30);
-        lo <<= 2;
-        root <<= 1;
-        if (rem > 2u * (uint64_t)root) {
-            rem -= 2u * (uint64_t)root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 28)) {
+        bits <<= 4;
+        pairs -= 2;
     }
-    return root;
+    if (bits < (UINT32_C(1) << 30)) {
+        bits <<= 2;
+        pairs -= 1;
+    }
+    if ((pairs & 1) != 0) {
+        sqrt_digit(&bits, &rem, &twice);
+    }
+    for (pairs >>= 1; pairs > 0; pairs--) {
+        sqrt_digit(&bits, &rem, &twice);
+        sqrt_digit(&bits, &rem, &twice);
+    }
+    if (hi == 0u) {
+        return twice >> 1;
+    }
+    for (i = 0; i < 7; i++) { /* pairs 17..30 */
+        sqrt_digit(&lo, &rem, &twice);
+        sqrt_digit(&lo, &rem, &twice);
+    }
+    carry = rem >> 30; /* pair 31 */
+    rem = (rem << 2) | (lo >> 30);
+    twice <<= 1;
+    if (carry != 0u || rem > twice) {
+        rem -= twice + 1u;
+        twice += 2u;
+    }
+    root = twice >> 1;
+    if (rem > root || (rem == root && ((lo >> 28) & 3u) != 0u)) { /* pair 32 */
+        return 2u * (uint64_t)root + 1u;
+    }
+    return 2u * (uint64_t)root;
 }
 
 int32_t q24_sqrt(int32_t x)
