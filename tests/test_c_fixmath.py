@@ -140,6 +140,34 @@ def test_the_32x32_products_are_exact(lib):
     assert bad == [], bad[:3]
 
 
+def test_the_64_by_32_bit_divisions_are_exact(lib):
+    """div_u64_u32_steps (Cortex-M0+'s shift-and-subtract division, no Python twin: Python's
+    min(num // den, 2^32 - 1) is the reference) and div_sat_u64_u32 (the target's choice,
+    with a sign and saturated to int32 as the Python's sat32(+-q)), 0 < den <= 2^31: the
+    edges of its 16-, 8- and 4-bit skips and of the quotient's 2^32, and random pairs whose
+    quotients have any bit length."""
+    rng = random.Random(64)
+    dens = [1, 2, 3, 15, 16, 17, 255, 256, 257, 0xFFFF, 1 << 16, (1 << 16) + 1, (1 << 24) - 1,
+            1 << 24, fm.INT32_MAX, 1 << 31, 16777]
+    cases = []
+    for d in dens:
+        for num in (0, 1, d - 1, d, d + 1, (1 << 32) - 1, 1 << 32, d * (1 << 32) - 1,
+                    d * (1 << 32), (1 << 64) - 1, *((d >> k) << (32 + k) for k in (4, 8, 16)),
+                    *(((d >> k) << (32 + k)) - 1 for k in (4, 8, 16))):
+            if 0 <= num < (1 << 64):
+                cases.append((num, d))
+    for _ in range(SAMPLES):
+        d = rng.randint(1, 1 << rng.randint(0, 31))
+        q = rng.randint(0, 1 << rng.randint(0, 33))
+        cases.append((min(q * d + rng.randint(0, d - 1), (1 << 64) - 1), d))
+        cases.append((rng.randint(0, (1 << 64) - 1) >> rng.randint(0, 63), d))
+    bad = [(num, d) for num, d in cases
+           if lib.div_u64_u32_steps(num, d) != min(num // d, (1 << 32) - 1)
+           or lib.div_sat_u64_u32(num, d, 0) != fm.sat32(num // d)
+           or lib.div_sat_u64_u32(num, d, 1) != fm.sat32(-(num // d))]
+    assert bad == [], bad[:3]
+
+
 def test_the_check_sees_a_difference(lib, monkeypatch):
     """The comparison is not vacuous: a Python primitive off by one LSB is caught."""
     monkeypatch.setattr(fm, "q24_mul", lambda a, b: fm.sat32(((a * b + 8388608) >> 24) + 1))

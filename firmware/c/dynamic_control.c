@@ -26,9 +26,9 @@
  * with wide.h's helpers (C99 has no wider type), so the result is the Python's; a module's
  * s_ref (about 2^22) takes the int64 fast path. */
 /* fixmath's div_q(x - y, b, 24) for int32 x, y (the Python's div_q takes any int, here a
- * difference |a| < 2^32): |a| 2^24 + |b| / 2 < 2^58, so the magnitudes' quotient is exact in
- * 64 bits; a frame of its own (the difference formed in it), so that filter_derivative's
- * loop is not under the division */
+ * difference |a| < 2^32): |a| 2^24 + |b| / 2 < 2^58 and |b| <= 2^31, fixmath's
+ * div_sat_u64_u32's domain; a frame of its own (the difference formed in it), so that
+ * filter_derivative's loop is not under the division */
 static DYN_NOINLINE int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
 {
     int64_t a = (int64_t)x - y;
@@ -41,7 +41,7 @@ static DYN_NOINLINE int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
         }
         return neg ? INT32_MIN : INT32_MAX;
     }
-    return signed_sat(((ua << 24) + (ub >> 1)) / ub, neg);
+    return div_sat_u64_u32((ua << 24) + (ub >> 1), (uint32_t)ub, neg); /* ub <= 2^31 */
 }
 
 /* --- the controller --------------------------------------------------------------------- */

@@ -126,6 +126,57 @@ int32_t q30_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + HALF_Q30) 
 /* magnitude of an int64 as uint64 (|INT64_MIN| = 2^63 included) */
 static uint64_t magnitude_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
 
+/* one step of a shift-and-subtract division on the pair num = rem 2^32 + bits: the next
+ * dividend bit (the top of bits) into the remainder rem < den <= 2^31 (2 rem + 1 < 2^32), the
+ * quotient bit into the bottom of bits (-(den 2^32) + 1: subtract and set it in one add) */
+static FIX_INLINE uint64_t div_step(uint64_t num, uint32_t den)
+{
+    num <<= 1;
+    if ((uint32_t)(num >> 32) >= den) {
+        num -= ((uint64_t)den << 32) - 1u;
+    }
+    return num;
+}
+
+/* floor(num / den) for 0 < den <= 2^31, saturated to 2^32 - 1 (every caller saturates the
+ * quotient to int32): the 32-bit division below 2^32, else one quotient bit per step on
+ * 32-bit words (ARMv6-M has no divide; libgcc's __udivmoddi4 is a 64-bit loop), the leading
+ * zero bits of the quotient skipped 16, 8, 4 at a time (rem < den / 2^k: rem 2^k plus the next
+ * k bits stays below den) */
+static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
+{
+    uint32_t hi = (uint32_t)(num >> 32);
+    int steps = 32;
+    if (hi >= den) {
+        return UINT32_MAX; /* num / den >= 2^32 */
+    }
+    if (hi == 0u) {
+        return (uint32_t)num / den;
+    }
+    if (hi < (den >> 16)) {
+        num <<= 16;
+        steps = 16;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 8)) {
+        num <<= 8;
+        steps -= 8;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 4)) {
+        num <<= 4;
+        steps -= 4;
+    }
+    for (; steps > 0; steps -= 4) {
+        num = div_step(num, den);
+        num = div_step(num, den);
+        num = div_step(num, den);
+        num = div_step(num, den);
+    }
+    return (uint32_t)num;
+}
+
+/* the same on every target (the host tests it) */
+uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
+
 /* a signed quotient of magnitude q saturated to int32 */
 static int32_t signed_sat(uint64_t q, int neg)
 {
@@ -133,6 +184,19 @@ static int32_t signed_sat(uint64_t q, int neg)
         return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
     }
     return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+/* floor(num / den) with the sign neg, saturated to int32 (the Python's sat32(+-q)), for
+ * 0 < den <= 2^31 (div_q's division, and dynamic_control.c's of a wider dividend): the steps
+ * on ARMv6-M (their 2^32 - 1 saturates as any quotient >= 2^32), the compiler's 64-bit
+ * division (libgcc's, with the M4F's UDIV) elsewhere */
+int32_t div_sat_u64_u32(uint64_t num, uint32_t den, int neg)
+{
+#if defined(__ARM_ARCH_6M__)
+    return signed_sat(div_u64_u32_body(num, den), neg);
+#else
+    return signed_sat(num / den, neg);
+#endif
 }
 
 int32_t div_q(int32_t a, int32_t b, int n)
@@ -146,7 +210,7 @@ int32_t div_q(int32_t a, int32_t b, int n)
         }
         return neg ? INT32_MIN : INT32_MAX;
     }
-    return signed_sat(((ua << n) + (ub >> 1)) / ub, neg); /* n <= 32: ua 2^n <= 2^63 */
+    return div_sat_u64_u32((ua << n) + (ub >> 1), (uint32_t)ub, neg); /* n <= 32: ua 2^n <= 2^63 */
 }
 
 int32_t div_wide_q(int64_t num, int64_t den, int n)
