@@ -29,7 +29,7 @@ from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.settling import settle_time
-from hil_sim.simbus import SimBus, SimNodeBus
+from hil_sim.simbus import DataTxPort, SimBus, SimNodeBus
 from host.nodes.canport import BusTxPort
 from host.nodes.commander import HostCommander
 from host.nodes.plant_io import PlantIO
@@ -188,7 +188,7 @@ class ModuleSlot:
         self.index = index
         self.sim_node = sim_node
         self.arm = BusTxPort(arm_port, loop.config.fd)
-        self.hil = BusTxPort(hil_port, False)
+        self.hil = DataTxPort(hil_port)
         self.firmware = self.boot()
 
     def boot(self) -> ModuleNode:
@@ -204,9 +204,8 @@ class ModuleSlot:
         self.firmware.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data,
                                    self.sim_node.local_us())
 
-    def on_hil(self, msg: can.Message) -> None:
-        self.firmware.on_hil_frame(msg.arbitration_id, msg.dlc, msg.data,
-                                   self.sim_node.local_us())
+    def on_hil(self, can_id: int, dlc: int, data: bytes) -> None:
+        self.firmware.on_hil_frame(can_id, dlc, data, self.sim_node.local_us())
 
     def kinematic(self) -> None:
         self.firmware.kinematic_task(self.sim_node.local_us())
@@ -255,7 +254,7 @@ class ClosedLoop:
             hil_ids = (frames.ID_BASE_HIL_TIP_POSITION + i, frames.ID_BASE_HIL_TIP_ORIENTATION + i,
                        frames.ID_BASE_HIL_GRAVITY + i)
             hil_port = self.hil.attach(sim_node, accept_ids=hil_ids,
-                                       rx_callback=self._hil_receiver(i))
+                                       data_callback=self._hil_receiver(i))
             slot = ModuleSlot(self, i, sim_node, arm_port, hil_port)
             sim_node.on_up.append(slot.restart)
             self.slots.append(slot)
@@ -263,7 +262,7 @@ class ClosedLoop:
         plant_node = self.sched.add_node(frames.PLANT)
         self.plant_hil = self.hil.attach(
             plant_node, accept_ids=[frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, n + 1)],
-            rx_callback=self._on_pressure)
+            data_callback=self._on_pressure)
         self.tracker = TipTracker(n, fd=cfg.fd)
         self.tracker_port = BusTxPort(self.arm.attach(self.sched.add_node(frames.TRACKER)), cfg.fd)
         self.commander = HostCommander(n, fd=cfg.fd)
@@ -289,23 +288,24 @@ class ClosedLoop:
     def _arm_receiver(self, index: int) -> Callable[[can.Message], None]:
         return lambda msg: self.slots[index - 1].on_arm(msg)
 
-    def _hil_receiver(self, index: int) -> Callable[[can.Message], None]:
-        return lambda msg: self.slots[index - 1].on_hil(msg)
+    def _hil_receiver(self, index: int) -> Callable[[int, int, bytes], None]:
+        return lambda can_id, dlc, data: self.slots[index - 1].on_hil(can_id, dlc, data)
 
     # --- plant side ------------------------------------------------------------------------
-    def _on_pressure(self, msg: can.Message) -> None:
-        self.plant_io.on_frame(msg.arbitration_id, msg.dlc, msg.data, self.sched.now // 1000)
+    def _on_pressure(self, can_id: int, dlc: int, data: bytes) -> None:
+        self.plant_io.on_frame(can_id, dlc, data, self.sched.now // 1000)
 
     def _plant_step(self) -> None:
         self.readings = self.plant.step(self.plant_io.pressure_cmd_pa)
         r = self.readings
         if self.plan.faults:
             r = self._apply_sensor_faults(r)
+        send = self.plant_hil.send_data
         for frame in self.plant_io.pose_frames(r):
-            self.plant_hil.send(frame_message(frame))
+            send(frame.can_id, bytes(frame.buf))
         if self.plant.steps % 10 == 0:
             for frame in self.plant_io.gravity_frames(r):
-                self.plant_hil.send(frame_message(frame))
+                send(frame.can_id, bytes(frame.buf))
 
     def _apply_sensor_faults(self, r):
         t = self.sched.now_s

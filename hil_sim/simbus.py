@@ -32,7 +32,11 @@ Arbitrated mode (default, a real CAN bus):
 Ideal mode (``arbitration=False``): a point-to-point channel without contention or bit timing
 (the HIL I/O channel, which stands for each module's own ADC/DAC wiring): ``send`` delivers at
 ``now + latency_s`` to every other node, in send order; no busy time is accounted. Loss,
-latency, corruption and duplicates still apply.
+latency, corruption and duplicates still apply. Its typed path, ``SimNodeBus.send_data(can_id,
+data)`` with receivers attached with a ``data_callback(can_id, dlc, data)``, hands a classic
+frame to the receivers without a ``can.Message`` where no fault, latency, tap or echo can act
+on it (same order, same counts; anywhere else it is a ``send``): the plant and the modules'
+sensor and valve frames, a dozen per simulated millisecond, take it.
 
 Delivered messages: one ``can.Message`` per frame, shared by all receivers and the tap, with
 ``timestamp`` = end of frame [s of simulated global time], ``channel`` = the channel name,
@@ -63,6 +67,9 @@ from hil_sim.clock import NS_PER_S, s_to_ns
 from hil_sim.faults import ERROR_FRAME_BITS, Babbler, FaultPlan, FrameFaults
 from hil_sim.scheduler import ORDER_BUS, Scheduler, SimNode
 from host.bus import bitlen
+
+#: a typed receive: ``(can_id, dlc, data)`` of a classic data frame (SimNodeBus.send_data)
+DataCallback = Callable[[int, int, bytes], Any]
 
 TX_QUEUE_KINDS: tuple[str, ...] = ("priority", "fifo")
 DUPLICATE_EXTRA_BITS: int = ERROR_FRAME_BITS - 3  #: error at the last EOF bit: no IFS before it
@@ -125,8 +132,8 @@ class SimNodeBus(can.BusABC):
     def __init__(self, medium: SimBus, name: str, node: SimNode | None, *, tx_queue: str,
                  tx_queue_size: int | None, rx_queue_size: int | None,
                  receive_own_messages: bool, rx_callback: Callable[[can.Message], Any] | None,
-                 can_filters: CanFilters | None, accept_ids: frozenset[int] | None = None
-                 ) -> None:
+                 can_filters: CanFilters | None, accept_ids: frozenset[int] | None = None,
+                 data_callback: DataCallback | None = None) -> None:
         self._medium = medium
         self.name: str = name
         self.node: SimNode | None = node
@@ -138,7 +145,11 @@ class SimNodeBus(can.BusABC):
         self._tx_limit = tx_queue_size or 0
         self._rx: deque[can.Message] = deque()
         self._rx_limit = rx_queue_size or 0
+        if data_callback is not None and rx_callback is None:
+            def rx_callback(m: can.Message) -> Any:
+                return data_callback(m.arbitration_id, m.dlc, m.data)
         self._rx_callback = rx_callback
+        self._data_callback = data_callback
         self._accept = accept_ids
         self._up = node.up if node is not None else True
         super().__init__(channel=medium.channel, can_filters=can_filters)
@@ -148,6 +159,15 @@ class SimNodeBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Queue a copy of ``msg`` for transmission (``timeout`` is ignored: never blocks)."""
         self._medium._send(self, msg)
+
+    def send_data(self, can_id: int, data: bytes) -> None:
+        """Send a classic data frame with 11-bit ID ``can_id`` and payload ``data`` (0..8
+        bytes, not modified afterwards) without a ``can.Message``: the typed path of the HIL
+        channel. On an ideal channel with no frame faults, no latency, no tap and no echo of
+        own frames, the frame reaches the receivers' ``data_callback`` (a ``can.Message``
+        for a receiver without one) at once, in the order and with the counts of
+        :meth:`send`; anywhere else it is sent as a ``can.Message`` by :meth:`send`."""
+        self._medium._send_data(self, can_id, data)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         rx = self._rx
@@ -278,14 +298,17 @@ class SimBus:
                receive_own_messages: bool = False,
                rx_callback: Callable[[can.Message], Any] | None = None,
                can_filters: CanFilters | None = None,
-               accept_ids: Iterable[int] | None = None) -> SimNodeBus:
+               accept_ids: Iterable[int] | None = None,
+               data_callback: DataCallback | None = None) -> SimNodeBus:
         """A ``can.BusABC`` port for ``node`` (a SimNode, or a name: the node is created on the
         scheduler if it does not exist). ``tx_queue``: "priority" or "fifo"; sizes: None =
         unbounded (a full receive queue drops the new frame and counts rx_overflow).
         ``accept_ids``: the controller's hardware acceptance filter: only frames with these
         IDs reach the node (None = all); frames filtered out are not counted, cost nothing,
         and are not seen by loss faults. ``can_filters``: python-can software filters applied
-        in ``recv`` (the node still counts the frame as received)."""
+        in ``recv`` (the node still counts the frame as received). ``data_callback(can_id,
+        dlc, data)``: the typed receive of :meth:`SimNodeBus.send_data` (without an
+        ``rx_callback`` it also takes every frame that comes as a ``can.Message``)."""
         if isinstance(node, str):
             node = self.sched.nodes.get(node) or self.sched.add_node(node)
         if tx_queue not in TX_QUEUE_KINDS:
@@ -299,7 +322,8 @@ class SimBus:
         accept = None if accept_ids is None else frozenset(accept_ids)
         port = SimNodeBus(self, node.name, node, tx_queue=tx_queue, tx_queue_size=tx_queue_size,
                           rx_queue_size=rx_queue_size, receive_own_messages=receive_own_messages,
-                          rx_callback=rx_callback, can_filters=can_filters, accept_ids=accept)
+                          rx_callback=rx_callback, can_filters=can_filters, accept_ids=accept,
+                          data_callback=data_callback)
         node.on_down.insert(0, port._on_down)
         node.on_up.insert(0, port._on_up)
         self.ports.append(port)
@@ -476,6 +500,38 @@ class SimBus:
             return
         self._arbitrate()
 
+    def _send_data(self, port: SimNodeBus, can_id: int, data: bytes) -> None:
+        """SimNodeBus.send_data: _send, _ideal_send, _deliver and _put in one, where no
+        fault, latency, tap or echo can act on the frame."""
+        if (self.arbitration or self._faults is not None or self.latency_ns
+                or self.tap is not None or port.receive_own_messages or len(data) > 8):
+            port.send(can.Message(arbitration_id=can_id, is_extended_id=False, data=data))
+            return
+        if port._is_shutdown:
+            raise can.CanOperationError(f"send: port {port.name!r} is shut down")
+        if not port._up:
+            port.stats.tx_dropped += 1
+            return
+        self.frames += 1
+        self.per_id[can_id] = self.per_id.get(can_id, 0) + 1
+        port.stats.tx_frames += 1
+        ports = self._routes.get(can_id)
+        if ports is None:
+            ports = self._receivers(can_id)
+        message = None
+        for p in ports:
+            if p is port or not p._up:
+                continue
+            callback = p._data_callback
+            if callback is not None:
+                p.stats.rx_frames += 1
+                callback(can_id, len(data), data)
+                continue
+            if message is None:
+                message = can.Message(self.sched.now / NS_PER_S, can_id, False, False, False,
+                                      self.channel, len(data), bytearray(data), False, True)
+            self._put((p,), message, None)
+
     def _ideal_send(self, port: SimNodeBus, m: can.Message) -> None:
         now = self.sched.now
         t = now + self.latency_ns
@@ -619,3 +675,15 @@ def _copy(m: can.Message, data: bytes | bytearray, timestamp: float) -> can.Mess
     return can.Message(timestamp, m.arbitration_id, m.is_extended_id, m.is_remote_frame, False,
                        m.channel, m.dlc, bytearray(data), m.is_fd, True, m.bitrate_switch,
                        m.error_state_indicator)
+
+
+class DataTxPort:
+    """firmware.port.TxPort on a SimNodeBus through its typed path (:meth:`SimNodeBus.send_data`:
+    classic frames, no ``can.Message`` where nothing can act on the frame)."""
+
+    def __init__(self, port: SimNodeBus) -> None:
+        self.port = port
+
+    def send(self, can_id: int, data: bytearray, length: int) -> bool:
+        self.port.send_data(can_id, bytes(data[:length]))
+        return True
