@@ -125,7 +125,7 @@ def load() -> tuple[Any, Any]:
         ffi.cdef(declarations())
         ffi.set_source(MODULE_NAME, "".join(f'#include "{h.name}"\n' for h in headers()),
                        sources=[str(p) for p in sources()],
-                       include_dirs=[str(C_DIR), str(PORT_DIR)],
+                       include_dirs=[str(C_DIR), str(PORT_DIR)], libraries=["m"],
                        extra_compile_args=list(flags()), extra_link_args=list(flags()))
         # each process builds in its own folder and renames the finished extension into the
         # cache (atomic): two processes that miss the cache at once (pytest's workers) never

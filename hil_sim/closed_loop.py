@@ -25,6 +25,7 @@ from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
+from hil_sim.cplant_io import CPlantIO
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.scheduler import NS_PER_S, Scheduler
@@ -258,7 +259,9 @@ class ClosedLoop:
             slot = ModuleSlot(self, i, sim_node, arm_port, hil_port)
             sim_node.on_up.append(slot.restart)
             self.slots.append(slot)
-        self.plant_io = PlantIO(n)
+        # with the C firmware, the plant's end of the HIL channel runs in C too (the same
+        # frames bit for bit: tests/test_cplant_io.py)
+        self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" else PlantIO(n)
         plant_node = self.sched.add_node(frames.PLANT)
         self.plant_hil = self.hil.attach(
             plant_node, accept_ids=[frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, n + 1)],

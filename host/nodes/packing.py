@@ -6,6 +6,8 @@ on the bus is packed by exactly one implementation of the protocol.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from firmware import frames
@@ -28,28 +30,36 @@ def to_q24(values: np.ndarray) -> list[int]:
     return [int(round(float(v) * Q24)) for v in np.ravel(values)]
 
 
-def quaternion_xyz(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z) of a rotation matrix with w >= 0 (the wire convention)."""
-    r = np.asarray(rot, dtype=np.float64)
-    w = 0.5 * np.sqrt(max(0.0, 1.0 + r[0, 0] + r[1, 1] + r[2, 2]))
+def quaternion_xyz(rot: np.ndarray) -> tuple[float, float, float]:
+    """Unit quaternion (x, y, z) of a rotation matrix with w >= 0 (the wire convention).
+
+    Scalar IEEE double arithmetic in a fixed order (the norm's squares summed w, x, y, z
+    from the left, no fused multiply-add), so that the result does not depend on the BLAS
+    kernel numpy picks on the machine; hil_sim/c/plant_io.c computes the same bits."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rot, dtype=np.float64).tolist()
+    w = 0.5 * math.sqrt(max(0.0, 1.0 + r00 + r11 + r22))
     if w > 1e-3:
-        x = (r[2, 1] - r[1, 2]) / (4.0 * w)
-        y = (r[0, 2] - r[2, 0]) / (4.0 * w)
-        z = (r[1, 0] - r[0, 1]) / (4.0 * w)
-        q = np.array([w, x, y, z])
-    else:  # rotation by ~pi: take the largest diagonal element
-        k = int(np.argmax(np.diag(r)))
+        x = (r21 - r12) / (4.0 * w)
+        y = (r02 - r20) / (4.0 * w)
+        z = (r10 - r01) / (4.0 * w)
+    else:  # rotation by ~pi: from the largest diagonal element (the first of equal ones)
+        r = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
+        k = 0
+        if r11 > r[k][k]:
+            k = 1
+        if r22 > r[k][k]:
+            k = 2
         i, j = (k + 1) % 3, (k + 2) % 3
-        v = np.zeros(3)
-        v[k] = 0.5 * np.sqrt(max(0.0, 1.0 + r[k, k] - r[i, i] - r[j, j]))
-        v[i] = (r[i, k] + r[k, i]) / (4.0 * v[k])
-        v[j] = (r[j, k] + r[k, j]) / (4.0 * v[k])
-        w = (r[j, i] - r[i, j]) / (4.0 * v[k])
-        q = np.array([w, *v])
-    q = q / np.linalg.norm(q)
-    if q[0] < 0.0:
-        q = -q
-    return q[1:]
+        v = [0.0, 0.0, 0.0]
+        v[k] = 0.5 * math.sqrt(max(0.0, 1.0 + r[k][k] - r[i][i] - r[j][j]))
+        v[i] = (r[i][k] + r[k][i]) / (4.0 * v[k])
+        v[j] = (r[j][k] + r[k][j]) / (4.0 * v[k])
+        w = (r[j][i] - r[i][j]) / (4.0 * v[k])
+        x, y, z = v
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if w / norm < 0.0:
+        return -(x / norm), -(y / norm), -(z / norm)
+    return x / norm, y / norm, z / norm
 
 
 def to_q30(values: np.ndarray) -> list[int]:
