@@ -139,7 +139,8 @@ def compiler() -> str:
 def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = None) -> str:
     """Build tests/c/<driver>.c with the C core (the .c files of ``c_dir``, by default the
     firmware's and the simulator port's) under ASan and UBSan, run it with ``args`` and return
-    its standard output (a failure or any sanitizer report fails the test)."""
+    its standard output (a failure or any sanitizer report fails the test). Linked with libm
+    (the simulator port's plant I/O takes square roots)."""
     from hil_sim import cfirmware
 
     sources = sorted(c_dir.glob("*.c")) if c_dir is not None else cfirmware.sources()
@@ -147,7 +148,7 @@ def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = Non
     exe = tmp_path / driver
     build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
                             "-fno-sanitize-recover=all", f"-I{include}", *map(str, sources),
-                            str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe)],
+                            str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe), "-lm"],
                            capture_output=True, text=True, check=False)
     if build.returncode != 0 and "asan" in build.stderr.lower():
         unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
