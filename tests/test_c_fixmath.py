@@ -136,9 +136,12 @@ def test_the_check_sees_a_difference(lib, monkeypatch):
 
 
 def test_c_sources_are_clean_under_the_strict_warnings(tmp_path: Path):
+    """Every source, with the include paths of the host extension's build (the firmware's
+    folder, then the simulator port's)."""
     gcc = compiler()
+    include = [f"-I{cfirmware.C_DIR}", f"-I{cfirmware.PORT_DIR}"]
     for source in cfirmware.sources():
-        proc = subprocess.run([gcc, *STRICT, "-O2", "-c", str(source), "-o",
+        proc = subprocess.run([gcc, *STRICT, "-O2", *include, "-c", str(source), "-o",
                                str(tmp_path / f"{source.stem}.o")],
                               capture_output=True, text=True, check=False)
         assert proc.returncode == 0 and proc.stderr == "", proc.stderr
