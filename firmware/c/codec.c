@@ -100,41 +100,44 @@ int32_t f32_to_fixed(uint32_t bits, int frac_bits)
     return (int32_t)round_shift(m, -sh); /* |m| < 2^24 and sh <= 7: within int32 */
 }
 
-/* OR the size low bits of value into buf at bit start (Intel) */
+/* value's low size bits, 1 <= size <= 32 */
+static uint32_t low_bits(uint32_t value, int size)
+{
+    return size < 32 ? value & ((UINT32_C(1) << size) - 1u) : value;
+}
+
+/* OR the size low bits of value into buf at bit start (Intel): the first byte's 8 - (start & 7)
+ * bits, then whole bytes (the masked value has no bits beyond the field) */
 static void put_bits(uint8_t *buf, int start, int size, uint32_t value)
 {
-    int pos = start;
-    int left = size;
+    uint8_t *p = buf + (start >> 3);
+    int bit = start & 7;
+    int left = size - (8 - bit);
+    value = low_bits(value, size);
+    *p = (uint8_t)(*p | ((value << bit) & 0xFFu));
+    value >>= 8 - bit;
     while (left > 0) {
-        int bit = pos & 7;
-        int n = 8 - bit;
-        if (n > left) {
-            n = left;
-        }
-        buf[pos >> 3] = (uint8_t)(buf[pos >> 3] | ((value & ((UINT32_C(1) << n) - 1u)) << bit));
-        value >>= n;
-        pos += n;
-        left -= n;
+        p++;
+        *p = (uint8_t)(*p | (value & 0xFFu));
+        value >>= 8;
+        left -= 8;
     }
 }
 
-/* the size-bit unsigned field of buf at bit start (Intel) */
+/* the size-bit unsigned field of buf at bit start (Intel), 1 <= size <= 32: the first byte's
+ * bits from start & 7 up, then whole bytes above them while the field has more bits (got < 32:
+ * each shift is defined; bits beyond 32 are the field's none) */
 static uint32_t get_bits(const uint8_t *buf, int start, int size)
 {
-    int pos = start;
-    int got = 0;
-    uint32_t value = 0;
+    const uint8_t *p = buf + (start >> 3);
+    int got = 8 - (start & 7);
+    uint32_t value = (uint32_t)*p >> (start & 7);
     while (got < size) {
-        int bit = pos & 7;
-        int n = 8 - bit;
-        if (n > size - got) {
-            n = size - got;
-        }
-        value |= (((uint32_t)buf[pos >> 3] >> bit) & ((UINT32_C(1) << n) - 1u)) << got;
-        pos += n;
-        got += n;
+        p++;
+        value |= (uint32_t)*p << got;
+        got += 8;
     }
-    return value;
+    return low_bits(value, size);
 }
 
 /* the int32_t whose two's complement bits are v (no implementation-defined conversion) */
@@ -151,13 +154,13 @@ static void clear(const struct frame_codec *codec, uint8_t *buf)
     memset(buf, 0, (size_t)codec->length);
 }
 
-/* saturate (or wrap) the raw value of integer signal k and insert it; 1 if saturated */
+/* saturate (or wrap) the raw value of integer signal k and insert it; 1 if saturated (a
+ * wrapped value is its low size bits, which put_bits takes of any value) */
 static int put_int(const struct frame_codec *codec, uint8_t *buf, int k, int64_t raw)
 {
     int sat = 0;
-    uint64_t mask = (UINT64_C(1) << codec->size[k]) - 1u;
     if (codec->wraps[k]) {
-        raw = (int64_t)((uint64_t)raw & mask);
+        /* modulo 2^size: put_bits's mask */
     } else if (raw > codec->raw_max[k]) {
         raw = codec->raw_max[k];
         sat = 1;
@@ -165,8 +168,35 @@ static int put_int(const struct frame_codec *codec, uint8_t *buf, int k, int64_t
         raw = codec->raw_min[k];
         sat = 1;
     }
-    put_bits(buf, codec->start[k], codec->size[k], (uint32_t)((uint64_t)raw & mask));
+    put_bits(buf, codec->start[k], codec->size[k], (uint32_t)((uint64_t)raw & 0xFFFFFFFFu));
     return sat;
+}
+
+/* round_shift(x, n) for int32 x and 1 <= n <= 31 in 32 bits: floor((x + 2^(n-1)) / 2^n) is
+ * floor(x / 2^n) plus bit n - 1 of x */
+static int32_t shr_round_i32(int32_t x, int n)
+{
+    return (x >> n) + ((x >> (n - 1)) & 1);
+}
+
+/* sat32(round_shift(raw, -shift)) for int32 raw and -31 <= shift <= 31 in 32 bits (to_fixed's
+ * integer signals): a left shift saturated where raw 2^shift passes int32, else exact; a
+ * right shift rounded half up */
+static int32_t raw_to_fixed(int32_t raw, int shift)
+{
+    if (shift > 0) {
+        if (raw > (INT32_MAX >> shift)) {
+            return INT32_MAX;
+        }
+        if (raw < (INT32_MIN >> shift)) {
+            return INT32_MIN;
+        }
+        return i32_of_bits((uint32_t)raw << shift); /* = raw 2^shift, within int32 */
+    }
+    if (shift < 0) {
+        return shr_round_i32(raw, -shift);
+    }
+    return raw;
 }
 
 static int put_fixed_as_f32(const struct frame_codec *codec, uint8_t *buf, int k, int32_t fx)
@@ -192,7 +222,8 @@ int frame_codec_encode(const struct frame_codec *codec, int32_t can_id, const in
         if (codec->is_float[k]) {
             sat += put_fixed_as_f32(codec, buf, k, fx[k]);
         } else {
-            sat += put_int(codec, buf, k, round_shift(fx[k], codec->shift[k]));
+            int n = codec->shift[k];
+            sat += put_int(codec, buf, k, n > 0 ? shr_round_i32(fx[k], n) : round_shift(fx[k], n));
         }
     }
     protect(buf, codec->length, can_id, counter);
@@ -221,11 +252,10 @@ void frame_codec_unpack(const struct frame_codec *codec, const uint8_t *buf, int
     for (k = 0; k < codec->n_signals; k++) {
         int size = codec->size[k];
         uint32_t v = get_bits(buf, codec->start[k], size);
-        if (codec->is_signed[k] && !codec->is_float[k] && (v >> (size - 1)) != 0u) {
-            raw[k] = (int32_t)((int64_t)v - (INT64_C(1) << size));
-        } else {
-            raw[k] = i32_of_bits(v);
+        if (size < 32 && codec->is_signed[k] && !codec->is_float[k] && (v >> (size - 1)) != 0u) {
+            v |= ~((UINT32_C(1) << size) - 1u); /* v - 2^size, sign-extended to 32 bits */
         }
+        raw[k] = i32_of_bits(v); /* a 32-bit signed field: v - 2^32 where its sign is set */
     }
 }
 
@@ -251,7 +281,7 @@ void frame_codec_to_fixed(const struct frame_codec *codec, const int32_t *raw, i
         if (codec->is_float[k]) {
             fx[k] = f32_to_fixed((uint32_t)raw[k], codec->fw_frac_bits[k]);
         } else {
-            fx[k] = sat32(round_shift(raw[k], -codec->shift[k]));
+            fx[k] = raw_to_fixed(raw[k], codec->shift[k]);
         }
     }
 }

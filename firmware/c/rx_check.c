@@ -147,16 +147,17 @@ int32_t rx_checker_copy_slot(const struct rx_checker *rx, const struct rx_store 
     const struct rx_slot_tables *st = rx->tables->slots;
     int32_t s = rx->tables->first + slot;
     int32_t at = st->slot_data[s];
-    int32_t n = st->slot_data[s + 1] - at;
     const volatile uint32_t *seq = &store->slot_seq[s];
     const volatile uint8_t *src = &store->data[at];
     uint8_t frame[CODEC_BYTES_MAX];
+    uint8_t *end = frame + (st->slot_data[s + 1] - at);
     for (;;) {
         uint32_t begin = *seq;
         if ((begin & 1u) == 0u) {
-            int32_t k;
-            for (k = 0; k < n; k++) {
-                frame[k] = src[k];
+            const volatile uint8_t *from = src;
+            uint8_t *to = frame;
+            while (to < end) { /* byte by byte, the pointers stepping (few live registers) */
+                *to++ = *from++;
             }
             if (*seq == begin) {
                 break;
