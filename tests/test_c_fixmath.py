@@ -47,6 +47,16 @@ def i62(rng: random.Random) -> int:
     return rng.randint(-(1 << 61), (1 << 61) - 1)
 
 
+#: isqrt_u64's edges: 2^k - 1, 2^k, 2^k + 1 and r^2 - 1, r^2, r^2 + 1 for roots r at the
+#: digit loops' boundaries (a root of 1, 16, 17, 30, 31 and 32 bits) and 2^32 - 1
+SQRT_EDGES = sorted({v for v in [(1 << k) + d for k in range(65) for d in (-1, 0, 1)]
+                     + [r * r + d for r in (1, 2, 3, (1 << 15) - 1, 1 << 15, (1 << 16) - 1,
+                                            1 << 16, (1 << 29) + 1, (1 << 30) - 1, 1 << 30,
+                                            (1 << 31) - 1, 1 << 31, 3037000499, 3037000500,
+                                            (1 << 32) - 1) for d in (-1, 0, 1)]
+                     if 0 <= v < (1 << 64)})
+
+
 #: name -> (input generator, edge inputs); every input is a tuple of the C arguments
 CASES = {
     "sat32": (lambda r: (i62(r),), [(v,) for v in (*I32, 1 << 31, -(1 << 31) - 1, 1 << 61)]),
@@ -71,9 +81,10 @@ CASES = {
                    [(a, b, 24) for a in I32[:8] for b in I32[:8]]
                    + [(1 << 62, 3, 31), (-(1 << 62), 1, 0), (5, (1 << 62) + 1, 31)]),
     "q24_div": (lambda r: (i32(r), i32(r)), [(a, b) for a in I32 for b in I32]),
-    "isqrt_u64": (lambda r: (r.randint(0, (1 << 64) - 1),),
+    "isqrt_u64": (lambda r: (r.randint(0, (1 << r.randint(1, 64)) - 1),),
                   [(v,) for v in (0, 1, 2, 3, 4, (1 << 64) - 1, (1 << 32) ** 2 - 1,
-                                  (1 << 63), 10**18)]),
+                                  (1 << 63), 10**18)]
+                  + [(v,) for v in SQRT_EDGES]),
     "q24_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
     "q30_sqrt": (lambda r: (i32(r),), [(v,) for v in I32]),
     "q24_sin_q30": (lambda r: (i32(r),), [(v,) for v in I32]),
@@ -126,6 +137,34 @@ def test_the_32x32_products_are_exact(lib):
     pairs += [(i32(rng), i32(rng)) for _ in range(SAMPLES)]
     bad = [(a, b) for a, b in pairs
            if not lib.mul_i32_halves(a, b) == lib.mul_i32(a, b) == a * b]
+    assert bad == [], bad[:3]
+
+
+def test_the_64_by_32_bit_divisions_are_exact(lib):
+    """div_u64_u32_steps (Cortex-M0+'s shift-and-subtract division, no Python twin: Python's
+    min(num // den, 2^32 - 1) is the reference) and div_sat_u64_u32 (the target's choice,
+    with a sign and saturated to int32 as the Python's sat32(+-q)), 0 < den <= 2^31: the
+    edges of its 16-, 8- and 4-bit skips and of the quotient's 2^32, and random pairs whose
+    quotients have any bit length."""
+    rng = random.Random(64)
+    dens = [1, 2, 3, 15, 16, 17, 255, 256, 257, 0xFFFF, 1 << 16, (1 << 16) + 1, (1 << 24) - 1,
+            1 << 24, fm.INT32_MAX, 1 << 31, 16777]
+    cases = []
+    for d in dens:
+        for num in (0, 1, d - 1, d, d + 1, (1 << 32) - 1, 1 << 32, d * (1 << 32) - 1,
+                    d * (1 << 32), (1 << 64) - 1, *((d >> k) << (32 + k) for k in (4, 8, 16)),
+                    *(((d >> k) << (32 + k)) - 1 for k in (4, 8, 16))):
+            if 0 <= num < (1 << 64):
+                cases.append((num, d))
+    for _ in range(SAMPLES):
+        d = rng.randint(1, 1 << rng.randint(0, 31))
+        q = rng.randint(0, 1 << rng.randint(0, 33))
+        cases.append((min(q * d + rng.randint(0, d - 1), (1 << 64) - 1), d))
+        cases.append((rng.randint(0, (1 << 64) - 1) >> rng.randint(0, 63), d))
+    bad = [(num, d) for num, d in cases
+           if lib.div_u64_u32_steps(num, d) != min(num // d, (1 << 32) - 1)
+           or lib.div_sat_u64_u32(num, d, 0) != fm.sat32(num // d)
+           or lib.div_sat_u64_u32(num, d, 1) != fm.sat32(-(num // d))]
     assert bad == [], bad[:3]
 
 

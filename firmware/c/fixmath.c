@@ -16,6 +16,13 @@
 #define COS_C10 INT64_C(-296)      /* -1/3628800 */
 #define HALF_Q30 INT64_C(536870912)
 
+/* a small helper body in its caller (no call, no frame) */
+#if defined(__GNUC__)
+#define FIX_INLINE inline __attribute__((always_inline))
+#else
+#define FIX_INLINE inline
+#endif
+
 #define CORDIC_ITERATIONS 30
 /* atan(2^-i) in Q29, i = 0..29 */
 static const int32_t cordic_atan_q29[CORDIC_ITERATIONS] = {
@@ -119,6 +126,57 @@ int32_t q30_mul(int32_t a, int32_t b) { return sat32((mul_i32(a, b) + HALF_Q30) 
 /* magnitude of an int64 as uint64 (|INT64_MIN| = 2^63 included) */
 static uint64_t magnitude_u64(int64_t v) { return v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v; }
 
+/* one step of a shift-and-subtract division on the pair num = rem 2^32 + bits: the next
+ * dividend bit (the top of bits) into the remainder rem < den <= 2^31 (2 rem + 1 < 2^32), the
+ * quotient bit into the bottom of bits (-(den 2^32) + 1: subtract and set it in one add) */
+static FIX_INLINE uint64_t div_step(uint64_t num, uint32_t den)
+{
+    num <<= 1;
+    if ((uint32_t)(num >> 32) >= den) {
+        num -= ((uint64_t)den << 32) - 1u;
+    }
+    return num;
+}
+
+/* floor(num / den) for 0 < den <= 2^31, saturated to 2^32 - 1 (every caller saturates the
+ * quotient to int32): the 32-bit division below 2^32, else one quotient bit per step on
+ * 32-bit words (ARMv6-M has no divide; libgcc's __udivmoddi4 is a 64-bit loop), the leading
+ * zero bits of the quotient skipped 16, 8, 4 at a time (rem < den / 2^k: rem 2^k plus the next
+ * k bits stays below den) */
+static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
+{
+    uint32_t hi = (uint32_t)(num >> 32);
+    int steps = 32;
+    if (hi >= den) {
+        return UINT32_MAX; /* num / den >= 2^32 */
+    }
+    if (hi == 0u) {
+        return (uint32_t)num / den;
+    }
+    if (hi < (den >> 16)) {
+        num <<= 16;
+        steps = 16;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 8)) {
+        num <<= 8;
+        steps -= 8;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 4)) {
+        num <<= 4;
+        steps -= 4;
+    }
+    for (; steps > 0; steps -= 4) {
+        num = div_step(num, den);
+        num = div_step(num, den);
+        num = div_step(num, den);
+        num = div_step(num, den);
+    }
+    return (uint32_t)num;
+}
+
+/* the same on every target (the host tests it) */
+uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
+
 /* a signed quotient of magnitude q saturated to int32 */
 static int32_t signed_sat(uint64_t q, int neg)
 {
@@ -126,6 +184,19 @@ static int32_t signed_sat(uint64_t q, int neg)
         return q > (uint64_t)INT32_MAX + 1u ? INT32_MIN : (int32_t)(-(int64_t)q);
     }
     return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
+}
+
+/* floor(num / den) with the sign neg, saturated to int32 (the Python's sat32(+-q)), for
+ * 0 < den <= 2^31 (div_q's division, and dynamic_control.c's of a wider dividend): the steps
+ * on ARMv6-M (their 2^32 - 1 saturates as any quotient >= 2^32), the compiler's 64-bit
+ * division (libgcc's, with the M4F's UDIV) elsewhere */
+int32_t div_sat_u64_u32(uint64_t num, uint32_t den, int neg)
+{
+#if defined(__ARM_ARCH_6M__)
+    return signed_sat(div_u64_u32_body(num, den), neg);
+#else
+    return signed_sat(num / den, neg);
+#endif
 }
 
 int32_t div_q(int32_t a, int32_t b, int n)
@@ -139,7 +210,7 @@ int32_t div_q(int32_t a, int32_t b, int n)
         }
         return neg ? INT32_MIN : INT32_MAX;
     }
-    return signed_sat(((ua << n) + (ub >> 1)) / ub, neg); /* n <= 32: ua 2^n <= 2^63 */
+    return div_sat_u64_u32((ua << n) + (ub >> 1), (uint32_t)ub, neg); /* n <= 32: ua 2^n <= 2^63 */
 }
 
 int32_t div_wide_q(int64_t num, int64_t den, int n)
@@ -169,53 +240,88 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
 
-/* floor(sqrt(x)) exactly, digit by digit (two bits of x per root bit, no division): the
- * invariant is rem = x' - root^2 <= 2 root for the bits x' of x taken so far, so after
- * k pairs root < 2^k and the next 4 rem + 3 < 2^(k+3). The first 30 pairs (16 of the high
- * word, 14 of the low one) thus run in 32-bit arithmetic, the last two with a 64-bit
- * remainder. The same result as the Python's Newton iteration (both are the exact integer
- * square root). */
+/* one digit of a square root taken two bits at a time (the pencil-and-paper method in base 4):
+ * the top two bits of the stream *bits shift into the remainder *rem, and the next root bit
+ * into *twice (= 2 root): with root' = 2 root, the bit is 1 exactly when rem' >= 2 root' + 1,
+ * i.e. rem' > twice'. The invariant rem = x' - root^2 <= 2 root for the bits x' taken so far
+ * gives rem < 2^(k+1) after k digits, so 4 rem + 3 fits 32 bits for the first 30. */
+static FIX_INLINE void sqrt_digit(uint32_t *bits, uint32_t *rem, uint32_t *twice)
+{
+    uint32_t r = (*rem << 2) | (*bits >> 30);
+    uint32_t t = *twice << 1;
+    *bits <<= 2;
+    if (r > t) {
+        r -= t + 1u;
+        t += 2u;
+    }
+    *rem = r;
+    *twice = t;
+}
+
+/* floor(sqrt(x)) exactly, digit by digit (no division, 32-bit words): the leading zero pairs
+ * of x are skipped by a binary search on its first nonzero word, whose pairs then run two
+ * digits per loop; below 2^32 that is all. Otherwise the low word's first 14 pairs follow
+ * (30 in all), then pair 31, whose 4 rem + 3 may reach 2^33 (rem < 2^31: the carry out of
+ * the shift is bit 30 of rem, and with it the digit is 1 and the new remainder
+ * <= 2 root < 2^32 is right modulo 2^32), then pair 32, of which only the root bit is
+ * needed: (2 root + 1)^2 <= 4 x' + p exactly when rem >= root + (p == 0 ? 1 : 0). The same
+ * result as the Python's Newton iteration (both are the exact integer square root). */
 uint64_t isqrt_u64(uint64_t x)
 {
     uint32_t hi = (uint32_t)(x >> 32);
     uint32_t lo = (uint32_t)x;
-    uint32_t root = 0u;
-    uint32_t rem32 = 0u;
-    uint64_t rem;
-    int i = 16;
-    while (i > 0 && hi < (UINT32_C(1) << 30)) { /* leading zero pairs of hi */
-        hi <<= 2;
-        i--;
+    uint32_t bits = hi != 0u ? hi : lo;
+    uint32_t rem = 0u;
+    uint32_t twice = 0u;
+    uint32_t carry;
+    uint32_t root;
+    int pairs = 16;
+    int i;
+    if (bits == 0u) {
+        return 0u;
     }
-    for (; i > 0; i--) {
-        rem32 = (rem32 << 2) | (hi >> 30);
-        hi <<= 2;
-        root <<= 1;
-        if (rem32 > 2u * root) { /* rem >= 2 root + 1: the root bit is 1 */
-            rem32 -= 2u * root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 16)) { /* the leading zero pairs of the first word */
+        bits <<= 16;
+        pairs -= 8;
     }
-    for (i = 14; i > 0; i--) {
-        rem32 = (rem32 << 2) | (lo >> 30);
-        lo <<= 2;
-        root <<= 1;
-        if (rem32 > 2u * root) {
-            rem32 -= 2u * root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 24)) {
+        bits <<= 8;
+        pairs -= 4;
     }
-    rem = rem32;
-    for (i = 2; i > 0; i--) {
-        rem = (rem << 2) | (lo >> 30);
-        lo <<= 2;
-        root <<= 1;
-        if (rem > 2u * (uint64_t)root) {
-            rem -= 2u * (uint64_t)root + 1u;
-            root++;
-        }
+    if (bits < (UINT32_C(1) << 28)) {
+        bits <<= 4;
+        pairs -= 2;
     }
-    return root;
+    if (bits < (UINT32_C(1) << 30)) {
+        bits <<= 2;
+        pairs -= 1;
+    }
+    if ((pairs & 1) != 0) {
+        sqrt_digit(&bits, &rem, &twice);
+    }
+    for (pairs >>= 1; pairs > 0; pairs--) {
+        sqrt_digit(&bits, &rem, &twice);
+        sqrt_digit(&bits, &rem, &twice);
+    }
+    if (hi == 0u) {
+        return twice >> 1;
+    }
+    for (i = 0; i < 7; i++) { /* pairs 17..30 */
+        sqrt_digit(&lo, &rem, &twice);
+        sqrt_digit(&lo, &rem, &twice);
+    }
+    carry = rem >> 30; /* pair 31 */
+    rem = (rem << 2) | (lo >> 30);
+    twice <<= 1;
+    if (carry != 0u || rem > twice) {
+        rem -= twice + 1u;
+        twice += 2u;
+    }
+    root = twice >> 1;
+    if (rem > root || (rem == root && ((lo >> 28) & 3u) != 0u)) { /* pair 32 */
+        return 2u * (uint64_t)root + 1u;
+    }
+    return 2u * (uint64_t)root;
 }
 
 int32_t q24_sqrt(int32_t x)
