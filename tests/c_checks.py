@@ -148,7 +148,8 @@ def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = Non
     exe = tmp_path / driver
     build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
                             "-fno-sanitize-recover=all", f"-I{include}", *map(str, sources),
-                            str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe), "-lm"],
+                            str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe),
+                            "-lm"],
                            capture_output=True, text=True, check=False)
     if build.returncode != 0 and "asan" in build.stderr.lower():
         unavailable(f"no sanitizer runtime: {build.stderr.splitlines()[0]}")
