@@ -28,6 +28,7 @@ from hil_sim.clock import NodeClock
 from hil_sim.cplant_io import CPlantIO
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.firmwares import check_firmware, make_node
+from hil_sim.hil_link import HilLink
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.settling import settle_time
 from hil_sim.simbus import DataTxPort, SimBus, SimNodeBus
@@ -189,6 +190,7 @@ class ModuleSlot:
         self.index = index
         self.sim_node = sim_node
         self.arm = BusTxPort(arm_port, loop.config.fd)
+        self.hil_port = hil_port
         self.hil = DataTxPort(hil_port)
         self.firmware = self.boot()
 
@@ -212,22 +214,33 @@ class ModuleSlot:
         self.firmware.kinematic_task(self.sim_node.local_us())
 
     def dynamic(self) -> None:
-        self.firmware.dynamic_task(self.sim_node.local_us())
+        link = self.loop.hil_link
+        if link is not None:
+            link.dynamic_task(self.index, self.loop.sched.now // 1000)
+        else:
+            self.firmware.dynamic_task(self.sim_node.local_us())
 
     def status(self) -> None:
         self.firmware.status_task(self.sim_node.local_us())
 
     def restart(self, _node=None) -> None:
         self.firmware = self.boot()
+        if self.loop.hil_link is not None:
+            self.loop.hil_link.refresh()
 
 
 class ClosedLoop:
     """Builds and runs one closed-loop simulation (see the module docstring)."""
 
-    def __init__(self, config: LoopConfig, tap: Callable[[can.Message], None] | None = None
-                 ) -> None:
+    def __init__(self, config: LoopConfig, tap: Callable[[can.Message], None] | None = None,
+                 direct_hil: bool = True) -> None:
+        """``tap`` sees every arm-bus frame; ``direct_hil`` lets the C firmware's HIL frames
+        go from C to C where the channel could not act on them (hil_sim/hil_link.py; False:
+        always through the simulated bus, the same results)."""
         config.check()
         self.config = config
+        self.hil_link: HilLink | None = None
+        self._direct_hil = direct_hil
         cfg = config
         self.sched = Scheduler()
         fault_list = [*cfg.faults, *loss_and_latency(cfg.loss, cfg.latency_ms, cfg.jitter_ms)]
@@ -278,6 +291,10 @@ class ClosedLoop:
         self.readings = self.plant.reset(equilibrium=cfg.gravity != "none")
         self.sensor_filter = self.plan.sensor_filter()
         self._records: list[tuple] = []
+        if self._direct_hil and isinstance(self.plant_io, CPlantIO) and not self.plan.faults:
+            self.hil_link = HilLink.build(self.hil, self.plant_hil, self.plant_io, self.slots,
+                                          [slot.hil_port for slot in self.slots],
+                                          self.plant_io.ffi)
 
     def _plant_config(self) -> PlantConfig:
         from host.plant.rod import HANGING, UPRIGHT, RodParams
@@ -301,6 +318,9 @@ class ClosedLoop:
     def _plant_step(self) -> None:
         self.readings = self.plant.step(self.plant_io.pressure_cmd_pa)
         r = self.readings
+        if self.hil_link is not None:
+            self.hil_link.sensor_frames(r, gravity=self.plant.steps % 10 == 0)
+            return
         if self.plan.faults:
             r = self._apply_sensor_faults(r)
         send = self.plant_hil.send_data

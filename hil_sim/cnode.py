@@ -214,6 +214,18 @@ class CModuleNode:
         self._lib.node_dynamic_task(self._node, now_us & U32)
         self._drain(self._hil_box, self.hil_port)
 
+    def dynamic_task_to_plant(self, now_us: int, plant_io: Any, plant_now_us: int) -> int:
+        """The C dynamic task with its pressure frame handed in C straight to the plant's
+        ``struct plant_io *`` at the plant's clock ``plant_now_us`` (hil_sim/c/hil_link.c;
+        the closed loop's direct HIL channel); the number of frames handed over."""
+        return self._lib.hil_link_dynamic_to_plant(self._node, self._hil_box, now_us & U32,
+                                                   plant_io, plant_now_us & U32)
+
+    @property
+    def c_node(self) -> Any:
+        """The ``struct module_node *`` of this node (its whole RAM)."""
+        return self._node
+
     def status_task(self, now_us: int) -> None:
         """The C heartbeat; its status frame goes out on the arm port."""
         self._lib.node_status_task(self._node, now_us & U32)

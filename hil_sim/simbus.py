@@ -532,6 +532,31 @@ class SimBus:
                                       self.channel, len(data), bytearray(data), False, True)
             self._put((p,), message, None)
 
+    def direct_receiver(self, port: SimNodeBus, can_id: int) -> SimNodeBus | None:
+        """The one port that a typed frame (:meth:`SimNodeBus.send_data`) from ``port`` with
+        ``can_id`` reaches at once, through its ``data_callback``, now; None where the frame
+        would take any other way (arbitration, faults, latency, tap, echo, no or several
+        receivers, one without a data callback, a port down or shut down). A caller that
+        carries such frames itself counts each with :meth:`count_direct`, so that the
+        channel's counters stay the bus's."""
+        if (self.arbitration or self._faults is not None or self.latency_ns
+                or self.tap is not None or port.receive_own_messages or port._is_shutdown
+                or not port._up):
+            return None
+        ports = [p for p in self._receivers(can_id) if p is not port]
+        if len(ports) != 1 or ports[0]._data_callback is None or not ports[0]._up:
+            return None
+        return ports[0]
+
+    def count_direct(self, port: SimNodeBus, can_id: int, receiver: SimNodeBus,
+                     frames: int = 1) -> None:
+        """Count ``frames`` typed frames with ``can_id`` that the caller carried from ``port``
+        to ``receiver`` (:meth:`direct_receiver`) as :meth:`_send_data` counts them."""
+        self.frames += frames
+        self.per_id[can_id] = self.per_id.get(can_id, 0) + frames
+        port.stats.tx_frames += frames
+        receiver.stats.rx_frames += frames
+
     def _ideal_send(self, port: SimNodeBus, m: can.Message) -> None:
         now = self.sched.now
         t = now + self.latency_ns
