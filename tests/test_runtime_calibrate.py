@@ -101,8 +101,13 @@ def _hog(core: int) -> subprocess.Popen:
 
 
 def test_capacity_of_one_cpu_is_one() -> None:
-    """One child on one CPU runs as fast as the lone loop, whatever else shares that CPU."""
-    assert 0.7 < parallel_capacity(1) <= 1.0
+    """One child on one CPU runs as fast as the lone loop. The lone loop and the child spin in
+    two windows one after the other, so work that starts on the machine between them (the
+    other test worker's processes) takes from one only: of three measurements the best is the
+    one that other work disturbed least, each capped at 1."""
+    capacities = [parallel_capacity(1) for _ in range(3)]
+    assert all(0.0 < c <= 1.0 for c in capacities)
+    assert max(capacities) > 0.7, capacities
 
 
 def _calibrate_json(*taskset: str) -> dict:

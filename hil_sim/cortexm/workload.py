@@ -194,7 +194,9 @@ def record(arm: Arm) -> Period:
 
     closed_loop.make_node = boot
     try:
-        closed_loop.ClosedLoop(dataclasses.replace(cfg)).run()
+        # through the simulated bus: the recorder sees the node's calls only where the loop
+        # makes them through the node's methods (the direct HIL link calls the C itself)
+        closed_loop.ClosedLoop(dataclasses.replace(cfg), direct_hil=False).run()
     finally:
         closed_loop.make_node = make_node
     recorder = recorders[0]

@@ -428,11 +428,13 @@ class Launch:
         """What the run really did, from its parts' loop statistics (``LoopResult.loop_stats``,
         whose loops gain ``run_expected_s``, ``run_reached_s`` and ``run_skipped``, and lose
         their ``skips_ms``): see :func:`timing_report`."""
-        end = min(self.t_end, self.t0 + self.cfg.duration_s)
+        # the window's arm length: the duration itself unless interrupted (t0 + duration - t0
+        # is not the duration in floating point)
+        window = min(max(self.t_end - self.t0, 0.0), self.cfg.duration_s)
         starts = {name: self.t0 + t for t, event in self.events
                   for what, _, name in [event.partition(" ")] if what == "restart"}
         executor = self.executor_stats()
-        return timing_report(loop_stats, self.t0, end, starts, self.wall_end - self.wall_t0,
+        return timing_report(loop_stats, self.t0, window, starts, self.wall_end - self.wall_t0,
                              scale=self.timebase.scale, margin=self.opts.margin,
                              busy=executor["busy"] if executor else 1.0)
 
@@ -627,11 +629,11 @@ def suggest_scale(scale: float, margin: float, busy: float, share: float) -> flo
     return min(MAX_SCALE, math.ceil(round(max(scale + 0.1, margin * demand) * 10, 6)) / 10)
 
 
-def timing_report(loop_stats: dict[str, dict], t0: float, end: float,
+def timing_report(loop_stats: dict[str, dict], t0: float, window: float,
                   starts: dict[str, float], wall_s: float, *, scale: float, margin: float,
                   busy: float) -> dict[str, Any]:
-    """What a run really did in its window [t0, end] of arm time [s] (a part in ``starts``,
-    restarted, from that arm time on; ``wall_s``: the window's wall-clock length):
+    """What a run really did in its window [t0, t0 + window] of arm time [s] (a part in
+    ``starts``, restarted, from that arm time on; ``wall_s``: the window's wall-clock length):
 
     - ``parts``: per part, of its loop that reached the least (``loop``; a node's sensor
       runs have no deadlines and are left out), ``expected_s`` (the window, from the part's
@@ -647,6 +649,7 @@ def timing_report(loop_stats: dict[str, dict], t0: float, end: float,
       (1 - late fraction); None if the run held).
     """
     parts: dict[str, dict[str, Any]] = {}
+    end = t0 + window
     for name, stats in loop_stats.items():
         loops = {k: v for k, v in stats["loops"].items() if k != "sensor"}
         for v in loops.values():
@@ -666,7 +669,6 @@ def timing_report(loop_stats: dict[str, dict], t0: float, end: float,
             "missed_fraction": loops[missed]["missed_fraction"], "missed_loop": missed}
     plant = loop_stats["PLANT"]["loops"]["plant"]
     arm_s = plant["run_reached_s"]
-    window = max(end - t0, 0.0)
     why = fell_behind(parts)
     on_time = (arm_s / window if window else 0.0) * \
         (1 - (plant["late_steps"] + plant["overruns"]) / max(plant["deadlines"], 1))
