@@ -16,6 +16,7 @@ import sys
 
 import numpy as np
 import pytest
+from loop_paths import REFERENCE, fast
 
 from firmware import frames
 from hil_sim.closed_loop import ClosedLoop, LoopConfig
@@ -28,19 +29,26 @@ from host.reference.kinematics import position
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 PAPER = sorted(p.name for p in SCENARIOS.glob("*.toml") if not p.name.startswith("fault_"))
+#: the scenario that also runs on the reference path (Python firmware, numpy plant)
+REFERENCE_SCENARIO = "paper_3_consensus.toml"
 
 
-def run_file(name: str, **changes) -> tuple[LoopConfig, object]:
+def run_file(name: str, path: dict[str, str] | None = None, **changes
+             ) -> tuple[LoopConfig, object]:
+    """Scenario ``name`` with ``changes``, on the fast path (tests/loop_paths.py) unless
+    ``path`` names the firmware and plant kernel."""
     cfg, _ = load_scenario(SCENARIOS / name)
-    cfg = dataclasses.replace(cfg, **changes)
+    cfg = dataclasses.replace(cfg, **(fast() if path is None else path), **changes)
     return cfg, ClosedLoop(cfg).run()
 
 
-@pytest.mark.parametrize("name", PAPER)
-def test_paper_scenarios_reach_the_target_with_their_shape(name: str):
-    cfg, result = run_file(name)
+@pytest.mark.parametrize(("name", "path"), [*((name, "fast") for name in PAPER),
+                                            (REFERENCE_SCENARIO, "reference")])
+def test_paper_scenarios_reach_the_target_with_their_shape(name: str, path: str):
+    cfg, result = run_file(name, REFERENCE if path == "reference" else None)
     summary = summarize(result)
-    print(f"{name}: {result.final_error * 1e3:.3f} mm, 1 mm at {result.time_to(1e-3):.2f} s, "
+    print(f"{name} ({cfg.firmware} firmware, {result.plant_kernel} plant): "
+          f"{result.final_error * 1e3:.3f} mm, 1 mm at {result.time_to(1e-3):.2f} s, "
           f"shape residual {summary['shape_residual']:.2e} (planned "
           f"{summary['shape_residual_planned']:.2e}), pressures "
           f"{summary['min_pressure_kpa']:.0f}..{summary['max_pressure_kpa']:.0f} kPa, "
@@ -82,7 +90,8 @@ def test_dynamic_loop_tolerates_sensor_to_valve_delay(latency_ms: float,
     cfg, _ = load_scenario(SCENARIOS / "paper_3_consensus.toml")
     cfg = dataclasses.replace(cfg, duration_s=10.0, kinematic_period_ms=kin,
                               tracker_period_ms=kin, dynamic_period_ms=dyn, plant_dt_ms=plant,
-                              faults=sensor_to_valve_delay(cfg.modules, latency_ms, 1.0))
+                              faults=sensor_to_valve_delay(cfg.modules, latency_ms, 1.0),
+                              **fast())
     result = ClosedLoop(cfg).run()
     late = result.t >= 8.0
     print(f"{latency_ms} ms at {periods}: {result.final_error * 1e3:.3f} mm, 1 mm at "
