@@ -240,9 +240,12 @@ def test_ctrl_c_ends_a_run_with_130_and_keeps_the_last_complete_one(last_run,
     out = tmp_path / "out"
     out.mkdir()
     (out / "marker").write_text("the last complete run")
+    # Ctrl-C's default action in the child whatever this process inherited (a suite started
+    # in the background by a script has SIGINT ignored, and Python then installs no handler)
     proc = subprocess.Popen([sys.executable, "-m", "hil_sim.cli", "run", "--duration", "60",
                              "--quiet", "--no-figures", "--out", str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     staging = out.with_name(f".out.staging-{proc.pid}")
     deadline = time.monotonic() + 60
     while not (staging / "arm.log").exists() or (staging / "arm.log").stat().st_size < 10_000:
