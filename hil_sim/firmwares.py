@@ -4,6 +4,9 @@ NodeConfig and ports and put the same frames on the buses."""
 
 from __future__ import annotations
 
+import os
+import sys
+
 from firmware.node import ModuleNode, NodeConfig
 from firmware.port import TxPort
 
@@ -23,6 +26,22 @@ def check_firmware(name: str) -> None:
         except cfirmware.CBuildError as exc:
             raise ValueError(f"firmware: 'c' cannot run here: {exc} (the Python firmware "
                              "needs no compiler)") from None
+
+
+def fast_firmware() -> str:
+    """"c" where the C core builds here, else "python" with a one-line notice on stderr
+    (under CI=true the build error is raised: CI must run the C core)."""
+    from hil_sim import cfirmware
+
+    try:
+        cfirmware.load()
+    except cfirmware.CBuildError as exc:
+        if os.environ.get("CI") == "true":
+            raise
+        print(f"firmware: C core unavailable ({exc}); running the Python firmware",
+              file=sys.stderr)
+        return "python"
+    return "c"
 
 
 def make_node(name: str, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort

@@ -4,6 +4,7 @@ tests/test_c_node.py compares the two firmwares in lockstep and the arm.log of w
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -43,3 +44,37 @@ def test_a_c_core_that_cannot_be_built_stops_the_run_in_one_line(monkeypatch):
 def test_an_unknown_firmware_is_named():
     with pytest.raises(ValueError, match=r"firmware: must be one of \('python', 'c'\), got 'rust'"):
         LoopConfig(firmware="rust").check()
+
+
+def _summary_of_run(tmp_path: Path, *args: str) -> dict:
+    from hil_sim import cli
+
+    out = tmp_path / "out"
+    cli.main(["run", *args, "--duration", "0.3", "--quiet", "--no-figures", "--out", str(out)])
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_softarm_run_takes_the_fast_path_unless_told_otherwise(core, tmp_path: Path):
+    summary = _summary_of_run(tmp_path)
+    assert (summary["firmware"], summary["plant_kernel"]) == ("c", "c")
+    summary = _summary_of_run(tmp_path, "--firmware", "python", "--plant-kernel", "numpy")
+    assert (summary["firmware"], summary["plant_kernel"]) == ("python", "numpy")
+    scenario = tmp_path / "reference.toml"
+    scenario.write_text((ROOT / "scenarios" / "paper_3_consensus.toml").read_text()
+                        .replace("[run]", '[run]\nfirmware = "python"\nplant_kernel = "numpy"'))
+    summary = _summary_of_run(tmp_path, str(scenario))
+    assert (summary["firmware"], summary["plant_kernel"]) == ("python", "numpy")
+
+
+def test_the_fast_firmware_falls_back_with_one_line_unless_under_ci(monkeypatch, capsys):
+    def no_compiler():
+        raise cfirmware.CBuildError("no C compiler found ('cc' or gcc on PATH)")
+
+    monkeypatch.setattr(cfirmware, "load", no_compiler)
+    monkeypatch.delenv("CI", raising=False)
+    assert firmwares.fast_firmware() == "python"
+    assert capsys.readouterr().err == ("firmware: C core unavailable (no C compiler found ('cc' "
+                                       "or gcc on PATH)); running the Python firmware\n")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(cfirmware.CBuildError, match="no C compiler found"):
+        firmwares.fast_firmware()

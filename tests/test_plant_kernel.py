@@ -228,10 +228,11 @@ def test_the_closed_loop_runs_the_c_kernel() -> None:
     np.testing.assert_allclose(tips["c"], tips["numpy"], rtol=0, atol=1e-9)
 
 
-def test_source_is_clean_under_the_strict_warning_set(tmp_path: Path) -> None:
+def test_sources_are_clean_under_the_strict_warning_set(tmp_path: Path) -> None:
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     assert compiler is not None
-    for opt in ("-O0", "-O2"):
-        done = subprocess.run([compiler, *build.STRICT, opt, "-c", str(build.SOURCE), "-o",
-                               str(tmp_path / "kernel.o")], capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr
+    for source in build.SOURCES:
+        for opt in ("-O0", "-O2"):
+            done = subprocess.run([compiler, *build.STRICT, opt, "-c", str(source), "-o",
+                                   str(tmp_path / "kernel.o")], capture_output=True, text=True)
+            assert done.returncode == 0, (source.name, done.stderr)

@@ -10,16 +10,22 @@ from pathlib import Path
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
-from hil_sim.firmwares import FIRMWARES
+from hil_sim.firmwares import FIRMWARES, fast_firmware
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
 from host.plant.kernels import KERNELS
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_3_consensus.toml"
+#: ``softarm run``'s own choices where neither the command line nor the scenario makes them:
+#: the fast path, C firmware and C plant kernel (each falls back to its Python twin with a
+#: one-line notice where C cannot be built here; under CI=true the build error stops the run)
+FAST_PATH = {"firmware": fast_firmware, "plant_kernel": "c"}
 
 
-def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+def add_scenario_arguments(parser: argparse.ArgumentParser,
+                           firmware_help: str = "module firmware: the Python reference "
+                           "(default) or its C twin") -> None:
     """The scenario file and the arm options that override it (read by scenario_config);
     shared by ``softarm run``, ``launch`` and ``calibrate``."""
     parser.add_argument("scenario", nargs="?", default=None,
@@ -31,31 +37,34 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help="communication graph of the consensus laws")
     parser.add_argument("--law", choices=LAW_NAMES,
                         help="leader law: this project's default or the paper's as printed")
-    parser.add_argument("--firmware", choices=FIRMWARES,
-                        help="module firmware: the Python reference (default) or its C twin")
+    parser.add_argument("--firmware", choices=FIRMWARES, help=firmware_help)
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--seed", type=int,
                         help="seed of the plant's sensor noise and the bus faults")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_scenario_arguments(parser)
+    add_scenario_arguments(parser, "module firmware: the C twin of the Python reference "
+                           "(default; the Python one, with a notice, where C cannot be built)")
     parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
     parser.add_argument("--bitrate", type=int, help="arm bus bitrate [bit/s]")
     parser.add_argument("--plant-kernel", choices=KERNELS,
-                        help="plant physics: the numpy reference (default) or the C kernel")
+                        help="plant physics: the C kernel (default; numpy, with a notice, "
+                        "where C cannot be built) or the numpy reference")
     parser.add_argument("--out", default="out/run", help="output folder (default out/run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig]:
+def scenario_config(args: argparse.Namespace, defaults: dict | None = None,
+                    **extra) -> tuple[Path, LoopConfig]:
     """The scenario file (or the default one) with the command line's common overrides
     (modules, strategy, graph, law, target, duration, seed, loss, latency, jitter: those the
-    command has) and extra."""
+    command has) and extra; ``defaults`` are the command's own choices (a callable value is
+    called) where neither the command line nor the scenario's [run] table sets the key."""
     path = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
     tables = read_scenario(path)
     names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
@@ -63,13 +72,17 @@ def scenario_config(args: argparse.Namespace, **extra) -> tuple[Path, LoopConfig
              "latency_ms": "latency_ms", "jitter_ms": "jitter_ms", "firmware": "firmware",
              "plant_kernel": "plant_kernel"}
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
+    file_run = tables.get("run")
+    for key, value in (defaults or {}).items():
+        if overrides.get(key) is None and not (isinstance(file_run, dict) and key in file_run):
+            overrides[key] = value() if callable(value) else value
     options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
     return path, config_from_tables(tables, path.name, overrides, options)
 
 
 def run(args: argparse.Namespace) -> int:
     """Validate, run, write OUT (through a staging folder); 0 if the tip ends within 1 mm."""
-    path, cfg = scenario_config(args, bitrate=args.bitrate)
+    path, cfg = scenario_config(args, FAST_PATH, bitrate=args.bitrate)
     out = Path(args.out)
     from host.bus.logger import BusLogger
 

@@ -92,14 +92,23 @@ class ChamberActuation:
         clamped = np.minimum(np.maximum(p, c.p_min_pa), c.p_max_pa)  # np.clip, without its overhead
         return clamped, bool((clamped != p).any())
 
-    def valve_step(self, p_now: F64, p_cmd: F64, dt: float) -> tuple[F64, F64]:
-        """(pressure after dt, mean pressure over the step) [Pa] for commands held over dt [s]."""
+    def valve_factors(self, dt: float) -> tuple[float, float] | tuple[None, None]:
+        """(decay exp(-dt / tau), mean share (1 - decay) tau / dt) of the valves over dt [s]:
+        p(dt) = p_cmd + decay (p_now - p_cmd), mean = p_cmd + share (p_now - p_cmd);
+        (None, None) for tau = 0 (the pressure is the command)."""
         tau = self.chambers.time_constant_s
         if tau == 0.0:
-            return p_cmd.copy(), p_cmd.copy()
+            return None, None
         a = math.exp(-dt / tau)
+        return a, (1.0 - a) * tau / dt
+
+    def valve_step(self, p_now: F64, p_cmd: F64, dt: float) -> tuple[F64, F64]:
+        """(pressure after dt, mean pressure over the step) [Pa] for commands held over dt [s]."""
+        decay, share = self.valve_factors(dt)
+        if decay is None:
+            return p_cmd.copy(), p_cmd.copy()
         diff = p_now - p_cmd
-        return p_cmd + diff * a, p_cmd + diff * ((1.0 - a) * tau / dt)
+        return p_cmd + diff * decay, p_cmd + diff * share
 
     def wrench(self, pressures_pa: F64) -> F64:
         """Internal stress resultant per module (N, 3) = [M_x, M_y, F] [N m, N m, N]."""

@@ -22,6 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 from host.plant.actuation import ChamberActuation, ChamberParams
 from host.plant.basis import DEFAULT_ORDERS, StrainBasis
 from host.plant.integrator import DivergenceError, IntegratorParams
+from host.plant.kernel_c.period import CPlantPeriod
+from host.plant.kernel_c.period import applies as period_applies
 from host.plant.kernels import check_kernel, make_integrator
 from host.plant.rod import ArmModel, RodParams
 from host.plant.sensors import SensorConfig, SensorReadings, SensorSuite, fit_cc
@@ -102,6 +104,8 @@ class Plant:
         self.rng = np.random.default_rng(c.seed)
         self.sensors = SensorSuite(c.n_modules, c.sensors, self.rng)
         self._force_map = self._actuation_map()
+        #: the whole period in C where the kernel is C and the readings need only the frames
+        self._period = self._c_period()
         n = self.model.n
         self.q = np.zeros(n)
         self.v = np.zeros(n)
@@ -122,6 +126,14 @@ class Plant:
                 if m.basis.has(comp):
                     out[m.coordinate(i, comp), 3 * i : 3 * i + 3] = m.rod.length_m * wm[row]
         return out
+
+    def _c_period(self) -> CPlantPeriod | None:
+        """The C plant period (host/plant/kernel_c/period.py), where it applies."""
+        if self.kernel != "c" or not period_applies(self.config.sensors):
+            return None
+        return CPlantPeriod(self.integrator, self.actuation,  # type: ignore[arg-type]
+                            self._force_map, self.model.tip_nodes, self.sensors.frames,
+                            self.config.sensors.frames == "convention")
 
     def q_from_cc(self, cc: ArrayLike) -> F64:
         """Strain coordinates of modules in constant-curvature shapes cc (N, 3) = [k, phi, s].
@@ -199,16 +211,25 @@ class Plant:
         return self._read()
 
     def step(self, pressures_Pa: ArrayLike) -> SensorReadings:
-        """Advance one dt with chamber pressure commands (N, 3) [Pa]; return the new readings."""
-        cmd, clamped = self.actuation.check(pressures_Pa)
-        p1, pmean = self.actuation.valve_step(self.pressures_Pa, cmd, self.dt_s)
-        f = self._force_map @ (pmean - self.config.chambers.p_bias_pa).reshape(-1)
-        q1, v1 = self.integrator.step(self.q, self.v, f, self.time_s)
+        """Advance one dt with chamber pressure commands (N, 3) [Pa]; return the new readings
+        (in one C call with the C kernel and ideal sensors: kernel_c/period.py)."""
+        period = self._period
+        if period is not None:
+            q1, v1, p1 = period.step(self.q, self.v, self.pressures_Pa, pressures_Pa,
+                                     self.time_s)
+            clamped = period.clamped
+        else:
+            cmd, clamped = self.actuation.check(pressures_Pa)
+            p1, pmean = self.actuation.valve_step(self.pressures_Pa, cmd, self.dt_s)
+            f = self._force_map @ (pmean - self.config.chambers.p_bias_pa).reshape(-1)
+            q1, v1 = self.integrator.step(self.q, self.v, f, self.time_s)
         self.q, self.v, self.pressures_Pa = q1, v1, p1
         self.steps += 1
         self.time_s = self.steps * self.dt_s
         self._clamped = clamped
         self._frames = None
+        if period is not None:
+            return period.readings(self.time_s, p1)
         return self._read()
 
     def _material_frames(self) -> tuple[F64, F64]:

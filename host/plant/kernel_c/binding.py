@@ -59,21 +59,21 @@ class CMidpointIntegrator:
         p.extrapolate_mass = int(self.params.extrapolate_mass)
         self._p = p
         for name, array in self._const.items():
-            setattr(p, name, self._pointer(array))
+            setattr(p, name, self.pointer(array))
         for name in ("q", "v", "f", "q1", "v1", "rot", "pos", "hist_mass", "hist_force",
                      "scratch_mass", "scratch_force"):
-            setattr(p, name, self._pointer(getattr(self, "_" + name)))
+            setattr(p, name, self.pointer(getattr(self, "_" + name)))
         self._work = np.zeros(int(self._lib.sp_work_doubles(p)))
-        p.work = self._pointer(self._work)
+        p.work = self.pointer(self._work)
         self._lib.sp_reset(p)
         #: the (q, v) objects the frames buffer belongs to, and where their M and F are:
         #: "hist" (the step's end evaluation), "scratch" (sp_dynamics) or None (frames only)
         self._state: tuple[F64, F64] | None = None
         self._dynamics: str | None = None
 
-    def _pointer(self, array: F64) -> Any:
-        """A double* to the (C-contiguous float64) array's memory; the array stays alive as
-        long as this object (every pointed-to array is an attribute)."""
+    def pointer(self, array: F64) -> Any:
+        """A double* to the (C-contiguous float64) array's memory; the array must stay alive
+        as long as the pointer is used (this object keeps its own as attributes)."""
         assert array.flags.c_contiguous and array.dtype == np.float64
         return self._ffi.cast("double *", self._ffi.from_buffer(array))
 
@@ -83,12 +83,32 @@ class CMidpointIntegrator:
         self._q[:] = q
         self._v[:] = v
         self._f[:] = f
-        if self._lib.sp_step(self._p, time_s) != 0:
+        return self._stepped(self._lib.sp_step(self._p, time_s), time_s)
+
+    def period_step(self, period: Any, q: F64, v: F64, time_s: float) -> tuple[F64, F64] | int:
+        """(q1, v1) after one plant period (sp_period_step) from (q, v) at time_s [s] with the
+        ``sp_period *`` ``period`` (host/plant/kernel_c/period.py), or its code (< -1) for a
+        non-finite command; DivergenceError leaves the caller's state untouched."""
+        self._q[:] = q
+        self._v[:] = v
+        status = self._lib.sp_period_step(self._p, period, time_s)
+        if status < -1:
+            return int(status)
+        return self._stepped(status, time_s)
+
+    def _stepped(self, status: int, time_s: float) -> tuple[F64, F64]:
+        """(q1, v1) of a step that returned ``status`` (DivergenceError unless 0)."""
+        if status != 0:
             check_state(self._q1, self._v1, self._limit, time_s, self.params.dt_s)
         q1, v1 = self._q1.copy(), self._v1.copy()
         self._state = (q1, v1)
         self._dynamics = "hist" if self._p.end_full else None
         return q1, v1
+
+    @property
+    def plant(self) -> Any:
+        """The ``sp_plant *`` this integrator steps."""
+        return self._p
 
     def _at(self, q: F64, v: F64) -> None:
         """Make the frames buffer that of (q, v)."""

@@ -1,6 +1,6 @@
-"""Builds the plant kernel (plant_kernel.c) into a cffi extension and loads it.
+"""Builds the plant kernel (plant_kernel.c, plant_period.c) into a cffi extension and loads it.
 
-``load()`` compiles plant_kernel.c with the host's C compiler (cffi API mode) into
+``load()`` compiles the sources with the host's C compiler (cffi API mode) into
 ``~/.cache/softarm-plant/<hash of source, header and flags>/`` on first use and returns the
 extension's ``(lib, ffi)``. cffi's declarations are the header itself (comments and the include
 guard left out), so the header stays the one definition. Each process builds in a folder of its
@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 KERNEL_DIR: Path = Path(__file__).resolve().parent
-SOURCE: Path = KERNEL_DIR / "plant_kernel.c"
+#: the integrator step (plant_kernel.c) and the whole plant period around it (plant_period.c)
+SOURCES: tuple[Path, ...] = (KERNEL_DIR / "plant_kernel.c", KERNEL_DIR / "plant_period.c")
 HEADER: Path = KERNEL_DIR / "plant_kernel.h"
 CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-plant"
 MODULE_NAME = "_softarm_plant_kernel"
@@ -50,7 +51,7 @@ def declarations() -> str:
 def cache_folder() -> Path:
     """The cache folder of this source, header and flags."""
     digest = hashlib.sha256(" ".join(CFLAGS).encode())
-    for path in (SOURCE, HEADER):
+    for path in (*SOURCES, HEADER):
         digest.update(b"\0" + path.read_bytes())
     return CACHE / digest.hexdigest()[:16]
 
@@ -61,7 +62,7 @@ def _compile(folder: Path) -> Path:
 
     ffi = cffi.FFI()
     ffi.cdef(declarations())
-    ffi.set_source(MODULE_NAME, f'#include "{HEADER.name}"', sources=[str(SOURCE)],
+    ffi.set_source(MODULE_NAME, f'#include "{HEADER.name}"', sources=[str(s) for s in SOURCES],
                    include_dirs=[str(KERNEL_DIR)], libraries=["m"],
                    extra_compile_args=list(CFLAGS))
     work = folder / f"build-{os.getpid()}"

@@ -75,4 +75,42 @@ int sp_step(sp_plant *p, double time_s);
 /* Forget the recorded evaluations (the state was set from outside). */
 void sp_reset(sp_plant *p);
 
+/* The plant's whole period with ideal sensors (host/plant/plant.py Plant.step): the command
+ * check and clamp and the valves (actuation.py), the chamber-to-force map, sp_step, and the
+ * readings (sensors.py: DESIGN.md's convention frames or the material ones, every plant step,
+ * no noise, bias, quantisation or latency). The caller (binding.py CPlantPeriod) owns every
+ * array and sets the constants once. Pressures in Pa; frames as sensors.py's SensorReadings. */
+typedef struct sp_period {
+    /* constants */
+    double p_min_pa, p_max_pa, p_bias_pa; /* chamber limits and bias [Pa] */
+    int valve_instant;   /* 1: time constant 0, the pressure is the command */
+    double valve_decay;  /* exp(-h / tau) */
+    double valve_mean;   /* (1 - exp(-h / tau)) tau / h: the step mean's share of the gap */
+    const double *force_map; /* (n, 3 N) chamber dp [Pa] to generalised force */
+    const int *tip_nodes;    /* (N) node index of each module's tip */
+    int convention;          /* 1: convention frames (twist psi), 0: material frames */
+    /* state, kept between periods (committed only when the step succeeds) */
+    double *pressures; /* (N, 3) chamber pressures [Pa] */
+    double *psi;       /* (N + 1) convention twists [rad], psi[0] = 0 */
+    /* input */
+    double *command;   /* (N, 3) pressure commands [Pa] */
+    /* outputs of the last successful period */
+    double *module_rot;  /* (N, 3, 3) pose of {S_i} in {S_i-1} */
+    double *module_pos;  /* (N, 3) [m] */
+    double *imu_gravity; /* (N, 3) gravity in {S_i-1} [m/s^2] */
+    double *tip_rot;     /* (3, 3) {S_N} in {S_0} */
+    double *tip_pos;     /* (3) [m] */
+    int clamped;         /* 1: a command was clamped to the limits */
+    /* scratch */
+    double *work;        /* sp_period_work_doubles() doubles */
+} sp_period;
+
+/* Doubles the period's work array needs. */
+size_t sp_period_work_doubles(const sp_plant *p);
+
+/* One period from (p->q, p->v) at time_s [s] with s->command: writes p->q1, p->v1 (sp_step),
+ * the pressures, psi and the readings. Returns 0; -2 - k if command k (flat index) is not
+ * finite; or sp_step's code (-1, 1 + i), leaving pressures, psi and the readings untouched. */
+int sp_period_step(sp_plant *p, sp_period *s, double time_s);
+
 #endif
