@@ -18,6 +18,7 @@ from hil_sim.runtime.options import (
 )
 from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
 from hil_sim.scenario import vector3
+from host.plant.kernels import KERNELS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gravity", choices=sorted(GRAVITY), default="hanging",
                         help="how the arm is mounted (default hanging)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument("--plant-kernel", choices=KERNELS, default="numpy",
+                        help="plant physics: the numpy reference (default) or the C kernel")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds of arm time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--out", default=None, help="folder for plant_history.npz, plant.json")
@@ -47,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     opts = PlantOptions(modules=args.modules, plant_dt_ms=args.plant_dt_ms,
                         tracker_period_ms=args.tracker_period_ms,
                         target=vector3(args.target, "target"), gravity=args.gravity,
-                        seed=args.seed)
+                        seed=args.seed, kernel=args.plant_kernel)
     opts.check()
     runtime = run_part(args, lambda arm, hil, timebase: PlantRuntime(opts, arm, hil, timebase),
                        plant_io_ids(opts.modules), list(range(1, opts.modules + 1)))

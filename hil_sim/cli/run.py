@@ -25,7 +25,9 @@ FAST_PATH = {"firmware": fast_firmware, "plant_kernel": "c"}
 
 def add_scenario_arguments(parser: argparse.ArgumentParser,
                            firmware_help: str = "module firmware: the Python reference "
-                           "(default) or its C twin") -> None:
+                           "(default) or its C twin",
+                           kernel_help: str = "plant physics: the numpy reference (default) "
+                           "or the C kernel") -> None:
     """The scenario file and the arm options that override it (read by scenario_config);
     shared by ``softarm run``, ``launch`` and ``calibrate``."""
     parser.add_argument("scenario", nargs="?", default=None,
@@ -38,6 +40,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser,
     parser.add_argument("--law", choices=LAW_NAMES,
                         help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--firmware", choices=FIRMWARES, help=firmware_help)
+    parser.add_argument("--plant-kernel", choices=KERNELS, help=kernel_help)
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--seed", type=int,
                         help="seed of the plant's sensor noise and the bus faults")
@@ -45,15 +48,14 @@ def add_scenario_arguments(parser: argparse.ArgumentParser,
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser, "module firmware: the C twin of the Python reference "
-                           "(default; the Python one, with a notice, where C cannot be built)")
+                           "(default; the Python one, with a notice, where C cannot be built)",
+                           "plant physics: the C kernel (default; numpy, with a notice, where "
+                           "C cannot be built) or the numpy reference")
     parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
     parser.add_argument("--jitter-ms", type=float, help="latency jitter +- [ms]")
     parser.add_argument("--bitrate", type=int, help="arm bus bitrate [bit/s]")
-    parser.add_argument("--plant-kernel", choices=KERNELS,
-                        help="plant physics: the C kernel (default; numpy, with a notice, "
-                        "where C cannot be built) or the numpy reference")
     parser.add_argument("--out", default="out/run", help="output folder (default out/run)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

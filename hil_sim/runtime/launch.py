@@ -154,7 +154,7 @@ def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
     return PlantOptions(modules=cfg.modules, plant_dt_ms=opts.plant_dt_ms,
                         tracker_period_ms=1000.0 / opts.kinematic_hz,
                         target=tuple(cfg.target), gravity=cfg.gravity, seed=cfg.seed,
-                        fd=cfg.fd)
+                        fd=cfg.fd, kernel=cfg.plant_kernel)
 
 
 def calibrate_launch(cfg: LoopConfig, opts: LaunchOptions) -> Calibration:
@@ -288,7 +288,8 @@ class Launch:
                                   "--plant-dt-ms", str(p.plant_dt_ms),
                                   "--tracker-period-ms", str(p.tracker_period_ms),
                                   "--target", ",".join(str(v) for v in p.target),
-                                  "--gravity", p.gravity, "--seed", str(p.seed), "--quiet"])
+                                  "--gravity", p.gravity, "--seed", str(p.seed),
+                                  "--plant-kernel", p.kernel, "--quiet"])
         else:
             arm, hil = self._pair(plant_io_ids(self.cfg.modules),
                                   list(range(1, self.cfg.modules + 1)))

@@ -30,6 +30,7 @@ from hil_sim.runtime.timebase import TimeBase
 from host.nodes.plant_io import PlantIO
 from host.nodes.tracker import TipTracker
 from host.plant.integrator import IntegratorParams
+from host.plant.kernels import check_kernel
 from host.plant.plant import Plant, PlantConfig
 from host.plant.rod import HANGING, UPRIGHT, RodParams
 from host.plant.sensors import SensorConfig
@@ -40,7 +41,8 @@ GRAVITY = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}
 @dataclass
 class PlantOptions:
     """The plant's run: module count, steps [ms], tracker period [ms], target [m] (for the
-    recorded error), gravity case and seed."""
+    recorded error), gravity case, seed and the kernel that steps the physics ("numpy" or
+    "c", host/plant/kernels.py)."""
 
     modules: int
     plant_dt_ms: float = 1.0
@@ -51,6 +53,7 @@ class PlantOptions:
     seed: int = 0
     catch_up: int = 5
     fd: bool = False
+    kernel: str = "numpy"
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -63,6 +66,7 @@ class PlantOptions:
                 raise ValueError(f"{name}: must be in (0, 100] ms, got {value!r}")
         if self.gravity not in GRAVITY:
             raise ValueError(f"gravity: must be one of {sorted(GRAVITY)}, got {self.gravity!r}")
+        check_kernel(self.kernel)
 
 
 class PlantRuntime(Part):
@@ -80,7 +84,7 @@ class PlantRuntime(Part):
         self.plant = Plant(PlantConfig(
             n_modules=n, rod=RodParams(gravity_m_s2=GRAVITY[opts.gravity]),
             integrator=IntegratorParams(dt_s=opts.plant_dt_ms / 1e3),
-            sensors=SensorConfig(frames="material"), seed=opts.seed))
+            sensors=SensorConfig(frames="material"), seed=opts.seed, kernel=opts.kernel))
         self.readings = self.plant.reset(equilibrium=opts.gravity != "none")
         self.io = PlantIO(n)
         self.tracker = TipTracker(n, fd=opts.fd)
