@@ -1,6 +1,6 @@
 """The closed loop's two paths for the suite's long runs.
 
-The reference path is the Python firmware on the numpy plant (``softarm run``'s default). The
+The reference path is the Python firmware on the numpy plant (``LoopConfig``'s default). The
 fast path is the C firmware (bit for bit the Python's: tests/test_c_node.py, the same arm-bus
 logs through whole runs), the C plant kernel (within 1e-9 m of numpy's open loop:
 tests/test_plant_kernel.py) and, on an ideal HIL channel, the direct HIL link (the bus's
