@@ -39,6 +39,7 @@ Units: lengths in bits (int), durations in seconds (float), bitrates in bit/s.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -284,16 +285,25 @@ def frame_length(
 
 def message_length(msg: object) -> FrameLength:
     """Exact length of a ``can.Message`` (duck-typed: arbitration_id, data, is_extended_id,
-    is_fd, bitrate_switch, is_remote_frame, dlc)."""
-    return frame_length(
+    is_fd, bitrate_switch, is_remote_frame, dlc). The last few frames' lengths are remembered:
+    a frame that the simulated bus timed and a logger then counts is computed once."""
+    return _recent_length(
         int(msg.arbitration_id),  # type: ignore[attr-defined]
         bytes(msg.data or b""),  # type: ignore[attr-defined]
-        extended=bool(msg.is_extended_id),  # type: ignore[attr-defined]
-        fd=bool(msg.is_fd),  # type: ignore[attr-defined]
-        brs=bool(msg.bitrate_switch),  # type: ignore[attr-defined]
-        remote=bool(msg.is_remote_frame),  # type: ignore[attr-defined]
-        dlc=int(msg.dlc),  # type: ignore[attr-defined]
+        bool(msg.is_extended_id),  # type: ignore[attr-defined]
+        bool(msg.is_fd),  # type: ignore[attr-defined]
+        bool(msg.bitrate_switch),  # type: ignore[attr-defined]
+        bool(msg.is_remote_frame),  # type: ignore[attr-defined]
+        int(msg.dlc),  # type: ignore[attr-defined]
     )
+
+
+@functools.lru_cache(maxsize=64)
+def _recent_length(can_id: int, data: bytes, extended: bool, fd: bool, brs: bool,
+                   remote: bool, dlc: int) -> FrameLength:
+    """:func:`frame_length` of the recent frames (FrameLength is immutable)."""
+    return frame_length(can_id, data, extended=extended, fd=fd, brs=brs, remote=remote,
+                        dlc=dlc)
 
 
 def worst_case_bits(n_bytes: int, *, extended: bool = False) -> int:
