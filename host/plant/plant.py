@@ -14,7 +14,7 @@ clamped (readings.clamped tells).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -209,6 +209,31 @@ class Plant:
         self.integrator.reset()
         self._frames = None
         return self._read()
+
+    def resized(self, n_modules: int) -> tuple[Plant, SensorReadings]:
+        """This arm with modules bolted onto or taken off its tip, now: a plant of
+        ``n_modules`` modules (same configuration otherwise) and its readings.
+
+        Modules 1..min(N, n_modules) keep their strains, strain rates and chamber pressures
+        [Pa]; an added module starts straight at rest length and without strain rate, so at
+        the old tip's pose and velocity, its chambers at the bias pressure; removed modules
+        take their state with them. Time, step count and the sensors carry on
+        (:meth:`host.plant.sensors.SensorSuite.carry`); the integrator starts afresh (its
+        recorded evaluations were of the other arm). ValueError names a bad ``n_modules``.
+        """
+        new = Plant(replace(self.config, n_modules=n_modules))
+        keep = min(self.n_modules, new.n_modules) * self.model.nm
+        for name in ("q", "v"):
+            state = np.zeros(new.model.n)
+            state[:keep] = getattr(self, name)[:keep]
+            setattr(new, name, state)
+        rows = min(self.n_modules, new.n_modules)
+        new.pressures_Pa[:rows] = self.pressures_Pa[:rows]
+        new.time_s, new.steps = self.time_s, self.steps
+        new.rng = self.rng
+        new.sensors.carry(self.sensors)
+        new.integrator.reset()
+        return new, new._read()
 
     def step(self, pressures_Pa: ArrayLike) -> SensorReadings:
         """Advance one dt with chamber pressure commands (N, 3) [Pa]; return the new readings

@@ -218,6 +218,35 @@ class SensorSuite:
             else np.zeros(3),
         }
 
+    def carry(self, old: SensorSuite) -> None:
+        """Go on with ``old``'s sensors on this suite of another module count (a plant
+        resized at its tip): the same random stream and sample grid; the biases and twists of
+        the modules both have (an added module's bias drawn now, its twist the old tip's, as
+        a straight module holds it); the tracker's biases and its last delivered sample
+        (samples still in flight were of the old tip and are dropped). Module and IMU
+        samples are taken afresh at the next read. Call on a fresh suite (instead of
+        :meth:`reset`)."""
+        self.rng = old.rng
+        keep = min(self.n, old.n)
+        c = self.config
+        for key, spec_std in (("module_pos", c.module.bias), ("module_rot", c.module.rot_bias_rad),
+                              ("imu", c.imu.bias)):
+            bias = np.zeros((self.n, 3))
+            bias[:keep] = old._bias[key][:keep]
+            if spec_std and self.n > keep:
+                bias[keep:] = self.rng.normal(0.0, spec_std, (self.n - keep, 3))
+            self._bias[key] = bias
+        self._bias["tracker_pos"] = old._bias["tracker_pos"].copy()
+        self._bias["tracker_rot"] = old._bias["tracker_rot"].copy()
+        self._next_sample = dict(old._next_sample)
+        psi = np.full(self.n + 1, old.frames.psi[-1])
+        psi[: keep + 1] = old.frames.psi[: keep + 1]
+        self.frames.reset(psi)
+        self._queue.clear()
+        self._last.clear()
+        if "tracker" in old._last:
+            self._last["tracker"] = old._last["tracker"]
+
     def sensor_frames(self, rot: F64, pos: F64) -> tuple[F64, F64]:
         """Frames {S_0..S_N} (rotations (N+1, 3, 3), origins (N+1, 3)) as the sensors report."""
         if self.config.frames == "material":
