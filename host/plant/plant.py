@@ -127,6 +127,11 @@ class Plant:
                     out[m.coordinate(i, comp), 3 * i : 3 * i + 3] = m.rod.length_m * wm[row]
         return out
 
+    @property
+    def actuation_map(self) -> F64:
+        """(n, 3N) map from chamber dp [Pa] to generalised forces (a copy)."""
+        return self._force_map.copy()
+
     def _c_period(self) -> CPlantPeriod | None:
         """The C plant period (host/plant/kernel_c/period.py), where it applies."""
         if self.kernel != "c" or not period_applies(self.config.sensors):
