@@ -214,11 +214,7 @@ class ModuleSlot:
         self.firmware.kinematic_task(self.sim_node.local_us())
 
     def dynamic(self) -> None:
-        link = self.loop.hil_link
-        if link is not None:
-            link.dynamic_task(self.index, self.loop.sched.now // 1000)
-        else:
-            self.firmware.dynamic_task(self.sim_node.local_us())
+        self.firmware.dynamic_task(self.sim_node.local_us())
 
     def status(self) -> None:
         self.firmware.status_task(self.sim_node.local_us())
@@ -365,9 +361,11 @@ class ClosedLoop:
         """Run for duration_s; progress(t_s, tip_error_m) is called every simulated 0.5 s."""
         cfg = self.config
         sched = self.sched
+        link = self.hil_link
         for slot in self.slots:
             node = slot.sim_node
-            sched.every(cfg.dynamic_period_ms * MS, slot.dynamic, node=node, phase_ns=0)
+            dynamic = slot.dynamic if link is None else link.dynamic_runner(slot.index)
+            sched.every(cfg.dynamic_period_ms * MS, dynamic, node=node, phase_ns=0)
             sched.every(cfg.kinematic_period_ms * MS, slot.kinematic, node=node,
                         phase_ns=MS // 2)
             sched.every(cfg.status_period_ms * MS, slot.status, node=node, phase_ns=MS // 4)

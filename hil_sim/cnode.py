@@ -214,12 +214,11 @@ class CModuleNode:
         self._lib.node_dynamic_task(self._node, now_us & U32)
         self._drain(self._hil_box, self.hil_port)
 
-    def dynamic_task_to_plant(self, now_us: int, plant_io: Any, plant_now_us: int) -> int:
-        """The C dynamic task with its pressure frame handed in C straight to the plant's
-        ``struct plant_io *`` at the plant's clock ``plant_now_us`` (hil_sim/c/hil_link.c;
-        the closed loop's direct HIL channel); the number of frames handed over."""
-        return self._lib.hil_link_dynamic_to_plant(self._node, self._hil_box, now_us & U32,
-                                                   plant_io, plant_now_us & U32)
+    @property
+    def hil_outbox(self) -> Any:
+        """The ``struct sim_outbox *`` that collects this node's HIL frames (the closed
+        loop's direct HIL channel hands them on in C: hil_sim/hil_link.py)."""
+        return self._hil_box
 
     @property
     def c_node(self) -> Any:

@@ -13,10 +13,11 @@ their order, the receivers' clocks and the channel's counters are the bus's
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from firmware import frames
+from hil_sim import cfirmware
 from hil_sim.cplant_io import CPlantIO
 from hil_sim.scheduler import SimNode
 from hil_sim.simbus import SimBus, SimNodeBus
@@ -29,7 +30,7 @@ class LinkedSlot(Protocol):
     """What the link needs of one module's slot (hil_sim/closed_loop.py's ModuleSlot)."""
 
     sim_node: SimNode
-    firmware: Any  # a hil_sim.cnode.CModuleNode: c_node, dynamic_task_to_plant
+    firmware: Any  # a hil_sim.cnode.CModuleNode: c_node, hil_outbox
 
 
 def _sensor_ids(index: int) -> tuple[int, int, int]:
@@ -52,6 +53,7 @@ class HilLink:
         self.slots = list(slots)
         n = len(self.slots)
         self._nodes = ffi.new("struct module_node *[]", n)
+        self._outboxes: list[Any] = [None] * n
         self._now_us = ffi.new("uint32_t[]", n)
         self.refresh()
         ids = [_sensor_ids(i) for i in range(1, n + 1)]
@@ -79,6 +81,7 @@ class HilLink:
         """Take each slot's current firmware (after a restart)."""
         for i, slot in enumerate(self.slots):
             self._nodes[i] = slot.firmware.c_node
+            self._outboxes[i] = slot.firmware.hil_outbox
 
     def sensor_frames(self, readings: SensorReadings, gravity: bool) -> None:
         """A plant step's frames to every module at its clock now: the poses, and the gravity
@@ -104,12 +107,25 @@ class HilLink:
         for stats in self._module_stats:
             stats.rx_frames += per_module
 
-    def dynamic_task(self, index: int, plant_now_us: int) -> None:
-        """Module ``index``'s (1-based) dynamic task, its command handed to the plant at the
-        plant's clock ``plant_now_us`` [us]."""
-        slot = self.slots[index - 1]
-        sent = slot.firmware.dynamic_task_to_plant(slot.sim_node.local_us(),
-                                                   self.plant_io.c_plant_io, plant_now_us)
-        if sent:
-            port, cid = self._command[index - 1]
-            self.hil.count_direct(port, cid, self.plant_port, sent)
+    def dynamic_runner(self, index: int) -> Callable[[], None]:
+        """Module ``index``'s (1-based) dynamic task as the scheduler's callback: the C task at
+        the module's clock, its command handed in C (hil_link_dynamic_to_plant) to the plant
+        at the plant's clock, which is global time [us]. The node and its outbox are looked up
+        at each call (a restart replaces them: :meth:`refresh`)."""
+        i = index - 1
+        lib, _ = cfirmware.load()
+        call = lib.hil_link_dynamic_to_plant
+        nodes, outboxes, io = self._nodes, self._outboxes, self.plant_io.c_plant_io
+        sched = self.hil.sched
+        to_local = self.slots[i].sim_node.clock.to_local
+        port, cid = self._command[i]
+        count, plant_port = self.hil.count_direct, self.plant_port
+
+        def run() -> None:
+            now = sched.now
+            sent = call(nodes[i], outboxes[i], (to_local(now) // 1000) & U32, io,
+                        (now // 1000) & U32)
+            if sent:
+                count(port, cid, plant_port, sent)
+
+        return run
