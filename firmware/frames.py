@@ -47,8 +47,15 @@ ID           frame                  sender    cycle
 0x021        TrackerOrientation     TRACKER   10 ms  (world tip quaternion)
 0x100 + i    ModuleTip_i            MODULE_i  10 ms  (local tip p_i in {S_i-1})
 0x200 + i    FormationRef_i         HOST      100 ms (reference local tip p_i,ref)
+0x600        AddrGrant              a module  20 ms while active (chain addressing)
+0x601        AddrClaim              a module  20 ms while active (chain addressing)
 0x700 + i    ModuleStatus_i         MODULE_i  100 ms (heartbeat)
 ===========  =====================  ========  =====================================
+
+The two addressing frames (firmware/addressing.py, docs/addressing.md) are sent by whichever
+module is at that point of the power-on or join sequence, so they have one ID each and every
+module among their transmitters (``Frame.senders``); they are sent only while addressing is
+active (GenMsgSendType IfActive), at most once per cycle but for the answer to a claim.
 
 HIL bus: 0x100 + i HilPressureCmd_i (MODULE_i -> PLANT, 1 ms), 0x200 + i HilTipPosition_i,
 0x300 + i HilTipOrientation_i (PLANT -> MODULE_i, 1 ms), 0x400 + i HilGravity_i (10 ms).
@@ -99,7 +106,9 @@ KIND_HIL_PRESSURE_CMD: int = 8
 KIND_HIL_TIP_POSITION: int = 9
 KIND_HIL_TIP_ORIENTATION: int = 10
 KIND_HIL_GRAVITY: int = 11
-KIND_COUNT: int = 12  #: kind codes are 1..KIND_COUNT-1
+KIND_ADDR_GRANT: int = 12
+KIND_ADDR_CLAIM: int = 13
+KIND_COUNT: int = 14  #: kind codes are 1..KIND_COUNT-1
 
 # --- IDs ------------------------------------------------------------------------------------
 ID_HOST_COMMAND: int = 0x010
@@ -108,11 +117,30 @@ ID_TRACKER_POSITION: int = 0x020
 ID_TRACKER_ORIENTATION: int = 0x021
 ID_BASE_MODULE_TIP: int = 0x100
 ID_BASE_FORMATION_REF: int = 0x200
+ID_ADDR_GRANT: int = 0x600
+ID_ADDR_CLAIM: int = 0x601
 ID_BASE_MODULE_STATUS: int = 0x700
 ID_BASE_HIL_PRESSURE_CMD: int = 0x100
 ID_BASE_HIL_TIP_POSITION: int = 0x200
 ID_BASE_HIL_TIP_ORIENTATION: int = 0x300
 ID_BASE_HIL_GRAVITY: int = 0x400
+
+# --- addressing frames (firmware/addressing.py packs them with these bit positions) ---------
+ADDRESSING_PERIOD_MS: int = 20  #: claims and open invitations repeat at most this often
+ADDR_SERIAL_BIT: int = 12  #: Serial: 32-bit serial number, bits 12..43
+ADDR_ADDRESS_BIT: int = 44  #: Address: 7-bit chain address 1..MAX_MODULES, bits 44..50
+ADDR_VERDICT_BIT: int = 51  #: Verdict (AddrGrant): 2 bits, 51..52
+ADDR_REASON_BIT: int = 53  #: Reason (AddrGrant): 3 bits, 53..55
+SERIAL_MAX: int = 0xFFFFFFFF  #: serial numbers are 1..SERIAL_MAX (0: none)
+#: AddrGrant.Verdict
+ADDR_OPEN: int = 0  #: the sender's chain line is enabled: the next module may claim Address
+ADDR_GRANTED: int = 1  #: Address is confirmed to the module with Serial
+ADDR_REJECTED: int = 2  #: the claim of Serial for Address is rejected (Reason says why)
+#: AddrGrant.Reason of a rejection (0 with OPEN and GRANTED)
+ADDR_REASON_NONE: int = 0
+ADDR_REASON_TAKEN: int = 1  #: Address is held by another serial
+ADDR_REASON_NOT_ENABLED: int = 2  #: the chain line to Address is not enabled
+ADDR_REASON_COLLISION: int = 3  #: a lower serial claimed Address in the same window
 
 # --- enumerations -------------------------------------------------------------------------
 STATE_INIT: int = 0
@@ -185,7 +213,10 @@ class Frame:
     """One CAN frame: ID, length [bytes], cycle time [ms], sender, receivers and signals.
 
     ``module`` is the module index 1..N for per-module frames, 0 for global ones. ``signals``
-    starts with the E2E header (Crc, Counter), then the payload.
+    starts with the E2E header (Crc, Counter), then the payload. ``senders``: every
+    transmitter of a frame that several nodes send (the DBC's BO_TX_BU_; ``sender`` is the
+    first), empty for the usual one-sender frame. ``send_type``: the DBC's GenMsgSendType,
+    "Cyclic" (every cycle) or "IfActive" (every cycle while its function is active).
     """
 
     name: str
@@ -199,6 +230,8 @@ class Frame:
     signals: tuple[Signal, ...]
     comment: str
     is_fd: bool = False
+    senders: tuple[str, ...] = ()
+    send_type: str = "Cyclic"
 
 
 @dataclass(frozen=True)
@@ -360,6 +393,7 @@ def arm_bus(n_modules: int = DEFAULT_MODULES, fd: bool = False) -> Bus:
                            f"reference local tip p_{i},ref of module {i} in its base frame"),
             f"Formation reference of module {i}; any module j forms "
             f"z_ij,ref = p_i,ref - p_j,ref for any graph. Repeated every 100 ms."))
+    frames += _addressing_frames(mods)
     for i in range(1, n_modules + 1):
         frames.append(Frame(
             f"ModuleStatus_{i:02d}", KIND_MODULE_STATUS, i, ID_BASE_MODULE_STATUS + i,
@@ -387,6 +421,44 @@ def arm_bus(n_modules: int = DEFAULT_MODULES, fd: bool = False) -> Bus:
     return Bus("softarm_fd" if fd else "softarm", n_modules, fd, (HOST, TRACKER) + mods,
                tuple(frames), f"SoftArm-CAN arm bus, {profile}, {n_modules} modules")
 
+
+def _addressing_frames(mods: tuple[str, ...]) -> list[Frame]:
+    """AddrGrant and AddrClaim (firmware/addressing.py): sent by any module, heard by all."""
+    hdr = _e2e_header()
+    address = _uint_signal("Address", ADDR_ADDRESS_BIT, 7, "", minimum=1, maximum=MAX_MODULES)
+    grant = Frame(
+        "AddrGrant", KIND_ADDR_GRANT, 0, ID_ADDR_GRANT, CLASSIC_LENGTH, ADDRESSING_PERIOD_MS,
+        mods[0], mods + (HOST,), hdr + (
+            _uint_signal("Serial", ADDR_SERIAL_BIT, 32,
+                         "serial number the verdict is about (0 with OPEN)"),
+            replace(address, comment="chain address the verdict is about: the sender's own "
+                                     "address + 1 (OPEN, GRANTED), or the claimed one "
+                                     "(REJECTED)"),
+            _enum_signal("Verdict", ADDR_VERDICT_BIT, 2,
+                         ((ADDR_OPEN, "OPEN"), (ADDR_GRANTED, "GRANTED"),
+                          (ADDR_REJECTED, "REJECTED")),
+                         "OPEN: the sender's chain line is enabled, the next module may claim "
+                         "Address; GRANTED: the sender confirms Address to Serial; REJECTED: "
+                         "the claim of Serial for Address is rejected"),
+            _enum_signal("Reason", ADDR_REASON_BIT, 3,
+                         ((ADDR_REASON_NONE, "NONE"), (ADDR_REASON_TAKEN, "TAKEN"),
+                          (ADDR_REASON_NOT_ENABLED, "NOT_ENABLED"),
+                          (ADDR_REASON_COLLISION, "COLLISION")),
+                         "why a claim is rejected (NONE unless REJECTED)"),
+        ), "Chain addressing: the answer of the module that holds the chain (the end of the "
+           "addressed chain, or the holder of a claimed address). Repeated while its chain "
+           "line waits for the next module's claim; sent once per claim it answers.",
+        senders=mods, send_type="IfActive")
+    claim = Frame(
+        "AddrClaim", KIND_ADDR_CLAIM, 0, ID_ADDR_CLAIM, CLASSIC_LENGTH, ADDRESSING_PERIOD_MS,
+        mods[0], mods + (HOST,), hdr + (
+            _uint_signal("Serial", ADDR_SERIAL_BIT, 32,
+                         "serial number of the claiming module", minimum=1),
+            replace(address, comment="chain address claimed"),
+        ), "Chain addressing: a module whose chain line is enabled (or the base module, by "
+           "its strap) claims the address offered to it. Repeated until answered.",
+        senders=mods, send_type="IfActive")
+    return [grant, claim]
 
 
 def hil_bus(n_modules: int = DEFAULT_MODULES) -> Bus:
@@ -438,6 +510,8 @@ ARM_ID_MAP: tuple[tuple[int, int, bool], ...] = (
     (KIND_TRACKER_ORIENTATION, ID_TRACKER_ORIENTATION, False),
     (KIND_MODULE_TIP, ID_BASE_MODULE_TIP, True),
     (KIND_FORMATION_REF, ID_BASE_FORMATION_REF, True),
+    (KIND_ADDR_GRANT, ID_ADDR_GRANT, False),
+    (KIND_ADDR_CLAIM, ID_ADDR_CLAIM, False),
     (KIND_MODULE_STATUS, ID_BASE_MODULE_STATUS, True),
 )
 HIL_ID_MAP: tuple[tuple[int, int, bool], ...] = (

@@ -23,7 +23,8 @@ Checks, in order (each rejection increments ``counts[-code]``; ``counts[0]`` cou
 1. ``REJ_UNKNOWN_ID``: the ID is not allocated by the protocol (or is extended).
 2. ``REJ_WRONG_SENDER``: the ID is one this node transmits itself (another node sends with
    our ID), or it belongs to a module index > N (a node that is not part of this arm).
-3. ``IGNORED``: a known frame the node is not a DBC receiver of (e.g. other modules' status).
+3. ``IGNORED``: a known frame the node is not a DBC receiver of (e.g. other modules' status),
+   or one that several nodes send (AddrGrant, AddrClaim: firmware/addressing.py's frames).
 4. ``REJ_DLC``: length differs from the frame definition (or the buffer is shorter).
 5. ``REJ_CRC``: E2E profile 1 CRC with data ID = CAN ID does not match.
 6. ``REJ_RANGE``: a signal outside its declared range (counter 15, undefined enum code,
@@ -110,9 +111,14 @@ class RxChecker:
             kind, module = frames.decode_id(can_id, hil)
             if kind and module > bus.n_modules:
                 self.id_action[can_id] = _ACT_WRONG_SENDER
-        subscribed = [fr for fr in bus.frames if node in fr.receivers and fr.sender != node]
+        # frames that several nodes send (the chain-addressing frames) are no slot of any
+        # node: firmware/addressing.py checks and consumes them itself
+        subscribed = [fr for fr in bus.frames
+                      if node in fr.receivers and fr.sender != node and not fr.senders]
         for fr in bus.frames:
-            if fr.sender == node:
+            if fr.senders:
+                self.id_action[fr.can_id] = _ACT_IGNORE
+            elif fr.sender == node:
                 self.id_action[fr.can_id] = _ACT_WRONG_SENDER
             elif node not in fr.receivers:
                 self.id_action[fr.can_id] = _ACT_IGNORE

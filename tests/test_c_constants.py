@@ -19,7 +19,7 @@ FRAME_LIMITS = ["MAX_MODULES", "KINEMATIC_PERIOD_MS", "DYNAMIC_PERIOD_MS", "STAT
 
 def test_every_constant_is_looked_for() -> None:
     assert len(COMMAND_CODES) == 11
-    assert len(FRAME_CONSTANTS) == 12 + 11 + 5  # kinds and their count, IDs, states
+    assert len(FRAME_CONSTANTS) == 14 + 13 + 5  # kinds and their count, IDs, states
 
 
 @pytest.mark.parametrize("name", COMMAND_CODES + FRAME_CONSTANTS + FRAME_LIMITS)

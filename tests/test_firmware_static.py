@@ -30,6 +30,7 @@ INIT_ONLY = {
     "e2e": {"_build_table"},
     "node": {"_check_positive"},
     "command_guard": {"guard_state"},
+    "addressing": {"addr_state"},
 }
 FORBIDDEN_NODES = (ast.List, ast.Tuple, ast.Dict, ast.Set, ast.ListComp, ast.DictComp,
                    ast.SetComp, ast.GeneratorExp)

@@ -29,7 +29,7 @@ def test_strict_load_and_cycle_times(name: str) -> None:
         msg = db.get_message_by_frame_id(fr.can_id)
         assert msg.name == fr.name and msg.length == fr.length
         assert msg.cycle_time == fr.cycle_ms > 0, msg.name
-        assert msg.senders == [fr.sender]
+        assert msg.senders == list(fr.senders or (fr.sender,))
         assert msg.is_fd == bus.fd and not msg.is_extended_frame
         assert [s.name for s in msg.signals] == [s.name for s in fr.signals]
         for sig, ref in zip(msg.signals, fr.signals, strict=True):

@@ -38,6 +38,8 @@ _VFRAMEFORMAT = (
     "StandardCAN_FD", "ExtendedCAN_FD",
 )
 VFRAMEFORMAT_STANDARD_FD: int = 14
+#: GenMsgSendType values (Frame.send_type): every cycle, none, every cycle while active
+SEND_TYPES: tuple[str, ...] = ("Cyclic", "NoMsgSendType", "IfActive")
 
 
 def _num(x: float) -> str:
@@ -69,6 +71,9 @@ def dbc_text(bus: Bus) -> str:
         out.append(f"BO_ {fr.can_id} {fr.name}: {fr.length} {fr.sender}")
         out += [_signal_line(sig, fr.receivers) for sig in fr.signals]
         out.append("")
+    for fr in bus.frames:
+        if fr.senders:
+            out.append(f"BO_TX_BU_ {fr.can_id} : {','.join(fr.senders)};")
     out.append("")
     out.append(f"CM_ {_quoted(bus.comment, bus.name)};")
     for fr in bus.frames:
@@ -81,7 +86,8 @@ def dbc_text(bus: Bus) -> str:
         'BA_DEF_  "DBName" STRING ;',
         'BA_DEF_  "Baudrate" INT 1 1000000;',
         'BA_DEF_ BO_  "GenMsgCycleTime" INT 0 65535;',
-        'BA_DEF_ BO_  "GenMsgSendType" ENUM  "Cyclic","NoMsgSendType";',
+        'BA_DEF_ BO_  "GenMsgSendType" ENUM  '
+        + ",".join(f'"{v}"' for v in SEND_TYPES) + ";",
     ]
     if bus.fd:
         out.append('BA_DEF_  "BaudrateCANFD" INT 1 16000000;')
@@ -106,7 +112,7 @@ def dbc_text(bus: Bus) -> str:
         out.append(f'BA_ "BaudrateCANFD" {FD_DATA_BITRATE_BPS};')
     for fr in bus.frames:
         out.append(f'BA_ "GenMsgCycleTime" BO_ {fr.can_id} {fr.cycle_ms};')
-        out.append(f'BA_ "GenMsgSendType" BO_ {fr.can_id} 0;')
+        out.append(f'BA_ "GenMsgSendType" BO_ {fr.can_id} {SEND_TYPES.index(fr.send_type)};')
         if fr.is_fd:
             out.append(f'BA_ "VFrameFormat" BO_ {fr.can_id} {VFRAMEFORMAT_STANDARD_FD};')
     for fr in bus.frames:
@@ -189,6 +195,8 @@ def _receivers_text(fr: Frame, n: int) -> str:
 
 
 def _sender_text(fr: Frame) -> str:
+    if fr.senders:
+        return "any module"
     return "MODULE_i" if fr.sender.startswith("MODULE_") else fr.sender
 
 
@@ -228,8 +236,9 @@ def _frames_section(bus: Bus, title: str) -> list[str]:
            "| priority | ID | frame | bytes | cycle | sender | receivers |",
            "|---|---|---|---|---|---|---|"]
     for rank, fr in enumerate(_per_kind(bus), start=1):
+        cycle = f"{fr.cycle_ms} ms" + (" while active" if fr.send_type == "IfActive" else "")
         out.append(f"| {rank} | {_id_text(fr, bus)} | {_kind_name(fr)} | {fr.length} | "
-                   f"{fr.cycle_ms} ms | {_sender_text(fr)} | "
+                   f"{cycle} | {_sender_text(fr)} | "
                    f"{_receivers_text(fr, bus.n_modules)} |")
     out.append("")
     for fr in _per_kind(bus):
@@ -325,8 +334,9 @@ def protocol_markdown(n_modules: int) -> str:
         "",
         "Lower ID = higher priority on CAN arbitration. Host commands and the tracker pose "
         "come first (a STOP or a new target must never wait), then the per-module tip "
-        "frames the laws run on, then the formation references (slow, repeated), the "
-        "heartbeats last. Per-module frames have ID = base + module index i (1..N), so among "
+        "frames the laws run on, then the formation references (slow, repeated), then the "
+        "two chain-addressing frames (sent only while a module is being addressed: at "
+        "power-on and when a module joins; docs/addressing.md), the heartbeats last. Per-module frames have ID = base + module index i (1..N), so among "
         "frames of one kind the module nearer the base wins. All IDs fit 11 bits for "
         f"N <= {frames.MAX_MODULES}.",
         "",
