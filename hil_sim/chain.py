@@ -13,7 +13,9 @@ arm: slot p - 1 at chain position p = 1..N. A miswired chain (two inputs on one 
 clock (power-on offset, crystal drift) with a 1 ms task running ``addr_step`` and the bus's
 receive callback running ``addr_receive``; it reports where every module ended and when.
 Every draw comes from ``random.Random(f"addressing/{seed}")`` (serials, power-on times,
-drifts) and the fault plan's own seeded streams, so a seed gives one run.
+drifts) and the fault plan's own seeded streams, so a seed gives one run. With ``c_core``
+(``hil_sim.cfirmware.load()``) the modules run the C twin firmware/c/addressing.c on
+int64_t states instead: the same seed gives the same run, frame for frame.
 
 Units: ``*_s`` seconds of simulated global (bus) time, ``*_ms`` milliseconds; the modules'
 ``now_ms`` is their own clock in whole ms.
@@ -22,8 +24,9 @@ Units: ``*_s`` seconds of simulated global (bus) time, ``*_ms`` milliseconds; th
 from __future__ import annotations
 
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -126,11 +129,13 @@ class PowerOnRun:
     def __init__(self, n: int, seed: int = 0, loss: float = 0.0, *,
                  spread_s: float = POWER_ON_SPREAD_S, chain: ChainLines | None = None,
                  serials: Sequence[int] | None = None,
-                 power_on_s: Sequence[float] | None = None) -> None:
+                 power_on_s: Sequence[float] | None = None,
+                 c_core: tuple[Any, Any] | None = None) -> None:
         """``n`` modules (slots), ``seed`` of every draw, ``loss``: i.i.d. frame loss
         probability per receiver; power-on times uniform in [0, ``spread_s``] unless given
         (``power_on_s`` [s] per slot); ``chain``: the wiring (default: the straight arm);
-        ``serials``: one per slot (default: drawn, distinct)."""
+        ``serials``: one per slot (default: drawn, distinct); ``c_core``: (lib, ffi) of the
+        C firmware, whose addressing the modules then run."""
         chain = chain if chain is not None else ChainLines.straight(n)
         if len(chain.feed) != n:
             raise ValueError(f"chain: has {len(chain.feed)} slots for n = {n} modules")
@@ -153,8 +158,8 @@ class PowerOnRun:
         self.sched = Scheduler()
         faults = FaultPlan([IidLoss(p=loss, per_receiver=True)] if loss else [], seed=seed)
         self.bus = SimBus(self.sched, "arm", bitrate=1_000_000, faults=faults)
-        self.states: list[list[int]] = [fa.addr_state(serials[k], chain.strap[k])
-                                        for k in range(n)]
+        self.c_core = c_core
+        self.states: list[Any] = [self._new_state(serials[k], chain.strap[k]) for k in range(n)]
         self.power_on_s: list[float] = times
         self.held_ns: list[int | None] = [None] * n
         self.nodes: list[SimNode | None] = [None] * n
@@ -162,25 +167,61 @@ class PowerOnRun:
         for k in range(n):
             self.sched.at(s_to_ns(times[k], "power_on_s"), self._power_on, k, drifts[k])
 
+    def _new_state(self, serial: int, strap: int) -> Any:
+        """A module's state: the Python's list, or the C's int64_t array."""
+        if self.c_core is None:
+            return fa.addr_state(serial, strap)
+        lib, ffi = self.c_core
+        st = ffi.new("int64_t[]", lib.ADDR_STATE_LEN)
+        if lib.addr_init(st, serial, strap) != 0:
+            raise ValueError(f"serial must be in 1..{frames.SERIAL_MAX} and strap 0 or 1, got "
+                             f"serial={serial!r}, strap={strap!r}")
+        return st
+
+    def _firmware(self, st: Any) -> tuple[Callable[[int, int, bytes, int, int], int],
+                                          Callable[[int, int], tuple[int, bytes]]]:
+        """(receive(can_id, dlc, data, now_ms, chain_in), step(now_ms, chain_in) -> (CAN ID,
+        data) of the frame to send, ID 0: none) of one module's state."""
+        if self.c_core is None:
+            buf = bytearray(fa.LENGTH)
+
+            def py_receive(can_id: int, dlc: int, data: bytes, now_ms: int, chain_in: int) -> int:
+                return fa.addr_receive(st, can_id, dlc, data, now_ms, chain_in)
+
+            def py_step(now_ms: int, chain_in: int) -> tuple[int, bytes]:
+                return fa.addr_step(st, now_ms, chain_in, buf), bytes(buf)
+
+            return py_receive, py_step
+        lib, ffi = self.c_core
+        cbuf = ffi.new("uint8_t[]", fa.LENGTH)
+
+        def c_receive(can_id: int, dlc: int, data: bytes, now_ms: int, chain_in: int) -> int:
+            return int(lib.addr_receive(st, can_id, dlc, data, len(data), now_ms, chain_in))
+
+        def c_step(now_ms: int, chain_in: int) -> tuple[int, bytes]:
+            return int(lib.addr_step(st, now_ms, chain_in, cbuf)), bytes(ffi.buffer(cbuf))
+
+        return c_receive, c_step
+
     def _power_on(self, k: int, drift_ppm: float) -> None:
         clock = NodeClock(offset_s=self.sched.now / NS_PER_S, drift_ppm=drift_ppm, seed=k)
         node = self.sched.add_node(f"module{k}", clock)
         st = self.states[k]
         chain = self.chain
-        buf = bytearray(fa.LENGTH)
+        receive, do_step = self._firmware(st)
 
         def on_frame(msg: can.Message) -> None:
-            fa.addr_receive(st, msg.arbitration_id, msg.dlc, msg.data,
-                            node.local_ns() // NS_PER_MS, chain.chain_in(k))
+            receive(msg.arbitration_id, msg.dlc, bytes(msg.data), node.local_ns() // NS_PER_MS,
+                    chain.chain_in(k))
             self._note(k)
 
         port = self.bus.attach(node, rx_callback=on_frame)
 
         def step() -> None:
-            cid = fa.addr_step(st, node.local_ns() // NS_PER_MS, chain.chain_in(k), buf)
-            chain.set_out(k, st[fa.S_CHAIN_OUT])
+            cid, data = do_step(node.local_ns() // NS_PER_MS, chain.chain_in(k))
+            chain.set_out(k, int(st[fa.S_CHAIN_OUT]))
             if cid:
-                port.send(can.Message(arbitration_id=cid, data=bytes(buf), is_extended_id=False))
+                port.send(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
             self._note(k)
 
         self.nodes[k] = node
@@ -203,11 +244,11 @@ class PowerOnRun:
 
     def result(self) -> PowerOnResult:
         """Where every module is now."""
-        counts = {name: sum(st[index] for st in self.states)
+        counts = {name: sum(int(st[index]) for st in self.states)
                   for name, index in COUNT_NAMES.items()}
         return PowerOnResult(
             self.n, self.seed, self.loss,
-            tuple(st[fa.S_ADDRESS] if st[fa.S_PHASE] == fa.PH_HELD else 0
+            tuple(int(st[fa.S_ADDRESS]) if st[fa.S_PHASE] == fa.PH_HELD else 0
                   for st in self.states),
             tuple(self.power_on_s),
             tuple(None if t is None else t / NS_PER_S for t in self.held_ns),

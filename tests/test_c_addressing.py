@@ -1,0 +1,159 @@
+"""The C chain addressing (firmware/c/addressing.c) against the Python firmware
+(firmware/addressing.py): every constant of addressing.h equals the Python's; addr_init,
+addr_receive and addr_step bit for bit (return value, the whole state, the frame packed) on
+long random streams of steps and frames (claims and grants around the module's own serial
+and address, in and out of range, corrupted, wrong DLC, short buffers, other IDs; chain input
+toggling; time jumping), for base and chain modules; and whole power-on runs of 2..32 modules
+with 10 % loss give the same result with the C as with the Python, frame for frame
+(hil_sim/chain.py). SOFTARM_C_SAMPLES sets the stream length (at least and by default 10^4
+operations per module kind). Where the C firmware cannot be built the tests skip with the
+reason; under CI=true they fail instead."""
+
+from __future__ import annotations
+
+import os
+import random
+from typing import Any
+
+import pytest
+
+from firmware import addressing as fa
+from firmware import e2e, frames
+from hil_sim.chain import PowerOnRun
+
+#: operations per random stream (at least 10^4: the stream must reach every path it checks)
+SAMPLES = max(10_000, int(os.environ.get("SOFTARM_C_SAMPLES", "10000")))
+#: the counters of rejections and losses
+COUNTERS = (fa.S_N_FRAME, fa.S_N_TAKEN, fa.S_N_NOT_ENABLED, fa.S_N_COLLISION, fa.S_N_LOST)
+#: C names whose Python constant is not ADDR_<name> of firmware/addressing.py
+C_ALIASES = {"ADDR_ID_GRANT": frames.ID_ADDR_GRANT, "ADDR_ID_CLAIM": frames.ID_ADDR_CLAIM,
+             "ADDR_KIND_GRANT": frames.KIND_ADDR_GRANT, "ADDR_KIND_CLAIM": frames.KIND_ADDR_CLAIM}
+
+
+def _python_value(name: str) -> int:
+    if name in C_ALIASES:
+        return C_ALIASES[name]
+    if hasattr(fa, name):
+        return getattr(fa, name)
+    return getattr(fa, name.removeprefix("ADDR_"))
+
+
+def test_every_constant_equals_the_pythons(core) -> None:
+    lib, _ = core
+    names = [n for n in dir(lib) if n.startswith("ADDR_")]
+    assert {n: getattr(lib, n) for n in names} == {n: _python_value(n) for n in names}
+    python = [n for n in dir(fa) if n.split("_")[0] in ("S", "PH", "REJ")]
+    assert all(hasattr(lib, f"ADDR_{n}") for n in python)
+    assert len(names) == 60 and lib.ADDR_STATE_LEN == len(fa.addr_state(1, 0))
+
+
+def test_init_rejects_what_the_python_rejects(core) -> None:
+    lib, ffi = core
+    for serial, strap in ((0, 0), (1, 0), (frames.SERIAL_MAX, 1), (frames.SERIAL_MAX + 1, 0),
+                          (-5, 0), (7, 2), (7, -1)):
+        st = ffi.new("int64_t[]", fa.ADDR_STATE_LEN)
+        py = [0] * fa.ADDR_STATE_LEN
+        assert lib.addr_init(st, serial, strap) == fa.addr_init(py, serial, strap)
+        assert list(st) == py
+
+
+class _Pair:
+    """One module's state on both sides, driven by the same random operations."""
+
+    def __init__(self, core: tuple[Any, Any], serial: int, strap: int) -> None:
+        self.lib, self.ffi = core
+        self.py = fa.addr_state(serial, strap)
+        self.c = self.ffi.new("int64_t[]", fa.ADDR_STATE_LEN)
+        assert self.lib.addr_init(self.c, serial, strap) == 0
+        self.py_buf = bytearray(8)
+        self.c_buf = self.ffi.new("uint8_t[]", 8)
+
+    def step(self, now_ms: int, chain_in: int) -> int:
+        a = fa.addr_step(self.py, now_ms, chain_in, self.py_buf)
+        b = self.lib.addr_step(self.c, now_ms, chain_in, self.c_buf)
+        assert a == b
+        if a:
+            assert bytes(self.py_buf) == bytes(self.ffi.buffer(self.c_buf))
+        assert list(self.c) == self.py
+        return a
+
+    def receive(self, can_id: int, dlc: int, data: bytes, now_ms: int, chain_in: int) -> int:
+        a = fa.addr_receive(self.py, can_id, dlc, data, now_ms, chain_in)
+        b = self.lib.addr_receive(self.c, can_id, dlc, data, len(data), now_ms, chain_in)
+        assert a == b
+        assert list(self.c) == self.py
+        return a
+
+
+def _frame(r: random.Random, pair: _Pair) -> tuple[int, int, bytes]:
+    """A random addressing frame (or another one) near what this module would act on."""
+    st = pair.py
+    own = st[fa.S_SERIAL]
+    serial = r.choice((own, own, 0, 1, frames.SERIAL_MAX, max(1, own - 1), min(own + 1, 2**32 - 1),
+                       r.randrange(2**32)))
+    base = st[fa.S_ADDRESS] or st[fa.S_OFFER] or 1
+    address = r.choice((base, base, base + 1, base + 1, base + 2, base - 1, 0, 64, 65,
+                        r.randrange(128)))
+    can_id = r.choice((frames.ID_ADDR_CLAIM, frames.ID_ADDR_GRANT, frames.ID_ADDR_GRANT,
+                       0x101, 0x602))
+    verdict = r.choice((0, 1, 1, 2, 2, 3))
+    reason = r.choice((0, 0, 1, 2, 3, r.randrange(8)))
+    if st[fa.S_PHASE] == fa.PH_HELD and r.random() < 0.6:  # claims for the next addresses
+        can_id, address, serial = frames.ID_ADDR_CLAIM, base + r.choice((1, 1, 2, 3)), serial or 1
+    if verdict == 0 and r.random() < 0.7:
+        serial, reason = 0, 0
+    elif verdict == 1 and r.random() < 0.7:
+        reason = 0
+    word = ((serial & 0xFFFFFFFF) << 12) | ((address & 0x7F) << 44) | (verdict << 51) \
+        | (reason << 53) | (r.randrange(256) << 56 if r.random() < 0.1 else 0)
+    buf = bytearray(word.to_bytes(8, "little"))
+    e2e.protect(buf, 8, can_id if r.random() < 0.97 else can_id ^ 1, r.choice(range(16)))
+    dlc = 8
+    u = r.random()
+    if u < 0.03:
+        buf[r.randrange(8)] ^= 1 << r.randrange(8)
+    elif u < 0.05:
+        dlc = r.choice((0, 7, 9, 15))
+    elif u < 0.06:
+        return can_id, 8, bytes(buf[:r.randrange(8)])
+    return can_id, dlc, bytes(buf)
+
+
+@pytest.mark.parametrize("strap", [0, 1])
+@pytest.mark.parametrize("serial", [1, 0x5A5A5A5A, frames.SERIAL_MAX])
+def test_random_streams_are_bit_exact(core, strap: int, serial: int) -> None:
+    r = random.Random(f"c_addressing/{strap}/{serial}")
+    pair = _Pair(core, serial, strap)
+    now = r.randrange(1 << 40)
+    chain_in = 0
+    phases = set()
+    sent = set()
+    grew: set[int] = set()
+    for _ in range(SAMPLES):
+        before = list(pair.py)
+        u = r.random()
+        if u < 0.02:
+            chain_in ^= 1
+        if u < 0.4:
+            now += r.choice((0, 1, 1, 1, 2, 19, 20, 21, 199, 200, 5000))
+            sent.add(pair.step(now, chain_in))
+        else:
+            can_id, dlc, data = _frame(r, pair)
+            pair.receive(can_id, dlc, data, now, chain_in)
+        phases.add(pair.py[fa.S_PHASE])
+        grew |= {k for k in COUNTERS if pair.py[k] > before[k]}
+        if r.random() < 0.01:  # a restart
+            fa.addr_init(pair.py, serial, strap)
+            pair.lib.addr_init(pair.c, serial, strap)
+    # the stream reached every phase this kind of module can be in
+    assert phases == ({fa.PH_WAIT, fa.PH_CLAIM, fa.PH_HELD, fa.PH_FAULT} if strap else
+                      {fa.PH_WAIT, fa.PH_CLAIM, fa.PH_HELD})
+    assert sent == {0, frames.ID_ADDR_CLAIM, frames.ID_ADDR_GRANT}
+    assert grew == set(COUNTERS)  # every rejection path was taken
+
+
+@pytest.mark.parametrize(("n", "seed"), [(2, 0), (5, 1), (17, 2), (32, 3)])
+def test_power_on_runs_are_the_pythons(core, n: int, seed: int) -> None:
+    py = PowerOnRun(n, seed=seed, loss=0.1).run()
+    c = PowerOnRun(n, seed=seed, loss=0.1, c_core=core).run()
+    assert py.ok and c == py
