@@ -329,6 +329,12 @@ def protocol_markdown(n_modules: int) -> str:
         "within 2 s_max); every command the laws derive from them is rate-limited and "
         "clamped to the configuration box | 2^-8 per corrupted frame, for one period |",
         "| ModuleStatus | diagnostics only | 2^-8, never acted on by a module |",
+        "| AddrGrant, AddrClaim | fields checked for range and consistency (Serial 0 only "
+        "with OPEN, a Reason only with REJECTED); a claim is answered only by the one module "
+        "that holds the chain for its address (docs/addressing.md) | 2^-8 per corrupted "
+        "frame; a corrupted claim for a taken or not enabled address is rejected like a "
+        "forged one, a corrupted GRANTED for the claimant's own serial and offered address "
+        "would have to pass the CRC |",
         "",
         "## ID allocation and priorities",
         "",
@@ -385,6 +391,10 @@ def protocol_markdown(n_modules: int) -> str:
         "`fresh(slot, now_us)`, `slot_of(kind, module)` (init time), "
         "`codecs[slot].to_fixed(raw, fx)`.",
         "- `firmware.e2e`: `protect`, `crc_ok`, `p01_crc`, `crc8_sae_j1850`, `next_counter`.",
+        "- `firmware.addressing`: `addr_state(serial, strap)`, `addr_receive(st, can_id, dlc, "
+        "data, now_ms, chain_in)`, `addr_step(st, now_ms, chain_in, buf)` -> CAN ID to send "
+        "(0: none), `st[S_ADDRESS]`, `st[S_CHAIN_OUT]`: chain addressing of AddrGrant and "
+        "AddrClaim (docs/addressing.md; C twin firmware/c/addressing.c).",
     ]
     return "\n".join(out)
 
