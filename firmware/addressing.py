@@ -1,6 +1,6 @@
 """Chain addressing of one module: its position along the arm learnt from the chain itself.
 
-Every module has a unique serial number (1..2^32-1) and no configured index. As in the daisy
+Every module has a unique serial number (1..2^30-1) and no configured index. As in the daisy
 chains of battery-management and LIN slaves, two wires carry the position:
 
 - the strap input: 1 on the base module only (its socket on the arm's base ties it high);
@@ -123,7 +123,7 @@ S_N_CLAIMS: int = 25  #: AddrClaim frames sent
 S_N_GRANTS: int = 26  #: AddrGrant frames sent
 ADDR_STATE_LEN: int = 27
 
-_SERIAL_MASK: int = 0xFFFFFFFF
+_SERIAL_MASK: int = SERIAL_MAX
 _ADDRESS_MASK: int = 0x7F
 _VERDICT_MASK: int = 0x3
 _REASON_MASK: int = 0x7

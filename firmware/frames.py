@@ -127,11 +127,14 @@ ID_BASE_HIL_GRAVITY: int = 0x400
 
 # --- addressing frames (firmware/addressing.py packs them with these bit positions) ---------
 ADDRESSING_PERIOD_MS: int = 20  #: claims and open invitations repeat at most this often
-ADDR_SERIAL_BIT: int = 12  #: Serial: 32-bit serial number, bits 12..43
-ADDR_ADDRESS_BIT: int = 44  #: Address: 7-bit chain address 1..MAX_MODULES, bits 44..50
-ADDR_VERDICT_BIT: int = 51  #: Verdict (AddrGrant): 2 bits, 51..52
-ADDR_REASON_BIT: int = 53  #: Reason (AddrGrant): 3 bits, 53..55
-SERIAL_MAX: int = 0xFFFFFFFF  #: serial numbers are 1..SERIAL_MAX (0: none)
+#: Serial: 30-bit serial number, bits 12..41 (every raw value and its range +-1 stays within
+#: the C codec's int32, firmware/c/codec.h)
+ADDR_SERIAL_BIT: int = 12
+SERIAL_BITS: int = 30
+ADDR_ADDRESS_BIT: int = 42  #: Address: 7-bit chain address 1..MAX_MODULES, bits 42..48
+ADDR_VERDICT_BIT: int = 49  #: Verdict (AddrGrant): 2 bits, 49..50
+ADDR_REASON_BIT: int = 51  #: Reason (AddrGrant): 3 bits, 51..53
+SERIAL_MAX: int = (1 << SERIAL_BITS) - 1  #: serial numbers are 1..SERIAL_MAX (0: none)
 #: AddrGrant.Verdict
 ADDR_OPEN: int = 0  #: the sender's chain line is enabled: the next module may claim Address
 ADDR_GRANTED: int = 1  #: Address is confirmed to the module with Serial
@@ -429,7 +432,7 @@ def _addressing_frames(mods: tuple[str, ...]) -> list[Frame]:
     grant = Frame(
         "AddrGrant", KIND_ADDR_GRANT, 0, ID_ADDR_GRANT, CLASSIC_LENGTH, ADDRESSING_PERIOD_MS,
         mods[0], mods + (HOST,), hdr + (
-            _uint_signal("Serial", ADDR_SERIAL_BIT, 32,
+            _uint_signal("Serial", ADDR_SERIAL_BIT, SERIAL_BITS,
                          "serial number the verdict is about (0 with OPEN)"),
             replace(address, comment="chain address the verdict is about: the sender's own "
                                      "address + 1 (OPEN, GRANTED), or the claimed one "
@@ -452,7 +455,7 @@ def _addressing_frames(mods: tuple[str, ...]) -> list[Frame]:
     claim = Frame(
         "AddrClaim", KIND_ADDR_CLAIM, 0, ID_ADDR_CLAIM, CLASSIC_LENGTH, ADDRESSING_PERIOD_MS,
         mods[0], mods + (HOST,), hdr + (
-            _uint_signal("Serial", ADDR_SERIAL_BIT, 32,
+            _uint_signal("Serial", ADDR_SERIAL_BIT, SERIAL_BITS,
                          "serial number of the claiming module", minimum=1),
             replace(address, comment="chain address claimed"),
         ), "Chain addressing: a module whose chain line is enabled (or the base module, by "

@@ -246,19 +246,19 @@ def test_frames_decode_with_the_dbc() -> None:
     assert db.decode_message(frames.ID_ADDR_GRANT, bytes(buf), decode_choices=False) == {
         "Crc": buf[0], "Counter": st[fa.S_COUNTER_GRANT], "Serial": 0, "Address": 2,
         "Verdict": frames.ADDR_OPEN, "Reason": 0}
-    fa.addr_receive(st, frames.ID_ADDR_CLAIM, 8, _claim_bytes(0xFFFFFFFF, 2), 1001, 0)
+    fa.addr_receive(st, frames.ID_ADDR_CLAIM, 8, _claim_bytes(frames.SERIAL_MAX, 2), 1001, 0)
     assert fa.addr_step(st, 1002, 0, buf) == 0  # the arbitration window is open
     assert fa.addr_step(st, 1003, 0, buf) == frames.ID_ADDR_GRANT
     assert db.decode_message(frames.ID_ADDR_GRANT, bytes(buf), decode_choices=False)[
-        "Serial"] == 0xFFFFFFFF
-    claimant = fa.addr_state(0xFFFFFFFF, 0)
+        "Serial"] == frames.SERIAL_MAX
+    claimant = fa.addr_state(frames.SERIAL_MAX, 0)
     fa.addr_receive(claimant, frames.ID_ADDR_GRANT, 8, _grant_bytes(0, 5, 0, 0), 0, 1)
     assert fa.addr_step(claimant, 1, 1, buf) == frames.ID_ADDR_CLAIM
-    assert bytes(buf) == _claim_bytes(0xFFFFFFFF, 5)  # the codec's packing, byte for byte
+    assert bytes(buf) == _claim_bytes(frames.SERIAL_MAX, 5)  # the codec's packing, byte for byte
 
 
 def test_bad_serial_or_strap_names_the_field() -> None:
-    for serial, strap in ((0, 0), (1 << 32, 0), (5, 2)):
+    for serial, strap in ((0, 0), (frames.SERIAL_MAX + 1, 0), (5, 2)):
         with pytest.raises(ValueError, match="serial"):
             fa.addr_state(serial, strap)
     with pytest.raises(ValueError, match="feed"):

@@ -27,7 +27,8 @@ SAMPLES = max(10_000, int(os.environ.get("SOFTARM_C_SAMPLES", "10000")))
 COUNTERS = (fa.S_N_FRAME, fa.S_N_TAKEN, fa.S_N_NOT_ENABLED, fa.S_N_COLLISION, fa.S_N_LOST)
 #: C names whose Python constant is not ADDR_<name> of firmware/addressing.py
 C_ALIASES = {"ADDR_ID_GRANT": frames.ID_ADDR_GRANT, "ADDR_ID_CLAIM": frames.ID_ADDR_CLAIM,
-             "ADDR_KIND_GRANT": frames.KIND_ADDR_GRANT, "ADDR_KIND_CLAIM": frames.KIND_ADDR_CLAIM}
+             "ADDR_KIND_GRANT": frames.KIND_ADDR_GRANT, "ADDR_KIND_CLAIM": frames.KIND_ADDR_CLAIM,
+             "ADDR_SERIAL_BITS": frames.SERIAL_BITS}
 
 
 def _python_value(name: str) -> int:
@@ -44,7 +45,7 @@ def test_every_constant_equals_the_pythons(core) -> None:
     assert {n: getattr(lib, n) for n in names} == {n: _python_value(n) for n in names}
     python = [n for n in dir(fa) if n.split("_")[0] in ("S", "PH", "REJ")]
     assert all(hasattr(lib, f"ADDR_{n}") for n in python)
-    assert len(names) == 60 and lib.ADDR_STATE_LEN == len(fa.addr_state(1, 0))
+    assert len(names) == 61 and lib.ADDR_STATE_LEN == len(fa.addr_state(1, 0))
 
 
 def test_init_rejects_what_the_python_rejects(core) -> None:
@@ -89,8 +90,8 @@ def _frame(r: random.Random, pair: _Pair) -> tuple[int, int, bytes]:
     """A random addressing frame (or another one) near what this module would act on."""
     st = pair.py
     own = st[fa.S_SERIAL]
-    serial = r.choice((own, own, 0, 1, frames.SERIAL_MAX, max(1, own - 1), min(own + 1, 2**32 - 1),
-                       r.randrange(2**32)))
+    serial = r.choice((own, own, 0, 1, frames.SERIAL_MAX, max(1, own - 1),
+                       min(own + 1, frames.SERIAL_MAX), r.randrange(frames.SERIAL_MAX + 1)))
     base = st[fa.S_ADDRESS] or st[fa.S_OFFER] or 1
     address = r.choice((base, base, base + 1, base + 1, base + 2, base - 1, 0, 64, 65,
                         r.randrange(128)))
@@ -98,14 +99,20 @@ def _frame(r: random.Random, pair: _Pair) -> tuple[int, int, bytes]:
                        0x101, 0x602))
     verdict = r.choice((0, 1, 1, 2, 2, 3))
     reason = r.choice((0, 0, 1, 2, 3, r.randrange(8)))
+    if st[fa.S_PHASE] == fa.PH_WAIT and r.random() < 0.1:  # an invitation
+        can_id, serial, verdict, reason = frames.ID_ADDR_GRANT, 0, frames.ADDR_OPEN, 0
+    if st[fa.S_PHASE] == fa.PH_CLAIM and r.random() < 0.1:  # the answer to its claim
+        can_id, serial, address = frames.ID_ADDR_GRANT, own, st[fa.S_OFFER]
     if st[fa.S_PHASE] == fa.PH_HELD and r.random() < 0.6:  # claims for the next addresses
-        can_id, address, serial = frames.ID_ADDR_CLAIM, base + r.choice((1, 1, 2, 3)), serial or 1
+        can_id, address = frames.ID_ADDR_CLAIM, base + r.choice((1, 1, 2, 3))
+        serial = r.choice((1, 2, max(1, own - 1), r.randrange(1, frames.SERIAL_MAX + 1)))
     if verdict == 0 and r.random() < 0.7:
         serial, reason = 0, 0
     elif verdict == 1 and r.random() < 0.7:
         reason = 0
-    word = ((serial & 0xFFFFFFFF) << 12) | ((address & 0x7F) << 44) | (verdict << 51) \
-        | (reason << 53) | (r.randrange(256) << 56 if r.random() < 0.1 else 0)
+    word = ((serial << frames.ADDR_SERIAL_BIT) | ((address & 0x7F) << frames.ADDR_ADDRESS_BIT)
+            | (verdict << frames.ADDR_VERDICT_BIT) | (reason << frames.ADDR_REASON_BIT)
+            | (r.randrange(1024) << 54 if r.random() < 0.1 else 0))
     buf = bytearray(word.to_bytes(8, "little"))
     e2e.protect(buf, 8, can_id if r.random() < 0.97 else can_id ^ 1, r.choice(range(16)))
     dlc = 8
@@ -120,7 +127,7 @@ def _frame(r: random.Random, pair: _Pair) -> tuple[int, int, bytes]:
 
 
 @pytest.mark.parametrize("strap", [0, 1])
-@pytest.mark.parametrize("serial", [1, 0x5A5A5A5A, frames.SERIAL_MAX])
+@pytest.mark.parametrize("serial", [1, 0x15A5A5A5, frames.SERIAL_MAX])
 def test_random_streams_are_bit_exact(core, strap: int, serial: int) -> None:
     r = random.Random(f"c_addressing/{strap}/{serial}")
     pair = _Pair(core, serial, strap)

@@ -4,7 +4,7 @@
 
 #include "e2e.h"
 
-#define SERIAL_MASK 0xFFFFFFFFu
+#define SERIAL_MASK 0x3FFFFFFFu
 #define ADDRESS_MASK 0x7Fu
 #define VERDICT_MASK 0x3u
 #define REASON_MASK 0x7u

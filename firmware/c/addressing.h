@@ -2,7 +2,7 @@
  * timing and its checks are in that docstring; this is the same state machine, step for step).
  *
  * State: an array of ADDR_STATE_LEN int64_t the caller owns (the Python's list, index for
- * index: ADDR_S_* below; 216 bytes), written by addr_init. int64_t holds a 32-bit serial
+ * index: ADDR_S_* below; 216 bytes), written by addr_init. int64_t holds a 30-bit serial
  * number and the module's clock [ms] as the Python's unbounded ints do for any run shorter
  * than 2^63 ms: the port widens its millisecond tick to 64 bits (a 32-bit tick wraps in 49.7
  * days), so every comparison of times is the Python's. The counters (ADDR_S_N_*) are
@@ -27,9 +27,10 @@
 #define ADDR_KIND_GRANT 12
 #define ADDR_KIND_CLAIM 13
 #define ADDR_SERIAL_BIT 12
-#define ADDR_ADDRESS_BIT 44
-#define ADDR_VERDICT_BIT 51
-#define ADDR_REASON_BIT 53
+#define ADDR_SERIAL_BITS 30
+#define ADDR_ADDRESS_BIT 42
+#define ADDR_VERDICT_BIT 49
+#define ADDR_REASON_BIT 51
 #define ADDR_OPEN 0
 #define ADDR_GRANTED 1
 #define ADDR_REJECTED 2
@@ -37,7 +38,7 @@
 #define ADDR_REASON_TAKEN 1
 #define ADDR_REASON_NOT_ENABLED 2
 #define ADDR_REASON_COLLISION 3
-#define ADDR_SERIAL_MAX 0xFFFFFFFF
+#define ADDR_SERIAL_MAX 0x3FFFFFFF
 
 /* timing and limits */
 #define ADDR_MAX 64
