@@ -5,17 +5,22 @@ long random streams of steps and frames (claims and grants around the module's o
 and address, in and out of range, corrupted, wrong DLC, short buffers, other IDs; chain input
 toggling; time jumping), for base and chain modules; and whole power-on runs of 2..32 modules
 with 10 % loss give the same result with the C as with the Python, frame for frame
-(hil_sim/chain.py). SOFTARM_C_SAMPLES sets the stream length (at least and by default 10^4
-operations per module kind). Where the C firmware cannot be built the tests skip with the
-reason; under CI=true they fail instead."""
+(hil_sim/chain.py); and the same checksum as the Python over the stream of
+tests/c/sanitize_addressing.c run under AddressSanitizer and UBSan. SOFTARM_C_SAMPLES sets
+the lengths of the streams (at least and by default 10^4 operations per module kind, and
+rounds of the driver). Where the C firmware cannot be built the tests skip with the reason;
+under CI=true they fail instead."""
 
 from __future__ import annotations
 
 import os
 import random
+from pathlib import Path
 from typing import Any
 
+import c_checks
 import pytest
+from c_checks import run_driver
 
 from firmware import addressing as fa
 from firmware import e2e, frames
@@ -164,3 +169,59 @@ def test_power_on_runs_are_the_pythons(core, n: int, seed: int) -> None:
     py = PowerOnRun(n, seed=seed, loss=0.1).run()
     c = PowerOnRun(n, seed=seed, loss=0.1, c_core=core).run()
     assert py.ok and c == py
+
+
+# --- the sanitizer driver's stream ------------------------------------------------------------
+
+#: the driver's modules: serials and straps (tests/c/sanitize_addressing.c)
+DRIVER_MODULES = ((1, 1), (0x15A5A5A5, 0), (frames.SERIAL_MAX, 0), (77, 1))
+
+
+def stream_checksum(rounds: int) -> int:
+    """The checksum of tests/c/sanitize_addressing.c computed with the Python firmware, the
+    driver's draws in its order."""
+    g = c_checks.Stream()
+    total = 0
+    states = [fa.addr_state(serial, strap) for serial, strap in DRIVER_MODULES]
+    now = [0] * len(states)
+    chain = [0] * len(states)
+    buf = bytearray(8)
+    for _ in range(rounds):
+        m = g.u64() % 4
+        st = states[m]
+        now[m] += g.u64() % 25
+        if g.u64() % 32 == 0:
+            chain[m] ^= 1
+        if g.u64() % 5 < 2:
+            ret = fa.addr_step(st, now[m], chain[m], buf)
+            total += ret + (sum(buf) if ret else 0)
+        else:
+            pick = g.u64() % 4
+            can_id = (frames.ID_ADDR_CLAIM if pick == 1 else 0x101 if pick == 3
+                      else frames.ID_ADDR_GRANT)
+            base = st[fa.S_ADDRESS] or st[fa.S_OFFER] or 1
+            serial = st[fa.S_SERIAL] if g.u64() % 5 < 2 else g.u64() & frames.SERIAL_MAX
+            address = base + g.u64() % 5 - 1
+            verdict = g.u64() % 4
+            reason = g.u64() % 8 if g.u64() % 4 == 0 else 0
+            counter = g.u64() % 16
+            if verdict == frames.ADDR_OPEN and g.u64() % 2 == 0:
+                serial = 0
+            word = ((serial << frames.ADDR_SERIAL_BIT)
+                    | ((address & 0x7F) << frames.ADDR_ADDRESS_BIT)
+                    | (verdict << frames.ADDR_VERDICT_BIT) | (reason << frames.ADDR_REASON_BIT))
+            data = bytearray(word.to_bytes(8, "little"))
+            e2e.protect(data, 8, can_id ^ 1 if g.u64() % 32 == 0 else can_id, counter)
+            dlc = g.u64() % 16 if g.u64() % 32 == 0 else 8
+            length = g.u64() % 9 if g.u64() % 64 == 0 else 8
+            total += fa.addr_receive(st, can_id, dlc, bytes(data[:length]), now[m], chain[m])
+        total += sum(st)
+        if g.u64() % 1000 == 0:
+            fa.addr_init(st, *DRIVER_MODULES[m])
+    return total & c_checks.Stream.MASK
+
+
+def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path
+                                                                              ) -> None:
+    out = run_driver("sanitize_addressing", tmp_path, str(SAMPLES))
+    assert int(out) == stream_checksum(SAMPLES)
