@@ -34,8 +34,8 @@ from firmware import addressing as fa
 from firmware import frames
 from hil_sim.clock import NS_PER_S, NodeClock, s_to_ns
 from hil_sim.faults import FaultPlan, IidLoss
-from hil_sim.scheduler import Scheduler, SimNode
-from hil_sim.simbus import SimBus, SimNodeBus
+from hil_sim.scheduler import Scheduler
+from hil_sim.simbus import SimBus
 
 NS_PER_MS: int = 1_000_000
 POWER_ON_SPREAD_S: float = 0.1  #: default window of the random power-on times [s]
@@ -79,10 +79,6 @@ class ChainLines:
     def set_out(self, slot: int, level: int) -> None:
         """Drive slot's chain output (0/1)."""
         self.out[slot] = level
-
-    def power_off(self, slot: int) -> None:
-        """A module without power drives its chain output low."""
-        self.out[slot] = 0
 
 
 @dataclass(frozen=True)
@@ -144,8 +140,9 @@ class PowerOnRun:
         rng = random.Random(f"addressing/{seed}")
         drawn = rng.sample(range(1, frames.SERIAL_MAX + 1), n)
         serials = list(serials) if serials is not None else drawn
-        if len(serials) != n:
-            raise ValueError(f"serials: one per module, got {len(serials)} for n = {n}")
+        if len(serials) != n or len(set(serials)) != n:
+            raise ValueError(f"serials: one distinct serial per module, got {serials!r} for "
+                             f"n = {n}")
         times = [rng.uniform(0.0, spread_s) for _ in range(n)]
         times = list(power_on_s) if power_on_s is not None else times
         if len(times) != n or any(not 0 <= t for t in times):
@@ -162,8 +159,6 @@ class PowerOnRun:
         self.states: list[Any] = [self._new_state(serials[k], chain.strap[k]) for k in range(n)]
         self.power_on_s: list[float] = times
         self.held_ns: list[int | None] = [None] * n
-        self.nodes: list[SimNode | None] = [None] * n
-        self.ports: list[SimNodeBus | None] = [None] * n
         for k in range(n):
             self.sched.at(s_to_ns(times[k], "power_on_s"), self._power_on, k, drifts[k])
 
@@ -224,8 +219,6 @@ class PowerOnRun:
                 port.send(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
             self._note(k)
 
-        self.nodes[k] = node
-        self.ports[k] = port
         self.sched.every(fa.STEP_MS * NS_PER_MS, step, node=node)
 
     def _note(self, k: int) -> None:

@@ -265,6 +265,12 @@ def test_bad_serial_or_strap_names_the_field() -> None:
         ChainLines([0], [1])
     with pytest.raises(ValueError, match="strap"):
         ChainLines([-1], [2])
+    with pytest.raises(ValueError, match="serials"):
+        PowerOnRun(3, serials=[5, 5, 6])
+    with pytest.raises(ValueError, match="chain"):
+        PowerOnRun(3, chain=ChainLines.straight(2))
+    with pytest.raises(ValueError, match="n: must be"):
+        PowerOnRun(65)
 
 
 def test_steps_and_receives_allocate_nothing() -> None:
