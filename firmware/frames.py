@@ -45,10 +45,10 @@ ID           frame                  sender    cycle
 0x011        HostTarget             HOST      100 ms (target p_d in {S_0})
 0x020        TrackerPosition        TRACKER   10 ms  (world tip position)
 0x021        TrackerOrientation     TRACKER   10 ms  (world tip quaternion)
+0x030        AddrGrant              a module  20 ms while active (chain addressing)
+0x031        AddrClaim              a module  20 ms while active (chain addressing)
 0x100 + i    ModuleTip_i            MODULE_i  10 ms  (local tip p_i in {S_i-1})
 0x200 + i    FormationRef_i         HOST      100 ms (reference local tip p_i,ref)
-0x600        AddrGrant              a module  20 ms while active (chain addressing)
-0x601        AddrClaim              a module  20 ms while active (chain addressing)
 0x700 + i    ModuleStatus_i         MODULE_i  100 ms (heartbeat)
 ===========  =====================  ========  =====================================
 
@@ -115,10 +115,10 @@ ID_HOST_COMMAND: int = 0x010
 ID_HOST_TARGET: int = 0x011
 ID_TRACKER_POSITION: int = 0x020
 ID_TRACKER_ORIENTATION: int = 0x021
+ID_ADDR_GRANT: int = 0x030
+ID_ADDR_CLAIM: int = 0x031
 ID_BASE_MODULE_TIP: int = 0x100
 ID_BASE_FORMATION_REF: int = 0x200
-ID_ADDR_GRANT: int = 0x600
-ID_ADDR_CLAIM: int = 0x601
 ID_BASE_MODULE_STATUS: int = 0x700
 ID_BASE_HIL_PRESSURE_CMD: int = 0x100
 ID_BASE_HIL_TIP_POSITION: int = 0x200

@@ -101,7 +101,7 @@ def _frame(r: random.Random, pair: _Pair) -> tuple[int, int, bytes]:
     address = r.choice((base, base, base + 1, base + 1, base + 2, base - 1, 0, 64, 65,
                         r.randrange(128)))
     can_id = r.choice((frames.ID_ADDR_CLAIM, frames.ID_ADDR_GRANT, frames.ID_ADDR_GRANT,
-                       0x101, 0x602))
+                       0x101, 0x032))
     verdict = r.choice((0, 1, 1, 2, 2, 3))
     reason = r.choice((0, 0, 1, 2, 3, r.randrange(8)))
     if st[fa.S_PHASE] == fa.PH_WAIT and r.random() < 0.1:  # an invitation

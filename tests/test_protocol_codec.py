@@ -108,7 +108,7 @@ def test_fixed_point_encode_within_half_lsb(dbc_name: str, bus: frames.Bus) -> N
 
 
 def test_round_half_up_and_saturation_never_wraps() -> None:
-    tip = frames.arm_bus(3).frames[4]
+    tip = next(f for f in frames.arm_bus(3).frames if f.name == "ModuleTip_01")
     fw = FrameCodec(tip)
     buf = bytearray(8)
     out = [0] * 5

@@ -86,7 +86,7 @@ def test_id_allocation_and_priorities() -> None:
 
 
 def test_tip_frame_fits_classic_frame_with_e2e() -> None:
-    tip = frames.arm_bus(3).frames[4]
+    tip = next(f for f in frames.arm_bus(3).frames if f.name == "ModuleTip_01")
     assert tip.name == "ModuleTip_01" and tip.length == 8
     assert [(s.start, s.size) for s in tip.signals] == [(0, 8), (8, 4), (12, 17), (29, 17),
                                                         (46, 17)]

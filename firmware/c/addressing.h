@@ -22,8 +22,8 @@
 #include <stdint.h>
 
 /* the frames (firmware/frames.py) */
-#define ADDR_ID_GRANT 0x600
-#define ADDR_ID_CLAIM 0x601
+#define ADDR_ID_GRANT 0x030
+#define ADDR_ID_CLAIM 0x031
 #define ADDR_KIND_GRANT 12
 #define ADDR_KIND_CLAIM 13
 #define ADDR_SERIAL_BIT 12

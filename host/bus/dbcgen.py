@@ -339,10 +339,11 @@ def protocol_markdown(n_modules: int) -> str:
         "## ID allocation and priorities",
         "",
         "Lower ID = higher priority on CAN arbitration. Host commands and the tracker pose "
-        "come first (a STOP or a new target must never wait), then the per-module tip "
-        "frames the laws run on, then the formation references (slow, repeated), then the "
-        "two chain-addressing frames (sent only while a module is being addressed: at "
-        "power-on and when a module joins; docs/addressing.md), the heartbeats last. "
+        "come first (a STOP or a new target must never wait), then the two chain-addressing "
+        "frames (sent only while a module is being addressed, at power-on and when a module "
+        "joins: a joining module is not starved by a loaded bus; docs/addressing.md), then "
+        "the per-module tip frames the laws run on, then the formation references (slow, "
+        "repeated), the heartbeats last. "
         "Per-module frames have ID = base + module index i (1..N), so among "
         "frames of one kind the module nearer the base wins. All IDs fit 11 bits for "
         f"N <= {frames.MAX_MODULES}.",
