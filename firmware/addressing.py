@@ -13,8 +13,8 @@ The address is the index i = 1..N of docs and firmware/frames.py: ModuleTip_i ha
 
 Protocol (times in ms of the module's own clock; ``P`` = frames.ADDRESSING_PERIOD_MS = 20):
 
-1. The base module (strap 1) claims address 1 every P ms. It holds it when ``BASE_CLAIMS``
-   claims went out and, ``ARB_MS`` after the last, no lower serial claimed address 1 (two
+1. The base module (strap 1) claims address 1, ``BASE_CLAIMS`` times P ms apart. It holds
+   it when they went out and, ``ARB_MS`` after the last, no lower serial claimed address 1 (two
    strapped modules: the lower serial wins, the other one counts its loss and stops: FAULT).
 2. A module holding address a raises its chain line and sends ``AddrGrant(OPEN, a + 1)``
    every P ms (``INVITE_FAST`` times, then every ``INVITE_SLOW_MS``) while it has no
@@ -46,8 +46,8 @@ below; counters at ``S_N_*``. ``addr_receive`` (a received frame) and ``addr_ste
 ``STEP_MS`` ms: the chain input in, at most one frame out) allocate nothing; call both from
 one context (on an MCU the receive interrupt queues addressing frames and the 1 kHz task
 drains the queue before ``addr_step``), they must not preempt each other. Times ``now_ms`` are
-the module's clock [ms]; every time comparison is a difference, so the C twin
-(firmware/c/addressing.{h,c}) may let a 32-bit clock wrap.
+the module's monotonic clock [ms] (an int; the C twin firmware/c/addressing.{h,c} keeps it and
+every state value in int64_t).
 """
 
 from __future__ import annotations
