@@ -120,6 +120,17 @@ def test_a_seed_gives_one_run() -> None:
     assert a == b and a.ok
 
 
+def test_a_module_powered_on_late_is_invited_by_the_tip() -> None:
+    """Module 3 comes 2.5 s after the others: the tip's invitations have slowed down to every
+    INVITE_SLOW_MS by then, and the newcomer holds address 3 within one of those periods."""
+    run = PowerOnRun(3, seed=9, power_on_s=[0.0, 0.01, 2.5])
+    r = run.run()
+    assert r.ok
+    late = r.held_s[2]
+    assert late is not None and 2.5 < late <= 2.5 + (fa.INVITE_SLOW_MS + 10) / 1000
+    assert r.held_s[1] is not None and r.held_s[1] < 0.1
+
+
 def test_a_claim_for_a_taken_address_is_rejected_by_its_holder() -> None:
     run = PowerOnRun(4, seed=3)
     seen = _Listener(run)
