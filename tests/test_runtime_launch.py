@@ -38,16 +38,20 @@ DURATION_S = 10.0
 TIMEOUT_S = 60 + 8 * DURATION_S
 
 
-@pytest.fixture(scope="module", params=["python", "c"])
+#: (firmware, plant kernel): the reference path, and the fast path (the C nodes: issue 15;
+#: the C plant kernel and period: issue 17)
+PATHS = [("python", "numpy"), ("c", "c")]
+
+
+@pytest.fixture(scope="module", params=PATHS, ids=[firmware for firmware, _ in PATHS])
 def launched(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-             ) -> tuple[subprocess.CompletedProcess, Path, str]:
-    """The launch with each firmware (the Python nodes, and their C twins: issue 15), its
-    output folder and the firmware's name."""
+             ) -> tuple[subprocess.CompletedProcess, Path, tuple[str, str]]:
+    """The launch on each path, its output folder and the path's (firmware, kernel)."""
 
     def start(margin: float, out: Path) -> subprocess.CompletedProcess:
         proc = subprocess.run(
             [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "virtual",
-             "--firmware", request.param,
+             "--firmware", request.param[0], "--plant-kernel", request.param[1],
              "--modules", "3", "--duration", str(DURATION_S), *RATES, "--time-scale", "auto",
              "--margin", f"{margin:g}", "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT,
             capture_output=True, text=True, timeout=TIMEOUT_S * margin / 2, check=False)
@@ -94,13 +98,13 @@ def test_virtual_launch_converges(launched) -> None:
 
 def test_virtual_launch_writes_what_run_writes(launched) -> None:
     """summary.json (the same fields as softarm run, plus runtime), bus logs, figures."""
-    proc, out, firmware = launched
+    proc, out, (firmware, kernel) = launched
     summary = json.loads((out / "summary.json").read_text())
     for key in ("final_tip_error_m", "time_to_1mm_s", "final_q", "shape_residual", "bus_load",
                 "nodes", "realtime_factor", "runtime"):
         assert key in summary
     assert summary["runtime"]["interface"] == "virtual" and not summary["runtime"]["processes"]
-    assert summary["firmware"] == firmware
+    assert (summary["firmware"], summary["plant_kernel"]) == (firmware, kernel)
     for name in ("arm.log", "arm.blf", "arm.asc", "q_components.png", "tip_error.png",
                  "shape_3d.png"):
         assert (out / name).stat().st_size > 0, name

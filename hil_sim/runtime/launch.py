@@ -577,12 +577,14 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
     elapsed = max(wall_s, 1e-9)
     arm_stats = {"load": c.busy_s / elapsed, "frames": c.frames, "error_frames": c.error_frames,
                  "nodes": per_sender}
+    plant_stats = json.loads(plant_json.read_text())
     result = LoopResult(config=cfg, t=t, tip_error=plant["tip_error"][keep], q=plant["q"][keep],
                         q_cmd=q_cmd, pressures_kpa=plant["pressures_kpa"][keep], states=states,
                         stale=stale, backbone=plant["backbone"], frame_pos=plant["frame_pos"],
                         tip=plant["tip"], arm_stats=arm_stats, node_stats=per_sender,
-                        rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s)
-    node_stats["PLANT"] = {"loops": json.loads(plant_json.read_text())["loops"]}
+                        rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s,
+                        plant_kernel=plant_stats["kernel"])
+    node_stats["PLANT"] = {"loops": plant_stats["loops"]}
     result.loop_stats = node_stats  # type: ignore[attr-defined]
     return result
 

@@ -147,9 +147,11 @@ class PlantRuntime(Part):
                              self.plant.pressures_Pa / 1e3))
 
     def stats(self) -> dict[str, Any]:
-        """Loop statistics (late and skipped plant steps), steps, send errors (JSON-ready)."""
+        """Loop statistics (late and skipped plant steps), steps, the kernel that ran, send
+        errors (JSON-ready)."""
         return {"loops": {k: t.stats.summary() for k, t in self.tasks.items()},
                 "steps": self.plant.steps, "plant_time_s": self.plant.time_s,
+                "kernel": self.plant.kernel,
                 "tx_errors": self.hil_errors + self.tracker_port.errors}
 
     def write(self, out_dir: Path) -> None:
