@@ -7,9 +7,12 @@ simulated bus or handed over in C (``--hil direct``, hil_sim/hil_link.py).
 
     python3 bench/bench_closed_loop.py [--seconds 3] [--modules 3 5 10 20] [--firmware python c]
                                        [--plant-kernel numpy c] [--hil bus direct]
+                                       [--target bend|straight]
 
-Each run starts straight, hanging, and drives to a gentle Consensus bend; the figure
-includes the firmware of every node, both channels, the plant, the tracker and the host. The
+Each run starts straight, hanging, and drives to a gentle Consensus bend (``--target
+straight``: holds the straight arm, a target every length holds); the figure includes the
+firmware of every node, both channels, the plant, the tracker and the host. "x first" is the
+run's realtime factor over the first run of its size (the pure-Python path by default). The
 last column says whether the run put the same frames on the arm bus (IDs, bytes, times) as the
 first run of that size (the C plant kernel rounds differently from numpy in the last bits, so its
 runs may differ where a sensor value sits on a fixed-point rounding edge).
@@ -45,14 +48,19 @@ def main() -> None:
     parser.add_argument("--plant-kernel", nargs="+", choices=KERNELS, default=list(KERNELS))
     parser.add_argument("--hil", nargs="+", choices=HIL_PATHS, default=list(HIL_PATHS),
                         help="the C firmware's HIL frames: through the bus, or in C")
+    parser.add_argument("--target", choices=("bend", "straight"), default="bend",
+                        help="a gentle Consensus bend, or the straight arm held")
     args = parser.parse_args()
     print(f"{'modules':>7s} {'firmware':>8s} {'plant':>5s} {'hil':>6s} {'simulated s':>12s} "
           f"{'wall s':>8s} "
-          f"{'realtime x':>11s} {'ms wall per sim ms':>19s} {'tip error':>10s}  same frames")
+          f"{'realtime x':>11s} {'x first':>8s} {'ms wall per sim ms':>19s} {'tip error':>10s}"
+          "  same frames")
     for n in args.modules:
-        # a gentle bend (1.2 rad over the whole arm) that the chambers can hold for any N
-        target = tip_position(np.tile([1.2 / (n * MODULE_LENGTH_M), 0.2, MODULE_LENGTH_M], (n, 1)))
-        first = None
+        # a gentle bend (1.2 rad over the whole arm) that the chambers can hold, or straight
+        bend = 1.2 if args.target == "bend" else 0.0
+        target = tip_position(np.tile([bend / (n * MODULE_LENGTH_M), 0.2, MODULE_LENGTH_M],
+                                      (n, 1)))
+        first = first_speed = None
         for firmware, kernel, hil in itertools.product(args.firmware, args.plant_kernel,
                                                        args.hil):
             if firmware == "python" and hil == "direct":
@@ -73,9 +81,11 @@ def main() -> None:
                 continue
             wall = time.perf_counter() - t0
             first = first or frames.hexdigest()
+            first_speed = first_speed or result.realtime_factor
             print(f"{n:7d} {firmware:>8s} {result.plant_kernel:>5s} {hil:>6s} {args.seconds:12.1f} "
                   f"{wall:8.2f} "
-                  f"{result.realtime_factor:11.2f} {wall / args.seconds:19.3f} "
+                  f"{result.realtime_factor:11.2f} {result.realtime_factor / first_speed:8.1f} "
+                  f"{wall / args.seconds:19.3f} "
                   f"{result.final_error * 1e3:7.1f} mm  "
                   f"{'yes' if frames.hexdigest() == first else 'NO'}")
 
