@@ -168,3 +168,176 @@ def simulate_kinematic(
     sl = slice(0, last + 1)
     return KinResult(t=t_hist[sl], err=e_hist[sl], q=q_act, tip=chain(q_act)[0][-1], cfg=config,
                      q_history=None if q_hist is None else q_hist[sl])
+
+
+#: the consensus coupling c [1/s] of the plant loop's default kinematic layer (the laws'
+#: default is 5/s): with c = 5/s the followers' plans excite the hanging 8-module arm's
+#: first mode (0.6 Hz) and the leader's loop through the tracker does not settle in 20 s
+PLANT_COUPLING: float = 2.0
+
+
+@dataclass
+class PlantLoopResult:
+    """Outcome of a float reference run with the plant: t [s] (every kinematic period), tip
+    error [m], the plant's CC fit q (steps, N, 3) in the flange frames, the plans q_cmd
+    (steps, N, 3), the chamber pressures [Pa] at the end, saturated steps per module."""
+
+    t: F64
+    err: F64
+    q: F64
+    q_cmd: F64
+    pressures: F64
+    saturated_steps: F64
+
+    @property
+    def final_error(self) -> float:
+        """Tip error [m] at the end of the run."""
+        return float(self.err[-1])
+
+    def time_to(self, tol: float) -> float:
+        """First time [s] after which the error stays below tol [m]; inf if never."""
+        return settle_time(self.t, self.err, tol)
+
+
+def _planned_gravity(u_own: F64, u_bus: F64, g0: F64) -> tuple[F64, F64]:
+    """Every module's gravity feed-forward inputs, from its own plan u_own[i] and the strains
+    u_bus (N, 3) reconstructed from the tips the bus carries: the gravity vector in each
+    module's base flange frame along the chain of the proximal modules' tips (N, 3) [m/s^2],
+    from g0 in {S_0} (the base module's IMU), and G_i (N, 3, 3) with the distal first moment
+    from the distal modules' tips (``host.reference.dynamics``)."""
+    from host.reference import dynamics
+
+    mass = dynamics.module_mass()
+    rot, _, _ = dynamics.strain_geometry(u_bus)
+    n = u_bus.shape[0]
+    g_b = np.empty((n, 3))
+    g = np.asarray(g0, dtype=np.float64).copy()
+    for i in range(n):
+        g_b[i] = g
+        g = rot[i].T @ g
+    h, m = dynamics.distal_moments(u_bus, mass)
+    return g_b, dynamics.gravity_matrix(u_own, h[1:], m[1:], mass)
+
+
+def simulate_plant_loop(
+    n: int,
+    strategy: str,
+    target: ArrayLike,
+    *,
+    duration: float = 20.0,
+    law_cfg: object | None = None,
+    p_ref: ArrayLike | None = None,
+    kinematic_dt: float = 0.01,
+    dynamic_dt: float = 0.001,
+    plant_kernel: str = "numpy",
+    gravity: str = "hanging",
+    stop_error: float = 0.0,
+    leader_measured: bool = False,
+    kin_cfg: LawConfig | None = None,
+) -> PlantLoopResult:
+    """The float reference of the whole cascade on the plant, without a bus (ideal frames).
+
+    Plant (host/plant, GVS, 1 ms steps, pose sensors in the flange frames, ideal sensors),
+    starting at its static equilibrium at the bias pressure (straight, hanging). Every
+    kinematic period (kinematic_dt [s], a multiple of 1 ms) the agents run
+    ``host.reference.laws.law_rates`` on their plans q_cmd (NodeConfig feedback "planned"):
+    the tips the modules broadcast are p(q_cmd), the leader's on the leader-star graph its
+    measured tip; the leader's tracker is the plant's tip pose. In the same period each module
+    computes its gravity feed-forward G_i and its planned base gravity from the broadcast tips
+    (``_planned_gravity``; g0 from the base module's IMU). Every dynamic period (dynamic_dt
+    [s]) the gravity-compensated law (host.reference.dynamics.GravityLaw, law_cfg a
+    GravityLawConfig, default its defaults) turns the plans and the measured strains into
+    chamber pressures. stop_error [m]: stop once the error stayed below it for 2 s (0: never).
+    """
+    from host.plant.integrator import IntegratorParams
+    from host.plant.plant import Plant, PlantConfig
+    from host.plant.rod import HANGING, UPRIGHT, RodParams
+    from host.plant.sensors import SensorConfig, fit_cc
+    from host.reference import dynamics
+
+    plant_dt = 0.001
+    ratio_k = int(round(kinematic_dt / plant_dt))
+    ratio_d = int(round(dynamic_dt / plant_dt))
+    if ratio_k < 1 or ratio_d < 1 or abs(ratio_k * plant_dt - kinematic_dt) > 1e-12 or \
+            abs(ratio_d * plant_dt - dynamic_dt) > 1e-12:
+        raise ValueError(f"kinematic_dt and dynamic_dt must be multiples of {plant_dt} s, "
+                         f"got {kinematic_dt}, {dynamic_dt}")
+    if not duration > 0.0:
+        raise ValueError(f"duration must be > 0, got {duration}")
+    grav = {"hanging": HANGING, "upright": UPRIGHT}.get(gravity)
+    if grav is None:
+        raise ValueError(f"gravity must be 'hanging' or 'upright', got {gravity!r}")
+    cfg_law = law_cfg if law_cfg is not None else dynamics.GravityLawConfig()
+    if not isinstance(cfg_law, dynamics.GravityLawConfig):
+        raise ValueError(f"law_cfg must be a GravityLawConfig, got {type(cfg_law).__name__}")
+    config = replace(kin_cfg if kin_cfg is not None else replace(
+        default_config(strategy), family_frames="flange", coupling=PLANT_COUPLING),
+        strategy=strategy)
+    tgt = np.asarray(target, dtype=np.float64)
+    if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
+        raise ValueError(f"target must be 3 finite values, got {target!r}")
+    z = None
+    hints = np.zeros(n)
+    if strategy == "formation":
+        if p_ref is None:
+            raise ValueError("p_ref must be given for strategy 'formation'")
+        pr = np.asarray(p_ref, dtype=np.float64)
+        z = pr[:, None, :] - pr[None, :, :]
+        hints = branch_hints(pr)
+    plant = Plant(PlantConfig(n_modules=n, rod=RodParams(gravity_m_s2=grav),
+                              integrator=IntegratorParams(dt_s=plant_dt),
+                              sensors=SensorConfig(frames="material"), kernel=plant_kernel))
+    r = plant.reset(equilibrium=True)
+    phi_hint = np.zeros(n)
+    q_meas = fit_cc(r.module_rot, r.module_pos, phi_hint)
+    q_cmd = q_meas.copy()
+    law = dynamics.GravityLaw(n, cfg_law, rate_hz=1.0 / dynamic_dt)
+    q_plan = None
+    if strategy == "formation":
+        q_plan = formation_warm_start(pr)
+    elif plans(config, n):
+        q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1])
+    near_steps = 0
+    steps = int(round(duration / plant_dt))
+    hold = int(round(2.0 / kinematic_dt))
+    t_hist, e_hist, q_hist, c_hist = [], [], [], []
+    u_ref = dynamics.strain_from_q(q_cmd)
+    g_b, gmat = _planned_gravity(u_ref, u_ref, r.imu_gravity[0])
+    p = np.full((n, 3), params.P_BIAS_PA)
+    for step in range(steps):
+        if step % ratio_k == 0:
+            tip = r.tracker_pos
+            t_hist.append(step * plant_dt)
+            e_hist.append(float(np.linalg.norm(tip - tgt)))
+            q_hist.append(q_meas.copy())
+            c_hist.append(q_cmd.copy())
+            if stop_error > 0.0 and len(e_hist) > hold and max(e_hist[-hold:]) < stop_error:
+                break
+            p_bus = position(q_cmd)
+            if config.graph == "star" and leader_measured:
+                p_bus[-1] = r.module_pos[-1]  # the leader shares its measured tip
+            p_rx = np.broadcast_to(p_bus, (n, n, 3)).copy()
+            qdot = law_rates(config, q_cmd, p_rx, tip, r.tracker_rot, tgt, z, hints)
+            if q_plan is not None:
+                _, tip_model = family_model(config, q_cmd[-1], n, None if z is None else z[-1],
+                                            hints[:-1])
+                miss = float(np.linalg.norm(tip - tip_model))
+                rate, near = planned_leader_rate(config, q_cmd[-1], q_plan, n, miss,
+                                                 near_steps, kinematic_dt)
+                near_steps = near_steps + 1 if near else 0
+                if rate is None:
+                    q_plan = None
+                else:
+                    qdot[-1] = saturate_rates(rate[None], config.rate_max)[0]
+            q_cmd = clamp_configuration(config, q_cmd + kinematic_dt * qdot)
+            u_ref = dynamics.strain_from_q(q_cmd)
+            g_b, gmat = _planned_gravity(u_ref, dynamics.strain_from_tip(p_bus),
+                                         r.imu_gravity[0])
+        if step % ratio_d == 0:
+            q_meas = fit_cc(r.module_rot, r.module_pos, q_meas[:, 1])
+            u_meas = dynamics.strain_from_q(q_meas)
+            p = law.step(u_ref, u_meas, g_b, gmat, r.imu_gravity)
+        r = plant.step(p)
+    return PlantLoopResult(t=np.array(t_hist), err=np.array(e_hist), q=np.array(q_hist),
+                           q_cmd=np.array(c_hist), pressures=p,
+                           saturated_steps=law.saturated_steps.astype(np.float64))

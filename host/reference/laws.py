@@ -28,9 +28,11 @@ from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.params import K_MAX_PER_M, MODULE_LENGTH_M, S_MAX_FACTOR, S_MIN_FACTOR
 from host.reference.kinematics import (
     F64,
+    chain_frames,
     dls_pinv,
     inverse_kinematics_position,
     kinematics,
+    rot_z,
     wrap_angle,
 )
 
@@ -47,6 +49,9 @@ PLAN_SETTLE: float = 2e-3
 PLAN_DWELL: float = 1.0
 #: a coordinate this close to its bound counts as on it (active-set rule)
 BOUND_TOL: float = 1e-9
+#: how the leader's family model chains the modules: DESIGN.md's convention frames (the
+#: paper's, exact in the kinematic-only runs) or the physical flange frames (the plant's)
+FAMILY_FRAMES: tuple[str, ...] = ("convention", "flange")
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,9 @@ class LawConfig:
     a module is scaled down uniformly when one component exceeds its limit (0 disables).
     k_max [1/m], phi_max [rad], s_min, s_max [m]: the box the commanded q is clamped to
     (phi_max >= pi: phi is wrapped to [-pi, pi) instead of clipped).
+    family_frames: "convention" (default) or "flange": the leader's family model chains the
+    modules in DESIGN.md's frames or at their flanges (``family_jacobian_flange``; the
+    physical arm, where the plant's sensors report flange frames).
     plan: the leader first solves its family model for q* (``plan_leader``) and drives
     q_N -> q* (``planned_leader_rate``) before switching to the E-feedback term; it picks the
     right basin for long arms (N >= 10). None (default): on for N >= PLAN_AUTO_N
@@ -81,6 +89,7 @@ class LawConfig:
     s_max: float = S_MAX_FACTOR * MODULE_LENGTH_M
     phi_max: float = np.pi
     plan: bool | None = None
+    family_frames: str = "convention"
 
     def __post_init__(self) -> None:
         if self.law not in LAW_NAMES:
@@ -96,6 +105,9 @@ class LawConfig:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         if not self.s_max > self.s_min:
             raise ValueError(f"s_max must be > s_min, got {self.s_max} <= {self.s_min}")
+        if self.family_frames not in FAMILY_FRAMES:
+            raise ValueError(f"family_frames must be one of {FAMILY_FRAMES}, "
+                             f"got {self.family_frames!r}")
         if self.plan is not None and not isinstance(self.plan, bool):
             raise ValueError(f"plan must be True, False or None, got {self.plan!r}")
         if len(self.rate_max) != 3 or any(not (np.isfinite(r) and r >= 0) for r in self.rate_max):
@@ -191,6 +203,31 @@ def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> tup
         d = (j2[m_idx] + m) * sign_cols[m_idx] + r @ d
         t = p2[m_idx] + rt
     return d, t
+
+
+def family_jacobian_flange(q_leader: NDArray[np.float64], n: int, strategy: str,
+                           step: float = 1e-7) -> tuple[F64, F64]:
+    """``family_jacobian`` for a physical arm whose modules are chained at their flanges
+    (each module's tip frame is R(q) Rz(-phi), untwisted: docs/closed_loop.md, "Frames"):
+    the same family (module i = [sigma_i k, sigma_i phi, s]) and base, the tip by the chain
+    of flange frames, its Jacobian by central differences (``step`` per coordinate, in
+    units of k, phi, s). Consensus in these frames is a planar arc of N equal modules."""
+    def tip(q: F64) -> F64:
+        k, phi, s = q
+        flip = strategy == "bipartite"
+        sig = np.where(flip & ((n - 1 - np.arange(n)) % 2 == 1), -1.0, 1.0)
+        qs = np.stack([sig * k, sig * phi, np.full(n, s)], axis=-1)
+        p, r, _ = kinematics(qs)
+        r = r @ rot_z(-qs[:, 1])
+        return chain_frames(p, r)[0][-1]
+
+    q0 = np.asarray(q_leader, dtype=np.float64)
+    jac = np.empty((3, 3))
+    for col in range(3):
+        dq = np.zeros(3)
+        dq[col] = step * (q0[2] if col == 2 else 1.0)
+        jac[:, col] = (tip(q0 + dq) - tip(q0 - dq)) / (2.0 * dq[col])
+    return jac, tip(q0)
 
 
 def branch_hints(p_ref: F64) -> F64:
@@ -382,6 +419,8 @@ def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
     if cfg.strategy == "formation":
         return formation_family_jacobian(q_leader, z_leader, cfg.module_length, cfg.damping,
                                          phi_hint)
+    if cfg.family_frames == "flange":
+        return family_jacobian_flange(q_leader, n, cfg.strategy)
     return family_jacobian(q_leader, n, cfg.strategy)
 
 
