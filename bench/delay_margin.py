@@ -287,8 +287,8 @@ def margin(arm: LinearArm, g: Gains, max_delay: int, picks: tuple[int, ...] = ()
     """Spectral radii {D: radius} for D = 0.. up to the first unstable D and at ``picks``
     (periods), the largest stable D (-1: none; max_delay: no unstable D up to it), the
     frequency [Hz] of the least stable mode at the first unstable D (nan if none), and at
-    D = 0 the least damped mode and the first (lowest-frequency) oscillatory mode, each
-    (frequency [Hz], damping ratio)."""
+    D = 0 the least damped mode and the first (lowest-frequency) oscillatory mode damped
+    less than 50 % (the arm's first bending mode), each (frequency [Hz], damping ratio)."""
     radii: dict[int, float] = {}
     largest = -1
     freq = math.nan
@@ -306,7 +306,7 @@ def margin(arm: LinearArm, g: Gains, max_delay: int, picks: tuple[int, ...] = ()
             osc = live & (np.abs(s.imag) > 1e-6)  # oscillatory modes only
             j = int(np.argmin(np.where(osc, ratio, np.inf)))
             weakest = (abs(float(s[j].imag)) / (2 * math.pi), float(ratio[j]))
-            j = int(np.argmin(np.where(osc, np.abs(s.imag), np.inf)))
+            j = int(np.argmin(np.where(osc & (ratio < 0.5), np.abs(s.imag), np.inf)))
             first = (abs(float(s[j].imag)) / (2 * math.pi), float(ratio[j]))
         if radii[d] < 1.0 and largest == d - 1:
             largest = d
