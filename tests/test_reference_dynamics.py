@@ -14,12 +14,18 @@
 * family_jacobian_flange: the consensus family in flange frames is one planar arc of length
   N s, and its Jacobian is the arc's (chain rule on s).
 * GravityLaw freezes a module's integral while one of its chambers saturates.
+* The linear analysis (bench/delay_margin.py) at N = 8: the gravity law is stable with 5 ms
+  of loop delay (measured margin 13 ms), eq. (14) at the firmware's defaults is not
+  (measured 2 ms), and the IMU-applied variant's first mode is damped less.
 * Closed loop with the numpy plant (hil_sim.reference_loop.simulate_plant_loop), hanging, from
   straight: the paper's 3-module Consensus target to < 1 mm within 8 s (measured 1 mm at
   5.06 s, 0.004 mm at 15 s).
 """
 
 from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +39,7 @@ from host.reference.kinematics import kinematics, position, rot_z
 from host.reference.laws import family_jacobian_flange
 
 L = params.MODULE_LENGTH_M
+ROOT = Path(__file__).resolve().parents[1]
 TARGET_8 = np.array([0.2475, -0.5854, 1.4623])
 
 
@@ -155,6 +162,25 @@ def test_integral_freezes_while_saturated() -> None:
     assert np.all(law.integral[0] == 0.0)
     assert law.integral[1, 0] == pytest.approx(0.01 * 10 * 1e-3)
     assert law.saturated_steps.tolist() == [10, 0]
+
+
+def test_delay_analysis_separates_the_laws_at_eight_modules() -> None:
+    spec = importlib.util.spec_from_file_location("delay_margin",
+                                                  ROOT / "bench" / "delay_margin.py")
+    dm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dm)
+    arm = dm.LinearArm(8, 1e-3)
+
+    def radius(law: str, delay: int) -> float:
+        t = dm.closed_loop(arm, dm.law_gains(arm, law, {}), delay)
+        return float(np.abs(np.linalg.eigvals(t)).max())
+
+    assert radius("gravity", 5) < 1.0
+    assert radius("eq14", 5) > 1.0
+    _, _, _, _, (f_plan, z_plan) = dm.margin(arm, dm.law_gains(arm, "gravity", {}), 0)
+    _, _, _, _, (f_imu, z_imu) = dm.margin(arm, dm.law_gains(arm, "gravity-imu", {}), 0)
+    assert 0.4 < f_plan < 0.8 and z_plan > 0.05  # the 0.59 Hz first mode, 9.9 % damped
+    assert z_imu < z_plan
 
 
 def test_three_modules_reach_the_papers_target_with_the_plant() -> None:
