@@ -3,6 +3,7 @@
     python3 bench/reference_plant_loop.py                       # the default cases below
     python3 bench/reference_plant_loop.py --modules 8 --target 0.2475,-0.5854,1.4623 \\
         --duration 20 [--strategy consensus] [--kernel numpy|c] [--law key=value ...]
+        [--imu-period-ms 10] [--command-delay-ms 10]
 
 Hanging, from straight, kinematic 100 Hz / dynamic 1 kHz / plant 1 ms, ideal sensors and
 frames, the gravity-compensated law (host/reference/dynamics.py, GravityLawConfig's
@@ -71,6 +72,10 @@ def main() -> None:
                         choices=("consensus", "bipartite"))
     parser.add_argument("--kernel", default="numpy", choices=("numpy", "c"))
     parser.add_argument("--law", nargs="*", default=[], help="GravityLawConfig key=value")
+    parser.add_argument("--imu-period-ms", type=int, default=1,
+                        help="IMU sample held this long (the HIL channel's gravity: 10)")
+    parser.add_argument("--command-delay-ms", type=int, default=0,
+                        help="pressure commands reach the valves this much late")
     args = parser.parse_args()
     law = parse_law(args.law)
     if (args.modules is None) != (args.target is None):
@@ -83,7 +88,9 @@ def main() -> None:
     for name, n, target, duration in cases:
         t0 = time.perf_counter()
         r = simulate_plant_loop(n, args.strategy, np.array(target), duration=duration,
-                                law_cfg=law, plant_kernel=args.kernel)
+                                law_cfg=law, plant_kernel=args.kernel,
+                                imu_period_ms=args.imu_period_ms,
+                                command_delay_ms=args.command_delay_ms)
         wall = time.perf_counter() - t0
         shape = shape_residual(args.strategy, r.q[-1], None)
         t1 = r.time_to(1e-3)

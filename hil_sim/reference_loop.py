@@ -10,6 +10,7 @@ the last value). This is the float reference the firmware's closed loop is compa
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -234,20 +235,28 @@ def simulate_plant_loop(
     stop_error: float = 0.0,
     leader_measured: bool = False,
     kin_cfg: LawConfig | None = None,
+    imu_period_ms: int = 1,
+    command_delay_ms: int = 0,
 ) -> PlantLoopResult:
-    """The float reference of the whole cascade on the plant, without a bus (ideal frames).
+    """The float64 reference of the whole cascade on the plant, without a bus (ideal frames).
 
-    Plant (host/plant, GVS, 1 ms steps, pose sensors in the flange frames, ideal sensors),
-    starting at its static equilibrium at the bias pressure (straight, hanging). Every
-    kinematic period (kinematic_dt [s], a multiple of 1 ms) the agents run
-    ``host.reference.laws.law_rates`` on their plans q_cmd (NodeConfig feedback "planned"):
-    the tips the modules broadcast are p(q_cmd), the leader's on the leader-star graph its
-    measured tip; the leader's tracker is the plant's tip pose. In the same period each module
-    computes its gravity feed-forward G_i and its planned base gravity from the broadcast tips
+    Plant (host/plant, GVS, 1 ms steps, pose sensors in the flange frames, ideal sensors;
+    plant_kernel "numpy" or "c"; gravity "hanging" or "upright"), starting at its static
+    equilibrium at the bias pressure (straight). Every kinematic period (kinematic_dt [s], a
+    multiple of 1 ms) the agents run ``host.reference.laws.law_rates`` on their plans q_cmd
+    (NodeConfig feedback "planned") with kin_cfg (default: the laws' defaults with the
+    leader's family model chained at the flanges and coupling PLANT_COUPLING); the tips the
+    modules broadcast are p(q_cmd), the leader's its measured tip instead if
+    leader_measured (as the firmware does on the leader-star graph); the leader's tracker
+    is the plant's tip pose. In the same period each module computes its gravity
+    feed-forward G_i and its planned base gravity from the broadcast tips
     (``_planned_gravity``; g0 from the base module's IMU). Every dynamic period (dynamic_dt
     [s]) the gravity-compensated law (host.reference.dynamics.GravityLaw, law_cfg a
-    GravityLawConfig, default its defaults) turns the plans and the measured strains into
-    chamber pressures. stop_error [m]: stop once the error stayed below it for 2 s (0: never).
+    GravityLawConfig, default its defaults) turns the plans, the measured strains and the
+    IMUs into chamber pressures. Non-idealities: the IMU sample is held for imu_period_ms
+    [ms] (the HIL channel sends gravity at 100 Hz: 10), the pressure command reaches the
+    valves command_delay_ms [ms] late. stop_error [m]: stop once the error stayed below it
+    for 2 s (0: never).
     """
     from host.plant.integrator import IntegratorParams
     from host.plant.plant import Plant, PlantConfig
@@ -264,6 +273,10 @@ def simulate_plant_loop(
                          f"got {kinematic_dt}, {dynamic_dt}")
     if not duration > 0.0:
         raise ValueError(f"duration must be > 0, got {duration}")
+    if not isinstance(imu_period_ms, int) or imu_period_ms < 1:
+        raise ValueError(f"imu_period_ms must be an integer >= 1, got {imu_period_ms!r}")
+    if not isinstance(command_delay_ms, int) or command_delay_ms < 0:
+        raise ValueError(f"command_delay_ms must be an integer >= 0, got {command_delay_ms!r}")
     grav = {"hanging": HANGING, "upright": UPRIGHT}.get(gravity)
     if grav is None:
         raise ValueError(f"gravity must be 'hanging' or 'upright', got {gravity!r}")
@@ -304,6 +317,8 @@ def simulate_plant_loop(
     u_ref = dynamics.strain_from_q(q_cmd)
     g_b, gmat = _planned_gravity(u_ref, u_ref, r.imu_gravity[0])
     p = np.full((n, 3), params.P_BIAS_PA)
+    pending = deque([p] * command_delay_ms)  # commands on their way to the valves
+    g_imu = r.imu_gravity
     for step in range(steps):
         if step % ratio_k == 0:
             tip = r.tracker_pos
@@ -336,8 +351,11 @@ def simulate_plant_loop(
         if step % ratio_d == 0:
             q_meas = fit_cc(r.module_rot, r.module_pos, q_meas[:, 1])
             u_meas = dynamics.strain_from_q(q_meas)
-            p = law.step(u_ref, u_meas, g_b, gmat, r.imu_gravity)
-        r = plant.step(p)
+            p = law.step(u_ref, u_meas, g_b, gmat, g_imu)
+        pending.append(p)
+        r = plant.step(pending.popleft())
+        if (step + 1) % imu_period_ms == 0:
+            g_imu = r.imu_gravity
     return PlantLoopResult(t=np.array(t_hist), err=np.array(e_hist), q=np.array(q_hist),
                            q_cmd=np.array(c_hist), pressures=p,
                            saturated_steps=law.saturated_steps.astype(np.float64))
