@@ -5,6 +5,8 @@
   inverts it (what a module reconstructs from a broadcast tip frame).
 * distal_moments equals the brute-force first moment of mass of the chain (each module's
   centroid by quadrature along its arc, chained in flange frames).
+* gravity_matrix's closed form equals central differences of W (random configurations,
+  the series branch included).
 * gravity_matrix reduces, for one module at small curvature and rest length, to the
   firmware's own-weight terms M_g = m s^2 / (6 L) (g_y, -g_x), F_g = -m g_z / 2
   (firmware/dynamic_control.py); stretched, to m s / 6 (the plant's coordinates).
@@ -112,6 +114,38 @@ def test_gravity_matrix_reduces_to_the_firmware_own_weight(eps: float) -> None:
                        [-mass * s / 6.0, 0.0, 0.0],
                        [0.0, 0.0, -mass / 2.0]])
     assert np.abs(gmat - expect).max() < 1e-4 * mass * L  # terms of order k s = 5e-5
+
+
+def fd_gravity_matrix(u: np.ndarray, h_d: np.ndarray, m_d: float, mass: float,
+                      step: float = 1e-6) -> np.ndarray:
+    """G = -(1 / L) dW/dw^T by central differences of W = m c + m_d p + R h_d."""
+    s = L * (1.0 + u[2])
+    w = np.array([u[0] * s / L, u[1] * s / L, u[2]])
+    out = np.empty((3, 3))
+    for col in range(3):
+        vals = []
+        for sign in (1.0, -1.0):
+            ww = w.copy()
+            ww[col] += sign * step
+            ss = L * (1.0 + ww[2])
+            rot, pos, cen = dynamics.strain_geometry(np.array([ww[0] * L / ss, ww[1] * L / ss,
+                                                               ww[2]]))
+            vals.append(mass * cen + m_d * pos + rot @ h_d)
+        out[col] = -(vals[0] - vals[1]) / (2.0 * step) / L
+    return out
+
+
+def test_gravity_matrix_closed_form_equals_differences() -> None:
+    rng = np.random.default_rng(4)
+    mass = dynamics.module_mass()
+    q = random_q(rng, 40)
+    q[:5, 0] *= 1e-4  # the series branch (|theta| < 1e-3)
+    for qi in q:
+        u = dynamics.strain_from_q(qi)
+        h_d = rng.normal(0.0, 2.0, 3)
+        m_d = float(rng.uniform(0.0, 10.0))
+        closed = dynamics.gravity_matrix(u, h_d, m_d, mass)
+        assert np.abs(closed - fd_gravity_matrix(u, h_d, m_d, mass)).max() < 1e-6
 
 
 def test_feed_forward_holds_the_eight_module_target_statically() -> None:

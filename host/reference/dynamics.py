@@ -41,8 +41,6 @@ F64 = NDArray[np.float64]
 
 #: below this |theta| = |kappa| s [rad] the series branch of the arc functions is used
 SERIES_THETA: float = 1e-3
-#: finite-difference step of dW/dw [1 (bend angle per length L) and 1 (strain)]
-FD_STEP: float = 1e-6
 
 
 def _arc_functions(theta: F64) -> tuple[F64, F64, F64]:
@@ -137,32 +135,69 @@ def distal_moments(u: ArrayLike, mass: float, length: float = params.MODULE_LENG
     return h, m
 
 
+def _arc_slopes(theta: F64) -> tuple[F64, F64, F64]:
+    """(a'/t, b'/t, c'/t) of ``_arc_functions``' a, b, c: the derivatives divided by theta,
+    finite at t = 0 (series below SERIES_THETA)."""
+    small = np.abs(theta) < SERIES_THETA
+    t = np.where(small, 1.0, theta)
+    t2 = theta * theta
+    sn, cs = np.sin(t), np.cos(t)
+    da = np.where(small, -1.0 / 3.0 + t2 / 30.0, (t * cs - sn) / t**3)
+    db = np.where(small, -1.0 / 12.0 + t2 / 180.0, (t * sn - 2.0 * (1.0 - cs)) / t**4)
+    dc = np.where(small, -1.0 / 60.0 + t2 / 1260.0, ((1.0 - cs) * t - 3.0 * (t - sn)) / t**5)
+    return da, db, dc
+
+
+def _skew(v: F64) -> F64:
+    """[v]^ (..., 3, 3) of vectors v (..., 3)."""
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
 def gravity_matrix(u: ArrayLike, h_d: ArrayLike, m_d: ArrayLike, mass: float,
                    length: float = params.MODULE_LENGTH_M) -> F64:
     """G (..., 3, 3): load (M_x, M_y, F) [N m, N m, N] = G g_b holds the weight of a module at
     strain u (..., 3) and of the chain beyond it (first moment h_d (..., 3) [kg m] in its tip
     frame, mass m_d (...,) [kg]) against the gravity g_b [m/s^2] in its base frame.
 
-    G = -(1 / L) dW/dw^T with W = m c + m_d p + R h_d and w = (kappa s / L, eps), by central
-    differences of the closed form (FD_STEP)."""
+    G = -(1 / L) dW/dw^T with W = m c + m_d p + R h_d and w = (kappa s / L, eps), in closed
+    form: the rotation vector omega = s (kappa, 0) = L (w_x, w_y, 0) does not depend on eps,
+    p = s P(omega) and c = s C(omega) with P = (omega_y b, -omega_x b, a) and C = (omega_y c,
+    -omega_x c, b) (``_arc_functions`` of theta = |omega|), R = I + a [omega]^ + b [omega]^2,
+    so that row j < 2 of G is -(m s dC/domega_j + m_d s dP/domega_j + dR/domega_j h_d) and
+    row 2 is -(m C + m_d P); d f(theta)/domega_j = (f'/theta) omega_j (``_arc_slopes``)."""
     ua = np.asarray(u, dtype=np.float64)
     hd = np.asarray(h_d, dtype=np.float64)
     md = np.asarray(m_d, dtype=np.float64)
     s = length * (1.0 + ua[..., 2])
-    w = np.stack([ua[..., 0] * s / length, ua[..., 1] * s / length, ua[..., 2]], axis=-1)
+    ox, oy = ua[..., 0] * s, ua[..., 1] * s
+    theta = np.hypot(ox, oy)
+    fa, fb, fc = _arc_functions(theta)
+    da, db, dc = _arc_slopes(theta)
+    omega = np.stack([ox, oy, np.zeros_like(ox)], axis=-1)
+    wx = _skew(omega)
+    wx2 = wx @ wx
     out = np.empty(ua.shape[:-1] + (3, 3))
-    for col in range(3):
-        vals = []
-        for sign in (1.0, -1.0):
-            ww = w.copy()
-            ww[..., col] += sign * FD_STEP
-            ss = length * (1.0 + ww[..., 2])
-            uu = np.stack([ww[..., 0] * length / ss, ww[..., 1] * length / ss, ww[..., 2]],
-                          axis=-1)
-            rot, pos, cen = strain_geometry(uu, length)
-            vals.append(mass * cen + md[..., None] * pos + np.einsum("...ij,...j->...i", rot, hd))
-        dw = (vals[0] - vals[1]) / (2.0 * FD_STEP)  # dW/dw_col (..., 3)
-        out[..., col, :] = -dw / length
+    zero = np.zeros_like(ox)
+    for j, (oj, e_j) in enumerate(((ox, np.array([1.0, 0.0, 0.0])),
+                                   (oy, np.array([0.0, 1.0, 0.0])))):
+        ej = _skew(np.broadcast_to(e_j, omega.shape))
+        a_j, b_j, c_j = da * oj, db * oj, dc * oj  # d a, b, c / d omega_j
+        # d(omega_y f)/domega_j, d(-omega_x f)/domega_j for f = b (P) and f = c (C)
+        dp = np.stack([oy * b_j + (fb if j == 1 else zero),
+                       -ox * b_j - (fb if j == 0 else zero), a_j], axis=-1)
+        dcen = np.stack([oy * c_j + (fc if j == 1 else zero),
+                         -ox * c_j - (fc if j == 0 else zero), b_j], axis=-1)
+        drot = (a_j[..., None, None] * wx + fa[..., None, None] * ej
+                + b_j[..., None, None] * wx2 + fb[..., None, None] * (ej @ wx + wx @ ej))
+        out[..., j, :] = -(mass * s[..., None] * dcen + md[..., None] * s[..., None] * dp
+                           + np.einsum("...ij,...j->...i", drot, hd))
+    p_unit = np.stack([oy * fb, -ox * fb, fa], axis=-1)
+    c_unit = np.stack([oy * fc, -ox * fc, fb], axis=-1)
+    out[..., 2, :] = -(mass * c_unit + md[..., None] * p_unit)
     return out
 
 
