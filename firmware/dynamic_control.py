@@ -33,6 +33,7 @@ gains Q12 (N m^2 or N per unit strain; K_D in N m^2 s; K_I in N m^2 / s); A^-1 e
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 from firmware import params
 from firmware.fixmath import (
@@ -234,18 +235,7 @@ def dyn_step(
         i_term = (cfg.gamma_ki_q8[i] * st.integral_q30[i] + 33554432) >> 26
         st.load_q12[i] = sat32(st.load_q12[i] + p_term - d_term + i_term)
         i += 1
-    # Chamber pressures dp = A^-1 [M_x, M_y, F] (kPa Q16), then absolute and clamped.
-    mx = st.load_q12[0]
-    my = st.load_q12[1]
-    fz = st.load_q12[2]
-    common = (cfg.a_inv_f_q16 * fz + _R12) >> 12
-    bend_y = (cfg.a_inv_my23_q16 * my + _R12) >> 12
-    bend_x = (cfg.a_inv_mx_q16 * mx + _R12) >> 12
-    dp1 = common + ((cfg.a_inv_my1_q16 * my + _R12) >> 12)
-    dp2 = common + bend_y + bend_x
-    dp3 = common + bend_y - bend_x
-    saturated = _write_pressure(cfg, st, 0, dp1) | _write_pressure(cfg, st, 1, dp2)
-    saturated = saturated | _write_pressure(cfg, st, 2, dp3)
+    saturated = _chamber_pressures(cfg, st)
     if saturated:
         st.saturated_steps += 1
     # Integral of the error (Q30 strain s) with conditional anti-windup: frozen while any
@@ -262,7 +252,42 @@ def dyn_step(
             i += 1
 
 
-def _write_pressure(cfg: DynamicConfig, st: DynamicState, chamber: int, dp_q16: int) -> int:
+class ChamberConstants(Protocol):
+    """What _chamber_pressures reads of a configuration (DynamicConfig, GravityConfig)."""
+
+    p_min_q16: int
+    p_max_q16: int
+    p_bias_q16: int
+    a_inv_f_q16: int
+    a_inv_my1_q16: int
+    a_inv_my23_q16: int
+    a_inv_mx_q16: int
+
+
+class ChamberOutput(Protocol):
+    """What _chamber_pressures reads and writes of a state (DynamicState, GravityState)."""
+
+    load_q12: list[int]
+    pressure_kpa_q16: list[int]
+
+
+def _chamber_pressures(cfg: ChamberConstants, st: ChamberOutput) -> int:
+    """Chamber pressures dp = A^-1 st.load_q12 (kPa Q16), then absolute and clamped into
+    st.pressure_kpa_q16; returns 1 if any chamber had to be clamped."""
+    mx = st.load_q12[0]
+    my = st.load_q12[1]
+    fz = st.load_q12[2]
+    common = (cfg.a_inv_f_q16 * fz + _R12) >> 12
+    bend_y = (cfg.a_inv_my23_q16 * my + _R12) >> 12
+    bend_x = (cfg.a_inv_mx_q16 * mx + _R12) >> 12
+    dp1 = common + ((cfg.a_inv_my1_q16 * my + _R12) >> 12)
+    dp2 = common + bend_y + bend_x
+    dp3 = common + bend_y - bend_x
+    saturated = _write_pressure(cfg, st, 0, dp1) | _write_pressure(cfg, st, 1, dp2)
+    return saturated | _write_pressure(cfg, st, 2, dp3)
+
+
+def _write_pressure(cfg: ChamberConstants, st: ChamberOutput, chamber: int, dp_q16: int) -> int:
     """Store bias + dp clamped to the limits; returns 1 if it had to clamp."""
     p = cfg.p_bias_q16 + dp_q16
     if p > cfg.p_max_q16:
