@@ -3,7 +3,7 @@
     python3 bench/reference_plant_loop.py                       # the default cases below
     python3 bench/reference_plant_loop.py --modules 8 --target 0.2475,-0.5854,1.4623 \\
         --duration 20 [--strategy consensus] [--kernel numpy|c] [--law key=value ...]
-        [--imu-period-ms 10] [--command-delay-ms 10]
+        [--imu-period-ms 10] [--command-delay-ms 10] [--dynamic float|fixed]
 
 Hanging, from straight, kinematic 100 Hz / dynamic 1 kHz / plant 1 ms, ideal sensors and
 frames, the gravity-compensated law (host/reference/dynamics.py, GravityLawConfig's
@@ -76,6 +76,8 @@ def main() -> None:
                         help="IMU sample held this long (the HIL channel's gravity: 10)")
     parser.add_argument("--command-delay-ms", type=int, default=0,
                         help="pressure commands reach the valves this much late")
+    parser.add_argument("--dynamic", default="float", choices=("float", "fixed"),
+                        help="the law in float64 or the firmware's fixed-point port")
     args = parser.parse_args()
     law = parse_law(args.law)
     if (args.modules is None) != (args.target is None):
@@ -90,7 +92,8 @@ def main() -> None:
         r = simulate_plant_loop(n, args.strategy, np.array(target), duration=duration,
                                 law_cfg=law, plant_kernel=args.kernel,
                                 imu_period_ms=args.imu_period_ms,
-                                command_delay_ms=args.command_delay_ms)
+                                command_delay_ms=args.command_delay_ms,
+                                dynamic=args.dynamic)
         wall = time.perf_counter() - t0
         shape = shape_residual(args.strategy, r.q[-1], None)
         t1 = r.time_to(1e-3)

@@ -220,6 +220,68 @@ def _planned_gravity(u_own: F64, u_bus: F64, g0: F64) -> tuple[F64, F64]:
     return g_b, dynamics.gravity_matrix(u_own, h[1:], m[1:], mass)
 
 
+class FixedPointGravityLaw:
+    """The ported fixed-point pieces (firmware/gravity_load.py, firmware/gravity_control.py)
+    behind GravityLaw's interface, one instance per arm: ``feedforward`` per kinematic period,
+    ``step`` per dynamic period; inputs quantised to Q24 as the firmware receives them."""
+
+    def __init__(self, n: int, cfg: object, rate_hz: float) -> None:
+        from firmware.gravity_control import GravityConfig, GravityState
+        from firmware.gravity_load import GravityLoadConfig, GravityLoadState
+        from host.reference import dynamics
+
+        if not isinstance(cfg, dynamics.GravityLawConfig):
+            raise ValueError(f"cfg must be a GravityLawConfig, got {type(cfg).__name__}")
+        if cfg.sky_power != 0.0:
+            raise ValueError("the fixed-point law has no sky_power (c is the same everywhere)")
+        self.n = n
+        self.cfg = GravityConfig(
+            rate_hz=rate_hz, kp_scale=cfg.kp_scale, kd_s=cfg.kd_s, kd_axial_s=cfg.kd_axial_s,
+            ki_per_s=cfg.ki_per_s, derivative_cutoff_hz=cfg.derivative_cutoff_hz,
+            kd_sky_s=cfg.kd_sky_s, sky_cutoff_hz=cfg.sky_cutoff_hz, sky_own=cfg.sky_own,
+            integral_limit_nm=cfg.integral_limit_nm, integral_limit_n=cfg.integral_limit_n)
+        self.states = [GravityState() for _ in range(n)]
+        self.load_cfg = [GravityLoadConfig(modules=n, index=i + 1) for i in range(n)]
+        self.load_states = [GravityLoadState() for _ in range(n)]
+        self.g_plan = [[0, 0, 0] for _ in range(n)]
+        self.gmat = [[0] * 9 for _ in range(n)]
+
+    @property
+    def saturated_steps(self) -> F64:
+        """Steps with a chamber at its limit, per module."""
+        return np.array([st.saturated_steps for st in self.states], dtype=np.float64)
+
+    def feedforward(self, u_ref: F64, p_bus: F64, g0: F64) -> None:
+        """Every module's gravity_feedforward from the bus tips p_bus (N, 3) [m], its plan
+        u_ref[i] and the base gravity g0 [m/s^2]."""
+        from firmware.gravity_load import gravity_feedforward
+
+        tips = _q24(p_bus)
+        g0q = _q24(g0)
+        for i in range(self.n):
+            st = self.load_states[i]
+            gravity_feedforward(self.load_cfg[i], st, tips, _q24(u_ref[i]), g0q)
+            self.g_plan[i][:] = st.g_plan_q24
+            self.gmat[i][:] = st.gmat_q16
+
+    def step(self, u_ref: F64, u_meas: F64, g_imu: F64) -> F64:
+        """Every module's grav_step -> absolute chamber pressures (N, 3) [Pa]."""
+        from firmware.gravity_control import grav_step
+
+        out = np.empty((self.n, 3))
+        for i in range(self.n):
+            st = self.states[i]
+            grav_step(self.cfg, st, _q24(u_ref[i]), _q24(u_meas[i]), _q24(g_imu[i]),
+                      self.g_plan[i], self.gmat[i])
+            out[i] = np.array(st.pressure_kpa_q16) * (1e3 / 65536.0)
+        return out
+
+
+def _q24(x: ArrayLike) -> list[int]:
+    """Values (any shape, flattened) -> Q24 integers."""
+    return [round(float(v) * 16777216.0) for v in np.ravel(x)]
+
+
 def simulate_plant_loop(
     n: int,
     strategy: str,
@@ -237,6 +299,7 @@ def simulate_plant_loop(
     kin_cfg: LawConfig | None = None,
     imu_period_ms: int = 1,
     command_delay_ms: int = 0,
+    dynamic: str = "float",
 ) -> PlantLoopResult:
     """The float64 reference of the whole cascade on the plant, without a bus (ideal frames).
 
@@ -255,8 +318,10 @@ def simulate_plant_loop(
     GravityLawConfig, default its defaults) turns the plans, the measured strains and the
     IMUs into chamber pressures. Non-idealities: the IMU sample is held for imu_period_ms
     [ms] (the HIL channel sends gravity at 100 Hz: 10), the pressure command reaches the
-    valves command_delay_ms [ms] late. stop_error [m]: stop once the error stayed below it
-    for 2 s (0: never).
+    valves command_delay_ms [ms] late. dynamic "fixed" runs the firmware's fixed-point port
+    of the law instead (FixedPointGravityLaw: firmware/gravity_load.py and
+    gravity_control.py). stop_error [m]: stop once the error stayed below it for 2 s (0:
+    never).
     """
     from host.plant.integrator import IntegratorParams
     from host.plant.plant import Plant, PlantConfig
@@ -273,6 +338,8 @@ def simulate_plant_loop(
                          f"got {kinematic_dt}, {dynamic_dt}")
     if not duration > 0.0:
         raise ValueError(f"duration must be > 0, got {duration}")
+    if dynamic not in ("float", "fixed"):
+        raise ValueError(f"dynamic must be 'float' or 'fixed', got {dynamic!r}")
     if not isinstance(imu_period_ms, int) or imu_period_ms < 1:
         raise ValueError(f"imu_period_ms must be an integer >= 1, got {imu_period_ms!r}")
     if not isinstance(command_delay_ms, int) or command_delay_ms < 0:
@@ -305,6 +372,7 @@ def simulate_plant_loop(
     q_meas = fit_cc(r.module_rot, r.module_pos, phi_hint)
     q_cmd = q_meas.copy()
     law = dynamics.GravityLaw(n, cfg_law, rate_hz=1.0 / dynamic_dt)
+    fixed = FixedPointGravityLaw(n, cfg_law, 1.0 / dynamic_dt) if dynamic == "fixed" else None
     q_plan = None
     if strategy == "formation":
         q_plan = formation_warm_start(pr)
@@ -316,6 +384,8 @@ def simulate_plant_loop(
     t_hist, e_hist, q_hist, c_hist = [], [], [], []
     u_ref = dynamics.strain_from_q(q_cmd)
     g_b, gmat = _planned_gravity(u_ref, u_ref, r.imu_gravity[0])
+    if fixed is not None:
+        fixed.feedforward(u_ref, position(q_cmd), r.imu_gravity[0])
     p = np.full((n, 3), params.P_BIAS_PA)
     pending = deque([p] * command_delay_ms)  # commands on their way to the valves
     g_imu = r.imu_gravity
@@ -346,16 +416,21 @@ def simulate_plant_loop(
                     qdot[-1] = saturate_rates(rate[None], config.rate_max)[0]
             q_cmd = clamp_configuration(config, q_cmd + kinematic_dt * qdot)
             u_ref = dynamics.strain_from_q(q_cmd)
-            g_b, gmat = _planned_gravity(u_ref, dynamics.strain_from_tip(p_bus),
-                                         r.imu_gravity[0])
+            if fixed is not None:
+                fixed.feedforward(u_ref, p_bus, r.imu_gravity[0])
+            else:
+                g_b, gmat = _planned_gravity(u_ref, dynamics.strain_from_tip(p_bus),
+                                             r.imu_gravity[0])
         if step % ratio_d == 0:
             q_meas = fit_cc(r.module_rot, r.module_pos, q_meas[:, 1])
             u_meas = dynamics.strain_from_q(q_meas)
-            p = law.step(u_ref, u_meas, g_b, gmat, g_imu)
+            p = (fixed.step(u_ref, u_meas, g_imu) if fixed is not None
+                 else law.step(u_ref, u_meas, g_b, gmat, g_imu))
         pending.append(p)
         r = plant.step(pending.popleft())
         if (step + 1) % imu_period_ms == 0:
             g_imu = r.imu_gravity
     return PlantLoopResult(t=np.array(t_hist), err=np.array(e_hist), q=np.array(q_hist),
                            q_cmd=np.array(c_hist), pressures=p,
-                           saturated_steps=law.saturated_steps.astype(np.float64))
+                           saturated_steps=(fixed if fixed is not None else law)
+                           .saturated_steps.astype(np.float64))

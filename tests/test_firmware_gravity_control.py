@@ -11,6 +11,9 @@ against its float64 reference (host/reference/dynamics.py, GravityLaw.step).
   one block, as an empty loop's does), 1000 and 20000 steps leave sys.getallocatedblocks()
   unchanged (in a fresh interpreter, with the collector off).
 * Bad configuration values are refused naming the field.
+* Closed loop: the fixed-point port (gravity_load + grav_step, hil_sim.reference_loop's
+  FixedPointGravityLaw) in the float cascade with the numpy plant reaches the paper's
+  3-module Consensus target to < 1 mm within 8 s (as the float law: 1 mm at 5.06 s).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import pytest
 
 from firmware import params
 from firmware.gravity_control import GravityConfig, GravityState, grav_step
+from hil_sim.reference_loop import simulate_plant_loop
 from host.reference import dynamics
 
 Q24 = 1 << 24
@@ -100,6 +104,7 @@ def test_saturation_freezes_the_integral() -> None:
 ALLOC_PROBE = """
 import gc, sys
 from firmware.gravity_control import GravityConfig, GravityState, grav_step
+from hil_sim.reference_loop import simulate_plant_loop
 cfg, st = GravityConfig(sky_own=1.0), GravityState()
 g = [1 << 20, -(1 << 21), 164000000]
 gi = [1 << 21, -(1 << 20), 164000000]
@@ -136,3 +141,11 @@ def test_step_allocates_nothing() -> None:
 def test_bad_configuration_is_refused(name: str, value: object) -> None:
     with pytest.raises(ValueError, match=f"gravity.{name}"):
         GravityConfig(**{name: value})
+
+
+def test_the_port_holds_the_arm_in_closed_loop() -> None:
+    r = simulate_plant_loop(3, "consensus", np.array([0.0723, -0.175, 0.574]), duration=8.0,
+                            dynamic="fixed")
+    assert r.time_to(1e-3) < 8.0
+    assert r.final_error < 1e-3
+    assert np.all(r.saturated_steps == 0)
