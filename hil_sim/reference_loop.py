@@ -62,6 +62,24 @@ def straight_start(n: int, k0: float = 1e-4, length: float = params.MODULE_LENGT
     return np.tile(np.array([k0, 0.0, length]), (n, 1))
 
 
+def _target_and_formation(target: ArrayLike, strategy: str, p_ref: ArrayLike | None, n: int
+                          ) -> tuple[F64, F64 | None, F64 | None, F64]:
+    """(target (3,) [m], Formation's references p_ref (N, 3) [m] and z_ij = p_ref_i - p_ref_j
+    (N, N, 3), or None for the other strategies, the branch hints (N,)) of a run; ValueError
+    naming a bad target or p_ref."""
+    tgt = np.asarray(target, dtype=np.float64)
+    if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
+        raise ValueError(f"target must be 3 finite values, got {target!r}")
+    if strategy != "formation":
+        return tgt, None, None, np.zeros(n)
+    if p_ref is None:
+        raise ValueError("p_ref must be given for strategy 'formation'")
+    pr = np.asarray(p_ref, dtype=np.float64)
+    if pr.shape != (n, 3):
+        raise ValueError(f"p_ref must have shape ({n}, 3), got {pr.shape}")
+    return tgt, pr, pr[:, None, :] - pr[None, :, :], branch_hints(pr)
+
+
 def simulate_kinematic(
     n: int,
     strategy: str,
@@ -103,19 +121,7 @@ def simulate_kinematic(
     base = cfg if cfg is not None else (
         paper_config(strategy) if law == "paper" else default_config(strategy))
     config = replace(base, strategy=strategy)
-    tgt = np.asarray(target, dtype=np.float64)
-    if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
-        raise ValueError(f"target must be 3 finite values, got {target!r}")
-    z = None
-    hints = np.zeros(n)
-    if strategy == "formation":
-        if p_ref is None:
-            raise ValueError("p_ref must be given for strategy 'formation'")
-        pr = np.asarray(p_ref, dtype=np.float64)
-        if pr.shape != (n, 3):
-            raise ValueError(f"p_ref must have shape ({n}, 3), got {pr.shape}")
-        z = pr[:, None, :] - pr[None, :, :]
-        hints = branch_hints(pr)
+    tgt, pr, z, hints = _target_and_formation(target, strategy, p_ref, n)
     q_cmd = (np.array(q0, dtype=np.float64) if q0 is not None
              else straight_start(n, k0, config.module_length))
     if q_cmd.shape != (n, 3):
@@ -353,17 +359,7 @@ def simulate_plant_loop(
     config = replace(kin_cfg if kin_cfg is not None else replace(
         default_config(strategy), family_frames="flange", coupling=PLANT_COUPLING),
         strategy=strategy)
-    tgt = np.asarray(target, dtype=np.float64)
-    if tgt.shape != (3,) or not np.all(np.isfinite(tgt)):
-        raise ValueError(f"target must be 3 finite values, got {target!r}")
-    z = None
-    hints = np.zeros(n)
-    if strategy == "formation":
-        if p_ref is None:
-            raise ValueError("p_ref must be given for strategy 'formation'")
-        pr = np.asarray(p_ref, dtype=np.float64)
-        z = pr[:, None, :] - pr[None, :, :]
-        hints = branch_hints(pr)
+    tgt, pr, z, hints = _target_and_formation(target, strategy, p_ref, n)
     plant = Plant(PlantConfig(n_modules=n, rod=RodParams(gravity_m_s2=grav),
                               integrator=IntegratorParams(dt_s=plant_dt),
                               sensors=SensorConfig(frames="material"), kernel=plant_kernel))
