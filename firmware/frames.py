@@ -41,7 +41,7 @@ module nearer the base wins arbitration among frames of the same kind):
 ===========  =====================  ========  =====================================
 ID           frame                  sender    cycle
 ===========  =====================  ========  =====================================
-0x010        HostCommand            HOST      100 ms (mode, strategy, graph, N)
+0x010        HostCommand            HOST      100 ms (mode, strategy, graph, N, version)
 0x011        HostTarget             HOST      100 ms (target p_d in {S_0})
 0x020        TrackerPosition        TRACKER   10 ms  (world tip position)
 0x021        TrackerOrientation     TRACKER   10 ms  (world tip quaternion)
@@ -358,6 +358,11 @@ def arm_bus(n_modules: int = DEFAULT_MODULES, fd: bool = False) -> Bus:
                                "broadcast anyway)"),
                   _uint_signal("ModuleCount", 18, 7, "number of modules N the host expects",
                                minimum=1, maximum=MAX_MODULES),
+                  _uint_signal("TopologyVersion", 25, 8,
+                               "topology version, rolling mod 256: the host steps it with "
+                               "each change of N; a module adopts (N, version) once two "
+                               "consecutive commands carry the same new pair",
+                               wraps=True),
                   _uint_signal("CommandCheck", 48, 16,
                                "CRC-16/CCITT-FALSE of the data ID and Mode, Strategy, Graph, "
                                "ModuleCount (one byte each): the command is acted on at once "
@@ -406,16 +411,20 @@ def arm_bus(n_modules: int = DEFAULT_MODULES, fd: bool = False) -> Bus:
                                               (STATE_FAULT, "FAULT")), "module state"),
                 _uint_signal("FaultFlags", 16, 8, "fault bits: " + ", ".join(
                     f"{b}={name}" for b, name, _ in FAULT_BITS)),
-                _uint_signal("StaleNeighbours", 24, 7,
+                _uint_signal("StaleNeighbours", 24, 6,
                              "number of neighbours whose tip data is stale",
                              maximum=MAX_MODULES - 1),
-                _uint_signal("RejectedFrames", 31, 12,
-                             "frames rejected by the receive checks, rolling mod 4096",
+                _uint_signal("RejectedFrames", 30, 11,
+                             "frames rejected by the receive checks, rolling mod 2048",
                              wraps=True),
-                _uint_signal("LostFrames", 43, 12,
-                             "frames lost (counter skips), rolling mod 4096", wraps=True),
-                _uint_signal("LoopOverruns", 55, 9,
-                             "control steps that missed their deadline, rolling mod 512",
+                _uint_signal("LostFrames", 41, 11,
+                             "frames lost (counter skips), rolling mod 2048", wraps=True),
+                _uint_signal("LoopOverruns", 52, 8,
+                             "control steps that missed their deadline, rolling mod 256",
+                             wraps=True),
+                _uint_signal("BootCount", 60, 4,
+                             "power-ons of this module (non-volatile), rolling mod 16: "
+                             "unchanged across a run means the module never restarted",
                              wraps=True),
             ), f"Heartbeat of module {i}."))
     frames = [replace(f, is_fd=fd) for f in frames]

@@ -113,6 +113,7 @@ class NodeConfig:
         feedback: str = "planned",
         resync_after_ms: float = 200.0,
         target_step_max_m: float = commands.TARGET_STEP_MAX_M,
+        boot_count: int = 0,
     ) -> None:
         """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
         the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
@@ -122,13 +123,24 @@ class NodeConfig:
         a sensor fault at least this long resynchronises the command to the measurement when
         samples return (shorter ones resume the plan and keep the integrators: the pressures
         were held meanwhile, so the arm stayed near its plan). target_step_max_m [m]: a new
-        target further than this from the adopted one is rejected (the host ramps)."""
+        target further than this from the adopted one is rejected (the host ramps).
+        boot_count: this power-on's number, as the boot code read and stepped it in
+        non-volatile memory (sent as ModuleStatus.BootCount, mod 16); a topology change keeps
+        it (no restart)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
         _check_positive("kinematic_hz", kinematic_hz)
         _check_positive("resync_after_ms", resync_after_ms)
         _check_positive("target_step_max_m", target_step_max_m)
+        if isinstance(boot_count, bool) or not isinstance(boot_count, int) or boot_count < 0:
+            raise ValueError(f"boot_count: must be an integer >= 0, got {boot_count!r}")
+        self.boot_count = boot_count
+        #: everything but N, for the configuration of another topology (for_modules)
+        self.options = dict(index=index, fd=fd, kinematic_hz=kinematic_hz, agent=agent,
+                            dynamic=dynamic, timeouts_us=timeouts_us, feedback=feedback,
+                            resync_after_ms=resync_after_ms,
+                            target_step_max_m=target_step_max_m, boot_count=boot_count)
         self.resync_after_us = int(resync_after_ms * 1000)
         self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
@@ -143,6 +155,11 @@ class NodeConfig:
         self.timeouts_us = {frames.KIND_MODULE_TIP: tip_timeout, **(timeouts_us or {})}
         self.chord_max_q24 = 2 * self.agent.s_max_q24
         self.reach_q24 = modules * self.agent.s_max_q24  #: no tip is further from the base
+
+    def for_modules(self, modules: int) -> NodeConfig:
+        """This module's configuration in an arm of ``modules`` modules (same index and
+        options): Gamma_i = N - i, the role and the leader's scalings follow N."""
+        return NodeConfig(modules=modules, **self.options)
 
 
 class ModuleNode:
@@ -231,6 +248,14 @@ class ModuleNode:
         self.ref_valid = [0] * n
         self.ref_seq = [0] * n
         self.command_rejected = 0
+        # the topology (HostCommand ModuleCount, TopologyVersion): the adopted version, the
+        # pair seen once (receive context), and the request the kinematic task carries out
+        self.topo_version = 0
+        self.topo_pending = 0
+        self.topo_pending_n = 0
+        self.topo_pending_version = 0
+        self.topo_request = 0
+        self.topo_changes = 0  #: topology changes carried out since boot
 
     # --- receive ---------------------------------------------------------------------------
     def on_arm_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
@@ -247,7 +272,7 @@ class ModuleNode:
 
     def _on_command(self, raw: list[int]) -> None:
         """A valid HostCommand frame: acted on at once if its CommandCheck matches."""
-        if raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], self.arm_rx.slot_id[
+        if raw[7] != command_check(raw[2], raw[3], raw[4], raw[5], self.arm_rx.slot_id[
                 self.slot_command]):
             self.command_rejected += 1
             return
@@ -256,7 +281,21 @@ class ModuleNode:
         self.cmd_strategy = raw[3]
         self.cmd_graph = raw[4]
         self.cmd_seq += 1
-        self.flags_rx = FAULT_CONFIG if raw[5] != self.cfg.modules else 0
+        if raw[6] == self.topo_version:
+            self.topo_pending = 0
+            self.flags_rx = FAULT_CONFIG if raw[5] != self.cfg.modules else 0
+            return
+        # a new topology: carried out once two consecutive commands announce the same pair
+        # (the version is outside CommandCheck; the confirmation guards it instead)
+        self.flags_rx = 0
+        if self.topo_pending and self.topo_pending_n == raw[5] and \
+                self.topo_pending_version == raw[6]:
+            self.topo_pending = 0
+            self.topo_request = 1
+            return
+        self.topo_pending_n = raw[5]
+        self.topo_pending_version = raw[6]
+        self.topo_pending = 1
 
     def _on_target(self, raw: list[int]) -> None:
         """A valid HostTarget frame: confirmed, plausible targets are adopted."""
@@ -421,6 +460,8 @@ class ModuleNode:
 
     def kinematic_task(self, now_us: int) -> None:
         """Kinematic period: measure, send the local tip frame, run the agent."""
+        if self.topo_request:
+            self._change_topology()
         mode = self._take_command()
         measured = self._measure(now_us, self.fx_kin, self.raw_kin)
         j = 0
@@ -481,6 +522,45 @@ class ModuleNode:
             self.state = frames.STATE_HOLD
         else:
             self.state = frames.STATE_STOPPED
+
+    def _change_topology(self) -> None:
+        """Carry out the announced topology (kinematic context, between two periods; this is
+        a reconfiguration, not a control step, and allocates): N, Gamma_i = N - i and the role
+        follow the announced N; the index, the command, the agent's plan and integration
+        remainders, the received data, the tx frames' alive counters and the boot count stay.
+        The integrals are rescaled so that Gamma_i K_I int(e) dt, the load they command,
+        is the same before and after (no pressure step). A module whose index is beyond the
+        announced N is not part of that arm: it raises FAULT_CONFIG and keeps its topology."""
+        self.topo_request = 0
+        n = self.topo_pending_n
+        if self.cfg.index > n:
+            self.flags_rx = FAULT_CONFIG
+            return
+        self.topo_version = self.topo_pending_version
+        if n == self.cfg.modules:
+            return
+        old_cfg = self.cfg
+        cfg = old_cfg.for_modules(n)
+        me = frames.module_node(cfg.index)
+        rx = RxChecker(frames.arm_bus(n, fd=cfg.fd), me, timeouts_us=cfg.timeouts_us)
+        rx.carry_from(self.arm_rx)
+        self.cfg = cfg
+        self.arm_rx = rx
+        self.slot_command = rx.slot_of(frames.KIND_HOST_COMMAND)
+        self.slot_target = rx.slot_of(frames.KIND_HOST_TARGET)
+        self.slot_tracker_pos = rx.slot_of(frames.KIND_TRACKER_POSITION)
+        self.slot_tracker_rot = rx.slot_of(frames.KIND_TRACKER_ORIENTATION)
+        self.slot_tip = [rx.slot_of(frames.KIND_MODULE_TIP, j) for j in range(1, n + 1)]
+        self.slot_ref = [rx.slot_of(frames.KIND_FORMATION_REF, j) for j in range(1, n + 1)]
+        self.agent = _agent_for(self.agent, n)
+        keep = min(n, old_cfg.modules)
+        self.ref_guard = self.ref_guard[:keep] + [guard_state(3) for _ in range(n - keep)]
+        self.ref_q24 = self.ref_q24[:3 * keep] + [0] * (3 * (n - keep))
+        self.ref_valid = self.ref_valid[:keep] + [0] * (n - keep)
+        self.ref_seq = self.ref_seq[:keep] + [0] * (n - keep)
+        _rescale_integrals(self.dyn, old_cfg.dynamic, cfg.dynamic)
+        self.flags_rx = 0
+        self.topo_changes += 1
 
     def _take_target(self) -> int:
         """The adopted target into the agent, consistently; returns target_valid."""
@@ -626,6 +706,7 @@ class ModuleNode:
             self.command_rejected
         raw[6] = self.arm_rx.lost + self.hil_rx.lost
         raw[7] = self.overruns
+        raw[8] = self.cfg.boot_count
         self.tx_status.pack(raw)
         self.arm_port.send(self.tx_status.can_id, self.tx_status.buf, self.tx_status.length)
         self.flags_kin &= ~FAULT_TIP_SATURATED
@@ -635,6 +716,47 @@ class ModuleNode:
     def note_overrun(self) -> None:
         """Called by the runtime when a task started after its deadline."""
         self.overruns += 1
+
+
+#: the agent's fields a topology change carries over as they are (the per-module arrays are
+#: carried module by module; the scratch is rebuilt)
+_AGENT_CARRIED: tuple[str, ...] = (
+    "strategy", "graph", "q_cmd", "q_meas", "tip", "tip_rot", "tip_fresh", "target",
+    "target_fresh", "q_rem", "warm", "warm_count", "seen", "q_star",
+)
+_AGENT_PER_MODULE: tuple[str, ...] = ("nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh")
+
+
+def _agent_for(old: AgentState, modules: int) -> AgentState:
+    """A copy of ``old`` sized for ``modules`` modules: the modules both arms have keep their
+    data, added ones start with none (not fresh)."""
+    st = AgentState(modules)
+    for name in _AGENT_CARRIED:
+        value = getattr(old, name)
+        setattr(st, name, list(value) if isinstance(value, list) else value)
+    for name in _AGENT_PER_MODULE:
+        src = getattr(old, name)
+        dst = getattr(st, name)
+        keep = min(len(src), len(dst))
+        dst[:keep] = src[:keep]
+    return st
+
+
+def _rescale_integrals(st: DynamicState, old: DynamicConfig, new: DynamicConfig) -> None:
+    """int(e) dt per axis scaled by Gamma K_I old / new (rounded), clamped to the new bound, so
+    that the integral load Gamma_i K_I int(e) dt carries across a change of Gamma_i. A module
+    that becomes the leader (Gamma_N = 0) has no integral: its integral load is dropped."""
+    c = 0
+    while c < 3:
+        if new.gamma_ki_q8[c] == 0:
+            st.integral_q30[c] = 0
+        else:
+            num = st.integral_q30[c] * old.gamma_ki_q8[c]
+            den = new.gamma_ki_q8[c]
+            q = (abs(num) + den // 2) // den
+            st.integral_q30[c] = max(-new.integral_limit_q30[c],
+                                     min(new.integral_limit_q30[c], q if num >= 0 else -q))
+        c += 1
 
 
 def _check_positive(name: str, value: float) -> None:

@@ -243,3 +243,22 @@ class RxChecker:
             total += self.counts[k]
             k += 1
         return total
+
+    def carry_from(self, old: RxChecker) -> None:
+        """Take over ``old``'s received data and counters (a run-time topology change, not a
+        receive path: it allocates): every slot of this checker whose CAN ID ``old`` also
+        received keeps its raw values, alive counter, time, validity, losses and sequence;
+        the totals (counts, accepted, lost) carry on. Slots ``old`` did not have start empty."""
+        for slot in range(self.n_slots):
+            src = old.id_action[self.slot_id[slot]]
+            if src < 0 or old.slot_id[src] != self.slot_id[slot]:
+                continue
+            self.raw[slot][:] = old.raw[src]
+            self.slot_time_us[slot] = old.slot_time_us[src]
+            self.slot_counter[slot] = old.slot_counter[src]
+            self.slot_valid[slot] = old.slot_valid[src]
+            self.slot_lost[slot] = old.slot_lost[src]
+            self.slot_seq[slot] = old.slot_seq[src]
+        self.counts[:] = old.counts
+        self.accepted = old.accepted
+        self.lost = old.lost

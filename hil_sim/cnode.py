@@ -45,7 +45,15 @@ ELSEWHERE: dict[str, str] = {
     "slot_pose_pos": "const node_slots", "slot_pose_rot": "const node_slots",
     "slot_gravity": "const node_slots", "ref_guard": "ref_adopted, ref_pending, ref_valid, "
     "ref_pending_flag", "ref_q24": "ref_adopted",
-    "pose_measured_us": "pose_measured_valid, pose_measured_us (0 while the Python's is -1)"}
+    "pose_measured_us": "pose_measured_valid, pose_measured_us (0 while the Python's is -1)",
+    # the run-time topology change (ModuleNode._change_topology) is the Python firmware's
+    # only, so far: the C node keeps the N it was built for and ignores TopologyVersion
+    "topo_version": "nowhere yet (Python-only topology change)",
+    "topo_pending": "nowhere yet (Python-only topology change)",
+    "topo_pending_n": "nowhere yet (Python-only topology change)",
+    "topo_pending_version": "nowhere yet (Python-only topology change)",
+    "topo_request": "nowhere yet (Python-only topology change)",
+    "topo_changes": "nowhere yet (Python-only topology change)"}
 #: the transmitted frames (their lengths are their const codecs')
 TX_FRAMES = ("tx_tip", "tx_status", "tx_pressure")
 

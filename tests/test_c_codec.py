@@ -37,6 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = int(os.environ.get("SOFTARM_C_SAMPLES", "10000"))
 #: rounds of the sanitizer driver's stream checked against the Python
 STREAM_ROUNDS = max(2000, SAMPLES // 2)
+#: firmware/c/codec.h's CODEC_SIGNALS_MAX: the random stream's signals per frame and values
+#: per fill, as tests/c/sanitize_codec.c draws them
+SIGNALS_MAX = max(len(f.signals) for f in frames.arm_bus(frames.MAX_MODULES).frames)
 I32_MIN = -(1 << 31)
 I32_MAX = (1 << 31) - 1
 U32 = 0xFFFFFFFF
@@ -475,7 +478,7 @@ def random_codec(g: Stream, can_id: int) -> FrameCodec:
              "wraps": [0, 0], "shift": [0, 0], "fw_frac_bits": [0, 0], "raw_min": [0, 0],
              "raw_max": [255, 14]}
     pos = 12
-    while len(table["start"]) < 8 and pos < 8 * fc.length:
+    while len(table["start"]) < SIGNALS_MAX and pos < 8 * fc.length:
         room = 8 * fc.length - pos
         if room >= 32 and g.u64() % 4 == 0:
             size, signed, is_float, wraps, shift = 32, 1, 1, 0, 0
@@ -521,11 +524,11 @@ def codec_stream_checksum(rounds: int) -> int:
         bits = g.u64() & U32
         total += codec.f32_to_fixed(bits, g.u64() % 64 - 16)
         fc = random_codec(g, g.u64() % 0x800)
-        fx = g.values(8)
+        fx = g.values(SIGNALS_MAX)
         counter = g.u64() % 16
         buf = bytearray([0xA5] * fc.length)
         total += fc.encode(fx, buf, counter) + sum(buf) + 0xA5 * (16 - fc.length)
-        raw = g.values(8)
+        raw = g.values(SIGNALS_MAX)
         buf = bytearray([0xA5] * fc.length)
         total += fc.pack(raw, buf, counter) + sum(buf) + 0xA5 * (16 - fc.length)
         for data in (bytes(g.u64() & 0xFF for _ in range(16)), bytes(buf)):
@@ -539,7 +542,8 @@ def codec_stream_checksum(rounds: int) -> int:
         tx.buf = bytearray(fc.length)
         tx.counter = g.u64() % 15
         for _ in range(4):
-            total += tx.encode(g.values(8)) + tx.pack(g.values(8)) + sum(tx.buf) + tx.counter
+            total += tx.encode(g.values(SIGNALS_MAX)) + tx.pack(g.values(SIGNALS_MAX)) + \
+                sum(tx.buf) + tx.counter
     return total & U64
 
 

@@ -44,7 +44,7 @@ def send_command(node: ModuleNode, tx: TxFrame, mode: int, strategy: int = 0,
     """One HostCommand frame; ``check`` None: the CommandCheck of these values."""
     raw = [0] * tx.codec.n_signals
     raw[2:6] = [mode, strategy, graph, modules]
-    raw[6] = e2e.command_check(mode, strategy, graph, modules, tx.can_id) if check is None \
+    raw[7] = e2e.command_check(mode, strategy, graph, modules, tx.can_id) if check is None \
         else check
     tx.pack(raw)
     return node.on_arm_frame(tx.can_id, tx.length, tx.buf, 0)

@@ -28,7 +28,9 @@ INIT_ONLY = {
     "dynamic_control": {"_integral_bound_q30", "_check_positive", "_check_positive_int"},
     "agent": {"_check_positive"},
     "e2e": {"_build_table"},
-    "node": {"_check_positive"},
+    # a run-time topology change reconfigures the node between two kinematic periods (sized
+    # by NODE_N_MAX on an MCU); no control step calls it
+    "node": {"_check_positive", "_change_topology"},
     "command_guard": {"guard_state"},
     "addressing": {"addr_state"},
 }

@@ -124,11 +124,11 @@ def test_round_half_up_and_saturation_never_wraps() -> None:
     assert out[2:] == [65535, -65536, 65535]
     status = next(f for f in frames.arm_bus(3).frames if f.name == "ModuleStatus_01")
     fs = FrameCodec(status)
-    raw = [0, 0, frames.STATE_RUNNING, 0x81, 70, 4097, 4095 + 3, 515]
+    raw = [0, 0, frames.STATE_RUNNING, 0x81, 70, 2049, 2047 + 3, 259, 17]
     assert fs.pack(raw, buf, 2) == 1  # StaleNeighbours 70 > 63 saturates
     back = [0] * len(raw)
     fs.unpack(buf, back)
-    assert back[2:] == [frames.STATE_RUNNING, 0x81, 63, 1, 2, 3]  # rolling counters wrap
+    assert back[2:] == [frames.STATE_RUNNING, 0x81, 63, 1, 2, 3, 1]  # rolling counters wrap
 
 
 def test_pressure_and_quaternion_conversions() -> None:

@@ -159,12 +159,12 @@ def test_wrong_sender_never_reaches_the_consumer() -> None:
     stranger.encode([0, 0, 1000, 2000, 3000])
     assert rx.receive(stranger.can_id, 8, stranger.buf, 0) == REJ_WRONG_SENDER
     status = TxFrame(next(f for f in frames.arm_bus(3).frames if f.name == "ModuleStatus_03"))
-    status.pack([0, 0, 1, 0, 0, 0, 0, 0])
+    status.pack([0, 0, 1, 0, 0, 0, 0, 0, 0])
     assert rx.receive(status.can_id, 8, status.buf, 0) == REJ_WRONG_SENDER
     assert rx.counts[-REJ_WRONG_SENDER] == 3 and rx.accepted == 0 and not any(rx.slot_valid)
     other_status = TxFrame(next(f for f in frames.arm_bus(3).frames
                                 if f.name == "ModuleStatus_01"))
-    other_status.pack([0, 0, 1, 0, 0, 0, 0, 0])
+    other_status.pack([0, 0, 1, 0, 0, 0, 0, 0, 0])
     assert rx.receive(other_status.can_id, 8, other_status.buf, 0) == IGNORED
     assert rx.counts[0] == 1 and rx.rejected() == 3
 
@@ -231,7 +231,7 @@ def test_dlc_crc_range_rejections() -> None:
     check = e2e.command_check(commands.MODE_START, commands.STRATEGY_FORMATION,
                               commands.GRAPH_PATH, N, cmd.can_id)
     cmd.pack([0, 0, commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N,
-              check])
+              0, check])
     good = bytes(cmd.buf)
     assert rx.receive(cmd.can_id, 7, good[:7], 0) == REJ_DLC
     assert rx.receive(cmd.can_id, 8, good[:7], 0) == REJ_DLC  # buffer shorter than the DLC
@@ -248,7 +248,7 @@ def test_dlc_crc_range_rejections() -> None:
     assert rx.receive(cmd.can_id, 8, good, 0) == frames.KIND_HOST_COMMAND
     raw = rx.raw[rx.last_slot]
     assert raw[2:] == [commands.MODE_START, commands.STRATEGY_FORMATION, commands.GRAPH_PATH, N,
-                       check]
+                       0, check]
     assert [rx.counts[-c] for c in (REJ_DLC, REJ_CRC, REJ_RANGE)] == [2, 1, 2]
 
 

@@ -120,7 +120,7 @@ def _modules_up(log: Path, modules: int) -> bool:
         return False
     codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(modules).frames
               if f.kind == frames.KIND_MODULE_STATUS}
-    raw = [0] * 8
+    raw = [0] * 9  # ModuleStatus: E2E header and 7 signals
     up = set()
     for line in log.read_text(errors="replace").splitlines():  # "(t) can0 ID#DATA R"
         fields = line.split()

@@ -141,7 +141,7 @@ def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
     scale, t0 = runtime["time_scale"], runtime["t0_unix"]
     codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(3).frames
               if f.kind == frames.KIND_MODULE_STATUS}
-    raw = [0] * 8
+    raw = [0] * 9  # ModuleStatus: E2E header and 7 signals
     rows = []
     for msg in can.LogReader(str(out / "arm.log")):
         if msg.arbitration_id in codecs:

@@ -40,7 +40,7 @@
 
 #include <stdint.h>
 
-#define CODEC_SIGNALS_MAX 8 /* signals of one frame, E2E header included (ModuleStatus) */
+#define CODEC_SIGNALS_MAX 9 /* signals of one frame, E2E header included (ModuleStatus) */
 #define CODEC_BYTES_MAX 16  /* bytes of one frame (the FD tip frame; classic frames are 8) */
 #define CODEC_HEADER_SIGNALS 2 /* Crc and Counter */
 #define F32_SIGN 0x80000000u

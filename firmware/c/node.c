@@ -27,7 +27,7 @@ static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
 static NODE_NOINLINE void on_command(struct module_node *node, const int32_t *raw)
 {
     int32_t can_id = rx_checker_slot_id(&node->arm_rx, node->slots->slot_command);
-    if (raw[6] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
+    if (raw[7] != command_check(raw[2], raw[3], raw[4], raw[5], can_id)) {
         node->command_rejected += 1u;
         return;
     }
@@ -576,6 +576,7 @@ void node_status_task(struct module_node *node, uint32_t now_us)
                        node->sensor_rejected + node->command_rejected);
     raw[6] = (int32_t)(node->arm_rx.lost + node->hil_rx.lost);
     raw[7] = (int32_t)node->overruns;
+    raw[8] = node->cfg->boot_count;
     (void)tx_frame_pack(&node->tx_status, raw);
     send(&node->arm_port, &node->tx_status);
     node->flags_kin &= ~FAULT_TIP_SATURATED;

@@ -58,7 +58,7 @@
 #include "rx_check.h"
 
 #define NODE_N_MAX 64 /* modules of an arm */
-#define NODE_FX_MAX 8 /* signals of the longest frame */
+#define NODE_FX_MAX 9 /* signals of the longest frame (ModuleStatus) */
 #define NODE_GUARD_VALUES 3 /* values of a guarded frame (target, reference tip) */
 #define NODE_GUARD_STATE 8 /* 2 * NODE_GUARD_VALUES + 2 (firmware/command_guard.py) */
 #define NODE_REF_BYTES 8 /* a FormationRef frame (classic on either bus profile) */
@@ -84,6 +84,7 @@ struct node_config {
     int32_t fd;
     int64_t chord_max_q24; /* 2 s_max: beyond int32 under the paper law's safety box */
     int64_t reach_q24; /* N s_max: likewise */
+    int32_t boot_count; /* power-ons, from non-volatile memory (ModuleStatus.BootCount) */
 };
 
 /* const: the node's receive slots (ModuleNode's slot_* attributes; -1: not received) */

@@ -176,7 +176,7 @@ class StatusMonitor:
         bus = frames.arm_bus(modules)
         self.codecs = {f.can_id: (f.module, FrameCodec(f)) for f in bus.frames
                        if f.kind == frames.KIND_MODULE_STATUS}
-        self.raw = [0] * 8
+        self.raw = [0] * max(codec.n_signals for _, codec in self.codecs.values())
         self.seen: dict[int, int] = {}
         self.records: list[tuple[float, int, int, int, int]] = []  # t, module, state, flags, stale
 

@@ -42,6 +42,28 @@ class HostCommander:
         self.goal = np.zeros(3)  # the target set_target asked for [m]
         self.sent = 0  # frames sent with the current self.target (0: none sent yet)
         self.p_ref: np.ndarray | None = None
+        self.fd = fd
+        self.topology_version = 0  # HostCommand.TopologyVersion, stepped by set_modules
+
+    def set_modules(self, modules: int, p_ref: np.ndarray | None = None) -> None:
+        """Announce a new topology: N = ``modules`` (1..frames.MAX_MODULES) with the next
+        topology version (mod 256), and the formation references for it (``p_ref`` (N, 3)
+        [m], required if references were being sent). The command and target frames carry on
+        (their alive counters too); the reference frames of kept modules as well."""
+        if isinstance(modules, bool) or not isinstance(modules, int) or \
+                not 1 <= modules <= frames.MAX_MODULES:
+            raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
+                             f"got {modules!r}")
+        if self.p_ref is not None and p_ref is None:
+            raise ValueError(f"p_ref: a formation needs references for {modules} modules")
+        bus = frames.arm_bus(modules, fd=self.fd)
+        kept = self.ref_frames[:modules]
+        self.ref_frames = kept + [frame_by_name(bus, f"FormationRef_{i:02d}")
+                                  for i in range(len(kept) + 1, modules + 1)]
+        self.modules = modules
+        self.topology_version = (self.topology_version + 1) & 0xFF
+        if p_ref is not None:
+            self.set_references(p_ref)
 
     def set(self, *, mode: str | None = None, strategy: str | None = None,
             graph: str | None = None) -> None:
@@ -74,8 +96,8 @@ class HostCommander:
         """Pack every host frame of one 100 ms cycle (command, target, references)."""
         self._ramp()
         raw = [0] * self.command.codec.n_signals
-        raw[2:6] = [self.mode, self.strategy, self.graph, self.modules]
-        raw[6] = e2e.command_check(self.mode, self.strategy, self.graph, self.modules,
+        raw[2:7] = [self.mode, self.strategy, self.graph, self.modules, self.topology_version]
+        raw[7] = e2e.command_check(self.mode, self.strategy, self.graph, self.modules,
                                    self.command.can_id)
         self.command.pack(raw)
         fx = [0] * 5
