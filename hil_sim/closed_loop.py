@@ -9,6 +9,16 @@ global time; the tip tracker (host/nodes/tracker.py) and the host commander
 nodes on the arm bus; faults from one seeded plan (hil_sim/faults.py); a tap that logs the
 arm bus. Everything is driven by one Scheduler (hil_sim/scheduler.py), so a run is a pure
 function of its configuration and seed.
+
+Topology events (``LoopConfig.events``, Python firmware): ``add_module`` bolts a new module
+(a new serial) onto the tip (the plant by Plant.resized, the new node, its ports and tasks,
+the plant's channel end), ``remove_module`` takes the tip module off (its node powered off
+for good, the plant shrunk), ``replace_module`` swaps module ``module`` for a new one (a new
+serial) that boots into the same place; the host then announces the new N with the next
+topology version (HostCommander.set_modules) and every running module re-forms without a
+restart (firmware/node.py, _change_topology). The tracker measures whichever module is the
+tip, and the tip error is the arm's as it is. Each module keeps a boot count per serial (its
+non-volatile memory), sent in its status frame.
 """
 
 from __future__ import annotations
@@ -46,6 +56,26 @@ MS = 1_000_000  # ns
 FAULTY_SENSORS: tuple[str, ...] = ("tip_position",)
 #: the loop's two channels (a fault's ``channel``)
 CHANNELS: tuple[str, ...] = ("arm", "hil")
+#: the topology events of a run (TopologyEvent.kind)
+EVENT_KINDS: tuple[str, ...] = ("add_module", "remove_module", "replace_module")
+#: the serial number of the first module; module i of the initial arm has SERIAL_BASE + i,
+#: each module added or swapped in later the next unused one
+SERIAL_BASE: int = 0x1000
+#: the pressure-step window after each event [s] (LoopResult.event_pressure_step_kpa)
+EVENT_WINDOW_S: float = 2.0
+
+
+@dataclass
+class TopologyEvent:
+    """At ``t_s`` [s]: a module added at the tip, the tip module removed, or module
+    ``module`` (1..N-1) replaced by a new one, off the bus for ``swap_s`` [s]; ``p_ref``: the
+    formation's reference local tips (N', 3) [m] for the arm after the event (Formation)."""
+
+    kind: str
+    t_s: float
+    module: int | None = None
+    swap_s: float = 0.5
+    p_ref: np.ndarray | None = None
 
 
 @dataclass
@@ -87,6 +117,8 @@ class LoopConfig:
     #: what steps the plant's physics: "numpy" (the reference) or "c" (host/plant/kernel_c/;
     #: where it cannot be built the plant falls back to numpy with a notice, CI=true fails)
     plant_kernel: str = "numpy"
+    #: topology events in time order (TopologyEvent; Python firmware only)
+    events: list[TopologyEvent] = field(default_factory=list)
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -133,6 +165,48 @@ class LoopConfig:
                              f"got {self.jitter_ms!r}")
         if self.gravity not in ("hanging", "upright", "none"):
             raise ValueError(f"gravity: must be hanging, upright or none, got {self.gravity!r}")
+        self._check_events()
+
+    def _check_events(self) -> None:
+        """ValueError naming the first bad event (events[k].field)."""
+        if self.events and self.firmware != "python":
+            raise ValueError(f"firmware: topology events need the Python firmware (the C "
+                             f"node has no run-time topology change yet), got "
+                             f"{self.firmware!r}")
+        n = self.modules
+        last = 0.0
+        for k, ev in enumerate(self.events):
+            at = f"events[{k}]"
+            if ev.kind not in EVENT_KINDS:
+                raise ValueError(f"{at}.kind: must be one of {', '.join(EVENT_KINDS)}, "
+                                 f"got {ev.kind!r}")
+            if not (isinstance(ev.t_s, (int, float)) and math.isfinite(ev.t_s)
+                    and last <= ev.t_s < self.duration_s):
+                raise ValueError(f"{at}.t_s: must be in [{last:g}, {self.duration_s:g}) s "
+                                 f"(events in time order, within the run), got {ev.t_s!r}")
+            last = ev.t_s
+            if ev.kind == "add_module":
+                n += 1
+            elif ev.kind == "remove_module":
+                n -= 1
+            if not 2 <= n <= frames.MAX_MODULES:
+                raise ValueError(f"{at}.kind: {ev.kind} leaves {n} modules (2.."
+                                 f"{frames.MAX_MODULES} needed)")
+            if ev.kind == "replace_module":
+                if isinstance(ev.module, bool) or not isinstance(ev.module, int) or \
+                        not 1 <= ev.module < n:
+                    raise ValueError(f"{at}.module: must be a module 1..{n - 1} (the tip is "
+                                     f"removed or added instead), got {ev.module!r}")
+                if not (isinstance(ev.swap_s, (int, float)) and 0 < ev.swap_s < 10):
+                    raise ValueError(f"{at}.swap_s: must be in (0, 10) s, got {ev.swap_s!r}")
+            elif ev.module is not None:
+                raise ValueError(f"{at}.module: only replace_module names a module (the "
+                                 f"tip is added or removed), got {ev.module!r}")
+            if self.strategy == "formation" and ev.kind != "replace_module":
+                p = None if ev.p_ref is None else np.asarray(ev.p_ref, dtype=float)
+                if p is None or p.shape != (n, 3) or not np.all(np.isfinite(p)):
+                    raise ValueError(f"{at}.p_ref: a formation needs {n} reference local "
+                                     f"tips (x, y, z [m]) for the arm after the event")
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -164,6 +238,12 @@ class LoopResult:
     wall_s: float
     start_time_s: float
     plant_kernel: str = "numpy"  # the kernel that stepped the plant (numpy if "c" fell back)
+    modules: np.ndarray | None = None  # (T,) modules of the arm at each record
+    #: (t_s, kind, modules after) of each topology event
+    events: list[tuple[float, str, int]] = field(default_factory=list)
+    #: largest commanded chamber pressure step between two consecutive dynamic periods [kPa]
+    #: of any module both before and after, within EVENT_WINDOW_S of each event
+    event_pressure_step_kpa: list[float] = field(default_factory=list)
 
     @property
     def final_error(self) -> float:
@@ -185,9 +265,11 @@ class ModuleSlot:
     """One module's hardware: its firmware (replaced on restart), clock node and ports."""
 
     def __init__(self, loop: ClosedLoop, index: int, sim_node, arm_port: SimNodeBus,
-                 hil_port: SimNodeBus) -> None:
+                 hil_port: SimNodeBus, serial: int) -> None:
         self.loop = loop
         self.index = index
+        self.serial = serial
+        self.tasks: list = []  # its scheduled tasks (cancelled when the module is removed)
         self.sim_node = sim_node
         self.arm = BusTxPort(arm_port, loop.config.fd)
         self.hil_port = hil_port
@@ -195,12 +277,16 @@ class ModuleSlot:
         self.firmware = self.boot()
 
     def boot(self) -> ModuleNode:
-        """Power-on: fresh RAM, fresh state (a restarted node resynchronises from sensors)."""
+        """Power-on: fresh RAM, fresh state (a restarted node resynchronises from sensors), the
+        arm's N as it is now, and the boot count of its serial stepped (non-volatile)."""
         cfg = self.loop.config
-        node_cfg = NodeConfig(modules=cfg.modules, index=self.index, fd=cfg.fd,
+        boots = self.loop.boot_counts
+        boots[self.serial] = boots.get(self.serial, 0) + 1
+        node_cfg = NodeConfig(modules=self.loop.modules, index=self.index, fd=cfg.fd,
                               kinematic_hz=1000.0 / cfg.kinematic_period_ms,
                               agent=dict(cfg.agent, law=cfg.law),
-                              dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms))
+                              dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms),
+                              boot_count=boots[self.serial])
         return make_node(cfg.firmware, node_cfg, self.arm, self.hil)
 
     def on_arm(self, msg: can.Message) -> None:
@@ -237,6 +323,13 @@ class ClosedLoop:
         self.config = config
         self.hil_link: HilLink | None = None
         self._direct_hil = direct_hil
+        self.modules = config.modules  #: N of the arm as it is now
+        self.boot_counts: dict[int, int] = {}  #: serial -> power-ons (each module's NVM)
+        self._next_serial = SERIAL_BASE + config.modules + 1
+        self._events: list[tuple[float, str, int]] = []
+        self._event_steps: list[float] = []
+        self._event_until_s = -1.0  # the current event's pressure-step window ends then
+        self._last_cmd_pa: np.ndarray | None = None
         cfg = config
         self.sched = Scheduler()
         fault_list = [*cfg.faults, *loss_and_latency(cfg.loss, cfg.latency_ms, cfg.jitter_ms)]
@@ -255,25 +348,17 @@ class ClosedLoop:
         n = cfg.modules
         rng = np.random.default_rng(cfg.seed)
         self.slots: list[ModuleSlot] = []
+        self._rng = rng
         for i in range(1, n + 1):
-            clock = NodeClock(offset_s=float(rng.uniform(0.0, 2e-3)),
-                              drift_ppm=float(rng.uniform(-1.0, 1.0)) * cfg.clock_drift_ppm,
-                              jitter_s=cfg.clock_jitter_us * 1e-6, seed=cfg.seed * 1000 + i)
-            sim_node = self.sched.add_node(frames.module_node(i), clock)
-            arm_port = self.arm.attach(sim_node, rx_callback=self._arm_receiver(i))
-            hil_ids = (frames.ID_BASE_HIL_TIP_POSITION + i, frames.ID_BASE_HIL_TIP_ORIENTATION + i,
-                       frames.ID_BASE_HIL_GRAVITY + i)
-            hil_port = self.hil.attach(sim_node, accept_ids=hil_ids,
-                                       data_callback=self._hil_receiver(i))
-            slot = ModuleSlot(self, i, sim_node, arm_port, hil_port)
-            sim_node.on_up.append(slot.restart)
-            self.slots.append(slot)
+            self.slots.append(self._new_slot(i, SERIAL_BASE + i))
         # with the C firmware, the plant's end of the HIL channel runs in C too (the same
         # frames bit for bit: tests/test_cplant_io.py)
         self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" else PlantIO(n)
         plant_node = self.sched.add_node(frames.PLANT)
+        # modules added at run time send on IDs above N's (PlantIO checks the arm's N)
+        top = frames.MAX_MODULES if cfg.events else n
         self.plant_hil = self.hil.attach(
-            plant_node, accept_ids=[frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, n + 1)],
+            plant_node, accept_ids=[frames.ID_BASE_HIL_PRESSURE_CMD + i for i in range(1, top + 1)],
             data_callback=self._on_pressure)
         self.tracker = TipTracker(n, fd=cfg.fd)
         self.tracker_port = BusTxPort(self.arm.attach(self.sched.add_node(frames.TRACKER)), cfg.fd)
@@ -291,6 +376,96 @@ class ClosedLoop:
             self.hil_link = HilLink.build(self.hil, self.plant_hil, self.plant_io, self.slots,
                                           [slot.hil_port for slot in self.slots],
                                           self.plant_io.ffi)
+
+    def _new_slot(self, i: int, serial: int) -> ModuleSlot:
+        """Module i's hardware (clock, ports) on both buses, its firmware booted."""
+        cfg = self.config
+        rng = self._rng
+        clock = NodeClock(offset_s=float(rng.uniform(0.0, 2e-3)),
+                          drift_ppm=float(rng.uniform(-1.0, 1.0)) * cfg.clock_drift_ppm,
+                          jitter_s=cfg.clock_jitter_us * 1e-6, seed=cfg.seed * 1000 + i)
+        sim_node = self.sched.add_node(frames.module_node(i), clock)
+        arm_port = self.arm.attach(sim_node, rx_callback=self._arm_receiver(i))
+        hil_ids = (frames.ID_BASE_HIL_TIP_POSITION + i, frames.ID_BASE_HIL_TIP_ORIENTATION + i,
+                   frames.ID_BASE_HIL_GRAVITY + i)
+        hil_port = self.hil.attach(sim_node, accept_ids=hil_ids,
+                                   data_callback=self._hil_receiver(i))
+        slot = ModuleSlot(self, i, sim_node, arm_port, hil_port, serial)
+        sim_node.on_up.append(slot.restart)
+        return slot
+
+    def _schedule(self, slot: ModuleSlot) -> None:
+        """The module's dynamic, kinematic and status tasks on its own clock."""
+        cfg = self.config
+        sched = self.sched
+        node = slot.sim_node
+        link = self.hil_link
+        dynamic = slot.dynamic if link is None else link.dynamic_runner(slot.index)
+        slot.tasks = [
+            sched.every(cfg.dynamic_period_ms * MS, dynamic, node=node, phase_ns=0),
+            sched.every(cfg.kinematic_period_ms * MS, slot.kinematic, node=node,
+                        phase_ns=MS // 2),
+            sched.every(cfg.status_period_ms * MS, slot.status, node=node, phase_ns=MS // 4),
+        ]
+
+    # --- topology events -------------------------------------------------------------------
+    def _event(self, ev: TopologyEvent) -> None:
+        """Carry out one topology event now (module docstring)."""
+        if ev.kind == "replace_module":
+            slot = self.slots[ev.module - 1]
+            slot.sim_node.set_down()
+            self.sched.after(int(round(ev.swap_s * NS_PER_S)), self._swap_in, slot)
+            self._note_event(ev.kind)
+            return
+        if ev.kind == "add_module":
+            n = self.modules + 1
+            self._resize_plant(n)
+            self.modules = n
+            slot = self._new_slot(n, self._take_serial())
+            self.slots.append(slot)
+            self._schedule(slot)
+        else:
+            n = self.modules - 1
+            slot = self.slots.pop()
+            for task in slot.tasks:
+                task.cancel()
+            slot.sim_node.set_down()
+            self._resize_plant(n)
+            self.modules = n
+        self.commander.set_modules(n, ev.p_ref)
+        self._note_event(ev.kind)
+
+    def _swap_in(self, slot: ModuleSlot) -> None:
+        """The new module of a replace_module event powers on in the old one's place."""
+        slot.serial = self._take_serial()
+        slot.sim_node.set_up()
+
+    def _take_serial(self) -> int:
+        serial = self._next_serial
+        self._next_serial += 1
+        return serial
+
+    def _resize_plant(self, n: int) -> None:
+        """The plant and its channel end for n modules, state carried (Plant.resized)."""
+        self.plant, self.readings = self.plant.resized(n)
+        self.plant_io = self.plant_io.resized(n)
+        self._last_cmd_pa = None  # another arm: the step is measured from the next period on
+
+    def _note_event(self, kind: str) -> None:
+        self._events.append((self.sched.now_s, kind, self.modules))
+        self._event_steps.append(0.0)
+        self._event_until_s = self.sched.now_s + EVENT_WINDOW_S
+
+    def _track_pressure_step(self) -> None:
+        """The largest step of the commanded pressures of the modules of both the arm before
+        and after, within EVENT_WINDOW_S of the last event."""
+        cmd = self.plant_io.pressure_cmd_pa
+        prev = self._last_cmd_pa
+        if prev is not None:
+            rows = min(len(prev), len(cmd))
+            step = float(np.max(np.abs(cmd[:rows] - prev[:rows]))) / 1e3
+            self._event_steps[-1] = max(self._event_steps[-1], step)
+        self._last_cmd_pa = cmd.copy()
 
     def _plant_config(self) -> PlantConfig:
         from host.plant.rod import HANGING, UPRIGHT, RodParams
@@ -312,6 +487,8 @@ class ClosedLoop:
         self.plant_io.on_frame(can_id, dlc, data, self.sched.now // 1000)
 
     def _plant_step(self) -> None:
+        if self.sched.now_s <= self._event_until_s:
+            self._track_pressure_step()
         self.readings = self.plant.step(self.plant_io.pressure_cmd_pa)
         r = self.readings
         if self.hil_link is not None:
@@ -329,7 +506,7 @@ class ClosedLoop:
     def _apply_sensor_faults(self, r):
         t = self.sched.now_s
         pos = r.module_pos.copy()
-        for i in range(self.config.modules):
+        for i in range(self.modules):
             pos[i] = np.asarray(self.sensor_filter.apply(t, i + 1, FAULTY_SENSORS[0], pos[i]))
         return _replace_pos(r, pos)
 
@@ -356,19 +533,26 @@ class ClosedLoop:
         self._records.append((self.sched.now_s, err, gt.cc.copy(), np.array(q_cmd),
                               self.plant.pressures_Pa / 1e3, states, stale))
 
+    def _padded(self, k: int, dtype: type = float) -> np.ndarray:
+        """Field k of every record, stacked with the module axis padded to the largest N of
+        the run (NaN, or -1 for integer fields) where the arm had fewer modules."""
+        rows = [np.asarray(r[k]) for r in self._records]
+        width = max(len(r) for r in rows)
+        fill = np.nan if dtype is float else -1
+        out = np.full((len(rows), width) + rows[0].shape[1:], fill, dtype=dtype)
+        for t, r in enumerate(rows):
+            out[t, :len(r)] = r
+        return out
+
     # --- run -------------------------------------------------------------------------------
     def run(self, progress: Callable[[float, float], None] | None = None) -> LoopResult:
         """Run for duration_s; progress(t_s, tip_error_m) is called every simulated 0.5 s."""
         cfg = self.config
         sched = self.sched
-        link = self.hil_link
         for slot in self.slots:
-            node = slot.sim_node
-            dynamic = slot.dynamic if link is None else link.dynamic_runner(slot.index)
-            sched.every(cfg.dynamic_period_ms * MS, dynamic, node=node, phase_ns=0)
-            sched.every(cfg.kinematic_period_ms * MS, slot.kinematic, node=node,
-                        phase_ns=MS // 2)
-            sched.every(cfg.status_period_ms * MS, slot.status, node=node, phase_ns=MS // 4)
+            self._schedule(slot)
+        for ev in cfg.events:
+            sched.at(int(round(ev.t_s * NS_PER_S)), self._event, ev)
         sched.every(cfg.plant_dt_ms * MS, self._plant_step)
         sched.every(cfg.tracker_period_ms * MS, self._tracker, phase_ns=MS // 3)
         sched.every(cfg.host_period_ms * MS, self._host)
@@ -403,15 +587,23 @@ class ClosedLoop:
                 "accepted": s.firmware.arm_rx.accepted, "lost": s.firmware.arm_rx.lost,
                 "ignored": counts[0], "rejected": s.firmware.arm_rx.rejected(),
                 "sensor_rejected": s.firmware.sensor_rejected}
+        if self._events:  # the module axis padded to the largest N of the run
+            q, q_cmd, p = (self._padded(k) for k in (2, 3, 4))
+            states, stale = (self._padded(k, int) for k in (5, 6))
+        else:
+            q, q_cmd = np.array([r[2] for r in rec]), np.array([r[3] for r in rec])
+            p, states = np.array([r[4] for r in rec]), np.array([r[5] for r in rec])
+            stale = np.array([r[6] for r in rec])
         return LoopResult(
             config=self.config,
             t=np.array([r[0] for r in rec]), tip_error=np.array([r[1] for r in rec]),
-            q=np.array([r[2] for r in rec]), q_cmd=np.array([r[3] for r in rec]),
-            pressures_kpa=np.array([r[4] for r in rec]), states=np.array([r[5] for r in rec]),
-            stale=np.array([r[6] for r in rec]), backbone=gt.backbone, frame_pos=gt.frame_pos,
+            q=q, q_cmd=q_cmd, pressures_kpa=p, states=states,
+            stale=stale, backbone=gt.backbone, frame_pos=gt.frame_pos,
             tip=gt.frame_pos[-1], arm_stats=arm_stats, node_stats=node_stats,
             rx_counts=rx_counts, wall_s=wall, start_time_s=self.config.start_delay_s,
-            plant_kernel=self.plant.kernel)
+            plant_kernel=self.plant.kernel,
+            modules=np.array([len(r[5]) for r in rec]), events=list(self._events),
+            event_pressure_step_kpa=list(self._event_steps))
 
 
 def frame_message(frame) -> can.Message:

@@ -6,7 +6,12 @@ target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods
 seed = K to draw a feasible reference shape for the target), optional [agent] and [dynamic]
 tables (firmware gains, passed to firmware.agent.AgentConfig /
 firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
-e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}).
+e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}), and [[events]]
+entries, the arm's topology events in time order (hil_sim.closed_loop.TopologyEvent; Python
+firmware): {type = "add_module", t_s = 20.0}, {type = "remove_module", t_s = 40.0},
+{type = "replace_module", t_s = 30.0, module = 2, swap_s = 0.5}; a Formation's add or remove
+also gives the references of the arm after it, p_ref = [[x, y, z], ...] or seed = K (drawn
+feasible for the target, as [formation] seed).
 """
 
 from __future__ import annotations
@@ -18,13 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from hil_sim.closed_loop import LoopConfig
+from hil_sim.closed_loop import EVENT_KINDS, LoopConfig, TopologyEvent
 from hil_sim.faults import FaultPlan
 from hil_sim.run_schema import MAX_SEED, check_faults, check_reachable, check_run
 
 _RUN_FIELDS = {f.name for f in dataclasses.fields(LoopConfig)} - {
-    "p_ref", "faults", "agent", "dynamic", "sensors"}
-_TABLES = {"run", "formation", "agent", "dynamic", "faults", "description"}
+    "p_ref", "faults", "agent", "dynamic", "sensors", "events"}
+_TABLES = {"run", "formation", "agent", "dynamic", "faults", "events", "description"}
+_EVENT_FIELDS = {"type", "t_s", "module", "swap_s", "p_ref", "seed"}
 
 
 def load_scenario(path: str | Path) -> tuple[LoopConfig, dict[str, Any]]:
@@ -99,9 +105,50 @@ def config_from_tables(data: dict[str, Any], name: str = "scenario",
     check_reachable(run, source)
     if cfg.strategy == "formation":
         cfg.p_ref = _formation_reference(data.get("formation", {}), cfg, name, source)
-    cfg.check()
+    cfg.events = _events(data.get("events", []), cfg, name, source)
+    try:
+        cfg.check()
+    except ValueError as exc:
+        if str(exc).startswith("events[") or str(exc).startswith("firmware: topology"):
+            raise ValueError(f"{name}:{exc}") from None
+        raise
     _check_firmware_options(cfg, name)
     return cfg
+
+
+def _events(entries: Any, cfg: LoopConfig, name: str,
+            source: dict[str, str]) -> list[TopologyEvent]:
+    """The [[events]] entries as TopologyEvents (their order and ranges are checked by
+    LoopConfig.check); a Formation's add or remove gets its references (p_ref or seed)."""
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise ValueError(f"{name}:events: must be an array of tables [[events]]")
+    out: list[TopologyEvent] = []
+    n = cfg.modules
+    for k, entry in enumerate(entries):
+        at = f"{name}:events[{k}]"
+        unknown = set(entry) - _EVENT_FIELDS
+        if unknown:
+            raise ValueError(f"{at}: unknown field(s) {sorted(unknown)}; expected "
+                             f"{sorted(_EVENT_FIELDS)}")
+        kind = entry.get("type")
+        if kind not in EVENT_KINDS:
+            raise ValueError(f"{at}.type: must be one of {', '.join(EVENT_KINDS)}, "
+                             f"got {kind!r}")
+        if "t_s" not in entry:
+            raise ValueError(f"{at}.t_s: missing (the event's time [s])")
+        n += {"add_module": 1, "remove_module": -1}.get(kind, 0)
+        p_ref = None
+        if cfg.strategy == "formation" and kind != "replace_module" and 1 <= n:
+            after = dataclasses.replace(cfg, modules=n, events=[])
+            p_ref = _formation_reference({key: entry[key] for key in ("p_ref", "seed")
+                                          if key in entry}, after, f"{name}:events[{k}]",
+                                         dict(source, modules=f"{at} ({n} modules)"))
+        elif "p_ref" in entry or "seed" in entry:
+            raise ValueError(f"{at}: p_ref and seed belong to a Formation's add_module or "
+                             "remove_module")
+        out.append(TopologyEvent(kind=kind, t_s=entry["t_s"], module=entry.get("module"),
+                                 swap_s=entry.get("swap_s", 0.5), p_ref=p_ref))
+    return out
 
 
 def vector3(value: Any, field: str) -> tuple[float, float, float]:

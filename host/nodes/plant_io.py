@@ -64,3 +64,16 @@ class PlantIO:
             fx[2:5] = to_q24(readings.imu_gravity[i])
             self.grav[i].encode(fx)
         return list(self.grav)
+
+    def resized(self, modules: int) -> PlantIO:
+        """This channel end for an arm of ``modules`` modules (a run-time topology change):
+        the kept modules' last pressure commands, received data and sensor frames (their
+        alive counters) carry on; added modules start at the bias pressure."""
+        new = PlantIO(modules)
+        new.rx.carry_from(self.rx)
+        keep = min(modules, self.modules)
+        new.pressure_cmd_pa[:keep] = self.pressure_cmd_pa[:keep]
+        new.pos[:keep] = self.pos[:keep]
+        new.rot[:keep] = self.rot[:keep]
+        new.grav[:keep] = self.grav[:keep]
+        return new
