@@ -114,6 +114,7 @@ class NodeConfig:
         resync_after_ms: float = 200.0,
         target_step_max_m: float = commands.TARGET_STEP_MAX_M,
         boot_count: int = 0,
+        hot_join: bool = False,
     ) -> None:
         """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
         the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
@@ -126,7 +127,9 @@ class NodeConfig:
         target further than this from the adopted one is rejected (the host ramps).
         boot_count: this power-on's number, as the boot code read and stepped it in
         non-volatile memory (sent as ModuleStatus.BootCount, mod 16); a topology change keeps
-        it (no restart)."""
+        it (no restart). hot_join: the module powers on into a running arm (an added or a
+        replacement module): until its first RUNNING period it sends no pressure command, so
+        its valves keep what they hold (instead of the bias: no pressure step on joining)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
@@ -136,11 +139,15 @@ class NodeConfig:
         if isinstance(boot_count, bool) or not isinstance(boot_count, int) or boot_count < 0:
             raise ValueError(f"boot_count: must be an integer >= 0, got {boot_count!r}")
         self.boot_count = boot_count
+        if not isinstance(hot_join, bool):
+            raise ValueError(f"hot_join: must be true or false, got {hot_join!r}")
+        self.hot_join = hot_join
         #: everything but N, for the configuration of another topology (for_modules)
         self.options = dict(index=index, fd=fd, kinematic_hz=kinematic_hz, agent=agent,
                             dynamic=dynamic, timeouts_us=timeouts_us, feedback=feedback,
                             resync_after_ms=resync_after_ms,
-                            target_step_max_m=target_step_max_m, boot_count=boot_count)
+                            target_step_max_m=target_step_max_m, boot_count=boot_count,
+                            hot_join=hot_join)
         self.resync_after_us = int(resync_after_ms * 1000)
         self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
@@ -256,6 +263,7 @@ class ModuleNode:
         self.topo_pending_version = 0
         self.topo_request = 0
         self.topo_changes = 0  #: topology changes carried out since boot
+        self.has_run = 0  # 1 once a kinematic period ran the laws (cfg.hot_join)
 
     # --- receive ---------------------------------------------------------------------------
     def on_arm_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
@@ -516,6 +524,7 @@ class ModuleNode:
                 self.state = frames.STATE_STOPPED
         elif mode == commands.MODE_START:
             self.state = frames.STATE_RUNNING
+            self.has_run = 1
             agent_step(self.cfg.agent, self.agent)
             self._update_reference()
         elif mode == commands.MODE_HOLD:
@@ -680,6 +689,9 @@ class ModuleNode:
         out = self.pressure_fx
         if not self.synced:
             return
+        if self.cfg.hot_join and not self.has_run:
+            self.dyn.reset()
+            return  # joining a running arm: the valves keep what they hold
         if self.state == frames.STATE_STOPPED or self.state == frames.STATE_INIT:
             bias = self.cfg.dynamic.p_bias_q16
             out[2] = bias

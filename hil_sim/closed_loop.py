@@ -270,6 +270,8 @@ class ModuleSlot:
         self.index = index
         self.serial = serial
         self.tasks: list = []  # its scheduled tasks (cancelled when the module is removed)
+        #: powered on into a running arm (an added or a replacement module: NodeConfig.hot_join)
+        self.joins_running = loop.sched.now_s > 0
         self.sim_node = sim_node
         self.arm = BusTxPort(arm_port, loop.config.fd)
         self.hil_port = hil_port
@@ -286,7 +288,8 @@ class ModuleSlot:
                               kinematic_hz=1000.0 / cfg.kinematic_period_ms,
                               agent=dict(cfg.agent, law=cfg.law),
                               dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms),
-                              boot_count=boots[self.serial])
+                              boot_count=boots[self.serial],
+                              hot_join=self.joins_running)
         return make_node(cfg.firmware, node_cfg, self.arm, self.hil)
 
     def on_arm(self, msg: can.Message) -> None:
@@ -438,6 +441,7 @@ class ClosedLoop:
     def _swap_in(self, slot: ModuleSlot) -> None:
         """The new module of a replace_module event powers on in the old one's place."""
         slot.serial = self._take_serial()
+        slot.joins_running = True
         slot.sim_node.set_up()
 
     def _take_serial(self) -> int:

@@ -53,7 +53,8 @@ ELSEWHERE: dict[str, str] = {
     "topo_pending_n": "nowhere yet (Python-only topology change)",
     "topo_pending_version": "nowhere yet (Python-only topology change)",
     "topo_request": "nowhere yet (Python-only topology change)",
-    "topo_changes": "nowhere yet (Python-only topology change)"}
+    "topo_changes": "nowhere yet (Python-only topology change)",
+    "has_run": "nowhere yet (NodeConfig.hot_join is Python-only)"}
 #: the transmitted frames (their lengths are their const codecs')
 TX_FRAMES = ("tx_tip", "tx_status", "tx_pressure")
 
