@@ -38,6 +38,13 @@ def summarize(result: LoopResult) -> dict[str, Any]:
     """JSON-ready summary (see docs/closed_loop.md for every field)."""
     cfg = result.config
     t1 = result.time_to(1e-3)
+    # the arm as it is at the end (topology events change N: the records are NaN-padded)
+    n_end = cfg.modules if result.modules is None else int(result.modules[-1])
+    p_ref = cfg.p_ref
+    for ev in cfg.events:
+        if ev.p_ref is not None:
+            p_ref = np.asarray(ev.p_ref, dtype=float)
+    q_end, q_cmd_end = result.q[-1][:n_end], result.q_cmd[-1][:n_end]
     nodes = {}
     for name, stats in result.node_stats.items():
         entry = {"sent": stats["tx_frames"], "lost": stats["rx_lost"],
@@ -57,14 +64,17 @@ def summarize(result: LoopResult) -> dict[str, Any]:
         "final_tip_m": result.tip.tolist(),
         "final_tip_error_m": result.final_error,
         "time_to_1mm_s": None if math.isinf(t1) else t1,
-        "final_q": result.q[-1].tolist(),
-        "final_q_planned": result.q_cmd[-1].tolist(),
-        "shape_residual": _finite_or_none(shape_residual(cfg.strategy, result.q[-1], cfg.p_ref)),
+        "final_q": q_end.tolist(),
+        "final_q_planned": q_cmd_end.tolist(),
+        "shape_residual": _finite_or_none(shape_residual(cfg.strategy, q_end, p_ref)),
         "shape_residual_planned": _finite_or_none(
-            shape_residual(cfg.strategy, result.q_cmd[-1], cfg.p_ref)),
-        "final_pressures_kpa": result.pressures_kpa[-1].tolist(),
-        "max_pressure_kpa": float(result.pressures_kpa.max()),
-        "min_pressure_kpa": float(result.pressures_kpa.min()),
+            shape_residual(cfg.strategy, q_cmd_end, p_ref)),
+        "final_pressures_kpa": result.pressures_kpa[-1][:n_end].tolist(),
+        "max_pressure_kpa": float(np.nanmax(result.pressures_kpa)),
+        "min_pressure_kpa": float(np.nanmin(result.pressures_kpa)),
+        "final_modules": n_end,
+        "events": [{"t_s": t, "type": kind, "modules": n} for t, kind, n in result.events],
+        "event_pressure_step_kpa": list(result.event_pressure_step_kpa),
         "bus_load": result.arm_stats["load"],
         "bus_frames": result.arm_stats["frames"],
         "bus_error_frames": result.arm_stats["error_frames"],

@@ -57,10 +57,11 @@ def settle_after(result: LoopResult, t0: float, t1: float) -> float:
 
 #: the scenarios that do not meet the issue's bounds yet, and what they measured
 KNOWN_SHORT = {
-    "hotplug_5_bipartite.toml": "the 6-module arm is still 60 mm off 20 s after the join; the "
-    "rate-limited plan steps the pressures by up to 209.7 kPa per kinematic period",
+    "hotplug_5_bipartite.toml": "the 6-module arm is not back below 1 mm within 20 s of the "
+    "join (it is after the removal: 19.3 s); the rate-limited plan steps the pressures by up "
+    "to 208.5 kPa per kinematic period after the join",
     "hotplug_5_formation.toml": "the arm does not re-form below 1 mm within 20 s of either "
-    "event; pressure steps up to 266 kPa while it re-forms",
+    "event; pressure steps up to 265.6 kPa while it re-forms",
 }
 
 
