@@ -46,10 +46,11 @@ def readings(q: np.ndarray) -> SensorReadings:
 class Rig:
     """Module `index` of a 3-module arm, with the plant I/O and host encoders around it."""
 
-    def __init__(self, index: int = 2) -> None:
+    def __init__(self, index: int = 2, hot_join: bool = False) -> None:
         self.arm = CapturePort()
         self.hil = CapturePort()
-        self.node = ModuleNode(NodeConfig(modules=N, index=index), self.arm, self.hil)
+        self.node = ModuleNode(NodeConfig(modules=N, index=index, hot_join=hot_join), self.arm,
+                               self.hil)
         self.io = PlantIO(N)
         self.host = HostCommander(N)
         self.tracker = TipTracker(N)
@@ -107,6 +108,17 @@ def test_node_syncs_from_its_sensor_then_runs_and_sends_its_frames():
     assert rig.hil.last(frames.ID_BASE_HIL_PRESSURE_CMD + 2) is not None
     rig.node.status_task(rig.now_us)
     assert rig.arm.last(frames.ID_BASE_MODULE_STATUS + 2) is not None
+
+
+def test_a_module_joining_a_running_arm_sends_no_pressure_before_it_runs():
+    rig = Rig(hot_join=True)
+    for _ in range(3):
+        rig.period(mode="stop")
+    assert rig.node.state == frames.STATE_STOPPED
+    assert rig.hil.last(frames.ID_BASE_HIL_PRESSURE_CMD + 2) is None  # the valves hold
+    rig.period()
+    assert rig.node.state == frames.STATE_RUNNING
+    assert rig.hil.last(frames.ID_BASE_HIL_PRESSURE_CMD + 2) is not None
 
 
 def test_implausible_sensor_samples_are_rejected_counted_and_never_used():
