@@ -9,7 +9,9 @@ A change that means to alter behaviour re-records them and says so in its commit
 First recorded at commit 6091013, before the host/ packages were reorganised (issue 13), and
 unchanged through it; re-recorded when HostCommand gained its CommandCheck and the leader its
 two-frame target confirmation (issue 14: the commands' bytes and the target's adoption one host
-period later changed the logs).
+period later changed the logs); re-recorded when ModuleStatus gained BootCount (issue 19: the
+status frames' bytes changed, every other frame's data stayed equal, 48 of 1100 frames of the
+consensus run moved by at most 4 us, the status frames' bit stuffing).
 """
 
 from __future__ import annotations
