@@ -24,23 +24,26 @@ static const int32_t SERIES[6][4] = {
     {-17895697, 852176, -17754, 215},           /* c' / t */
 };
 
-/* (a0 b0 + a1 b1 + a2 b2 + a3 b3 + round) >> n exactly (128-bit sum), 1 <= n <= 30, for a
- * result that fits int64 (the Python's unbounded ints). round is the Python's constant: R29
- * for n = 30, R23 (2^22, not half an LSB) for n = 24. */
-static int64_t dot4_shr(int64_t a0, int64_t b0, int64_t a1, int64_t b1, int64_t a2, int64_t b2, int64_t a3, int64_t b3, int64_t round, int n)
+/* (a0 b0 + a1 b1 + a2 b2 + a3 b3 + 2^(n-1) + bias) >> n exactly (128-bit sum), n = 24 or
+ * 30, for a result that fits int64 (the Python's unbounded ints): bias makes the Python's
+ * rounding constant, BIAS24 for its R23 (2^22, not half an LSB) with n = 24, 0 for its R29
+ * with n = 30 (a constant, not 2^(n-1) formed here: a variable 64-bit shift is a library
+ * call on the M0+) */
+#define BIAS24 (R23 - INT64_C(8388608))
+static int64_t dot4_shr(int64_t a0, int64_t b0, int64_t a1, int64_t b1, int64_t a2, int64_t b2, int64_t a3, int64_t b3, int64_t bias, int n)
 {
     wide_t sum = wide_add(wide_mul(a0, b0), wide_mul(a1, b1));
     sum = wide_add(sum, wide_mul(a2, b2));
     sum = wide_add(sum, wide_mul(a3, b3));
-    sum = wide_add(sum, wide_mul(round - (INT64_C(1) << (n - 1)), 1)); /* wide_shr_round adds 2^(n-1) */
+    sum = wide_add(sum, wide_mul(bias, 1));
     return wide_shr_round(sum, n);
 }
 
 /* (a b + R23) >> 24 exactly (the Python's Q24 product with its rounding constant) */
-static int64_t mul_q24(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, R23, 24); }
+static int64_t mul_q24(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, BIAS24, 24); }
 
 /* (a b + R29) >> 30 exactly */
-static int64_t mul_q30(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, R29, 30); }
+static int64_t mul_q30(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, 0, 30); }
 
 /* c0 + c1 t^2 + c2 t^4 + c3 t^6 (Q30) by Horner: |v| < 2^30 and t2 < 2^26, each product
  * fits int64 */
@@ -146,9 +149,9 @@ void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state 
 /* out = a x b, Q24 x Q24 -> Q24, exact (out must not be a or b) */
 static void cross(const int64_t a[3], const int64_t b[3], int64_t out[3])
 {
-    out[0] = dot4_shr(a[1], b[2], -a[2], b[1], 0, 0, 0, 0, R23, 24);
-    out[1] = dot4_shr(a[2], b[0], -a[0], b[2], 0, 0, 0, 0, R23, 24);
-    out[2] = dot4_shr(a[0], b[1], -a[1], b[0], 0, 0, 0, 0, R23, 24);
+    out[0] = dot4_shr(a[1], b[2], -a[2], b[1], 0, 0, 0, 0, BIAS24, 24);
+    out[1] = dot4_shr(a[2], b[0], -a[0], b[2], 0, 0, 0, 0, BIAS24, 24);
+    out[2] = dot4_shr(a[0], b[1], -a[1], b[0], 0, 0, 0, 0, BIAS24, 24);
 }
 
 /* Component k of e_j x v (j = 0: x, 1: y) */
@@ -204,9 +207,9 @@ static void own_rows(const struct gravity_load_config *cfg, struct gravity_load_
     db = st->arc_q30[4];
     dc = st->arc_q30[5];
     /* row 2 (eps): -(m C + M P), C = (oy c, -ox c, b), P = (oy b, -ox b, a) */
-    v0 = dot4_shr(m, (oy * c + R23) >> 24, mass_d, (oy * b + R23) >> 24, 0, 0, 0, 0, R29, 30);
-    v1 = dot4_shr(m, (ox * c + R23) >> 24, mass_d, (ox * b + R23) >> 24, 0, 0, 0, 0, R29, 30);
-    v2 = dot4_shr(m, b, mass_d, a, 0, 0, 0, 0, R29, 30);
+    v0 = dot4_shr(m, (oy * c + R23) >> 24, mass_d, (oy * b + R23) >> 24, 0, 0, 0, 0, 0, 30);
+    v1 = dot4_shr(m, (ox * c + R23) >> 24, mass_d, (ox * b + R23) >> 24, 0, 0, 0, 0, 0, 30);
+    v2 = dot4_shr(m, b, mass_d, a, 0, 0, 0, 0, 0, 30);
     gm[6] = sat32(-((v0 + 128) >> 8));
     gm[7] = sat32((v1 + 128) >> 8);
     gm[8] = sat32(-((v2 + 128) >> 8));
@@ -234,8 +237,8 @@ static void own_rows(const struct gravity_load_config *cfg, struct gravity_load_
             int64_t ejwh = e_cross(row, wxh, k);
             int64_t dcen = k == 0 ? dc0 : (k == 1 ? dc1 : b_j);
             int64_t dpos = k == 0 ? dp0 : (k == 1 ? dp1 : a_j);
-            int64_t drh = dot4_shr(a_j, wxh[k], a, ejh, b_j, tmp[k], b, ejwh, R29, 30) + w_cross_e_cross(row, ox, oy, h, b, k);
-            int64_t total = dot4_shr(ms, dcen, mds, dpos, 0, 0, 0, 0, R29, 30) + drh; /* Q24 kg m */
+            int64_t drh = dot4_shr(a_j, wxh[k], a, ejh, b_j, tmp[k], b, ejwh, 0, 30) + w_cross_e_cross(row, ox, oy, h, b, k);
+            int64_t total = dot4_shr(ms, dcen, mds, dpos, 0, 0, 0, 0, 0, 30) + drh; /* Q24 kg m */
             gm[3 * row + k] = sat32(-((total + 128) >> 8));
         }
     }
@@ -276,7 +279,7 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
         tip_geometry(tips_q24, j, st);
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
-            tmp[k] = dot4_shr(r[3 * k], h[0], r[3 * k + 1], h[1], r[3 * k + 2], h[2], 0, 0, R29, 30);
+            tmp[k] = dot4_shr(r[3 * k], h[0], r[3 * k + 1], h[1], r[3 * k + 2], h[2], 0, 0, 0, 30);
         }
         for (k = 0; k < 3; k++) {
             h[k] = sat32(tmp[k] + mul_q24(m, st->cen_q24[k]) + mul_q24(mass_d, tips_q24[3 * j + k]));
@@ -291,7 +294,7 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
         tip_geometry(tips_q24, j, st);
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
-            tmp[k] = dot4_shr(r[k], g[0], r[3 + k], g[1], r[6 + k], g[2], 0, 0, R29, 30);
+            tmp[k] = dot4_shr(r[k], g[0], r[3 + k], g[1], r[6 + k], g[2], 0, 0, 0, 30);
             if (tmp[k] < INT32_MIN || tmp[k] > INT32_MAX) {
                 return GRAV_LOAD_BAD_GRAVITY;
             }
