@@ -39,11 +39,84 @@ static int64_t dot4_shr(int64_t a0, int64_t b0, int64_t a1, int64_t b1, int64_t 
     return wide_shr_round(sum, n);
 }
 
+/* 1 if -2^31 < v < 2^31: a product of two such values is below 2^62 */
+static int fits31(int64_t v) { return v > -(INT64_C(1) << 31) && v < (INT64_C(1) << 31); }
+
 /* (a b + R23) >> 24 exactly (the Python's Q24 product with its rounding constant) */
-static int64_t mul_q24(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, BIAS24, 24); }
+static int64_t mul_q24(int64_t a, int64_t b)
+{
+    if (fits31(a) && fits31(b)) {
+        return (a * b + R23) >> 24;
+    }
+    return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, BIAS24, 24);
+}
 
 /* (a b + R29) >> 30 exactly */
-static int64_t mul_q30(int64_t a, int64_t b) { return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, 0, 30); }
+static int64_t mul_q30(int64_t a, int64_t b)
+{
+    if (fits31(a) && fits31(b)) {
+        return (a * b + R29) >> 30;
+    }
+    return dot4_shr(a, b, 0, 0, 0, 0, 0, 0, 0, 30);
+}
+
+/* one product's part of an exact sum: p = 2^30 hi + lo, 0 <= lo < 2^30; adds hi to *hi and
+ * returns lo */
+static int64_t split30(int64_t p, int64_t *hi)
+{
+    int64_t h = p >> 30;
+    *hi += h;
+    return p - h * ONE30;
+}
+
+/* (a0 b0 + a1 b1 + a2 b2 + a3 b3 + R29) >> 30 exactly: in int64 when every factor is below
+ * 2^31 (each product < 2^62, their sum split into the his and the los), else in 128 bits */
+static int64_t dot4_q30(int64_t a0, int64_t b0, int64_t a1, int64_t b1, int64_t a2, int64_t b2, int64_t a3, int64_t b3)
+{
+    if (fits31(a0) && fits31(b0) && fits31(a1) && fits31(b1) && fits31(a2) && fits31(b2) && fits31(a3) && fits31(b3)) {
+        int64_t hi = 0;
+        int64_t lo = split30(a0 * b0, &hi) + split30(a1 * b1, &hi) + split30(a2 * b2, &hi) + split30(a3 * b3, &hi);
+        return hi + ((lo + R29) >> 30); /* lo < 2^32 */
+    }
+    return dot4_shr(a0, b0, a1, b1, a2, b2, a3, b3, 0, 30);
+}
+
+/* (a0 b0 - a1 b1 + R23) >> 24 exactly: in int64 when the difference cannot overflow (every
+ * factor below 2^31 and one product's magnitude below 2^61), else in 128 bits */
+static int64_t cross_term(int64_t a0, int64_t b0, int64_t a1, int64_t b1)
+{
+    if (fits31(a0) && fits31(b0) && fits31(a1) && fits31(b1)) {
+        int64_t p0 = a0 * b0;
+        int64_t p1 = a1 * b1;
+        if (p1 > -(INT64_C(1) << 61) && p1 < (INT64_C(1) << 61)) {
+            return (p0 - p1 + R23) >> 24; /* |p0 - p1| < 2^62 + 2^61 */
+        }
+    }
+    return dot4_shr(a0, b0, -a1, b1, 0, 0, 0, 0, BIAS24, 24);
+}
+
+/* the Python's div_q(a, b, 24) for int64 a, b: fixmath's step division (div_sat_u64_u32,
+ * no 64-bit library division on the M0+) when |b| <= 2^31 and |a| < 2^39, else div_q_i64 */
+static int32_t div_q24_i64(int64_t a, int64_t b)
+{
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    if (ub != 0u && ub <= (UINT64_C(1) << 31) && ua < (UINT64_C(1) << 39)) {
+        return div_sat_u64_u32((ua << 24) + (ub >> 1), (uint32_t)ub, (a < 0) != (b < 0));
+    }
+    return div_q_i64(a, b, 24);
+}
+
+/* the same for div_q(a, b, 30), |a| < 2^33 */
+static int32_t div_q30_i64(int64_t a, int64_t b)
+{
+    uint64_t ua = mag_u64(a);
+    uint64_t ub = mag_u64(b);
+    if (ub != 0u && ub <= (UINT64_C(1) << 31) && ua < (UINT64_C(1) << 33)) {
+        return div_sat_u64_u32((ua << 30) + (ub >> 1), (uint32_t)ub, (a < 0) != (b < 0));
+    }
+    return div_q_i64(a, b, 30);
+}
 
 /* c0 + c1 t^2 + c2 t^4 + c3 t^6 (Q30) by Horner: |v| < 2^30 and t2 < 2^26, each product
  * fits int64 */
@@ -57,7 +130,7 @@ static int32_t series(const int32_t coef[4], int64_t t2_q30)
 
 /* st->arc_q30 = (a, b, c, a'/t, b'/t, c'/t) of theta (Q24 rad, 0 <= theta < 2^27: every
  * bound below), st->sc_q30 = (sin t, cos t). t2 <= 2^30, t3 < 2^33, t4 <= 2^36, t5 < 2^39;
- * the dividends are below 2^36, so div_q_i64 (the Python's div_q on int64) is exact. */
+ * the dividends are below 2^36: div_q24_i64 is the Python's div_q. */
 void arc_functions_q30(int32_t theta_q24, struct gravity_load_state *st)
 {
     int32_t *out = st->arc_q30;
@@ -90,13 +163,13 @@ void arc_functions_q30(int32_t theta_q24, struct gravity_load_state *st)
     one_cos = ONE30 - cs;
     t_minus_sin = t30 - sn;
     out[0] = div_q(st->sc_q30[0], theta_q24, 24);
-    out[1] = div_q_i64(one_cos, t2, 24);
-    out[2] = div_q_i64(t_minus_sin, t3, 24);
-    out[3] = div_q_i64(((t30 * cs + R29) >> 30) - sn, t3, 24);
-    out[4] = div_q_i64(((t30 * sn + R29) >> 30) - 2 * one_cos, t4, 24);
+    out[1] = div_q24_i64(one_cos, t2);
+    out[2] = div_q24_i64(t_minus_sin, t3);
+    out[3] = div_q24_i64(((t30 * cs + R29) >> 30) - sn, t3);
+    out[4] = div_q24_i64(((t30 * sn + R29) >> 30) - 2 * one_cos, t4);
     /* (one_cos t30 + 2^29) >> 30 = (one_cos theta + 2^23) >> 24 exactly (t30 = 64 theta):
      * one_cos t30 can reach 2^64, one_cos theta < 2^58 */
-    out[5] = div_q_i64(((one_cos * theta + 2 * R23) >> 24) - 3 * t_minus_sin, t5, 24);
+    out[5] = div_q24_i64(((one_cos * theta + 2 * R23) >> 24) - 3 * t_minus_sin, t5);
 }
 
 /* Module j's (0-based) flange rotation st->rot_q30 and arc centroid st->cen_q24 from its
@@ -123,9 +196,9 @@ void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state 
     int64_t c_fn;
     int64_t *r = st->rot_q30;
     arc_functions_q30(theta >> 1, st);
-    s = div_q_i64((int64_t)isqrt_u64(xy2 + (uint64_t)(pz * pz)), st->arc_q30[0], 30); /* Q24 */
-    nx = radial > 0 ? div_q_i64(-py, radial, 30) : ONE30;
-    ny = radial > 0 ? div_q_i64(px, radial, 30) : 0;
+    s = div_q30_i64((int64_t)isqrt_u64(xy2 + (uint64_t)(pz * pz)), st->arc_q30[0]); /* Q24 */
+    nx = radial > 0 ? div_q30_i64(-py, radial) : ONE30;
+    ny = radial > 0 ? div_q30_i64(px, radial) : 0;
     arc_functions_q30(theta, st);
     sn = st->sc_q30[0];
     v = ONE30 - st->sc_q30[1];
@@ -149,9 +222,9 @@ void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state 
 /* out = a x b, Q24 x Q24 -> Q24, exact (out must not be a or b) */
 static void cross(const int64_t a[3], const int64_t b[3], int64_t out[3])
 {
-    out[0] = dot4_shr(a[1], b[2], -a[2], b[1], 0, 0, 0, 0, BIAS24, 24);
-    out[1] = dot4_shr(a[2], b[0], -a[0], b[2], 0, 0, 0, 0, BIAS24, 24);
-    out[2] = dot4_shr(a[0], b[1], -a[1], b[0], 0, 0, 0, 0, BIAS24, 24);
+    out[0] = cross_term(a[1], b[2], a[2], b[1]);
+    out[1] = cross_term(a[2], b[0], a[0], b[2]);
+    out[2] = cross_term(a[0], b[1], a[1], b[0]);
 }
 
 /* Component k of e_j x v (j = 0: x, 1: y) */
@@ -207,9 +280,9 @@ static void own_rows(const struct gravity_load_config *cfg, struct gravity_load_
     db = st->arc_q30[4];
     dc = st->arc_q30[5];
     /* row 2 (eps): -(m C + M P), C = (oy c, -ox c, b), P = (oy b, -ox b, a) */
-    v0 = dot4_shr(m, (oy * c + R23) >> 24, mass_d, (oy * b + R23) >> 24, 0, 0, 0, 0, 0, 30);
-    v1 = dot4_shr(m, (ox * c + R23) >> 24, mass_d, (ox * b + R23) >> 24, 0, 0, 0, 0, 0, 30);
-    v2 = dot4_shr(m, b, mass_d, a, 0, 0, 0, 0, 0, 30);
+    v0 = dot4_q30(m, (oy * c + R23) >> 24, mass_d, (oy * b + R23) >> 24, 0, 0, 0, 0);
+    v1 = dot4_q30(m, (ox * c + R23) >> 24, mass_d, (ox * b + R23) >> 24, 0, 0, 0, 0);
+    v2 = dot4_q30(m, b, mass_d, a, 0, 0, 0, 0);
     gm[6] = sat32(-((v0 + 128) >> 8));
     gm[7] = sat32((v1 + 128) >> 8);
     gm[8] = sat32(-((v2 + 128) >> 8));
@@ -237,8 +310,8 @@ static void own_rows(const struct gravity_load_config *cfg, struct gravity_load_
             int64_t ejwh = e_cross(row, wxh, k);
             int64_t dcen = k == 0 ? dc0 : (k == 1 ? dc1 : b_j);
             int64_t dpos = k == 0 ? dp0 : (k == 1 ? dp1 : a_j);
-            int64_t drh = dot4_shr(a_j, wxh[k], a, ejh, b_j, tmp[k], b, ejwh, 0, 30) + w_cross_e_cross(row, ox, oy, h, b, k);
-            int64_t total = dot4_shr(ms, dcen, mds, dpos, 0, 0, 0, 0, 0, 30) + drh; /* Q24 kg m */
+            int64_t drh = dot4_q30(a_j, wxh[k], a, ejh, b_j, tmp[k], b, ejwh) + w_cross_e_cross(row, ox, oy, h, b, k);
+            int64_t total = dot4_q30(ms, dcen, mds, dpos, 0, 0, 0, 0) + drh; /* Q24 kg m */
             gm[3 * row + k] = sat32(-((total + 128) >> 8));
         }
     }
@@ -279,7 +352,7 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
         tip_geometry(tips_q24, j, st);
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
-            tmp[k] = dot4_shr(r[3 * k], h[0], r[3 * k + 1], h[1], r[3 * k + 2], h[2], 0, 0, 0, 30);
+            tmp[k] = dot4_q30(r[3 * k], h[0], r[3 * k + 1], h[1], r[3 * k + 2], h[2], 0, 0);
         }
         for (k = 0; k < 3; k++) {
             h[k] = sat32(tmp[k] + mul_q24(m, st->cen_q24[k]) + mul_q24(mass_d, tips_q24[3 * j + k]));
@@ -294,7 +367,7 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
         tip_geometry(tips_q24, j, st);
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
-            tmp[k] = dot4_shr(r[k], g[0], r[3 + k], g[1], r[6 + k], g[2], 0, 0, 0, 30);
+            tmp[k] = dot4_q30(r[k], g[0], r[3 + k], g[1], r[6 + k], g[2], 0, 0);
             if (tmp[k] < INT32_MIN || tmp[k] > INT32_MAX) {
                 return GRAV_LOAD_BAD_GRAVITY;
             }
