@@ -17,6 +17,8 @@ every call.
   (gravity_control.h: saturated_steps sticks at INT32_MAX; integral_limit_q30 = INT32_MIN
   stores INT32_MAX where the Python stores 2^31), each checked against the Python with that
   saturation.
+* The same checksum as the Python over the stream of tests/c/sanitize_gravity_control.c run
+  under AddressSanitizer and UBSan (every int64 product and shift checked).
 
 SOFTARM_C_SAMPLES scales the random cases (10^4 per domain by default).
 """
@@ -27,9 +29,10 @@ import math
 import os
 import random
 from functools import cache
+from pathlib import Path
 
 import pytest
-from c_checks import angle, any_i32, q24
+from c_checks import Stream, angle, any_i32, q24, run_driver
 
 from firmware import dynamic_control as dc
 from firmware import fixmath as fm
@@ -401,3 +404,50 @@ def test_the_check_sees_a_difference(side):
                             kp_q12=(cfg.kp_q12[0] + 1, cfg.kp_q12[1], cfg.kp_q12[2])))
     assert run_trajectory(side, cfg, "trajectory default/18", TRAJECTORY_STEPS,
                           c_cfg=side.config(other)) >= 0
+
+
+# --- the sanitizer driver's stream ------------------------------------------------------------
+
+def stream_checksum(rounds: int) -> int:
+    """tests/c/sanitize_gravity_control.c's checksum computed with the Python firmware."""
+    g = Stream()
+    total = 0
+    default = GravityConfig()
+
+    def state_sum(st: GravityState) -> int:
+        return sum(sum(getattr(st, n)) if n in STATE_ARRAYS else getattr(st, n)
+                   for n in STATE_FIELDS)
+
+    for _ in range(rounds):
+        if g.u64() % 2 == 0:
+            cfg = raw_config({n: ([g.not_min() for _ in range(3)] if n == "integral_limit_q30"
+                                  else g.values(3)) if n in CONFIG_ARRAYS else g.value()
+                              for n in CONFIG_FIELDS})
+        else:
+            cfg = default
+        st = GravityState()
+        for name in STATE_FIELDS[:-1]:
+            if name in STATE_ARRAYS:
+                setattr(st, name, g.values(len(getattr(st, name))))
+            else:
+                setattr(st, name, g.value())
+        st.saturated_steps = g.value() >> 1
+        for _ in range(4):
+            args = [g.values(3) for _ in range(4)] + [g.values(9)]
+            grav_step(cfg, st, *args)
+            total += state_sum(st)
+        load = g.values(3)
+        holder = raw_config(dict(config_values(default),
+                                 **dict(zip(CHAMBER_FIELDS, g.values(7), strict=True))))
+        out = GravityState()
+        out.load_q12 = load
+        total += dc._chamber_pressures(holder, out) + sum(out.pressure_kpa_q16)
+        st.reset()
+        total += state_sum(st)
+    return total & Stream.MASK
+
+
+def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):
+    rounds = max(1000, SAMPLES // 5)
+    out = run_driver("sanitize_gravity_control", tmp_path, str(rounds))
+    assert int(out) == stream_checksum(rounds)

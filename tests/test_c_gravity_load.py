@@ -15,6 +15,9 @@ bit for bit, every field of the state (scratch included) compared after the call
   extremes; the own bend on both sides of the series threshold and of the 4 rad limit;
   bad module counts and indexes.
 
+The same checksum as the Python over the stream of tests/c/sanitize_gravity_load.c, run under
+AddressSanitizer and UBSan (every int64 product and shift checked), closes it.
+
 The arc functions are checked on their whole domain 0 <= theta < 2^27 (8 rad), the tip
 geometry on any int32 tip. SOFTARM_C_SAMPLES scales the random cases (10^4 by default; the
 feed-forward, O(N) in Python, takes a fifth of that).
@@ -25,10 +28,11 @@ from __future__ import annotations
 import math
 import os
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
-from c_checks import any_i32, q24
+from c_checks import Stream, any_i32, q24, run_driver
 
 from firmware import fixmath as fm
 from firmware import gravity_load as gl
@@ -306,3 +310,35 @@ def test_the_check_sees_a_difference(side):
     gl.gravity_feedforward(cfg, st, tips, u, g0)
     fields = {d.split("[")[0] for d in cfirmware.differences(side.ffi, cst, st)}
     assert {"h_q24", "gmat_q16"} <= fields
+
+
+# --- the sanitizer driver's stream ------------------------------------------------------------
+
+def stream_checksum(rounds: int) -> int:
+    """tests/c/sanitize_gravity_load.c's checksum computed with the Python firmware (the
+    return code from the documented domain, as expected_code gives it)."""
+    g = Stream()
+    total = 0
+    for _ in range(rounds):
+        st = GravityLoadState()
+        gl.arc_functions_q30(g.u64() % (1 << 27), st)
+        total += sum(st.arc_q30) + sum(st.sc_q30)
+        gl.tip_geometry(g.values(3), 0, st)
+        total += sum(st.arc_q30) + sum(st.sc_q30) + sum(st.rot_q30) + sum(st.cen_q24)
+        modules = 1 + g.u64() % 64
+        index = 1 + g.u64() % modules
+        cfg = raw_config(modules, index, g.value(), g.value())
+        tips, u, g0 = g.values(3 * modules), g.values(3), g.values(3)
+        rc = expected_code(cfg, tips, u, g0)
+        total += rc
+        if rc == OK:
+            st = GravityLoadState()
+            gl.gravity_feedforward(cfg, st, tips, u, g0)
+            total += sum(st.h_q24) + sum(st.g_plan_q24) + sum(st.gmat_q16)
+    return total & Stream.MASK
+
+
+def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp_path: Path):
+    rounds = max(500, SAMPLES // 10)
+    out = run_driver("sanitize_gravity_load", tmp_path, str(rounds))
+    assert int(out) == stream_checksum(rounds)
