@@ -10,10 +10,10 @@ bit for bit, every field of the state (scratch included) compared after the call
   the C returns GRAV_LOAD_OK it is bit-exact; where it returns an error code the test
   recomputes the documented domain (gravity_load.h) with the Python's own arithmetic and
   asserts the code is the one that domain gives (and, for a bad config or strain, that the
-  state is untouched). Each code is reached.
+  state is untouched). Each code is reached (a far tip's, GRAV_LOAD_BAD_TIP, by the edges).
 * Edge cases: the tip on the axis (radial 0), at the base, bent by pi and by 2 pi, the int32
-  extremes; the own bend on both sides of the series threshold and of the 4 rad limit;
-  bad module counts and indexes.
+  extremes, a far tip whose bend fixmath's atan2 makes negative (refused); the own bend on
+  both sides of the series threshold and of the 4 rad limit; bad module counts and indexes.
 
 The same checksum as the Python over the stream of tests/c/sanitize_gravity_load.c, run under
 AddressSanitizer and UBSan (every int64 product and shift checked), closes it.
@@ -35,8 +35,8 @@ import pytest
 from c_checks import Stream, any_i32, q24, run_driver
 
 from firmware import fixmath as fm
+from firmware import frames, params
 from firmware import gravity_load as gl
-from firmware import params
 from firmware.gravity_load import GravityLoadConfig, GravityLoadState
 from hil_sim import cfirmware
 from host.reference.kinematics import position
@@ -47,7 +47,9 @@ I32_MIN = fm.INT32_MIN
 I32_MAX = fm.INT32_MAX
 LENGTH = params.MODULE_LENGTH_M
 SENTINEL = 0x5A5A5A5A
-OK, BAD_CONFIG, BAD_STRAIN, BAD_GRAVITY = 0, 1, 2, 3
+OK, BAD_CONFIG, BAD_STRAIN, BAD_GRAVITY, BAD_TIP = 0, 1, 2, 3, 4
+#: a tip whose bend fixmath's atan2 makes negative (|p_z| >= 2^29 shifts p_xy to 0): about -2 pi
+FAR_TIP = (1, 2, -1593344613)
 STATE_FIELDS = GravityLoadState.__slots__
 
 
@@ -108,8 +110,14 @@ def run_both(side: CSide, cfg: GravityLoadConfig, tips, u, g0) -> tuple[int, lis
 
 # --- the documented domain, in the Python's arithmetic ----------------------------------------
 
+def bend_is_negative(tips, j: int) -> bool:
+    """Module j's bend 2 atan2(|p_xy|, p_z) below 0 (gravity_load.h's GRAV_LOAD_BAD_TIP)."""
+    px, py, pz = tips[3 * j:3 * j + 3]
+    return 2 * fm.atan2_q24(fm.isqrt_u64(px * px + py * py), pz) < 0
+
+
 def expected_code(cfg: GravityLoadConfig, tips, u, g0) -> int:
-    """The code gravity_load.h's domain gives these inputs."""
+    """The code gravity_load.h's domain gives these inputs, in its order of checks."""
     if not 1 <= cfg.index <= cfg.modules <= 64:
         return BAD_CONFIG
     s = cfg.length_q24 + ((cfg.length_q24 * u[2] + 4194304) >> 24)
@@ -119,9 +127,13 @@ def expected_code(cfg: GravityLoadConfig, tips, u, g0) -> int:
     oy = (u[1] * s + 4194304) >> 24
     if max(abs(ox), abs(oy)) >= 1 << 26:
         return BAD_STRAIN
+    if any(bend_is_negative(tips, j) for j in range(cfg.index, cfg.modules)):
+        return BAD_TIP
     st = GravityLoadState()
     g = list(g0)
     for j in range(cfg.index - 1):  # the Python's planned-gravity chain, step by step
+        if bend_is_negative(tips, j):
+            return BAD_TIP
         gl.tip_geometry(list(tips), j, st)
         r = st.rot_q30
         g = [(r[k] * g[0] + r[3 + k] * g[1] + r[6 + k] * g[2] + 536870912) >> 30
@@ -201,19 +213,24 @@ def test_tip_geometry_is_bit_exact_for_any_int32_tip(side):
     r = random.Random("tip/18")
     edges = [(0, 0, 0), (0, 0, 1), (0, 0, -q24(0.2)), (1, 0, 0), (0, -1, 0), (1, 1, -1),
              (I32_MAX, I32_MAX, I32_MAX), (I32_MIN, I32_MIN, I32_MIN), (I32_MIN, 0, 0),
-             (0, I32_MIN, 1), (q24(0.1), 0, 0), (0, q24(0.1), -q24(0.01))]
+             (0, I32_MIN, 1), (q24(0.1), 0, 0), (0, q24(0.1), -q24(0.01)), FAR_TIP]
     tips = edges + [tuple(tip_of(cc_q(r))) if k % 2 else (any_i32(r), any_i32(r), any_i32(r))
                     for k in range(SAMPLES)]
     bad = []
+    refused = 0
     for tip in tips:
         st = sentinel_state()
-        gl.tip_geometry(list(tip), 0, st)
         cst = side.state()
-        side.lib.tip_geometry(side.array(tip), 0, cst)
+        rc = side.lib.tip_geometry(side.array(tip), 0, cst)
+        if bend_is_negative(tip, 0):  # refused untouched
+            refused += 1
+        else:
+            gl.tip_geometry(list(tip), 0, st)
         diff = cfirmware.differences(side.ffi, cst, st)
-        if diff:
-            bad.append((tip, diff[:2]))
+        if diff or rc != (BAD_TIP if bend_is_negative(tip, 0) else OK):
+            bad.append((tip, rc, diff[:2]))
     assert bad == []
+    assert refused >= 1
 
 
 def test_the_feedforward_is_bit_exact_on_the_firmware_domain(side):
@@ -241,7 +258,7 @@ def test_the_feedforward_on_the_whole_int32_range_is_exact_or_names_the_domain(s
         if rc == BAD_STRAIN:  # refused before anything is written
             assert cfirmware.differences(side.ffi, cst, sentinel_state()) == []
     assert bad == []
-    assert min(codes.values()) >= FF_SAMPLES // 50, codes
+    assert min(codes[OK], codes[BAD_STRAIN], codes[BAD_GRAVITY]) >= FF_SAMPLES // 50, codes
 
 
 def test_the_edge_cases_are_bit_exact_or_refused_as_documented(side):
@@ -276,11 +293,24 @@ def test_the_edge_cases_are_bit_exact_or_refused_as_documented(side):
     rc, _, cst = run_both(side, long, straight * 4, [0, 0, I32_MAX], [0, 0, 0])
     assert rc == BAD_STRAIN == expected_code(long, straight * 4, [0, 0, I32_MAX], [0, 0, 0])
     assert cfirmware.differences(side.ffi, cst, sentinel_state()) == []
+    # a far tip (bend made negative by atan2), distal and in the chain
+    for j in (0, 3):
+        tips = straight * 4
+        tips[3 * j:3 * j + 3] = FAR_TIP
+        assert expected_code(cfg, tips, [0, 0, 0], [0, 0, 0]) == BAD_TIP
+        assert run_both(side, cfg, tips, [0, 0, 0], [0, 0, 0])[0] == BAD_TIP, j
     # the planned gravity chain leaves int32: a module whose tip is one LSB off its base
     tips = [1, 1, -1] * 4
     g0 = [I32_MAX, I32_MAX, I32_MIN]
     assert expected_code(cfg, tips, [0, 0, 0], g0) == BAD_GRAVITY
     assert run_both(side, cfg, tips, [0, 0, 0], g0)[0] == BAD_GRAVITY
+
+
+def test_the_codes_and_the_module_limit_are_the_headers(side):
+    assert (side.lib.GRAV_LOAD_OK, side.lib.GRAV_LOAD_BAD_CONFIG, side.lib.GRAV_LOAD_BAD_STRAIN,
+            side.lib.GRAV_LOAD_BAD_GRAVITY, side.lib.GRAV_LOAD_BAD_TIP) == \
+        (OK, BAD_CONFIG, BAD_STRAIN, BAD_GRAVITY, BAD_TIP)
+    assert side.lib.GRAV_LOAD_MAX_MODULES == frames.MAX_MODULES
 
 
 @pytest.mark.parametrize("modules, index", [(0, 1), (65, 1), (3, 0), (3, 4), (-1, -1),
@@ -323,8 +353,12 @@ def stream_checksum(rounds: int) -> int:
         st = GravityLoadState()
         gl.arc_functions_q30(g.u64() % (1 << 27), st)
         total += sum(st.arc_q30) + sum(st.sc_q30)
-        gl.tip_geometry(g.values(3), 0, st)
-        total += sum(st.arc_q30) + sum(st.sc_q30) + sum(st.rot_q30) + sum(st.cen_q24)
+        tip = g.values(3)
+        if bend_is_negative(tip, 0):
+            total += BAD_TIP
+        else:
+            gl.tip_geometry(tip, 0, st)
+            total += sum(st.arc_q30) + sum(st.sc_q30) + sum(st.rot_q30) + sum(st.cen_q24)
         modules = 1 + g.u64() % 64
         index = 1 + g.u64() % modules
         cfg = raw_config(modules, index, g.value(), g.value())

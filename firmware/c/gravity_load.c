@@ -173,12 +173,13 @@ void arc_functions_q30(int32_t theta_q24, struct gravity_load_state *st)
 }
 
 /* Module j's (0-based) flange rotation st->rot_q30 and arc centroid st->cen_q24 from its
- * local tip tips_q24[3j..3j+2] alone (any int32 tip): theta = 2 atan2(|p_xy|, p_z) in
+ * local tip tips_q24[3j..3j+2] alone (any int32 tip but those refused, GRAV_LOAD_BAD_TIP,
+ * untouched: gravity_load.h): theta = 2 atan2(|p_xy|, p_z) in
  * [0, 2 pi], the plane n = (-p_y, p_x) / |p_xy|, s from the chord. |n_x|, |n_y| <= 2^30
  * (|p_x|, |p_y| <= |p_xy|), v = 1 - cos in [0, 2^31]: every rotation entry within
  * [-2^31, 2^31] (r[1] reaches 2^31, hence int64), s theta < 2^33.7 (its product with n is
  * formed in 128 bits). */
-void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state *st)
+int32_t tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state *st)
 {
     int64_t px = tips_q24[3 * j];
     int64_t py = tips_q24[3 * j + 1];
@@ -195,6 +196,9 @@ void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state 
     int64_t st_theta;
     int64_t c_fn;
     int64_t *r = st->rot_q30;
+    if (theta < 0) {
+        return GRAV_LOAD_BAD_TIP; /* atan2_q24 gave -pi for y > 0 (gravity_load.h) */
+    }
     arc_functions_q30(theta >> 1, st);
     s = div_q30_i64((int64_t)isqrt_u64(xy2 + (uint64_t)(pz * pz)), st->arc_q30[0]); /* Q24 */
     nx = radial > 0 ? div_q30_i64(-py, radial) : ONE30;
@@ -217,6 +221,7 @@ void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state 
     st->cen_q24[0] = mul_q30(mul_q30(st_theta, ny), c_fn);
     st->cen_q24[1] = -mul_q30(mul_q30(st_theta, nx), c_fn);
     st->cen_q24[2] = ((int64_t)s * st->arc_q30[1] + R29) >> 30;
+    return GRAV_LOAD_OK;
 }
 
 /* out = a x b, Q24 x Q24 -> Q24, exact (out must not be a or b) */
@@ -349,7 +354,9 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
     h[2] = 0;
     for (j = n - 1; j > i; j--) { /* distal recursion H = m c + M p + R H */
         const int64_t *r;
-        tip_geometry(tips_q24, j, st);
+        if (tip_geometry(tips_q24, j, st) != GRAV_LOAD_OK) {
+            return GRAV_LOAD_BAD_TIP;
+        }
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
             tmp[k] = dot4_q30(r[3 * k], h[0], r[3 * k + 1], h[1], r[3 * k + 2], h[2], 0, 0);
@@ -364,7 +371,9 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
     g[2] = g0_q24[2];
     for (j = 0; j < i; j++) { /* planned gravity chain g <- R^T g */
         const int64_t *r;
-        tip_geometry(tips_q24, j, st);
+        if (tip_geometry(tips_q24, j, st) != GRAV_LOAD_OK) {
+            return GRAV_LOAD_BAD_TIP;
+        }
         r = st->rot_q30;
         for (k = 0; k < 3; k++) {
             tmp[k] = dot4_q30(r[k], g[0], r[3 + k], g[1], r[6 + k], g[2], 0, 0);

@@ -30,6 +30,13 @@
  *   GRAV_LOAD_BAD_GRAVITY  the planned gravity left int32 along the chain (only tips far
  *                          off a module's shape scale it: a tip at the base, a few LSB off
  *                          the axis; the Python's list then holds the wider value)
+ *   GRAV_LOAD_BAD_TIP      a tip whose bend 2 atan2(|p_xy|, p_z) comes out negative: fixmath's
+ *                          atan2 returns about -pi, not +pi, for y > 0 when |x| >= 2^29 (32 m)
+ *                          shifts y to 0 in its normalisation, and the Python's arc functions
+ *                          then run their series on a negative theta (values past int32)
+ * The codes are checked in the Python's order of work: the config and the own strain first
+ * (nothing written), then the distal tips (N down to i + 1), then the chain's tips and
+ * gravity (1 up to i - 1).
  */
 #ifndef SOFTARM_GRAVITY_LOAD_H
 #define SOFTARM_GRAVITY_LOAD_H
@@ -41,6 +48,7 @@
 #define GRAV_LOAD_BAD_CONFIG 1
 #define GRAV_LOAD_BAD_STRAIN 2
 #define GRAV_LOAD_BAD_GRAVITY 3
+#define GRAV_LOAD_BAD_TIP 4
 
 /* GravityLoadConfig: every module is the same. */
 struct gravity_load_config {
@@ -64,7 +72,7 @@ struct gravity_load_state {
 };
 
 void arc_functions_q30(int32_t theta_q24, struct gravity_load_state *st);
-void tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state *st);
+int32_t tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state *st);
 int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravity_load_state *st, const int32_t *tips_q24, const int32_t u_own_q24[3], const int32_t g0_q24[3]);
 
 #endif

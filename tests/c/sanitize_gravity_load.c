@@ -5,8 +5,8 @@
  * (0 <= theta < 2^27), one tip_geometry of any int32 tip, and one gravity_feedforward of an
  * arm of 1..64 modules (any index) with mass, length, every tip, the own strain and the base
  * gravity int32 values of every magnitude (uniform bits shifted right by 0..31). Prints a
- * checksum of the results (modulo 2^64: the return code, and where it is GRAV_LOAD_OK the
- * outputs h, g_plan and G); tests/test_c_gravity_load.py draws the same stream in Python and
+ * checksum of the results (modulo 2^64: the return codes, and where they are GRAV_LOAD_OK the
+ * tip's rotation and centroid, the outputs h, g_plan and G); tests/test_c_gravity_load.py draws the same stream in Python and
  * checks that the Python firmware gives the same sum. The first argument is the number of
  * rounds (default 2000). */
 #include <stdio.h>
@@ -45,8 +45,8 @@ int main(int argc, char **argv)
         arc_functions_q30((int32_t)(next_u64() % (UINT64_C(1) << 27)), &st);
         sum += sum_arc(&st);
         fill(tips, 3);
-        tip_geometry(tips, 0, &st);
-        sum += sum_arc(&st) + sum_i64(st.rot_q30, 9) + sum_i64(st.cen_q24, 3);
+        rc = tip_geometry(tips, 0, &st);
+        sum += rc == GRAV_LOAD_OK ? sum_arc(&st) + sum_i64(st.rot_q30, 9) + sum_i64(st.cen_q24, 3) : (uint64_t)rc;
         cfg.modules = (int32_t)(1u + next_u64() % 64u);
         cfg.index = (int32_t)(1u + next_u64() % (uint64_t)cfg.modules);
         cfg.mass_q24 = next_value();
