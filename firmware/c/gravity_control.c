@@ -10,6 +10,14 @@
 #define R24 INT64_C(8388608)
 #define R29 INT64_C(536870912)
 
+/* grav_step's sections, one leaf frame each (as dyn_step's: their int64 values are many and
+ * the M0+ spills them; one frame holding them all sits under every call of the step) */
+#if defined(__GNUC__)
+#define GRAV_NOINLINE __attribute__((noinline))
+#else
+#define GRAV_NOINLINE
+#endif
+
 /* (p0 + p1 + p2 + 2^(n-1)) >> n exactly for any int64 p0..p2 (their sum can pass 64 bits:
  * three products of int32 values reach 3 2^62), 1 <= n <= 30: each p = 2^n hi + lo with
  * 0 <= lo < 2^n, the his summed apart from the los */
@@ -26,7 +34,7 @@ static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
 /* fixmath's div_q(x - y, b, 24) for int32 x, y (the Python's div_q on their difference,
  * |a| < 2^32): |a| 2^24 + |b| / 2 < 2^58 and |b| <= 2^31, div_sat_u64_u32's domain (the
  * same as dynamic_control.c's div_q24_diff, static there) */
-static int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
+static GRAV_NOINLINE int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
 {
     int64_t a = (int64_t)x - y;
     int neg = (a < 0) != (b < 0);
@@ -43,7 +51,7 @@ static int32_t div_q24_diff(int32_t x, int32_t y, int32_t b)
 
 /* One first-order filter step: y + alpha (raw - y) (Q24); alpha times a difference of two
  * int32 fits int64 */
-static int32_t filtered(int32_t alpha_q24, int32_t y, int32_t raw)
+static GRAV_NOINLINE int32_t filtered(int32_t alpha_q24, int32_t y, int32_t raw)
 {
     int64_t step = ((int64_t)alpha_q24 * ((int64_t)raw - y) + R24) >> 24;
     return sat32(y + step);
@@ -94,7 +102,7 @@ void gravity_state_reset(struct gravity_state *st)
 /* theta = -(g_plan x g_imu) / |g|^2 + sky_own L (kappa - kappa_bar), x and y, Q24 rad: the
  * cross product's terms reach 2^62 each (exact split), |cx| < 2^40 (its product with 1/|g|^2
  * in 128 bits when it passes int32), |sky_own L dkappa| < 2^63 */
-static void tilt(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_imu_q24[3], const int32_t g_plan_q24[3])
+static GRAV_NOINLINE void tilt(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_imu_q24[3], const int32_t g_plan_q24[3])
 {
     int64_t gx = g_plan_q24[0];
     int64_t gy = g_plan_q24[1];
@@ -106,7 +114,7 @@ static void tilt(const struct gravity_config *cfg, struct gravity_state *st, con
 }
 
 /* The measurement's and the tilt's rates, first-order filtered (Q24 per second). */
-static void filter_rates(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_meas_q24[3])
+static GRAV_NOINLINE void filter_rates(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_meas_q24[3])
 {
     int i;
     for (i = 0; i < 3; i++) {
@@ -129,7 +137,7 @@ static void filter_rates(const struct gravity_config *cfg, struct gravity_state 
 /* K(u_bar) + G g_plan + PID (P, I on the error, D on the measurement) - swing damping ->
  * st->load_q12: the G g terms (Q16 x Q24) reach 2^62 each (exact split), every other
  * product of two int32 values or of one and a difference of two (< 2^63) */
-static void loads(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_plan_q24[3], const int32_t gmat_q16[9])
+static GRAV_NOINLINE void loads(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int32_t g_plan_q24[3], const int32_t gmat_q16[9])
 {
     int i;
     for (i = 0; i < 3; i++) {
@@ -149,7 +157,7 @@ static void loads(const struct gravity_config *cfg, struct gravity_state *st, co
 
 /* Integral of the error (Q30 strain s), clamped to +-integral_limit (|err dt| < 2^63; -limit
  * in int64: the Python's 2^31 for limit = INT32_MIN saturates to INT32_MAX) */
-static void integrate_error(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3])
+static GRAV_NOINLINE void integrate_error(const struct gravity_config *cfg, struct gravity_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3])
 {
     int i;
     for (i = 0; i < 3; i++) {
