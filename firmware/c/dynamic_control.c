@@ -51,9 +51,9 @@ void cc_strain_q24(int32_t k, int32_t phi, int32_t s, int32_t inv_length_q24, in
     int32_t sin_q30;
     int32_t cos_q30;
     q24_sin_cos_q30(phi, &sin_q30, &cos_q30); /* = q24_sin_q30, q24_cos_q30 (one reduction) */
-    out3[0] = sat32(((int64_t)k * cos_q30 + R30) >> 30);
-    out3[1] = sat32(((int64_t)k * sin_q30 + R30) >> 30);
-    out3[2] = sat32((((int64_t)s * inv_length_q24 + R24) >> 24) - Q24_ONE);
+    out3[0] = sat32((mul_i32(k, cos_q30) + R30) >> 30);
+    out3[1] = sat32((mul_i32(k, sin_q30) + R30) >> 30);
+    out3[2] = sat32(((mul_i32(s, inv_length_q24) + R24) >> 24) - Q24_ONE);
 }
 
 void dynamic_state_reset(struct dynamic_state *st)
@@ -88,11 +88,13 @@ static int32_t write_pressure(const struct dynamic_config *cfg, struct dynamic_s
  * them; one frame holding them all sat under every call of the step) */
 
 /* One axis of the filtered derivative: deriv + alpha (raw_rate - deriv) (Q24 per second);
- * alpha times a difference of two int32 fits int64 (< 2^63 - 2^31). A leaf, so that its
- * int64 values are not in filter_derivative's frame under the division. */
+ * alpha times a difference of two int32 fits int64 (< 2^63 - 2^31), formed as the
+ * difference of the two int32 products (mul_i32: no 64-bit multiply on the M0+). A leaf, so
+ * that its int64 values are not in filter_derivative's frame under the division. */
 static DYN_NOINLINE int32_t filtered_rate(const struct dynamic_config *cfg, int32_t deriv_q24, int32_t raw_rate)
 {
-    int64_t step = ((int64_t)cfg->deriv_alpha_q24 * ((int64_t)raw_rate - deriv_q24) + R24) >> 24;
+    int64_t step = (mul_i32(cfg->deriv_alpha_q24, raw_rate) - mul_i32(cfg->deriv_alpha_q24, deriv_q24)
+                    + R24) >> 24;
     return sat32(deriv_q24 + step);
 }
 
@@ -114,24 +116,24 @@ static DYN_NOINLINE void filter_derivative(const struct dynamic_config *cfg, str
  * |s_ref| < 2^39, s2 < 2^53, |g_coef| < 2^60, each weight term < 2^55. */
 static DYN_NOINLINE void feed_forward(const struct dynamic_config *cfg, const int32_t u_ref_q24[3], const int32_t g_base_q24[3], int64_t load3[3])
 {
-    int64_t s_ref = cfg->length_q24 + (((int64_t)cfg->length_q24 * u_ref_q24[2] + R24) >> 24); /* Q24 m */
+    int64_t s_ref = cfg->length_q24 + ((mul_i32(cfg->length_q24, u_ref_q24[2]) + R24) >> 24); /* Q24 m */
     int64_t s2 = mul_shr(s_ref, s_ref, 24);              /* Q24 m^2 */
     int64_t g_coef = mul_shr(cfg->mgs_6l_q24, s2, 24);   /* Q24 kg m */
-    load3[0] = (((int64_t)cfg->ei_q12 * u_ref_q24[0] + R24) >> 24) + mul_shr(g_coef, g_base_q24[1], 36);
-    load3[1] = (((int64_t)cfg->ei_q12 * u_ref_q24[1] + R24) >> 24) - mul_shr(g_coef, g_base_q24[0], 36);
-    load3[2] = (((int64_t)cfg->ea_q12 * u_ref_q24[2] + R24) >> 24) - (((int64_t)cfg->mg_half_q24 * g_base_q24[2] + R36) >> 36);
+    load3[0] = ((mul_i32(cfg->ei_q12, u_ref_q24[0]) + R24) >> 24) + mul_shr(g_coef, g_base_q24[1], 36);
+    load3[1] = ((mul_i32(cfg->ei_q12, u_ref_q24[1]) + R24) >> 24) - mul_shr(g_coef, g_base_q24[0], 36);
+    load3[2] = ((mul_i32(cfg->ea_q12, u_ref_q24[2]) + R24) >> 24) - ((mul_i32(cfg->mg_half_q24, g_base_q24[2]) + R36) >> 36);
 }
 
 /* PID per axis on top of the feed-forward load3 -> st->load_q12: P and I on the error, D on
- * the measurement (|K_P err| < 2^63 - 2^31). */
+ * the measurement (|K_P err| < 2^63 - 2^31, as K_P u_ref - K_P u_meas: int32 products). */
 static DYN_NOINLINE void pid_loads(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3], const int64_t load3[3])
 {
     int i;
     for (i = 0; i < DYN_AXES; i++) {
-        int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
-        int64_t p_term = (cfg->kp_q12[i] * err + R24) >> 24;
-        int64_t d_term = ((int64_t)cfg->kd_q12[i] * st->deriv_q24[i] + R24) >> 24;
-        int64_t i_term = ((int64_t)cfg->gamma_ki_q8[i] * st->integral_q30[i] + R26) >> 26;
+        int64_t p_term = (mul_i32(cfg->kp_q12[i], u_ref_q24[i]) - mul_i32(cfg->kp_q12[i], u_meas_q24[i])
+                          + R24) >> 24;
+        int64_t d_term = (mul_i32(cfg->kd_q12[i], st->deriv_q24[i]) + R24) >> 24;
+        int64_t i_term = (mul_i32(cfg->gamma_ki_q8[i], st->integral_q30[i]) + R26) >> 26;
         st->load_q12[i] = sat32(load3[i] + p_term - d_term + i_term);
     }
 }
@@ -140,10 +142,10 @@ static DYN_NOINLINE void pid_loads(const struct dynamic_config *cfg, struct dyna
  * chamber saturated. */
 static DYN_NOINLINE int32_t chamber_pressures(const struct dynamic_config *cfg, struct dynamic_state *st)
 {
-    int64_t common = ((int64_t)cfg->a_inv_f_q16 * st->load_q12[2] + R12) >> 12;
-    int64_t bend_y = ((int64_t)cfg->a_inv_my23_q16 * st->load_q12[1] + R12) >> 12;
-    int64_t bend_x = ((int64_t)cfg->a_inv_mx_q16 * st->load_q12[0] + R12) >> 12;
-    int32_t saturated = write_pressure(cfg, st, 0, common + (((int64_t)cfg->a_inv_my1_q16 * st->load_q12[1] + R12) >> 12));
+    int64_t common = (mul_i32(cfg->a_inv_f_q16, st->load_q12[2]) + R12) >> 12;
+    int64_t bend_y = (mul_i32(cfg->a_inv_my23_q16, st->load_q12[1]) + R12) >> 12;
+    int64_t bend_x = (mul_i32(cfg->a_inv_mx_q16, st->load_q12[0]) + R12) >> 12;
+    int32_t saturated = write_pressure(cfg, st, 0, common + ((mul_i32(cfg->a_inv_my1_q16, st->load_q12[1]) + R12) >> 12));
     saturated |= write_pressure(cfg, st, 1, common + bend_y + bend_x);
     saturated |= write_pressure(cfg, st, 2, common + bend_y - bend_x);
     return saturated;
@@ -155,8 +157,8 @@ static DYN_NOINLINE void integrate_error(const struct dynamic_config *cfg, struc
 {
     int i;
     for (i = 0; i < DYN_AXES; i++) {
-        int64_t err = (int64_t)u_ref_q24[i] - u_meas_q24[i];
-        int64_t x = st->integral_q30[i] + ((err * cfg->dt_q24 + R18) >> 18);
+        int64_t x = st->integral_q30[i] + ((mul_i32(u_ref_q24[i], cfg->dt_q24) - mul_i32(u_meas_q24[i], cfg->dt_q24)
+                                            + R18) >> 18);
         int64_t lo = -(int64_t)cfg->integral_limit_q30[i];
         int64_t hi = cfg->integral_limit_q30[i];
         if (x < lo) {

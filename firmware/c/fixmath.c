@@ -47,10 +47,11 @@ int32_t sat32(int64_t x)
 /* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
  * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
  * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
- * products m = ah bl, al bh fit int32; each m = mh 2^16 + ml (mh = m >> 16, 0 <= ml < 2^16)
- * and a b = (ah bh + m1h + m2h) 2^32 + (m1l + m2l) 2^16 + al bl, whose high word
- * floor(a b / 2^32) fits int32 (|a b| <= 2^62) */
-static int64_t mul_halves(int32_t a, int32_t b)
+ * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl, each
+ * m 2^16 added to the pair (hi, lo) as its two words (m << 16 into lo with the carry,
+ * m >> 16 into hi), whose high word floor(a b / 2^32) fits int32 (|a b| <= 2^62); the
+ * result is the words joined (int64_t is two's complement: the OR with lo is the sum) */
+static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
 {
     int32_t ah = a >> 16;
     uint32_t al = (uint32_t)a & 0xFFFFu;
@@ -59,17 +60,17 @@ static int64_t mul_halves(int32_t a, int32_t b)
     int32_t m1 = ah * (int32_t)bl;
     int32_t m2 = (int32_t)al * bh;
     uint32_t lo = al * bl;
-    uint32_t mid = ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu); /* < 2^17 */
-    uint32_t sum = lo + (mid << 16);
-    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16)
-                 + (sum < lo ? 1 : 0);
-    return (int64_t)hi * INT64_C(4294967296) + sum;
+    int32_t hi = ah * bh;
+    uint32_t t = (uint32_t)m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (lo < t ? 1 : 0);
+    t = (uint32_t)m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (lo < t ? 1 : 0);
+    return ((int64_t)hi * INT64_C(4294967296)) | (int64_t)lo; /* two words, two's complement */
 }
 
-/* the same on every target (the host tests it) */
-int64_t mul_i32_halves(int32_t a, int32_t b) { return mul_halves(a, b); }
-
-/* a b exactly for int32 a and b: mul_i32_halves on ARMv6-M (no 32x32->64 multiply), the
+/* a b exactly for int32 a and b: mul_halves on ARMv6-M (no 32x32->64 multiply), the
  * compiler's product (one SMULL on the M4F) elsewhere */
 int64_t mul_i32(int32_t a, int32_t b)
 {
@@ -77,6 +78,17 @@ int64_t mul_i32(int32_t a, int32_t b)
     return mul_halves(a, b);
 #else
     return (int64_t)a * b;
+#endif
+}
+
+/* mul_halves on every target (the host tests it); on ARMv6-M mul_i32 itself (two copies of
+ * one body would be folded into a call of one from the other) */
+int64_t mul_i32_halves(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mul_i32(a, b);
+#else
+    return mul_halves(a, b);
 #endif
 }
 

@@ -19,13 +19,13 @@ static int64_t dot3_shr(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t 
                         int n)
 {
     int64_t mask = (INT64_C(1) << n) - 1;
-    int64_t p = (int64_t)a0 * b0; /* one product live at a time: fewer int64 values to spill */
+    int64_t p = mul_i32(a0, b0); /* one product live at a time: fewer int64 values to spill */
     int64_t high = p >> n;
     int64_t low = (p & mask) + (INT64_C(1) << (n - 1));
-    p = (int64_t)a1 * b1;
+    p = mul_i32(a1, b1);
     high += p >> n;
     low += p & mask;
-    p = (int64_t)a2 * b2;
+    p = mul_i32(a2, b2);
     high += p >> n;
     low += p & mask;
     return high + (low >> n);

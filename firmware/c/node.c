@@ -20,7 +20,23 @@
 
 static uint64_t norm_sq_u64(int32_t x, int32_t y, int32_t z)
 {
-    return (uint64_t)((int64_t)x * x) + (uint64_t)((int64_t)y * y) + (uint64_t)((int64_t)z * z);
+    return (uint64_t)mul_i32(x, x) + (uint64_t)mul_i32(y, y) + (uint64_t)mul_i32(z, z);
+}
+
+/* isqrt_u64(|v|^2) > (uint64_t)limit (the Python's isqrt(...) > limit), without the root
+ * for 0 <= limit < 2^31: isqrt(n2) >= limit + 1 exactly when n2 >= (limit + 1)^2, i.e.
+ * n2 > limit^2 + 2 limit (< 2^63); a negative limit (2^64 + limit as uint64) is above every
+ * root (< 2^32); a larger limit takes the root */
+static int norm_exceeds(int32_t x, int32_t y, int32_t z, int64_t limit)
+{
+    uint64_t n2 = norm_sq_u64(x, y, z);
+    if (limit < 0) {
+        return 0;
+    }
+    if (limit > INT32_MAX) {
+        return isqrt_u64(n2) > (uint64_t)limit;
+    }
+    return n2 > (uint64_t)mul_i32((int32_t)limit, (int32_t)limit) + 2u * (uint64_t)limit;
 }
 
 /* --- receive ------------------------------------------------------------------------------ */
@@ -114,7 +130,7 @@ static NODE_NOINLINE void on_reference(struct module_node *node, int32_t slot, c
         return;
     }
     frame_codec_to_fixed(codec, raw, fx);
-    if (isqrt_u64(norm_sq_u64(fx[2], fx[3], fx[4])) > (uint64_t)node->cfg->agent.s_max_q24) {
+    if (norm_exceeds(fx[2], fx[3], fx[4], node->cfg->agent.s_max_q24)) {
         drop_pending(guard, 3);
         node->ref_pending_flag[j] = (uint8_t)guard[2 * NODE_GUARD_VALUES + 1];
         node->command_rejected += 1u;
@@ -225,7 +241,7 @@ static NODE_NOINLINE int32_t pose_rejected(struct module_node *node, const int32
 {
     const int32_t *p = node->pose_p;
     int32_t bad = quat_xyz_to_rot_q30(fx[2], fx[3], fx[4], node->pose_rot);
-    return bad || isqrt_u64(norm_sq_u64(p[0], p[1], p[2])) > (uint64_t)node->cfg->chord_max_q24 ||
+    return bad || norm_exceeds(p[0], p[1], p[2], node->cfg->chord_max_q24) ||
            p[2] <= 0;
 }
 

@@ -131,7 +131,7 @@ int64_t wide_shr_round(wide_t x, int n)
 int64_t mul_shr(int64_t a, int64_t b, int n)
 {
     if (fits_bits(a, 31) && fits_bits(b, 31)) {
-        return (a * b + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^62 */
+        return (mul_i32((int32_t)a, (int32_t)b) + (INT64_C(1) << (n - 1))) >> n; /* |a b| < 2^62 */
     }
     return wide_shr_round(wide_mul(a, b), n);
 }
