@@ -37,11 +37,11 @@ static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
  * (the same sum as mat3_vec_q30_q24) */
 static FJ_NOINLINE void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
 {
-    int64_t minus_tz = -(int64_t)t3[2];
     int row;
     for (row = 0; row < 3; row++) {
-        out3[row] = sat32(sum3_shr(0, r9[3 * row + 1] * minus_tz,
-                                   (int64_t)r9[3 * row + 2] * t3[1], 30));
+        /* r (-t_z) = -(r t_z), |r t_z| <= 2^62: int32 products (mul_i32) */
+        out3[row] = sat32(sum3_shr(0, -mul_i32(r9[3 * row + 1], t3[2]),
+                                   mul_i32(r9[3 * row + 2], t3[1]), 30));
     }
 }
 

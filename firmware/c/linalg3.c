@@ -8,15 +8,17 @@
 
 #if defined(__GNUC__)
 #define LINALG_NOINLINE __attribute__((noinline))
+#define LINALG_INLINE inline __attribute__((always_inline))
 #else
 #define LINALG_NOINLINE
+#define LINALG_INLINE inline
 #endif
 
 /* floor((a0 b0 + a1 b1 + a2 b2 + 2^(n-1)) / 2^n), 1 <= n <= 30, exactly: each product
  * (|p| <= 2^62) is split as h 2^n + l with 0 <= l < 2^n, so the sum of three, up to 3 2^62
  * for int32 operands, is never formed in int64 */
-static int64_t dot3_shr(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t a2, int32_t b2,
-                        int n)
+static LINALG_INLINE int64_t dot3_body(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t a2,
+                                       int32_t b2, int n)
 {
     int64_t mask = (INT64_C(1) << n) - 1;
     int64_t p = mul_i32(a0, b0); /* one product live at a time: fewer int64 values to spill */
@@ -31,6 +33,20 @@ static int64_t dot3_shr(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t 
     return high + (low >> n);
 }
 
+/* dot3_body with a variable n (the factorisation's 18 and 24) */
+static int64_t dot3_shr(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t a2, int32_t b2,
+                        int n)
+{
+    return dot3_body(a0, b0, a1, b1, a2, b2, n);
+}
+
+/* dot3_body for n = 30 (every Q30 matrix product): its 64-bit shifts by a constant inline,
+ * where a variable one is a libgcc call on the M0+ (__ashrdi3, __ashldi3) */
+static int64_t dot3_shr30(int32_t a0, int32_t b0, int32_t a1, int32_t b1, int32_t a2, int32_t b2)
+{
+    return dot3_body(a0, b0, a1, b1, a2, b2, 30);
+}
+
 /* floor((a b + 2^23) / 2^24) for |b| < 2^56, where a b may pass int64: b = h 2^24 + l with
  * 0 <= l < 2^24, so a b = (a h) 2^24 + a l and both products fit */
 static int64_t mul_shr24(int32_t a, int64_t b)
@@ -42,16 +58,16 @@ static int64_t mul_shr24(int32_t a, int64_t b)
 
 void mat3_vec_q30_q24(const int32_t m9[9], const int32_t v3[3], int32_t out3[3])
 {
-    out3[0] = sat32(dot3_shr(m9[0], v3[0], m9[1], v3[1], m9[2], v3[2], 30));
-    out3[1] = sat32(dot3_shr(m9[3], v3[0], m9[4], v3[1], m9[5], v3[2], 30));
-    out3[2] = sat32(dot3_shr(m9[6], v3[0], m9[7], v3[1], m9[8], v3[2], 30));
+    out3[0] = sat32(dot3_shr30(m9[0], v3[0], m9[1], v3[1], m9[2], v3[2]));
+    out3[1] = sat32(dot3_shr30(m9[3], v3[0], m9[4], v3[1], m9[5], v3[2]));
+    out3[2] = sat32(dot3_shr30(m9[6], v3[0], m9[7], v3[1], m9[8], v3[2]));
 }
 
 void mat3t_vec_q30_q24(const int32_t m9[9], const int32_t v3[3], int32_t out3[3])
 {
-    out3[0] = sat32(dot3_shr(m9[0], v3[0], m9[3], v3[1], m9[6], v3[2], 30));
-    out3[1] = sat32(dot3_shr(m9[1], v3[0], m9[4], v3[1], m9[7], v3[2], 30));
-    out3[2] = sat32(dot3_shr(m9[2], v3[0], m9[5], v3[1], m9[8], v3[2], 30));
+    out3[0] = sat32(dot3_shr30(m9[0], v3[0], m9[3], v3[1], m9[6], v3[2]));
+    out3[1] = sat32(dot3_shr30(m9[1], v3[0], m9[4], v3[1], m9[7], v3[2]));
+    out3[2] = sat32(dot3_shr30(m9[2], v3[0], m9[5], v3[1], m9[8], v3[2]));
 }
 
 void mat3_mul_q30_qn(const int32_t a9[9], const int32_t b9[9], int32_t out9[9])
@@ -61,9 +77,9 @@ void mat3_mul_q30_qn(const int32_t a9[9], const int32_t b9[9], int32_t out9[9])
         int32_t a0 = a9[3 * r];
         int32_t a1 = a9[3 * r + 1];
         int32_t a2 = a9[3 * r + 2];
-        out9[3 * r] = sat32(dot3_shr(a0, b9[0], a1, b9[3], a2, b9[6], 30));
-        out9[3 * r + 1] = sat32(dot3_shr(a0, b9[1], a1, b9[4], a2, b9[7], 30));
-        out9[3 * r + 2] = sat32(dot3_shr(a0, b9[2], a1, b9[5], a2, b9[8], 30));
+        out9[3 * r] = sat32(dot3_shr30(a0, b9[0], a1, b9[3], a2, b9[6]));
+        out9[3 * r + 1] = sat32(dot3_shr30(a0, b9[1], a1, b9[4], a2, b9[7]));
+        out9[3 * r + 2] = sat32(dot3_shr30(a0, b9[2], a1, b9[5], a2, b9[8]));
     }
 }
 
@@ -143,7 +159,7 @@ void dls3_solve_q24(const int32_t jn9[9], int32_t lam_sq_q30, const int32_t w3[3
 
 /* quat_xyz_to_rot_q30's matrix from the unit quaternion (w, x, y, z), |x|, |y|, |z| <= 2^30 +
  * 2^15, 0 <= w <= 2^30 (a leaf frame of its own: its nine int64 products are not under
- * dot3_shr's call) */
+ * dot3_shr30's call) */
 static LINALG_NOINLINE void quat_rot_entries(int32_t w, int32_t x, int32_t y, int32_t z, int32_t out9[9])
 {
     int64_t one = Q30_ONE;
@@ -176,7 +192,7 @@ static LINALG_NOINLINE void quat_rot_entries(int32_t w, int32_t x, int32_t y, in
 
 int32_t quat_xyz_to_rot_q30(int32_t x, int32_t y, int32_t z, int32_t out9[9])
 {
-    int64_t n2 = dot3_shr(x, x, y, y, z, z, 30); /* Q30; exact up to 3 2^32 */
+    int64_t n2 = dot3_shr30(x, x, y, y, z, z); /* Q30; exact up to 3 2^32 */
     int64_t rest;
     if (n2 > (int64_t)Q30_ONE + (1 << 16)) {
         return 1;
