@@ -173,10 +173,10 @@ void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3])
     int64_t radial;
     q24_sin_cos_q30(theta, &st, &ct);
     q24_sin_cos_q30(phi, &sn, &c);
-    radial = ((int64_t)s * cc_f1_q30(theta, st, ct) + R30) >> 30; /* Q24: s f1, |.| <= 2^32 */
+    radial = (mul_i32(s, cc_f1_q30(theta, st, ct)) + R30) >> 30; /* Q24: s f1, |.| <= 2^32 */
     out3[0] = sat32((sn * radial + R30) >> 30);
     out3[1] = sat32(-((c * radial + R30) >> 30));
-    out3[2] = sat32(((int64_t)s * cc_f2_q30(theta, st, ct) + R30) >> 30);
+    out3[2] = sat32((mul_i32(s, cc_f2_q30(theta, st, ct)) + R30) >> 30);
 }
 
 void cc_rotation_q30(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
@@ -190,11 +190,11 @@ void cc_rotation_q30(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
     q24_sin_cos_q30(phi, &sn, &c);
     /* products of two values within +-2^30: every entry within +-2^30 */
     out9[0] = c;
-    out9[1] = (int32_t)(-(((int64_t)sn * ct + R30) >> 30));
-    out9[2] = (int32_t)(((int64_t)sn * st + R30) >> 30);
+    out9[1] = (int32_t)(-((mul_i32(sn, ct) + R30) >> 30));
+    out9[2] = (int32_t)((mul_i32(sn, st) + R30) >> 30);
     out9[3] = sn;
-    out9[4] = (int32_t)(((int64_t)c * ct + R30) >> 30);
-    out9[5] = (int32_t)(-(((int64_t)c * st + R30) >> 30));
+    out9[4] = (int32_t)((mul_i32(c, ct) + R30) >> 30);
+    out9[5] = (int32_t)(-((mul_i32(c, st) + R30) >> 30));
     out9[6] = 0;
     out9[7] = st;
     out9[8] = ct;
@@ -220,15 +220,15 @@ void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
     f2 = cc_f2_q30(theta, st, ct);
     f1p = cc_f1p_q30(theta, st, f1);
     f2p = cc_f2p_q30(theta, ct, f2);
-    s2 = ((int64_t)s * s + R24) >> 24;   /* Q24, <= 2^38 */
+    s2 = (mul_i32(s, s) + R24) >> 24;   /* Q24, <= 2^38 */
     ds2_f1p = mul_shr(s2, f1p, 30);      /* Q24, <= 2^39 */
-    radial = ((int64_t)s * f1 + R30) >> 30; /* Q24: s f1 */
+    radial = (mul_i32(s, f1) + R30) >> 30; /* Q24: s f1 */
     out9[0] = sat32(mul_shr(sn, ds2_f1p, 30));
     out9[1] = sat32((c * radial + R30) >> 30);
-    out9[2] = sat32(((int64_t)sn * st + R36) >> 36);
+    out9[2] = sat32((mul_i32(sn, st) + R36) >> 36);
     out9[3] = sat32(-mul_shr(c, ds2_f1p, 30));
     out9[4] = sat32((sn * radial + R30) >> 30);
-    out9[5] = sat32(-(((int64_t)c * st + R36) >> 36));
+    out9[5] = sat32(-((mul_i32(c, st) + R36) >> 36));
     out9[6] = sat32(mul_shr(s2, f2p, 30));
     out9[7] = 0;
     out9[8] = sat32(((int64_t)ct + 32) >> 6);
@@ -237,9 +237,9 @@ void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
 /* Ranges for any int32 input: |f| <= 2^31, |v'x|, |v'y| <= 2^32 + 1, |b| <= 2^38, s2 <= 2^38,
  * s4 <= 2^52, m11 in [-2^31, 2^33 + 2^31], |m12| <= 2^32, m22 in [-2^31, 2^32], |r1| <= 2^34,
  * |r2| <= 2^33, |det| < 2^37, numerators < 2^37: every value fits int64, the products
- * b v'x, b^2, s2^2, m11 m22, m12^2, m r go through the exact wide forms. The two solves are
- * leaves of their own (dls_phi_rate, dls_ks_rates), so their int64 and 128-bit temporaries
- * are never under one another's calls. */
+ * b v'x, b^2, s2^2, m11 m22, m12^2, m r go through the exact wide forms. The two solves and
+ * the 2x2 block are leaves of their own (dls_phi_rate, dls_ks_rates, dls_ks_block), so their
+ * int64 and 128-bit temporaries are never under one another's calls. */
 
 /* dls_phi_rate's quotient in 128 bits, for b or v'x beyond int32 (a frame of its own) */
 static CC_NOINLINE int32_t dls_phi_rate_wide(int64_t b, int64_t vx, int32_t damp_phi_q30)
@@ -248,19 +248,19 @@ static CC_NOINLINE int32_t dls_phi_rate_wide(int64_t b, int64_t vx, int32_t damp
                              wide_add(wide_mul(b, b), wide_mul(damp_phi_q30, Q30_ONE)));
 }
 
-/* the solve's terms at q, one int32 array in cc_dls_solve_q24's frame that its two solves
- * read (four arguments each, none on the stack): phi's cosine and sine, s, f1, and the
- * column-scaled block's f1', f2' (0 if k is frozen), st, ct (0 if s is frozen) */
-enum { DLS_C, DLS_SN, DLS_S, DLS_F1, DLS_F1P, DLS_F2P, DLS_ST, DLS_CT, DLS_TERMS };
+/* the solve's terms at q, struct cc_dls's int32 array t that its two solves read: phi's
+ * cosine and sine, s, f1, and the column-scaled block's f1', f2' (0 if k is frozen), st, ct
+ * (0 if s is frozen) */
+enum { DLS_C, DLS_SN, DLS_S, DLS_F1, DLS_F1P, DLS_F2P, DLS_ST, DLS_CT };
 
 /* phi: scalar DLS phi_dot = b v'x / (b^2 + d_phi), b = s f1 in Q30 (0 if phi is frozen);
  * v'x of v' = Rz(-phi) v (Q24). With b and v'x within int32 (every configuration of the
  * box) b v'x < 2^62 and b^2 + d_phi 2^30 < 2^62 + 2^61 fit int64, where fixmath's
  * div_wide_q is the Python's; else the 128-bit form. */
-static CC_NOINLINE int32_t dls_phi_rate(const int32_t t[DLS_TERMS], const int32_t v3[3], int32_t damp_phi_q30, int32_t free_phi)
+static CC_NOINLINE int32_t dls_phi_rate(const int32_t t[CC_DLS_TERMS], const int32_t v3[3], int32_t damp_phi_q30, int32_t free_phi)
 {
-    int64_t vx = ((int64_t)t[DLS_C] * v3[0] + (int64_t)t[DLS_SN] * v3[1] + R30) >> 30;
-    int64_t b = free_phi ? ((int64_t)t[DLS_S] * t[DLS_F1] + R24) >> 24 : 0;
+    int64_t vx = (mul_i32(t[DLS_C], v3[0]) + mul_i32(t[DLS_SN], v3[1]) + R30) >> 30;
+    int64_t b = free_phi ? (mul_i32(t[DLS_S], t[DLS_F1]) + R24) >> 24 : 0;
     if (fits_bits(b, 31) && fits_bits(vx, 31)) {
         return div_wide_q(mul_i32((int32_t)b, (int32_t)vx),
                           mul_i32((int32_t)b, (int32_t)b) + (int64_t)damp_phi_q30 * Q30_ONE, 30);
@@ -268,35 +268,47 @@ static CC_NOINLINE int32_t dls_phi_rate(const int32_t t[DLS_TERMS], const int32_
     return dls_phi_rate_wide(b, vx, damp_phi_q30);
 }
 
-/* (k, s): 2x2 DLS on the column-scaled block, unknowns (s^2 k_dot, s_dot) -> out3[0], out3[2];
- * v'y, v'z of v' = Rz(-phi) v */
-static CC_NOINLINE void dls_ks_rates(const int32_t t[DLS_TERMS], const int32_t v3[3], const int32_t damp3_q30[3], int32_t out3[3])
+/* (k, s): the 2x2 DLS's matrix on the column-scaled block, unknowns (s^2 k_dot, s_dot):
+ * s^2, m11, m12, m22 and the determinant into dls (the products of two terms are int32
+ * products, mul_i32) */
+static CC_NOINLINE void dls_ks_block(struct cc_dls *dls, const int32_t damp3_q30[3])
 {
-    int64_t vy = ((int64_t)t[DLS_C] * v3[1] - (int64_t)t[DLS_SN] * v3[0] + R30) >> 30;
+    const int32_t *t = dls->t;
+    int64_t s2 = (mul_i32(t[DLS_S], t[DLS_S]) + R24) >> 24;
+    int64_t s4 = mul_shr(s2, s2, 24);
+    int64_t m11 = (int64_t)(((uint64_t)mul_i32(t[DLS_F1P], t[DLS_F1P]) + (uint64_t)mul_i32(t[DLS_F2P], t[DLS_F2P])
+                             + (uint64_t)R30) >> 30)
+                  + div_q_i64(damp3_q30[0], s4, 24);
+    int64_t m12 = (mul_i32(t[DLS_F1P], t[DLS_ST]) + mul_i32(t[DLS_F2P], t[DLS_CT]) + R30) >> 30;
+    int64_t m22 = ((mul_i32(t[DLS_ST], t[DLS_ST]) + mul_i32(t[DLS_CT], t[DLS_CT]) + R30) >> 30) + damp3_q30[2];
+    dls->s2 = s2;
+    dls->m11 = m11;
+    dls->m12 = m12;
+    dls->m22 = m22;
+    dls->det = dot2_shr(m11, m22, -m12, m12, 30);
+}
+
+/* (k, s): the 2x2 DLS's rates for v3 -> out3[0], out3[2]; v'y, v'z of v' = Rz(-phi) v */
+static CC_NOINLINE void dls_ks_rates(const struct cc_dls *dls, const int32_t v3[3], int32_t out3[3])
+{
+    const int32_t *t = dls->t;
+    int64_t vy = (mul_i32(t[DLS_C], v3[1]) - mul_i32(t[DLS_SN], v3[0]) + R30) >> 30;
     int64_t vz = v3[2];
     int64_t f1p = t[DLS_F1P];
     int64_t f2p = t[DLS_F2P];
     int64_t st_col = t[DLS_ST];
-    int64_t ct_col = t[DLS_CT];
-    int64_t s2 = ((int64_t)t[DLS_S] * t[DLS_S] + R24) >> 24;
-    int64_t s4 = mul_shr(s2, s2, 24);
-    int64_t m11 = (int64_t)(((uint64_t)(f1p * f1p) + (uint64_t)(f2p * f2p) + (uint64_t)R30) >> 30)
-                  + div_q_i64(damp3_q30[0], s4, 24);
-    int64_t m12 = (f1p * st_col + f2p * ct_col + R30) >> 30;
-    int64_t m22 = ((st_col * st_col + ct_col * ct_col + R30) >> 30) + damp3_q30[2];
     int64_t r1 = dot2_shr(f2p, vz, -f1p, vy, 30);
-    int64_t r2 = (ct_col * vz - st_col * vy + R30) >> 30;
-    int64_t det = dot2_shr(m11, m22, -m12, m12, 30);
-    int32_t x1 = div_q_i64(dot2_shr(m22, r1, -m12, r2, 30), det, 30);
-    out3[2] = div_q_i64(dot2_shr(m11, r2, -m12, r1, 30), det, 30);
-    out3[0] = div_q_i64(x1, s2, 24);
+    int64_t r2 = (mul_i32(t[DLS_CT], v3[2]) - st_col * vy + R30) >> 30;
+    int32_t x1 = div_q_i64(dot2_shr(dls->m22, r1, -dls->m12, r2, 30), dls->det, 30);
+    out3[2] = div_q_i64(dot2_shr(dls->m11, r2, -dls->m12, r1, 30), dls->det, 30);
+    out3[0] = div_q_i64(x1, dls->s2, 24);
 }
 
-void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3])
+void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls)
 {
     int32_t theta = cc_theta_q24(k, s);
     int32_t f2;
-    int32_t t[DLS_TERMS];
+    int32_t *t = dls->t;
     q24_sin_cos_q30(theta, &t[DLS_ST], &t[DLS_CT]);
     q24_sin_cos_q30(phi, &t[DLS_SN], &t[DLS_C]);
     t[DLS_S] = s;
@@ -308,8 +320,22 @@ void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30
         t[DLS_ST] = 0; /* st_col */
         t[DLS_CT] = 0; /* ct_col */
     }
-    out3[1] = dls_phi_rate(t, v3, damp3_q30[1], free3[1]);
-    dls_ks_rates(t, v3, damp3_q30, out3);
+    dls->damp_phi_q30 = damp3_q30[1];
+    dls->free_phi = free3[1];
+    dls_ks_block(dls, damp3_q30);
+}
+
+void cc_dls_apply(const struct cc_dls *dls, const int32_t v3[3], int32_t out3[3])
+{
+    out3[1] = dls_phi_rate(dls->t, v3, dls->damp_phi_q30, dls->free_phi);
+    dls_ks_rates(dls, v3, out3);
+}
+
+void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3])
+{
+    struct cc_dls dls;
+    cc_dls_prepare(k, phi, s, damp3_q30, free3, &dls);
+    cc_dls_apply(&dls, v3, out3);
 }
 
 /* 1 if the twin (-k, phi + pi) lies nearer the hint: |wrap(phi - hint)| > pi/2 */

@@ -29,6 +29,26 @@ void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3]);
 void cc_rotation_q30(int32_t k, int32_t phi, int32_t s, int32_t out9[9]);
 void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9]);
 void cc_dls_solve_q24(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t v3[3], int32_t out3[3], const int32_t free3[3]);
+
+/* cc_dls_solve_q24 in two parts, for several tip velocities at one q (C only; the leader's
+ * formation model solves three): cc_dls_prepare forms every term that depends on q, the
+ * damping and free3 alone, cc_dls_apply the rates of one v3 from them; prepare then apply is
+ * cc_dls_solve_q24, value for value. t: phi's cosine and sine (Q30), s (Q24), f1, f1', f2'
+ * (0 if k is frozen), sin and cos theta (0 if s is frozen) (Q30); the 2x2 (k, s) block's
+ * s^2 (Q24 m^2), m11, m12, m22 and its determinant (Q30). */
+#define CC_DLS_TERMS 8
+struct cc_dls {
+    int32_t t[CC_DLS_TERMS];
+    int32_t damp_phi_q30;
+    int32_t free_phi;
+    int64_t s2;
+    int64_t m11;
+    int64_t m12;
+    int64_t m22;
+    int64_t det;
+};
+void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls);
+void cc_dls_apply(const struct cc_dls *dls, const int32_t v3[3], int32_t out3[3]);
 int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, int32_t out3[3]);
 int32_t cc_ik_position_q24(const int32_t p3[3], int32_t phi_hint, int32_t out3[3]);
 

@@ -7,6 +7,7 @@
 #include "cc_kinematics.h"
 #include "fixmath.h"
 #include "linalg3.h"
+#include "wide.h"
 
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
@@ -54,8 +55,10 @@ static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c,
     int64_t al = a - ah * HALF_UNIT;
     int64_t ch = c >> 23;
     int64_t cl = c - ch * HALF_UNIT;
-    int64_t low = al * xa + cl * xc + b * xb + (INT64_C(1) << 22);
-    return ah * xa + ch * xc + (low >> 23);
+    /* ah, ch (|.| <= 2^15 + 1), al, cl and b within int32 but b = 2^31: int32 products */
+    int64_t bx = fits_bits(b, 31) ? mul_i32((int32_t)b, xb) : b * xb;
+    int64_t low = mul_i32((int32_t)al, xa) + mul_i32((int32_t)cl, xc) + bx + (INT64_C(1) << 22);
+    return mul_i32((int32_t)ah, xa) + mul_i32((int32_t)ch, xc) + (low >> 23);
 }
 
 /* row `row` of the new D in family_step (R t, R (x cross t), R D already in sc->rt, sc->rxt,
@@ -162,8 +165,8 @@ static FJ_NOINLINE void formation_column(struct formation_scratch *sc, int e, in
     int row;
     for (row = 0; row < 3; row++) {
         int64_t zrt;
-        int64_t sx = ((int64_t)sj * rxt[row] + R24) >> 24;
-        int64_t kx = ((int64_t)kj * rxt[row] + R24) >> 24;
+        int64_t sx = (mul_i32(sj, rxt[row]) + R24) >> 24;
+        int64_t kx = (mul_i32(kj, rxt[row]) + R24) >> 24;
         int64_t ident = row == e ? Q24_ONE : 0;
         if (row == 0) {
             zrt = -(int64_t)rt[1];
@@ -190,8 +193,8 @@ static FJ_NOINLINE void formation_product(const struct formation_scratch *sc, in
         int32_t a2 = d[3 * row + 2];
         int c;
         for (c = 0; c < 3; c++) {
-            out9[3 * row + c] = sat32(sum3_shr((int64_t)a0 * j_n[c], (int64_t)a1 * j_n[3 + c],
-                                               (int64_t)a2 * j_n[6 + c], 24));
+            out9[3 * row + c] = sat32(sum3_shr(mul_i32(a0, j_n[c]), mul_i32(a1, j_n[3 + c]),
+                                               mul_i32(a2, j_n[6 + c]), 24));
         }
     }
 }
@@ -242,13 +245,15 @@ void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t mo
     for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
         int e;
         formation_module(sc, modules, p_ref, j);
-        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range) */
+        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range):
+         * the Python's cc_dls_solve_q24 at q_f for each e, its q terms formed once */
+        cc_dls_prepare(sc->q_f[0], sc->q_f[1], sc->q_f[2], damp3_q30, free3, &sc->dls);
         for (e = 0; e < 3; e++) {
             unit[0] = 0;
             unit[1] = 0;
             unit[2] = 0;
             unit[e] = HALF_UNIT;
-            cc_dls_solve_q24(sc->q_f[0], sc->q_f[1], sc->q_f[2], damp3_q30, unit, sc->x, free3);
+            cc_dls_apply(&sc->dls, unit, sc->x);
             formation_column(sc, e, sc->q_f[0], sc->q_f[2]);
         }
     }

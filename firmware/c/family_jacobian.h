@@ -22,6 +22,8 @@
 
 #include <stdint.h>
 
+#include "cc_kinematics.h"
+
 #define FAMILY_N_MAX 64 /* modules of an arm (N_MAX) */
 
 /* family_jacobian_q24's work space: the two members' tips p2 (Q24 m), rotations r2 (Q30),
@@ -40,7 +42,9 @@ struct family_scratch {
 /* formation_family_jacobian_q24's work space: the leader's tip p_n (Q24 m) and Jacobian j_n
  * (Q24); module j's tip p_f (Q24 m), configuration q_f (Q24) and rotation r_f (Q30); t, rt,
  * rxt, d, d_next as in struct family_scratch; the half unit vector unit and its solve x
- * (Q24); the branch hint's in / out tmp3, q_h (Q24) */
+ * (Q24); the branch hint's in / out tmp3, q_h (Q24); module j's damped least-squares terms
+ * dls (cc_kinematics.h: prepared once for its three solves, where the Python calls
+ * cc_dls_solve_q24 three times with the same q: the same values) */
 struct formation_scratch {
     int32_t p_n[3];
     int32_t j_n[9];
@@ -56,6 +60,7 @@ struct formation_scratch {
     int32_t x[3];
     int32_t tmp3[3];
     int32_t q_h[3];
+    struct cc_dls dls;
 };
 
 void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3]);

@@ -186,7 +186,8 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
     return (uint32_t)num;
 }
 
-/* the same on every target (the host tests it) */
+/* the same on every target (the host tests it); on ARMv6-M the one copy that
+ * div_sat_u64_u32 and div_wide_q call */
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
 /* a signed quotient of magnitude q saturated to int32 */
@@ -205,7 +206,7 @@ static int32_t signed_sat(uint64_t q, int neg)
 int32_t div_sat_u64_u32(uint64_t num, uint32_t den, int neg)
 {
 #if defined(__ARM_ARCH_6M__)
-    return signed_sat(div_u64_u32_body(num, den), neg);
+    return signed_sat(div_u64_u32_steps(num, den), neg);
 #else
     return signed_sat(num / den, neg);
 #endif
@@ -232,16 +233,32 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
     uint64_t ud = magnitude_u64(den);
     uint64_t whole;
     uint64_t frac;
-    while (ud >= (UINT64_C(1) << 32)) {
-        un >>= 1;
-        ud >>= 1;
+    uint32_t top = (uint32_t)(ud >> 32);
+    int shift = 0;
+    while (top != 0u) { /* the Python's halving of both until den < 2^32, as one shift */
+        top >>= 1;
+        shift++;
     }
+    un >>= shift;
+    ud >>= shift;
     if (ud == 0u) {
         if (un == 0u) {
             return 0;
         }
         return neg ? INT32_MIN : INT32_MAX;
     }
+#if defined(__ARM_ARCH_6M__)
+    if (ud < (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
+                                     * for any whole >= 2^32 (saturated below alike), and
+                                     * the remainder from an int32 product */
+        uint32_t w = div_u64_u32_steps(un, (uint32_t)ud);
+        if (w >= (UINT32_C(1) << (31 - n))) {
+            return neg ? INT32_MIN : INT32_MAX;
+        }
+        frac = ((un - (uint64_t)mul_i32((int32_t)w, (int32_t)ud)) << n) + (ud >> 1);
+        return signed_sat(((uint64_t)w << n) + div_u64_u32_steps(frac, (uint32_t)ud), neg);
+    }
+#endif
     whole = un / ud;
     if (whole >= (UINT64_C(1) << (31 - n))) {
         return neg ? INT32_MIN : INT32_MAX;

@@ -210,6 +210,11 @@ int32_t div_q_i64(int64_t a, int64_t b, int n)
         hi++;
     }
     if (hi == 0u) {
+#if defined(__ARM_ARCH_6M__)
+        if (ub <= (UINT64_C(1) << 31)) { /* fixmath's shift-and-subtract steps, not __udivmoddi4 */
+            return div_sat_u64_u32(lo, (uint32_t)ub, neg);
+        }
+#endif
         return signed_sat(lo / ub, neg);
     }
     if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
