@@ -478,6 +478,34 @@ int32_t q24_cos_q30(int32_t angle_q24)
     return c;
 }
 
+/* the CORDIC's rotations of (xv, yv), xv > 0: the sum of the turns (Q29). A leaf of its own,
+ * so that its five values and the table pointer stay in registers (under atan2_q29's int64
+ * values the M0+ spilled them in every iteration) */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int32_t cordic_turn(int32_t xv, int32_t yv)
+{
+    const int32_t *atan_q29 = cordic_atan_q29;
+    int32_t turn = 0;
+    int32_t x_next;
+    int i;
+    for (i = 0; i < CORDIC_ITERATIONS; i++) {
+        if (yv > 0) {
+            x_next = xv + (yv >> i);
+            yv = yv - (xv >> i);
+            turn += *atan_q29;
+        } else {
+            x_next = xv - (yv >> i);
+            yv = yv + (xv >> i);
+            turn -= *atan_q29;
+        }
+        atan_q29++;
+        xv = x_next;
+    }
+    return turn;
+}
+
 /* The CORDIC runs in int32: after the normalisation |x|, |y| < 2^29, the rotations grow the
  * vector by at most the CORDIC gain 1.65 (plus one unit per floor shift), so every xv, yv
  * stays below 2^30.3; the sum of the table is below 2^30. The int64 Python's values are the
@@ -491,9 +519,6 @@ int32_t atan2_q29(int64_t y, int64_t x)
     int32_t xv;
     int32_t yv;
     int64_t angle = 0;
-    int32_t turn = 0;
-    int32_t x_next;
-    int i;
     if (y == 0) {
         return x < 0 ? PI_Q29 : 0;
     }
@@ -523,19 +548,7 @@ int32_t atan2_q29(int64_t y, int64_t x)
         xv = -xv;
         yv = -yv;
     }
-    for (i = 0; i < CORDIC_ITERATIONS; i++) {
-        if (yv > 0) {
-            x_next = xv + (yv >> i);
-            yv = yv - (xv >> i);
-            turn += cordic_atan_q29[i];
-        } else {
-            x_next = xv - (yv >> i);
-            yv = yv + (xv >> i);
-            turn -= cordic_atan_q29[i];
-        }
-        xv = x_next;
-    }
-    angle += turn;
+    angle += cordic_turn(xv, yv);
     if (angle > PI_Q29) {
         angle -= 2 * (int64_t)PI_Q29;
     } else if (angle <= -(int64_t)PI_Q29) {
