@@ -163,41 +163,57 @@ int32_t cc_f2p_q30(int32_t theta, int32_t cos_q30, int32_t f2_q30)
 
 int32_t cc_theta_q24(int32_t k, int32_t s) { return sat32((mul_i32(k, s) + R24) >> 24); }
 
-void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3])
-{
-    int32_t theta = cc_theta_q24(k, s);
+/* theta = k s and the sines and cosines of theta and phi (Q24, Q30), the terms that the tip,
+ * the rotation and the solve share */
+struct cc_angles {
+    int32_t theta;
     int32_t st;
     int32_t ct;
     int32_t sn;
     int32_t c;
-    int64_t radial;
-    q24_sin_cos_q30(theta, &st, &ct);
-    q24_sin_cos_q30(phi, &sn, &c);
-    radial = (mul_i32(s, cc_f1_q30(theta, st, ct)) + R30) >> 30; /* Q24: s f1, |.| <= 2^32 */
-    out3[0] = sat32((sn * radial + R30) >> 30);
-    out3[1] = sat32(-((c * radial + R30) >> 30));
-    out3[2] = sat32((mul_i32(s, cc_f2_q30(theta, st, ct)) + R30) >> 30);
+};
+
+static void angles_at(int32_t k, int32_t phi, int32_t s, struct cc_angles *a)
+{
+    a->theta = cc_theta_q24(k, s);
+    q24_sin_cos_q30(a->theta, &a->st, &a->ct);
+    q24_sin_cos_q30(phi, &a->sn, &a->c);
+}
+
+static void tip_at(const struct cc_angles *a, int32_t s, int32_t out3[3])
+{
+    int64_t radial = (mul_i32(s, cc_f1_q30(a->theta, a->st, a->ct)) + R30) >> 30; /* Q24: s f1, |.| <= 2^32 */
+    out3[0] = sat32((a->sn * radial + R30) >> 30);
+    out3[1] = sat32(-((a->c * radial + R30) >> 30));
+    out3[2] = sat32((mul_i32(s, cc_f2_q30(a->theta, a->st, a->ct)) + R30) >> 30);
+}
+
+static void rotation_at(const struct cc_angles *a, int32_t out9[9])
+{
+    /* products of two values within +-2^30: every entry within +-2^30 */
+    out9[0] = a->c;
+    out9[1] = (int32_t)(-((mul_i32(a->sn, a->ct) + R30) >> 30));
+    out9[2] = (int32_t)((mul_i32(a->sn, a->st) + R30) >> 30);
+    out9[3] = a->sn;
+    out9[4] = (int32_t)((mul_i32(a->c, a->ct) + R30) >> 30);
+    out9[5] = (int32_t)(-((mul_i32(a->c, a->st) + R30) >> 30));
+    out9[6] = 0;
+    out9[7] = a->st;
+    out9[8] = a->ct;
+}
+
+void cc_tip_q24(int32_t k, int32_t phi, int32_t s, int32_t out3[3])
+{
+    struct cc_angles a;
+    angles_at(k, phi, s, &a);
+    tip_at(&a, s, out3);
 }
 
 void cc_rotation_q30(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
 {
-    int32_t theta = cc_theta_q24(k, s);
-    int32_t st;
-    int32_t ct;
-    int32_t sn;
-    int32_t c;
-    q24_sin_cos_q30(theta, &st, &ct);
-    q24_sin_cos_q30(phi, &sn, &c);
-    /* products of two values within +-2^30: every entry within +-2^30 */
-    out9[0] = c;
-    out9[1] = (int32_t)(-((mul_i32(sn, ct) + R30) >> 30));
-    out9[2] = (int32_t)((mul_i32(sn, st) + R30) >> 30);
-    out9[3] = sn;
-    out9[4] = (int32_t)((mul_i32(c, ct) + R30) >> 30);
-    out9[5] = (int32_t)(-((mul_i32(c, st) + R30) >> 30));
-    out9[6] = 0;
-    out9[7] = st;
-    out9[8] = ct;
+    struct cc_angles a;
+    angles_at(k, phi, s, &a);
+    rotation_at(&a, out9);
 }
 
 void cc_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t out9[9])
@@ -304,13 +320,16 @@ static CC_NOINLINE void dls_ks_rates(const struct cc_dls *dls, const int32_t v3[
     out3[0] = div_q_i64(x1, dls->s2, 24);
 }
 
-void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls)
+/* cc_dls_prepare from the angles at q */
+static void dls_prepare_at(const struct cc_angles *a, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls)
 {
-    int32_t theta = cc_theta_q24(k, s);
+    int32_t theta = a->theta;
     int32_t f2;
     int32_t *t = dls->t;
-    q24_sin_cos_q30(theta, &t[DLS_ST], &t[DLS_CT]);
-    q24_sin_cos_q30(phi, &t[DLS_SN], &t[DLS_C]);
+    t[DLS_ST] = a->st;
+    t[DLS_CT] = a->ct;
+    t[DLS_SN] = a->sn;
+    t[DLS_C] = a->c;
     t[DLS_S] = s;
     t[DLS_F1] = cc_f1_q30(theta, t[DLS_ST], t[DLS_CT]);
     f2 = cc_f2_q30(theta, t[DLS_ST], t[DLS_CT]);
@@ -323,6 +342,22 @@ void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3
     dls->damp_phi_q30 = damp3_q30[1];
     dls->free_phi = free3[1];
     dls_ks_block(dls, damp3_q30);
+}
+
+void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls)
+{
+    struct cc_angles a;
+    angles_at(k, phi, s, &a);
+    dls_prepare_at(&a, s, damp3_q30, free3, dls);
+}
+
+void cc_frames_dls(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], int32_t out3[3], int32_t out9[9], struct cc_dls *dls)
+{
+    struct cc_angles a;
+    angles_at(k, phi, s, &a);
+    tip_at(&a, s, out3);
+    rotation_at(&a, out9);
+    dls_prepare_at(&a, s, damp3_q30, free3, dls);
 }
 
 void cc_dls_apply(const struct cc_dls *dls, const int32_t v3[3], int32_t out3[3])

@@ -200,10 +200,12 @@ static FJ_NOINLINE void formation_product(const struct formation_scratch *sc, in
 }
 
 /* module j of the formation recursion but its columns: its configuration q_f on the hint's
- * branch, its tip p_f and rotation r_f, R_j t, R_j (x cross t), R_j D (sc->d_next), then
- * t = p_f + R_j t (the columns read none of t) */
-static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t modules, const int32_t *p_ref, int32_t j)
+ * branch, its tip p_f, rotation r_f and damped least-squares terms sc->dls (for the columns'
+ * three solves; one pair of sines and cosines for the three, cc_frames_dls), R_j t,
+ * R_j (x cross t), R_j D (sc->d_next), then t = p_f + R_j t (the columns read none of t) */
+static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t modules, const int32_t *p_ref, int32_t j, const int32_t damp3_q30[3])
 {
+    static const int32_t free3[3] = {1, 1, 1};
     const int32_t *ref_n = p_ref + (ptrdiff_t)3 * (modules - 1);
     const int32_t *ref_j = p_ref + (ptrdiff_t)3 * j;
     int32_t *p_f = sc->p_f;
@@ -217,8 +219,7 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
     }
     hint = branch_hint_q24(p_ref, j, sc->tmp3, sc->q_h);
     cc_ik_position_q24(p_f, hint, q_f);
-    cc_tip_q24(q_f[0], q_f[1], q_f[2], p_f);
-    cc_rotation_q30(q_f[0], q_f[1], q_f[2], sc->r_f);
+    cc_frames_dls(q_f[0], q_f[1], q_f[2], damp3_q30, free3, p_f, sc->r_f, &sc->dls);
     mat3_vec_q30_q24(sc->r_f, t, rt);
     rot_x_cross(sc->r_f, t, sc->rxt);
     mat3_mul_q30_qn(sc->r_f, sc->d, sc->d_next); /* R_j D */
@@ -229,7 +230,6 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
 
 void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], struct formation_scratch *sc, int32_t out9[9], int32_t tip3[3])
 {
-    static const int32_t free3[3] = {1, 1, 1};
     int32_t *unit = sc->unit;
     int32_t j;
     int i;
@@ -244,10 +244,9 @@ void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t mo
     /* modules < 2: no module but the leader, the loop (and p_ref) untouched */
     for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
         int e;
-        formation_module(sc, modules, p_ref, j);
+        formation_module(sc, modules, p_ref, j, damp3_q30);
         /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range):
          * the Python's cc_dls_solve_q24 at q_f for each e, its q terms formed once */
-        cc_dls_prepare(sc->q_f[0], sc->q_f[1], sc->q_f[2], damp3_q30, free3, &sc->dls);
         for (e = 0; e < 3; e++) {
             unit[0] = 0;
             unit[1] = 0;
