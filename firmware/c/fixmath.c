@@ -248,14 +248,14 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
         return neg ? INT32_MIN : INT32_MAX;
     }
 #if defined(__ARM_ARCH_6M__)
-    if (ud < (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
-                                     * for any whole >= 2^32 (saturated below alike), and
-                                     * the remainder from an int32 product */
+    if (ud <= (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
+                                      * for any whole >= 2^32 (saturated below alike), and
+                                      * the remainder (< ud) in 32 bits, exact modulo 2^32 */
         uint32_t w = div_u64_u32_steps(un, (uint32_t)ud);
         if (w >= (UINT32_C(1) << (31 - n))) {
             return neg ? INT32_MIN : INT32_MAX;
         }
-        frac = ((un - (uint64_t)mul_i32((int32_t)w, (int32_t)ud)) << n) + (ud >> 1);
+        frac = ((uint64_t)((uint32_t)un - w * (uint32_t)ud) << n) + (ud >> 1);
         return signed_sat(((uint64_t)w << n) + div_u64_u32_steps(frac, (uint32_t)ud), neg);
     }
 #endif
