@@ -450,6 +450,18 @@ int32_t cc_ik_q24(const int32_t p3[3], const int32_t r9[9], int32_t phi_hint, in
     return status;
 }
 
+/* the straight test isqrt(p_x^2 + p_y^2) < STRAIGHT_RADIAL_Q24 on the square (no root) */
+int32_t cc_ik_position_phi_q24(const int32_t p3[3], int32_t phi_hint)
+{
+    uint64_t radial_sq = (uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1]);
+    int32_t phi;
+    if (radial_sq < STRAIGHT_RADIAL_Q24 * STRAIGHT_RADIAL_Q24) {
+        return wrap_angle_q24(phi_hint);
+    }
+    phi = atan2_q24(p3[0], -(int64_t)p3[1]);
+    return far_from_hint(phi, phi_hint) ? wrap_angle_q24(phi + PI_Q24) : phi;
+}
+
 int32_t cc_ik_position_q24(const int32_t p3[3], int32_t phi_hint, int32_t out3[3])
 {
     uint64_t radial = isqrt_u64((uint64_t)mul_i32(p3[0], p3[0]) + (uint64_t)mul_i32(p3[1], p3[1]));

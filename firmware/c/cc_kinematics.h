@@ -49,6 +49,9 @@ struct cc_dls {
 };
 void cc_dls_prepare(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], struct cc_dls *dls);
 void cc_dls_apply(const struct cc_dls *dls, const int32_t v3[3], int32_t out3[3]);
+/* C only: out3[1] of cc_ik_position_q24(p3, phi_hint, out3), the bending plane alone (the
+ * arc not formed; the formation model's branch hints) */
+int32_t cc_ik_position_phi_q24(const int32_t p3[3], int32_t phi_hint);
 /* C only: cc_tip_q24 -> out3, cc_rotation_q30 -> out9 and cc_dls_prepare -> dls at one q, from
  * one pair of sines and cosines (the formation model needs all three of each module) */
 void cc_frames_dls(int32_t k, int32_t phi, int32_t s, const int32_t damp3_q30[3], const int32_t free3[3], int32_t out3[3], int32_t out9[9], struct cc_dls *dls);

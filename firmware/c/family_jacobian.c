@@ -217,7 +217,7 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
     for (c = 0; c < 3; c++) {
         p_f[c] = sat32((int64_t)sc->p_n[c] - ref_n[c] + ref_j[c]);
     }
-    hint = branch_hint_q24(p_ref, j, sc->tmp3, sc->q_h);
+    hint = cc_ik_position_phi_q24(ref_j, 0); /* branch_hint_q24's value: its IK's phi alone */
     cc_ik_position_q24(p_f, hint, q_f);
     cc_frames_dls(q_f[0], q_f[1], q_f[2], damp3_q30, free3, p_f, sc->r_f, &sc->dls);
     mat3_vec_q30_q24(sc->r_f, t, rt);

@@ -42,7 +42,7 @@ struct family_scratch {
 /* formation_family_jacobian_q24's work space: the leader's tip p_n (Q24 m) and Jacobian j_n
  * (Q24); module j's tip p_f (Q24 m), configuration q_f (Q24) and rotation r_f (Q30); t, rt,
  * rxt, d, d_next as in struct family_scratch; the half unit vector unit and its solve x
- * (Q24); the branch hint's in / out tmp3, q_h (Q24); module j's damped least-squares terms
+ * (Q24); module j's damped least-squares terms
  * dls (cc_kinematics.h: prepared once for its three solves, where the Python calls
  * cc_dls_solve_q24 three times with the same q: the same values) */
 struct formation_scratch {
@@ -58,8 +58,6 @@ struct formation_scratch {
     int32_t d_next[9];
     int32_t unit[3];
     int32_t x[3];
-    int32_t tmp3[3];
-    int32_t q_h[3];
     struct cc_dls dls;
 };
 
