@@ -36,9 +36,36 @@ static const int32_t F2P[5] = {-357913941, 35791394, -1278264, 23672, -269};    
  * pass them too. Those few are formed in 128 bits with wide.h's helpers (C99 has no wider
  * type), so the result is the Python's for every int32 input; the paths no configuration
  * reaches are checked white-box (tests/test_c_kinematics.py). */
-/* (a b + c d + 2^(n-1)) >> n exactly in 128 bits (dot2_shr's wide path, a frame of its own) */
+/* the bit length of v (0 for 0) */
+static int bit_length_u64(uint64_t v)
+{
+#if defined(__GNUC__)
+    uint32_t hi = (uint32_t)(v >> 32);
+    uint32_t lo = (uint32_t)v;
+    if (hi != 0u) {
+        return 64 - __builtin_clz(hi);
+    }
+    return lo != 0u ? 32 - __builtin_clz(lo) : 0;
+#else
+    int n = 0;
+    while (v != 0u) {
+        v >>= 1;
+        n++;
+    }
+    return n;
+#endif
+}
+
+/* (a b + c d + 2^(n-1)) >> n exactly for an operand beyond int32 (dot2_shr's wide path, a
+ * frame of its own): in int64 where the operands' bit lengths put both products below 2^61
+ * (the sum and the rounding term then fit; on the M0+ two 64-bit multiplies instead of eight
+ * 32-bit ones), else in 128 bits */
 static CC_NOINLINE int64_t dot2_shr_wide(int64_t a, int64_t b, int64_t c, int64_t d, int n)
 {
+    if (bit_length_u64(mag_u64(a)) + bit_length_u64(mag_u64(b)) <= 61
+        && bit_length_u64(mag_u64(c)) + bit_length_u64(mag_u64(d)) <= 61) {
+        return (a * b + c * d + (INT64_C(1) << (n - 1))) >> n;
+    }
     return wide_shr_round(wide_add(wide_mul(a, b), wide_mul(c, d)), n);
 }
 
