@@ -7,6 +7,7 @@
 #include "cc_kinematics.h"
 #include "fixmath.h"
 #include "linalg3.h"
+#include "wide.h"
 
 #define R24 INT64_C(8388608)
 #define R30 INT64_C(536870912)
@@ -37,11 +38,11 @@ static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
  * (the same sum as mat3_vec_q30_q24) */
 static FJ_NOINLINE void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
 {
-    int64_t minus_tz = -(int64_t)t3[2];
     int row;
     for (row = 0; row < 3; row++) {
-        out3[row] = sat32(sum3_shr(0, r9[3 * row + 1] * minus_tz,
-                                   (int64_t)r9[3 * row + 2] * t3[1], 30));
+        /* r (-t_z) = -(r t_z), |r t_z| <= 2^62: int32 products (mul_i32) */
+        out3[row] = sat32(sum3_shr(0, -mul_i32(r9[3 * row + 1], t3[2]),
+                                   mul_i32(r9[3 * row + 2], t3[1]), 30));
     }
 }
 
@@ -54,8 +55,10 @@ static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c,
     int64_t al = a - ah * HALF_UNIT;
     int64_t ch = c >> 23;
     int64_t cl = c - ch * HALF_UNIT;
-    int64_t low = al * xa + cl * xc + b * xb + (INT64_C(1) << 22);
-    return ah * xa + ch * xc + (low >> 23);
+    /* ah, ch (|.| <= 2^15 + 1), al, cl and b within int32 but b = 2^31: int32 products */
+    int64_t bx = fits_bits(b, 31) ? mul_i32((int32_t)b, xb) : b * xb;
+    int64_t low = mul_i32((int32_t)al, xa) + mul_i32((int32_t)cl, xc) + bx + (INT64_C(1) << 22);
+    return mul_i32((int32_t)ah, xa) + mul_i32((int32_t)ch, xc) + (low >> 23);
 }
 
 /* row `row` of the new D in family_step (R t, R (x cross t), R D already in sc->rt, sc->rxt,
@@ -162,8 +165,8 @@ static FJ_NOINLINE void formation_column(struct formation_scratch *sc, int e, in
     int row;
     for (row = 0; row < 3; row++) {
         int64_t zrt;
-        int64_t sx = ((int64_t)sj * rxt[row] + R24) >> 24;
-        int64_t kx = ((int64_t)kj * rxt[row] + R24) >> 24;
+        int64_t sx = (mul_i32(sj, rxt[row]) + R24) >> 24;
+        int64_t kx = (mul_i32(kj, rxt[row]) + R24) >> 24;
         int64_t ident = row == e ? Q24_ONE : 0;
         if (row == 0) {
             zrt = -(int64_t)rt[1];
@@ -190,17 +193,19 @@ static FJ_NOINLINE void formation_product(const struct formation_scratch *sc, in
         int32_t a2 = d[3 * row + 2];
         int c;
         for (c = 0; c < 3; c++) {
-            out9[3 * row + c] = sat32(sum3_shr((int64_t)a0 * j_n[c], (int64_t)a1 * j_n[3 + c],
-                                               (int64_t)a2 * j_n[6 + c], 24));
+            out9[3 * row + c] = sat32(sum3_shr(mul_i32(a0, j_n[c]), mul_i32(a1, j_n[3 + c]),
+                                               mul_i32(a2, j_n[6 + c]), 24));
         }
     }
 }
 
 /* module j of the formation recursion but its columns: its configuration q_f on the hint's
- * branch, its tip p_f and rotation r_f, R_j t, R_j (x cross t), R_j D (sc->d_next), then
- * t = p_f + R_j t (the columns read none of t) */
-static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t modules, const int32_t *p_ref, int32_t j)
+ * branch, its tip p_f, rotation r_f and damped least-squares terms sc->dls (for the columns'
+ * three solves; one pair of sines and cosines for the three, cc_frames_dls), R_j t,
+ * R_j (x cross t), R_j D (sc->d_next), then t = p_f + R_j t (the columns read none of t) */
+static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t modules, const int32_t *p_ref, int32_t j, const int32_t damp3_q30[3])
 {
+    static const int32_t free3[3] = {1, 1, 1};
     const int32_t *ref_n = p_ref + (ptrdiff_t)3 * (modules - 1);
     const int32_t *ref_j = p_ref + (ptrdiff_t)3 * j;
     int32_t *p_f = sc->p_f;
@@ -212,10 +217,9 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
     for (c = 0; c < 3; c++) {
         p_f[c] = sat32((int64_t)sc->p_n[c] - ref_n[c] + ref_j[c]);
     }
-    hint = branch_hint_q24(p_ref, j, sc->tmp3, sc->q_h);
+    hint = cc_ik_position_phi_q24(ref_j, 0); /* branch_hint_q24's value: its IK's phi alone */
     cc_ik_position_q24(p_f, hint, q_f);
-    cc_tip_q24(q_f[0], q_f[1], q_f[2], p_f);
-    cc_rotation_q30(q_f[0], q_f[1], q_f[2], sc->r_f);
+    cc_frames_dls(q_f[0], q_f[1], q_f[2], damp3_q30, free3, p_f, sc->r_f, &sc->dls);
     mat3_vec_q30_q24(sc->r_f, t, rt);
     rot_x_cross(sc->r_f, t, sc->rxt);
     mat3_mul_q30_qn(sc->r_f, sc->d, sc->d_next); /* R_j D */
@@ -226,7 +230,6 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
 
 void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], struct formation_scratch *sc, int32_t out9[9], int32_t tip3[3])
 {
-    static const int32_t free3[3] = {1, 1, 1};
     int32_t *unit = sc->unit;
     int32_t j;
     int i;
@@ -241,14 +244,15 @@ void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t mo
     /* modules < 2: no module but the leader, the loop (and p_ref) untouched */
     for (j = modules >= 2 ? modules - 2 : -1; j >= 0; j--) {
         int e;
-        formation_module(sc, modules, p_ref, j);
-        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range) */
+        formation_module(sc, modules, p_ref, j, damp3_q30);
+        /* column e of M_j J^+ is M_j x with x = J^+ e (half unit vectors keep x in range):
+         * the Python's cc_dls_solve_q24 at q_f for each e, its q terms formed once */
         for (e = 0; e < 3; e++) {
             unit[0] = 0;
             unit[1] = 0;
             unit[2] = 0;
             unit[e] = HALF_UNIT;
-            cc_dls_solve_q24(sc->q_f[0], sc->q_f[1], sc->q_f[2], damp3_q30, unit, sc->x, free3);
+            cc_dls_apply(&sc->dls, unit, sc->x);
             formation_column(sc, e, sc->q_f[0], sc->q_f[2]);
         }
     }

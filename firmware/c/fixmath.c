@@ -47,10 +47,11 @@ int32_t sat32(int64_t x)
 /* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
  * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
  * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
- * products m = ah bl, al bh fit int32; each m = mh 2^16 + ml (mh = m >> 16, 0 <= ml < 2^16)
- * and a b = (ah bh + m1h + m2h) 2^32 + (m1l + m2l) 2^16 + al bl, whose high word
- * floor(a b / 2^32) fits int32 (|a b| <= 2^62) */
-static int64_t mul_halves(int32_t a, int32_t b)
+ * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl, each
+ * m 2^16 added to the pair (hi, lo) as its two words (m << 16 into lo with the carry,
+ * m >> 16 into hi), whose high word floor(a b / 2^32) fits int32 (|a b| <= 2^62); the
+ * result is the words joined (int64_t is two's complement: the OR with lo is the sum) */
+static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
 {
     int32_t ah = a >> 16;
     uint32_t al = (uint32_t)a & 0xFFFFu;
@@ -59,17 +60,17 @@ static int64_t mul_halves(int32_t a, int32_t b)
     int32_t m1 = ah * (int32_t)bl;
     int32_t m2 = (int32_t)al * bh;
     uint32_t lo = al * bl;
-    uint32_t mid = ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu); /* < 2^17 */
-    uint32_t sum = lo + (mid << 16);
-    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16)
-                 + (sum < lo ? 1 : 0);
-    return (int64_t)hi * INT64_C(4294967296) + sum;
+    int32_t hi = ah * bh;
+    uint32_t t = (uint32_t)m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (lo < t ? 1 : 0);
+    t = (uint32_t)m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (lo < t ? 1 : 0);
+    return ((int64_t)hi * INT64_C(4294967296)) | (int64_t)lo; /* two words, two's complement */
 }
 
-/* the same on every target (the host tests it) */
-int64_t mul_i32_halves(int32_t a, int32_t b) { return mul_halves(a, b); }
-
-/* a b exactly for int32 a and b: mul_i32_halves on ARMv6-M (no 32x32->64 multiply), the
+/* a b exactly for int32 a and b: mul_halves on ARMv6-M (no 32x32->64 multiply), the
  * compiler's product (one SMULL on the M4F) elsewhere */
 int64_t mul_i32(int32_t a, int32_t b)
 {
@@ -77,6 +78,17 @@ int64_t mul_i32(int32_t a, int32_t b)
     return mul_halves(a, b);
 #else
     return (int64_t)a * b;
+#endif
+}
+
+/* mul_halves on every target (the host tests it); on ARMv6-M mul_i32 itself (two copies of
+ * one body would be folded into a call of one from the other) */
+int64_t mul_i32_halves(int32_t a, int32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    return mul_i32(a, b);
+#else
+    return mul_halves(a, b);
 #endif
 }
 
@@ -174,7 +186,8 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
     return (uint32_t)num;
 }
 
-/* the same on every target (the host tests it) */
+/* the same on every target (the host tests it); on ARMv6-M the one copy that
+ * div_sat_u64_u32 and div_wide_q call */
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
 /* a signed quotient of magnitude q saturated to int32 */
@@ -193,7 +206,7 @@ static int32_t signed_sat(uint64_t q, int neg)
 int32_t div_sat_u64_u32(uint64_t num, uint32_t den, int neg)
 {
 #if defined(__ARM_ARCH_6M__)
-    return signed_sat(div_u64_u32_body(num, den), neg);
+    return signed_sat(div_u64_u32_steps(num, den), neg);
 #else
     return signed_sat(num / den, neg);
 #endif
@@ -220,16 +233,32 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
     uint64_t ud = magnitude_u64(den);
     uint64_t whole;
     uint64_t frac;
-    while (ud >= (UINT64_C(1) << 32)) {
-        un >>= 1;
-        ud >>= 1;
+    uint32_t top = (uint32_t)(ud >> 32);
+    int shift = 0;
+    while (top != 0u) { /* the Python's halving of both until den < 2^32, as one shift */
+        top >>= 1;
+        shift++;
     }
+    un >>= shift;
+    ud >>= shift;
     if (ud == 0u) {
         if (un == 0u) {
             return 0;
         }
         return neg ? INT32_MIN : INT32_MAX;
     }
+#if defined(__ARM_ARCH_6M__)
+    if (ud <= (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
+                                      * for any whole >= 2^32 (saturated below alike), and
+                                      * the remainder (< ud) in 32 bits, exact modulo 2^32 */
+        uint32_t w = div_u64_u32_steps(un, (uint32_t)ud);
+        if (w >= (UINT32_C(1) << (31 - n))) {
+            return neg ? INT32_MIN : INT32_MAX;
+        }
+        frac = ((uint64_t)((uint32_t)un - w * (uint32_t)ud) << n) + (ud >> 1);
+        return signed_sat(((uint64_t)w << n) + div_u64_u32_steps(frac, (uint32_t)ud), neg);
+    }
+#endif
     whole = un / ud;
     if (whole >= (UINT64_C(1) << (31 - n))) {
         return neg ? INT32_MIN : INT32_MAX;
@@ -449,6 +478,34 @@ int32_t q24_cos_q30(int32_t angle_q24)
     return c;
 }
 
+/* the CORDIC's rotations of (xv, yv), xv > 0: the sum of the turns (Q29). A leaf of its own,
+ * so that its five values and the table pointer stay in registers (under atan2_q29's int64
+ * values the M0+ spilled them in every iteration) */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int32_t cordic_turn(int32_t xv, int32_t yv)
+{
+    const int32_t *atan_q29 = cordic_atan_q29;
+    int32_t turn = 0;
+    int32_t x_next;
+    int i;
+    for (i = 0; i < CORDIC_ITERATIONS; i++) {
+        if (yv > 0) {
+            x_next = xv + (yv >> i);
+            yv = yv - (xv >> i);
+            turn += *atan_q29;
+        } else {
+            x_next = xv - (yv >> i);
+            yv = yv + (xv >> i);
+            turn -= *atan_q29;
+        }
+        atan_q29++;
+        xv = x_next;
+    }
+    return turn;
+}
+
 /* The CORDIC runs in int32: after the normalisation |x|, |y| < 2^29, the rotations grow the
  * vector by at most the CORDIC gain 1.65 (plus one unit per floor shift), so every xv, yv
  * stays below 2^30.3; the sum of the table is below 2^30. The int64 Python's values are the
@@ -462,9 +519,6 @@ int32_t atan2_q29(int64_t y, int64_t x)
     int32_t xv;
     int32_t yv;
     int64_t angle = 0;
-    int32_t turn = 0;
-    int32_t x_next;
-    int i;
     if (y == 0) {
         return x < 0 ? PI_Q29 : 0;
     }
@@ -494,19 +548,7 @@ int32_t atan2_q29(int64_t y, int64_t x)
         xv = -xv;
         yv = -yv;
     }
-    for (i = 0; i < CORDIC_ITERATIONS; i++) {
-        if (yv > 0) {
-            x_next = xv + (yv >> i);
-            yv = yv - (xv >> i);
-            turn += cordic_atan_q29[i];
-        } else {
-            x_next = xv - (yv >> i);
-            yv = yv + (xv >> i);
-            turn -= cordic_atan_q29[i];
-        }
-        xv = x_next;
-    }
-    angle += turn;
+    angle += cordic_turn(xv, yv);
     if (angle > PI_Q29) {
         angle -= 2 * (int64_t)PI_Q29;
     } else if (angle <= -(int64_t)PI_Q29) {
