@@ -43,7 +43,7 @@ def periods():
 
 
 @pytest.mark.parametrize("key", CORES)
-def test_the_firmware_cross_builds_warning_free_and_fits_the_flash(key):
+def test_the_firmware_cross_builds_warning_free(key):
     library = toolchain.firmware_library(key)  # -Werror with the host's strict set
     assert library.stat().st_size > 0
 
