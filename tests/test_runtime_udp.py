@@ -17,7 +17,18 @@ ground-truth tip error below 5 mm over the last 2 s, median below 2 mm (the pape
 from 194 mm away; measured on a quiet machine: 0.31 mm at the end, max 0.6 mm over the last
 2 s).
 
-Both runs use ``--time-scale auto`` (hil_sim/runtime/calibrate.py: the parts' cost per arm
+A third run bolts a fourth module onto the running 3-module arm (``--add-module``, issue 19):
+its node process starts at 2 s as a hot-joining module, the plant process grows at its tip,
+the host announces N = 4 once the new module's status frame says it is up, and the arm goes
+on to the tip of a 4-module arc (1.2 rad of bend in all). Checked: the event sequence, the
+plant's resize, every running module's one topology change without a restart (its process
+and its frames carry on: every status frame's BootCount is 1, and ``softarm report`` on
+arm.log finds no gap in any periodic frame),
+the new module RUNNING, and the ground-truth tip error below 5 mm over the last 2 s, median
+below 2 mm (measured in simulated time, ``softarm run`` at these rates: 1 mm 11.1 s after the
+join, 0.26 mm at 16 s; in the executor, ``--interface virtual``, 0.80 mm at 14 s).
+
+All runs use ``--time-scale auto`` (hil_sim/runtime/calibrate.py: the parts' cost per arm
 second on this machine now, the udp frame cost, the CPUs this process may use): every time
 above is arm time, log timestamps are divided by the chosen scale, and each run checks that
 no part missed more than 5 % of any loop's deadlines at that scale (printed with the margin).
@@ -25,6 +36,7 @@ no part missed more than 5 % of any loop's deadlines at that scale (printed with
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import re
@@ -46,12 +58,17 @@ from runtime_checks import (
 from firmware import frames
 from firmware.codec import FrameCodec
 from firmware.node import FAULT_NEIGHBOUR_STALE
+from host.bus.dbcgen import dbc_text
 
 ROOT = Path(__file__).resolve().parents[1]
 SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
 DURATION_S = 12.0
 KILL_S, RESTART_S = 4.0, 7.0
 CONVERGE_S = 10.0
+ADD_S, HOTPLUG_S = 2.0, 15.0
+#: the tip of a 4-module arc (k = 1.5 1/m, phi = 0.2 rad, s = 0.2 m in each module): the
+#: target of the arm after the join
+HOTPLUG_TARGET = "0.1578,-0.3880,0.6269"
 #: wall-clock bound of a launch per arm second (calibrated scales up to 10), plus start-up
 WALL_PER_ARM_S = 10.0
 
@@ -114,6 +131,24 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
     return proc, out
 
 
+@pytest.fixture(scope="module")
+def joined(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
+    def start(margin: float, out: Path) -> subprocess.CompletedProcess:
+        launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
+                  "udp_multicast", "--modules", "3", "--target", HOTPLUG_TARGET,
+                  "--duration", str(HOTPLUG_S), "--add-module", str(ADD_S),
+                  "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
+                  "--plant-kernel", "c",
+                  "--tolerance-mm", "5", "--time-scale", "auto", "--margin", f"{margin:g}",
+                  "--no-figures", "--out", str(out)]
+        return _in_namespace(launch, 60 + WALL_PER_ARM_S * HOTPLUG_S * margin / 2)
+
+    proc, out = launch_until_it_holds(
+        start, lambda: tmp_path_factory.mktemp("launch-udp-hotplug"))
+    print(timing_report(load_summary(out, proc)))
+    return proc, out
+
+
 def test_multi_process_arm_reaches_its_target(converged, record_property) -> None:
     proc, out = converged
     summary = json.loads((out / "summary.json").read_text())
@@ -133,13 +168,13 @@ def test_multi_process_arm_reaches_its_target(converged, record_property) -> Non
     assert proc.returncode == 0, proc.stdout
 
 
-def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
-    """(t [s of arm time] from the run's t = 0, module, state, fault flags, stale neighbours)
-    per ModuleStatus frame of arm.log (whose timestamps are Unix time: less the run's
-    ``t0_unix``, divided by its time scale)."""
+def _status(out: Path, modules: int = 3) -> list[tuple[float, int, int, int, int, int]]:
+    """(t [s of arm time] from the run's t = 0, module, state, fault flags, stale neighbours,
+    boot count) per ModuleStatus frame of arm.log (whose timestamps are Unix time: less the
+    run's ``t0_unix``, divided by its time scale)."""
     runtime = json.loads((out / "summary.json").read_text())["runtime"]
     scale, t0 = runtime["time_scale"], runtime["t0_unix"]
-    codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(3).frames
+    codecs = {f.can_id: (f.module, FrameCodec(f)) for f in frames.arm_bus(modules).frames
               if f.kind == frames.KIND_MODULE_STATUS}
     raw = [0] * 9  # ModuleStatus: E2E header and 7 signals
     rows = []
@@ -147,8 +182,60 @@ def _status(out: Path) -> list[tuple[float, int, int, int, int]]:
         if msg.arbitration_id in codecs:
             module, codec = codecs[msg.arbitration_id]
             codec.unpack(msg.data, raw)
-            rows.append(((msg.timestamp - t0) / scale, module, raw[2], raw[3], raw[4]))
+            rows.append(((msg.timestamp - t0) / scale, module, raw[2], raw[3], raw[4], raw[8]))
     return rows
+
+
+def _dilated_dbc(path: Path, modules: int, time_scale: float) -> Path:
+    """The arm bus DBC of ``modules`` modules with every cycle time at the wall-clock period
+    of a run at 50 Hz kinematic rate and ``time_scale``."""
+    kinds = (frames.KIND_MODULE_TIP, frames.KIND_TRACKER_POSITION,
+             frames.KIND_TRACKER_ORIENTATION)
+    bus = frames.arm_bus(modules)
+    bus = dataclasses.replace(bus, frames=tuple(
+        dataclasses.replace(f, cycle_ms=round((20 if f.kind in kinds else f.cycle_ms)
+                                              * time_scale)) if f.cycle_ms else f
+        for f in bus.frames))
+    path.write_text(dbc_text(bus))
+    return path
+
+
+def test_a_module_process_added_at_run_time_joins_and_the_arm_reaches_its_target(
+        joined, tmp_path: Path, record_property) -> None:
+    proc, out = joined
+    summary = json.loads((out / "summary.json").read_text())
+    record_property("timing", timing_report(summary))
+    runtime = summary["runtime"]
+    assert runtime["processes"] and runtime["interface"] == "udp_multicast"
+    assert [e[1] for e in runtime["events"]] == ["add MODULE_04", "announce 4 modules"]
+    assert [(e["type"], e["modules"]) for e in summary["events"]] == [("add_module", 4)]
+    assert summary["final_modules"] == 4
+    assert_kept_its_rates(summary)
+    plant = json.loads((out / "plant.json").read_text())
+    assert plant["modules"] == 4 and [n for _, n in plant["resizes"]] == [4]
+    for i in (1, 2, 3):  # re-formed once, in the same process (no restart)
+        node = json.loads((out / f"node_{i:02d}.json").read_text())
+        assert node["topology"] == {"changes": 1, "modules": 4}, (i, node["topology"])
+    rows = _status(out, modules=4)
+    new = [r for r in rows if r[1] == 4]
+    assert new and min(r[0] for r in new) >= ADD_S - 0.1, "MODULE_04 sent before it was added"
+    assert {r[5] for r in rows} == {1}, "a module restarted (BootCount)"
+    end = rows[-1][0]
+    assert [r for r in new if end - 3.0 <= r[0] <= end - 0.5 and r[2] == frames.STATE_RUNNING]
+    h = np.load(out / "plant_history.npz")
+    t = h["t"] - h["t"][0]
+    assert set(h["modules"][t < ADD_S - 0.5]) == {3} and h["modules"][-1] == 4
+    last = h["tip_error"][t >= t[-1] - 2.0]
+    print(f"tip error over the last 2 s: max {last.max() * 1e3:.2f} mm, median "
+          f"{np.median(last) * 1e3:.2f} mm")
+    assert last.max() < 5e-3 and float(np.median(last)) < 2e-3
+    assert proc.returncode == 0, proc.stdout
+    dbc = _dilated_dbc(tmp_path / "arm4.dbc", 4, runtime["time_scale"])
+    report = subprocess.run([sys.executable, "-m", "hil_sim.cli", "report",
+                             str(out / "arm.log"), "--dbc", str(dbc)], cwd=ROOT,
+                            capture_output=True, text=True, timeout=300, check=False)
+    print(report.stdout[-2500:])
+    assert report.returncode == 0, report.stdout + report.stderr
 
 
 def test_every_part_ran_in_its_own_process_and_stopped(run, record_property) -> None:
@@ -194,6 +281,9 @@ def test_restarted_node_rejoins(run) -> None:
     end = rows[-1][0]
     tail = [r for r in rows if end - 3.0 <= r[0] <= end - 0.5]
     assert [r for r in tail if r[1] == 2 and r[2] == frames.STATE_RUNNING], "no rejoin"
+    # its boot counter (the launch's NVM file of its serial) says it powered on twice
+    assert {r[5] for r in rows if r[1] == 2 and r[0] < KILL_S} == {1}
+    assert {r[5] for r in tail if r[1] == 2} == {2}
     for module in (1, 3):
         stale = [r[4] for r in tail if r[1] == module]
         assert stale and sum(s == 0 for s in stale) >= 0.8 * len(stale), (module, stale)

@@ -21,12 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
 
 from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, check_options
 from hil_sim.cli.run import add_scenario_arguments, scenario_config
-from hil_sim.closed_loop import LoopResult
+from hil_sim.closed_loop import LoopConfig, LoopResult, TopologyEvent
 from hil_sim.outputs import check_out, interrupted_path, staged_output
 from hil_sim.run_schema import Number
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS
@@ -75,6 +76,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="power module I off at T s (SIGKILL; repeatable)")
     parser.add_argument("--restart", action="append", default=[], metavar="I@T",
                         help="power module I on again at T s")
+    parser.add_argument("--add-module", action="append", type=float, default=[], metavar="T",
+                        help="bolt a module onto the tip at arm time T [s] (repeatable; with "
+                             "the scenario's [[events]]; Python firmware)")
+    parser.add_argument("--remove-module", action="append", type=float, default=[],
+                        metavar="T", help="take the tip module off at arm time T [s] "
+                                          "(repeatable)")
     parser.add_argument("--tolerance-mm", type=float, default=1.0,
                         help="exit 1 unless the final tip error is below this [mm]")
     parser.add_argument("--out", default="out/launch", help="output folder (default out/launch)")
@@ -101,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
                                  "tolerance_mm": Number(0, 10_000, unit="mm"),
                                  "latency_ms": LATENCY_MS, "jitter_ms": LATENCY_MS})
     path, cfg = scenario_config(args)
+    cfg = with_topology_events(cfg, args.add_module, args.remove_module)
     opts = launch_options(args, time_scale=args.time_scale, ready_timeout_s=args.ready_timeout,
                           stop_timeout_s=args.stop_timeout,
                           kill=[_event(e, "kill") for e in args.kill],
@@ -194,6 +202,24 @@ def _interrupted(summary: dict[str, Any], out: Path, stage: Path) -> NoReturn:
 
 def _write(folder: Path, summary: dict[str, Any]) -> None:
     (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def with_topology_events(cfg: LoopConfig, add_s: list[float], remove_s: list[float]
+                         ) -> LoopConfig:
+    """``cfg`` with ``add_module`` events at ``add_s`` and ``remove_module`` events at
+    ``remove_s`` [s] among its scenario's, in time order (LoopConfig.check names a bad one; a
+    Formation's events need their references, so they come from a scenario's [[events]])."""
+    if not add_s and not remove_s:
+        return cfg
+    if cfg.strategy == "formation":
+        raise ValueError("add_module: a formation's topology events need the references of the "
+                         "arm after each (p_ref): give them as a scenario's [[events]]")
+    extra = [TopologyEvent(kind="add_module", t_s=t) for t in add_s] + \
+        [TopologyEvent(kind="remove_module", t_s=t) for t in remove_s]
+    events = sorted([*cfg.events, *extra], key=lambda ev: ev.t_s)
+    out = replace(cfg, events=events)
+    out.check()
+    return out
 
 
 def _event(text: str, name: str) -> tuple[int, float]:

@@ -10,9 +10,15 @@ from pathlib import Path
 from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, SEED, check_options
 from hil_sim.firmwares import FIRMWARES
 from hil_sim.outputs import check_out
-from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, format_loop_stats
+from hil_sim.runtime.node_process import (
+    NodeOptions,
+    NodeRuntime,
+    format_loop_stats,
+    power_on_count,
+)
 from hil_sim.runtime.options import (
     add_bus_arguments,
+    add_parent_argument,
     add_rate_arguments,
     add_time_scale_argument,
     node_io_ids,
@@ -26,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
     add_time_scale_argument(parser)
+    add_parent_argument(parser)
     add_rate_arguments(parser, trigger="timer")
     parser.add_argument("--fault-loss", type=float, default=0.0,
                         help="i.i.d. loss of received arm-bus frames, 0..1")
@@ -43,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds of arm time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--out", default=None,
                         help="folder for node_II.npz (history) and node_II.json (statistics)")
+    parser.add_argument("--hot-join", action="store_true",
+                        help="power on into a running arm (an added or replacement module: no "
+                             "pressure command before its first running period)")
+    parser.add_argument("--nvm", default=None, metavar="FILE",
+                        help="the module's non-volatile boot counter (a file, stepped at each "
+                             "start; sent as ModuleStatus.BootCount); default: none, 0")
     parser.add_argument("--quiet", action="store_true", help="no loop statistics at exit")
 
 
@@ -56,8 +69,11 @@ def run(args: argparse.Namespace) -> int:
                        timeout_cycles=args.timeout_cycles, agent=_json(args.agent_json, "agent"),
                        dynamic=_json(args.dynamic_json, "dynamic"), loss=args.fault_loss,
                        latency_ms=args.fault_latency_ms, jitter_ms=args.fault_jitter_ms,
-                       seed=args.seed, trigger=args.trigger, firmware=args.firmware)
+                       seed=args.seed, trigger=args.trigger, firmware=args.firmware,
+                       hot_join=args.hot_join)
     opts.check()
+    if args.nvm is not None:  # a power-on that counts: the options were good
+        opts.boot_count = power_on_count(Path(args.nvm))
     runtime = run_part(args, lambda arm, hil, timebase: NodeRuntime(opts, arm, hil[0], timebase),
                        node_io_ids(opts.index), [opts.index])
     if not args.quiet:

@@ -12,11 +12,12 @@ from hil_sim.outputs import check_out
 from hil_sim.run_schema import Number
 from hil_sim.runtime.options import (
     add_bus_arguments,
+    add_parent_argument,
     add_time_scale_argument,
     plant_io_ids,
     run_part,
 )
-from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime
+from hil_sim.runtime.plant_process import GRAVITY, PlantOptions, PlantRuntime, follow_stdin
 from hil_sim.scenario import vector3
 from host.plant.kernels import KERNELS
 
@@ -26,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modules", type=int, required=True, help="number of modules N")
     add_bus_arguments(parser)
     add_time_scale_argument(parser)
+    add_parent_argument(parser)
     parser.add_argument("--plant-dt-ms", type=float, default=1.0, help="plant step [ms]")
     parser.add_argument("--tracker-period-ms", type=float, default=10.0,
                         help="tip tracker frame period [ms] (default 10)")
@@ -38,6 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="plant physics: the numpy reference (default) or the C kernel")
     parser.add_argument("--duration", type=float, default=None,
                         help="seconds of arm time (default: until SIGINT/SIGTERM)")
+    parser.add_argument("--max-modules", type=int, default=None,
+                        help="the most modules the arm will have (its I/O is opened for that "
+                             "many; default: --modules)")
+    parser.add_argument("--topology-stdin", action="store_true",
+                        help="read 'modules N' lines from standard input: modules bolted on "
+                             "or taken off the tip at run time")
     parser.add_argument("--out", default=None, help="folder for plant_history.npz, plant.json")
     parser.add_argument("--quiet", action="store_true", help="no loop statistics at exit")
 
@@ -50,10 +58,17 @@ def run(args: argparse.Namespace) -> int:
     opts = PlantOptions(modules=args.modules, plant_dt_ms=args.plant_dt_ms,
                         tracker_period_ms=args.tracker_period_ms,
                         target=vector3(args.target, "target"), gravity=args.gravity,
-                        seed=args.seed, kernel=args.plant_kernel)
+                        seed=args.seed, kernel=args.plant_kernel, max_modules=args.max_modules)
     opts.check()
-    runtime = run_part(args, lambda arm, hil, timebase: PlantRuntime(opts, arm, hil, timebase),
-                       plant_io_ids(opts.modules), list(range(1, opts.modules + 1)))
+
+    def make(arm, hil, timebase) -> PlantRuntime:
+        runtime = PlantRuntime(opts, arm, hil, timebase)
+        if args.topology_stdin:
+            follow_stdin(runtime)
+        return runtime
+
+    top = opts.most_modules
+    runtime = run_part(args, make, plant_io_ids(top), list(range(1, top + 1)))
     if not args.quiet:
         s = runtime.stats()
         p = s["loops"]["plant"]

@@ -11,9 +11,17 @@ nodes are up; t = 0); send STOP until ``start_delay_s``, then START; run until
 ``duration_s``; stop everything (executor: stopped; processes: SIGTERM, then SIGKILL
 after ``stop_timeout_s``). ``kill`` / ``restart`` events ((module, t_s) pairs) power a node
 off (SIGKILL, or taken out of the executor without clean-up) and on again, for the dropout
-tests. Times (durations, events, records) are arm time (hil_sim/runtime/timebase.py): real
-time, or ``time_scale`` times slower for machines too slow for the loop; timeouts for the
-parts to come up and to stop are wall-clock.
+tests. The scenario's topology events (``LoopConfig.events``, Python firmware) change the arm
+while it runs, as the simulated-time loop does (hil_sim/closed_loop.py): ``add_module`` grows
+the plant at its tip (PlantRuntime.request_modules; a plant process reads it from its
+standard input) and starts module N+1 as a hot-joining node; once its status frame says it
+is up (its boot takes a process start), the host announces N+1 with the next topology version
+(HostCommander.set_modules) and the running modules re-form. ``remove_module`` stops the tip
+module (SIGTERM: its history is kept), shrinks the plant and announces N-1 at once;
+``replace_module`` powers module M off (as ``kill``) and a new, hot-joining node on in its
+place ``swap_s`` later; N does not change. Times (durations, events, records) are arm time
+(hil_sim/runtime/timebase.py): real time, or ``time_scale`` times slower for machines too
+slow for the loop; timeouts for the parts to come up and to stop are wall-clock.
 
 Results: the plant writes its ground truth to DIR/plant_history.npz and every node its history
 to DIR/node_II.npz (see plant_process / node_process); :func:`collect` turns them into a
@@ -42,7 +50,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +64,7 @@ from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS, Calibrati
 from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.deadline import reached
 from hil_sim.runtime.interfaces import check_channel, open_bus
-from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
+from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, power_on_count
 from hil_sim.runtime.options import (
     SWITCH_INTERVAL_S,
     node_io_ids,
@@ -139,9 +147,30 @@ def uses_processes(opts: LaunchOptions) -> bool:
     return opts.processes or opts.interface != "virtual"
 
 
-def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int) -> NodeOptions:
-    """Module ``index``'s run options in a launch of ``cfg`` with ``opts``."""
-    return NodeOptions(index=index, modules=cfg.modules, kinematic_hz=opts.kinematic_hz,
+def most_modules(cfg: LoopConfig) -> int:
+    """The most modules the arm of ``cfg`` has during the run (its topology events)."""
+    n = most = cfg.modules
+    for ev in cfg.events:
+        n += {"add_module": 1, "remove_module": -1}.get(ev.kind, 0)
+        most = max(most, n)
+    return most
+
+
+def fewest_modules(cfg: LoopConfig) -> int:
+    """The fewest modules the arm of ``cfg`` has during the run."""
+    n = fewest = cfg.modules
+    for ev in cfg.events:
+        n += {"add_module": 1, "remove_module": -1}.get(ev.kind, 0)
+        fewest = min(fewest, n)
+    return fewest
+
+
+def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int, modules: int | None = None,
+                 hot_join: bool = False) -> NodeOptions:
+    """Module ``index``'s run options in a launch of ``cfg`` with ``opts``, in an arm of
+    ``modules`` modules (default ``cfg.modules``), joining it running if ``hot_join``."""
+    return NodeOptions(index=index, modules=cfg.modules if modules is None else modules,
+                       hot_join=hot_join, kinematic_hz=opts.kinematic_hz,
                        dynamic_hz=opts.dynamic_hz, plant_dt_ms=opts.plant_dt_ms,
                        timeout_cycles=opts.timeout_cycles, fd=cfg.fd,
                        agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
@@ -154,13 +183,15 @@ def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
     return PlantOptions(modules=cfg.modules, plant_dt_ms=opts.plant_dt_ms,
                         tracker_period_ms=1000.0 / opts.kinematic_hz,
                         target=tuple(cfg.target), gravity=cfg.gravity, seed=cfg.seed,
-                        fd=cfg.fd, kernel=cfg.plant_kernel)
+                        fd=cfg.fd, kernel=cfg.plant_kernel, max_modules=most_modules(cfg))
 
 
 def calibrate_launch(cfg: LoopConfig, opts: LaunchOptions) -> Calibration:
     """The calibration (hil_sim/runtime/calibrate.py) of a launch of ``cfg`` with ``opts``:
-    its parts, rates, interface and process layout, on this machine now."""
+    its parts, rates, interface and process layout, on this machine now; an arm that grows is
+    calibrated at its largest."""
     cfg.check()
+    cfg = replace(cfg, modules=most_modules(cfg), events=[])
     return calibrate(cfg, [node_options(cfg, opts, i) for i in range(1, cfg.modules + 1)],
                      plant_options(cfg, opts), interface=opts.interface,
                      io_channel=opts.io_channel, options=opts.bus_options,
@@ -199,7 +230,7 @@ class Launch:
         if cfg.faults:
             raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
                              "--latency-ms and --jitter-ms (live arm-bus faults)")
-        opts.check(cfg.modules, cfg.duration_s)
+        opts.check(fewest_modules(cfg), cfg.duration_s)
         check_channel(opts.interface, opts.channel)
         check_channel(opts.interface, opts.io_channel, "io_channel")
         self.cfg = cfg
@@ -211,7 +242,8 @@ class Launch:
             self.calibration = calibrate_launch(cfg, opts)
             opts.time_scale = self.calibration.scale
         self.timebase = TimeBase(check_time_scale(opts.time_scale))
-        self.monitor = StatusMonitor(cfg.modules, self.timebase)
+        self.most = most_modules(cfg)  #: the most modules of the run
+        self.monitor = StatusMonitor(self.most, self.timebase)
         self.children: dict[str, subprocess.Popen] = {}
         self.executor = Cooperative(self.timebase)
         self.executor_stop = threading.Event()
@@ -226,11 +258,21 @@ class Launch:
         self.interrupted = False  # Ctrl-C (SIGINT) came during the run
         self._armed = False  # a SIGINT raises KeyboardInterrupt (while starting and driving)
         self.events: list[tuple[float, str]] = []
+        self.modules = cfg.modules  #: N of the arm as it is now
+        #: (t_s, kind, modules after) of each topology event carried out (LoopResult.events)
+        self.topology: list[tuple[float, str, int]] = []
+        #: an added module the host announces once it is up: (index, p_ref, wall deadline [s])
+        self._joining: tuple[int, Any, float] | None = None
+        self.retired: list[tuple[str, subprocess.Popen]] = []  # removed modules' processes
+        #: module index -> the serial number of the module in that place (a new module, added
+        #: or a replacement, gets the next one); each serial's boot counter is its NVM file
+        self.serials = {i: i for i in range(1, cfg.modules + 1)}
+        self._next_serial = cfg.modules + 1
 
     # --- parts ----------------------------------------------------------------------------
-    def node_options(self, index: int) -> NodeOptions:
-        """Module ``index``'s run options."""
-        return node_options(self.cfg, self.opts, index)
+    def node_options(self, index: int, hot_join: bool = False) -> NodeOptions:
+        """Module ``index``'s run options in the arm as it is now."""
+        return node_options(self.cfg, self.opts, index, self.modules, hot_join)
 
     def plant_options(self) -> PlantOptions:
         """The plant's run options."""
@@ -246,13 +288,14 @@ class Launch:
             args += ["--bitrate", str(o.bitrate)]
         return args
 
-    def _spawn(self, name: str, argv: list[str]) -> None:
+    def _spawn(self, name: str, argv: list[str], stdin: int | None = None) -> None:
         log = open(self.out / f"{name}.out", "ab")  # noqa: SIM115 (closed with the process)
         cmd = [sys.executable, "-m", "hil_sim.cli", *argv, *self._bus_args(),
-               "--out", str(self.out)]
+               "--out", str(self.out), "--stop-with-parent"]
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
-        child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+        child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env,
+                                 stdin=stdin)
         log.close()
         self.children[name] = child
         if self.opts.nice:
@@ -261,10 +304,19 @@ class Launch:
             except OSError:
                 pass
 
-    def _start_node(self, index: int) -> None:
+    def _nvm(self, index: int) -> Path:
+        """The non-volatile boot counter of the module now at ``index`` (DIR/nvm/)."""
+        return self.out / "nvm" / f"serial_{self.serials[index]:04d}"
+
+    def _new_serial(self, index: int) -> None:
+        """A new module (a new serial number) in place ``index``."""
+        self.serials[index] = self._next_serial
+        self._next_serial += 1
+
+    def _start_node(self, index: int, hot_join: bool = False) -> None:
         name = frames.module_node(index)
         if self.processes:
-            n = self.node_options(index)
+            n = self.node_options(index, hot_join)
             self._spawn(name, ["node", "--index", str(index), "--modules", str(n.modules),
                                "--kinematic-hz", str(n.kinematic_hz),
                                "--dynamic-hz", str(n.dynamic_hz),
@@ -275,11 +327,14 @@ class Launch:
                                "--fault-latency-ms", str(n.latency_ms),
                                "--fault-jitter-ms", str(n.jitter_ms), "--seed", str(n.seed),
                                "--agent-json", json.dumps(n.agent),
-                               "--dynamic-json", json.dumps(n.dynamic), "--quiet"])
+                               "--dynamic-json", json.dumps(n.dynamic), "--quiet",
+                               "--nvm", str(self._nvm(index)),
+                               *(["--hot-join"] if hot_join else [])])
         else:
+            n = self.node_options(index, hot_join)
+            n.boot_count = power_on_count(self._nvm(index))
             arm, (hil,) = self._pair(node_io_ids(index), [index])
-            self._add_part(name, NodeRuntime(self.node_options(index), arm, hil,
-                                             self.timebase))
+            self._add_part(name, NodeRuntime(n, arm, hil, self.timebase))
 
     def _start_plant(self) -> None:
         if self.processes:
@@ -289,10 +344,12 @@ class Launch:
                                   "--tracker-period-ms", str(p.tracker_period_ms),
                                   "--target", ",".join(str(v) for v in p.target),
                                   "--gravity", p.gravity, "--seed", str(p.seed),
-                                  "--plant-kernel", p.kernel, "--quiet"])
+                                  "--plant-kernel", p.kernel, "--quiet",
+                                  *(["--max-modules", str(self.most), "--topology-stdin"]
+                                    if self.cfg.events else [])],
+                        stdin=subprocess.PIPE if self.cfg.events else None)
         else:
-            arm, hil = self._pair(plant_io_ids(self.cfg.modules),
-                                  list(range(1, self.cfg.modules + 1)))
+            arm, hil = self._pair(plant_io_ids(self.most), list(range(1, self.most + 1)))
             self._add_part("PLANT", PlantRuntime(self.plant_options(), arm, hil, self.timebase))
 
     def _pair(self, io_ids: list[int], modules: list[int]):
@@ -478,7 +535,10 @@ class Launch:
         """The host's 100 ms cycle until the end; kills and restarts on time."""
         cfg = self.cfg
         schedule = sorted([(t, "kill", m) for m, t in self.opts.kill]
-                          + [(t, "restart", m) for m, t in self.opts.restart])
+                          + [(t, "restart", m) for m, t in self.opts.restart]
+                          + [(ev.t_s, ev.kind, k) for k, ev in enumerate(cfg.events)]
+                          + [(ev.t_s + ev.swap_s, "swap_in", k)
+                             for k, ev in enumerate(cfg.events) if ev.kind == "replace_module"])
         period = cfg.host_period_ms / 1e3
         k = 0
         while True:
@@ -486,17 +546,91 @@ class Launch:
             if t >= cfg.duration_s:
                 return
             while schedule and schedule[0][0] <= t:
-                _, what, module = schedule.pop(0)
+                _, what, which = schedule.pop(0)
                 if what == "kill":
-                    self._kill_node(module)
+                    self._kill_node(which)
+                elif what == "restart":
+                    self.events.append((t, f"restart {frames.module_node(which)}"))
+                    self._start_node(which)
                 else:
-                    self.events.append((t, f"restart {frames.module_node(module)}"))
-                    self._start_node(module)
+                    self._topology_event(what, cfg.events[which], host)
+            self._announce_joined(host)
             if t >= cfg.start_delay_s:
                 host.set(mode="start")
             self._send_host(host, port)
             k += 1
             self.timebase.sleep(min(k * period, cfg.duration_s) - self._t())
+
+    # --- topology events --------------------------------------------------------------------
+    def _topology_event(self, what: str, ev: Any, host: HostCommander) -> None:
+        """Carry out a topology event (or a replacement's swap-in) now (module doc)."""
+        t = self._t()
+        if what == "replace_module":
+            self._kill_node(ev.module)
+            self.topology.append((t, what, self.modules))
+        elif what == "swap_in":
+            self.events.append((t, f"swap in {frames.module_node(ev.module)}"))
+            self._new_serial(ev.module)
+            self._start_node(ev.module, hot_join=True)
+        elif what == "add_module":
+            if self._joining is not None:
+                raise RuntimeError(f"launch: add_module at {ev.t_s:g} s while module "
+                                   f"{self._joining[0]} is still booting")
+            n = self.modules + 1
+            self._resize_plant(n)
+            self.modules = n
+            self.events.append((t, f"add {frames.module_node(n)}"))
+            self._new_serial(n)
+            self._start_node(n, hot_join=True)
+            self._joining = (n, ev.p_ref, time.monotonic() + self.opts.ready_timeout_s)
+            self.topology.append((t, what, n))
+        else:  # remove_module
+            n = self.modules - 1
+            self._stop_node(n + 1)
+            self._resize_plant(n)
+            self.modules = n
+            host.set_modules(n, ev.p_ref)
+            self.topology.append((t, what, n))
+
+    def _announce_joined(self, host: HostCommander) -> None:
+        """Announce the added module's arm once its status frame says it is up (RuntimeError
+        if it is not within ready_timeout_s)."""
+        if self._joining is None:
+            return
+        index, p_ref, deadline = self._joining
+        if self.monitor.seen.get(index, frames.STATE_INIT) != frames.STATE_INIT:
+            self._joining = None
+            host.set_modules(index, p_ref)
+            self.events.append((self._t(), f"announce {index} modules"))
+        elif time.monotonic() > deadline:
+            name = frames.module_node(index)
+            said = f": {self._last_line(name)}" if name in self.children else ""
+            raise RuntimeError(f"launch: added module {index} not up after "
+                               f"{self.opts.ready_timeout_s:.0f} s{said}")
+
+    def _resize_plant(self, n: int) -> None:
+        """Ask the plant for an arm of ``n`` modules (its process reads it on stdin)."""
+        plant = self.parts.get("PLANT")
+        if plant is not None:
+            plant.request_modules(n)
+            return
+        pipe = self.children["PLANT"].stdin
+        assert pipe is not None  # spawned with a pipe when the run has topology events
+        pipe.write(f"modules {n}\n".encode())
+        pipe.flush()
+
+    def _stop_node(self, index: int) -> None:
+        """Take module ``index`` off: stopped cleanly (SIGTERM; the executor: closed and
+        written), so its history up to now is kept."""
+        name = frames.module_node(index)
+        self.events.append((self._t(), f"remove {name}"))
+        if name in self.children:
+            child = self.children.pop(name)
+            child.send_signal(signal.SIGTERM)
+            self.retired.append((name, child))
+        elif name in self.parts:
+            self.parts.pop(name)
+            self.executor.remove(name, then=lambda part: (part.close(), part.write(self.out)))
 
     def _stop_everything(self) -> None:
         """Executor: stopped, then every part closed and written; processes: SIGTERM, then
@@ -511,7 +645,10 @@ class Launch:
             for runtime in self.parts.values():
                 runtime.close()
                 runtime.write(self.out)
-        for name, child in self.children.items():
+        plant = self.children.get("PLANT")
+        if plant is not None and plant.stdin is not None:
+            plant.stdin.close()
+        for name, child in [*self.children.items(), *self.retired]:
             try:
                 child.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -548,7 +685,7 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
     if not keep.any():
         raise RuntimeError("launch: the plant recorded nothing after t = 0")
     t = t_abs[keep] - t0
-    n = cfg.modules
+    n = launch.most  # the module axis: the most modules of the run (NaN where fewer)
     q_cmd = np.full((len(t), n, 3), np.nan)
     states = np.full((len(t), n), -1, dtype=int)
     stale = np.zeros((len(t), n), dtype=int)
@@ -583,7 +720,9 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
                         stale=stale, backbone=plant["backbone"], frame_pos=plant["frame_pos"],
                         tip=plant["tip"], arm_stats=arm_stats, node_stats=per_sender,
                         rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s,
-                        plant_kernel=plant_stats["kernel"])
+                        plant_kernel=plant_stats["kernel"],
+                        modules=plant["modules"][keep] if cfg.events else None,
+                        events=list(launch.topology))
     node_stats["PLANT"] = {"loops": plant_stats["loops"]}
     result.loop_stats = node_stats  # type: ignore[attr-defined]
     return result

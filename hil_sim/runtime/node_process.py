@@ -62,6 +62,10 @@ class NodeOptions:
     record_ms: float = 20.0
     trigger: str = "timer"
     firmware: str = "python"
+    #: powered on into a running arm (an added or a replacement module, NodeConfig.hot_join)
+    hot_join: bool = False
+    #: this power-on's number (NodeConfig.boot_count; power_on_count keeps it in a file)
+    boot_count: int = 0
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -102,6 +106,19 @@ class NodeOptions:
         return FaultPlan(faults, seed=self.seed * 1000 + self.index) if faults else None
 
 
+def power_on_count(path: Path) -> int:
+    """A module's non-volatile boot counter kept in the file ``path`` (missing: never booted):
+    read, stepped and written back; this power-on's number. ValueError if the file holds
+    anything but a count."""
+    text = path.read_text().strip() if path.exists() else "0"
+    if not text.isdigit():
+        raise ValueError(f"nvm: {path} must hold a boot count (an integer >= 0), got {text!r}")
+    count = int(text) + 1
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"{count}\n")
+    return count
+
+
 class NodeRuntime(Part):
     """One module on two buses (arm, HIL I/O), in arm time ``timebase`` (see module doc)."""
 
@@ -120,7 +137,8 @@ class NodeRuntime(Part):
         cfg = NodeConfig(modules=opts.modules, index=opts.index, fd=opts.fd,
                          kinematic_hz=float(opts.kinematic_hz), agent=dict(opts.agent),
                          dynamic=dict(opts.dynamic, rate_hz=float(opts.dynamic_hz)),
-                         timeouts_us=opts.timeouts_us())
+                         timeouts_us=opts.timeouts_us(), hot_join=opts.hot_join,
+                         boot_count=opts.boot_count)
         self.node = make_node(opts.firmware, cfg, self.arm_port, self.hil_port)
         i = opts.index
         own_arm = frozenset((frames.ID_BASE_MODULE_TIP + i, frames.ID_BASE_MODULE_STATUS + i))
@@ -177,7 +195,7 @@ class NodeRuntime(Part):
                              n.stale_neighbours, n.fault_flags))
 
     def stats(self) -> dict[str, Any]:
-        """Loop statistics, receive counts and firmware counters (JSON-ready)."""
+        """Loop statistics, receive counts, firmware counters and the topology (JSON-ready)."""
         n = self.node
         name = frames.module_node(self.opts.index)
         return {
@@ -193,6 +211,10 @@ class NodeRuntime(Part):
             "faults": getattr(self.arm, "stats", None) if isinstance(self.arm, FaultyBus)
             else None,
             "final_state": n.state,
+            # the run-time topology (Python firmware): changes carried out without a restart,
+            # and the arm's N at the end
+            "topology": {"changes": n.topo_changes, "modules": n.cfg.modules}
+            if self.opts.firmware == "python" else None,
         }
 
     def write(self, out_dir: Path) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import gc
+import os
 import signal
 import sys
 import threading
@@ -154,6 +155,35 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
+#: how often a part started with --stop-with-parent looks at its parent [s]
+PARENT_POLL_S = 0.5
+
+
+def add_parent_argument(parser: argparse.ArgumentParser) -> None:
+    """--stop-with-parent (``softarm node`` / ``plant``, set by ``softarm launch``)."""
+    parser.add_argument("--stop-with-parent", action="store_true",
+                        help="stop as at SIGTERM when the process that started this one is "
+                             "gone (a launch that was killed leaves no part running)")
+
+
+def stop_with_parent(stop: threading.Event, poll_s: float = PARENT_POLL_S) -> threading.Thread:
+    """A daemon thread that sets ``stop`` once this process's parent has changed (the parent
+    died and the process was re-parented), saying so on standard error."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while not stop.wait(poll_s):
+            if os.getppid() != parent:
+                print(f"parent process {parent} is gone: stopping", file=sys.stderr,
+                      flush=True)
+                stop.set()
+                return
+
+    thread = threading.Thread(target=watch, daemon=True, name="parent-watch")
+    thread.start()
+    return thread
+
+
 def run_part(args: argparse.Namespace, make: Callable[[can.BusABC, list[can.BusABC],
                                                        TimeBase], Any],
              io_ids: list[int], modules: list[int]) -> Any:
@@ -164,6 +194,8 @@ def run_part(args: argparse.Namespace, make: Callable[[can.BusABC, list[can.BusA
     Returns the part (for its statistics)."""
     timebase = TimeBase(check_time_scale(args.time_scale))
     stop = stop_on_signals()
+    if getattr(args, "stop_with_parent", False):
+        stop_with_parent(stop)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     gc.freeze()  # no collector pauses in the loops (they free by reference counting)
     gc.disable()

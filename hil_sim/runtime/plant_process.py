@@ -9,11 +9,21 @@ plant every ``plant_dt_ms`` of wall clock; when it is late it catches up with se
 (at most ``catch_up`` in a row, counted as late steps; deadlines beyond that are skipped and
 counted), so plant time keeps up with wall time. The ground truth is recorded every
 ``record_ms`` and written to ``plant_history.npz`` at exit.
+
+Modules bolted on or taken off at run time (``softarm launch``'s topology events): the plant
+opens its I/O for ``max_modules`` from the start; :meth:`PlantRuntime.request_modules` (any
+thread; ``softarm plant --topology-stdin`` reads ``modules N`` lines from standard input) asks
+for another module count, carried out before the next plant step: the plant grows or shrinks
+at its tip (:meth:`host.plant.plant.Plant.resized`: an added module starts straight at the old
+tip's pose and velocity, its chambers at the bias) and the channel end with it
+(:meth:`host.nodes.plant_io.PlantIO.resized`).
 """
 
 from __future__ import annotations
 
 import json
+import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,8 +51,9 @@ GRAVITY = {"hanging": HANGING, "upright": UPRIGHT, "none": (0.0, 0.0, 0.0)}
 @dataclass
 class PlantOptions:
     """The plant's run: module count, steps [ms], tracker period [ms], target [m] (for the
-    recorded error), gravity case, seed and the kernel that steps the physics ("numpy" or
-    "c", host/plant/kernels.py)."""
+    recorded error), gravity case, seed, the kernel that steps the physics ("numpy" or
+    "c", host/plant/kernels.py) and the most modules the arm will have (None: ``modules``; the
+    I/O is opened for that many, see the module doc)."""
 
     modules: int
     plant_dt_ms: float = 1.0
@@ -54,12 +65,23 @@ class PlantOptions:
     catch_up: int = 5
     fd: bool = False
     kernel: str = "numpy"
+    max_modules: int | None = None
+
+    @property
+    def most_modules(self) -> int:
+        """The most modules of the run (the I/O's size)."""
+        return self.modules if self.max_modules is None else self.max_modules
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
         if not isinstance(self.modules, int) or not 1 <= self.modules <= frames.MAX_MODULES:
             raise ValueError(f"modules: must be an integer in 1..{frames.MAX_MODULES}, "
                              f"got {self.modules!r}")
+        top = self.max_modules
+        if top is not None and (not isinstance(top, int) or
+                                not self.modules <= top <= frames.MAX_MODULES):
+            raise ValueError(f"max_modules: must be an integer in {self.modules}.."
+                             f"{frames.MAX_MODULES} (modules = {self.modules}), got {top!r}")
         for name in ("plant_dt_ms", "tracker_period_ms", "record_ms"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value <= 100):
@@ -81,6 +103,11 @@ class PlantRuntime(Part):
         self.arm = arm
         self.hil = hil
         n = opts.modules
+        top = opts.most_modules
+        self.modules = n  #: the arm's module count now
+        #: the module count asked for (request_modules), carried out before the next step
+        self.requested_modules = n
+        self.resizes: list[tuple[float, int]] = []  # (plant time [s], modules after)
         self.plant = Plant(PlantConfig(
             n_modules=n, rod=RodParams(gravity_m_s2=GRAVITY[opts.gravity]),
             integrator=IntegratorParams(dt_s=opts.plant_dt_ms / 1e3),
@@ -91,9 +118,9 @@ class PlantRuntime(Part):
         self.tracker_port = SafeTxPort(arm, opts.fd)
         own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
                                             frames.ID_BASE_HIL_TIP_ORIENTATION,
-                                            frames.ID_BASE_HIL_GRAVITY) for i in range(1, n + 1))
-        if len(hil) not in (1, n):
-            raise ValueError(f"hil: expected 1 or {n} I/O buses, got {len(hil)}")
+                                            frames.ID_BASE_HIL_GRAVITY) for i in range(1, top + 1))
+        if len(hil) not in (1, top):
+            raise ValueError(f"hil: expected 1 or {top} I/O buses, got {len(hil)}")
         self.buses = [arm, *hil]
         self.sources = [RxSource(b, "hil", own_hil) for b in hil]
         self.sources.append(RxSource(arm, None))  # drained, not read
@@ -122,7 +149,27 @@ class PlantRuntime(Part):
         except (can.CanError, OSError):
             self.hil_errors += 1
 
+    def request_modules(self, modules: int) -> None:
+        """Ask for an arm of ``modules`` modules (any thread; carried out before the next plant
+        step). ValueError if it is outside 1..max_modules."""
+        top = self.opts.most_modules
+        if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= top:
+            raise ValueError(f"modules: must be an integer in 1..{top} (the plant's "
+                             f"max_modules), got {modules!r}")
+        self.requested_modules = modules
+
+    def _follow_topology(self) -> None:
+        """Grow or shrink the plant and its channel end to the requested module count."""
+        n = self.requested_modules
+        if n == self.modules:
+            return
+        self.plant, self.readings = self.plant.resized(n)
+        self.io = self.io.resized(n)
+        self.modules = n
+        self.resizes.append((self.plant.time_s, n))
+
     def _step(self, _now_ns: int) -> None:
+        self._follow_topology()
         self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
         for k, frame in enumerate(self.io.pose_frames(r)):  # position, orientation per module
             self._send_hil(k // 2 + 1, frame)
@@ -133,6 +180,7 @@ class PlantRuntime(Part):
 
     def _step_quiet(self, _now_ns: int) -> None:
         """A catch-up step: integrate only (its sensor sample would be stale on arrival)."""
+        self._follow_topology()
         self.readings = self.plant.step(self.io.pressure_cmd_pa)
 
     def _track(self, _now_ns: int) -> None:
@@ -151,19 +199,50 @@ class PlantRuntime(Part):
         errors (JSON-ready)."""
         return {"loops": {k: t.stats.summary() for k, t in self.tasks.items()},
                 "steps": self.plant.steps, "plant_time_s": self.plant.time_s,
-                "kernel": self.plant.kernel,
+                "kernel": self.plant.kernel, "modules": self.modules,
+                "resizes": [list(r) for r in self.resizes],
                 "tx_errors": self.hil_errors + self.tracker_port.errors}
 
     def write(self, out_dir: Path) -> None:
         """DIR/plant_history.npz (t [s, monotonic], tip_error [m], q (T, N, 3) CC fit,
-        pressures_kpa (T, N, 3), final backbone, frame_pos, tip) and plant.json."""
+        pressures_kpa (T, N, 3), modules (T,) of the arm at each record, final backbone,
+        frame_pos, tip) and plant.json. N is the most modules of the run; the rows of the
+        modules an arm did not have at a record are NaN."""
         out_dir.mkdir(parents=True, exist_ok=True)
         h = self.history
         gt = self.plant.ground_truth()
-        n = self.opts.modules
+        n = max([self.modules, *(len(r[2]) for r in h)])
+        q = np.full((len(h), n, 3), np.nan)
+        p = np.full((len(h), n, 3), np.nan)
+        for k, r in enumerate(h):
+            q[k, :len(r[2])] = r[2]
+            p[k, :len(r[3])] = r[3]
         np.savez(out_dir / "plant_history.npz", t=np.array([r[0] for r in h]),
-                 tip_error=np.array([r[1] for r in h]),
-                 q=np.array([r[2] for r in h]).reshape(len(h), n, 3),
-                 pressures_kpa=np.array([r[3] for r in h]).reshape(len(h), n, 3),
+                 tip_error=np.array([r[1] for r in h]), q=q, pressures_kpa=p,
+                 modules=np.array([len(r[2]) for r in h], dtype=int),
                  backbone=gt.backbone, frame_pos=gt.frame_pos, tip=gt.frame_pos[-1])
         (out_dir / "plant.json").write_text(json.dumps(self.stats(), indent=2) + "\n")
+
+
+def follow_stdin(runtime: PlantRuntime, stream=None) -> threading.Thread:
+    """A daemon thread that reads ``modules N`` lines from ``stream`` (standard input by
+    default) into ``runtime.request_modules(N)`` until end of file; a line that is not one is
+    reported on standard error with what is wrong, and changes nothing."""
+    source = sys.stdin if stream is None else stream
+
+    def read() -> None:
+        for line in source:
+            words = line.split()
+            if not words:
+                continue
+            try:
+                if len(words) != 2 or words[0] != "modules":
+                    raise ValueError("expected 'modules N'")
+                runtime.request_modules(int(words[1]))
+            except ValueError as exc:
+                print(f"softarm plant: topology line {line.strip()!r}: {exc}", file=sys.stderr,
+                      flush=True)
+
+    thread = threading.Thread(target=read, daemon=True, name="topology")
+    thread.start()
+    return thread
