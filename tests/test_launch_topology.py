@@ -148,3 +148,40 @@ def test_the_boot_counter_counts_power_ons_in_its_file(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="serial_0007"):
         power_on_count(nvm)
     assert nvm.read_text() == "x\n"
+
+
+class _Child:
+    """A stand-in for a part's subprocess.Popen: the signals it got, its stdin."""
+
+    def __init__(self) -> None:
+        self.signals: list[int] = []
+        self.stdin = io.BytesIO()
+
+    def send_signal(self, sig: int) -> None:
+        self.signals.append(sig)
+
+    def poll(self) -> None:
+        return None
+
+
+def test_removing_the_tip_module_stops_it_cleanly_and_announces_the_smaller_arm() -> None:
+    import signal
+
+    from hil_sim.closed_loop import LoopConfig, TopologyEvent
+    from hil_sim.runtime.launch import Launch, LaunchOptions
+    from host.nodes.commander import HostCommander
+
+    ev = TopologyEvent(kind="remove_module", t_s=1.0)
+    cfg = LoopConfig(modules=4, duration_s=5.0, events=[ev])
+    launch = Launch(cfg, LaunchOptions(interface="udp_multicast", channel="239.74.163.2",
+                                       io_channel="239.74.163.3", time_scale=1.0))
+    tip, plant = _Child(), _Child()
+    launch.children = {"PLANT": plant, "MODULE_04": tip}
+    host = HostCommander(4)
+    launch._topology_event("remove_module", ev, host)
+    assert tip.signals == [signal.SIGTERM] and "MODULE_04" not in launch.children
+    assert launch.retired == [("MODULE_04", tip)]  # waited for at the stop (its files)
+    assert plant.stdin.getvalue() == b"modules 3\n"
+    assert host.modules == 3 and launch.modules == 3
+    assert [(kind, n) for _, kind, n in launch.topology] == [("remove_module", 3)]
+    assert launch.plant_options().max_modules == 4
