@@ -24,8 +24,11 @@ non-volatile memory), sent in its status frame.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import can
@@ -567,7 +570,10 @@ class ClosedLoop:
                                                         if self._records else math.nan))
         wall0 = time.perf_counter()
         try:
-            sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
+            with _ctrl_c_between_events(sched) as interrupted:
+                sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
+            if interrupted.is_set():
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
             raise RunInterrupted(self._result(time.perf_counter() - wall0)) from None
         finally:
@@ -608,6 +614,32 @@ class ClosedLoop:
             plant_kernel=self.plant.kernel,
             modules=np.array([len(r[5]) for r in rec]), events=list(self._events),
             event_pressure_step_kpa=list(self._event_steps))
+
+
+@contextmanager
+def _ctrl_c_between_events(sched: Scheduler) -> Iterator[threading.Event]:
+    """While the run lasts, Ctrl-C (SIGINT, main thread only) stops the scheduler after the
+    event it is in, so the run ends between two events (a frame is in every log file or in
+    none) and the event yielded is set; a second Ctrl-C interrupts at once. The previous
+    handler is back afterwards; an ignored SIGINT stays ignored."""
+    interrupted = threading.Event()
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        yield interrupted
+        return
+
+    def on_sigint(_sig: int, _frame: object) -> None:
+        if interrupted.is_set():
+            raise KeyboardInterrupt
+        interrupted.set()
+        sched.stop()
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler if previous is None
+                      else previous)
 
 
 def frame_message(frame) -> can.Message:
