@@ -98,55 +98,44 @@ def _in_namespace(launch: list[str], timeout_s: float) -> subprocess.CompletedPr
     return proc
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
+def _calibrated_launch(tmp_path_factory: pytest.TempPathFactory, name: str,
+                       duration_s: float, *options: str
+                       ) -> tuple[subprocess.CompletedProcess, Path]:
+    """A 3-module udp_multicast launch of ``duration_s`` arm seconds at the tests' rates with
+    ``options``, calibrated (``--time-scale auto``) and run once more if the load changed
+    after the calibration; its process and folder."""
     def start(margin: float, out: Path) -> subprocess.CompletedProcess:
         launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
-                  "udp_multicast", "--modules", "3", "--graph", "path", "--duration",
-                  str(DURATION_S), "--kinematic-hz", "50", "--dynamic-hz", "500",
-                  "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}", "--restart", f"2@{RESTART_S}",
-                  "--tolerance-mm", "1000", "--no-figures", "--time-scale", "auto",
+                  "udp_multicast", "--modules", "3", "--duration", str(duration_s),
+                  "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
+                  *options, "--no-figures", "--time-scale", "auto",
                   "--margin", f"{margin:g}", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * DURATION_S * margin / 2)
+        return _in_namespace(launch, 60 + WALL_PER_ARM_S * duration_s * margin / 2)
 
-    proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-udp"))
+    proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp(name))
     print(timing_report(load_summary(out, proc)))
     return proc, out
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
+    return _calibrated_launch(tmp_path_factory, "launch-udp", DURATION_S, "--graph", "path",
+                              "--kill", f"2@{KILL_S}", "--restart", f"2@{RESTART_S}",
+                              "--tolerance-mm", "1000")
 
 
 @pytest.fixture(scope="module")
 def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess,
                                                                  Path]:
-    def start(margin: float, out: Path) -> subprocess.CompletedProcess:
-        launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
-                  "udp_multicast", "--modules", "3", "--duration", str(CONVERGE_S),
-                  "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
-                  "--tolerance-mm", "5", "--time-scale", "auto", "--margin", f"{margin:g}",
-                  "--no-figures", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * CONVERGE_S * margin / 2)
-
-    proc, out = launch_until_it_holds(
-        start, lambda: tmp_path_factory.mktemp("launch-udp-converge"))
-    print(timing_report(load_summary(out, proc)))
-    return proc, out
+    return _calibrated_launch(tmp_path_factory, "launch-udp-converge", CONVERGE_S,
+                              "--tolerance-mm", "5")
 
 
 @pytest.fixture(scope="module")
 def joined(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
-    def start(margin: float, out: Path) -> subprocess.CompletedProcess:
-        launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
-                  "udp_multicast", "--modules", "3", "--target", HOTPLUG_TARGET,
-                  "--duration", str(HOTPLUG_S), "--add-module", str(ADD_S),
-                  "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
-                  "--plant-kernel", "c",
-                  "--tolerance-mm", "5", "--time-scale", "auto", "--margin", f"{margin:g}",
-                  "--no-figures", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * HOTPLUG_S * margin / 2)
-
-    proc, out = launch_until_it_holds(
-        start, lambda: tmp_path_factory.mktemp("launch-udp-hotplug"))
-    print(timing_report(load_summary(out, proc)))
-    return proc, out
+    return _calibrated_launch(tmp_path_factory, "launch-udp-hotplug", HOTPLUG_S,
+                              "--target", HOTPLUG_TARGET, "--add-module", str(ADD_S),
+                              "--plant-kernel", "c", "--tolerance-mm", "5")
 
 
 def test_multi_process_arm_reaches_its_target(converged, record_property) -> None:

@@ -147,22 +147,17 @@ def uses_processes(opts: LaunchOptions) -> bool:
     return opts.processes or opts.interface != "virtual"
 
 
+def module_counts(cfg: LoopConfig) -> list[int]:
+    """The arm's module count at the start of ``cfg``'s run and after each topology event."""
+    counts = [cfg.modules]
+    for ev in cfg.events:
+        counts.append(counts[-1] + {"add_module": 1, "remove_module": -1}.get(ev.kind, 0))
+    return counts
+
+
 def most_modules(cfg: LoopConfig) -> int:
-    """The most modules the arm of ``cfg`` has during the run (its topology events)."""
-    n = most = cfg.modules
-    for ev in cfg.events:
-        n += {"add_module": 1, "remove_module": -1}.get(ev.kind, 0)
-        most = max(most, n)
-    return most
-
-
-def fewest_modules(cfg: LoopConfig) -> int:
-    """The fewest modules the arm of ``cfg`` has during the run."""
-    n = fewest = cfg.modules
-    for ev in cfg.events:
-        n += {"add_module": 1, "remove_module": -1}.get(ev.kind, 0)
-        fewest = min(fewest, n)
-    return fewest
+    """The most modules the arm of ``cfg`` has during the run."""
+    return max(module_counts(cfg))
 
 
 def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int, modules: int | None = None,
@@ -230,7 +225,7 @@ class Launch:
         if cfg.faults:
             raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
                              "--latency-ms and --jitter-ms (live arm-bus faults)")
-        opts.check(fewest_modules(cfg), cfg.duration_s)
+        opts.check(min(module_counts(cfg)), cfg.duration_s)
         check_channel(opts.interface, opts.channel)
         check_channel(opts.interface, opts.io_channel, "io_channel")
         self.cfg = cfg
