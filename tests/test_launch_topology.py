@@ -156,9 +156,13 @@ class _Child:
     def __init__(self) -> None:
         self.signals: list[int] = []
         self.stdin = io.BytesIO()
+        self.killed = False
 
     def send_signal(self, sig: int) -> None:
         self.signals.append(sig)
+
+    def kill(self) -> None:
+        self.killed = True
 
     def poll(self) -> None:
         return None
@@ -185,3 +189,29 @@ def test_removing_the_tip_module_stops_it_cleanly_and_announces_the_smaller_arm(
     assert host.modules == 3 and launch.modules == 3
     assert [(kind, n) for _, kind, n in launch.topology] == [("remove_module", 3)]
     assert launch.plant_options().max_modules == 4
+
+
+def test_a_replaced_module_boots_as_a_new_serial_that_joins_running(monkeypatch) -> None:
+    from hil_sim.closed_loop import LoopConfig, TopologyEvent
+    from hil_sim.runtime.launch import Launch, LaunchOptions
+    from host.nodes.commander import HostCommander
+
+    ev = TopologyEvent(kind="replace_module", t_s=1.0, module=2, swap_s=0.5)
+    cfg = LoopConfig(modules=3, duration_s=5.0, events=[ev])
+    launch = Launch(cfg, LaunchOptions(interface="udp_multicast", channel="239.74.163.2",
+                                       io_channel="239.74.163.3", time_scale=1.0))
+    old = _Child()
+    launch.children = {"MODULE_02": old}
+    spawned: list[tuple[str, list[str]]] = []
+    monkeypatch.setattr(launch, "_spawn", lambda name, argv, stdin=None:
+                        spawned.append((name, argv)))
+    host = HostCommander(3)
+    launch._topology_event("replace_module", ev, host)
+    assert old.killed and "MODULE_02" not in launch.children  # powered off, as --kill
+    launch._topology_event("swap_in", ev, host)
+    (name, argv), = spawned
+    assert name == "MODULE_02" and "--hot-join" in argv
+    assert argv[argv.index("--index") + 1] == "2" and argv[argv.index("--modules") + 1] == "3"
+    assert argv[argv.index("--nvm") + 1].endswith("serial_0004")  # a new module's counter
+    assert host.modules == 3 and launch.modules == 3
+    assert [(kind, n) for _, kind, n in launch.topology] == [("replace_module", 3)]
