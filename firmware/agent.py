@@ -69,6 +69,7 @@ from firmware.family_jacobian import (
     FormationScratch,
     branch_hint_q24,
     family_jacobian_q24,
+    flange_family_jacobian_q24,
     formation_family_jacobian_q24,
 )
 from firmware.fixmath import (
@@ -93,6 +94,8 @@ WARM_SETTLE_M: float = 2e-3
 WARM_DWELL_S: float = 1.0
 #: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
 PLAN_AUTO_N: int = 10
+#: the frames the leader's family model chains the modules in (AgentConfig.family_frames)
+FAMILY_FRAMES: tuple[str, ...] = ("convention", "flange")
 #: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
 PLAN_SEEDS: int = 8
 #: ... Gauss-Newton iterations per seed (host: iters) and the normalised step bound
@@ -112,7 +115,7 @@ class AgentConfig:
         "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
-        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
+        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24", "flange",
     )
 
     def __init__(
@@ -132,7 +135,12 @@ class AgentConfig:
         s_min_m: float = params.S_MIN_FACTOR * params.MODULE_LENGTH_M,
         s_max_m: float = params.S_MAX_FACTOR * params.MODULE_LENGTH_M,
         plan: bool | None = None,
+        family_frames: str = "convention",
     ) -> None:
+        """family_frames: the leader's family model (Consensus, Bipartite) chained in
+        DESIGN.md's convention frames ("convention", default) or at the modules' flanges
+        ("flange": the physical arm, whose pose sensors report flange frames;
+        family_jacobian.flange_family_jacobian_q24)."""
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
         if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= modules:
@@ -198,6 +206,10 @@ class AgentConfig:
             raise ValueError(f"plan: expected True, False or None, got {plan!r}")
         self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
         self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
+        if family_frames not in FAMILY_FRAMES:
+            raise ValueError(f"family_frames: must be one of {FAMILY_FRAMES}, "
+                             f"got {family_frames!r}")
+        self.flange = FAMILY_FRAMES.index(family_frames)
         self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
 
 
@@ -549,6 +561,10 @@ def _family_model(cfg: AgentConfig, st: AgentState, k: int, phi: int, s: int) ->
     if st.strategy == STRATEGY_FORMATION:
         formation_family_jacobian_q24(k, phi, s, cfg.modules, st.p_ref, cfg.damp_own_q30,
                                       st.formation, st.jfam, st.tip_model)
+    elif cfg.flange:
+        flange_family_jacobian_q24(k, phi, s, cfg.modules,
+                                   1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                                   st.jfam, st.tip_model)
     else:
         family_jacobian_q24(k, phi, s, cfg.modules,
                             1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,

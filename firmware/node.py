@@ -36,7 +36,9 @@ task, and the status task runs at the kinematic task's priority; docs/porting.md
 - kinematic and status tasks: the agent state (strategy and graph copied from ``cmd_*`` at the
   start of each period), the tip and status frames, ``flags_kin``, ``fx_kin``, and the
   configuration reference ``u_ref``, double-buffered: the task writes the back buffer and then
-  flips ``u_ref_front`` (one word), the dynamic task reads the front one;
+  flips ``u_ref_front`` (one word), the dynamic task reads the front one; with the gravity
+  law (``NodeConfig.dynamic_law``) also ``grav`` (GravityFeed: every module's tip, the O(N)
+  feed-forward, and its g_plan and G, published with u_ref under the same front index);
 - the measurement (``_measure``: pose sample -> q_meas, u_meas, FAULT_SENSOR in ``flags_meas``)
   is run by whichever task first sees a new sample, with the dynamic task masked (a critical
   section of the C port); the kinematic task copies what it uses (``kin_pose_p``,
@@ -82,7 +84,9 @@ from firmware.command_guard import (
 )
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
 from firmware.e2e import command_check
-from firmware.fixmath import isqrt_u64
+from firmware.fixmath import isqrt_u64, q24_from_float
+from firmware.gravity_control import GravityConfig, GravityState, grav_step
+from firmware.gravity_load import GravityLoadConfig, GravityLoadState, gravity_feedforward
 from firmware.linalg3 import quat_xyz_to_rot_q30
 from firmware.port import TxPort
 from firmware.rx_check import RxChecker
@@ -95,6 +99,17 @@ FAULT_PRESSURE_SATURATED = 1 << 4
 FAULT_TIP_SATURATED = 1 << 5
 FAULT_SENSOR = 1 << 6
 FAULT_CONFIG = 1 << 7
+
+#: the dynamic laws a node runs (NodeConfig.dynamic_law): eq. (14) as in the paper, or the
+#: gravity-compensated law of issue 18 (docs/dynamic_control.md, "Long arms")
+DYNAMIC_LAWS: tuple[str, ...] = ("eq14", "gravity")
+#: the arm's mounting, i.e. the gravity g0 in the base frame {S_0} the gravity law assumes
+#: (until module 1's base IMU is broadcast; docs/dynamic_control.md, "Porting", item 5)
+MOUNTINGS: dict[str, float] = {"hanging": 1.0, "upright": -1.0, "none": 0.0}
+#: the kinematic options the gravity law brings (a physical long arm, docs/dynamic_control.md):
+#: the leader's family model chained at the flanges, and a consensus coupling [1/s] that does
+#: not excite the hanging arm's first mode; [agent] settings override them
+GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0}
 
 
 class NodeConfig:
@@ -115,6 +130,9 @@ class NodeConfig:
         target_step_max_m: float = commands.TARGET_STEP_MAX_M,
         boot_count: int = 0,
         hot_join: bool = False,
+        dynamic_law: str = "eq14",
+        gravity: dict | None = None,
+        mounting: str = "hanging",
     ) -> None:
         """feedback: "planned" (default) runs the laws on the commanded configuration q_bar,
         the kinematic layer planning the dynamic layer's reference as in the paper's SoRoSim
@@ -129,7 +147,15 @@ class NodeConfig:
         non-volatile memory (sent as ModuleStatus.BootCount, mod 16); a topology change keeps
         it (no restart). hot_join: the module powers on into a running arm (an added or a
         replacement module): until its first RUNNING period it sends no pressure command, so
-        its valves keep what they hold (instead of the bias: no pressure step on joining)."""
+        its valves keep what they hold (instead of the bias: no pressure step on joining).
+        dynamic_law: "eq14" (default, the paper's (14): ``dynamic`` are its DynamicConfig
+        settings) or "gravity" (the gravity-compensated law, firmware/gravity_load.py once per
+        kinematic period and firmware/gravity_control.py at the dynamic rate; ``gravity`` are
+        its GravityConfig settings, ``dynamic``'s rate_hz its rate). The gravity law also
+        sets the agent's GRAVITY_AGENT_DEFAULTS (``agent`` overrides them) and makes the
+        leader share its planned tip on the leader-star graph (with eq. (14) it shares its
+        measured one). mounting: "hanging", "upright" or "none", the gravity g0 in {S_0} that
+        the gravity law chains along the plan (+-g or 0 along z)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
@@ -142,17 +168,38 @@ class NodeConfig:
         if not isinstance(hot_join, bool):
             raise ValueError(f"hot_join: must be true or false, got {hot_join!r}")
         self.hot_join = hot_join
+        if dynamic_law not in DYNAMIC_LAWS:
+            raise ValueError(f"dynamic_law: must be one of {DYNAMIC_LAWS}, got {dynamic_law!r}")
+        if mounting not in MOUNTINGS:
+            raise ValueError(f"mounting: must be one of {tuple(MOUNTINGS)}, got {mounting!r}")
+        if gravity and dynamic_law != "gravity":
+            raise ValueError(f"gravity: settings of the gravity law, but dynamic_law is "
+                             f"{dynamic_law!r}")
+        #: 1 if the gravity-compensated law runs (0: eq. (14))
+        self.gravity_law = 1 if dynamic_law == "gravity" else 0
         #: everything but N, for the configuration of another topology (for_modules)
         self.options = dict(index=index, fd=fd, kinematic_hz=kinematic_hz, agent=agent,
                             dynamic=dynamic, timeouts_us=timeouts_us, feedback=feedback,
                             resync_after_ms=resync_after_ms,
                             target_step_max_m=target_step_max_m, boot_count=boot_count,
-                            hot_join=hot_join)
+                            hot_join=hot_join, dynamic_law=dynamic_law, gravity=gravity,
+                            mounting=mounting)
         self.resync_after_us = int(resync_after_ms * 1000)
         self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
+        agent_options = (GRAVITY_AGENT_DEFAULTS if self.gravity_law else {}) | (agent or {})
         self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
-                                 **(agent or {}))
+                                 **agent_options)
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
+        #: the gravity law's 1 kHz step and kinematic-period feed-forward (None: eq. (14))
+        self.grav: GravityConfig | None = None
+        self.grav_load: GravityLoadConfig | None = None
+        if self.gravity_law:
+            self.grav = GravityConfig(rate_hz=(dynamic or {}).get("rate_hz", 1000.0),
+                                      **(gravity or {}))
+            self.grav_load = GravityLoadConfig(modules=modules, index=index)
+        #: g0, the gravity in {S_0} [Q24 m/s^2] of the mounting
+        self.g0_q24 = [0, 0, q24_from_float(MOUNTINGS[mounting] * params.GRAVITY_M_S2,
+                                            "mounting")]
         self.modules = modules
         self.index = index
         self.fd = fd
@@ -167,6 +214,26 @@ class NodeConfig:
         """This module's configuration in an arm of ``modules`` modules (same index and
         options): Gamma_i = N - i, the role and the leader's scalings follow N."""
         return NodeConfig(modules=modules, **self.options)
+
+
+class GravityFeed:
+    """The gravity law's kinematic-period data of one node (sized for N modules at init): the
+    local tips every module broadcasts (3 N, Q24 m, module order; held while a frame is late;
+    straight modules until the first arrive), the feed-forward's scratch, and its outputs
+    g_plan (Q24 m/s^2) and G (row-major, Q16 kg m / kg), double-buffered with u_ref (the
+    same front index ``u_ref_front`` publishes all three)."""
+
+    __slots__ = ("tips_q24", "load", "g_plan_buf", "gmat_buf")
+
+    def __init__(self, modules: int, length_q24: int) -> None:
+        self.tips_q24 = [0] * (3 * modules)
+        j = 0
+        while j < modules:
+            self.tips_q24[3 * j + 2] = length_q24
+            j += 1
+        self.load = GravityLoadState()
+        self.g_plan_buf = ([0, 0, 0], [0, 0, 0])
+        self.gmat_buf = ([0] * 9, [0] * 9)
 
 
 class ModuleNode:
@@ -210,7 +277,12 @@ class ModuleNode:
         self.slot_gravity = self.hil_rx.slot_of(frames.KIND_HIL_GRAVITY, i)
         # module -> slot of its tip frame, in agent order (0-based module j - 1)
         self.agent = AgentState(n)
-        self.dyn = DynamicState()
+        # the dynamic law's state: eq. (14)'s, or the gravity law's (both reset() and count
+        # saturated_steps) with its kinematic-period feed-forward (grav, None for eq. (14))
+        self.dyn: DynamicState | GravityState = GravityState() if cfg.gravity_law \
+            else DynamicState()
+        self.grav: GravityFeed | None = GravityFeed(n, cfg.agent.module_len_q24) \
+            if cfg.gravity_law else None
         self.state = frames.STATE_INIT
         # the host's command as received (receive context), published under cmd_seq
         self.mode = commands.MODE_STOP
@@ -434,6 +506,21 @@ class ModuleNode:
         q = self.agent.q_cmd
         back = 1 - self.u_ref_front
         cc_strain_q24(q[0], q[1], q[2], self.cfg.dynamic.inv_length_q24, self.u_ref_buf[back])
+        grav = self.grav
+        if grav is not None:
+            # the gravity law's feed-forward at the new plan, from the last tips received
+            # (O(N): the kinematic period's, or once at a resynchronisation)
+            gravity_feedforward(self.cfg.grav_load, grav.load, grav.tips_q24,
+                                self.u_ref_buf[back], self.cfg.g0_q24)
+            g = grav.g_plan_buf[back]
+            g[0] = grav.load.g_plan_q24[0]
+            g[1] = grav.load.g_plan_q24[1]
+            g[2] = grav.load.g_plan_q24[2]
+            gm = grav.gmat_buf[back]
+            j = 0
+            while j < 9:
+                gm[j] = grav.load.gmat_q16[j]
+                j += 1
         self.u_ref_front = back
 
     @property
@@ -491,7 +578,9 @@ class ModuleNode:
                 st.q_meas[0] = st.q_cmd[0]
                 st.q_meas[1] = st.q_cmd[1]
                 st.q_meas[2] = st.q_cmd[2]
-            if self.cfg.planned and not (self.cfg.agent.is_leader
+            # the leader on the leader-star graph shares its measured tip with eq. (14), whose
+            # leader has no integral; the gravity law's leader realises its plan and shares it
+            if self.cfg.planned and not (self.cfg.agent.is_leader and not self.cfg.gravity_law
                                          and st.graph == commands.GRAPH_LEADER_STAR):
                 cc_tip_q24(st.q_cmd[0], st.q_cmd[1], st.q_cmd[2], self.tip_p)
                 fx[2] = self.tip_p[0]
@@ -567,7 +656,16 @@ class ModuleNode:
         self.ref_q24 = self.ref_q24[:3 * keep] + [0] * (3 * (n - keep))
         self.ref_valid = self.ref_valid[:keep] + [0] * (n - keep)
         self.ref_seq = self.ref_seq[:keep] + [0] * (n - keep)
-        _rescale_integrals(self.dyn, old_cfg.dynamic, cfg.dynamic)
+        if self.grav is not None:
+            # the gravity law has no Gamma_i: its integrals carry over as they are; the tips
+            # of the modules both arms have are kept, an added one starts straight
+            grav = GravityFeed(n, cfg.agent.module_len_q24)
+            grav.tips_q24[:3 * keep] = self.grav.tips_q24[:3 * keep]
+            grav.g_plan_buf = self.grav.g_plan_buf
+            grav.gmat_buf = self.grav.gmat_buf
+            self.grav = grav
+        else:
+            _rescale_integrals(self.dyn, old_cfg.dynamic, cfg.dynamic)
         self.flags_rx = 0
         self.topo_changes += 1
 
@@ -602,8 +700,28 @@ class ModuleNode:
             if self._take_reference(j):
                 self.agent.p_ref_fresh[j] = 1
 
+    def _gather_all_tips(self, now_us: int) -> None:
+        """The gravity law: every other module's fresh tip into grav.tips_q24 (a late one
+        keeps its last value). Every module receives every ModuleTip frame already."""
+        grav = self.grav
+        rx = self.arm_rx
+        fx = self.fx_kin
+        raw = self.raw_kin
+        own = self.cfg.index - 1
+        j = 0
+        while j < self.cfg.modules:
+            slot = self.slot_tip[j]
+            if j != own and slot >= 0 and rx.fresh(slot, now_us):
+                rx.copy_slot(slot, raw)
+                rx.codecs[slot].to_fixed(raw, fx)
+                grav.tips_q24[3 * j] = fx[2]
+                grav.tips_q24[3 * j + 1] = fx[3]
+                grav.tips_q24[3 * j + 2] = fx[4]
+            j += 1
+
     def _gather(self, now_us: int) -> None:
-        """Copy fresh neighbour tips, references, tracker and target into the agent."""
+        """Copy fresh neighbour tips, references, tracker and target into the agent (and,
+        with the gravity law, every module's tip into grav.tips_q24)."""
         rx = self.arm_rx
         st = self.agent
         cfg = self.cfg
@@ -636,6 +754,8 @@ class ModuleNode:
                     self._gather_reference(j, now_us)
                 j += 1
         self._gather_reference(cfg.agent.index - 1, now_us)
+        if self.grav is not None:
+            self._gather_all_tips(now_us)
         self.stale_neighbours = stale
         if stale:
             self.flags_kin |= FAULT_NEIGHBOUR_STALE
@@ -699,8 +819,13 @@ class ModuleNode:
             out[4] = bias
             self.dyn.reset()
         elif measured:
-            dyn_step(self.cfg.dynamic, self.dyn, self.u_ref_buf[self.u_ref_front], self.u_meas,
-                     self.gravity)
+            front = self.u_ref_front
+            if self.grav is not None:
+                grav_step(self.cfg.grav, self.dyn, self.u_ref_buf[front], self.u_meas,
+                          self.gravity, self.grav.g_plan_buf[front], self.grav.gmat_buf[front])
+            else:
+                dyn_step(self.cfg.dynamic, self.dyn, self.u_ref_buf[front], self.u_meas,
+                         self.gravity)
             out[2] = self.dyn.pressure_kpa_q16[0]
             out[3] = self.dyn.pressure_kpa_q16[1]
             out[4] = self.dyn.pressure_kpa_q16[2]

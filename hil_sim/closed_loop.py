@@ -33,7 +33,7 @@ import numpy as np
 
 from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
-from firmware.node import ModuleNode, NodeConfig
+from firmware.node import DYNAMIC_LAWS, ModuleNode, NodeConfig
 from hil_sim.clock import NodeClock
 from hil_sim.cplant_io import CPlantIO
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
@@ -119,6 +119,9 @@ class LoopConfig:
     plant_kernel: str = "numpy"
     #: topology events in time order (TopologyEvent; Python firmware only)
     events: list[TopologyEvent] = field(default_factory=list)
+    #: the modules' dynamic law (NodeConfig.dynamic_law): "eq14", the paper's, or "gravity",
+    #: the gravity-compensated law for long arms (Python firmware only; g0 = ``gravity``)
+    dynamic_law: str = "eq14"
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -165,6 +168,13 @@ class LoopConfig:
                              f"got {self.jitter_ms!r}")
         if self.gravity not in ("hanging", "upright", "none"):
             raise ValueError(f"gravity: must be hanging, upright or none, got {self.gravity!r}")
+        if self.dynamic_law not in DYNAMIC_LAWS:
+            raise ValueError(f"dynamic_law: must be one of {', '.join(DYNAMIC_LAWS)}, "
+                             f"got {self.dynamic_law!r}")
+        if self.dynamic_law != "eq14" and self.firmware != "python":
+            raise ValueError(f"dynamic_law: {self.dynamic_law!r} needs the Python firmware "
+                             f"(the C node has no gravity-compensated law yet): give "
+                             f"firmware python, got {self.firmware!r}")
         self._check_events()
 
     def _check_events(self) -> None:
@@ -289,7 +299,8 @@ class ModuleSlot:
                               agent=dict(cfg.agent, law=cfg.law),
                               dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms),
                               boot_count=boots[self.serial],
-                              hot_join=self.joins_running)
+                              hot_join=self.joins_running, dynamic_law=cfg.dynamic_law,
+                              mounting=cfg.gravity)
         return make_node(cfg.firmware, node_cfg, self.arm, self.hil)
 
     def on_arm(self, msg: can.Message) -> None:

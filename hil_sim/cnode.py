@@ -54,7 +54,10 @@ ELSEWHERE: dict[str, str] = {
     "topo_pending_version": "nowhere yet (Python-only topology change)",
     "topo_request": "nowhere yet (Python-only topology change)",
     "topo_changes": "nowhere yet (Python-only topology change)",
-    "has_run": "nowhere yet (NodeConfig.hot_join is Python-only)"}
+    "has_run": "nowhere yet (NodeConfig.hot_join is Python-only)",
+    # NodeConfig.dynamic_law "gravity" is the Python firmware's only, so far (make_node
+    # refuses it for the C node): None with eq. (14)
+    "grav": "nowhere yet (the gravity-compensated law is Python-only)"}
 #: the transmitted frames (their lengths are their const codecs')
 TX_FRAMES = ("tx_tip", "tx_status", "tx_pressure")
 

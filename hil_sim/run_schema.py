@@ -22,6 +22,7 @@ from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import CHANNELS, FAULTY_SENSORS
 from hil_sim.faults import Babbler, Latency, NodeDropout, NoiseBurst, Scope, StuckSensor
+from firmware.node import DYNAMIC_LAWS
 from hil_sim.firmwares import FIRMWARES
 from host.nodes.commander import TARGET_LIMIT_M
 from host.plant.kernels import KERNELS
@@ -138,6 +139,7 @@ RUN_FIELDS: dict[str, Number | Choice | Flag | Vector3] = {
     "clock_drift_ppm": Number(0, 10_000, unit="ppm"),
     "clock_jitter_us": Number(0, 10_000, unit="us"),
     "gravity": Choice(("hanging", "upright", "none")),
+    "dynamic_law": Choice(DYNAMIC_LAWS),
 }
 
 
@@ -166,6 +168,10 @@ def check_run(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
     if run["dynamic_period_ms"] > run["kinematic_period_ms"]:
         raise ValueError(f"{source['dynamic_period_ms']}: must be <= the kinematic period "
                          f"({run['kinematic_period_ms']} ms, {source['kinematic_period_ms']})")
+    if run["dynamic_law"] != "eq14" and run["firmware"] != "python":
+        raise ValueError(f"{source['dynamic_law']}: {run['dynamic_law']!r} needs the Python "
+                         f"firmware (the C node has no gravity-compensated law yet), but the "
+                         f"firmware is {run['firmware']!r} ({source['firmware']})")
     if run["fd"] and run.get("data_bitrate") is None:
         raise ValueError(f"{source['fd']}: a CAN FD run needs a data_bitrate")
 

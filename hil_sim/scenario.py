@@ -2,7 +2,7 @@
 
 A scenario file has a [run] table (any LoopConfig field: modules, strategy, graph, law,
 target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods, firmware =
-"python" or "c" ...), an optional [formation] table (p_ref = [[x, y, z], ...] per module, or
+"python" or "c", dynamic_law = "eq14" or "gravity" ...), an optional [formation] table (p_ref = [[x, y, z], ...] per module, or
 seed = K to draw a feasible reference shape for the target), optional [agent] and [dynamic]
 tables (firmware gains, passed to firmware.agent.AgentConfig /
 firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
@@ -209,6 +209,7 @@ def _check_firmware_options(cfg: LoopConfig, name: str) -> None:
 
     try:
         NodeConfig(modules=cfg.modules, index=cfg.modules, agent=dict(cfg.agent, law=cfg.law),
-                   dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms))
+                   dynamic=dict(cfg.dynamic, rate_hz=1000.0 / cfg.dynamic_period_ms),
+                   dynamic_law=cfg.dynamic_law, mounting=cfg.gravity)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: [agent]/[dynamic]: {exc}") from None

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
-from hil_sim.firmwares import FIRMWARES, fast_firmware
+from firmware.node import DYNAMIC_LAWS
+from hil_sim.firmwares import FIRMWARES, fast_firmware, python_for
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
@@ -51,6 +52,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "(default; the Python one, with a notice, where C cannot be built)",
                            "plant physics: the C kernel (default; numpy, with a notice, where "
                            "C cannot be built) or the numpy reference")
+    parser.add_argument("--dynamic-law", choices=DYNAMIC_LAWS,
+                        help="the modules' dynamic law: eq14, the paper's (default), or "
+                        "gravity, the gravity-compensated law for long arms (Python firmware; "
+                        "docs/dynamic_control.md)")
     parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
@@ -72,11 +77,15 @@ def scenario_config(args: argparse.Namespace, defaults: dict | None = None,
     names = {"modules": "modules", "strategy": "strategy", "graph": "graph", "law": "law",
              "target": "target", "duration_s": "duration", "seed": "seed", "loss": "loss",
              "latency_ms": "latency_ms", "jitter_ms": "jitter_ms", "firmware": "firmware",
-             "plant_kernel": "plant_kernel"}
+             "plant_kernel": "plant_kernel", "dynamic_law": "dynamic_law"}
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
     file_run = tables.get("run")
+    file_run = file_run if isinstance(file_run, dict) else {}
+    law = overrides.get("dynamic_law") or file_run.get("dynamic_law", "eq14")
     for key, value in (defaults or {}).items():
-        if overrides.get(key) is None and not (isinstance(file_run, dict) and key in file_run):
+        if overrides.get(key) is None and key not in file_run:
+            if key == "firmware" and law in DYNAMIC_LAWS and law != "eq14":
+                value = python_for(law)  # the C core has only eq. (14)
             overrides[key] = value() if callable(value) else value
     options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
     return path, config_from_tables(tables, path.name, overrides, options)
