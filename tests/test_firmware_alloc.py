@@ -6,6 +6,8 @@ import gc
 import sys
 import tracemalloc
 
+import pytest
+
 from firmware import agent as ag
 from firmware import commands
 from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24, dyn_step
@@ -105,8 +107,9 @@ class CountingPort:
         return True
 
 
-def node_rig():
-    """A 3-module leader node and 15 frames of every kind it receives (counters 0..14)."""
+def node_rig(dynamic_law: str = "eq14", index: int = 3):
+    """A 3-module node (default the leader) running ``dynamic_law`` and 15 frames of every kind
+    it receives (counters 0..14)."""
     import numpy as np
 
     from firmware import frames
@@ -119,7 +122,8 @@ def node_rig():
     from host.reference.kinematics import position, rotation
 
     n = 3
-    node = ModuleNode(NodeConfig(modules=n, index=n), CountingPort(), CountingPort())
+    node = ModuleNode(NodeConfig(modules=n, index=index, dynamic_law=dynamic_law),
+                      CountingPort(), CountingPort())
     q = np.tile([0.5, 0.3, 0.21], (n, 1))
     rot, pos = rotation(q), position(q)
     r = SensorReadings(0.0, rot, pos, np.tile([0.0, 0.0, 9.81], (n, 1)), np.eye(3),
@@ -129,11 +133,11 @@ def node_rig():
     host.set_target(np.array([0.05, -0.1, 0.6]))
     bus = frames.arm_bus(n)
     tips = [TxFrame(next(f for f in bus.frames if f.name == f"ModuleTip_{j:02d}"))
-            for j in (1, 2)]
+            for j in range(1, n + 1) if j != index]
     hil, arm_fast, arm_slow = [], [], []
     for _ in range(15):
         hil.append([(f.can_id, bytes(f.buf)) for f in io.pose_frames(r) + io.gravity_frames(r)
-                    if f.can_id & 0xFF == n])
+                    if f.can_id & 0xFF == index])
         fast = [(f.can_id, bytes(f.buf)) for f in tracker.encode(np.array([0.0, 0.0, 0.6]),
                                                                   np.eye(3))]
         for tx in tips:
@@ -164,11 +168,11 @@ def node_steps(node, hil, arm_fast, arm_slow, start_ms: int, count: int) -> None
         ms += 1
 
 
-def node_allocation_delta() -> int:
+def node_allocation_delta(dynamic_law: str = "eq14", index: int = 3) -> int:
     """Blocks allocated over 10,000 ms of a whole node after warm-up (see the test)."""
     from firmware import frames
 
-    node, hil, arm_fast, arm_slow = node_rig()
+    node, hil, arm_fast, arm_slow = node_rig(dynamic_law, index)
     # warm-up: synced, RUNNING, and past the leader's one-off phase changes (the commands are
     # adopted on their second frame, 100 ms after the first)
     node_steps(node, hil, arm_fast, arm_slow, 0, 4000)
@@ -186,6 +190,14 @@ def node_allocation_delta() -> int:
     return after - before
 
 
-def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up():
-    delta = in_fresh_interpreter("t.node_allocation_delta()")
-    assert abs(delta) <= 2, delta
+@pytest.mark.parametrize(("dynamic_law", "index"), [("eq14", 3), ("gravity", 3), ("gravity", 1)])
+def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up(dynamic_law: str,
+                                                                     index: int):
+    """eq. (14)'s leader, and the gravity law's leader and base module (every tip gathered,
+    the feed-forward each kinematic period, grav_step each ms). Every int field is a heap
+    object in CPython unless its value is a cached small one (-5..256): fields that hover
+    near 0 (the base module's tilt rate, its strain rates) move the count by a few blocks
+    either way without growing with the steps (measured: -3..3 over 2,000 to 10,000 ms);
+    the gravity state has more of them than eq. (14)'s."""
+    delta = in_fresh_interpreter(f"t.node_allocation_delta({dynamic_law!r}, {index})")
+    assert abs(delta) <= (2 if dynamic_law == "eq14" else 4), delta
