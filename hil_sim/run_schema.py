@@ -20,9 +20,9 @@ import numpy as np
 
 from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
+from firmware.node import DYNAMIC_LAWS
 from hil_sim.closed_loop import CHANNELS, FAULTY_SENSORS
 from hil_sim.faults import Babbler, Latency, NodeDropout, NoiseBurst, Scope, StuckSensor
-from firmware.node import DYNAMIC_LAWS
 from hil_sim.firmwares import FIRMWARES
 from host.nodes.commander import TARGET_LIMIT_M
 from host.plant.kernels import KERNELS

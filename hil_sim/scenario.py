@@ -2,16 +2,17 @@
 
 A scenario file has a [run] table (any LoopConfig field: modules, strategy, graph, law,
 target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods, firmware =
-"python" or "c", dynamic_law = "eq14" or "gravity" ...), an optional [formation] table (p_ref = [[x, y, z], ...] per module, or
-seed = K to draw a feasible reference shape for the target), optional [agent] and [dynamic]
-tables (firmware gains, passed to firmware.agent.AgentConfig /
-firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
-e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}), and [[events]]
-entries, the arm's topology events in time order (hil_sim.closed_loop.TopologyEvent; Python
-firmware): {type = "add_module", t_s = 20.0}, {type = "remove_module", t_s = 40.0},
-{type = "replace_module", t_s = 30.0, module = 2, swap_s = 0.5}; a Formation's add or remove
-also gives the references of the arm after it, p_ref = [[x, y, z], ...] or seed = K (drawn
-feasible for the target, as [formation] seed).
+"python" or "c", dynamic_law = "eq14" or "gravity" ...), an optional [formation] table
+(p_ref = [[x, y, z], ...] per module, or seed = K to draw a feasible reference shape for the
+target), optional [agent] and [dynamic] tables (firmware gains, passed to
+firmware.agent.AgentConfig / firmware.dynamic_control.DynamicConfig), and [[faults]]
+entries (hil_sim.faults vocabulary, e.g. {type = "NodeDropout", node = "MODULE_02",
+start_s = 5.0, end_s = 6.0}), and [[events]] entries, the arm's topology events in time
+order (hil_sim.closed_loop.TopologyEvent; Python firmware): {type = "add_module",
+t_s = 20.0}, {type = "remove_module", t_s = 40.0}, {type = "replace_module", t_s = 30.0,
+module = 2, swap_s = 0.5}; a Formation's add or remove also gives the references of the arm
+after it, p_ref = [[x, y, z], ...] or seed = K (drawn feasible for the target, as
+[formation] seed).
 """
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
-from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
 from firmware.node import DYNAMIC_LAWS
+from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
 from hil_sim.firmwares import FIRMWARES, fast_firmware, python_for
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
