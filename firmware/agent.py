@@ -69,7 +69,6 @@ from firmware.family_jacobian import (
     FormationScratch,
     branch_hint_q24,
     family_jacobian_q24,
-    flange_family_jacobian_q24,
     formation_family_jacobian_q24,
 )
 from firmware.fixmath import (
@@ -83,6 +82,7 @@ from firmware.fixmath import (
     sat32,
     wrap_angle_q24,
 )
+from firmware.flange_family import flange_family_jacobian_q24
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
 _R24 = 8388608
@@ -94,7 +94,8 @@ WARM_SETTLE_M: float = 2e-3
 WARM_DWELL_S: float = 1.0
 #: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
 PLAN_AUTO_N: int = 10
-#: the frames the leader's family model chains the modules in (AgentConfig.family_frames)
+#: the frames the leader's family model chains the modules in: AgentConfig's, or
+#: FlangeAgentConfig's (NodeConfig's agent option family_frames)
 FAMILY_FRAMES: tuple[str, ...] = ("convention", "flange")
 #: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
 PLAN_SEEDS: int = 8
@@ -115,8 +116,10 @@ class AgentConfig:
         "damp_own_q30", "leader_lam_sq_q30", "leader_col_q24", "leader_out_q24",
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
-        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24", "flange",
+        "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
     )
+    #: 1 if the leader's family model chains the modules at their flanges (FlangeAgentConfig)
+    flange: int = 0
 
     def __init__(
         self,
@@ -135,12 +138,7 @@ class AgentConfig:
         s_min_m: float = params.S_MIN_FACTOR * params.MODULE_LENGTH_M,
         s_max_m: float = params.S_MAX_FACTOR * params.MODULE_LENGTH_M,
         plan: bool | None = None,
-        family_frames: str = "convention",
     ) -> None:
-        """family_frames: the leader's family model (Consensus, Bipartite) chained in
-        DESIGN.md's convention frames ("convention", default) or at the modules' flanges
-        ("flange": the physical arm, whose pose sensors report flange frames;
-        family_jacobian.flange_family_jacobian_q24)."""
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
         if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= modules:
@@ -206,11 +204,17 @@ class AgentConfig:
             raise ValueError(f"plan: expected True, False or None, got {plan!r}")
         self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
         self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
-        if family_frames not in FAMILY_FRAMES:
-            raise ValueError(f"family_frames: must be one of {FAMILY_FRAMES}, "
-                             f"got {family_frames!r}")
-        self.flange = FAMILY_FRAMES.index(family_frames)
         self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
+
+
+class FlangeAgentConfig(AgentConfig):
+    """AgentConfig whose leader models its family (Consensus, Bipartite) chained at the
+    modules' flanges, as the physical arm's pose sensors report them
+    (firmware/flange_family.py); FAMILY_FRAMES[1]. The Python firmware's only so far: the C
+    agent (firmware/c/agent.c) chains DESIGN.md's frames, and the C node refuses it."""
+
+    __slots__ = ()
+    flange = 1
 
 
 class AgentState:

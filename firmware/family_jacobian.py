@@ -15,15 +15,6 @@ Jacobian), starting from t = 0, D = 0, for each module i (member m = + or -):
 with S_+ = diag(1, 1, 1), S_- = diag(-1, -1, 1) (d q_m / d q of the mirrored member).
 Cost O(N) 3x3 products. Formats: q, t, D, p, J_p Q24; R Q30. Scratch is preallocated by the
 caller (FamilyScratch).
-
-``flange_family_jacobian_q24`` is the same family for the physical arm, whose modules are
-chained at their flanges (each module's tip frame R_f = R(q) Rz(-phi), untwisted:
-docs/closed_loop.md, "Frames"; the float reference is host.reference.laws'
-``family_jacobian_flange``). Consensus there is one planar arc of length N s (closed form);
-Bipartite Consensus runs the recursion above with R_f:
-
-    D <- (J_p,m + [s R (x cross t'), z cross (R_f t) - R_f (z cross t), k_m R (x cross t')]) S_m
-         + R_f,m D,   t' = Rz(-phi_m) t,   t <- p_m + R_f,m t
 """
 
 from __future__ import annotations
@@ -44,16 +35,12 @@ _R24 = 8388608
 class FamilyScratch:
     """Preallocated work space of family_jacobian_q24 (the C port's static arrays)."""
 
-    __slots__ = ("p2", "r2", "j2", "t", "rt", "rxt", "d", "d_next", "tmp3", "rz2", "rf2",
-                 "zt")
+    __slots__ = ("p2", "r2", "j2", "t", "rt", "rxt", "d", "d_next", "tmp3")
 
     def __init__(self) -> None:
         self.p2 = [[0, 0, 0], [0, 0, 0]]  # p of the members + and -
         self.r2 = [[0] * 9, [0] * 9]
         self.j2 = [[0] * 9, [0] * 9]
-        self.rz2 = [[0] * 9, [0] * 9]  # Rz(-phi_m) (flange family)
-        self.rf2 = [[0] * 9, [0] * 9]  # R_f = R Rz(-phi_m) (flange family)
-        self.zt = [0, 0, 0]
         self.t = [0, 0, 0]
         self.rt = [0, 0, 0]
         self.rxt = [0, 0, 0]
@@ -108,103 +95,6 @@ def family_jacobian_q24(
                 col1 = jp[4] + sc.rt[0]
             else:
                 col1 = jp[7]
-            col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
-            if member:
-                col0 = -col0
-                col1 = -col1
-            d[3 * row] = sat32(col0 + sc.d_next[3 * row])
-            d[3 * row + 1] = sat32(col1 + sc.d_next[3 * row + 1])
-            d[3 * row + 2] = sat32(col2 + sc.d_next[3 * row + 2])
-            row += 1
-        t[0] = sat32(p[0] + sc.rt[0])
-        t[1] = sat32(p[1] + sc.rt[1])
-        t[2] = sat32(p[2] + sc.rt[2])
-        dist += 1
-    i = 0
-    while i < 9:
-        out9[i] = d[i]
-        i += 1
-    tip3[0] = t[0]
-    tip3[1] = t[1]
-    tip3[2] = t[2]
-
-
-def flange_family_jacobian_q24(
-    k: int, phi: int, s: int, modules: int, alternating: int, sc: FamilyScratch,
-    out9: list[int], tip3: list[int],
-) -> None:
-    """``family_jacobian_q24`` of the arm chained at its flanges -> out9 (Q24), tip3 (Q24 m).
-
-    Consensus (alternating = 0): the arc of N s, tip p(k, phi, N s) and J = J_p(k, phi, N s)
-    with its s column times N. Bipartite (alternating = 1): the recursion of the module
-    docstring. N s must stay below 128 m (Q24)."""
-    if not alternating:
-        arc = sat32(modules * s)
-        cc_tip_q24(k, phi, arc, tip3)
-        cc_jacobian_q24(k, phi, arc, out9)
-        out9[2] = sat32(modules * out9[2])
-        out9[5] = sat32(modules * out9[5])
-        out9[8] = sat32(modules * out9[8])
-        return
-    m = 0
-    while m < 2:
-        km = -k if m else k
-        pm = -phi if m else phi
-        cc_tip_q24(km, pm, s, sc.p2[m])
-        cc_rotation_q30(km, pm, s, sc.r2[m])
-        cc_jacobian_q24(km, pm, s, sc.j2[m])
-        rz = sc.rz2[m]  # Rz(-phi_m): the columns of R(q) Rz(-phi) in the R(q) frame
-        c = sc.r2[m][0]  # cos phi_m
-        sn = sc.r2[m][3]  # sin phi_m
-        rz[0] = c
-        rz[1] = sn
-        rz[2] = 0
-        rz[3] = -sn
-        rz[4] = c
-        rz[5] = 0
-        rz[6] = 0
-        rz[7] = 0
-        rz[8] = 1 << 30
-        mat3_mul_q30_qn(sc.r2[m], rz, sc.rf2[m])
-        m += 1
-    t = sc.t
-    d = sc.d
-    i = 0
-    while i < 9:
-        d[i] = 0
-        i += 1
-    t[0] = 0
-    t[1] = 0
-    t[2] = 0
-    dist = 0
-    while dist < modules:
-        member = dist & 1
-        r = sc.r2[member]
-        rf = sc.rf2[member]
-        jp = sc.j2[member]
-        p = sc.p2[member]
-        km = -k if member else k
-        mat3_vec_q30_q24(sc.rz2[member], t, sc.tmp3)  # t' = Rz(-phi_m) t
-        sc.zt[0] = 0
-        sc.zt[1] = -sc.tmp3[2]
-        sc.zt[2] = sc.tmp3[1]
-        mat3_vec_q30_q24(r, sc.zt, sc.rxt)  # R (x cross t')
-        mat3_vec_q30_q24(rf, t, sc.rt)  # R_f t
-        sc.zt[0] = -t[1]
-        sc.zt[1] = t[0]
-        sc.zt[2] = 0
-        mat3_vec_q30_q24(rf, sc.zt, sc.tmp3)  # R_f (z cross t)
-        mat3_mul_q30_qn(rf, d, sc.d_next)  # R_f D
-        row = 0
-        while row < 3:
-            rxt = sc.rxt[row]
-            col0 = jp[3 * row] + ((s * rxt + _R24) >> 24)
-            if row == 0:
-                col1 = jp[1] - sc.rt[1] - sc.tmp3[0]
-            elif row == 1:
-                col1 = jp[4] + sc.rt[0] - sc.tmp3[1]
-            else:
-                col1 = jp[7] - sc.tmp3[2]
             col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
             if member:
                 col0 = -col0

@@ -66,8 +66,10 @@ import math
 
 from firmware import commands, frames, params
 from firmware.agent import (
+    FAMILY_FRAMES,
     AgentConfig,
     AgentState,
+    FlangeAgentConfig,
     agent_step,
     edge_weight_q24,
     next_neighbour,
@@ -155,7 +157,9 @@ class NodeConfig:
         sets the agent's GRAVITY_AGENT_DEFAULTS (``agent`` overrides them) and makes the
         leader share its planned tip on the leader-star graph (with eq. (14) it shares its
         measured one). mounting: "hanging", "upright" or "none", the gravity g0 in {S_0} that
-        the gravity law chains along the plan (+-g or 0 along z)."""
+        the gravity law chains along the plan (+-g or 0 along z). ``agent`` holds AgentConfig's
+        settings and family_frames, the frames of the leader's family model: "convention"
+        (default) or "flange" (agent.FlangeAgentConfig, the physical arm's flange chain)."""
         if feedback not in ("planned", "measured"):
             raise ValueError(f"feedback: must be 'planned' or 'measured', got {feedback!r}")
         self.planned = feedback == "planned"
@@ -187,8 +191,13 @@ class NodeConfig:
         self.resync_after_us = int(resync_after_ms * 1000)
         self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
         agent_options = (GRAVITY_AGENT_DEFAULTS if self.gravity_law else {}) | (agent or {})
-        self.agent = AgentConfig(modules=modules, index=index, rate_hz=kinematic_hz,
-                                 **agent_options)
+        family_frames = agent_options.pop("family_frames", FAMILY_FRAMES[0])
+        if family_frames not in FAMILY_FRAMES:
+            raise ValueError(f"agent.family_frames: must be one of {FAMILY_FRAMES}, "
+                             f"got {family_frames!r}")
+        agent_cls = FlangeAgentConfig if family_frames == "flange" else AgentConfig
+        self.agent = agent_cls(modules=modules, index=index, rate_hz=kinematic_hz,
+                               **agent_options)
         self.dynamic = DynamicConfig(modules=modules, index=index, **(dynamic or {}))
         #: the gravity law's 1 kHz step and kinematic-period feed-forward (None: eq. (14))
         self.grav: GravityConfig | None = None

@@ -175,6 +175,11 @@ class LoopConfig:
             raise ValueError(f"dynamic_law: {self.dynamic_law!r} needs the Python firmware "
                              f"(the C node has no gravity-compensated law yet): give "
                              f"firmware python, got {self.firmware!r}")
+        if self.agent.get("family_frames", "convention") != "convention" and \
+                self.firmware != "python":
+            raise ValueError(f"agent.family_frames: {self.agent['family_frames']!r} needs the "
+                             f"Python firmware (the C agent chains the convention frames "
+                             f"only), got firmware {self.firmware!r}")
         self._check_events()
 
     def _check_events(self) -> None:

@@ -14,7 +14,8 @@ import pytest
 from firmware import commands, frames
 from firmware.agent import AgentConfig
 from firmware.codec import TxFrame
-from firmware.family_jacobian import FamilyScratch, flange_family_jacobian_q24
+from firmware.family_jacobian import FamilyScratch
+from firmware.flange_family import flange_family_jacobian_q24
 from firmware.gravity_control import GravityState
 from firmware.gravity_load import GravityLoadState, gravity_feedforward
 from firmware.node import GRAVITY_AGENT_DEFAULTS, ModuleNode, NodeConfig
@@ -217,3 +218,33 @@ def test_six_modules_hold_their_shape_and_reach_the_target_with_the_gravity_law(
           f" shape residual {residual * 1e3:.3f} mm")
     assert result.final_error < 1e-3
     assert residual < 1e-3
+
+
+def _run_args(*extra: str):
+    import argparse
+
+    from hil_sim.cli.run import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return parser.parse_args(["--modules", "6", "--target", "0.1427,-0.3375,1.1539", *extra])
+
+
+def test_softarm_run_takes_the_python_firmware_for_the_gravity_law(capsys):
+    """--dynamic-law gravity without --firmware: the fast path's C firmware would lack the
+    law, so the Python one runs, with a one-line notice; without the flag, eq. (14)."""
+    from hil_sim.cli.run import FAST_PATH, scenario_config
+
+    _, cfg = scenario_config(_run_args("--dynamic-law", "gravity"), FAST_PATH)
+    assert cfg.dynamic_law == "gravity" and cfg.firmware == "python"
+    assert "no dynamic_law 'gravity' yet; running the Python firmware" in capsys.readouterr().err
+    _, cfg = scenario_config(_run_args("--firmware", "python"), FAST_PATH)
+    assert cfg.dynamic_law == "eq14"
+
+
+def test_softarm_run_refuses_the_gravity_law_on_the_c_firmware_naming_both_options():
+    from hil_sim.cli.run import FAST_PATH, scenario_config
+
+    with pytest.raises(ValueError, match=r"--dynamic-law: 'gravity' needs the Python firmware.*"
+                                         r"firmware is 'c' \(--firmware\)"):
+        scenario_config(_run_args("--dynamic-law", "gravity", "--firmware", "c"), FAST_PATH)

@@ -1,0 +1,130 @@
+"""The leader's family model for the physical arm, chained at the modules' flanges.
+
+The pose sensors of the physical arm report each module's flange frame (its tip frame
+R_f = R(q) Rz(-phi), untwisted: docs/closed_loop.md, "Frames"), and the modules are chained
+there. The family is firmware/family_jacobian.py's (module i = [sigma_i k, sigma_i phi, s]
+for the leader's q, sigma alternating for Bipartite Consensus), its float reference
+host.reference.laws' ``family_jacobian_flange``:
+
+- Consensus: every R_f is a rotation about the same axis (cos phi, sin phi, 0), so the arm is
+  one planar arc of length N s: tip p(k, phi, N s), J = J_p(k, phi, N s) with its s column
+  times N (closed form, O(1));
+- Bipartite Consensus: family_jacobian.py's backward recursion with R_f (t: tip in the
+  member's tip frame, D: its Jacobian, t' = Rz(-phi_m) t):
+
+      D <- (J_p,m + [s R (x cross t'), z cross (R t') - R (z cross t'), k_m R (x cross t')]) S_m
+           + R Rz(-phi_m) D,      t <- p_m + R t'
+
+  (R_f t = R t', dR_f/dphi t = z cross (R_f t) - R_f (z cross t), and Rz commutes with
+  z cross), O(N) 3 x 3 products in family_jacobian.FamilyScratch's space.
+
+The Python firmware's only, so far: the C agent (firmware/c/agent.c) chains DESIGN.md's
+frames (agent.FlangeAgentConfig selects this model; the C node refuses it). Formats: q, t,
+D, p, J_p Q24; R Q30.
+"""
+
+from __future__ import annotations
+
+from firmware.cc_kinematics import cc_jacobian_q24, cc_rotation_q30, cc_tip_q24
+from firmware.family_jacobian import FamilyScratch
+from firmware.fixmath import sat32
+from firmware.linalg3 import mat3_mul_q30_qn, mat3_vec_q30_q24
+
+_R24 = 8388608
+_R30 = 536870912
+
+
+def _rz_minus(c: int, sn: int, v: list[int], k: int) -> None:
+    """Column k of the row-major 3 x 3 v <- Rz(-phi) of it, in place (rows 0 and 1 change);
+    c, sn = cos phi, sin phi (Q30)."""
+    x = v[k]
+    y = v[k + 3]
+    v[k] = sat32((c * x + sn * y + _R30) >> 30)
+    v[k + 3] = sat32((c * y - sn * x + _R30) >> 30)
+
+
+def flange_family_jacobian_q24(
+    k: int, phi: int, s: int, modules: int, alternating: int, sc: FamilyScratch,
+    out9: list[int], tip3: list[int],
+) -> None:
+    """World tip Jacobian of the flange-chained family arm -> out9 (row-major, Q24) and its
+    tip -> tip3 (Q24 m); alternating = 1 for Bipartite Consensus. N s < 128 m (Q24)."""
+    if not alternating:
+        arc = sat32(modules * s)
+        cc_tip_q24(k, phi, arc, tip3)
+        cc_jacobian_q24(k, phi, arc, out9)
+        out9[2] = sat32(modules * out9[2])
+        out9[5] = sat32(modules * out9[5])
+        out9[8] = sat32(modules * out9[8])
+        return
+    cc_tip_q24(k, phi, s, sc.p2[0])
+    cc_rotation_q30(k, phi, s, sc.r2[0])
+    cc_jacobian_q24(k, phi, s, sc.j2[0])
+    cc_tip_q24(-k, -phi, s, sc.p2[1])
+    cc_rotation_q30(-k, -phi, s, sc.r2[1])
+    cc_jacobian_q24(-k, -phi, s, sc.j2[1])
+    t = sc.t
+    d = sc.d
+    tmp = sc.tmp3
+    i = 0
+    while i < 9:
+        d[i] = 0
+        i += 1
+    t[0] = 0
+    t[1] = 0
+    t[2] = 0
+    dist = 0
+    while dist < modules:
+        member = dist & 1
+        r = sc.r2[member]
+        jp = sc.j2[member]
+        p = sc.p2[member]
+        km = -k if member else k
+        c = r[0]  # cos phi_m (R = Rz(phi) Rx(k s))
+        sn = r[3]  # sin phi_m
+        x = t[0]
+        t[0] = sat32((c * x + sn * t[1] + _R30) >> 30)  # t <- t' = Rz(-phi_m) t
+        t[1] = sat32((c * t[1] - sn * x + _R30) >> 30)
+        mat3_vec_q30_q24(r, t, sc.rt)  # R t' = R_f t
+        tmp[0] = 0
+        tmp[1] = -t[2]
+        tmp[2] = t[1]
+        mat3_vec_q30_q24(r, tmp, sc.rxt)  # R (x cross t')
+        tmp[0] = -t[1]
+        tmp[1] = t[0]
+        tmp[2] = 0
+        mat3_vec_q30_q24(r, tmp, t)  # t <- R (z cross t') = R_f (z cross t)
+        col = 0
+        while col < 3:
+            _rz_minus(c, sn, d, col)  # D <- Rz(-phi_m) D, column by column
+            col += 1
+        mat3_mul_q30_qn(r, d, sc.d_next)  # R_f D
+        row = 0
+        while row < 3:
+            rxt = sc.rxt[row]
+            col0 = jp[3 * row] + ((s * rxt + _R24) >> 24)
+            if row == 0:
+                col1 = jp[1] - sc.rt[1] - t[0]
+            elif row == 1:
+                col1 = jp[4] + sc.rt[0] - t[1]
+            else:
+                col1 = jp[7] - t[2]
+            col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
+            if member:
+                col0 = -col0
+                col1 = -col1
+            d[3 * row] = sat32(col0 + sc.d_next[3 * row])
+            d[3 * row + 1] = sat32(col1 + sc.d_next[3 * row + 1])
+            d[3 * row + 2] = sat32(col2 + sc.d_next[3 * row + 2])
+            row += 1
+        t[0] = sat32(p[0] + sc.rt[0])
+        t[1] = sat32(p[1] + sc.rt[1])
+        t[2] = sat32(p[2] + sc.rt[2])
+        dist += 1
+    i = 0
+    while i < 9:
+        out9[i] = d[i]
+        i += 1
+    tip3[0] = t[0]
+    tip3[1] = t[1]
+    tip3[2] = t[2]
