@@ -17,9 +17,10 @@ Default law (``LAW_DEFAULT``):
      Jacobian of the whole arm in the strategy's family at the leader's own q
      (firmware/family_jacobian.py: all modules equal to the leader, or alternating with its
      mirror for Bipartite; for Formation the shape that holds the references p_ref, rebuilt
-     by the leader from its own tip), scaled DLS with length N L, and g = N on a graph where the
-     leader takes part in the consensus (the group moves at 1/N of its input), 1 on the
-     leader-star graph.
+     by the leader from its own tip; FlangeAgentConfig chains Consensus and Bipartite at the
+     modules' flanges instead, firmware/flange_family.py), scaled DLS with length N L, and
+     g = N on a graph where the leader takes part in the consensus (the group moves at 1/N
+     of its input), 1 on the leader-star graph.
   4. Active set: a coordinate at its box limit that q_dot pushes further out is frozen and
      steps 2-3 are solved again without it, so the other coordinates take over (no stall).
   5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
