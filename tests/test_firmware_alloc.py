@@ -107,9 +107,9 @@ class CountingPort:
         return True
 
 
-def node_rig(dynamic_law: str = "eq14", index: int = 3):
+def node_rig(dynamic_law: str = "eq14", index: int = 3, strategy: str = "consensus"):
     """A 3-module node (default the leader) running ``dynamic_law`` and 15 frames of every kind
-    it receives (counters 0..14)."""
+    it receives (counters 0..14; the host commands ``strategy``)."""
     import numpy as np
 
     from firmware import frames
@@ -129,7 +129,7 @@ def node_rig(dynamic_law: str = "eq14", index: int = 3):
     r = SensorReadings(0.0, rot, pos, np.tile([0.0, 0.0, 9.81], (n, 1)), np.eye(3),
                        np.array([0.0, 0.0, 0.6]), 0.0, True, True, True, np.zeros((n, 3)), False)
     io, host, tracker = PlantIO(n), HostCommander(n), TipTracker(n)
-    host.set(mode="start")
+    host.set(mode="start", strategy=strategy)
     host.set_target(np.array([0.05, -0.1, 0.6]))
     bus = frames.arm_bus(n)
     tips = [TxFrame(next(f for f in bus.frames if f.name == f"ModuleTip_{j:02d}"))
@@ -168,11 +168,12 @@ def node_steps(node, hil, arm_fast, arm_slow, start_ms: int, count: int) -> None
         ms += 1
 
 
-def node_allocation_delta(dynamic_law: str = "eq14", index: int = 3) -> int:
+def node_allocation_delta(dynamic_law: str = "eq14", index: int = 3,
+                          strategy: str = "consensus") -> int:
     """Blocks allocated over 10,000 ms of a whole node after warm-up (see the test)."""
     from firmware import frames
 
-    node, hil, arm_fast, arm_slow = node_rig(dynamic_law, index)
+    node, hil, arm_fast, arm_slow = node_rig(dynamic_law, index, strategy)
     # warm-up: synced, RUNNING, and past the leader's one-off phase changes (the commands are
     # adopted on their second frame, 100 ms after the first)
     node_steps(node, hil, arm_fast, arm_slow, 0, 4000)
@@ -190,14 +191,19 @@ def node_allocation_delta(dynamic_law: str = "eq14", index: int = 3) -> int:
     return after - before
 
 
-@pytest.mark.parametrize(("dynamic_law", "index"), [("eq14", 3), ("gravity", 3), ("gravity", 1)])
+@pytest.mark.parametrize(("dynamic_law", "index", "strategy"), [
+    ("eq14", 3, "consensus"), ("gravity", 3, "consensus"), ("gravity", 3, "bipartite"),
+    ("gravity", 1, "consensus")])
 def test_a_whole_node_with_its_frames_allocates_nothing_after_warm_up(dynamic_law: str,
-                                                                     index: int):
-    """eq. (14)'s leader, and the gravity law's leader and base module (every tip gathered,
-    the feed-forward each kinematic period, grav_step each ms). Every int field is a heap
+                                                                     index: int,
+                                                                     strategy: str):
+    """eq. (14)'s leader, and the gravity law's leader (its flange family model: Consensus's
+    closed form, Bipartite's recursion) and base module (every tip gathered, the
+    feed-forward each kinematic period, grav_step each ms). Every int field is a heap
     object in CPython unless its value is a cached small one (-5..256): fields that hover
     near 0 (the base module's tilt rate, its strain rates) move the count by a few blocks
     either way without growing with the steps (measured: -3..3 over 2,000 to 10,000 ms);
     the gravity state has more of them than eq. (14)'s."""
-    delta = in_fresh_interpreter(f"t.node_allocation_delta({dynamic_law!r}, {index})")
+    delta = in_fresh_interpreter(
+        f"t.node_allocation_delta({dynamic_law!r}, {index}, {strategy!r})")
     assert abs(delta) <= (2 if dynamic_law == "eq14" else 4), delta
