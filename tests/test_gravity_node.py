@@ -248,3 +248,23 @@ def test_softarm_run_refuses_the_gravity_law_on_the_c_firmware_naming_both_optio
     with pytest.raises(ValueError, match=r"--dynamic-law: 'gravity' needs the Python firmware.*"
                                          r"firmware is 'c' \(--firmware\)"):
         scenario_config(_run_args("--dynamic-law", "gravity", "--firmware", "c"), FAST_PATH)
+
+
+def test_softarm_launch_refuses_the_gravity_law_by_name(tmp_path):
+    """The wall-clock launch's node processes run eq. (14): a scenario asking for the gravity
+    law is refused before anything starts, naming the field."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scenario = tmp_path / "long.toml"
+    scenario.write_text('[run]\nmodules = 6\ntarget = [0.1427, -0.3375, 1.1539]\n'
+                        'firmware = "python"\ndynamic_law = "gravity"\n')
+    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "launch", str(scenario),
+                           "--duration", "10", "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1], check=False)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "long.toml:run.dynamic_law: 'gravity' runs in simulated time only" in \
+        proc.stdout + proc.stderr
+    assert not (tmp_path / "out").exists()
