@@ -17,9 +17,10 @@ Default law (``LAW_DEFAULT``):
      Jacobian of the whole arm in the strategy's family at the leader's own q
      (firmware/family_jacobian.py: all modules equal to the leader, or alternating with its
      mirror for Bipartite; for Formation the shape that holds the references p_ref, rebuilt
-     by the leader from its own tip), scaled DLS with length N L, and g = N on a graph where the
-     leader takes part in the consensus (the group moves at 1/N of its input), 1 on the
-     leader-star graph.
+     by the leader from its own tip; FlangeAgentConfig chains Consensus and Bipartite at the
+     modules' flanges instead, firmware/flange_family.py), scaled DLS with length N L, and
+     g = N on a graph where the leader takes part in the consensus (the group moves at 1/N
+     of its input), 1 on the leader-star graph.
   4. Active set: a coordinate at its box limit that q_dot pushes further out is frozen and
      steps 2-3 are solved again without it, so the other coordinates take over (no stall).
   5. Rate limit: q_dot scaled down uniformly until every |component| <= rate_max.
@@ -82,6 +83,7 @@ from firmware.fixmath import (
     sat32,
     wrap_angle_q24,
 )
+from firmware.flange_family import flange_family_jacobian_q24
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
 _R24 = 8388608
@@ -93,6 +95,9 @@ WARM_SETTLE_M: float = 2e-3
 WARM_DWELL_S: float = 1.0
 #: plan=None (auto): the leader plans on arms of at least this many modules (host: PLAN_AUTO_N)
 PLAN_AUTO_N: int = 10
+#: the frames the leader's family model chains the modules in: AgentConfig's, or
+#: FlangeAgentConfig's (NodeConfig's agent option family_frames)
+FAMILY_FRAMES: tuple[str, ...] = ("convention", "flange")
 #: planned leader (Consensus, Bipartite; cfg.plan): seeds beside the own q (host: starts)
 PLAN_SEEDS: int = 8
 #: ... Gauss-Newton iterations per seed (host: iters) and the normalised step bound
@@ -114,6 +119,8 @@ class AgentConfig:
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
         "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
     )
+    #: 1 if the leader's family model chains the modules at their flanges (FlangeAgentConfig)
+    flange: int = 0
 
     def __init__(
         self,
@@ -199,6 +206,16 @@ class AgentConfig:
         self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
         self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
         self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
+
+
+class FlangeAgentConfig(AgentConfig):
+    """AgentConfig whose leader models its family (Consensus, Bipartite) chained at the
+    modules' flanges, as the physical arm's pose sensors report them
+    (firmware/flange_family.py); FAMILY_FRAMES[1]. The Python firmware's only so far: the C
+    agent (firmware/c/agent.c) chains DESIGN.md's frames, and the C node refuses it."""
+
+    __slots__ = ()
+    flange = 1
 
 
 class AgentState:
@@ -549,6 +566,10 @@ def _family_model(cfg: AgentConfig, st: AgentState, k: int, phi: int, s: int) ->
     if st.strategy == STRATEGY_FORMATION:
         formation_family_jacobian_q24(k, phi, s, cfg.modules, st.p_ref, cfg.damp_own_q30,
                                       st.formation, st.jfam, st.tip_model)
+    elif cfg.flange:
+        flange_family_jacobian_q24(k, phi, s, cfg.modules,
+                                   1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
+                                   st.jfam, st.tip_model)
     else:
         family_jacobian_q24(k, phi, s, cfg.modules,
                             1 if st.strategy == STRATEGY_BIPARTITE else 0, st.family,
