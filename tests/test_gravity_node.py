@@ -250,21 +250,29 @@ def test_softarm_run_refuses_the_gravity_law_on_the_c_firmware_naming_both_optio
         scenario_config(_run_args("--dynamic-law", "gravity", "--firmware", "c"), FAST_PATH)
 
 
-def test_softarm_launch_refuses_the_gravity_law_by_name(tmp_path):
-    """The wall-clock launch's node processes run eq. (14): a scenario asking for the gravity
-    law is refused before anything starts, naming the field."""
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_softarm_launch_runs_the_gravity_law_in_its_nodes(monkeypatch):
+    """A launch of a scenario with the gravity law gives it to every node it starts: the node
+    processes' arguments, and the node a part in this process builds (the mounting too)."""
+    import can
 
-    scenario = tmp_path / "long.toml"
-    scenario.write_text('[run]\nmodules = 6\ntarget = [0.1427, -0.3375, 1.1539]\n'
-                        'firmware = "python"\ndynamic_law = "gravity"\n')
-    proc = subprocess.run([sys.executable, "-m", "hil_sim.cli", "launch", str(scenario),
-                           "--duration", "10", "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=120,
-                          cwd=Path(__file__).resolve().parents[1], check=False)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    assert "long.toml:run.dynamic_law: 'gravity' runs in simulated time only" in \
-        proc.stdout + proc.stderr
-    assert not (tmp_path / "out").exists()
+    from hil_sim.closed_loop import LoopConfig
+    from hil_sim.runtime.launch import Launch, LaunchOptions
+    from hil_sim.runtime.node_process import NodeRuntime
+
+    cfg = LoopConfig(modules=6, target=(0.1427, -0.3375, 1.1539), duration_s=5.0,
+                     dynamic_law="gravity", gravity="upright")
+    launch = Launch(cfg, LaunchOptions(interface="udp_multicast", channel="239.74.163.2",
+                                       io_channel="239.74.163.3", time_scale=1.0))
+    spawned = []
+    monkeypatch.setattr(launch, "_spawn", lambda name, argv, stdin=None: spawned.append(argv))
+    launch._start_node(3)
+    (argv,) = spawned
+    assert argv[argv.index("--dynamic-law") + 1] == "gravity"
+    assert argv[argv.index("--mounting") + 1] == "upright"
+    buses = [can.Bus(interface="virtual", channel=f"grav-launch-{k}") for k in range(2)]
+    try:
+        node = NodeRuntime(launch.node_options(3), *buses).node
+        assert node.cfg.gravity_law == 1 and node.cfg.g0_q24[2] < 0  # upright: g along -z
+    finally:
+        for bus in buses:
+            bus.shutdown()

@@ -108,9 +108,6 @@ def run(args: argparse.Namespace) -> int:
                                  "tolerance_mm": Number(0, 10_000, unit="mm"),
                                  "latency_ms": LATENCY_MS, "jitter_ms": LATENCY_MS})
     path, cfg = scenario_config(args)
-    if cfg.dynamic_law != "eq14":
-        raise ValueError(f"{path.name}:run.dynamic_law: {cfg.dynamic_law!r} runs in simulated "
-                         "time only so far (softarm run); softarm launch's nodes run eq14")
     cfg = with_topology_events(cfg, args.add_module, args.remove_module)
     opts = launch_options(args, time_scale=args.time_scale, ready_timeout_s=args.ready_timeout,
                           stop_timeout_s=args.stop_timeout,

@@ -7,6 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
+from firmware.node import DYNAMIC_LAWS, MOUNTINGS
 from hil_sim.cli.option_checks import DURATION, LATENCY_MS, RATES, SEED, check_options
 from hil_sim.firmwares import FIRMWARES
 from hil_sim.outputs import check_out
@@ -53,6 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hot-join", action="store_true",
                         help="power on into a running arm (an added or replacement module: no "
                              "pressure command before its first running period)")
+    parser.add_argument("--dynamic-law", choices=DYNAMIC_LAWS, default=DYNAMIC_LAWS[0],
+                        help="the dynamic law: eq14 (the paper's, default) or gravity (the "
+                             "gravity-compensated law for long arms; Python firmware)")
+    parser.add_argument("--mounting", choices=tuple(MOUNTINGS), default="hanging",
+                        help="how the arm hangs: the gravity the gravity law assumes "
+                             "(default hanging)")
     parser.add_argument("--nvm", default=None, metavar="FILE",
                         help="the module's non-volatile boot counter (a file, stepped at each "
                              "start; sent as ModuleStatus.BootCount); default: none, 0")
@@ -70,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
                        dynamic=_json(args.dynamic_json, "dynamic"), loss=args.fault_loss,
                        latency_ms=args.fault_latency_ms, jitter_ms=args.fault_jitter_ms,
                        seed=args.seed, trigger=args.trigger, firmware=args.firmware,
-                       hot_join=args.hot_join)
+                       hot_join=args.hot_join, dynamic_law=args.dynamic_law,
+                       mounting=args.mounting)
     opts.check()
     if args.nvm is not None:  # a power-on that counts: the options were good
         opts.boot_count = power_on_count(Path(args.nvm))

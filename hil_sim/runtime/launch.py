@@ -165,7 +165,8 @@ def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int, modules: int 
     """Module ``index``'s run options in a launch of ``cfg`` with ``opts``, in an arm of
     ``modules`` modules (default ``cfg.modules``), joining it running if ``hot_join``."""
     return NodeOptions(index=index, modules=cfg.modules if modules is None else modules,
-                       hot_join=hot_join, kinematic_hz=opts.kinematic_hz,
+                       hot_join=hot_join, dynamic_law=cfg.dynamic_law, mounting=cfg.gravity,
+                       kinematic_hz=opts.kinematic_hz,
                        dynamic_hz=opts.dynamic_hz, plant_dt_ms=opts.plant_dt_ms,
                        timeout_cycles=opts.timeout_cycles, fd=cfg.fd,
                        agent=dict(cfg.agent, law=cfg.law), dynamic=dict(cfg.dynamic),
@@ -324,6 +325,7 @@ class Launch:
                                "--agent-json", json.dumps(n.agent),
                                "--dynamic-json", json.dumps(n.dynamic), "--quiet",
                                "--nvm", str(self._nvm(index)),
+                               "--dynamic-law", n.dynamic_law, "--mounting", n.mounting,
                                *(["--hot-join"] if hot_join else [])])
         else:
             n = self.node_options(index, hot_join)

@@ -66,6 +66,10 @@ class NodeOptions:
     hot_join: bool = False
     #: this power-on's number (NodeConfig.boot_count; power_on_count keeps it in a file)
     boot_count: int = 0
+    #: the dynamic law (NodeConfig.dynamic_law: "eq14" or "gravity") and the arm's mounting,
+    #: the gravity g0 it assumes (NodeConfig.mounting)
+    dynamic_law: str = "eq14"
+    mounting: str = "hanging"
 
     def check(self) -> None:
         """ValueError naming the first bad field."""
@@ -138,7 +142,8 @@ class NodeRuntime(Part):
                          kinematic_hz=float(opts.kinematic_hz), agent=dict(opts.agent),
                          dynamic=dict(opts.dynamic, rate_hz=float(opts.dynamic_hz)),
                          timeouts_us=opts.timeouts_us(), hot_join=opts.hot_join,
-                         boot_count=opts.boot_count)
+                         boot_count=opts.boot_count, dynamic_law=opts.dynamic_law,
+                         mounting=opts.mounting)
         self.node = make_node(opts.firmware, cfg, self.arm_port, self.hil_port)
         i = opts.index
         own_arm = frozenset((frames.ID_BASE_MODULE_TIP + i, frames.ID_BASE_MODULE_STATUS + i))
