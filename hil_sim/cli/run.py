@@ -42,6 +42,10 @@ def add_scenario_arguments(parser: argparse.ArgumentParser,
                         help="leader law: this project's default or the paper's as printed")
     parser.add_argument("--firmware", choices=FIRMWARES, help=firmware_help)
     parser.add_argument("--plant-kernel", choices=KERNELS, help=kernel_help)
+    parser.add_argument("--dynamic-law", choices=DYNAMIC_LAWS,
+                        help="the modules' dynamic law: eq14, the paper's (default), or "
+                        "gravity, the gravity-compensated law for long arms (Python firmware; "
+                        "docs/dynamic_control.md)")
     parser.add_argument("--target", help="tip target x,y,z in {S_0} [m]")
     parser.add_argument("--seed", type=int,
                         help="seed of the plant's sensor noise and the bus faults")
@@ -52,10 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            "(default; the Python one, with a notice, where C cannot be built)",
                            "plant physics: the C kernel (default; numpy, with a notice, where "
                            "C cannot be built) or the numpy reference")
-    parser.add_argument("--dynamic-law", choices=DYNAMIC_LAWS,
-                        help="the modules' dynamic law: eq14, the paper's (default), or "
-                        "gravity, the gravity-compensated law for long arms (Python firmware; "
-                        "docs/dynamic_control.md)")
     parser.add_argument("--duration", type=float, help="simulated seconds")
     parser.add_argument("--loss", type=float, help="i.i.d. frame loss per receiver, 0..1")
     parser.add_argument("--latency-ms", type=float, help="added arm-bus latency [ms]")
