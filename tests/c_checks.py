@@ -3,6 +3,8 @@ core as a fixture, and the random int32 inputs."""
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import os
 import random
 import shutil
@@ -136,18 +138,70 @@ def compiler() -> str:
     return found
 
 
+#: the sanitizer build's compile flags (every object and driver; linked with the same)
+SANITIZE: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+                             "-fno-sanitize-recover=all")
+#: the sanitized objects of the C sources, one file per content (see sanitized_objects)
+OBJECT_CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / \
+    "softarm-c" / "sanitized-objects"
+
+
+def _object_digest(gcc: str, source: Path, headers: list[Path]) -> str:
+    """A hash of what one sanitized object depends on: the compiler, the flags, the source's
+    bytes and every header it could include (the include folder's and the source's own
+    folder's, by name and bytes: a copy of the sources in another folder, such as
+    tests/test_c_rx_check.py's mutant, shares the objects of its unchanged files)."""
+    h = hashlib.sha256("\0".join([gcc, *SANITIZE]).encode())
+    h.update(b"\0" + source.name.encode() + b"\0" + source.read_bytes())
+    for header in headers:
+        h.update(b"\0" + header.name.encode() + b"\0" + header.read_bytes())
+    return h.hexdigest()[:20]
+
+
+def sanitized_objects(sources: list[Path], include: Path) -> list[Path]:
+    """The objects of ``sources`` compiled under ASan and UBSan with ``-I include``, each
+    built once per content (compiler, flags, source, headers) and cached in OBJECT_CACHE, so
+    that the sanitizer drivers of a session (and of later sessions) link the same objects
+    instead of recompiling every source per driver. Safe with pytest's workers: a worker that
+    misses the cache waits for the cache's lock, compiles into files of its own and renames
+    them into place (atomic); the other, after the lock, finds them built. A compile error
+    fails the test with the compiler's message."""
+    gcc = compiler()
+    folders = {include, *(s.parent for s in sources)}
+    headers = sorted((h for folder in folders for h in folder.glob("*.h")),
+                     key=lambda h: (h.name, str(h)))
+    OBJECT_CACHE.mkdir(parents=True, exist_ok=True)
+    objects = [OBJECT_CACHE / f"{s.stem}-{_object_digest(gcc, s, headers)}.o" for s in sources]
+    missing = [(s, o) for s, o in zip(sources, objects, strict=True) if not o.exists()]
+    if missing:
+        with open(OBJECT_CACHE / "lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            for source, obj in missing:
+                if obj.exists():  # built by the worker that held the lock before
+                    continue
+                part = obj.with_suffix(f".{os.getpid()}.o")
+                build = subprocess.run([gcc, *SANITIZE, f"-I{include}", "-c", str(source),
+                                        "-o", str(part)],
+                                       capture_output=True, text=True, check=False)
+                assert build.returncode == 0, build.stderr
+                os.replace(part, obj)
+    return objects
+
+
 def run_driver(driver: str, tmp_path: Path, *args: str, c_dir: Path | None = None) -> str:
     """Build tests/c/<driver>.c with the C core (the .c files of ``c_dir``, by default the
     firmware's and the simulator port's) under ASan and UBSan, run it with ``args`` and return
-    its standard output (a failure or any sanitizer report fails the test). Linked with libm
-    (the simulator port's plant I/O takes square roots)."""
+    its standard output (a failure or any sanitizer report fails the test). The core's
+    objects come from sanitized_objects (built once per content); the driver is compiled and
+    linked with them here, with libm (the simulator port's plant I/O takes square roots)."""
     from hil_sim import cfirmware
 
     sources = sorted(c_dir.glob("*.c")) if c_dir is not None else cfirmware.sources()
     include = c_dir if c_dir is not None else cfirmware.C_DIR
     exe = tmp_path / driver
-    build = subprocess.run([compiler(), "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
-                            "-fno-sanitize-recover=all", f"-I{include}", *map(str, sources),
+    gcc = compiler()
+    objects = sanitized_objects(sources, include)  # compiling needs no sanitizer runtime
+    build = subprocess.run([gcc, *SANITIZE, f"-I{include}", *map(str, objects),
                             str(Path(__file__).parent / "c" / f"{driver}.c"), "-o", str(exe),
                             "-lm"],
                            capture_output=True, text=True, check=False)
