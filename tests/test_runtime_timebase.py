@@ -37,6 +37,13 @@ def test_arm_time_agrees_between_instances() -> None:
     assert abs(a.now_ns() - b.now_ns()) < 1_000_000
 
 
+def test_every_scale_of_one_decimal_is_accepted() -> None:
+    """The calibration rounds its scale up to 0.1 (hil_sim/runtime/calibrate.py); each such
+    scale, though not exact in binary (16.1 * 1000 != 16100), is accepted as itself."""
+    scales = [k / 10 for k in range(10, 10001)]
+    assert 16.1 * 1000 != 16100 and all(check_time_scale(s) == s for s in scales)
+
+
 @pytest.mark.parametrize("bad", [0.5, 0.0, -1.0, math.nan, math.inf, 1.0005, 2000.0, "2"])
 def test_bad_scale_is_refused(bad: object) -> None:
     with pytest.raises(ValueError, match="time_scale"):

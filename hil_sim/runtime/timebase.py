@@ -21,9 +21,11 @@ SCALE_DEN: int = 1000
 
 
 def check_time_scale(scale: float) -> float:
-    """``scale`` as a float, or ValueError naming time_scale."""
+    """``scale`` as a float, or ValueError naming time_scale. "At most 3 decimals" is judged
+    within 1e-6 of a multiple of 1 / SCALE_DEN: a scale the calibration rounded to 0.1 is not
+    one in binary (16.1 * 1000 = 16100.000000000002)."""
     if not isinstance(scale, (int, float)) or not 1.0 <= scale <= 1000.0 or \
-            round(scale * SCALE_DEN) != scale * SCALE_DEN:
+            abs(round(scale * SCALE_DEN) - scale * SCALE_DEN) > 1e-6:
         raise ValueError(f"time_scale: must be a number in [1, 1000] with at most 3 decimals "
                          f"(arm time runs that many times slower than the wall clock), "
                          f"got {scale!r}")
