@@ -4,6 +4,7 @@ core as a fixture, and the random int32 inputs."""
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import os
 import random
@@ -146,12 +147,19 @@ OBJECT_CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache
     "softarm-c" / "sanitized-objects"
 
 
+@functools.cache
+def _version(gcc: str) -> str:
+    """``gcc --version``'s first line (a compiler upgraded in place builds new objects)."""
+    out = subprocess.run([gcc, "--version"], capture_output=True, text=True, check=False)
+    return out.stdout.split("\n", 1)[0]
+
+
 def _object_digest(gcc: str, source: Path, headers: list[Path]) -> str:
-    """A hash of what one sanitized object depends on: the compiler, the flags, the source's
-    bytes and every header it could include (the include folder's and the source's own
-    folder's, by name and bytes: a copy of the sources in another folder, such as
-    tests/test_c_rx_check.py's mutant, shares the objects of its unchanged files)."""
-    h = hashlib.sha256("\0".join([gcc, *SANITIZE]).encode())
+    """A hash of what one sanitized object depends on: the compiler (its path and version),
+    the flags, the source's bytes and every header it could include (the include folder's and
+    the source's own folder's, by name and bytes: a copy of the sources in another folder,
+    such as tests/test_c_rx_check.py's mutant, shares the objects of its unchanged files)."""
+    h = hashlib.sha256("\0".join([gcc, _version(gcc), *SANITIZE]).encode())
     h.update(b"\0" + source.name.encode() + b"\0" + source.read_bytes())
     for header in headers:
         h.update(b"\0" + header.name.encode() + b"\0" + header.read_bytes())
