@@ -1,8 +1,8 @@
 """Multi-process ``softarm launch`` on python-can's ``udp_multicast`` inside a private network
 namespace (``unshare -n``: loopback only, with a multicast route on ``lo``): 3 node processes,
-the plant + tracker process, the host and the logger. One 12 s run in which MODULE_02 is killed
-with SIGKILL at 4 s and restarted at 7 s, on the path graph 1-2-3 (so both others have
-MODULE_02 as a neighbour). Skipped, with the reason, where network namespaces
+the plant + tracker process (on the C plant kernel), the host and the logger. One 12 s run in
+which MODULE_02 is killed with SIGKILL at 4 s and restarted at 7 s, on the path graph 1-2-3 (so
+both others have MODULE_02 as a neighbour). Skipped, with the reason, where network namespaces
 (or msgpack, which python-can's udp_multicast needs) are not available.
 
 Checked on the logged arm bus (arm.log, decoded with the firmware's own codecs): every module
@@ -52,8 +52,16 @@ SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.
 DURATION_S = 12.0
 KILL_S, RESTART_S = 4.0, 7.0
 CONVERGE_S = 10.0
-#: wall-clock bound of a launch per arm second (calibrated scales up to 10), plus start-up
-WALL_PER_ARM_S = 10.0
+#: the plant process on the C kernel (within 1e-9 m of the numpy reference:
+#: tests/test_plant_kernel.py): these runs test the processes, not the numpy plant, which
+#: costs about 3 wall s per arm s here and so sets a large calibrated time scale; the numpy
+#: plant's wall-clock run is tests/test_runtime_launch.py's reference path
+PLANT_KERNEL = ["--plant-kernel", "c"]
+#: the timeout of a launch: start-up plus the arm seconds at the calibrated scale, margin x
+#: demand, for demands up to MAX_DEMAND wall s per arm s (measured: 2.2-5.9 at loads up to 8;
+#: a retry's margin 5.6 times demand 5.9, scale 33, overran the former bound of 5 x margin)
+START_S = 60.0
+MAX_DEMAND = 15.0
 
 
 def _reason() -> str | None:
@@ -87,10 +95,11 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedP
         launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
                   "udp_multicast", "--modules", "3", "--graph", "path", "--duration",
                   str(DURATION_S), "--kinematic-hz", "50", "--dynamic-hz", "500",
-                  "--plant-dt-ms", "2", "--kill", f"2@{KILL_S}", "--restart", f"2@{RESTART_S}",
+                  "--plant-dt-ms", "2", *PLANT_KERNEL, "--kill", f"2@{KILL_S}",
+                  "--restart", f"2@{RESTART_S}",
                   "--tolerance-mm", "1000", "--no-figures", "--time-scale", "auto",
                   "--margin", f"{margin:g}", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * DURATION_S * margin / 2)
+        return _in_namespace(launch, START_S + MAX_DEMAND * margin * DURATION_S)
 
     proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-udp"))
     print(timing_report(load_summary(out, proc)))
@@ -104,9 +113,9 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
         launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
                   "udp_multicast", "--modules", "3", "--duration", str(CONVERGE_S),
                   "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
-                  "--tolerance-mm", "5", "--time-scale", "auto", "--margin", f"{margin:g}",
-                  "--no-figures", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * CONVERGE_S * margin / 2)
+                  *PLANT_KERNEL, "--tolerance-mm", "5", "--time-scale", "auto",
+                  "--margin", f"{margin:g}", "--no-figures", "--out", str(out)]
+        return _in_namespace(launch, START_S + MAX_DEMAND * margin * CONVERGE_S)
 
     proc, out = launch_until_it_holds(
         start, lambda: tmp_path_factory.mktemp("launch-udp-converge"))
