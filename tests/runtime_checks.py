@@ -40,6 +40,21 @@ def assert_kept_its_rates(summary: dict[str, Any]) -> None:
     assert not fell_behind(summary), f"fell behind at the chosen scale: {timing_report(summary)}"
 
 
+#: a calibrated launch's start-up (calibration included) [s] and the largest demand [wall s per
+#: arm s] its timeout allows for (measured 1.9-5.9 for the 3-module launches at loads up to 9;
+#: at load 6 a virtual launch's calibration took 44 s and a bound of scale 8 killed the run,
+#: and a udp retry at margin 5.6, scale 33, overran a bound of 5 x margin)
+START_S: float = 60.0
+MAX_DEMAND: float = 15.0
+
+
+def launch_timeout(duration_s: float, margin: float) -> float:
+    """The timeout [s] of a launch of ``duration_s`` arm seconds calibrated with ``margin``:
+    START_S plus the run at the scale margin x MAX_DEMAND. Only a hung launch reaches it; the
+    timing itself is checked on the launch's own figures (assert_kept_its_rates)."""
+    return START_S + MAX_DEMAND * margin * duration_s
+
+
 #: launches at most: one that fell behind because the machine's load changed after its
 #: calibration (another process started mid-run) runs once more, calibrated again with the
 #: margin that its own lateness asks for

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from runtime_checks import (
     assert_kept_its_rates,
+    launch_timeout,
     launch_until_it_holds,
     load_summary,
     timing_report,
@@ -34,8 +35,6 @@ from hil_sim.runtime.launch import MIN_REACHED_FRACTION
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
 DURATION_S = 10.0
-#: wall-clock bound of the launch: calibration, start-up and the arm seconds at a scale of 8
-TIMEOUT_S = 60 + 8 * DURATION_S
 
 
 #: (firmware, plant kernel): the reference path, and the fast path (the C nodes: issue 15;
@@ -54,7 +53,8 @@ def launched(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
              "--firmware", request.param[0], "--plant-kernel", request.param[1],
              "--modules", "3", "--duration", str(DURATION_S), *RATES, "--time-scale", "auto",
              "--margin", f"{margin:g}", "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT,
-            capture_output=True, text=True, timeout=TIMEOUT_S * margin / 2, check=False)
+            capture_output=True, text=True, timeout=launch_timeout(DURATION_S, margin),
+            check=False)
         print(proc.stdout, proc.stderr)
         return proc
 

@@ -38,6 +38,7 @@ import numpy as np
 import pytest
 from runtime_checks import (
     assert_kept_its_rates,
+    launch_timeout,
     launch_until_it_holds,
     load_summary,
     timing_report,
@@ -57,11 +58,6 @@ CONVERGE_S = 10.0
 #: costs about 3 wall s per arm s here and so sets a large calibrated time scale; the numpy
 #: plant's wall-clock run is tests/test_runtime_launch.py's reference path
 PLANT_KERNEL = ["--plant-kernel", "c"]
-#: the timeout of a launch: start-up plus the arm seconds at the calibrated scale, margin x
-#: demand, for demands up to MAX_DEMAND wall s per arm s (measured: 2.2-5.9 at loads up to 8;
-#: a retry's margin 5.6 times demand 5.9, scale 33, overran the former bound of 5 x margin)
-START_S = 60.0
-MAX_DEMAND = 15.0
 
 
 def _reason() -> str | None:
@@ -99,7 +95,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedP
                   "--restart", f"2@{RESTART_S}",
                   "--tolerance-mm", "1000", "--no-figures", "--time-scale", "auto",
                   "--margin", f"{margin:g}", "--out", str(out)]
-        return _in_namespace(launch, START_S + MAX_DEMAND * margin * DURATION_S)
+        return _in_namespace(launch, launch_timeout(DURATION_S, margin))
 
     proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-udp"))
     print(timing_report(load_summary(out, proc)))
@@ -115,7 +111,7 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
                   "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
                   *PLANT_KERNEL, "--tolerance-mm", "5", "--time-scale", "auto",
                   "--margin", f"{margin:g}", "--no-figures", "--out", str(out)]
-        return _in_namespace(launch, START_S + MAX_DEMAND * margin * CONVERGE_S)
+        return _in_namespace(launch, launch_timeout(CONVERGE_S, margin))
 
     proc, out = launch_until_it_holds(
         start, lambda: tmp_path_factory.mktemp("launch-udp-converge"))
