@@ -59,15 +59,20 @@ def launch_timeout(duration_s: float, margin: float) -> float:
 #: calibration (another process started mid-run) runs once more, calibrated again with the
 #: margin that its own lateness asks for
 ATTEMPTS = 2
+#: the retry's smallest growth of the time scale
+RETRY_GROWTH = 1.5
 #: the retry's largest calibration margin (launch allows 10; this keeps a retry short)
 MAX_RETRY_MARGIN = 6.0
 
 
 def retry_margin(summary: dict[str, Any], margin: float) -> float:
     """The calibration margin for a second launch after ``summary``'s fell behind at
-    ``margin``: scaled by the time scale the launch suggested over the one it used."""
+    ``margin``: scaled by the time scale the launch suggested over the one it used, by at
+    least RETRY_GROWTH (a launch whose parts fell short of the arm time, rather than missing
+    deadlines, suggests barely more than its scale: measured at load 4, 2.6 after 2.5, and
+    the retry at margin 2.1 fell behind again)."""
     rt = summary["runtime"]
-    wanted = rt.get("suggested_time_scale") or 1.5 * rt["time_scale"]
+    wanted = max(rt.get("suggested_time_scale") or 0.0, RETRY_GROWTH * rt["time_scale"])
     return min(MAX_RETRY_MARGIN, math.ceil(10 * margin * wanted / rt["time_scale"]) / 10)
 
 
