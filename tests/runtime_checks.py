@@ -40,19 +40,39 @@ def assert_kept_its_rates(summary: dict[str, Any]) -> None:
     assert not fell_behind(summary), f"fell behind at the chosen scale: {timing_report(summary)}"
 
 
+#: a calibrated launch's start-up (calibration included) [s] and the largest demand [wall s per
+#: arm s] its timeout allows for (measured 1.9-5.9 for the 3-module launches at loads up to 9;
+#: at load 6 a virtual launch's calibration took 44 s and a bound of scale 8 killed the run,
+#: and a udp retry at margin 5.6, scale 33, overran a bound of 5 x margin)
+START_S: float = 60.0
+MAX_DEMAND: float = 15.0
+
+
+def launch_timeout(duration_s: float, margin: float) -> float:
+    """The timeout [s] of a launch of ``duration_s`` arm seconds calibrated with ``margin``:
+    START_S plus the run at the scale margin x MAX_DEMAND. Only a hung launch reaches it; the
+    timing itself is checked on the launch's own figures (assert_kept_its_rates)."""
+    return START_S + MAX_DEMAND * margin * duration_s
+
+
 #: launches at most: one that fell behind because the machine's load changed after its
 #: calibration (another process started mid-run) runs once more, calibrated again with the
 #: margin that its own lateness asks for
 ATTEMPTS = 2
+#: the retry's smallest growth of the time scale
+RETRY_GROWTH = 1.5
 #: the retry's largest calibration margin (launch allows 10; this keeps a retry short)
 MAX_RETRY_MARGIN = 6.0
 
 
 def retry_margin(summary: dict[str, Any], margin: float) -> float:
     """The calibration margin for a second launch after ``summary``'s fell behind at
-    ``margin``: scaled by the time scale the launch suggested over the one it used."""
+    ``margin``: scaled by the time scale the launch suggested over the one it used, by at
+    least RETRY_GROWTH (a launch whose parts fell short of the arm time, rather than missing
+    deadlines, suggests barely more than its scale: measured at load 4, 2.6 after 2.5, and
+    the retry at margin 2.1 fell behind again)."""
     rt = summary["runtime"]
-    wanted = rt.get("suggested_time_scale") or 1.5 * rt["time_scale"]
+    wanted = max(rt.get("suggested_time_scale") or 0.0, RETRY_GROWTH * rt["time_scale"])
     return min(MAX_RETRY_MARGIN, math.ceil(10 * margin * wanted / rt["time_scale"]) / 10)
 
 

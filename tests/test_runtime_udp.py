@@ -1,8 +1,8 @@
 """Multi-process ``softarm launch`` on python-can's ``udp_multicast`` inside a private network
 namespace (``unshare -n``: loopback only, with a multicast route on ``lo``): 3 node processes,
-the plant + tracker process, the host and the logger. One 12 s run in which MODULE_02 is killed
-with SIGKILL at 4 s and restarted at 7 s, on the path graph 1-2-3 (so both others have
-MODULE_02 as a neighbour). Skipped, with the reason, where network namespaces
+the plant + tracker process (on the C plant kernel), the host and the logger. One 12 s run in
+which MODULE_02 is killed with SIGKILL at 4 s and restarted at 7 s, on the path graph 1-2-3 (so
+both others have MODULE_02 as a neighbour). Skipped, with the reason, where network namespaces
 (or msgpack, which python-can's udp_multicast needs) are not available.
 
 Checked on the logged arm bus (arm.log, decoded with the firmware's own codecs): every module
@@ -50,6 +50,7 @@ import numpy as np
 import pytest
 from runtime_checks import (
     assert_kept_its_rates,
+    launch_timeout,
     launch_until_it_holds,
     load_summary,
     timing_report,
@@ -69,8 +70,11 @@ ADD_S, HOTPLUG_S = 2.0, 15.0
 #: the tip of a 4-module arc (k = 1.5 1/m, phi = 0.2 rad, s = 0.2 m in each module): the
 #: target of the arm after the join
 HOTPLUG_TARGET = "0.1578,-0.3880,0.6269"
-#: wall-clock bound of a launch per arm second (calibrated scales up to 10), plus start-up
-WALL_PER_ARM_S = 10.0
+#: the plant process on the C kernel (within 1e-9 m of the numpy reference:
+#: tests/test_plant_kernel.py): these runs test the processes, not the numpy plant, which
+#: costs about 3 wall s per arm s here and so sets a large calibrated time scale; the numpy
+#: plant's wall-clock run is tests/test_runtime_launch.py's reference path
+PLANT_KERNEL = ["--plant-kernel", "c"]
 
 
 def _reason() -> str | None:
@@ -108,9 +112,9 @@ def _calibrated_launch(tmp_path_factory: pytest.TempPathFactory, name: str,
         launch = [sys.executable, "-m", "hil_sim.cli", "launch", "--interface",
                   "udp_multicast", "--modules", "3", "--duration", str(duration_s),
                   "--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2",
-                  *options, "--no-figures", "--time-scale", "auto",
+                  *PLANT_KERNEL, *options, "--no-figures", "--time-scale", "auto",
                   "--margin", f"{margin:g}", "--out", str(out)]
-        return _in_namespace(launch, 60 + WALL_PER_ARM_S * duration_s * margin / 2)
+        return _in_namespace(launch, launch_timeout(duration_s, margin))
 
     proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp(name))
     print(timing_report(load_summary(out, proc)))
@@ -135,7 +139,7 @@ def converged(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Comp
 def joined(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path]:
     return _calibrated_launch(tmp_path_factory, "launch-udp-hotplug", HOTPLUG_S,
                               "--target", HOTPLUG_TARGET, "--add-module", str(ADD_S),
-                              "--plant-kernel", "c", "--tolerance-mm", "5")
+                              "--tolerance-mm", "5")
 
 
 def test_multi_process_arm_reaches_its_target(converged, record_property) -> None:
