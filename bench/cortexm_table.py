@@ -8,8 +8,9 @@ For every core, N and strategy (and law), one control period of the leader (modu
 a follower (module 1, the base) is recorded from the closed loop with the plant
 (hil_sim/cortexm/workload.py), replayed on the core and checked against the host build
 (frames and final state byte for byte; a mismatch fails the run). Flash is .text + .rodata of
-the leader's image at N = max(--modules) (its receive tables are the largest), RAM .data +
-.bss of that image. The CPU load of one module is
+a freshly booted leader's image at N = max(--modules) (its receive tables are the largest;
+replay.leader_image, the image tests/test_cortexm.py holds to 32 KiB), RAM .data + .bss of
+that image. The CPU load of one module is
 
     load = CPI * (K + 10 D + R) / (clock * 10 ms)
 
@@ -74,8 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     n_max = max(args.modules)
     for key in args.cores:
         target = toolchain.TARGETS[key]
-        elf = replay.build(record(workload.Arm.reachable(n_max, n_max)), key, folder,
-                           f"size_{n_max}")
+        elf = replay.leader_image(n_max, key, folder)
         sizes = toolchain.section_sizes(elf)
         node_bytes = elf_reader.read(elf).symbols["node"].size
         print(f"\n## {target.name} ({target.clock_hz / 1e6:.0f} MHz, CPI bound "

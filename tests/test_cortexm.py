@@ -48,6 +48,28 @@ def test_the_firmware_cross_builds_warning_free(key):
     assert library.stat().st_size > 0
 
 
+#: issue 16's targets for one module's image at N_MAX = 64 [bytes]
+FLASH_MAX = 32 * 1024
+STATE_MAX = 8 * 1024
+
+
+def test_the_m0plus_image_of_the_64_module_leader_fits_32_kib_flash_and_8_kib_state(tmp_path):
+    """The flash (.text + .rodata) of the M0+ image of a 64-module arm's leader (its receive
+    tables are the largest), as bench/cortexm_table.py measures it (replay.leader_image), is
+    at most 32 KiB, and its module state (struct module_node, the RAM the node owns) at most
+    8 KiB; the M4F's image is smaller (Thumb-2, a divider and a 32x32->64 multiply)."""
+    from hil_sim.cortexm import elf as elf_reader
+    from hil_sim.cortexm import replay
+    flash = {}
+    for key in CORES:
+        elf = replay.leader_image(64, key, tmp_path)
+        sizes = toolchain.section_sizes(elf)
+        flash[key] = sizes[".text"] + sizes[".rodata"]
+        state = elf_reader.read(elf).symbols["node"].size
+        assert 0 < state <= STATE_MAX, (key, state)
+    assert flash["m4f"] < flash["m0plus"] <= FLASH_MAX, flash
+
+
 @pytest.mark.parametrize("key", CORES)
 @pytest.mark.parametrize("modules, index, strategy", [(3, 3, "consensus"), (3, 1, "bipartite"),
                                                       (5, 5, "formation"), (5, 2, "formation")])

@@ -190,6 +190,28 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
  * div_sat_u64_u32 and div_wide_q call */
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
+/* floor(num / den) for 2^31 < den < 2^32 (any 0 < den < 2^32), saturated to 2^32 - 1: 32
+ * shift-and-subtract steps that keep the bit shifted out of the top word (2 rem + 1 may reach
+ * 2^33 here; with that bit the remainder is >= 2^32 > den, and the subtraction's result,
+ * < den, is right modulo 2^64). ARMv6-M's division by a divisor above 2^31 (div_wide_q),
+ * instead of libgcc's __udivmoddi4 (about 470 bytes of flash for this one use); the same on
+ * every target (the host tests it) */
+uint32_t div_u64_u32_long(uint64_t num, uint32_t den)
+{
+    int i;
+    if ((uint32_t)(num >> 32) >= den) {
+        return UINT32_MAX; /* num / den >= 2^32 */
+    }
+    for (i = 0; i < 32; i++) {
+        uint32_t carry = (uint32_t)(num >> 63);
+        num <<= 1;
+        if (carry != 0u || (uint32_t)(num >> 32) >= den) {
+            num -= ((uint64_t)den << 32) - 1u;
+        }
+    }
+    return (uint32_t)num;
+}
+
 /* a signed quotient of magnitude q saturated to int32 */
 static int32_t signed_sat(uint64_t q, int neg)
 {
@@ -231,7 +253,6 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
     int neg = (num < 0) != (den < 0);
     uint64_t un = magnitude_u64(num);
     uint64_t ud = magnitude_u64(den);
-    uint64_t whole;
     uint64_t frac;
     uint32_t top = (uint32_t)(ud >> 32);
     int shift = 0;
@@ -248,23 +269,27 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
         return neg ? INT32_MIN : INT32_MAX;
     }
 #if defined(__ARM_ARCH_6M__)
-    if (ud <= (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
-                                      * for any whole >= 2^32 (saturated below alike), and
-                                      * the remainder (< ud) in 32 bits, exact modulo 2^32 */
-        uint32_t w = div_u64_u32_steps(un, (uint32_t)ud);
+    { /* ud < 2^32: the steps (no __udivmoddi4), the long form above 2^31: the quotients,
+       * 2^32 - 1 for any whole >= 2^32 (saturated below alike), and the remainder (< ud) in
+       * 32 bits, exact modulo 2^32 */
+        uint32_t d = (uint32_t)ud;
+        int small = d <= (UINT32_C(1) << 31);
+        uint32_t w = small ? div_u64_u32_steps(un, d) : div_u64_u32_long(un, d);
         if (w >= (UINT32_C(1) << (31 - n))) {
             return neg ? INT32_MIN : INT32_MAX;
         }
-        frac = ((uint64_t)((uint32_t)un - w * (uint32_t)ud) << n) + (ud >> 1);
-        return signed_sat(((uint64_t)w << n) + div_u64_u32_steps(frac, (uint32_t)ud), neg);
+        frac = ((uint64_t)((uint32_t)un - w * d) << n) + (d >> 1);
+        return signed_sat(((uint64_t)w << n) + (small ? div_u64_u32_steps(frac, d)
+                                                      : div_u64_u32_long(frac, d)), neg);
     }
-#endif
-    whole = un / ud;
+#else
+    uint64_t whole = un / ud;
     if (whole >= (UINT64_C(1) << (31 - n))) {
         return neg ? INT32_MIN : INT32_MAX;
     }
     frac = ((un - whole * ud) << n) + (ud >> 1);
     return signed_sat((whole << n) + frac / ud, neg);
+#endif
 }
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }

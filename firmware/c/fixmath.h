@@ -33,6 +33,7 @@ int32_t mul_q(int32_t a, int32_t b, int n);
 int32_t q24_mul(int32_t a, int32_t b);
 int32_t q30_mul(int32_t a, int32_t b);
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den);
+uint32_t div_u64_u32_long(uint64_t num, uint32_t den);
 int32_t div_sat_u64_u32(uint64_t num, uint32_t den, int neg);
 int32_t div_q(int32_t a, int32_t b, int n);
 int32_t div_wide_q(int64_t num, int64_t den, int n);

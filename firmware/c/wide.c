@@ -83,7 +83,8 @@ static uint64_t mul_u32(uint32_t a, uint32_t b)
 }
 
 /* ua ub for unsigned 64-bit operands, exact (schoolbook on 32-bit halves); its body is
- * inlined into wide_mul too, one frame instead of two under the callers of wide_mul */
+ * inlined into wide_mul, one frame instead of two under the callers of wide_mul (the paper
+ * law's leader, the deepest kinematic stack, is one) */
 static WIDE_INLINE wide_t mul_u64_wide(uint64_t ua, uint64_t ub)
 {
     uint32_t a0 = (uint32_t)ua;
@@ -99,6 +100,11 @@ static WIDE_INLINE wide_t mul_u64_wide(uint64_t ua, uint64_t ub)
     r.hi = mul_u32(a1, b1) + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
     return r;
 }
+
+/* the same, one copy that sum_sq3 and isqrt_wide call (inlined into both it was about 250
+ * bytes more of M0+ flash; they are the planner's and the command guard's, not under the
+ * deepest stack) */
+static WIDE_NOINLINE wide_t mul_u64_call(uint64_t ua, uint64_t ub) { return mul_u64_wide(ua, ub); }
 
 wide_t wide_mul_u64(uint64_t ua, uint64_t ub) { return mul_u64_wide(ua, ub); }
 
@@ -136,12 +142,23 @@ int64_t mul_shr(int64_t a, int64_t b, int n)
     return wide_shr_round(wide_mul(a, b), n);
 }
 
-/* x^2 + y^2 + z^2 for |x|, |y|, |z| < 2^63, unsigned 128 bits (never wraps below 3 2^126) */
+/* x^2 + y^2 + z^2 for |x|, |y|, |z| < 2^63, unsigned 128 bits (never wraps below 3 2^126):
+ * the squares in a loop (84 bytes of M0+ flash fewer than three calls) */
 wide_t sum_sq3(int64_t x, int64_t y, int64_t z)
 {
-    wide_t sum = mul_u64_wide(mag_u64(x), mag_u64(x));
-    sum = wide_add(sum, mul_u64_wide(mag_u64(y), mag_u64(y)));
-    return wide_add(sum, mul_u64_wide(mag_u64(z), mag_u64(z)));
+    int64_t v[3];
+    wide_t sum;
+    int k;
+    v[0] = x;
+    v[1] = y;
+    v[2] = z;
+    sum.hi = 0u;
+    sum.lo = 0u;
+    for (k = 0; k < 3; k++) {
+        uint64_t m = mag_u64(v[k]);
+        sum = wide_add(sum, mul_u64_call(m, m));
+    }
+    return sum;
 }
 
 /* floor(sqrt(x)) for an unsigned 128-bit x (fixmath's isqrt_u64, which the Python's int
@@ -155,7 +172,7 @@ uint64_t isqrt_wide(wide_t x)
     }
     for (bit = 63; bit >= 0; bit--) {
         uint64_t trial = root | (UINT64_C(1) << bit);
-        if (uwide_le(mul_u64_wide(trial, trial), x)) {
+        if (uwide_le(mul_u64_call(trial, trial), x)) {
             root = trial;
         }
     }
@@ -214,8 +231,11 @@ int32_t div_q_i64(int64_t a, int64_t b, int n)
         if (ub <= (UINT64_C(1) << 31)) { /* fixmath's shift-and-subtract steps, not __udivmoddi4 */
             return div_sat_u64_u32(lo, (uint32_t)ub, neg);
         }
-#endif
+        /* else the long division below (hi:lo < |b| 2^32 or saturated): libgcc's
+         * __udivmoddi4 would be about 470 bytes of flash for this and div_wide_q's uses */
+#else
         return signed_sat(lo / ub, neg);
+#endif
     }
     if (hi > (ub >> 32) || (hi == (ub >> 32) && lo >= (ub << 32))) {
         return neg ? INT32_MIN : INT32_MAX; /* hi:lo >= |b| 2^32 */
