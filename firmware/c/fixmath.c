@@ -47,10 +47,13 @@ int32_t sat32(int64_t x)
 /* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
  * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
  * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
- * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl, each
- * m 2^16 added to the pair (hi, lo) as its two words (m << 16 into lo with the carry,
- * m >> 16 into hi), whose high word floor(a b / 2^32) fits int32 (|a b| <= 2^62); the
- * result is the words joined (int64_t is two's complement: the OR with lo is the sum) */
+ * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl. Each m
+ * splits as (m >> 16) 2^16 + (m & 0xFFFF) (arithmetic shift: the floor), so the bits 16..
+ * of the low part sum without carries into mid = (al bl >> 16) + (m1 & 0xFFFF) +
+ * (m2 & 0xFFFF) < 3 2^16, whose bits 16.. go to the high word floor(a b / 2^32) (it fits
+ * int32: |a b| <= 2^62) and whose low half is bits 16..31 of the result (two instructions
+ * fewer on the M0+ than adding m 2^16 to the words with a carry test each); the result is
+ * the words joined (int64_t is two's complement: the OR with lo is the sum) */
 static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
 {
     int32_t ah = a >> 16;
@@ -60,13 +63,9 @@ static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
     int32_t m1 = ah * (int32_t)bl;
     int32_t m2 = (int32_t)al * bh;
     uint32_t lo = al * bl;
-    int32_t hi = ah * bh;
-    uint32_t t = (uint32_t)m1 << 16;
-    lo += t;
-    hi += (m1 >> 16) + (lo < t ? 1 : 0);
-    t = (uint32_t)m2 << 16;
-    lo += t;
-    hi += (m2 >> 16) + (lo < t ? 1 : 0);
+    uint32_t mid = (lo >> 16) + ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu);
+    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16);
+    lo = (mid << 16) | (lo & 0xFFFFu);
     return ((int64_t)hi * INT64_C(4294967296)) | (int64_t)lo; /* two words, two's complement */
 }
 
@@ -397,29 +396,40 @@ int32_t q30_sqrt(int32_t x)
 /* (a b + 2^29) >> 30 for |a|, |b| < 2^31 */
 static int64_t q30_mul_i64(int64_t a, int64_t b) { return (mul_i32((int32_t)a, (int32_t)b) + HALF_Q30) >> 30; }
 
-/* sin(r) for |r| <= pi/4, Q30 in and out (Horner; |r| < 2^30 and every t, r2 below 2^30, so
- * each product is one of two int32 values) */
+/* the Horner sums of sin and cos, highest power first, Q30: sin's t ends with 0 (its last
+ * step is t = r2 t), cos's with 1 (cos = 1 + r2 t) */
+static const int32_t SIN_HORNER_Q30[5] = {(int32_t)SIN_C9, (int32_t)SIN_C7, (int32_t)SIN_C5,
+                                          (int32_t)SIN_C3, 0};
+static const int32_t COS_HORNER_Q30[6] = {(int32_t)COS_C10, (int32_t)COS_C8, (int32_t)COS_C6,
+                                          (int32_t)COS_C4, (int32_t)COS_C2, Q30_ONE};
+
+/* t = c[0], then t = c[k] + r2 t (Q30) for k = 1 .. count - 1: one loop for both series (a
+ * few instructions more per call than the ten products inlined, 200 bytes of M0+ flash fewer;
+ * a frame of its own, in int32: 0 <= r2 < 2^30 and every |t| <= 2^30, so each product is
+ * exact in int64 and each sum the int64 one) */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int32_t horner_q30(int32_t r2, const int32_t *c, int count)
+{
+    int32_t t = c[0];
+    int k;
+    for (k = 1; k < count; k++) {
+        t = c[k] + (int32_t)((mul_i32(r2, t) + HALF_Q30) >> 30);
+    }
+    return t;
+}
+
+/* sin(r) for |r| <= pi/4, Q30 in and out */
 static int64_t sin_poly_q30(int64_t r)
 {
-    int64_t r2 = q30_mul_i64(r, r);
-    int64_t t = SIN_C9;
-    t = SIN_C7 + q30_mul_i64(r2, t);
-    t = SIN_C5 + q30_mul_i64(r2, t);
-    t = SIN_C3 + q30_mul_i64(r2, t);
-    t = q30_mul_i64(r2, t);
-    return r + q30_mul_i64(r, t);
+    return r + q30_mul_i64(r, horner_q30((int32_t)q30_mul_i64(r, r), SIN_HORNER_Q30, 5));
 }
 
 /* cos(r) for |r| <= pi/4, Q30 in and out (the same bounds) */
 static int64_t cos_poly_q30(int64_t r)
 {
-    int64_t r2 = q30_mul_i64(r, r);
-    int64_t t = COS_C10;
-    t = COS_C8 + q30_mul_i64(r2, t);
-    t = COS_C6 + q30_mul_i64(r2, t);
-    t = COS_C4 + q30_mul_i64(r2, t);
-    t = COS_C2 + q30_mul_i64(r2, t);
-    return (int64_t)Q30_ONE + q30_mul_i64(r2, t);
+    return horner_q30((int32_t)q30_mul_i64(r, r), COS_HORNER_Q30, 6);
 }
 
 /* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only).
