@@ -61,10 +61,13 @@ def i32(word: int) -> int:
 
 
 def long_cases(r: random.Random) -> list[tuple[int, int]]:
-    """(num, den) with 2^31 < den < 2^32 (the long form's domain) and a few below."""
+    """(num, den) with 2^31 < den < 2^32 (the long form's domain) and a few below: the edges
+    of its 16-, 8- and 4-bit skips and of the quotient's 2^32, and random pairs."""
     dens = [(1 << 31) + 1, (1 << 31) + 2, U32, U32 - 1, 0xC000_0000, 0x8000_FFFF, 3, 1 << 31]
     cases = [(num, d) for d in dens
-             for num in (0, 1, d - 1, d, d << 31, (d << 32) - 1, d << 32, U64)]
+             for num in (0, 1, d - 1, d, d << 31, (d << 32) - 1, d << 32, U64,
+                         *(((d >> k) << (32 + k)) + e for k in (4, 8, 16) for e in (-1, 0)))
+             if 0 <= num <= U64]
     for _ in range(SAMPLES):
         d = r.randint((1 << 31) + 1, U32)
         cases.append((r.randint(0, U64) >> r.randint(0, 63), d))

@@ -189,7 +189,8 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
  * div_sat_u64_u32 and div_wide_q call */
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
-/* floor(num / den) for 2^31 < den < 2^32 (any 0 < den < 2^32), saturated to 2^32 - 1: 32
+/* floor(num / den) for 2^31 < den < 2^32 (any 0 < den < 2^32), saturated to 2^32 - 1: the
+ * quotient's leading zero bits skipped 16, 8, 4 at a time (as div_u64_u32_body), then
  * shift-and-subtract steps that keep the bit shifted out of the top word (2 rem + 1 may reach
  * 2^33 here; with that bit the remainder is >= 2^32 > den, and the subtraction's result,
  * < den, is right modulo 2^64). ARMv6-M's division by a divisor above 2^31 (div_wide_q),
@@ -197,11 +198,24 @@ uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body
  * every target (the host tests it) */
 uint32_t div_u64_u32_long(uint64_t num, uint32_t den)
 {
-    int i;
-    if ((uint32_t)(num >> 32) >= den) {
+    uint32_t hi = (uint32_t)(num >> 32);
+    int steps = 32;
+    if (hi >= den) {
         return UINT32_MAX; /* num / den >= 2^32 */
     }
-    for (i = 0; i < 32; i++) {
+    if (hi < (den >> 16)) { /* the quotient's leading zero bits, as div_u64_u32_body */
+        num <<= 16;
+        steps = 16;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 8)) {
+        num <<= 8;
+        steps -= 8;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 4)) {
+        num <<= 4;
+        steps -= 4;
+    }
+    for (; steps > 0; steps--) {
         uint32_t carry = (uint32_t)(num >> 63);
         num <<= 1;
         if (carry != 0u || (uint32_t)(num >> 32) >= den) {

@@ -188,18 +188,23 @@ int32_t signed_sat(uint64_t q, int neg)
     return q > (uint64_t)INT32_MAX ? INT32_MAX : (int32_t)q;
 }
 
-/* div_q_i64's long division of the 96-bit dividend hi:lo (hi != 0, hi:lo < ub 2^32) by ub:
- * the quotient (< 2^32), a frame of its own */
+/* div_q_i64's long division of the 96-bit dividend hi:lo (hi:lo < ub 2^32) by ub: the
+ * quotient (< 2^32), a frame of its own. The dividend's low word enters from its top bit and
+ * the quotient from the bottom, one constant shift each (a variable 64-bit shift is a libgcc
+ * call on the M0+); rem < ub <= 2^63, so 2 rem + 1 fits 64 bits */
 static WIDE_NOINLINE uint64_t div_96_by_64(uint64_t hi, uint64_t lo, uint64_t ub)
 {
     uint64_t rem = (hi << 32) | (lo >> 32); /* (hi:lo) / 2^32 < |b| */
-    uint64_t q = 0u;
+    uint32_t bits = (uint32_t)lo;
+    uint32_t q = 0u;
     int i;
-    for (i = 31; i >= 0; i--) {
-        rem = (rem << 1) | ((lo >> i) & 1u);
+    for (i = 0; i < 32; i++) {
+        rem = (rem << 1) | (bits >> 31);
+        bits <<= 1;
+        q <<= 1;
         if (rem >= ub) {
             rem -= ub;
-            q |= UINT64_C(1) << i;
+            q |= 1u;
         }
     }
     return q;
@@ -230,6 +235,9 @@ int32_t div_q_i64(int64_t a, int64_t b, int n)
 #if defined(__ARM_ARCH_6M__)
         if (ub <= (UINT64_C(1) << 31)) { /* fixmath's shift-and-subtract steps, not __udivmoddi4 */
             return div_sat_u64_u32(lo, (uint32_t)ub, neg);
+        }
+        if (ub <= UINT32_MAX) { /* its long form (2^32 - 1 for any quotient >= 2^32) */
+            return signed_sat(div_u64_u32_long(lo, (uint32_t)ub), neg);
         }
         /* else the long division below (hi:lo < |b| 2^32 or saturated): libgcc's
          * __udivmoddi4 would be about 470 bytes of flash for this and div_wide_q's uses */
