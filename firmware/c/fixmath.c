@@ -47,10 +47,13 @@ int32_t sat32(int64_t x)
 /* a b exactly for int32 a and b, from the four products of 16-bit halves (Cortex-M0+'s MULS
  * keeps only the low 32 bits; libgcc's __aeabi_lmul there multiplies 64 by 64 bits):
  * a = ah 2^16 + al with -2^15 <= ah < 2^15, 0 <= al < 2^16, so al bl < 2^32 and the cross
- * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl, each
- * m 2^16 added to the pair (hi, lo) as its two words (m << 16 into lo with the carry,
- * m >> 16 into hi), whose high word floor(a b / 2^32) fits int32 (|a b| <= 2^62); the
- * result is the words joined (int64_t is two's complement: the OR with lo is the sum) */
+ * products m = ah bl, al bh fit int32; a b = ah bh 2^32 + m1 2^16 + m2 2^16 + al bl. Each m
+ * splits as (m >> 16) 2^16 + (m & 0xFFFF) (arithmetic shift: the floor), so the bits 16..
+ * of the low part sum without carries into mid = (al bl >> 16) + (m1 & 0xFFFF) +
+ * (m2 & 0xFFFF) < 3 2^16, whose bits 16.. go to the high word floor(a b / 2^32) (it fits
+ * int32: |a b| <= 2^62) and whose low half is bits 16..31 of the result (two instructions
+ * fewer on the M0+ than adding m 2^16 to the words with a carry test each); the result is
+ * the words joined (int64_t is two's complement: the OR with lo is the sum) */
 static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
 {
     int32_t ah = a >> 16;
@@ -60,13 +63,9 @@ static FIX_INLINE int64_t mul_halves(int32_t a, int32_t b)
     int32_t m1 = ah * (int32_t)bl;
     int32_t m2 = (int32_t)al * bh;
     uint32_t lo = al * bl;
-    int32_t hi = ah * bh;
-    uint32_t t = (uint32_t)m1 << 16;
-    lo += t;
-    hi += (m1 >> 16) + (lo < t ? 1 : 0);
-    t = (uint32_t)m2 << 16;
-    lo += t;
-    hi += (m2 >> 16) + (lo < t ? 1 : 0);
+    uint32_t mid = (lo >> 16) + ((uint32_t)m1 & 0xFFFFu) + ((uint32_t)m2 & 0xFFFFu);
+    int32_t hi = ah * bh + (m1 >> 16) + (m2 >> 16) + (int32_t)(mid >> 16);
+    lo = (mid << 16) | (lo & 0xFFFFu);
     return ((int64_t)hi * INT64_C(4294967296)) | (int64_t)lo; /* two words, two's complement */
 }
 
@@ -190,6 +189,42 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
  * div_sat_u64_u32 and div_wide_q call */
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
+/* floor(num / den) for 2^31 < den < 2^32 (any 0 < den < 2^32), saturated to 2^32 - 1: the
+ * quotient's leading zero bits skipped 16, 8, 4 at a time (as div_u64_u32_body), then
+ * shift-and-subtract steps that keep the bit shifted out of the top word (2 rem + 1 may reach
+ * 2^33 here; with that bit the remainder is >= 2^32 > den, and the subtraction's result,
+ * < den, is right modulo 2^64). ARMv6-M's division by a divisor above 2^31 (div_wide_q),
+ * instead of libgcc's __udivmoddi4 (about 470 bytes of flash for this one use); the same on
+ * every target (the host tests it) */
+uint32_t div_u64_u32_long(uint64_t num, uint32_t den)
+{
+    uint32_t hi = (uint32_t)(num >> 32);
+    int steps = 32;
+    if (hi >= den) {
+        return UINT32_MAX; /* num / den >= 2^32 */
+    }
+    if (hi < (den >> 16)) { /* the quotient's leading zero bits, as div_u64_u32_body */
+        num <<= 16;
+        steps = 16;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 8)) {
+        num <<= 8;
+        steps -= 8;
+    }
+    if ((uint32_t)(num >> 32) < (den >> 4)) {
+        num <<= 4;
+        steps -= 4;
+    }
+    for (; steps > 0; steps--) {
+        uint32_t carry = (uint32_t)(num >> 63);
+        num <<= 1;
+        if (carry != 0u || (uint32_t)(num >> 32) >= den) {
+            num -= ((uint64_t)den << 32) - 1u;
+        }
+    }
+    return (uint32_t)num;
+}
+
 /* a signed quotient of magnitude q saturated to int32 */
 static int32_t signed_sat(uint64_t q, int neg)
 {
@@ -231,7 +266,6 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
     int neg = (num < 0) != (den < 0);
     uint64_t un = magnitude_u64(num);
     uint64_t ud = magnitude_u64(den);
-    uint64_t whole;
     uint64_t frac;
     uint32_t top = (uint32_t)(ud >> 32);
     int shift = 0;
@@ -248,23 +282,27 @@ int32_t div_wide_q(int64_t num, int64_t den, int n)
         return neg ? INT32_MIN : INT32_MAX;
     }
 #if defined(__ARM_ARCH_6M__)
-    if (ud <= (UINT64_C(1) << 31)) { /* the steps (no __udivmoddi4): the quotients, 2^32 - 1
-                                      * for any whole >= 2^32 (saturated below alike), and
-                                      * the remainder (< ud) in 32 bits, exact modulo 2^32 */
-        uint32_t w = div_u64_u32_steps(un, (uint32_t)ud);
+    { /* ud < 2^32: the steps (no __udivmoddi4), the long form above 2^31: the quotients,
+       * 2^32 - 1 for any whole >= 2^32 (saturated below alike), and the remainder (< ud) in
+       * 32 bits, exact modulo 2^32 */
+        uint32_t d = (uint32_t)ud;
+        int small = d <= (UINT32_C(1) << 31);
+        uint32_t w = small ? div_u64_u32_steps(un, d) : div_u64_u32_long(un, d);
         if (w >= (UINT32_C(1) << (31 - n))) {
             return neg ? INT32_MIN : INT32_MAX;
         }
-        frac = ((uint64_t)((uint32_t)un - w * (uint32_t)ud) << n) + (ud >> 1);
-        return signed_sat(((uint64_t)w << n) + div_u64_u32_steps(frac, (uint32_t)ud), neg);
+        frac = ((uint64_t)((uint32_t)un - w * d) << n) + (d >> 1);
+        return signed_sat(((uint64_t)w << n) + (small ? div_u64_u32_steps(frac, d)
+                                                      : div_u64_u32_long(frac, d)), neg);
     }
-#endif
-    whole = un / ud;
+#else
+    uint64_t whole = un / ud;
     if (whole >= (UINT64_C(1) << (31 - n))) {
         return neg ? INT32_MIN : INT32_MAX;
     }
     frac = ((un - whole * ud) << n) + (ud >> 1);
     return signed_sat((whole << n) + frac / ud, neg);
+#endif
 }
 
 int32_t q24_div(int32_t a, int32_t b) { return div_q(a, b, 24); }
@@ -372,29 +410,40 @@ int32_t q30_sqrt(int32_t x)
 /* (a b + 2^29) >> 30 for |a|, |b| < 2^31 */
 static int64_t q30_mul_i64(int64_t a, int64_t b) { return (mul_i32((int32_t)a, (int32_t)b) + HALF_Q30) >> 30; }
 
-/* sin(r) for |r| <= pi/4, Q30 in and out (Horner; |r| < 2^30 and every t, r2 below 2^30, so
- * each product is one of two int32 values) */
+/* the Horner sums of sin and cos, highest power first, Q30: sin's t ends with 0 (its last
+ * step is t = r2 t), cos's with 1 (cos = 1 + r2 t) */
+static const int32_t SIN_HORNER_Q30[5] = {(int32_t)SIN_C9, (int32_t)SIN_C7, (int32_t)SIN_C5,
+                                          (int32_t)SIN_C3, 0};
+static const int32_t COS_HORNER_Q30[6] = {(int32_t)COS_C10, (int32_t)COS_C8, (int32_t)COS_C6,
+                                          (int32_t)COS_C4, (int32_t)COS_C2, Q30_ONE};
+
+/* t = c[0], then t = c[k] + r2 t (Q30) for k = 1 .. count - 1: one loop for both series (a
+ * few instructions more per call than the ten products inlined, 200 bytes of M0+ flash fewer;
+ * a frame of its own, in int32: 0 <= r2 < 2^30 and every |t| <= 2^30, so each product is
+ * exact in int64 and each sum the int64 one) */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int32_t horner_q30(int32_t r2, const int32_t *c, int count)
+{
+    int32_t t = c[0];
+    int k;
+    for (k = 1; k < count; k++) {
+        t = c[k] + (int32_t)((mul_i32(r2, t) + HALF_Q30) >> 30);
+    }
+    return t;
+}
+
+/* sin(r) for |r| <= pi/4, Q30 in and out */
 static int64_t sin_poly_q30(int64_t r)
 {
-    int64_t r2 = q30_mul_i64(r, r);
-    int64_t t = SIN_C9;
-    t = SIN_C7 + q30_mul_i64(r2, t);
-    t = SIN_C5 + q30_mul_i64(r2, t);
-    t = SIN_C3 + q30_mul_i64(r2, t);
-    t = q30_mul_i64(r2, t);
-    return r + q30_mul_i64(r, t);
+    return r + q30_mul_i64(r, horner_q30((int32_t)q30_mul_i64(r, r), SIN_HORNER_Q30, 5));
 }
 
 /* cos(r) for |r| <= pi/4, Q30 in and out (the same bounds) */
 static int64_t cos_poly_q30(int64_t r)
 {
-    int64_t r2 = q30_mul_i64(r, r);
-    int64_t t = COS_C10;
-    t = COS_C8 + q30_mul_i64(r2, t);
-    t = COS_C6 + q30_mul_i64(r2, t);
-    t = COS_C4 + q30_mul_i64(r2, t);
-    t = COS_C2 + q30_mul_i64(r2, t);
-    return (int64_t)Q30_ONE + q30_mul_i64(r2, t);
+    return horner_q30((int32_t)q30_mul_i64(r, r), COS_HORNER_Q30, 6);
 }
 
 /* |angle| = n pi/2 + r, |r| <= pi/4: the quadrant n mod 4 and r in Q30 (locals only).
