@@ -49,6 +49,78 @@ class FamilyScratch:
         self.tmp3 = [0, 0, 0]
 
 
+# The recursion's shared steps (_family_members, _family_module_rows, _family_result) are
+# private to the family models: this module's and firmware/flange_family.py's; the C twin
+# (firmware/c/family_jacobian.c) writes them inline.
+
+#: the phi column's extra term w of _family_module_rows for DESIGN.md's chain (none)
+_NO_TERM = (0, 0, 0)
+
+
+def _family_members(k: int, phi: int, s: int, sc: FamilyScratch) -> None:
+    """The two members' tips, rotations and Jacobians (q and its mirror [-k, -phi, s]) into
+    sc.p2, sc.r2, sc.j2 (Q24, Q30, Q24), and the recursion's start t = 0, D = 0."""
+    cc_tip_q24(k, phi, s, sc.p2[0])
+    cc_rotation_q30(k, phi, s, sc.r2[0])
+    cc_jacobian_q24(k, phi, s, sc.j2[0])
+    cc_tip_q24(-k, -phi, s, sc.p2[1])
+    cc_rotation_q30(-k, -phi, s, sc.r2[1])
+    cc_jacobian_q24(-k, -phi, s, sc.j2[1])
+    d = sc.d
+    i = 0
+    while i < 9:
+        d[i] = 0
+        i += 1
+    sc.t[0] = 0
+    sc.t[1] = 0
+    sc.t[2] = 0
+
+
+def _family_module_rows(sc: FamilyScratch, member: int, s: int, km: int,
+                       w: list[int] | tuple[int, int, int]) -> None:
+    """One module of the backward recursion, after its products (sc.rt = R t, sc.rxt =
+    R (x cross t), sc.d_next = R D): D <- (J_p,m + [s R (x cross t), z cross (R t) - w,
+    k_m R (x cross t)]) S_m + R D, then t <- p_m + R t (Q24). w is what the phi column takes
+    off beyond z cross (R t): nothing on DESIGN.md's chain (_NO_TERM), R (z cross t') at the
+    flanges (firmware/flange_family.py; w may be sc.t, read before t is replaced)."""
+    jp = sc.j2[member]
+    p = sc.p2[member]
+    d = sc.d
+    t = sc.t
+    row = 0
+    while row < 3:
+        rxt = sc.rxt[row]
+        col0 = jp[3 * row] + ((s * rxt + _R24) >> 24)
+        if row == 0:
+            col1 = jp[1] - sc.rt[1] - w[0]
+        elif row == 1:
+            col1 = jp[4] + sc.rt[0] - w[1]
+        else:
+            col1 = jp[7] - w[2]
+        col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
+        if member:
+            col0 = -col0
+            col1 = -col1
+        d[3 * row] = sat32(col0 + sc.d_next[3 * row])
+        d[3 * row + 1] = sat32(col1 + sc.d_next[3 * row + 1])
+        d[3 * row + 2] = sat32(col2 + sc.d_next[3 * row + 2])
+        row += 1
+    t[0] = sat32(p[0] + sc.rt[0])
+    t[1] = sat32(p[1] + sc.rt[1])
+    t[2] = sat32(p[2] + sc.rt[2])
+
+
+def _family_result(sc: FamilyScratch, out9: list[int], tip3: list[int]) -> None:
+    """The recursion's D -> out9 and t -> tip3 (Q24)."""
+    i = 0
+    while i < 9:
+        out9[i] = sc.d[i]
+        i += 1
+    tip3[0] = sc.t[0]
+    tip3[1] = sc.t[1]
+    tip3[2] = sc.t[2]
+
+
 def family_jacobian_q24(
     k: int, phi: int, s: int, modules: int, alternating: int, sc: FamilyScratch,
     out9: list[int], tip3: list[int],
@@ -57,63 +129,21 @@ def family_jacobian_q24(
 
     alternating = 1 for Bipartite Consensus (mirrored members at odd distance), 0 otherwise.
     """
-    cc_tip_q24(k, phi, s, sc.p2[0])
-    cc_rotation_q30(k, phi, s, sc.r2[0])
-    cc_jacobian_q24(k, phi, s, sc.j2[0])
-    cc_tip_q24(-k, -phi, s, sc.p2[1])
-    cc_rotation_q30(-k, -phi, s, sc.r2[1])
-    cc_jacobian_q24(-k, -phi, s, sc.j2[1])
+    _family_members(k, phi, s, sc)
     t = sc.t
-    d = sc.d
-    i = 0
-    while i < 9:
-        d[i] = 0
-        i += 1
-    t[0] = 0
-    t[1] = 0
-    t[2] = 0
     dist = 0
     while dist < modules:
         member = 1 if (alternating and (dist & 1)) else 0
         r = sc.r2[member]
-        jp = sc.j2[member]
-        p = sc.p2[member]
-        km = -k if member else k
         mat3_vec_q30_q24(r, t, sc.rt)  # R t
         sc.tmp3[0] = 0
         sc.tmp3[1] = -t[2]
         sc.tmp3[2] = t[1]
         mat3_vec_q30_q24(r, sc.tmp3, sc.rxt)  # R (x cross t)
-        mat3_mul_q30_qn(r, d, sc.d_next)  # R D
-        row = 0
-        while row < 3:
-            rxt = sc.rxt[row]
-            col0 = jp[3 * row] + ((s * rxt + _R24) >> 24)
-            if row == 0:
-                col1 = jp[1] - sc.rt[1]
-            elif row == 1:
-                col1 = jp[4] + sc.rt[0]
-            else:
-                col1 = jp[7]
-            col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
-            if member:
-                col0 = -col0
-                col1 = -col1
-            d[3 * row] = sat32(col0 + sc.d_next[3 * row])
-            d[3 * row + 1] = sat32(col1 + sc.d_next[3 * row + 1])
-            d[3 * row + 2] = sat32(col2 + sc.d_next[3 * row + 2])
-            row += 1
-        t[0] = sat32(p[0] + sc.rt[0])
-        t[1] = sat32(p[1] + sc.rt[1])
-        t[2] = sat32(p[2] + sc.rt[2])
+        mat3_mul_q30_qn(r, sc.d, sc.d_next)  # R D
+        _family_module_rows(sc, member, s, -k if member else k, _NO_TERM)
         dist += 1
-    i = 0
-    while i < 9:
-        out9[i] = d[i]
-        i += 1
-    tip3[0] = t[0]
-    tip3[1] = t[1]
-    tip3[2] = t[2]
+    _family_result(sc, out9, tip3)
 
 
 class FormationScratch:

@@ -25,12 +25,16 @@ D, p, J_p Q24; R Q30.
 
 from __future__ import annotations
 
-from firmware.cc_kinematics import cc_jacobian_q24, cc_rotation_q30, cc_tip_q24
-from firmware.family_jacobian import FamilyScratch
+from firmware.cc_kinematics import cc_jacobian_q24, cc_tip_q24
+from firmware.family_jacobian import (
+    FamilyScratch,
+    _family_members,
+    _family_module_rows,
+    _family_result,
+)
 from firmware.fixmath import sat32
 from firmware.linalg3 import mat3_mul_q30_qn, mat3_vec_q30_q24
 
-_R24 = 8388608
 _R30 = 536870912
 
 
@@ -57,29 +61,14 @@ def flange_family_jacobian_q24(
         out9[5] = sat32(modules * out9[5])
         out9[8] = sat32(modules * out9[8])
         return
-    cc_tip_q24(k, phi, s, sc.p2[0])
-    cc_rotation_q30(k, phi, s, sc.r2[0])
-    cc_jacobian_q24(k, phi, s, sc.j2[0])
-    cc_tip_q24(-k, -phi, s, sc.p2[1])
-    cc_rotation_q30(-k, -phi, s, sc.r2[1])
-    cc_jacobian_q24(-k, -phi, s, sc.j2[1])
+    _family_members(k, phi, s, sc)
     t = sc.t
     d = sc.d
     tmp = sc.tmp3
-    i = 0
-    while i < 9:
-        d[i] = 0
-        i += 1
-    t[0] = 0
-    t[1] = 0
-    t[2] = 0
     dist = 0
     while dist < modules:
         member = dist & 1
         r = sc.r2[member]
-        jp = sc.j2[member]
-        p = sc.p2[member]
-        km = -k if member else k
         c = r[0]  # cos phi_m (R = Rz(phi) Rx(k s))
         sn = r[3]  # sin phi_m
         x = t[0]
@@ -99,32 +88,6 @@ def flange_family_jacobian_q24(
             _rz_minus(c, sn, d, col)  # D <- Rz(-phi_m) D, column by column
             col += 1
         mat3_mul_q30_qn(r, d, sc.d_next)  # R_f D
-        row = 0
-        while row < 3:
-            rxt = sc.rxt[row]
-            col0 = jp[3 * row] + ((s * rxt + _R24) >> 24)
-            if row == 0:
-                col1 = jp[1] - sc.rt[1] - t[0]
-            elif row == 1:
-                col1 = jp[4] + sc.rt[0] - t[1]
-            else:
-                col1 = jp[7] - t[2]
-            col2 = jp[3 * row + 2] + ((km * rxt + _R24) >> 24)
-            if member:
-                col0 = -col0
-                col1 = -col1
-            d[3 * row] = sat32(col0 + sc.d_next[3 * row])
-            d[3 * row + 1] = sat32(col1 + sc.d_next[3 * row + 1])
-            d[3 * row + 2] = sat32(col2 + sc.d_next[3 * row + 2])
-            row += 1
-        t[0] = sat32(p[0] + sc.rt[0])
-        t[1] = sat32(p[1] + sc.rt[1])
-        t[2] = sat32(p[2] + sc.rt[2])
+        _family_module_rows(sc, member, s, -k if member else k, t)  # w = R_f (z cross t)
         dist += 1
-    i = 0
-    while i < 9:
-        out9[i] = d[i]
-        i += 1
-    tip3[0] = t[0]
-    tip3[1] = t[1]
-    tip3[2] = t[2]
+    _family_result(sc, out9, tip3)
