@@ -16,9 +16,10 @@ from hil_sim.hotplug_metrics import SETTLE_S, STEP_KPA, run_hotplug
 from hil_sim.scenario import config_from_tables, load_scenario
 
 SCENARIOS = pathlib.Path(__file__).resolve().parents[1] / "scenarios"
-#: the scenarios that meet the issue's bounds; Bipartite's and Formation's 5 -> 6 -> 5 do not
-#: yet (docs/closed_loop.md, bench/hotplug_table.py measures all four)
-MEETING = ["hotplug_5_consensus.toml", "hotplug_5_replace.toml"]
+#: the scenarios that meet the issue's bounds; Formation's 5 -> 6 -> 5 does not yet (its drawn
+#: references are infeasible for both arms: docs/closed_loop.md; bench/hotplug_table.py
+#: measures all four)
+MEETING = ["hotplug_5_consensus.toml", "hotplug_5_bipartite.toml", "hotplug_5_replace.toml"]
 
 
 @pytest.mark.parametrize("name", MEETING)
