@@ -16,7 +16,12 @@ that image. The CPU load of one module is
 
 with K the kinematic task's instructions, D the mean dynamic task's (ten per 100 Hz period),
 R the receive handlers' of the period's frames, and CPI the bound of docs/porting.md
-(CPI_BOUND below); the planner's one-shot cost is listed apart. --preempt T runs T
+(CPI_BOUND below); on the M0+ also from the cycle model (hil_sim/cortexm/cycles.py: every
+call of the period, each an interrupt, behind a 1-wait-state flash):
+
+    load = cycles / (clock * 10 ms)
+
+The planner's one-shot cost is listed apart. --preempt T runs T
 preemption trials (hil_sim/cortexm/preempt.py) per core on the first N's leader and reports
 the differences (must be 0) and the deepest nested stack.
 """
@@ -55,8 +60,17 @@ def measure(arm: workload.Arm, key: str, folder: Path) -> replay.PeriodCost:
 def load_percent(row: replay.PeriodCost, key: str) -> float:
     """CPU load [%] of one module at the CPI bound."""
     target = toolchain.TARGETS[key]
-    instructions = row.control + row.receive
-    return 100 * CPI_BOUND[key] * instructions / (target.clock_hz * PERIOD_S)
+    return 100 * CPI_BOUND[key] * row.instructions / (target.clock_hz * PERIOD_S)
+
+
+def cycle_columns(row: replay.PeriodCost, key: str) -> str:
+    """The cycle model's columns of a row: cycles, cycles per instruction, load [%] (empty
+    cells on a core without the model)."""
+    if row.cycles is None:
+        return " | |"
+    target = toolchain.TARGETS[key]
+    load = 100 * row.cycles / (target.clock_hz * PERIOD_S)
+    return f" {row.cycles} | {row.cycles / row.instructions:.2f} | {load:.1f} |"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,8 +98,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{sizes['.data'] + sizes['.bss']} B, of which the module's state (node) "
               f"{node_bytes} B and the emulator's port the rest; leader image at N = {n_max}")
         print("\n| N | strategy | law | role | K instr | D instr (mean / max) | R instr | "
-              "stack B | load % |")
-        print("|---|---|---|---|---|---|---|---|---|")
+              "stack B | load % at CPI bound | cycles | CPI | load % at cycles |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for n in args.modules:
             for strategy, law in STRATEGIES:
                 for role, index in (("leader", n), ("follower", 1)):
@@ -93,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
                                                          law=law), key, folder)
                     print(f"| {n} | {strategy} | {law} | {role} | {row.kinematic} | "
                           f"{row.dynamic_mean:.0f} / {row.dynamic_max} | {row.receive} | "
-                          f"{row.stack_bytes} | {load_percent(row, key):.1f} |", flush=True)
+                          f"{row.stack_bytes} | {load_percent(row, key):.1f} |"
+                          f"{cycle_columns(row, key)}", flush=True)
         print("\nThe planner (AgentConfig plan=True: on by default from 10 modules), once per "
               "target, in the first kinematic task after START (Consensus leader):")
         for n in args.modules:

@@ -108,6 +108,27 @@ def test_the_m0plus_image_holds_no_thumb2_only_instruction(periods, tmp_path: Pa
     assert counts["m0plus"] > 1.5 * counts["m4f"]
 
 
+def test_the_m0plus_cycle_model_counts_every_call_of_a_period(periods, tmp_path: Path):
+    """On the M0+ every call of a recorded period gets its cycles (hil_sim/cortexm/cycles.py):
+    more than its instructions (loads, stores, calls and taken branches take 2 or more, and
+    the flash waits), less than 3 per instruction; the period's sum (K, D, R) adds each
+    call's exception entry and return. The M4F has no cycle model (its load is at the CPI
+    bound)."""
+    from hil_sim.cortexm import replay
+    from hil_sim.cortexm.cycles import EXCEPTION_CYCLES
+    period = periods(3, 3)
+    result = replay.replay(period, "m0plus", tmp_path, "cycles_m0plus")
+    assert result.matches_host
+    for cost in result.costs:
+        assert cost.instructions < cost.cycles < 3 * cost.instructions, cost
+    row = replay.period_cost(period, "m0plus", tmp_path, "cycles_row")
+    counted = [c for c in result.costs if c.function in replay.PERIOD_FUNCTIONS
+               or c.function.startswith("node_on_")]
+    assert row.cycles == sum(c.cycles + EXCEPTION_CYCLES for c in counted)
+    assert 1.2 < row.cycles / row.instructions < 2.5
+    assert replay.period_cost(period, "m4f", tmp_path, "cycles_m4f").cycles is None
+
+
 def test_follower_kinematic_cost_is_flat_in_n_and_the_leaders_grows(periods, tmp_path: Path):
     """The follower's kinematic task walks its neighbours only (the default star: the
     leader), so its cost holds within the issue's +-10 % from N = 2 to 16 on the M4F; the

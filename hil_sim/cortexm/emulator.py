@@ -6,9 +6,12 @@ rest on the stack, the return address a trap just past the image) and returns r0
 records how many instructions ran (counted per translated block: a Thumb instruction whose
 first halfword is 0b11101/0b11110/0b11111... is 32 bits, every other 16) and how deep the
 stack went (the stack is painted with 0xA5 before the call and scanned after it, the way a
-watermark is measured on a part). Interrupts are modelled by ``run_until`` (stop a call after
-k instructions) and ``interrupt`` (push the 8-word exception frame the core stacks, run a
-handler on the same stack, restore the interrupted context), see hil_sim/cortexm/preempt.py.
+watermark is measured on a part). On the M0+ each call also records its clock cycles behind
+a 1-wait-state flash (hil_sim/cortexm/cycles.py: the TRM's cycles per instruction, the taken
+branches seen from the next block's address, the flash data reads from a memory hook).
+Interrupts are modelled by ``run_until`` (stop a call after k instructions) and ``interrupt``
+(push the 8-word exception frame the core stacks, run a handler on the same stack, restore the
+interrupted context), see hil_sim/cortexm/preempt.py.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 import unicorn
 from unicorn import arm_const as arm
 
+from hil_sim.cortexm import cycles as timing
 from hil_sim.cortexm import elf
 from hil_sim.cortexm.toolchain import TARGETS
 
@@ -37,6 +41,8 @@ MAX_INSTRUCTIONS = 1 << 28
 #: the core's exception frame: r0-r3, r12, lr, pc, xPSR (no FPU context: the firmware has no
 #: float, so an M4F never sets CONTROL.FPCA and stacks no S registers)
 EXCEPTION_FRAME_BYTES = 32
+#: flash wait states of the cycle model's 48 MHz M0+ part (SAMD21, STM32G0: 1 above 24 MHz)
+FLASH_WAIT_STATES = 1
 _ARGS = (arm.UC_ARM_REG_R0, arm.UC_ARM_REG_R1, arm.UC_ARM_REG_R2, arm.UC_ARM_REG_R3)
 
 
@@ -74,8 +80,13 @@ class Emulator:
         #: executions of each translated block (start address -> count) since reset_profile
         self.blocks: Counter[int] = Counter()
         self.instructions = 0
+        #: clock cycles since the call began (M0+ only: None on a core without the model)
+        self.cycles: int | None = 0 if key == "m0plus" else None
+        self._timing: dict[int, timing.BlockTiming] = {}
+        self._last_block: tuple[int, int] | None = None  # (fall-through address, how it ends)
         self.stack_bytes = 0
         self._hook: int | None = None
+        self._flash_hook: int | None = None
         self.counting = True
 
     @property
@@ -88,9 +99,16 @@ class Emulator:
     def counting(self, on: bool) -> None:
         if on and self._hook is None:
             self._hook = self.uc.hook_add(unicorn.UC_HOOK_BLOCK, self._on_block)
+            if self.cycles is not None:
+                self._flash_hook = self.uc.hook_add(unicorn.UC_HOOK_MEM_READ,
+                                                    self._on_flash_read, begin=FLASH_BASE,
+                                                    end=FLASH_BASE + FLASH_SIZE - 1)
         elif not on and self._hook is not None:
             self.uc.hook_del(self._hook)
             self._hook = None
+            if self._flash_hook is not None:
+                self.uc.hook_del(self._flash_hook)
+                self._flash_hook = None
 
     # --- memory -------------------------------------------------------------------------
     def address(self, symbol: str) -> int:
@@ -140,6 +158,27 @@ class Emulator:
             self._block_len[address] = n
         self.instructions += n
         self.blocks[address] += 1
+        if self.cycles is not None:
+            self._count_cycles(uc, address, size)
+
+    def _count_cycles(self, uc: unicorn.Uc, address: int, size: int) -> None:
+        block = self._timing.get(address)
+        if block is None:
+            block = timing.block_timing(address, bytes(uc.mem_read(address, size)))
+            self._timing[address] = block
+        cycles = block.cycles(FLASH_WAIT_STATES)
+        if self._last_block is not None:
+            fall_through, ends = self._last_block
+            if ends == timing.CONDITIONAL and address != fall_through:
+                cycles += 1 + FLASH_WAIT_STATES  # taken: the TRM's second cycle, a refill
+        if block.ends == timing.JUMPS:
+            cycles += FLASH_WAIT_STATES  # the refill at the target
+        self.cycles += cycles
+        self._last_block = (address + size, block.ends)
+
+    def _on_flash_read(self, _uc: unicorn.Uc, _access: int, _address: int, _size: int,
+                       _value: int, _data: object) -> None:
+        self.cycles += FLASH_WAIT_STATES
 
     def block_instructions(self, address: int) -> int:
         """Instructions of the translated block that starts at ``address``."""
@@ -187,10 +226,13 @@ class Emulator:
         return self.uc.reg_read(arm.UC_ARM_REG_PC) & ~1 == RETURN_TRAP
 
     def call(self, function: str, *args: int) -> int:
-        """Call ``function``; its r0 (unsigned 32-bit). Sets ``instructions`` and
-        ``stack_bytes`` (deepest stack of the call, the stacked arguments included)."""
+        """Call ``function``; its r0 (unsigned 32-bit). Sets ``instructions``, ``cycles`` (M0+)
+        and ``stack_bytes`` (deepest stack of the call, the stacked arguments included)."""
         self.paint(STACK_TOP)
         self.instructions = 0
+        if self.cycles is not None:
+            self.cycles = 0
+            self._last_block = None
         self.prepare(function, args)
         if not self.resume():
             raise EmulatorError(f"{function} ran more than {MAX_INSTRUCTIONS} instructions")

@@ -18,6 +18,7 @@ from typing import Any
 
 from hil_sim import cfirmware
 from hil_sim.cortexm import image, toolchain
+from hil_sim.cortexm.cycles import EXCEPTION_CYCLES
 from hil_sim.cortexm.emulator import Emulator
 from hil_sim.cortexm.workload import Call, Period
 
@@ -25,6 +26,9 @@ from hil_sim.cortexm.workload import Call, Period
 ENTRY_POINTS: tuple[str, ...] = ("node_on_arm_frame", "node_on_hil_frame", "node_kinematic_task",
                                  "node_dynamic_task", "node_status_task", "node", "emu_arm_box",
                                  "emu_hil_box", "emu_frame", "emu_dynamic_masked")
+#: the period's tasks that the load counts, K and D (beside the receive handlers, node_on_*;
+#: the 10 Hz status task, a heartbeat, is left out as in K + 10 D + R)
+PERIOD_FUNCTIONS = ("node_kinematic_task", "node_dynamic_task")
 PORT_OVERRIDES = {"node.arm_port": "{sim_outbox_send, &emu_arm_box}",
                   "node.hil_port": "{sim_outbox_send, &emu_hil_box}"}
 PREAMBLE = ('#include "sim_port.h"\n'
@@ -47,11 +51,13 @@ def write_image(node: Any, path: Path) -> Path:
 
 @dataclass(frozen=True)
 class CallCost:
-    """One call on the core: instructions executed and deepest stack [bytes]."""
+    """One call on the core: instructions executed, clock cycles (M0+ cycle model, None on
+    other cores) and deepest stack [bytes]."""
 
     function: str
     instructions: int
     stack_bytes: int
+    cycles: int | None = None
 
 
 class NodeOnCore:
@@ -78,7 +84,8 @@ class NodeOnCore:
     def call(self, call: Call) -> CallCost:
         """Run one call to its end."""
         self.emu.call(call.function, *self.args(call))
-        return CallCost(call.function, self.emu.instructions, self.emu.stack_bytes)
+        return CallCost(call.function, self.emu.instructions, self.emu.stack_bytes,
+                        self.emu.cycles)
 
     def drain(self) -> list[tuple[int, int, bytes]]:
         """The frames in both outboxes, as (port, can_id, data), emptied."""
@@ -152,19 +159,26 @@ def replay(period: Period, key: str, folder: Path, name: str) -> Replay:
 @dataclass(frozen=True)
 class PeriodCost:
     """One recorded period on a core: instructions of the kinematic task (K), of one dynamic
-    task (mean and most; ten per period), of the period's receive handlers (R), and the
-    deepest stack of any one call [bytes]."""
+    task (mean and most; ten per period), of the period's receive handlers (R), the deepest
+    stack of any one call [bytes], and on the M0+ the clock cycles of those calls (each an
+    interrupt: its entry and return, cycles.EXCEPTION_CYCLES, added; None elsewhere)."""
 
     kinematic: int
     dynamic_mean: float
     dynamic_max: int
     receive: int
     stack_bytes: int
+    cycles: int | None = None
 
     @property
     def control(self) -> float:
         """The control computation of the period: K + 10 D."""
         return self.kinematic + 10 * self.dynamic_mean
+
+    @property
+    def instructions(self) -> float:
+        """Every instruction of the period: K + 10 D + R."""
+        return self.control + self.receive
 
 
 def period_cost(period: Period, key: str, folder: Path, name: str) -> PeriodCost:
@@ -174,11 +188,16 @@ def period_cost(period: Period, key: str, folder: Path, name: str) -> PeriodCost
     if not result.matches_host:
         raise RuntimeError(f"{key}, {name}: the core's frames or state differ from the host's")
     dynamic = [c.instructions for c in result.costs if c.function == "node_dynamic_task"]
+    kept = [c for c in result.costs if c.function in PERIOD_FUNCTIONS
+            or c.function.startswith("node_on_")]
+    cycles = None
+    if all(c.cycles is not None for c in kept):
+        cycles = sum(c.cycles + EXCEPTION_CYCLES for c in kept)  # type: ignore[operator]
     return PeriodCost(
         sum(c.instructions for c in result.costs if c.function == "node_kinematic_task"),
         sum(dynamic) / len(dynamic), max(dynamic),
         sum(c.instructions for c in result.costs if c.function.startswith("node_on_")),
-        max(c.stack_bytes for c in result.costs))
+        max(c.stack_bytes for c in result.costs), cycles)
 
 
 def function_profile(period: Period, key: str, folder: Path, function: str
