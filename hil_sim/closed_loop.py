@@ -37,6 +37,7 @@ import numpy as np
 from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import DYNAMIC_LAWS, ModuleNode, NodeConfig
+from hil_sim.arm_fanout import ArmFanOut
 from hil_sim.clock import NodeClock
 from hil_sim.cplant_io import CPlantIO
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
@@ -291,6 +292,7 @@ class ModuleSlot:
         #: powered on into a running arm (an added or a replacement module: NodeConfig.hot_join)
         self.joins_running = loop.sched.now_s > 0
         self.sim_node = sim_node
+        self.arm_port = arm_port
         self.arm = BusTxPort(arm_port, loop.config.fd)
         self.hil_port = hil_port
         self.hil = DataTxPort(hil_port)
@@ -331,6 +333,8 @@ class ModuleSlot:
         self.firmware = self.boot()
         if self.loop.hil_link is not None:
             self.loop.hil_link.refresh()
+        if self.loop.arm_fanout is not None:
+            self.loop.arm_fanout.refresh()
 
 
 class ClosedLoop:
@@ -338,12 +342,16 @@ class ClosedLoop:
 
     def __init__(self, config: LoopConfig, tap: Callable[[can.Message], None] | None = None,
                  direct_hil: bool = True) -> None:
-        """``tap`` sees every arm-bus frame; ``direct_hil`` lets the C firmware's HIL frames
-        go from C to C where the channel could not act on them (hil_sim/hil_link.py; False:
-        always through the simulated bus, the same results)."""
+        """``tap`` sees every arm-bus frame; ``direct_hil`` lets the C firmware's frames go
+        from C to C: the HIL frames where the channel could not act on them
+        (hil_sim/hil_link.py), and each arm-bus frame to the modules in one C call
+        (hil_sim/arm_fanout.py; the bus still routes and counts it). False: every frame
+        through the simulated bus's Python callbacks, the same results."""
         config.check()
         self.config = config
         self.hil_link: HilLink | None = None
+        #: the C nodes' arm-bus receive group (hil_sim/arm_fanout.py), with direct_hil
+        self.arm_fanout: ArmFanOut | None = None
         self._direct_hil = direct_hil
         self.modules = config.modules  #: N of the arm as it is now
         self.boot_counts: dict[int, int] = {}  #: serial -> power-ons (each module's NVM)
@@ -398,6 +406,8 @@ class ClosedLoop:
             self.hil_link = HilLink.build(self.hil, self.plant_hil, self.plant_io, self.slots,
                                           [slot.hil_port for slot in self.slots],
                                           self.plant_io.ffi)
+        if self._direct_hil and cfg.firmware == "c":
+            self.arm_fanout = ArmFanOut(self.sched, self.slots)
 
     def _new_slot(self, i: int, serial: int) -> ModuleSlot:
         """Module i's hardware (clock, ports) on both buses, its firmware booted."""

@@ -58,7 +58,7 @@ import heapq
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import can
 from can.typechecking import CanFilters
@@ -70,6 +70,15 @@ from host.bus import bitlen
 
 #: a typed receive: ``(can_id, dlc, data)`` of a classic data frame (SimNodeBus.send_data)
 DataCallback = Callable[[int, int, bytes], Any]
+
+
+class RxGroup(Protocol):
+    """Receivers whose frames one call hands over (SimNodeBus.join_rx_group): the bus sets
+    ``pending[member]`` for each receiver of a frame, then calls ``flush``."""
+
+    pending: Any  # indexable by member, item assignment of 1
+
+    def flush(self, m: can.Message) -> None: ...
 
 TX_QUEUE_KINDS: tuple[str, ...] = ("priority", "fifo")
 DUPLICATE_EXTRA_BITS: int = ERROR_FRAME_BITS - 3  #: error at the last EOF bit: no IFS before it
@@ -152,8 +161,18 @@ class SimNodeBus(can.BusABC):
         self._data_callback = data_callback
         self._accept = accept_ids
         self._up = node.up if node is not None else True
+        self._rx_group: RxGroup | None = None
+        self._rx_member = 0
         super().__init__(channel=medium.channel, can_filters=can_filters)
         self._can_protocol = can.CanProtocol.CAN_FD if medium.fd else can.CanProtocol.CAN_20
+
+    def join_rx_group(self, group: RxGroup, member: int) -> None:
+        """Deliver this port's frames through ``group`` (its receiver ``member``) instead of
+        its receive callback: the bus counts each frame and marks ``group.pending[member]``,
+        then calls ``group.flush(m)`` before the next receiver outside the group and at the
+        end of the frame's delivery (hil_sim/arm_fanout.py)."""
+        self._rx_group = group
+        self._rx_member = member
 
     # --- python-can interface ---------------------------------------------------------------
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -635,10 +654,24 @@ class SimBus:
     @staticmethod
     def _put(ports: Sequence[SimNodeBus], m: can.Message, sender: SimNodeBus | None) -> None:
         """Hand ``m`` to each port of ``ports`` that is up, ``sender`` excepted: to its receive
-        callback, else its queue (counted as an overflow when the queue is full)."""
+        group (SimNodeBus.join_rx_group, flushed in port order), else its receive callback,
+        else its queue (counted as an overflow when the queue is full)."""
+        group = None
         for p in ports:
             if p is sender or not p._up:
                 continue
+            member_of = p._rx_group
+            if member_of is not None:
+                if group is not member_of:
+                    if group is not None:
+                        group.flush(m)
+                    group = member_of
+                p.stats.rx_frames += 1
+                member_of.pending[p._rx_member] = 1
+                continue
+            if group is not None:
+                group.flush(m)
+                group = None
             cb = p._rx_callback
             if cb is not None:
                 p.stats.rx_frames += 1
@@ -648,6 +681,8 @@ class SimBus:
             else:
                 p.stats.rx_frames += 1
                 p._rx.append(m)
+        if group is not None:
+            group.flush(m)
 
     # --- babblers -------------------------------------------------------------------------------
     def _add_babbler(self, b: Babbler) -> None:
