@@ -26,7 +26,7 @@ import heapq
 from collections.abc import Callable
 from typing import Any
 
-from hil_sim.clock import NS_PER_S, NodeClock
+from hil_sim.clock import NS_PER_S, PPB, NodeClock
 
 ORDER_TASK: int = 0  #: tasks, one-shot events, fault windows
 ORDER_BUS: int = 1  #: bus events (end of frame, delivery): after tasks of the same ns
@@ -115,9 +115,15 @@ class Task:
             self.skipped += 1
         if not self.active:  # cancelled by its own callback
             return
-        self.k += 1
+        self.k = k = self.k + 1
         sched = self.sched
-        t = self._time_of(self.k)
+        # _time_of(k) inline (one activation per task and period: the loop's busiest path)
+        t = self.phase_ns + k * self.period_ns
+        if node is not None:
+            clock = node.clock
+            t = clock.offset_ns - ((-t * PPB) // clock._rate)
+            if clock.jitter_ns:
+                t += int(clock._rng.random() * clock._span)
         if t < sched.now:  # jitter of the previous activation exceeded a period
             t = sched.now
         sched._seq += 1

@@ -45,6 +45,24 @@ def test_periodic_task_runs_on_its_drifting_clock_with_bounded_seeded_jitter() -
     assert clock.to_local(a[-1]) // 1_000_000 == 999
 
 
+
+def test_each_activation_is_the_clock_s_grid_point_plus_its_next_jitter_draw() -> None:
+    """The task's activation times are NodeClock.to_global of its local grid plus the clock's
+    jitter stream, draw by draw (Task._fire computes them inline)."""
+    def clock() -> NodeClock:
+        return NodeClock(offset_s=-0.37, drift_ppm=-73.0, jitter_s=20e-6, seed=11)
+
+    sched = Scheduler()
+    node = sched.add_node("M1", clock())
+    out: list[int] = []
+    sched.every(1_000_000, lambda: out.append(sched.now), node=node, phase_ns=250_000)
+    sched.run_until(3 * 10**9)
+    reference = clock()
+    first = -((250_000 - reference.to_local(0)) // 1_000_000)  # the first grid point not past
+    expected = [reference.to_global(250_000 + k * 1_000_000) + reference.jitter()
+                for k in range(first, first + len(out))]
+    assert len(out) > 2900 and out == expected
+
 def test_ties_run_tasks_before_bus_events_then_in_insertion_order() -> None:
     sched = Scheduler()
     log: list[str] = []
