@@ -13,7 +13,7 @@ port order at its own clock, as through the callbacks (tests/test_arm_fanout.py)
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import can
@@ -34,9 +34,7 @@ class FanOutSlot(Protocol):
 class ArmFanOut:
     """The receive group of ``slots``' arm ports (see the module docstring)."""
 
-    def __init__(self, sched: Scheduler, slots: Sequence[FanOutSlot],
-                 before: Callable[[], None] | None = None) -> None:
-        """``before`` runs ahead of each delivery (the dynamic plane's catch-up)."""
+    def __init__(self, sched: Scheduler, slots: Sequence[FanOutSlot]) -> None:
         lib, ffi = cfirmware.load()
         self._deliver = lib.arm_fanout_deliver
         self._ffi = ffi
@@ -49,7 +47,6 @@ class ArmFanOut:
         self._offset = ffi.new("int64_t[]", [s.sim_node.clock.offset_ns for s in self.slots])
         self._drift = ffi.new("int64_t[]", [s.sim_node.clock.drift_ppb for s in self.slots])
         self._sched = sched
-        self._before = before
         self.refresh()
         for k, slot in enumerate(self.slots):
             slot.arm_port.join_rx_group(self, k)
@@ -61,8 +58,6 @@ class ArmFanOut:
 
     def flush(self, m: can.Message) -> None:
         """Hand ``m`` to every marked receiver, in member order, at its clock now."""
-        if self._before is not None:
-            self._before()
         data = m.data
         self._deliver(self._nodes, self.pending, self._n, self._offset, self._drift,
                       self._sched.now, m.arbitration_id & 0xFFFFFFFF, m.dlc,

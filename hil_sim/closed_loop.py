@@ -40,7 +40,6 @@ from firmware.node import DYNAMIC_LAWS, ModuleNode, NodeConfig
 from hil_sim.arm_fanout import ArmFanOut
 from hil_sim.clock import NodeClock
 from hil_sim.cplant_io import CPlantIO
-from hil_sim.dynamic_plane import DynamicPlane
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.hil_link import HilLink
@@ -331,9 +330,6 @@ class ModuleSlot:
         self.firmware.status_task(self.sim_node.local_us())
 
     def restart(self, _node=None) -> None:
-        plane = self.loop.dynamic_plane
-        if plane is not None:  # the old firmware's dynamic tasks before this instant
-            plane.catch_up(self.loop.sched.now, inclusive=False)
         self.firmware = self.boot()
         if self.loop.hil_link is not None:
             self.loop.hil_link.refresh()
@@ -356,8 +352,6 @@ class ClosedLoop:
         self.hil_link: HilLink | None = None
         #: the C nodes' arm-bus receive group (hil_sim/arm_fanout.py), with direct_hil
         self.arm_fanout: ArmFanOut | None = None
-        #: the modules' dynamic tasks in C batches (hil_sim/dynamic_plane.py), with the link
-        self.dynamic_plane: DynamicPlane | None = None
         self._direct_hil = direct_hil
         self.modules = config.modules  #: N of the arm as it is now
         self.boot_counts: dict[int, int] = {}  #: serial -> power-ons (each module's NVM)
@@ -412,17 +406,8 @@ class ClosedLoop:
             self.hil_link = HilLink.build(self.hil, self.plant_hil, self.plant_io, self.slots,
                                           [slot.hil_port for slot in self.slots],
                                           self.plant_io.ffi)
-        before = None
-        if self.hil_link is not None and not cfg.events and cfg.dynamic_period_ms < min(
-                cfg.kinematic_period_ms, cfg.status_period_ms, cfg.record_period_ms):
-            plane = DynamicPlane(self.sched, self.hil_link, self.slots,
-                                 cfg.dynamic_period_ms * MS, cfg.plant_dt_ms * MS)
-            self.dynamic_plane = plane
-
-            def before() -> None:
-                plane.catch_up(self.sched.now, inclusive=True)
         if self._direct_hil and cfg.firmware == "c":
-            self.arm_fanout = ArmFanOut(self.sched, self.slots, before)
+            self.arm_fanout = ArmFanOut(self.sched, self.slots)
 
     def _new_slot(self, i: int, serial: int) -> ModuleSlot:
         """Module i's hardware (clock, ports) on both buses, its firmware booted."""
@@ -446,16 +431,7 @@ class ClosedLoop:
         cfg = self.config
         sched = self.sched
         node = slot.sim_node
-        link, plane = self.hil_link, self.dynamic_plane
-        if plane is not None:  # the dynamic task's grid first, as its every() below would be
-            plane.add(slot)
-            slot.tasks = [
-                sched.every(cfg.kinematic_period_ms * MS, plane.wrap(slot.kinematic),
-                            node=node, phase_ns=MS // 2),
-                sched.every(cfg.status_period_ms * MS, plane.wrap(slot.status), node=node,
-                            phase_ns=MS // 4),
-            ]
-            return
+        link = self.hil_link
         dynamic = slot.dynamic if link is None else link.dynamic_runner(slot.index)
         slot.tasks = [
             sched.every(cfg.dynamic_period_ms * MS, dynamic, node=node, phase_ns=0),
@@ -544,8 +520,6 @@ class ClosedLoop:
         self.plant_io.on_frame(can_id, dlc, data, self.sched.now // 1000)
 
     def _plant_step(self) -> None:
-        if self.dynamic_plane is not None:
-            self.dynamic_plane.before_plant_step()
         if self.sched.now_s <= self._event_until_s:
             self._track_pressure_step()
         self.readings = self.plant.step(self.plant_io.pressure_cmd_pa)
@@ -615,9 +589,7 @@ class ClosedLoop:
         sched.every(cfg.plant_dt_ms * MS, self._plant_step)
         sched.every(cfg.tracker_period_ms * MS, self._tracker, phase_ns=MS // 3)
         sched.every(cfg.host_period_ms * MS, self._host)
-        plane = self.dynamic_plane
-        sched.every(cfg.record_period_ms * MS,
-                    self._record if plane is None else plane.wrap(self._record))
+        sched.every(cfg.record_period_ms * MS, self._record)
         self.plan.install(sched)
         if progress is not None:
             sched.every(NS_PER_S // 2, lambda: progress(sched.now_s, self._records[-1][1]
@@ -628,11 +600,7 @@ class ClosedLoop:
                 sched.run_until(int(round(cfg.duration_s * NS_PER_S)))
             if interrupted.is_set():
                 raise KeyboardInterrupt
-            if plane is not None:
-                plane.catch_up(sched.now, inclusive=True)
         except KeyboardInterrupt:
-            if plane is not None:
-                plane.catch_up(sched.now, inclusive=False)
             raise RunInterrupted(self._result(time.perf_counter() - wall0)) from None
         finally:
             self._shutdown()

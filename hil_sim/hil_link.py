@@ -53,7 +53,7 @@ class HilLink:
         self.slots = list(slots)
         n = len(self.slots)
         self._nodes = ffi.new("struct module_node *[]", n)
-        self._outboxes = ffi.new("struct sim_outbox *[]", n)
+        self._outboxes: list[Any] = [None] * n
         self._now_us = ffi.new("uint32_t[]", n)
         self.refresh()
         ids = [_sensor_ids(i) for i in range(1, n + 1)]
@@ -106,21 +106,6 @@ class HilLink:
         self.plant_port.stats.tx_frames += len(ids)
         for stats in self._module_stats:
             stats.rx_frames += per_module
-
-    @property
-    def c_nodes(self) -> Any:
-        """The modules' ``struct module_node *[]`` (module i + 1 at i; kept current)."""
-        return self._nodes
-
-    @property
-    def c_outboxes(self) -> Any:
-        """The modules' HIL ``struct sim_outbox *[]`` (module i + 1 at i; kept current)."""
-        return self._outboxes
-
-    def count_command(self, i: int, frames_sent: int) -> None:
-        """Count ``frames_sent`` pressure commands module i + 1 handed over in C."""
-        port, cid = self._command[i]
-        self.hil.count_direct(port, cid, self.plant_port, frames_sent)
 
     def dynamic_runner(self, index: int) -> Callable[[], None]:
         """Module ``index``'s (1-based) dynamic task as the scheduler's callback: the C task at

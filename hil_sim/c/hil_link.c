@@ -52,14 +52,3 @@ int32_t hil_link_dynamic_to_plant(struct module_node *node, struct sim_outbox *b
     box->count = 0;
     return count;
 }
-
-void hil_link_dynamic_batch(struct module_node *const *nodes, struct sim_outbox *const *boxes,
-                            int32_t count, const int32_t *index, const uint32_t *now_us,
-                            struct plant_io *io, const uint32_t *plant_now_us, int32_t *sent)
-{
-    int32_t k;
-    for (k = 0; k < count; k++) {
-        int32_t i = index[k];
-        sent[k] = hil_link_dynamic_to_plant(nodes[i], boxes[i], now_us[k], io, plant_now_us[k]);
-    }
-}

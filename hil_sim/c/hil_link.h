@@ -29,11 +29,4 @@ int hil_link_gravity_to_nodes(struct plant_io *io, const double *gravity,
 int32_t hil_link_dynamic_to_plant(struct module_node *node, struct sim_outbox *box,
                                   uint32_t now_us, struct plant_io *io, uint32_t plant_now_us);
 
-/* a batch of dynamic tasks, entry k: node index[k]'s task at its clock now_us[k] (us), then
- * its frames into plant_io_on_frame at the plant's clock plant_now_us[k] (us), as
- * hil_link_dynamic_to_plant, in k order; sent[k] = the frames it handed over */
-void hil_link_dynamic_batch(struct module_node *const *nodes, struct sim_outbox *const *boxes,
-                            int32_t count, const int32_t *index, const uint32_t *now_us,
-                            struct plant_io *io, const uint32_t *plant_now_us, int32_t *sent);
-
 #endif
