@@ -1,10 +1,11 @@
 """Cross-builds of the C firmware for Cortex-M0+ and Cortex-M4F with arm-none-eabi-gcc.
 
 ``firmware_library(target)`` compiles firmware/c/*.c (and the simulator port's outbox,
-hil_sim/c/sim_port.c, plus extra C files such as the centralized baseline) with the strict
-warning set at ``-Os`` into a static library, cached under ``~/.cache/softarm-cortexm/`` by a
-hash of sources and flags. ``link(target, image_c, keep)`` compiles one generated node image
-(hil_sim/cortexm/image.py) and links it with that library, libc's memcpy/memset and libgcc's
+hil_sim/c/sim_port.c) with the strict warning set at ``-Os`` into a static library, cached
+under ``~/.cache/softarm-cortexm/`` by a hash of sources, headers and flags; extra C files
+(the centralized baseline) are objects of their own beside it (``extra_object``), so the
+library is built once per core. ``link(target, image_c, keep)`` compiles one generated node
+image (hil_sim/cortexm/image.py) and links it with that library, libc's memcpy/memset and libgcc's
 helpers (the M0+ has no 64-bit multiply or divide: ``__aeabi_lmul``, ``__aeabi_ldivmod``...)
 into an ELF with flash at 0x0000_0000 and RAM at 0x2000_0000 (hil_sim/cortexm/c/image.ld).
 Unused functions are dropped (``--gc-sections``), as a product build would.
@@ -62,10 +63,10 @@ def available() -> str | None:
     return None
 
 
-def firmware_sources(extra: tuple[Path, ...] = ()) -> list[Path]:
-    """The firmware's C files, the simulator's outbox port, the emulator's port, ``extra``."""
+def firmware_sources() -> list[Path]:
+    """The firmware's C files, the simulator's outbox port, the emulator's port."""
     return (sorted(cfirmware.C_DIR.glob("*.c")) + [cfirmware.PORT_DIR / "sim_port.c",
-                                                   EMU_C / "emu_port.c"] + list(extra))
+                                                   EMU_C / "emu_port.c"])
 
 
 def _run(args: list[str]) -> None:
@@ -81,19 +82,28 @@ def _include_flags() -> list[str]:
             "-include", str(EMU_C / "emu_port.h")]
 
 
-def firmware_library(key: str, extra: tuple[Path, ...] = ()) -> Path:
+def _headers() -> list[Path]:
+    """Every header a cross-built source may include."""
+    return (sorted(cfirmware.C_DIR.glob("*.h")) + sorted(EMU_C.glob("*.h"))
+            + sorted(cfirmware.PORT_DIR.glob("*.h")))
+
+
+def _digest(flags: list[str], sources: list[Path]) -> str:
+    digest = hashlib.sha256(" ".join(flags).encode())
+    for path in sources + _headers():
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def firmware_library(key: str) -> Path:
     """The static library of the firmware for TARGETS[key] (built now if not cached)."""
     reason = available()
     if reason:
         raise CrossBuildError(reason)
     target = TARGETS[key]
-    sources = firmware_sources(extra)
+    sources = firmware_sources()
     flags = [*target.flags, *COMMON, *STRICT]
-    digest = hashlib.sha256(" ".join(flags).encode())
-    for path in sources + sorted(cfirmware.C_DIR.glob("*.h")) + sorted(EMU_C.glob("*.h")) + [
-            cfirmware.PORT_DIR / "sim_port.h"]:
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    out = CACHE / f"{key}-{digest.hexdigest()[:16]}"
+    out = CACHE / f"{key}-{_digest(flags, sources)}"
     library = out / "libsoftarm.a"
     if library.exists():
         return library
@@ -111,19 +121,36 @@ def firmware_library(key: str, extra: tuple[Path, ...] = ()) -> Path:
     return library
 
 
-def link(key: str, image_c: Path, keep: tuple[str, ...], extra: tuple[Path, ...] = ()) -> Path:
-    """Compile ``image_c`` for TARGETS[key] and link it with the firmware into
-    ``image_c``'s folder as ``<stem>.<key>.elf``; the functions and objects named in ``keep``
-    (and what they reach) stay, the rest is garbage-collected."""
+def extra_object(key: str, source: Path) -> Path:
+    """``source`` (beside the firmware, e.g. the centralized baseline) compiled for
+    TARGETS[key] as the library's files are, cached by its bytes, the flags and the headers:
+    linked beside the firmware's library, which it leaves as it is."""
     target = TARGETS[key]
-    library = firmware_library(key, extra)
+    flags = [*target.flags, *COMMON, *STRICT]
+    obj = CACHE / f"{key}-{source.stem}-{_digest(flags, [source])}.o"
+    if not obj.exists():
+        obj.parent.mkdir(parents=True, exist_ok=True)
+        partial = obj.with_suffix(f".{os.getpid()}.o")  # renamed in when complete
+        _run([GCC, *flags, *_include_flags(), "-c", str(source), "-o", str(partial)])
+        os.replace(partial, obj)
+    return obj
+
+
+def link(key: str, image_c: Path, keep: tuple[str, ...], extra: tuple[Path, ...] = ()) -> Path:
+    """Compile ``image_c`` for TARGETS[key] and link it with ``extra`` C files (each
+    :func:`extra_object`) and the firmware into ``image_c``'s folder as
+    ``<stem>.<key>.elf``; the functions and objects named in ``keep`` (and what they reach)
+    stay, the rest is garbage-collected."""
+    target = TARGETS[key]
+    library = firmware_library(key)
+    extras = [str(extra_object(key, source)) for source in extra]
     obj = image_c.with_suffix(f".{key}.o")
     elf = image_c.with_suffix(f".{key}.elf")
     _run([GCC, *target.flags, *COMMON, "-std=c99", "-Wall", "-Wextra", "-Werror",
           *_include_flags(), "-c", str(image_c), "-o", str(obj)])
     _run([GCC, *target.flags, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
           f"-T{EMU_C / 'image.ld'}", *[f"-Wl,--undefined={name}" for name in keep],
-          str(obj), str(library), "-lc", "-lgcc", "-o", str(elf)])
+          str(obj), *extras, str(library), "-lc", "-lgcc", "-o", str(elf)])
     return elf
 
 
