@@ -7,18 +7,14 @@ preemption trials per core are bench/cortexm_table.py's job."""
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 import pytest
+from cortexm_checks import missing
 
 from hil_sim.cortexm import toolchain
 
-needs = toolchain.available() or (None if shutil.which("arm-none-eabi-size") else "no binutils")
-try:
-    import unicorn  # noqa: F401
-except ImportError:
-    needs = needs or "no unicorn (pip install unicorn)"
+needs = missing()
 if needs and os.environ.get("CI") == "true":
     pytest.fail(f"the Cortex-M tests are required under CI: {needs}", pytrace=False)
 pytestmark = pytest.mark.skipif(needs is not None, reason=str(needs))

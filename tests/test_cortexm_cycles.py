@@ -6,12 +6,9 @@ faster than the 1-wait-state flash delivers it waits for the bus."""
 
 from __future__ import annotations
 
-import os
-import shutil
-
 import pytest
+from cortexm_checks import m0plus_image
 
-from hil_sim.cortexm import toolchain
 from hil_sim.cortexm.cycles import (
     CONDITIONAL,
     FALLS_THROUGH,
@@ -20,12 +17,6 @@ from hil_sim.cortexm.cycles import (
     block_timing,
     instruction_timing,
 )
-
-needs = toolchain.available() or (None if shutil.which("arm-none-eabi-size") else "no binutils")
-try:
-    import unicorn  # noqa: F401
-except ImportError:
-    needs = needs or "no unicorn (pip install unicorn)"
 
 #: (encoding from arm-none-eabi-as -mcpu=cortex-m0plus, its text, TRM cycles, data
 #: transfers, bytes, how it ends)
@@ -97,15 +88,8 @@ __attribute__((naked)) uint32_t cycle_ram_read(void)
 
 @pytest.fixture(scope="module")
 def m0plus(tmp_path_factory):
-    if needs:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"the Cortex-M tests are required under CI: {needs}", pytrace=False)
-        pytest.skip(needs)
-    from hil_sim.cortexm.emulator import Emulator
-    source = tmp_path_factory.mktemp("m0cycles") / "cycles.c"
-    source.write_text(LOOP_C)
-    return Emulator(toolchain.link("m0plus", source, ("cycle_loop", "cycle_flash_read",
-                                                      "cycle_ram_read")), "m0plus")
+    return m0plus_image(tmp_path_factory, "cycles", LOOP_C,
+                        ("cycle_loop", "cycle_flash_read", "cycle_ram_read"))
 
 
 def test_each_taken_branch_costs_its_second_cycle_a_refill_and_the_bus(m0plus):

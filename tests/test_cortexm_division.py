@@ -13,21 +13,13 @@ every target and is compared with Python's integer division on the host build as
 
 from __future__ import annotations
 
-import os
 import random
-import shutil
 
 import pytest
 from c_checks import unavailable
+from cortexm_checks import m0plus_image
 
 from firmware import fixmath as fm
-from hil_sim.cortexm import toolchain
-
-needs = toolchain.available() or (None if shutil.which("arm-none-eabi-size") else "no binutils")
-try:
-    import unicorn  # noqa: F401
-except ImportError:
-    needs = needs or "no unicorn (pip install unicorn)"
 
 U32 = (1 << 32) - 1
 U64 = (1 << 64) - 1
@@ -40,14 +32,8 @@ FUNCTIONS = ("div_wide_q", "div_q_i64", "div_u64_u32_long")
 @pytest.fixture(scope="module")
 def m0plus(tmp_path_factory):
     """An M0+ image holding the three divisions (and what they reach)."""
-    if needs:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"the Cortex-M tests are required under CI: {needs}", pytrace=False)
-        pytest.skip(needs)
-    from hil_sim.cortexm.emulator import Emulator
-    source = tmp_path_factory.mktemp("m0div") / "divisions.c"
-    source.write_text('#include "fixmath.h"\nint32_t division_image;\n')  # the library holds them
-    return Emulator(toolchain.link("m0plus", source, FUNCTIONS), "m0plus")
+    return m0plus_image(tmp_path_factory, "divisions",  # the library holds them
+                        '#include "fixmath.h"\nint32_t division_image;\n', FUNCTIONS)
 
 
 def words(value: int) -> tuple[int, int]:
