@@ -8,7 +8,9 @@ follow the loads. :func:`holding_pressures` fixes the actuated coordinates at th
 solves the rest of the static equilibrium K q = F(q) + B u (Newton on the unactuated rows),
 then the pressures u from the actuated rows. :func:`feasible_targets` draws shapes of a
 strategy's family from a stated distribution and keeps those whose pressures lie within the
-limits, with a margin left for the controller.
+limits, with a margin left for the controller. :func:`feasible_formations` does the same for
+Formation references through a GIVEN target (the hot-plug scenarios, issue 19): shapes drawn
+around the planar arc through the target, in the physical arm's flange frames.
 """
 
 from __future__ import annotations
@@ -22,7 +24,14 @@ from firmware.params import MODULE_LENGTH_M, P_MAX_PA, P_MIN_PA
 from host.plant.integrator import DivergenceError
 from host.plant.plant import Plant, PlantConfig
 from host.reference.kinematics import position, tip_position
-from host.reference.shapes import family_shape
+from host.reference.laws import branch_hints
+from host.reference.shapes import (
+    convention_from_flange,
+    family_shape,
+    flange_arc_through_target,
+    flange_tip_position,
+    offset_to_target,
+)
 
 F64 = NDArray[np.float64]
 
@@ -32,6 +41,10 @@ TOTAL_BEND_RAD: tuple[float, float] = (0.3, 1.2)
 ARC_FRACTION: tuple[float, float] = (0.9, 1.1)
 #: pressure margin [Pa] kept inside [P_MIN, P_MAX] for the controller's authority
 MARGIN_PA: float = 0.5e6
+#: the formation references' distribution around the flange arc through the target
+#: [k, phi, s]: each module's k times 1 + u, phi plus u [rad], s times 1 + u/10, with
+#: u uniform in [-FORMATION_SPREAD, FORMATION_SPREAD], before the common offset is solved
+FORMATION_SPREAD: float = 0.5
 
 
 def holding_pressures(plant: Plant, cc: ArrayLike, tol: float = 1e-10) -> tuple[F64, F64]:
@@ -136,3 +149,77 @@ def feasible_targets(n: int, strategy: str, count: int, seed: int,
         return kept, dropped
     raise ValueError(f"feasible_targets: {len(kept)} of {count} feasible {strategy} shapes of "
                      f"{n} modules in {max_draws} draws ({dropped} dropped)")
+
+
+@dataclass(frozen=True)
+class FeasibleFormation:
+    """Formation references through ``target`` [m] that the physical arm holds: the shape
+    q (N, 3) [1/m, rad, m] in the modules' flange frames (what their pose sensors measure),
+    the same shape cc (N, 3) in DESIGN.md's convention frames (Plant.q_from_cc's), the
+    references p_ref (N, 3) [m] = p(q_i) (the modules' local tips there) and the holding
+    pressures (N, 3) [Pa]."""
+
+    target: F64
+    q: F64
+    cc: F64
+    p_ref: F64
+    pressures_pa: F64
+
+    @property
+    def margin_pa(self) -> float:
+        """The smallest distance [Pa] of any holding pressure to [P_MIN, P_MAX]."""
+        return float(min(self.pressures_pa.min() - P_MIN_PA, P_MAX_PA - self.pressures_pa.max()))
+
+
+def feasible_formations(target: ArrayLike, n: int, count: int, seed: int,
+                        config: PlantConfig | None = None, margin_pa: float = MARGIN_PA,
+                        max_draws: int = 200) -> tuple[list[FeasibleFormation], int]:
+    """(``count`` formation references for ``target`` [m] whose shape ``config``'s plant
+    (default: hanging, N modules) holds with every pressure within [P_MIN + margin,
+    P_MAX - margin], the number of drawn references dropped).
+
+    Each draw perturbs the planar arc of N equal modules through the target
+    (``flange_arc_through_target``) module by module (FORMATION_SPREAD), takes the
+    perturbed local tips as references and solves their common offset c so that the arm
+    chained at its flanges reaches the target (``offset_to_target``), which is the shape
+    the Formation law converges to on the plant: p_i = p_ref,i + c. Dropped: draws with no
+    such offset (tip error above 1e-9 m), a module outside s in [0.8, 1.25] L or
+    |k s| >= 1.5 (formation_for_target's limits), no static equilibrium, or a pressure
+    inside the margin. Seeded: the same arguments give the same references. ValueError if
+    the target is on no arc of N modules or ``max_draws`` draws do not give ``count``."""
+    tgt = np.asarray(target, dtype=np.float64)
+    plant = Plant(config if config is not None else PlantConfig(n_modules=n))
+    if plant.n_modules != n:
+        raise ValueError(f"config: has {plant.n_modules} modules, the references {n}")
+    arc = flange_arc_through_target(tgt, n)
+    rng = np.random.default_rng(seed)
+    kept: list[FeasibleFormation] = []
+    dropped = 0
+    for _ in range(max_draws):
+        if len(kept) == count:
+            return kept, dropped
+        u = rng.uniform(-FORMATION_SPREAD, FORMATION_SPREAD, (3, n))
+        drawn = np.stack([arc[0] * (1.0 + u[0]), arc[1] + u[1], arc[2] * (1.0 + u[2] / 10.0)],
+                         axis=-1)
+        p_drawn = position(drawn)
+        q = offset_to_target(p_drawn, branch_hints(p_drawn), tgt, flange_tip_position)
+        in_limits = (np.all((q[:, 2] > 0.8 * MODULE_LENGTH_M) & (q[:, 2] < 1.25 * MODULE_LENGTH_M))
+                     and np.all(np.abs(q[:, 0] * q[:, 2]) < 1.5))
+        if not in_limits or np.linalg.norm(flange_tip_position(q) - tgt) >= 1e-9:
+            dropped += 1
+            continue
+        cc = convention_from_flange(q)
+        try:
+            pressures, _ = holding_pressures(plant, cc)
+        except DivergenceError:
+            dropped += 1
+            continue
+        if pressures.min() < P_MIN_PA + margin_pa or pressures.max() > P_MAX_PA - margin_pa:
+            dropped += 1
+            continue
+        kept.append(FeasibleFormation(tgt.copy(), q, cc, position(q), pressures))
+    if len(kept) == count:
+        return kept, dropped
+    raise ValueError(f"feasible_formations: {len(kept)} of {count} formation references of "
+                     f"{n} modules for target {tgt.tolist()} in {max_draws} draws "
+                     f"({dropped} dropped)")
