@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import pathlib
 
+import numpy as np
 import pytest
 
+from firmware.params import MODULE_LENGTH_M
 from hil_sim.hotplug_metrics import SETTLE_S, STEP_KPA, run_hotplug
 from hil_sim.scenario import config_from_tables, load_scenario
+from host.nodes.commander import CONFIRM_FRAMES, REF_RAMP_STEPS, HostCommander
 
 SCENARIOS = pathlib.Path(__file__).resolve().parents[1] / "scenarios"
 #: the scenarios that meet the issue's bounds; Formation's 5 -> 6 -> 5 does not yet (its drawn
@@ -63,3 +66,54 @@ def test_bad_events_name_the_field(run: dict, events: list, message: str):
     with pytest.raises(ValueError) as err:
         config_from_tables(tables, "t.toml")
     assert message in str(err.value)
+
+
+#: the FormationRef signals' resolution, with room for the rounding [m]
+LSB_M = 1e-5
+
+
+def _sent_references(host: HostCommander) -> np.ndarray:
+    """The FormationRef_i values [m] (N, 3) of one host cycle, decoded from the frames."""
+    rows = []
+    for frame in host.frames()[2:]:
+        raw = [0] * frame.codec.n_signals
+        fx = [0] * 5
+        frame.codec.unpack(frame.buf, raw)
+        frame.codec.to_fixed(raw, fx)
+        rows.append([v / (1 << 24) for v in fx[2:5]])
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("grow", [True, False])
+def test_a_topology_change_ramps_the_formation_references(grow: bool):
+    rng = np.random.default_rng(4)
+    old = rng.uniform(-0.02, 0.02, (5 if grow else 6, 3)) + [0.0, 0.0, 0.2]
+    new = rng.uniform(-0.02, 0.02, (6 if grow else 5, 3)) + [0.0, 0.0, 0.19]
+    host = HostCommander(len(old))
+    host.set_references(old)
+    for _ in range(3):
+        np.testing.assert_allclose(_sent_references(host), old, atol=LSB_M)
+    host.set_modules(len(new), new)
+    start = np.vstack([old, [0.0, 0.0, MODULE_LENGTH_M]]) if grow else old[:5]
+    sent = np.array([_sent_references(host) for _ in range(CONFIRM_FRAMES * REF_RAMP_STEPS + 4)])
+    assert sent.shape[1:] == new.shape
+    np.testing.assert_allclose(sent[0], start, atol=LSB_M)  # kept rows as they were, the
+    # added module straight: nothing the modules follow jumps at the announcement
+    steps = np.abs(np.diff(sent, axis=0)).max(axis=(1, 2))
+    assert np.all(steps <= np.abs(new - start).max() / REF_RAMP_STEPS + 2 * LSB_M)
+    moved = np.flatnonzero(steps > 2 * LSB_M)
+    assert len(moved) == REF_RAMP_STEPS  # each value sent in CONFIRM_FRAMES frames
+    assert np.all(np.diff(moved) == CONFIRM_FRAMES)
+    np.testing.assert_allclose(sent[-1], new, atol=LSB_M)
+    host.set_references(old[:5] if not grow else np.vstack([old, old[-1:]]))  # no ramp
+    assert np.ptp(np.array([_sent_references(host) for _ in range(3)]), axis=0).max() == 0.0
+
+
+def test_a_topology_change_of_a_formation_needs_its_references():
+    host = HostCommander(5)
+    host.set_references(np.tile([0.0, 0.0, 0.2], (5, 1)))
+    with pytest.raises(ValueError, match="p_ref: a formation needs references for 6 modules"):
+        host.set_modules(6)
+    with pytest.raises(ValueError, match=r"p_ref: expected \(6, 3\) finite values"):
+        host.set_modules(6, np.zeros((5, 3)))
+    assert host.modules == 5 and host.topology_version == 0  # nothing announced
