@@ -19,10 +19,10 @@ from hil_sim.scenario import config_from_tables, load_scenario
 from host.nodes.commander import CONFIRM_FRAMES, REF_RAMP_STEPS, HostCommander
 
 SCENARIOS = pathlib.Path(__file__).resolve().parents[1] / "scenarios"
-#: the scenarios that meet the issue's bounds; Formation's 5 -> 6 -> 5 does not yet (its drawn
-#: references are infeasible for both arms: docs/closed_loop.md; bench/hotplug_table.py
-#: measures all four)
-MEETING = ["hotplug_5_consensus.toml", "hotplug_5_bipartite.toml", "hotplug_5_replace.toml"]
+#: the scenarios, each meeting the issue's bounds (Formation on pressure-checked references,
+#: ramped at each event: docs/closed_loop.md; bench/hotplug_table.py measures all four)
+MEETING = ["hotplug_5_consensus.toml", "hotplug_5_bipartite.toml", "hotplug_5_replace.toml",
+           "hotplug_5_formation.toml"]
 
 
 @pytest.mark.parametrize("name", MEETING)
