@@ -141,8 +141,8 @@ def convention_from_flange(q: ArrayLike) -> F64:
 def flange_arc_through_target(target: ArrayLike, n: int) -> F64:
     """[k 1/m, phi rad, s m] of the planar arc of N equal modules (Consensus in flange
     frames) whose tip is ``target`` [m] in {S_0}: Newton on ``family_jacobian_flange``
-    from a quarter-bend guess in the target's plane, steps of at most 0.05 in (k, phi, s).
-    ValueError if no arc reaches the target within 1e-9 m."""
+    from k = 0.5 1/m, s = L in the target's bending plane, steps of at most 0.05 in
+    (k, phi, s). ValueError if no arc reaches the target within 1e-9 m."""
     tgt = np.asarray(target, dtype=np.float64)
     q = np.array([0.5, np.arctan2(tgt[0], -tgt[1]), MODULE_LENGTH_M])
     for _ in range(200):
