@@ -98,20 +98,24 @@ class CPlantIO:
         self._check(status, "imu_gravity")
         return self._frames["grav"]
 
-    def pose_to_nodes(self, readings: SensorReadings, nodes: Any, now_us: Any) -> None:
+    def pose_to_nodes(self, readings: SensorReadings, nodes: Any, clocks: Any,
+                      now_ns: int) -> None:
         """Pack every module's pose frames (:meth:`pose_frames`) and hand module i's two,
-        position first, to the C node ``nodes[i]`` at its clock ``now_us[i]`` (a cdata
-        ``struct module_node *[]`` and ``uint32_t[]``, us) in C (hil_sim/c/hil_link.c)."""
+        position first, to the C node ``nodes[i]`` at its clock (a cdata ``struct module_node
+        *[]`` and ``struct hil_clocks *``) at global time ``now_ns`` [ns], in C
+        (hil_sim/c/hil_link.c)."""
         n = self.modules
         status = self._lib.hil_link_pose_to_nodes(
             self._io, self._doubles(readings.module_pos, (n, 3)),
-            self._doubles(readings.module_rot, (n, 3, 3)), nodes, now_us)
+            self._doubles(readings.module_rot, (n, 3, 3)), nodes, clocks, now_ns)
         self._check(status, "module_pos / module_rot")
 
-    def gravity_to_nodes(self, readings: SensorReadings, nodes: Any, now_us: Any) -> None:
+    def gravity_to_nodes(self, readings: SensorReadings, nodes: Any, clocks: Any,
+                         now_ns: int) -> None:
         """The same for every module's gravity frame (:meth:`gravity_frames`)."""
         status = self._lib.hil_link_gravity_to_nodes(
-            self._io, self._doubles(readings.imu_gravity, (self.modules, 3)), nodes, now_us)
+            self._io, self._doubles(readings.imu_gravity, (self.modules, 3)), nodes, clocks,
+            now_ns)
         self._check(status, "imu_gravity")
 
     @property

@@ -23,8 +23,6 @@ from hil_sim.scheduler import SimNode
 from hil_sim.simbus import SimBus, SimNodeBus
 from host.plant.sensors import SensorReadings
 
-U32 = 0xFFFFFFFF
-
 
 class LinkedSlot(Protocol):
     """What the link needs of one module's slot (hil_sim/closed_loop.py's ModuleSlot)."""
@@ -54,7 +52,12 @@ class HilLink:
         n = len(self.slots)
         self._nodes = ffi.new("struct module_node *[]", n)
         self._outboxes: list[Any] = [None] * n
-        self._now_us = ffi.new("uint32_t[]", n)
+        clocks = [slot.sim_node.clock for slot in self.slots]
+        self._offset = ffi.new("int64_t[]", [c.offset_ns for c in clocks])
+        self._drift = ffi.new("int64_t[]", [c.drift_ppb for c in clocks])
+        #: the modules' clocks for the C (hil_sim/c/node_clock.h)
+        self._clocks = ffi.new("struct hil_clocks *", {"offset_ns": self._offset,
+                                                       "drift_ppb": self._drift})
         self.refresh()
         ids = [_sensor_ids(i) for i in range(1, n + 1)]
         self._pose_ids = [fid for pos, rot, _ in ids for fid in (pos, rot)]
@@ -86,13 +89,11 @@ class HilLink:
     def sensor_frames(self, readings: SensorReadings, gravity: bool) -> None:
         """A plant step's frames to every module at its clock now: the poses, and the gravity
         frames if ``gravity``."""
-        now = self._now_us
-        for i, slot in enumerate(self.slots):
-            now[i] = slot.sim_node.local_us() & U32
-        self.plant_io.pose_to_nodes(readings, self._nodes, now)
+        now = self.hil.sched.now
+        self.plant_io.pose_to_nodes(readings, self._nodes, self._clocks, now)
         self._count(self._pose_ids, 2)
         if gravity:
-            self.plant_io.gravity_to_nodes(readings, self._nodes, now)
+            self.plant_io.gravity_to_nodes(readings, self._nodes, self._clocks, now)
             self._count(self._gravity_ids, 1)
 
     def _count(self, ids: list[int], per_module: int) -> None:
@@ -110,21 +111,19 @@ class HilLink:
     def dynamic_runner(self, index: int) -> Callable[[], None]:
         """Module ``index``'s (1-based) dynamic task as the scheduler's callback: the C task at
         the module's clock, its command handed in C (hil_link_dynamic_to_plant) to the plant
-        at the plant's clock, which is global time [us]. The node and its outbox are looked up
-        at each call (a restart replaces them: :meth:`refresh`)."""
+        at the plant's clock, which is global time [us]; both clocks read in C. The node and
+        its outbox are looked up at each call (a restart replaces them: :meth:`refresh`)."""
         i = index - 1
         lib, _ = cfirmware.load()
         call = lib.hil_link_dynamic_to_plant
         nodes, outboxes, io = self._nodes, self._outboxes, self.plant_io.c_plant_io
+        clocks = self._clocks
         sched = self.hil.sched
-        to_local = self.slots[i].sim_node.clock.to_local
         port, cid = self._command[i]
         count, plant_port = self.hil.count_direct, self.plant_port
 
         def run() -> None:
-            now = sched.now
-            sent = call(nodes[i], outboxes[i], (to_local(now) // 1000) & U32, io,
-                        (now // 1000) & U32)
+            sent = call(nodes[i], outboxes[i], clocks, i, sched.now, io)
             if sent:
                 count(port, cid, plant_port, sent)
 

@@ -1,7 +1,8 @@
 """The arm bus's one-call delivery to the C firmware (hil_sim/arm_fanout.py,
 hil_sim/c/arm_fanout.c): the bus routes, counts and orders the frame as before, the C reads
-each module's clock as hil_sim/clock.py does, and a closed loop with the fan-out puts the same
-frames on the arm bus and ends with the same node counters as one through the callbacks."""
+each module's clock as hil_sim/clock.py does (hil_sim/c/node_clock.c), and a closed loop with
+the fan-out puts the same frames on the arm bus and ends with the same node counters as one
+through the callbacks."""
 
 from __future__ import annotations
 
@@ -31,8 +32,10 @@ def test_the_c_reads_a_node_clock_as_the_python_does(core):
     for clock in clocks:
         for now in times:
             expected = clock.to_local(now)
-            assert lib.arm_fanout_local_ns(now, clock.offset_ns, clock.drift_ppb) == expected, \
+            assert lib.node_clock_local_ns(now, clock.offset_ns, clock.drift_ppb) == expected, \
                 (clock, now)
+            assert lib.node_clock_us(now, clock.offset_ns, clock.drift_ppb) == \
+                (expected // 1000) & 0xFFFFFFFF, (clock, now)
 
 
 class _Recorder:

@@ -10,15 +10,11 @@
 #include <stdint.h>
 
 #include "node.h"
-
-/* a node clock's reading [ns] at global time now_ns [ns] (hil_sim/clock.py's to_local: floor
- * of (now_ns - offset_ns) (10^9 + drift_ppb) / 10^9, exact for |drift_ppb| < 10^8 and any
- * int64 span) */
-int64_t arm_fanout_local_ns(int64_t now_ns, int64_t offset_ns, int64_t drift_ppb);
+#include "node_clock.h"
 
 /* the frame (can_id, dlc, data[0 .. data_len)) into node_on_arm_frame of every node k < n with
- * pending[k] set, in k order, at its clock's microsecond (floor of arm_fanout_local_ns / 1000,
- * modulo 2^32); each pending[k] is cleared */
+ * pending[k] set, in k order, at its clock's microsecond (node_clock_us of offset_ns[k],
+ * drift_ppb[k]); each pending[k] is cleared */
 void arm_fanout_deliver(struct module_node *const *nodes, uint8_t *pending, int32_t n,
                         const int64_t *offset_ns, const int64_t *drift_ppb, int64_t now_ns,
                         uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len);

@@ -11,22 +11,32 @@
 #include <stdint.h>
 
 #include "node.h"
+#include "node_clock.h"
 #include "plant_io.h"
 #include "sim_port.h"
 
+/* the modules' clocks (node_clock.h): module i's offset_ns[i] and drift_ppb[i] */
+struct hil_clocks {
+    const int64_t *offset_ns;
+    const int64_t *drift_ppb;
+};
+
 /* pack every module's position and orientation frames (plant_io_pose_frames: pos[3 i ..] m,
  * rot[9 i ..] row-major) and hand module i's two frames, position first, to nodes[i] at its
- * clock now_us[i] (us), module by module; returns plant_io_pose_frames's status (nothing is
- * delivered unless 0) */
+ * clock at global time now_ns (node_clock_us), module by module; returns
+ * plant_io_pose_frames's status (nothing is delivered unless 0) */
 int hil_link_pose_to_nodes(struct plant_io *io, const double *pos, const double *rot,
-                           struct module_node *const *nodes, const uint32_t *now_us);
+                           struct module_node *const *nodes, const struct hil_clocks *clocks,
+                           int64_t now_ns);
 /* the same for the gravity frames (plant_io_gravity_frames: gravity[3 i ..] m/s^2) */
 int hil_link_gravity_to_nodes(struct plant_io *io, const double *gravity,
-                              struct module_node *const *nodes, const uint32_t *now_us);
-/* node's dynamic task at its clock now_us (us), then every frame it sent (its HIL port's
- * outbox, emptied) into plant_io_on_frame at the plant's clock plant_now_us (us); the number of
- * frames handed over */
+                              struct module_node *const *nodes, const struct hil_clocks *clocks,
+                              int64_t now_ns);
+/* module i's dynamic task (nodes[i]) at its clock at global time now_ns, then every frame it
+ * sent (its HIL port's outbox, emptied) into plant_io_on_frame at the plant's clock, global
+ * time (us, modulo 2^32); the number of frames handed over */
 int32_t hil_link_dynamic_to_plant(struct module_node *node, struct sim_outbox *box,
-                                  uint32_t now_us, struct plant_io *io, uint32_t plant_now_us);
+                                  const struct hil_clocks *clocks, int32_t i, int64_t now_ns,
+                                  struct plant_io *io);
 
 #endif
