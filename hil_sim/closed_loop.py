@@ -37,6 +37,7 @@ import numpy as np
 from firmware import frames
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import DYNAMIC_LAWS, ModuleNode, NodeConfig
+from hil_sim import cfirmware
 from hil_sim.arm_fanout import ArmFanOut
 from hil_sim.clock import NodeClock
 from hil_sim.cplant_io import CPlantIO
@@ -408,6 +409,7 @@ class ClosedLoop:
                                           self.plant_io.ffi)
         if self._direct_hil and cfg.firmware == "c":
             self.arm_fanout = ArmFanOut(self.sched, self.slots)
+            self.arm.use_c_timing(cfirmware.load())
 
     def _new_slot(self, i: int, serial: int) -> ModuleSlot:
         """Module i's hardware (clock, ports) on both buses, its firmware booted."""

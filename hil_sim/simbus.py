@@ -296,6 +296,7 @@ class SimBus:
         self._err_ns = 0
         self._seq = 0
         self._cache: dict[tuple[Any, ...], tuple[int, int]] = {}
+        self._classic_bits: Any = None  # frame_bits_classic in C (use_c_timing), or None
         self._bit_ns = NS_PER_S / bitrate
         self._faults: FrameFaults | None = None
         if faults is not None:
@@ -371,8 +372,24 @@ class SimBus:
         raise ValueError(f"node: {name!r} is not attached to channel {self.channel!r}")
 
     # --- timing -------------------------------------------------------------------------------
+    def use_c_timing(self, core: tuple[Any, Any]) -> None:
+        """Time classic data frames with the C's frame_bits_classic (hil_sim/c/frame_bits.c,
+        equal to host/bus/bitlen.py: tests/test_bus_bitlen.py) from the (lib, ffi) of
+        hil_sim.cfirmware; remote and CAN FD frames, and frames bitlen refuses, stay
+        bitlen's."""
+        lib, ffi = core
+        stuff = ffi.new("int32_t *")
+
+        def classic_bits(can_id: int, extended: bool, data: bytes) -> int:
+            return int(lib.frame_bits_classic(can_id, extended, 0, len(data),
+                                              ffi.from_buffer("uint8_t[]", data), len(data),
+                                              stuff))
+
+        self._classic_bits = classic_bits
+
     def frame_timing(self, msg: can.Message) -> tuple[int, int]:
-        """(duration [ns], total bits) of ``msg`` on this bus, from host/bus/bitlen.py (cached)."""
+        """(duration [ns], total bits) of ``msg`` on this bus, from host/bus/bitlen.py (cached;
+        classic data frames in C after use_c_timing)."""
         key = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_fd,
                msg.bitrate_switch, msg.dlc, bytes(msg.data))
         hit = self._cache.get(key)
@@ -380,21 +397,29 @@ class SimBus:
             return hit
         if msg.is_fd and not self.fd:
             raise ValueError(f"msg.is_fd: channel {self.channel!r} is a classic CAN bus")
-        length = bitlen.message_length(msg)
+        classic = self._classic_bits
         br = self.bitrate
-        if length.data_bits:
-            dbr = self.data_bitrate
-            if dbr is None:
-                raise ValueError(f"data_bitrate: channel {self.channel!r} has none, needed for "
-                                 "a CAN FD frame with bitrate_switch")
-            den = br * dbr
-            dur = (length.nominal_bits * NS_PER_S * dbr + length.data_bits * NS_PER_S * br
-                   + den // 2) // den
+        if (classic is not None and not (msg.is_fd or msg.is_remote_frame or msg.bitrate_switch)
+                and len(msg.data) <= 8
+                and 0 <= msg.arbitration_id < (1 << (29 if msg.is_extended_id else 11))):
+            total = classic(msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+            dur = (total * NS_PER_S + br // 2) // br
         else:
-            dur = (length.nominal_bits * NS_PER_S + br // 2) // br
+            length = bitlen.message_length(msg)
+            total = length.total_bits
+            if length.data_bits:
+                dbr = self.data_bitrate
+                if dbr is None:
+                    raise ValueError(f"data_bitrate: channel {self.channel!r} has none, needed "
+                                     "for a CAN FD frame with bitrate_switch")
+                den = br * dbr
+                dur = (length.nominal_bits * NS_PER_S * dbr + length.data_bits * NS_PER_S * br
+                       + den // 2) // den
+            else:
+                dur = (length.nominal_bits * NS_PER_S + br // 2) // br
         if len(self._cache) >= _CACHE_LIMIT:
             self._cache.clear()
-        hit = self._cache[key] = (dur, length.total_bits)
+        hit = self._cache[key] = (dur, total)
         return hit
 
     # --- transmit path --------------------------------------------------------------------------
