@@ -215,3 +215,22 @@ def test_a_replaced_module_boots_as_a_new_serial_that_joins_running(monkeypatch)
     assert argv[argv.index("--nvm") + 1].endswith("serial_0004")  # a new module's counter
     assert host.modules == 3 and launch.modules == 3
     assert [(kind, n) for _, kind, n in launch.topology] == [("replace_module", 3)]
+
+
+def test_an_arm_that_grows_is_calibrated_at_its_largest_with_its_references() -> None:
+    """The Formation hot plug's calibration runs the 6-module arm with the 6-module
+    references of its add event (the 5-module ones would not fit its host commander)."""
+    from dataclasses import replace
+
+    from hil_sim.runtime.launch import largest_arm
+    from hil_sim.scenario import load_scenario
+    from host.nodes.commander import HostCommander
+
+    cfg, _ = load_scenario(Path(__file__).parent.parent / "scenarios" / "hotplug_5_formation.toml")
+    largest = largest_arm(cfg)
+    add = next(ev for ev in cfg.events if ev.kind == "add_module")
+    assert largest.modules == 6 and largest.events == []
+    assert np.array_equal(largest.p_ref, add.p_ref) and len(add.p_ref) == 6
+    HostCommander(largest.modules).set_references(np.asarray(largest.p_ref))
+    steady = replace(cfg, events=[])
+    assert largest_arm(steady).modules == 5 and largest_arm(steady).p_ref is cfg.p_ref

@@ -174,6 +174,18 @@ def node_options(cfg: LoopConfig, opts: LaunchOptions, index: int, modules: int 
                        seed=cfg.seed, trigger=opts.trigger, firmware=cfg.firmware)
 
 
+def largest_arm(cfg: LoopConfig) -> LoopConfig:
+    """``cfg``'s arm at its most modules, without events: the start's, or the one the first
+    event that takes the arm there leaves (with that event's formation references)."""
+    counts = module_counts(cfg)
+    most = max(counts)
+    p_ref = cfg.p_ref
+    if counts[0] != most:
+        p_ref = next(ev.p_ref for ev, n in zip(cfg.events, counts[1:], strict=True)
+                     if n == most)
+    return replace(cfg, modules=most, events=[], p_ref=p_ref)
+
+
 def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
     """The plant's run options in a launch of ``cfg`` with ``opts``."""
     return PlantOptions(modules=cfg.modules, plant_dt_ms=opts.plant_dt_ms,
@@ -185,9 +197,9 @@ def plant_options(cfg: LoopConfig, opts: LaunchOptions) -> PlantOptions:
 def calibrate_launch(cfg: LoopConfig, opts: LaunchOptions) -> Calibration:
     """The calibration (hil_sim/runtime/calibrate.py) of a launch of ``cfg`` with ``opts``:
     its parts, rates, interface and process layout, on this machine now; an arm that grows is
-    calibrated at its largest."""
+    calibrated at its largest (largest_arm)."""
     cfg.check()
-    cfg = replace(cfg, modules=most_modules(cfg), events=[])
+    cfg = largest_arm(cfg)
     return calibrate(cfg, [node_options(cfg, opts, i) for i in range(1, cfg.modules + 1)],
                      plant_options(cfg, opts), interface=opts.interface,
                      io_channel=opts.io_channel, options=opts.bus_options,
