@@ -32,7 +32,7 @@ from fake_clock import FakeClock
 from firmware import frames
 from firmware.codec import FrameCodec
 from hil_sim.runtime.deadline import DeadlineLoop, Periodic, reached
-from hil_sim.runtime.launch import MIN_REACHED_FRACTION
+from hil_sim.runtime.launch import MIN_REACHED_FRACTION, timing_report
 
 ROOT = Path(__file__).resolve().parents[1]
 MS = 1_000_000
@@ -66,6 +66,31 @@ def test_reached_counts_skipped_periods_and_an_early_stop_in_the_window_only() -
     assert reached(s, -1.0, 0.04)["expected_s"] == 0.04  # from its first start, at 0
     never = Periodic("status", 100 * MS, work).stats.summary()
     assert reached(never, 0.0, 0.1) == {"expected_s": 0.1, "reached_s": 0.0, "skipped": 0}
+
+
+def _loop_summary(until_ms: int) -> dict:
+    """A 1 ms loop's summary after it ran from 0 to ``until_ms`` on a fake clock."""
+    clock = FakeClock()
+    task = Periodic("dynamic", MS, lambda now: None)
+    DeadlineLoop([task], clock.wait, clock).run(threading.Event(), until_ns=until_ms * MS)
+    return task.stats.summary()
+
+
+def test_a_module_taken_off_the_arm_is_judged_up_to_its_removal() -> None:
+    """A module removed at 100 ms of a 200 ms run served all it ran for: with its stop the run
+    held; judged over the whole window it would have 'fallen behind' at half of it."""
+    def stats() -> dict:
+        return {"PLANT": {"loops": {"plant": _loop_summary(200)}},
+                "MODULE_06": {"loops": {"dynamic": _loop_summary(100)}}}
+
+    def report(**extra) -> dict:
+        return timing_report(stats(), 0.0, 0.2, {}, 0.2, scale=1.0, margin=2.0, busy=1.0,
+                             **extra)
+
+    held = report(stops={"MODULE_06": 0.1})
+    assert not held["fell_behind"], held["behind"]
+    assert held["parts"]["MODULE_06"]["expected_s"] == 0.1
+    assert report()["behind"] == ["MODULE_06 reached 0.10 of 0.20 arm s (dynamic loop)"]
 
 
 def _softarm(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:

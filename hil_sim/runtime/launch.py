@@ -500,10 +500,17 @@ class Launch:
         window = min(max(self.t_end - self.t0, 0.0), self.cfg.duration_s)
         starts = {name: self.t0 + t for t, event in self.events
                   for what, _, name in [event.partition(" ")] if what == "restart"}
+        stops: dict[str, float] = {}  # a module taken off (and not added again) ran until then
+        for t, event in self.events:
+            what, _, name = event.partition(" ")
+            if what == "remove":
+                stops[name] = self.t0 + t
+            elif what == "add":
+                stops.pop(name, None)
         executor = self.executor_stats()
         return timing_report(loop_stats, self.t0, window, starts, self.wall_end - self.wall_t0,
                              scale=self.timebase.scale, margin=self.opts.margin,
-                             busy=executor["busy"] if executor else 1.0)
+                             busy=executor["busy"] if executor else 1.0, stops=stops)
 
     def _send_host(self, host: HostCommander, port: SafeTxPort) -> None:
         for frame in host.frames():
@@ -782,9 +789,10 @@ def suggest_scale(scale: float, margin: float, busy: float, share: float) -> flo
 
 def timing_report(loop_stats: dict[str, dict], t0: float, window: float,
                   starts: dict[str, float], wall_s: float, *, scale: float, margin: float,
-                  busy: float) -> dict[str, Any]:
+                  busy: float, stops: dict[str, float] | None = None) -> dict[str, Any]:
     """What a run really did in its window [t0, t0 + window] of arm time [s] (a part in
-    ``starts``, restarted, from that arm time on; ``wall_s``: the window's wall-clock length):
+    ``starts``, restarted, from that arm time on; one in ``stops``, taken off the arm, up to
+    that arm time; ``wall_s``: the window's wall-clock length):
 
     - ``parts``: per part, of its loop that reached the least (``loop``; a node's sensor
       runs have no deadlines and are left out), ``expected_s`` (the window, from the part's
@@ -801,10 +809,11 @@ def timing_report(loop_stats: dict[str, dict], t0: float, window: float,
     """
     parts: dict[str, dict[str, Any]] = {}
     end = t0 + window
+    stops = stops or {}
     for name, stats in loop_stats.items():
         loops = {k: v for k, v in stats["loops"].items() if k != "sensor"}
         for v in loops.values():
-            r = reached(v, starts.get(name, t0), end)
+            r = reached(v, starts.get(name, t0), min(end, stops.get(name, end)))
             v.pop("skips_ms")
             v.update(run_expected_s=r["expected_s"], run_reached_s=r["reached_s"],
                      run_skipped=r["skipped"])
