@@ -117,6 +117,19 @@ def draw_shape(n: int, strategy: str, rng: np.random.Generator) -> F64:
     return family_shape(np.array([bend / (n * s), phi, s]), n, strategy)
 
 
+def held_within(plant: Plant, cc: F64, margin_pa: float) -> F64 | None:
+    """The pressures (N, 3) [Pa] with which ``plant`` holds the shape ``cc`` (N, 3), if it
+    has that static equilibrium with every pressure within [P_MIN + margin_pa,
+    P_MAX - margin_pa]; else None."""
+    try:
+        pressures, _ = holding_pressures(plant, cc)
+    except DivergenceError:
+        return None
+    if pressures.min() < P_MIN_PA + margin_pa or pressures.max() > P_MAX_PA - margin_pa:
+        return None
+    return pressures
+
+
 def feasible_targets(n: int, strategy: str, count: int, seed: int,
                      config: PlantConfig | None = None, margin_pa: float = MARGIN_PA,
                      max_draws: int = 1000) -> tuple[list[FeasibleTarget], int]:
@@ -136,12 +149,8 @@ def feasible_targets(n: int, strategy: str, count: int, seed: int,
         if len(kept) == count:
             return kept, dropped
         cc = draw_shape(n, strategy, rng)
-        try:
-            pressures, _ = holding_pressures(plant, cc)
-        except DivergenceError:
-            dropped += 1
-            continue
-        if pressures.min() < P_MIN_PA + margin_pa or pressures.max() > P_MAX_PA - margin_pa:
+        pressures = held_within(plant, cc, margin_pa)
+        if pressures is None:
             dropped += 1
             continue
         kept.append(FeasibleTarget(strategy, cc, tip_position(cc), position(cc), pressures))
@@ -209,12 +218,8 @@ def feasible_formations(target: ArrayLike, n: int, count: int, seed: int,
             dropped += 1
             continue
         cc = convention_from_flange(q)
-        try:
-            pressures, _ = holding_pressures(plant, cc)
-        except DivergenceError:
-            dropped += 1
-            continue
-        if pressures.min() < P_MIN_PA + margin_pa or pressures.max() > P_MAX_PA - margin_pa:
+        pressures = held_within(plant, cc, margin_pa)
+        if pressures is None:
             dropped += 1
             continue
         kept.append(FeasibleFormation(tgt.copy(), q, cc, position(q), pressures))
