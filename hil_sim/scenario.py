@@ -4,15 +4,15 @@ A scenario file has a [run] table (any LoopConfig field: modules, strategy, grap
 target, duration_s, seed, bitrate, loss, latency_ms, jitter_ms, gravity, periods, firmware =
 "python" or "c", dynamic_law = "eq14" or "gravity" ...), an optional [formation] table
 (p_ref = [[x, y, z], ...] per module, or seed = K to draw a feasible reference shape for the
-target), optional [agent] and [dynamic] tables (firmware gains, passed to
-firmware.agent.AgentConfig / firmware.dynamic_control.DynamicConfig), and [[faults]]
-entries (hil_sim.faults vocabulary, e.g. {type = "NodeDropout", node = "MODULE_02",
-start_s = 5.0, end_s = 6.0}), and [[events]] entries, the arm's topology events in time
-order (hil_sim.closed_loop.TopologyEvent; Python firmware): {type = "add_module",
-t_s = 20.0}, {type = "remove_module", t_s = 40.0}, {type = "replace_module", t_s = 30.0,
-module = 2, swap_s = 0.5}; a Formation's add or remove also gives the references of the arm
-after it, p_ref = [[x, y, z], ...] or seed = K (drawn feasible for the target, as
-[formation] seed).
+target; with held = true one the hanging plant holds within the chamber limits), optional
+[agent] and [dynamic] tables (firmware gains, passed to firmware.agent.AgentConfig /
+firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
+e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}), and [[events]]
+entries, the arm's topology events in time order (hil_sim.closed_loop.TopologyEvent; Python
+firmware): {type = "add_module", t_s = 20.0}, {type = "remove_module", t_s = 40.0},
+{type = "replace_module", t_s = 30.0, module = 2, swap_s = 0.5}; a Formation's add or remove
+also gives the references of the arm after it, p_ref = [[x, y, z], ...] or seed = K (drawn
+feasible for the target, as [formation] seed, and held).
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ from hil_sim.run_schema import MAX_SEED, check_faults, check_reachable, check_ru
 _RUN_FIELDS = {f.name for f in dataclasses.fields(LoopConfig)} - {
     "p_ref", "faults", "agent", "dynamic", "sensors", "events"}
 _TABLES = {"run", "formation", "agent", "dynamic", "faults", "events", "description"}
-_EVENT_FIELDS = {"type", "t_s", "module", "swap_s", "p_ref", "seed"}
+_EVENT_FIELDS = {"type", "t_s", "module", "swap_s", "p_ref", "seed", "held"}
+#: a [formation] table's (or a Formation event's) reference fields
+_REFERENCE_FIELDS = ("p_ref", "seed", "held")
 
 
 def load_scenario(path: str | Path) -> tuple[LoopConfig, dict[str, Any]]:
@@ -141,12 +143,12 @@ def _events(entries: Any, cfg: LoopConfig, name: str,
         p_ref = None
         if cfg.strategy == "formation" and kind != "replace_module" and 1 <= n:
             after = dataclasses.replace(cfg, modules=n, events=[])
-            p_ref = _formation_reference({key: entry[key] for key in ("p_ref", "seed")
+            p_ref = _formation_reference({key: entry[key] for key in _REFERENCE_FIELDS
                                           if key in entry}, after, f"{name}:events[{k}]",
                                          dict(source, modules=f"{at} ({n} modules)"))
-        elif "p_ref" in entry or "seed" in entry:
-            raise ValueError(f"{at}: p_ref and seed belong to a Formation's add_module or "
-                             "remove_module")
+        elif any(key in entry for key in _REFERENCE_FIELDS):
+            raise ValueError(f"{at}: p_ref, seed and held belong to a Formation's add_module "
+                             "or remove_module")
         out.append(TopologyEvent(kind=kind, t_s=entry["t_s"], module=entry.get("module"),
                                  swap_s=entry.get("swap_s", 0.5), p_ref=p_ref))
     return out
@@ -168,15 +170,26 @@ def vector3(value: Any, field: str) -> tuple[float, float, float]:
 
 def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str,
                          source: dict[str, str]) -> np.ndarray:
-    """The formation's reference local tips (N, 3) [m]: given (formation.p_ref) or drawn
-    feasible for the target (formation.seed)."""
+    """The formation's reference local tips (N, 3) [m]: given (formation.p_ref), or drawn for
+    the target (formation.seed): within the laws' limits (host.reference.shapes
+    .formation_for_target), or with held = true a shape the hanging plant holds 0.5 MPa inside
+    the chamber limits (host.plant.feasibility.feasible_formations)."""
     from host.reference.laws import default_config
     from host.reference.shapes import formation_for_target
 
-    unknown = set(table) - {"p_ref", "seed"}
+    unknown = set(table) - set(_REFERENCE_FIELDS)
     if unknown:
         raise ValueError(f"{name}:formation: unknown field(s) {sorted(unknown)}; expected p_ref "
-                         "or seed")
+                         "or seed (and held)")
+    held = table.get("held", False)
+    if not isinstance(held, bool):
+        raise ValueError(f"{name}:formation.held: must be true or false, got {held!r}")
+    if held and "p_ref" in table:
+        raise ValueError(f"{name}:formation.held: draws the references; p_ref gives them "
+                         "(one or the other)")
+    if held and cfg.gravity != "hanging":
+        raise ValueError(f"{name}:formation.held: the references are checked on the hanging "
+                         f"plant; this run's gravity is {cfg.gravity!r}")
     if "p_ref" in table:
         try:
             p = np.asarray(table["p_ref"], dtype=float)
@@ -196,6 +209,10 @@ def _formation_reference(table: dict[str, Any], cfg: LoopConfig, name: str,
         raise ValueError(f"{name}:formation.seed: must be an integer in 0..{MAX_SEED}, "
                          f"got {seed!r}")
     try:
+        if held:
+            from host.plant.feasibility import feasible_formations
+            drawn, _ = feasible_formations(cfg.target, cfg.modules, 1, seed)
+            return drawn[0].p_ref
         return formation_for_target(np.asarray(cfg.target), cfg.modules,
                                     np.random.default_rng(seed)).p_ref
     except ValueError:

@@ -85,6 +85,14 @@ SCENARIOS = [
      "{f}:formation.p_ref[0]: (0.0, 0.0, 0.3) m is further than a module reaches"),
     ('[run]\nstrategy = "formation"\n[formation]\np_reff = 1\n',
      "{f}:formation: unknown field(s) ['p_reff']"),
+    ('[run]\nstrategy = "formation"\n[formation]\nheld = "yes"\n',
+     "{f}:formation.held: must be true or false, got 'yes'"),
+    ('[run]\nstrategy = "formation"\n[formation]\nheld = true\n'
+     'p_ref = [[0, 0, 0.2], [0, 0, 0.2], [0, 0, 0.2]]\n',
+     "{f}:formation.held: draws the references; p_ref gives them"),
+    ('[run]\nstrategy = "formation"\ngravity = "upright"\n[formation]\nheld = true\n',
+     "{f}:formation.held: the references are checked on the hanging plant; this run's gravity "
+     "is 'upright'"),
     ('[run]\n[[faults]]\ntype = "babbler"\ncan_id = 100\nrate_hz = 10.0\n',
      "{f}:faults[0].channel: a Babbler needs the arbitrated arm bus"),
     ('[run]\n[[faults]]\ntype = "babbler"\ncan_id = 100\nrate_hz = 10.0\nchannel = "arm"\n'

@@ -59,7 +59,7 @@ BASE = {"run": {"modules": 5, "strategy": "consensus", "target": [0.011, -0.370,
     ({"firmware": "c"}, [{"type": "add_module", "t_s": 5.0}],
      "t.toml:firmware: topology events need the Python firmware"),
     ({}, [{"type": "add_module", "t_s": 5.0, "seed": 3}],
-     "t.toml:events[0]: p_ref and seed belong to a Formation's"),
+     "t.toml:events[0]: p_ref, seed and held belong to a Formation's"),
 ])
 def test_bad_events_name_the_field(run: dict, events: list, message: str):
     tables = {"run": {**BASE["run"], **run}, "events": events}
@@ -117,3 +117,19 @@ def test_a_topology_change_of_a_formation_needs_its_references():
     with pytest.raises(ValueError, match=r"p_ref: expected \(6, 3\) finite values"):
         host.set_modules(6, np.zeros((5, 3)))
     assert host.modules == 5 and host.topology_version == 0  # nothing announced
+
+
+def test_held_references_are_the_pressure_checked_draws_of_their_seed():
+    """[formation] and a Formation event's seed with held = true draw references the hanging
+    plant holds (host.plant.feasibility.feasible_formations), the same as the generator's."""
+    from host.plant.feasibility import feasible_formations
+
+    target = [0.011, -0.370, 1.008]
+    cfg = config_from_tables({"run": {"modules": 5, "strategy": "formation", "target": target,
+                                      "duration_s": 30.0},
+                              "formation": {"seed": 3, "held": True},
+                              "events": [{"type": "add_module", "t_s": 10.0, "seed": 4,
+                                          "held": True}]}, "held.toml")
+    np.testing.assert_array_equal(cfg.p_ref, feasible_formations(target, 5, 1, 3)[0][0].p_ref)
+    np.testing.assert_array_equal(cfg.events[0].p_ref,
+                                  feasible_formations(target, 6, 1, 4)[0][0].p_ref)
