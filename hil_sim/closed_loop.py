@@ -275,6 +275,22 @@ class LoopResult:
         settled = settle_time(self.t, self.tip_error, tol)
         return 0.0 if settled == 0.0 else settled - self.start_time_s
 
+    def settles_after_events(self, tol: float = 1e-3) -> list[float]:
+        """Per topology event, the seconds after it from which the error stays below tol [m]
+        until the next event (or the end): 0.0 if it never rose to tol, inf if it is not
+        back below it by then (or no record falls between the two)."""
+        times = [ev[0] for ev in self.events]
+        settles: list[float] = []
+        for t0, t1 in zip(times, [*times[1:], math.inf][:len(times)], strict=True):
+            sel = (self.t > t0) & (self.t < t1)
+            t, err = self.t[sel], self.tip_error[sel]
+            above = np.nonzero(err >= tol)[0]
+            if len(err) == 0 or (len(above) and above[-1] == len(err) - 1):
+                settles.append(math.inf)
+            else:
+                settles.append(0.0 if len(above) == 0 else float(t[above[-1] + 1] - t0))
+        return settles
+
     @property
     def realtime_factor(self) -> float:
         """Simulated seconds per wall second."""

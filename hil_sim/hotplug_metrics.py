@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import can
-import numpy as np
 
 from firmware import frames
 from firmware.codec import FrameCodec
@@ -38,19 +37,6 @@ class BootCounts:
             self.seen.setdefault(entry[0], set()).add(self.raw[8])
 
 
-def settle_after(result: LoopResult, t0: float, t1: float) -> float:
-    """Seconds after t0 [s] from which the tip error stays below TOL_M until t1 [s] (inf if
-    never)."""
-    sel = (result.t > t0) & (result.t < t1)
-    t, err = result.t[sel], result.tip_error[sel]
-    above = np.nonzero(err >= TOL_M)[0]
-    if len(above) == 0:
-        return 0.0
-    if above[-1] == len(err) - 1:
-        return float("inf")
-    return float(t[above[-1] + 1] - t0)
-
-
 @dataclass(frozen=True)
 class HotplugRun:
     """One run's result, the seconds to below 1 mm after each event, and the boot counts
@@ -73,7 +59,4 @@ def run_hotplug(cfg: LoopConfig) -> HotplugRun:
     """Run ``cfg`` (with its events) and measure it."""
     boots = BootCounts()
     result = ClosedLoop(cfg, tap=boots).run()
-    times = [ev[0] for ev in result.events]
-    ends = [*times[1:], cfg.duration_s + 1.0]
-    settles = [settle_after(result, t0, t1) for t0, t1 in zip(times, ends, strict=True)]
-    return HotplugRun(result, settles, boots.seen)
+    return HotplugRun(result, result.settles_after_events(TOL_M), boots.seen)

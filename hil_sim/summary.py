@@ -73,8 +73,14 @@ def summarize(result: LoopResult) -> dict[str, Any]:
         "max_pressure_kpa": float(np.nanmax(result.pressures_kpa)),
         "min_pressure_kpa": float(np.nanmin(result.pressures_kpa)),
         "final_modules": n_end,
-        "events": [{"t_s": t, "type": kind, "modules": n} for t, kind, n in result.events],
-        "event_pressure_step_kpa": list(result.event_pressure_step_kpa),
+        "events": [{"t_s": t, "type": kind, "modules": n,
+                    "back_below_1mm_s": _finite_or_none(back)}
+                   for (t, kind, n), back in zip(result.events, result.settles_after_events(),
+                                                 strict=True)],
+        # one per event where the run measured them (the wall-clock launch does not)
+        "event_pressure_step_kpa": (list(result.event_pressure_step_kpa)
+                                    if len(result.event_pressure_step_kpa) == len(result.events)
+                                    else None),
         "bus_load": result.arm_stats["load"],
         "bus_frames": result.arm_stats["frames"],
         "bus_error_frames": result.arm_stats["error_frames"],
@@ -109,8 +115,14 @@ def table(summary: dict[str, Any]) -> str:
         f"  arm bus load        {summary['bus_load'] * 100:10.2f} %  "
         f"({summary['bus_frames']} frames)",
         f"  realtime factor     {summary['realtime_factor']:10.2f} x",
-        "  final q_i = [k 1/m, phi rad, s m]:",
     ]
+    steps = summary["event_pressure_step_kpa"]
+    for k, ev in enumerate(summary["events"]):
+        back = ev["back_below_1mm_s"]
+        step = "" if steps is None else f", largest pressure step {steps[k]:.1f} kPa"
+        lines.append(f"  {ev['type']} at {ev['t_s']:.2f} s ({ev['modules']} modules): back below "
+                     f"1 mm {'never' if back is None else f'after {back:.2f} s'}{step}")
+    lines.append("  final q_i = [k 1/m, phi rad, s m]:")
     for i, q in enumerate(summary["final_q"], start=1):
         lines.append(f"    module {i:2d}: [{q[0]: .4f}, {q[1]: .4f}, {q[2]: .4f}]")
     lines.append("  node      sent   lost  rejected  accepted")

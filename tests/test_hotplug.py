@@ -16,6 +16,7 @@ import pytest
 from firmware.params import MODULE_LENGTH_M
 from hil_sim.hotplug_metrics import SETTLE_S, STEP_KPA, run_hotplug
 from hil_sim.scenario import config_from_tables, load_scenario
+from hil_sim.summary import summarize, table
 from host.nodes.commander import CONFIRM_FRAMES, REF_RAMP_STEPS, HostCommander
 
 SCENARIOS = pathlib.Path(__file__).resolve().parents[1] / "scenarios"
@@ -40,6 +41,10 @@ def test_hotplug_scenarios_reconverge_without_restarts_or_pressure_steps(name: s
     assert all(counts == {1} for counts in run.boots.values()), run.boots
     assert list(result.modules[[0, -1]]) == [cfg.modules, result.events[-1][2]]
     assert run.meets_bounds
+    summary = summarize(result)  # what summary.json and the printed table say of each event
+    assert [e["back_below_1mm_s"] for e in summary["events"]] == run.settles_s
+    assert summary["event_pressure_step_kpa"] == result.event_pressure_step_kpa
+    assert table(summary).count("back below 1 mm after") == len(cfg.events)
 
 
 BASE = {"run": {"modules": 5, "strategy": "consensus", "target": [0.011, -0.370, 1.008],

@@ -202,6 +202,7 @@ def test_a_module_process_added_at_run_time_joins_and_the_arm_reaches_its_target
     assert runtime["processes"] and runtime["interface"] == "udp_multicast"
     assert [e[1] for e in runtime["events"]] == ["add MODULE_04", "announce 4 modules"]
     assert [(e["type"], e["modules"]) for e in summary["events"]] == [("add_module", 4)]
+    assert summary["event_pressure_step_kpa"] is None  # not recorded per dynamic period here
     assert summary["final_modules"] == 4
     assert_kept_its_rates(summary)
     plant = json.loads((out / "plant.json").read_text())
