@@ -149,33 +149,42 @@ static FIX_INLINE uint64_t div_step(uint64_t num, uint32_t den)
     return num;
 }
 
+/* the quotient bits num / den still has to find (32, 16 or fewer: multiples of 4), its
+ * leading zero bits skipped 16, 8, 4 at a time by shifting num up (rem < den / 2^k: rem 2^k
+ * plus the next k bits stays below den); for num / den < 2^32 */
+static FIX_INLINE int quotient_steps(uint64_t *num, uint32_t den)
+{
+    int steps = 32;
+    if ((uint32_t)(*num >> 32) < (den >> 16)) {
+        *num <<= 16;
+        steps = 16;
+    }
+    if ((uint32_t)(*num >> 32) < (den >> 8)) {
+        *num <<= 8;
+        steps -= 8;
+    }
+    if ((uint32_t)(*num >> 32) < (den >> 4)) {
+        *num <<= 4;
+        steps -= 4;
+    }
+    return steps;
+}
+
 /* floor(num / den) for 0 < den <= 2^31, saturated to 2^32 - 1 (every caller saturates the
  * quotient to int32): the 32-bit division below 2^32, else one quotient bit per step on
  * 32-bit words (ARMv6-M has no divide; libgcc's __udivmoddi4 is a 64-bit loop), the leading
- * zero bits of the quotient skipped 16, 8, 4 at a time (rem < den / 2^k: rem 2^k plus the next
- * k bits stays below den) */
+ * zero bits of the quotient skipped (quotient_steps) */
 static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
 {
     uint32_t hi = (uint32_t)(num >> 32);
-    int steps = 32;
+    int steps;
     if (hi >= den) {
         return UINT32_MAX; /* num / den >= 2^32 */
     }
     if (hi == 0u) {
         return (uint32_t)num / den;
     }
-    if (hi < (den >> 16)) {
-        num <<= 16;
-        steps = 16;
-    }
-    if ((uint32_t)(num >> 32) < (den >> 8)) {
-        num <<= 8;
-        steps -= 8;
-    }
-    if ((uint32_t)(num >> 32) < (den >> 4)) {
-        num <<= 4;
-        steps -= 4;
-    }
+    steps = quotient_steps(&num, den);
     for (; steps > 0; steps -= 4) {
         num = div_step(num, den);
         num = div_step(num, den);
@@ -190,7 +199,7 @@ static FIX_INLINE uint32_t div_u64_u32_body(uint64_t num, uint32_t den)
 uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body(num, den); }
 
 /* floor(num / den) for 2^31 < den < 2^32 (any 0 < den < 2^32), saturated to 2^32 - 1: the
- * quotient's leading zero bits skipped 16, 8, 4 at a time (as div_u64_u32_body), then
+ * quotient's leading zero bits skipped (quotient_steps), then
  * shift-and-subtract steps that keep the bit shifted out of the top word (2 rem + 1 may reach
  * 2^33 here; with that bit the remainder is >= 2^32 > den, and the subtraction's result,
  * < den, is right modulo 2^64). ARMv6-M's division by a divisor above 2^31 (div_wide_q),
@@ -198,23 +207,11 @@ uint32_t div_u64_u32_steps(uint64_t num, uint32_t den) { return div_u64_u32_body
  * every target (the host tests it) */
 uint32_t div_u64_u32_long(uint64_t num, uint32_t den)
 {
-    uint32_t hi = (uint32_t)(num >> 32);
-    int steps = 32;
-    if (hi >= den) {
+    int steps;
+    if ((uint32_t)(num >> 32) >= den) {
         return UINT32_MAX; /* num / den >= 2^32 */
     }
-    if (hi < (den >> 16)) { /* the quotient's leading zero bits, as div_u64_u32_body */
-        num <<= 16;
-        steps = 16;
-    }
-    if ((uint32_t)(num >> 32) < (den >> 8)) {
-        num <<= 8;
-        steps -= 8;
-    }
-    if ((uint32_t)(num >> 32) < (den >> 4)) {
-        num <<= 4;
-        steps -= 4;
-    }
+    steps = quotient_steps(&num, den);
     for (; steps > 0; steps--) {
         uint32_t carry = (uint32_t)(num >> 63);
         num <<= 1;
