@@ -402,7 +402,7 @@ class SimBus:
         if (classic is not None and not (msg.is_fd or msg.is_remote_frame or msg.bitrate_switch)
                 and len(msg.data) <= 8
                 and 0 <= msg.arbitration_id < (1 << (29 if msg.is_extended_id else 11))):
-            total = classic(msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+            total = classic(msg.arbitration_id, msg.is_extended_id, key[6])  # the data bytes
             dur = (total * NS_PER_S + br // 2) // br
         else:
             length = bitlen.message_length(msg)
