@@ -686,18 +686,11 @@ struct dynamic_config { int32_t inv_length_q24; int32_t length_q24; int32_t ei_q
 struct dynamic_state { int32_t integral_q30[3]; int32_t deriv_q24[3]; int32_t prev_u_q24[3];
     int32_t primed; int32_t pressure_kpa_q16[3]; int32_t load_q12[3];
     int32_t saturated_steps; };
-int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st,
-                         int chamber, int64_t dp_q16);
 int64_t t_mul_shr(int64_t a, int64_t b, int n);
 int32_t t_div_q24_diff(int32_t x, int32_t y, int32_t b);
 """
 
 HELPERS = """
-int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st,
-                         int chamber, int64_t dp_q16)
-{
-    return write_pressure(cfg, st, chamber, dp_q16);
-}
 int64_t t_mul_shr(int64_t a, int64_t b, int n) { return mul_shr(a, b, n); }
 int32_t t_div_q24_diff(int32_t x, int32_t y, int32_t b) { return div_q24_diff(x, y, b); }
 """
@@ -708,14 +701,40 @@ def helpers(core, tmp_path_factory):
     """dynamic_control.c's static helpers, callable (lib, ffi)."""
     lib, ffi = build_white_box(
         tmp_path_factory, "_softarm_dynamic_helpers", HELPER_CDEF, ("dynamic_control.c",), HELPERS,
-        ("fixmath.c", "wide.c"))
+        ("fixmath.c", "wide.c", "gravity_control.c"))
     return lib, ffi
 
 
-def test_write_pressure_is_the_python_at_and_beyond_the_limits(helpers):
+#: dyn_step's pressures are gravity_control.c's chamber_pressures (the Python's dyn_step
+#: calls the shared _chamber_pressures), so its static write_pressure is the one checked,
+#: on a dynamic_config's limits and a dynamic_state's pressure
+PRESSURE_CDEF = HELPER_CDEF.split("int64_t t_mul_shr")[0] + """
+int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st,
+                         int chamber, int64_t dp_q16);
+"""
+
+PRESSURE_HELPER = """
+int32_t t_write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st,
+                         int chamber, int64_t dp_q16)
+{
+    return write_pressure(&st->pressure_kpa_q16[chamber], cfg->p_min_q16, cfg->p_max_q16,
+                          cfg->p_bias_q16, dp_q16);
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def pressure_helper(core, tmp_path_factory):
+    """gravity_control.c's static write_pressure (the one dyn_step uses), callable (lib, ffi)."""
+    return build_white_box(
+        tmp_path_factory, "_softarm_pressure_helper", PRESSURE_CDEF,
+        ("dynamic_control.h", "gravity_control.c"), PRESSURE_HELPER, ("fixmath.c", "wide.c"))
+
+
+def test_write_pressure_is_the_python_at_and_beyond_the_limits(pressure_helper):
     """_write_pressure: p exactly at p_max and p_min is kept, one LSB beyond clamps (return
     1), and any dp of the step's range (|dp| < 2^52) on any config."""
-    lib, ffi = helpers
+    lib, ffi = pressure_helper
     r = random.Random(11)
     cases = []
     for cfg in (DynamicConfig(modules=3, index=1), *config_pool()[:20]):

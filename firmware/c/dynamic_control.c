@@ -3,9 +3,9 @@
 #include "dynamic_control.h"
 
 #include "fixmath.h"
+#include "gravity_control.h"
 #include "wide.h"
 
-#define R12 INT64_C(2048)
 #define R18 INT64_C(131072)
 #define R24 INT64_C(8388608)
 #define R26 INT64_C(33554432)
@@ -67,23 +67,6 @@ void dynamic_state_reset(struct dynamic_state *st)
     st->primed = 0;
 }
 
-/* Store bias + dp clamped to the limits; 1 if it had to clamp (the Python's _write_pressure).
- * |dp| < 2^52 (three Q16 terms of < 2^50). */
-static int32_t write_pressure(const struct dynamic_config *cfg, struct dynamic_state *st, int chamber, int64_t dp_q16)
-{
-    int64_t p = (int64_t)cfg->p_bias_q16 + dp_q16;
-    if (p > cfg->p_max_q16) {
-        st->pressure_kpa_q16[chamber] = cfg->p_max_q16;
-        return 1;
-    }
-    if (p < cfg->p_min_q16) {
-        st->pressure_kpa_q16[chamber] = cfg->p_min_q16;
-        return 1;
-    }
-    st->pressure_kpa_q16[chamber] = (int32_t)p; /* p_min <= p <= p_max */
-    return 0;
-}
-
 /* dyn_step's sections, one leaf frame each (their int64 values are many and the M0+ spills
  * them; one frame holding them all sat under every call of the step) */
 
@@ -138,19 +121,6 @@ static DYN_NOINLINE void pid_loads(const struct dynamic_config *cfg, struct dyna
     }
 }
 
-/* Chamber pressures dp = A^-1 [M_x, M_y, F] (kPa Q16), then absolute and clamped; 1 if any
- * chamber saturated. */
-static DYN_NOINLINE int32_t chamber_pressures(const struct dynamic_config *cfg, struct dynamic_state *st)
-{
-    int64_t common = (mul_i32(cfg->a_inv_f_q16, st->load_q12[2]) + R12) >> 12;
-    int64_t bend_y = (mul_i32(cfg->a_inv_my23_q16, st->load_q12[1]) + R12) >> 12;
-    int64_t bend_x = (mul_i32(cfg->a_inv_mx_q16, st->load_q12[0]) + R12) >> 12;
-    int32_t saturated = write_pressure(cfg, st, 0, common + ((mul_i32(cfg->a_inv_my1_q16, st->load_q12[1]) + R12) >> 12));
-    saturated |= write_pressure(cfg, st, 1, common + bend_y + bend_x);
-    saturated |= write_pressure(cfg, st, 2, common + bend_y - bend_x);
-    return saturated;
-}
-
 /* Integral of the error (Q30 strain s), clamped to +-integral_limit (|err dt| < 2^63 - 2^31;
  * -limit in int64: the Python's 2^31 for limit = INT32_MIN saturates to INT32_MAX). */
 static DYN_NOINLINE void integrate_error(const struct dynamic_config *cfg, struct dynamic_state *st, const int32_t u_ref_q24[3], const int32_t u_meas_q24[3])
@@ -177,7 +147,7 @@ void dyn_step(const struct dynamic_config *cfg, struct dynamic_state *st, const 
     filter_derivative(cfg, st, u_meas_q24);
     feed_forward(cfg, u_ref_q24, g_base_q24, load);
     pid_loads(cfg, st, u_ref_q24, u_meas_q24, load);
-    saturated = chamber_pressures(cfg, st);
+    saturated = chamber_pressures(st->load_q12, st->pressure_kpa_q16, cfg->p_min_q16, cfg->p_max_q16, cfg->p_bias_q16, cfg->a_inv_f_q16, cfg->a_inv_my1_q16, cfg->a_inv_my23_q16, cfg->a_inv_mx_q16);
     if (saturated != 0 && st->saturated_steps < INT32_MAX) {
         st->saturated_steps++; /* the Python's count passes int32 after 2^31 steps */
     }
