@@ -28,10 +28,13 @@ PORT_DIR: Path = Path(__file__).resolve().parent / "c"
 CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-c"
 MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
-CFLAGS: tuple[str, ...] = ("-std=c99", "-O2")
+#: (SOFTARM_GRAVITY_LAW=1: the gravity-compensated law and the flange family model are built
+#: in, firmware/c/agent.h; a product build may leave them out)
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-DSOFTARM_GRAVITY_LAW=1")
 #: SOFTARM_C_SANITIZE=1 builds the extension under AddressSanitizer and UBSan instead (its own
 #: cache entry; the process must preload the ASan runtime: tests/test_c_node.py does)
-SANITIZE_FLAGS: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+SANITIZE_FLAGS: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-DSOFTARM_GRAVITY_LAW=1",
+                                   "-fsanitize=address,undefined",
                                    "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 
 
@@ -48,6 +51,9 @@ _TYPEDEF = re.compile(r"^typedef struct \w+ \w+;$", re.MULTILINE)
 _INCLUDE = re.compile(r'^#include "([^"]+)"', re.MULTILINE)
 _COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
 _ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
+#: a build option's lines inside a struct (``#if SOFTARM_GRAVITY_LAW`` .. ``#endif``): this
+#: binding builds the option in (CFLAGS), so its cdef keeps the members and drops the lines
+_OPTION_LINE = re.compile(r"^#(?:if SOFTARM_GRAVITY_LAW|endif)\b.*\n", re.MULTILINE)
 
 
 #: field kinds that are wiring, not values: a pointer to a const table or codec, a port's
@@ -94,7 +100,8 @@ def declarations() -> str:
     for h in headers():
         text = _COMMENT.sub("", h.read_text())
         out += [f"#define {m.group(1)} ..." for m in _CONSTANT.finditer(text)]
-        out += [_ARRAY_LENGTH.sub("[...]", m.group(0)) for m in _STRUCT.finditer(text)]
+        out += [_ARRAY_LENGTH.sub("[...]", _OPTION_LINE.sub("", m.group(0)))
+                for m in _STRUCT.finditer(text)]
         out += [m.group(0) for m in _TYPEDEF.finditer(text)]
         out += [_ARRAY_LENGTH.sub("[]", m.group(0)) for m in _PROTOTYPE.finditer(text)]
     return "\n".join(out)

@@ -725,10 +725,11 @@ def test_every_public_function_of_the_agent_is_covered(core):
 
 
 def test_the_structs_hold_the_python_fields(twin: Twin):
-    """struct agent_config has AgentConfig's fields, struct agent_state AgentState's but the
-    two scratch objects, in the Python's order, then the C-only scratch union (the family
-    model's work space, sized for both scratch objects); arrays sized for 64 modules."""
-    assert [name for name, _ in twin.cfg_fields] == list(ag.AgentConfig.__slots__)
+    """struct agent_config has AgentConfig's fields, then its class attribute flange (1 in
+    FlangeAgentConfig), struct agent_state AgentState's but the two scratch objects, in the
+    Python's order, then the C-only scratch union (the family model's work space, sized for
+    both scratch objects); arrays sized for 64 modules."""
+    assert [name for name, _ in twin.cfg_fields] == [*ag.AgentConfig.__slots__, "flange"]
     assert [name for name, _ in twin.st_fields] == [
         name for name in ag.AgentState.__slots__ if name not in ("family", "formation")]
     assert [name for name, _ in twin.ffi.typeof("struct agent_state").fields][-1:] == list(C_ONLY)

@@ -2,7 +2,9 @@
 makes of them: no float or double anywhere in firmware/c/, no header beyond <stdint.h>,
 <stddef.h> and <string.h>, and no library call but memcpy and memset (every undefined symbol
 of every object file is another firmware function, or one of those two: no malloc, no printf,
-no libm, no soft-float helper)."""
+no libm, no soft-float helper); with the build option SOFTARM_GRAVITY_LAW on (the gravity
+law's code, which the default cross builds leave out) every source compiles warning-free
+with the strict set on the host and both Cortex-M targets."""
 
 from __future__ import annotations
 
@@ -10,7 +12,8 @@ import re
 import subprocess
 from pathlib import Path
 
-from c_checks import compiler
+import pytest
+from c_checks import compiler, unavailable
 
 from hil_sim import cfirmware
 
@@ -55,3 +58,26 @@ def test_no_library_call_but_memcpy_and_memset(tmp_path: Path) -> None:
                if name not in defined and name not in ALLOWED_LIBC}
     assert foreign == {}, foreign
     assert defined >= {"agent_step", "dyn_step", "node_kinematic_task", "rx_checker_receive"}
+
+
+#: the host's strict warning set (tests/test_c_fixmath.py, hil_sim/cortexm/toolchain.py)
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wshadow")
+
+
+@pytest.mark.parametrize("target", ["host", "m0plus", "m4f"])
+def test_the_gravity_law_build_is_strict_warning_free(target: str, tmp_path: Path) -> None:
+    """Every firmware source with -DSOFTARM_GRAVITY_LAW=1 (node.c's gravity law, agent.c's
+    flange model) under -Werror and the strict set, at -O2 on the host, -Os for each core."""
+    if target == "host":
+        gcc, flags = compiler(), ("-O2",)
+    else:
+        from hil_sim.cortexm import toolchain
+        if toolchain.available() is not None:
+            unavailable(str(toolchain.available()))
+        gcc, flags = toolchain.GCC, (*toolchain.TARGETS[target].flags, *toolchain.COMMON)
+    for source in FIRMWARE_C:
+        proc = subprocess.run([gcc, *STRICT, *flags, "-DSOFTARM_GRAVITY_LAW=1",
+                               f"-I{cfirmware.C_DIR}", "-c", str(source), "-o",
+                               str(tmp_path / f"{source.stem}.o")],
+                              capture_output=True, text=True, check=False)
+        assert proc.returncode == 0 and proc.stderr == "", (source.name, proc.stderr)

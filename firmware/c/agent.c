@@ -7,6 +7,7 @@
 #include "commands.h"
 #include "family_jacobian.h"
 #include "fixmath.h"
+#include "flange_family.h"
 #include "linalg3.h"
 #include "wide.h"
 
@@ -203,6 +204,12 @@ static AGENT_INLINE void family_model(const struct agent_config *cfg, struct age
     if (st->strategy == STRATEGY_FORMATION) {
         formation_family_jacobian_q24(k, phi, s, cfg->modules, st->p_ref, cfg->damp_own_q30,
                                       &st->scratch.formation, st->jfam, st->tip_model);
+#if SOFTARM_GRAVITY_LAW
+    } else if (cfg->flange) {
+        flange_family_jacobian_q24(k, phi, s, cfg->modules,
+                                   st->strategy == STRATEGY_BIPARTITE ? 1 : 0,
+                                   &st->scratch.family, st->jfam, st->tip_model);
+#endif
     } else {
         family_jacobian_q24(k, phi, s, cfg->modules,
                             st->strategy == STRATEGY_BIPARTITE ? 1 : 0, &st->scratch.family,

@@ -53,6 +53,17 @@
 
 #include "family_jacobian.h"
 
+/* The build option of the gravity-compensated law (issue 18): 1 builds the node's gravity
+ * law (node.c: gravity_load.c's feed-forward, gravity_control.c's step) and the leader's
+ * flange-chained family model it brings (flange_family.c, the config's flange flag); 0
+ * builds eq. (14) and DESIGN.md's chain only, and a config must then select neither (the
+ * binding refuses it). The host binding builds 1 (hil_sim/cfirmware.py); a product build
+ * chooses: the 64-module leader's image with it does not fit the Cortex-M0+ targets of
+ * issue 16 (32 KiB flash, 8 KiB of module state), the eq. (14) image does. */
+#ifndef SOFTARM_GRAVITY_LAW
+#define SOFTARM_GRAVITY_LAW 0
+#endif
+
 #define AGENT_N_MAX 64 /* modules of an arm (N_MAX) */
 #define AGENT_PLAN_SEEDS 8 /* planner: seeds beside the own q (agent.py PLAN_SEEDS) */
 #define AGENT_PLAN_ITERS 60 /* planner: Gauss-Newton iterations per seed (PLAN_ITERS) */
@@ -85,6 +96,9 @@ struct agent_config {
     int32_t plan_k0_q24;
     int32_t plan_step_q24;
     int32_t module_len_q24;
+    int32_t flange; /* 1: the leader's family model chained at the flanges (flange_family.h;
+                     * the Python's FlangeAgentConfig; SOFTARM_GRAVITY_LAW builds only),
+                     * 0: DESIGN.md's chain */
 };
 
 /* The leader's family model's work space (the Python's AgentState.family / .formation
