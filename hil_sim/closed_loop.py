@@ -125,7 +125,7 @@ class LoopConfig:
     #: topology events in time order (TopologyEvent; Python firmware only)
     events: list[TopologyEvent] = field(default_factory=list)
     #: the modules' dynamic law (NodeConfig.dynamic_law): "eq14", the paper's, or "gravity",
-    #: the gravity-compensated law for long arms (Python firmware only; g0 = ``gravity``)
+    #: the gravity-compensated law for long arms (g0 = ``gravity``)
     dynamic_law: str = "eq14"
 
     def check(self) -> None:
@@ -176,15 +176,6 @@ class LoopConfig:
         if self.dynamic_law not in DYNAMIC_LAWS:
             raise ValueError(f"dynamic_law: must be one of {', '.join(DYNAMIC_LAWS)}, "
                              f"got {self.dynamic_law!r}")
-        if self.dynamic_law != "eq14" and self.firmware != "python":
-            raise ValueError(f"dynamic_law: {self.dynamic_law!r} needs the Python firmware "
-                             f"(the C node has no gravity-compensated law yet): give "
-                             f"firmware python, got {self.firmware!r}")
-        if self.agent.get("family_frames", "convention") != "convention" and \
-                self.firmware != "python":
-            raise ValueError(f"agent.family_frames: {self.agent['family_frames']!r} needs the "
-                             f"Python firmware (the C agent chains the convention frames "
-                             f"only), got firmware {self.firmware!r}")
         self._check_events()
 
     def _check_events(self) -> None:

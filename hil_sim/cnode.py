@@ -28,14 +28,20 @@ from hil_sim.cimage import Image, frame_bytes
 U32 = 0xFFFFFFFF
 #: C fields without a Python attribute of the same form (set and compared by hand below:
 #: the receive store through hil_sim/cimage.py, the references' frames as ref_guard and
-#: ref_q24, the measurement time as pose_measured_us; the agent's scratch, the family
-#: model's work space, and the arm receive's raw_rx, guard_rx and raw_ref_rx are
-#: intermediates only, neither set nor compared)
+#: ref_q24, the measurement time as pose_measured_us, the dynamic state as the union's
+#: member of the law; the agent's scratch, the family model's work space, and the arm
+#: receive's raw_rx, guard_rx and raw_ref_rx are intermediates only, neither set nor compared;
+#: grav_refused, the gravity feed-forward's last refusal code, has no Python counterpart: the
+#: Python's unbounded ints never refuse, so it must stay 0)
 ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_port": None,
                                   "rx_store": None, "ref_adopted": None, "ref_pending": None,
                                   "ref_pending_flag": None, "pose_measured_valid": None,
                                   "pose_measured_us": None, "scratch": None,
-                                  "raw_rx": None, "guard_rx": None, "raw_ref_rx": None}
+                                  "raw_rx": None, "guard_rx": None, "raw_ref_rx": None,
+                                  "dyn": None, "grav_refused": None}
+#: more C fields without a Python value under eq. (14), where NodeConfig's grav and grav_load
+#: and ModuleNode's grav are None (the C's stay zero)
+EQ14_ALIASES: dict[str, str | None] = {"grav": None, "grav_load": None}
 #: ModuleNode's attributes without a C field of the same name, and where the C holds them
 ELSEWHERE: dict[str, str] = {
     "cfg": "const node_config", "arm_port": "the port", "hil_port": "the port",
@@ -55,9 +61,8 @@ ELSEWHERE: dict[str, str] = {
     "topo_request": "nowhere yet (Python-only topology change)",
     "topo_changes": "nowhere yet (Python-only topology change)",
     "has_run": "nowhere yet (NodeConfig.hot_join is Python-only)",
-    # NodeConfig.dynamic_law "gravity" is the Python firmware's only, so far (make_node
-    # refuses it for the C node): None with eq. (14)
-    "grav": "nowhere yet (the gravity-compensated law is Python-only)"}
+    # the dynamic state: a union of eq. (14)'s and the gravity law's, the member by the law
+    "dyn": "dyn.eq14 or dyn.grav (union node_dyn, the member cfg->gravity_law selects)"}
 #: the transmitted frames (their lengths are their const codecs')
 TX_FRAMES = ("tx_tip", "tx_status", "tx_pressure")
 
@@ -102,6 +107,10 @@ class CModuleNode:
     def __init__(self, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort,
                  core: tuple[Any, Any] | None = None) -> None:
         lib, ffi = core if core is not None else cfirmware.load()
+        if (cfg.gravity_law or cfg.agent.flange) and not lib.SOFTARM_GRAVITY_LAW:
+            raise ValueError("dynamic_law 'gravity' / agent.family_frames 'flange': this C "
+                             "build has no SOFTARM_GRAVITY_LAW")
+        self._aliases = ALIASES if cfg.gravity_law else ALIASES | EQ14_ALIASES
         self._lib = lib
         self._ffi = ffi
         self.cfg = cfg
@@ -111,13 +120,15 @@ class CModuleNode:
         node = ffi.new("struct module_node *")
         self._node = node
         self._image = Image((lib, ffi), ffi.addressof(node, "rx_store"))
+        aliases = self._aliases
         config = self._image.new("node_config", "struct node_config *")
-        cfirmware.copy_to_c(ffi, config, image.cfg, ALIASES)
+        cfirmware.copy_to_c(ffi, config, image.cfg, aliases)
         slots = self._image.new("node_slots", "struct node_slots *")
-        cfirmware.copy_to_c(ffi, slots, image, ALIASES)
+        cfirmware.copy_to_c(ffi, slots, image, aliases)
         node.cfg = config
         node.slots = slots
-        cfirmware.copy_to_c(ffi, node, image, ALIASES)
+        cfirmware.copy_to_c(ffi, node, image, aliases)
+        cfirmware.copy_to_c(ffi, self._dyn(), image.dyn, aliases)
         self._arm_image = self._image.checker("arm_rx", image.arm_rx,
                                               ffi.addressof(node, "arm_rx"))
         self._hil_image = self._image.checker("hil_rx", image.hil_rx,
@@ -138,6 +149,10 @@ class CModuleNode:
         self.arm_rx = _RxCounters(ffi.addressof(node.arm_rx), lib)
         self.hil_rx = _RxCounters(ffi.addressof(node.hil_rx), lib)
         self._const = self._const_bytes()
+
+    def _dyn(self) -> Any:
+        """The member of the C's union node_dyn that the node's law uses (cdata)."""
+        return self._node.dyn.grav if self.cfg.gravity_law else self._node.dyn.eq14
 
     def c_objects(self) -> list[tuple[str, Any, bool]]:
         """Every separately allocated top-level C object of this node as (C identifier, cdata
@@ -274,7 +289,11 @@ class CModuleNode:
         the references' guards and fixed-point values, the measurement time; and the const
         structs unchanged since boot; empty: equal)."""
         node = self._node
-        diffs = cfirmware.differences(self._ffi, node, reference, ALIASES)
+        diffs = cfirmware.differences(self._ffi, node, reference, self._aliases)
+        diffs += cfirmware.differences(self._ffi, self._dyn(), reference.dyn, self._aliases,
+                                       "dyn.")
+        if node.grav_refused != 0:
+            diffs.append(f"grav_refused: C {node.grav_refused} (the Python never refuses)")
         diffs += self._arm_image.differences(reference.arm_rx, "arm_rx.")
         diffs += self._hil_image.differences(reference.hil_rx, "hil_rx.")
         for j, (guard, ref) in enumerate(self._references(reference)):
@@ -301,7 +320,7 @@ class CModuleNode:
         tables: node_config against cfg, node_slots against the slot_* attributes, each
         receive checker's tables (every ID's action, every slot's constants and codec)."""
         ffi, node = self._ffi, self._node
-        return (cfirmware.differences(ffi, node.cfg, reference.cfg, ALIASES, "cfg.")
-                + cfirmware.differences(ffi, node.slots, reference, ALIASES)
+        return (cfirmware.differences(ffi, node.cfg, reference.cfg, self._aliases, "cfg.")
+                + cfirmware.differences(ffi, node.slots, reference, self._aliases)
                 + self._arm_image.table_differences(reference.arm_rx, "arm_rx.")
                 + self._hil_image.table_differences(reference.hil_rx, "hil_rx."))

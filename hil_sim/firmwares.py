@@ -60,12 +60,5 @@ def make_node(name: str, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort
     if name == "c":
         from hil_sim.cnode import CModuleNode
 
-        if cfg.gravity_law:
-            raise ValueError("dynamic_law: 'gravity' needs the Python firmware (the C node has "
-                             "no gravity-compensated law yet), got firmware 'c'")
-        if cfg.agent.flange:
-            raise ValueError("agent.family_frames: 'flange' needs the Python firmware (the C "
-                             "agent chains the convention frames only), got firmware 'c'")
-
         return CModuleNode(cfg, arm_port, hil_port)  # type: ignore[return-value]
     return ModuleNode(cfg, arm_port, hil_port)

@@ -10,8 +10,9 @@ Python attribute of the same name, the receive slots and the references through 
 compact forms: CModuleNode.state_differences). The candump arm.log of that run is the Python
 firmware's (the Python nodes drove the buses); the same run with the C nodes alone
 (``firmware = "c"``) must then write the byte-identical arm.log. The runs cover each strategy
-on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting bus with a babbling node, and
-a module that drops off the bus and reboots.
+on 3 and 5 modules, CAN FD, the paper's law, a lossy, corrupting bus with a babbling node, a
+module that drops off the bus and reboots, and the gravity-compensated law (issue 18) on 6
+modules, Consensus and Bipartite.
 """
 
 from __future__ import annotations
@@ -162,6 +163,15 @@ RUNS = {
     "babbler_corruption": lambda: scenario("fault_babbler_corruption.toml"),
     "middle_dropout": lambda: scenario("fault_middle_dropout.toml", faults=[
         NodeDropout(node="MODULE_02", start_s=1.0, end_s=1.4)]),
+    # the gravity-compensated law (issue 18), hanging, on the leader-star graph: every tip
+    # gathered, the O(N) feed-forward, grav_step, the leader's flange family model and its
+    # shared plan (docs/dynamic_control.md's 6-module targets, flange-frame family shapes)
+    "gravity_6_consensus": lambda: scenario(
+        "sorosim_5_consensus.toml", modules=6, target=(0.1427, -0.3375, 1.1539),
+        dynamic_law="gravity"),
+    "gravity_6_bipartite": lambda: scenario(
+        "sorosim_5_bipartite.toml", modules=6, target=(0.2204, 0.1175, 1.1955),
+        dynamic_law="gravity"),
 }
 
 
@@ -173,6 +183,12 @@ def test_the_c_firmware_matches_the_python_through_a_whole_run(run, core, monkey
     reboots = sum(isinstance(f, NodeDropout) for f in cfg.faults)
     assert len(twins) == cfg.modules + reboots  # the rebooted module is a fresh twin
     assert all(t.periods > 30 for t in twins) and sum(t.calls for t in twins) > 10_000
+    gravity = cfg.dynamic_law == "gravity"
+    assert all(t.c.c_node.cfg.gravity_law == gravity for t in twins)
+    if gravity:  # the feed-forward ran on gathered tips: G published, every tip heard
+        assert all(any(t.c.c_node.grav.gmat_buf[0]) for t in twins)
+        assert all(t.py.grav.tips_q24[3 * j + 2] != t.py.cfg.agent.module_len_q24
+                   for t in twins for j in range(cfg.modules) if j != t.py.cfg.index - 1)
     python = (tmp_path / "python.log").read_bytes()
     assert len(python.splitlines()) > 100 * cfg.modules * (DURATION_S - cfg.start_delay_s)
     run_logged(dataclasses.replace(cfg, firmware="c"), tmp_path / "c.log")
@@ -214,3 +230,55 @@ def test_the_lockstep_runs_clean_under_address_and_undefined_sanitizers(core):
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
                           check=False)
     assert proc.returncode == 0 and "2 passed" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_a_refused_gravity_feedforward_keeps_the_last_g_and_raises_fault_config(core):
+    """The C node's answer to gravity_feedforward's refusal codes (which the Python's unbounded
+    ints never return): module 1 of 3 running the gravity law publishes with its next plan the
+    last good g_plan and G again and raises FAULT_CONFIG in its fault flags (state RUNNING
+    kept); once the feed-forward succeeds again the flag clears and G is the new plan's."""
+    import numpy as np
+
+    from firmware import frames
+    from firmware.node import FAULT_CONFIG, NodeConfig
+    from firmware.port import NullPort
+    from host.nodes.commander import HostCommander
+    from host.nodes.plant_io import PlantIO
+    from host.plant.sensors import SensorReadings
+    from host.reference.kinematics import position, rotation
+
+    lib, _ = core
+    n = 3
+    node = CModuleNode(NodeConfig(modules=n, index=1, dynamic_law="gravity"), NullPort(),
+                       NullPort(), core)
+    q = np.tile([0.4, 0.3, 0.205], (n, 1))
+    r = SensorReadings(0.0, rotation(q), position(q), np.tile([0.0, 0.0, 9.81], (n, 1)),
+                       np.eye(3), np.array([0.0, 0.0, 0.6]), 0.0, True, True, True,
+                       np.zeros((n, 3)), False)
+    io, host = PlantIO(n), HostCommander(n)
+    host.set(mode="start")
+    sensors = [(f.can_id, bytes(f.buf)) for f in io.pose_frames(r) + io.gravity_frames(r)
+               if f.can_id & 0xFF == 1]
+    c = node.c_node
+
+    def period(now_us: int) -> tuple[list[int], list[int]]:
+        for can_id, data in sensors:
+            node.on_hil_frame(can_id, 8, data, now_us)
+        for f in host.frames():
+            node.on_arm_frame(f.can_id, 8, bytes(f.buf), now_us)
+        node.kinematic_task(now_us)
+        front = c.u_ref_front
+        return list(c.grav.g_plan_buf[front]), list(c.grav.gmat_buf[front])
+
+    period(0)
+    good = period(10_000)
+    assert node.state == frames.STATE_RUNNING and c.grav_refused == 0
+    assert not node.fault_flags & FAULT_CONFIG
+    assert any(good[1]) and good[0][2] > 0
+    c.grav.tips_q24[6:9] = [0, 1, -(1 << 30)]  # module 3's tip 64 m below its base, off axis
+    assert period(20_000) == good  # the last good g_plan and G, published again
+    assert c.grav_refused == lib.GRAV_LOAD_BAD_TIP and node.fault_flags & FAULT_CONFIG
+    assert node.state == frames.STATE_RUNNING  # the laws go on
+    c.grav.tips_q24[6:9] = [0, 0, 1 << 22]
+    fresh = period(30_000)
+    assert c.grav_refused == 0 and not node.fault_flags & FAULT_CONFIG and fresh != good

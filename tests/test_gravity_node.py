@@ -2,8 +2,8 @@
 
 Its options and what they leave alone (eq. (14) stays the default), the leader's flange-chained
 family model against its float reference, every module's tip gathered and the feed-forward
-published with u_ref, the refusal of the C firmware, and one long arm in the closed loop
-(6 modules on the bus and the plant, < 1 mm).
+published with u_ref, the C firmware's closed loop equal to the Python's, and one long arm in
+the closed loop (6 modules on the bus and the plant, < 1 mm).
 """
 
 from __future__ import annotations
@@ -198,11 +198,23 @@ def test_the_star_leader_shares_its_plan_only_with_the_gravity_law(law: str):
     assert np.abs(np.array(planned) - node.kin_pose_p).max() > 1e-3 * Q24
 
 
-def test_the_c_firmware_refuses_the_gravity_law_by_name():
-    cfg = LoopConfig(modules=6, firmware="c", dynamic_law="gravity",
-                     target=(0.1427, -0.3375, 1.1539))
-    with pytest.raises(ValueError, match="dynamic_law: 'gravity' needs the Python firmware"):
+def test_the_c_firmware_runs_the_gravity_law_as_the_python():
+    """The C firmware takes the gravity law (no refusal any more) and its closed loop is the
+    Python's: 6 modules, hanging, 1.5 s on the bus and the plant, every recorded
+    configuration, pressure and tip error equal (tests/test_c_node.py checks the two in
+    lockstep, frame for frame and state for state)."""
+    results = {}
+    for firmware in ("c", "python"):
+        cfg = LoopConfig(modules=6, firmware=firmware, dynamic_law="gravity",
+                         target=(0.1427, -0.3375, 1.1539), duration_s=1.5, plant_kernel="c",
+                         record_period_ms=10)
         cfg.check()
+        results[firmware] = ClosedLoop(cfg).run()
+    c, py = results["c"], results["python"]
+    assert len(py.q) > 100 and np.abs(py.q[-1] - py.q[0]).max() > 1e-3  # the arm moved
+    np.testing.assert_array_equal(c.q, py.q)
+    np.testing.assert_array_equal(c.pressures_kpa, py.pressures_kpa)
+    np.testing.assert_array_equal(c.tip_error, py.tip_error)
 
 
 def test_six_modules_hold_their_shape_and_reach_the_target_with_the_gravity_law():

@@ -168,11 +168,72 @@ int32_t node_on_hil_frame(struct module_node *node, uint32_t can_id, int32_t dlc
 }
 
 /* --- measurement -------------------------------------------------------------------------- */
+/* 1 if the node runs the gravity-compensated law (a constant 0 where the build leaves it
+ * out: the calls below are then dead code and not linked) */
+static int32_t gravity_law(const struct module_node *node)
+{
+    return SOFTARM_GRAVITY_LAW && node->cfg->gravity_law;
+}
+
+/* the dynamic state's reset and saturated-step count, of the law's member */
+static void dyn_reset(struct module_node *node)
+{
+#if SOFTARM_GRAVITY_LAW
+    if (gravity_law(node)) {
+        gravity_state_reset(&node->dyn.grav);
+        return;
+    }
+#endif
+    dynamic_state_reset(&node->dyn.eq14);
+}
+
+static int32_t dyn_saturated_steps(const struct module_node *node)
+{
+    return gravity_law(node) ? node->dyn.grav.saturated_steps : node->dyn.eq14.saturated_steps;
+}
+
+#if SOFTARM_GRAVITY_LAW
+/* The gravity law's feed-forward at the new plan u_ref_buf[back] from the last tips received
+ * (O(N)), into g_plan_buf[back] and gmat_buf[back]. gravity_feedforward refuses (its codes,
+ * gravity_load.h) only inputs the Python's unbounded ints go on with and an arm never gives
+ * (a module count beyond 64, an own arc of 128 m, a bend of 4 rad in one component, a tip
+ * 32 m below its base); then the back buffers take the published (front) g_plan and G, the
+ * dynamic task keeps compensating with the last good ones, and grav_refused holds the code,
+ * which raises FAULT_CONFIG in the status frame until a feed-forward succeeds again. */
+static NODE_NOINLINE void gravity_reference(struct module_node *node, int32_t back)
+{
+    struct gravity_feed *grav = &node->grav;
+    int32_t front = node->u_ref_front;
+    const int32_t *g = grav->load.g_plan_q24;
+    const int32_t *gm = grav->load.gmat_q16;
+    int32_t j;
+    node->grav_refused = gravity_feedforward(&node->cfg->grav_load, &grav->load, grav->tips_q24,
+                                             node->u_ref_buf[back], node->cfg->g0_q24);
+    if (node->grav_refused != GRAV_LOAD_OK) {
+        g = grav->g_plan_buf[front];
+        gm = grav->gmat_buf[front];
+    }
+    for (j = 0; j < 3; j++) {
+        grav->g_plan_buf[back][j] = g[j];
+    }
+    for (j = 0; j < 9; j++) {
+        grav->gmat_buf[back][j] = gm[j];
+    }
+}
+#endif
+
+/* u_ref of q_cmd into the back buffer (with the gravity law its g_plan and G too), then
+ * published (one word) */
 static void update_reference(struct module_node *node)
 {
     const int32_t *q = node->agent.q_cmd;
     int32_t back = 1 - node->u_ref_front;
     cc_strain_q24(q[0], q[1], q[2], node->cfg->dynamic.inv_length_q24, node->u_ref_buf[back]);
+#if SOFTARM_GRAVITY_LAW
+    if (gravity_law(node)) {
+        gravity_reference(node, back);
+    }
+#endif
     node->u_ref_front = back;
 }
 
@@ -278,7 +339,12 @@ static NODE_NOINLINE int32_t measure(struct module_node *node, uint32_t now_us, 
 int32_t node_fault_flags(const struct module_node *node)
 {
     int32_t flags = node->flags_rx | node->flags_meas | node->flags_kin;
-    if (node->dyn.saturated_steps != node->saturated_seen) {
+#if SOFTARM_GRAVITY_LAW
+    if (node->grav_refused != GRAV_LOAD_OK) {
+        flags |= FAULT_CONFIG; /* the gravity feed-forward refused the last plan */
+    }
+#endif
+    if (dyn_saturated_steps(node) != node->saturated_seen) {
         flags |= FAULT_PRESSURE_SATURATED;
     }
     if (node->overruns != node->overruns_seen) {
@@ -364,7 +430,33 @@ static void gather_reference(struct module_node *node, int32_t j, uint32_t now_u
     }
 }
 
-/* Fresh neighbour tips, references, tracker and target into the agent. */
+#if SOFTARM_GRAVITY_LAW
+/* The gravity law: every other module's fresh tip into grav.tips_q24 (a late one keeps its
+ * last value). Every module receives every ModuleTip frame already. */
+static NODE_NOINLINE void gather_all_tips(struct module_node *node, uint32_t now_us)
+{
+    const struct rx_checker *rx = &node->arm_rx;
+    const struct rx_store *store = &node->rx_store;
+    int32_t *tips = node->grav.tips_q24;
+    int32_t *fx = node->fx_kin;
+    int32_t *raw = node->raw_kin;
+    int32_t own = node->cfg->index - 1;
+    int32_t j;
+    for (j = 0; j < node->cfg->modules; j++) {
+        int32_t slot = node->slots->slot_tip[j];
+        if (j != own && slot >= 0 && rx_checker_fresh(rx, store, slot, now_us)) {
+            (void)rx_checker_copy_slot(rx, store, slot, raw);
+            frame_codec_to_fixed(rx_checker_codec(rx, slot), raw, fx);
+            tips[3 * j] = fx[2];
+            tips[3 * j + 1] = fx[3];
+            tips[3 * j + 2] = fx[4];
+        }
+    }
+}
+#endif
+
+/* Fresh neighbour tips, references, tracker and target into the agent (and, with the
+ * gravity law, every module's tip into grav.tips_q24). */
 static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
 {
     const struct rx_checker *rx = &node->arm_rx;
@@ -407,6 +499,11 @@ static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
         }
     }
     gather_reference(node, cfg->agent.index - 1, now_us);
+#if SOFTARM_GRAVITY_LAW
+    if (gravity_law(node)) {
+        gather_all_tips(node, now_us);
+    }
+#endif
     node->stale_neighbours = stale;
     if (stale) {
         node->flags_kin |= FAULT_NEIGHBOUR_STALE;
@@ -490,7 +587,10 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
             st->q_meas[1] = st->q_cmd[1];
             st->q_meas[2] = st->q_cmd[2];
         }
-        if (cfg->planned && !(cfg->agent.is_leader && st->graph == GRAPH_LEADER_STAR)) {
+        /* the leader on the leader-star graph shares its measured tip with eq. (14), whose
+         * leader has no integral; the gravity law's leader realises its plan and shares it */
+        if (cfg->planned && !(cfg->agent.is_leader && !gravity_law(node) &&
+                              st->graph == GRAPH_LEADER_STAR)) {
             cc_tip_q24(st->q_cmd[0], st->q_cmd[1], st->q_cmd[2], node->tip_p);
             fx[2] = node->tip_p[0];
             fx[3] = node->tip_p[1];
@@ -557,7 +657,7 @@ void node_dynamic_task(struct module_node *node, uint32_t now_us)
     }
     measured = measure(node, now_us, fx, node->raw_dyn);
     if (node->dyn_reset_request) {
-        dynamic_state_reset(&node->dyn);
+        dyn_reset(node);
         node->dyn_reset_request = 0;
     }
     if (!node->synced) {
@@ -568,13 +668,24 @@ void node_dynamic_task(struct module_node *node, uint32_t now_us)
         out[2] = bias;
         out[3] = bias;
         out[4] = bias;
-        dynamic_state_reset(&node->dyn);
+        dyn_reset(node);
     } else if (measured) {
-        dyn_step(&node->cfg->dynamic, &node->dyn, node->u_ref_buf[node->u_ref_front],
-                 node->u_meas, node->gravity);
-        out[2] = node->dyn.pressure_kpa_q16[0];
-        out[3] = node->dyn.pressure_kpa_q16[1];
-        out[4] = node->dyn.pressure_kpa_q16[2];
+        int32_t front = node->u_ref_front;
+        const int32_t *pressure = node->dyn.eq14.pressure_kpa_q16;
+#if SOFTARM_GRAVITY_LAW
+        if (gravity_law(node)) {
+            grav_step(&node->cfg->grav, &node->dyn.grav, node->u_ref_buf[front], node->u_meas,
+                      node->gravity, node->grav.g_plan_buf[front], node->grav.gmat_buf[front]);
+            pressure = node->dyn.grav.pressure_kpa_q16;
+        } else
+#endif
+        {
+            dyn_step(&node->cfg->dynamic, &node->dyn.eq14, node->u_ref_buf[front],
+                     node->u_meas, node->gravity);
+        }
+        out[2] = pressure[0];
+        out[3] = pressure[1];
+        out[4] = pressure[2];
     }
     /* no fresh measurement: the last command is repeated (nothing integrates) */
     (void)tx_frame_encode(&node->tx_pressure, out);
@@ -597,7 +708,7 @@ void node_status_task(struct module_node *node, uint32_t now_us)
     send(&node->arm_port, &node->tx_status);
     node->flags_kin &= ~FAULT_TIP_SATURATED;
     node->overruns_seen = node->overruns;
-    node->saturated_seen = node->dyn.saturated_steps;
+    node->saturated_seen = dyn_saturated_steps(node);
 }
 
 void node_note_overrun(struct module_node *node)

@@ -20,8 +20,10 @@
  * changes at run time: 7,576 bytes on a Cortex-M0+ at N_MAX = 64 (7,624 on a 64-bit host),
  * of which the receive store 3,192 (every slot of both buses: rx_check.h), the agent's state
  * 2,136, the formation references 1,408, the frame buffers and per-context scratch 340, the
- * rest 500. It points to const structs an MCU keeps in flash: struct node_config
- * (NodeConfig's fields, 304 bytes), struct node_slots (the receive slots the node reads,
+ * rest 500 (measured at this branch: 8,128 bytes on the M0+ without SOFTARM_GRAVITY_LAW;
+ * with it, the gravity law's struct gravity_feed and refusal code add 1,112: 9,240). It
+ * points to const structs an MCU keeps in flash: struct node_config (NodeConfig's fields,
+ * the gravity law's configs and g0 included: 456 bytes on the M0+), struct node_slots (the receive slots the node reads,
  * ModuleNode's slot_* attributes, int16_t, 270 bytes), each bus's struct rx_tables and the
  * node's struct rx_slot_tables (rx_check.h), and one struct frame_codec per frame layout
  * (codec.h, the tx frames' included): 3.0 KB for the largest node of a 64-module arm (the FD
@@ -42,6 +44,13 @@
  * what it changed, the kinematic task takes ref_adopted[j] under ref_seq[j] and converts it
  * (node.c on_reference, take_reference).
  *
+ * The dynamic law is NodeConfig's (cfg->gravity_law): eq. (14) (dynamic_control.h) or the
+ * gravity-compensated law (SOFTARM_GRAVITY_LAW builds: every module's tip gathered into
+ * grav.tips_q24, gravity_load.h's feed-forward with each new plan, gravity_control.h's step
+ * in the dynamic task); the dynamic state is union node_dyn's member of that law. Where the
+ * feed-forward refuses a plan (its codes), the last good g_plan and G are published again
+ * and grav_refused raises FAULT_CONFIG in the status frame until one succeeds.
+ *
  * Which context owns what, and the one critical section, are the Python module's docstring:
  * the receive interrupt preempts both tasks, the dynamic task preempts the kinematic task.
  */
@@ -54,6 +63,8 @@
 #include "codec.h"
 #include "dynamic_control.h"
 #include "frames.h"
+#include "gravity_control.h"
+#include "gravity_load.h"
 #include "port.h"
 #include "rx_check.h"
 
@@ -85,6 +96,10 @@ struct node_config {
     int64_t chord_max_q24; /* 2 s_max: beyond int32 under the paper law's safety box */
     int64_t reach_q24; /* N s_max: likewise */
     int32_t boot_count; /* power-ons, from non-volatile memory (ModuleStatus.BootCount) */
+    int32_t gravity_law; /* 1: the gravity-compensated law (SOFTARM_GRAVITY_LAW builds), 0: eq. (14) */
+    struct gravity_config grav;           /* its 1 kHz step (gravity_law 1; zero otherwise) */
+    struct gravity_load_config grav_load; /* its kinematic-period feed-forward */
+    int32_t g0_q24[3]; /* the mounting's gravity in {S_0} [Q24 m/s^2] the law chains */
 };
 
 /* const: the node's receive slots (ModuleNode's slot_* attributes; -1: not received) */
@@ -98,6 +113,24 @@ struct node_slots {
     int16_t slot_pose_pos;               /* HIL bus */
     int16_t slot_pose_rot;
     int16_t slot_gravity;
+};
+
+/* The gravity law's kinematic-period data (the Python's GravityFeed): every module's local
+ * tip as last received (3 N, Q24 m, module order; straight modules until the first frames;
+ * the own entry unread), the feed-forward's state, and its outputs g_plan (Q24 m/s^2) and G
+ * (row-major, Q16 kg m / kg) double-buffered with u_ref under the same u_ref_front. */
+struct gravity_feed {
+    int32_t tips_q24[3 * NODE_N_MAX];
+    struct gravity_load_state load;
+    int32_t g_plan_buf[2][3];
+    int32_t gmat_buf[2][9];
+};
+
+/* The dynamic law's state: eq. (14)'s or the gravity law's (the Python's dyn, a
+ * DynamicState or a GravityState: cfg->gravity_law says which member) */
+union node_dyn {
+    struct dynamic_state eq14;
+    struct gravity_state grav;
 };
 
 /* RAM: one module's whole state */
@@ -127,7 +160,7 @@ struct module_node {
     int32_t guard_rx[NODE_GUARD_STATE];
     int32_t raw_ref_rx[NODE_FX_MAX];
     struct agent_state agent;
-    struct dynamic_state dyn;
+    union node_dyn dyn;
     int32_t state;
     int32_t mode;
     int32_t cmd_strategy;
@@ -171,6 +204,10 @@ struct module_node {
     uint8_t ref_pending_flag[NODE_N_MAX];            /* 1 while one is pending */
     uint32_t ref_seq[NODE_N_MAX];                    /* odd while receive adopts one */
     uint32_t command_rejected;
+#if SOFTARM_GRAVITY_LAW
+    struct gravity_feed grav;            /* the gravity law's (zero with eq. (14)) */
+    int32_t grav_refused;                /* gravity_feedforward's last code (GRAV_LOAD_OK: none) */
+#endif
 };
 
 int32_t node_on_arm_frame(struct module_node *node, uint32_t can_id, int32_t dlc, const uint8_t *data, int32_t data_len, uint32_t now_us);
