@@ -217,7 +217,8 @@ def test_the_twin_check_sees_a_one_lsb_difference(offset, caught, core, monkeypa
 def test_the_lockstep_runs_clean_under_address_and_undefined_sanitizers(core):
     """The whole C firmware (node.c with everything it calls), built with
     -fsanitize=address,undefined (SOFTARM_C_SANITIZE=1) and driven by real closed-loop traffic:
-    the Formation run and the corrupting, babbling bus end in lockstep and without a report."""
+    the Formation run, the corrupting, babbling bus and the gravity law's Bipartite run (its
+    feed-forward, step and flange family model) end in lockstep and without a report."""
     runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
                              text=True, check=False).stdout.strip()
     if not Path(runtime).is_file():
@@ -226,10 +227,11 @@ def test_the_lockstep_runs_clean_under_address_and_undefined_sanitizers(core):
                ASAN_OPTIONS="detect_leaks=0")
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
                            "no:cacheprovider", str(Path(__file__)), "-k",
-                           "whole_run and (paper_3_formation or babbler_corruption)"],
+                           "whole_run and (paper_3_formation or babbler_corruption or "
+                           "gravity_6_bipartite)"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
                           check=False)
-    assert proc.returncode == 0 and "2 passed" in proc.stdout, proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "3 passed" in proc.stdout, proc.stdout + proc.stderr
 
 
 def test_a_refused_gravity_feedforward_keeps_the_last_g_and_raises_fault_config(core):
