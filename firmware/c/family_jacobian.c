@@ -36,7 +36,7 @@ static int64_t sum3_shr(int64_t p0, int64_t p1, int64_t p2, int n)
 /* R (x cross t) = R (0, -t_z, t_y) (Q24): -t_z is 2^31 for t_z = INT32_MIN, which the
  * Python's list holds and linalg3's int32 interface cannot, so the product is formed here
  * (the same sum as mat3_vec_q30_q24) */
-static FJ_NOINLINE void rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
+FJ_NOINLINE void family_rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3])
 {
     int row;
     for (row = 0; row < 3; row++) {
@@ -61,9 +61,10 @@ static int64_t mx_shr23(int64_t a, int32_t xa, int64_t b, int32_t xb, int64_t c,
     return mul_i32((int32_t)ah, xa) + mul_i32((int32_t)ch, xc) + (low >> 23);
 }
 
-/* row `row` of the new D in family_step (R t, R (x cross t), R D already in sc->rt, sc->rxt,
- * sc->d_next): a leaf of its own, so its int64 spills are never under the products' calls */
-static FJ_NOINLINE void family_row(struct family_scratch *sc, int member, int32_t k, int32_t s, int row)
+/* row `row` of the new D in family_module_rows (R t, R (x cross t), R D already in sc->rt,
+ * sc->rxt, sc->d_next; w the phi column's extra term): a leaf of its own, so its int64 spills
+ * are never under the products' calls */
+static FJ_NOINLINE void family_row(struct family_scratch *sc, int member, int32_t k, int32_t s, const int32_t w[3], int row)
 {
     const int32_t *jp = sc->j2[member];
     const int32_t *rt = sc->rt;
@@ -77,11 +78,11 @@ static FJ_NOINLINE void family_row(struct family_scratch *sc, int member, int32_
     int64_t col1;
     int64_t col2 = jp[3 * row + 2] + (((member ? -kx : kx) + R24) >> 24);
     if (row == 0) {
-        col1 = (int64_t)jp[1] - rt[1];
+        col1 = (int64_t)jp[1] - rt[1] - w[0];
     } else if (row == 1) {
-        col1 = (int64_t)jp[4] + rt[0];
+        col1 = (int64_t)jp[4] + rt[0] - w[1];
     } else {
-        col1 = jp[7];
+        col1 = (int64_t)jp[7] - w[2];
     }
     if (member) {
         col0 = -col0;
@@ -92,20 +93,22 @@ static FJ_NOINLINE void family_row(struct family_scratch *sc, int member, int32_
     d[3 * row + 2] = sat32(col2 + d_next[3 * row + 2]);
 }
 
-/* family_step's new D (row by row) and new t, from the products in sc->rt, sc->rxt, sc->d_next */
-static FJ_NOINLINE void family_columns(struct family_scratch *sc, int member, int32_t k, int32_t s)
+void family_module_rows(struct family_scratch *sc, int32_t member, int32_t k, int32_t s, const int32_t w[3])
 {
     const int32_t *p = sc->p2[member];
     int32_t *t = sc->t;
     const int32_t *rt = sc->rt;
     int row;
     for (row = 0; row < 3; row++) {
-        family_row(sc, member, k, s, row);
+        family_row(sc, member != 0, k, s, w, row);
     }
     t[0] = sat32((int64_t)p[0] + rt[0]);
     t[1] = sat32((int64_t)p[1] + rt[1]);
     t[2] = sat32((int64_t)p[2] + rt[2]);
 }
+
+/* the phi column's extra term of DESIGN.md's chain (the Python's _NO_TERM) */
+static const int32_t no_term[3] = {0, 0, 0};
 
 /* one module of the family recursion (module at distance dist, member 0 or 1): t = p + R t,
  * D = R D + [J_p + (x cross t) cols] with the member's sign (see firmware/family_jacobian.py) */
@@ -113,14 +116,13 @@ static FJ_NOINLINE void family_step(struct family_scratch *sc, int member, int32
 {
     const int32_t *r = sc->r2[member];
     mat3_vec_q30_q24(r, sc->t, sc->rt);     /* R t */
-    rot_x_cross(r, sc->t, sc->rxt);         /* R (x cross t) */
+    family_rot_x_cross(r, sc->t, sc->rxt);  /* R (x cross t) */
     mat3_mul_q30_qn(r, sc->d, sc->d_next);  /* R D */
-    family_columns(sc, member, k, s);
+    family_module_rows(sc, member, k, s, no_term);
 }
 
-void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3])
+void family_members(int32_t k, int32_t phi, int32_t s, struct family_scratch *sc)
 {
-    int32_t dist;
     int i;
     cc_tip_q24(k, phi, s, sc->p2[0]);
     cc_rotation_q30(k, phi, s, sc->r2[0]);
@@ -134,15 +136,27 @@ void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int
     sc->t[0] = 0;
     sc->t[1] = 0;
     sc->t[2] = 0;
-    for (dist = 0; dist < modules; dist++) {
-        family_step(sc, (alternating != 0 && (dist & 1) != 0) ? 1 : 0, k, s);
-    }
+}
+
+void family_result(const struct family_scratch *sc, int32_t out9[9], int32_t tip3[3])
+{
+    int i;
     for (i = 0; i < 9; i++) {
         out9[i] = sc->d[i];
     }
     tip3[0] = sc->t[0];
     tip3[1] = sc->t[1];
     tip3[2] = sc->t[2];
+}
+
+void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3])
+{
+    int32_t dist;
+    family_members(k, phi, s, sc);
+    for (dist = 0; dist < modules; dist++) {
+        family_step(sc, (alternating != 0 && (dist & 1) != 0) ? 1 : 0, k, s);
+    }
+    family_result(sc, out9, tip3);
 }
 
 int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t out3[3])
@@ -221,7 +235,7 @@ static FJ_NOINLINE void formation_module(struct formation_scratch *sc, int32_t m
     cc_ik_position_q24(p_f, hint, q_f);
     cc_frames_dls(q_f[0], q_f[1], q_f[2], damp3_q30, free3, p_f, sc->r_f, &sc->dls);
     mat3_vec_q30_q24(sc->r_f, t, rt);
-    rot_x_cross(sc->r_f, t, sc->rxt);
+    family_rot_x_cross(sc->r_f, t, sc->rxt);
     mat3_mul_q30_qn(sc->r_f, sc->d, sc->d_next); /* R_j D */
     t[0] = sat32((int64_t)p_f[0] + rt[0]);
     t[1] = sat32((int64_t)p_f[1] + rt[1]);

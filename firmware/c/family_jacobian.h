@@ -62,6 +62,22 @@ struct formation_scratch {
 };
 
 void family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3]);
+
+/* The recursion's shared steps, private to the family models (this one and flange_family.h's,
+ * as the Python's _family_members, _family_module_rows and _family_result are):
+ * family_members: the two members' tips, rotations and Jacobians (q and [-k, -phi, s], the
+ *   mirror saturated at INT32_MIN) into sc->p2, r2, j2 and the start t = 0, D = 0;
+ * family_rot_x_cross: out3 = R (x cross t) = R (0, -t_z, t_y), Q30 x Q24 -> Q24, exact where
+ *   -t_z is 2^31;
+ * family_module_rows: one module after its products (sc->rt = R t, sc->rxt = R (x cross t),
+ *   sc->d_next = R D): D <- (J_p,m + [s R (x cross t), z cross (R t) - w, k_m R (x cross t)])
+ *   S_m + R D, then t <- p_m + R t; k is the leader's, k_m = -k for member 1 (formed as
+ *   -(k x): exact at INT32_MIN); w may be sc->t (read before t is replaced);
+ * family_result: D -> out9 and t -> tip3. */
+void family_members(int32_t k, int32_t phi, int32_t s, struct family_scratch *sc);
+void family_rot_x_cross(const int32_t r9[9], const int32_t t3[3], int32_t out3[3]);
+void family_module_rows(struct family_scratch *sc, int32_t member, int32_t k, int32_t s, const int32_t w[3]);
+void family_result(const struct family_scratch *sc, int32_t out9[9], int32_t tip3[3]);
 int32_t branch_hint_q24(const int32_t *p_ref, int32_t j, int32_t in3[3], int32_t out3[3]);
 void formation_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, const int32_t damp3_q30[3], struct formation_scratch *sc, int32_t out9[9], int32_t tip3[3]);
 
