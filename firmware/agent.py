@@ -36,6 +36,18 @@ rotated by pi about the tip axis, so a tip target alone does not fix the arm's s
     q_dot = c (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and
     the tracker agrees with the model's tip within 2 mm (or it has stayed that near for 1 s);
     then steps 1-6. A new target, reference or strategy re-arms the warm start.
+Long-arm options (AgentConfig plan_s_per_module, tip_bias_tau_s; 0 = off, NodeConfig's
+gravity law turns both on: docs/dynamic_control.md, "Long arms"):
+  * the planned leader's phase 1 moves q_N from where it was armed, q_0, to q* along the
+    minimum-jerk path q_0 + (q* - q_0) (10 u^3 - 15 u^4 + 6 u^5), u = t / T, T =
+    plan_s_per_module N (rate (q* - q_0) 30 u^2 (1 - u)^2 / T) instead of K (q* - q_N): a
+    step in the leader's rate rings the hanging arm's first mode, this path barely does;
+  * the leader's E is tip_model(q_N) + b - target instead of tip - target, with b the
+    tracker's miss against the arm its plans describe (the chain of every module's
+    broadcast tip at its flange, ``plan_tip`` from the node), low-passed by a critically
+    damped second-order filter of time constant tip_bias_tau_s: the leader's loop then
+    runs on its own model (stable at any N) and corrects the model's static error slowly,
+    without feeding back the arm's swing or the followers' lag.
 Paper law (``LAW_PAPER``): steps 1-2 with the metric DLS (lambda^2 I), the leader adds
 -K_p R^T E to v_N with R = R_tip R(q_N)^T (the orientation of its base frame), path graph;
 no active set and no rate limit (the box still bounds q).
@@ -118,6 +130,7 @@ class AgentConfig:
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
         "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
+        "plan_steps", "plan_inv_t_q24", "bias_w_q24", "bias_w2_q24",
     )
     #: 1 if the leader's family model chains the modules at their flanges (FlangeAgentConfig)
     flange: int = 0
@@ -139,6 +152,8 @@ class AgentConfig:
         s_min_m: float = params.S_MIN_FACTOR * params.MODULE_LENGTH_M,
         s_max_m: float = params.S_MAX_FACTOR * params.MODULE_LENGTH_M,
         plan: bool | None = None,
+        plan_s_per_module: float = 0.0,
+        tip_bias_tau_s: float = 0.0,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
@@ -206,6 +221,23 @@ class AgentConfig:
         self.plan = 1 if (plan if plan is not None else modules >= PLAN_AUTO_N) else 0
         self.plan_k0_q24 = q24_from_float(1.0 / arm, "module_length_m")  # seed bend 1/(N L)
         self.plan_step_q24 = q24_from_float(PLAN_STEP, "plan_step")
+        # long-arm options (module docstring): 0 = off
+        for name, value in (("plan_s_per_module", plan_s_per_module),
+                            ("tip_bias_tau_s", tip_bias_tau_s)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")
+        plan_s = plan_s_per_module * modules
+        self.plan_steps = int(round(plan_s * rate_hz))  # the min-jerk path's periods
+        self.plan_inv_t_q24 = q24_from_float(1.0 / plan_s, "plan_s_per_module") \
+            if self.plan_steps > 0 else 0
+        if tip_bias_tau_s > 0.0 and (tip_bias_tau_s < 0.1 or tip_bias_tau_s * rate_hz < 2.0):
+            # w^2 stays int32 (Q24) and the filter stable (dt w <= 1/2)
+            raise ValueError(f"tip_bias_tau_s: must be 0 (off) or >= max(0.1 s, 2 kinematic "
+                             f"periods = {2.0 / rate_hz} s), got {tip_bias_tau_s!r}")
+        self.bias_w_q24 = q24_from_float(1.0 / tip_bias_tau_s, "tip_bias_tau_s") \
+            if tip_bias_tau_s > 0.0 else 0
+        self.bias_w2_q24 = (self.bias_w_q24 * self.bias_w_q24 + _R24) >> 24
 
 
 class FlangeAgentConfig(AgentConfig):
@@ -234,7 +266,8 @@ class AgentState:
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
         "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "q_rem", "warm",
-        "warm_count", "seen", "used_neighbours", "leader_active", "saturated",
+        "warm_count", "seen", "used_neighbours", "leader_active", "saturated", "q_start",
+        "plan_count", "plan_tip", "plan_tip_fresh", "bias", "bias_rate",
     )
 
     def __init__(self, modules: int) -> None:
@@ -277,6 +310,12 @@ class AgentState:
         self.used_neighbours = 0  # neighbours whose data entered the last step
         self.leader_active = 0  # 1 if the leader term entered the last step
         self.saturated = 0  # 1 if the rate limit scaled the last step
+        self.q_start = [0, 0, 0]  # the planned leader's q_N when phase 1 was armed
+        self.plan_count = 0  # periods of the min-jerk path done
+        self.plan_tip = [0, 0, 0]  # input: tip of the chain of the broadcast plans (Q24 m)
+        self.plan_tip_fresh = 0  # input: 1 if plan_tip is this period's
+        self.bias = [0, 0, 0]  # the low-passed miss tip - plan_tip (Q24 m) ...
+        self.bias_rate = [0, 0, 0]  # ... and its rate (Q24 m/s)
 
 
 def edge_weight_q24(cfg: AgentConfig, graph: int, j: int) -> int:
@@ -364,7 +403,8 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 
 
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
-    """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target."""
+    """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target,
+    or tip_model + bias - target with cfg.bias_w_q24 (module docstring)."""
     q = st.q_meas
     _family_model(cfg, st, q[0], q[1], q[2])
     row = 0
@@ -374,7 +414,10 @@ def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
             m = st.jfam[3 * row + col] * st.free[col]
             st.jn[3 * row + col] = sat32((m * cfg.leader_col_q24[col] + _R24) >> 24)
             col += 1
-        st.err[row] = st.tip[row] - st.target[row]
+        if cfg.bias_w_q24:
+            st.err[row] = st.tip_model[row] + st.bias[row] - st.target[row]
+        else:
+            st.err[row] = st.tip[row] - st.target[row]
         st.w[row] = sat32((st.err[row] * cfg.leader_inv_len_q24 + _R24) >> 24)
         row += 1
     dls3_solve_q24(st.jn, cfg.leader_lam_sq_q30, st.w, st.y)
@@ -542,6 +585,54 @@ def _toward_q_star(st: AgentState, gain_q24: int) -> None:
     st.q_dot[2] = sat32((gain_q24 * (st.q_star[2] - q[2]) + _R24) >> 24)
 
 
+def update_tip_bias(cfg: AgentConfig, st: AgentState) -> None:
+    """The leader's b <- critically damped low pass of tip - plan_tip (Q24 m), one period:
+    a = w^2 (miss - b) - 2 w b', b' += dt a, b += dt b' (w = 1 / tip_bias_tau_s, Q24 1/s).
+    Held while the tracker or plan_tip is stale."""
+    if not (st.tip_fresh and st.plan_tip_fresh):
+        return
+    w = cfg.bias_w_q24
+    w2 = cfg.bias_w2_q24
+    dt = cfg.dt_q24
+    c = 0
+    while c < 3:
+        miss = st.tip[c] - st.plan_tip[c]
+        acc = ((w2 * (miss - st.bias[c]) + _R24) >> 24) - ((2 * w * st.bias_rate[c] + _R24) >> 24)
+        st.bias_rate[c] = sat32(st.bias_rate[c] + ((dt * acc + _R24) >> 24))
+        st.bias[c] = sat32(st.bias[c] + ((dt * st.bias_rate[c] + _R24) >> 24))
+        c += 1
+
+
+def _min_jerk_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """st.q_dot along the min-jerk path q_ref(u) = q_0 + (q* - q_0) s(u), s = 10 u^3 - 15 u^4
+    + 6 u^5, u = plan_count / plan_steps: its rate (q* - q_0) 30 u^2 (1 - u)^2 / T plus
+    K (q_ref - q_N), so a q_N moved off the path (a stale tracker lets the consensus move
+    it) comes back to it; K (q* - q_N) once the path is done. Advances plan_count (Q24)."""
+    n = st.plan_count
+    if n < 0 or n >= cfg.plan_steps:
+        _toward_q_star(st, cfg.leader_gain_q24)
+        return
+    u = div_q(n, cfg.plan_steps, 24)
+    v = (u * ((1 << 24) - u) + _R24) >> 24  # u (1 - u)
+    speed = (30 * ((v * v + _R24) >> 24) * cfg.plan_inv_t_q24 + _R24) >> 24  # s' / T, Q24 1/s
+    u2 = (u * u + _R24) >> 24
+    u3 = (u2 * u + _R24) >> 24
+    frac = (u3 * ((10 << 24) - 15 * u + 6 * u2) + _R24) >> 24  # s(u), Q24
+    gain = cfg.leader_gain_q24
+    q = st.q_meas
+    c = 0
+    while c < 3:
+        dq = st.q_star[c] - st.q_start[c]
+        if c == 1:
+            dq = wrap_angle_q24(dq)
+        off = st.q_start[c] + ((dq * frac + _R24) >> 24) - q[c]
+        if c == 1:
+            off = wrap_angle_q24(off)
+        st.q_dot[c] = sat32(((speed * dq + _R24) >> 24) + ((gain * off + _R24) >> 24))
+        c += 1
+    st.plan_count = n + 1
+
+
 def _rearm_warm_start(cfg: AgentConfig, st: AgentState) -> None:
     """Re-arm the leader's warm start when the target, its own reference or the strategy change."""
     own = 3 * (cfg.modules - 1)
@@ -683,6 +774,10 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
         return 0
     elif st.warm == 2:
         plan_leader(cfg, st)
+        st.q_start[0] = st.q_meas[0]
+        st.q_start[1] = st.q_meas[1]
+        st.q_start[2] = st.q_meas[2]
+        st.plan_count = 0
     st.warm = 1
     q = st.q_meas
     _family_model(cfg, st, q[0], q[1], q[2])
@@ -695,6 +790,9 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     mz = st.tip[2] - st.tip_model[2]
     miss_sq = mx * mx + my * my + mz * mz
     near = dist_sq <= cfg.warm_done_sq
+    if cfg.plan_steps and st.strategy != STRATEGY_FORMATION and \
+            0 <= st.plan_count < cfg.plan_steps:
+        near = False  # the min-jerk path runs to its end
     settled = miss_sq <= cfg.warm_settle_sq or st.warm_count >= cfg.warm_steps
     if near and settled:
         st.warm = 0
@@ -702,6 +800,8 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     st.warm_count = st.warm_count + 1 if near else 0
     if st.strategy == STRATEGY_FORMATION:
         _toward_q_star(st, cfg.coupling_q24)
+    elif cfg.plan_steps:
+        _min_jerk_rates(cfg, st)
     else:
         _toward_q_star(st, cfg.leader_gain_q24)
     return 1
@@ -729,6 +829,8 @@ def agent_step(cfg: AgentConfig, st: AgentState) -> None:
     else:
         if cfg.is_leader:
             _rearm_warm_start(cfg, st)
+            if cfg.bias_w_q24:
+                update_tip_bias(cfg, st)
         if not (leader and leader_phase1(cfg, st)):
             default_rates(cfg, st, leader)
             if _pushed_out(cfg, st):

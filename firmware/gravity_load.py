@@ -208,6 +208,31 @@ def gravity_feedforward(cfg: GravityLoadConfig, st: GravityLoadState, tips_q24: 
     _own_rows(cfg, st, u_own_q24, mass_d)
 
 
+def plan_chain_tip(tips_q24: list[int], modules: int, st: GravityLoadState,
+                   out_q24: list[int]) -> None:
+    """out_q24 = the tip (Q24 m, in {S_0}) of the arm the broadcast plans describe: every
+    module's local tip tips_q24[3j:3j+3] chained at the flanges (tip_geometry's rotation),
+    P <- p_j + R_j P from module N down to module 1. O(N), the kinematic period's."""
+    out_q24[0] = 0
+    out_q24[1] = 0
+    out_q24[2] = 0
+    tmp = st.tmp_q24
+    j = modules - 1
+    while j >= 0:
+        tip_geometry(tips_q24, j, st)
+        r = st.rot_q30
+        k = 0
+        while k < 3:
+            tmp[k] = (r[3 * k] * out_q24[0] + r[3 * k + 1] * out_q24[1]
+                      + r[3 * k + 2] * out_q24[2] + _R29) >> 30
+            k += 1
+        k = 0
+        while k < 3:
+            out_q24[k] = sat32(tmp[k] + tips_q24[3 * j + k])
+            k += 1
+        j -= 1
+
+
 def _own_rows(cfg: GravityLoadConfig, st: GravityLoadState, u: list[int], mass_d: int) -> None:
     """G_i from the own planned strain u (Q24), the distal moment st.h_q24 and mass mass_d."""
     m = cfg.mass_q24

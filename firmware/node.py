@@ -88,7 +88,12 @@ from firmware.dynamic_control import DynamicConfig, DynamicState, cc_strain_q24,
 from firmware.e2e import command_check
 from firmware.fixmath import isqrt_u64, q24_from_float
 from firmware.gravity_control import GravityConfig, GravityState, grav_step
-from firmware.gravity_load import GravityLoadConfig, GravityLoadState, gravity_feedforward
+from firmware.gravity_load import (
+    GravityLoadConfig,
+    GravityLoadState,
+    gravity_feedforward,
+    plan_chain_tip,
+)
 from firmware.linalg3 import quat_xyz_to_rot_q30
 from firmware.port import TxPort
 from firmware.rx_check import RxChecker
@@ -111,7 +116,8 @@ MOUNTINGS: dict[str, float] = {"hanging": 1.0, "upright": -1.0, "none": 0.0}
 #: the kinematic options the gravity law brings (a physical long arm, docs/dynamic_control.md):
 #: the leader's family model chained at the flanges, and a consensus coupling [1/s] that does
 #: not excite the hanging arm's first mode; [agent] settings override them
-GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0}
+GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0,
+                                             "plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0}
 
 
 class NodeConfig:
@@ -195,6 +201,10 @@ class NodeConfig:
         if family_frames not in FAMILY_FRAMES:
             raise ValueError(f"agent.family_frames: must be one of {FAMILY_FRAMES}, "
                              f"got {family_frames!r}")
+        if not self.gravity_law and agent_options.get("tip_bias_tau_s", 0.0):
+            raise ValueError("agent.tip_bias_tau_s: needs dynamic_law 'gravity' (the leader "
+                             "chains every module's broadcast tip, which only the gravity law "
+                             "gathers), got dynamic_law 'eq14'")
         agent_cls = FlangeAgentConfig if family_frames == "flange" else AgentConfig
         self.agent = agent_cls(modules=modules, index=index, rate_hz=kinematic_hz,
                                **agent_options)
@@ -765,6 +775,15 @@ class ModuleNode:
         self._gather_reference(cfg.agent.index - 1, now_us)
         if self.grav is not None:
             self._gather_all_tips(now_us)
+            if cfg.agent.is_leader and cfg.agent.bias_w_q24:
+                # the arm its plans describe, the own plan's tip included (agent: the bias)
+                own = 3 * (cfg.modules - 1)
+                cc_tip_q24(st.q_cmd[0], st.q_cmd[1], st.q_cmd[2], self.tip_p)
+                self.grav.tips_q24[own] = self.tip_p[0]
+                self.grav.tips_q24[own + 1] = self.tip_p[1]
+                self.grav.tips_q24[own + 2] = self.tip_p[2]
+                plan_chain_tip(self.grav.tips_q24, cfg.modules, self.grav.load, st.plan_tip)
+                st.plan_tip_fresh = 1
         self.stale_neighbours = stale
         if stale:
             self.flags_kin |= FAULT_NEIGHBOUR_STALE

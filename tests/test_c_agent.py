@@ -80,7 +80,7 @@ LAWS = ("default", "paper")
 #: the public functions of firmware/agent.py that take (cfg, st, ...)
 STATE_FUNCTIONS = ("collaborative_velocity", "leader_rates", "default_rates", "limit_rates",
                    "integrate", "paper_rates", "formation_follower_rates", "plan_leader",
-                   "leader_phase1", "agent_step")
+                   "leader_phase1", "agent_step", "update_tip_bias")
 FUNCTIONS = ("edge_weight_q24", *STATE_FUNCTIONS)
 #: the graph walk, compared over its whole domain by test_c_next_neighbour_is_the_python
 WALKS = ("next_neighbour",)
@@ -237,9 +237,16 @@ def mismatches(twin: Twin, name: str, cases) -> tuple[int, list[tuple[str, list[
 
 # --- configurations -------------------------------------------------------------------------
 
+#: the long-arm options (AgentConfig plan_s_per_module, tip_bias_tau_s) of NodeConfig's
+#: gravity law, in a third of the random configurations
+LONG_ARM = {"plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0}
+
+
 @cache
-def default_config(modules: int, index: int, law: str, plan: bool) -> ag.AgentConfig:
-    return ag.AgentConfig(modules=modules, index=index, law=law, plan=plan)
+def default_config(modules: int, index: int, law: str, plan: bool, long_arm: bool = False
+                   ) -> ag.AgentConfig:
+    return ag.AgentConfig(modules=modules, index=index, law=law, plan=plan,
+                          **(LONG_ARM if long_arm else {}))
 
 
 def arm(r: random.Random, heavy: bool = False, short: int = 8) -> int:
@@ -263,11 +270,14 @@ def make_config(r: random.Random, modules: int, index: int, law: str, plan: bool
                 ) -> ag.AgentConfig:
     """An AgentConfig: the defaults (three in four), or random gains, damping, limits, rate
     and module length as AgentConfig accepts them."""
+    long_arm = r.random() < 0.3
     if r.random() < 0.75:
-        return default_config(modules, index, law, plan)
+        return default_config(modules, index, law, plan, long_arm)
     length = r.choice((LENGTH, r.uniform(0.1, 0.5)))
+    options = {"plan_s_per_module": r.uniform(0.01, 3.0),
+               "tip_bias_tau_s": r.uniform(0.1, 20.0)} if long_arm else {}
     return ag.AgentConfig(
-        modules=modules, index=index, law=law, plan=plan,
+        modules=modules, index=index, law=law, plan=plan, **options,
         rate_hz=r.choice((100.0, r.uniform(25.0, 1000.0))), module_length_m=length,
         coupling=r.uniform(0.2, 40.0), leader_gain=r.uniform(0.1, 8.0),
         damping=r.uniform(1e-3, 0.5), leader_damping=r.uniform(1e-3, 0.5),
@@ -298,6 +308,11 @@ def wide_config(r: random.Random, cfg: ag.AgentConfig) -> ag.AgentConfig:
             setattr(out, name, abs(any_i32(r)) >> 1)
     if r.random() < 0.7:
         out.dt_q24 = r.randint(-(Q24 // 25), Q24 // 25) >> r.randint(0, 20)
+    if r.random() < 0.5:  # the long-arm options any int32 (a negative plan_steps: off)
+        out.plan_steps = r.choice((0, 1, r.randint(0, 5000), any_i32(r)))
+        out.plan_inv_t_q24 = any_i32(r)
+        out.bias_w_q24 = r.choice((0, any_i32(r)))
+        out.bias_w2_q24 = any_i32(r)
     if r.random() < 0.5:
         out.warm_steps = r.choice((0, 1, r.randint(0, 1000)))
         out.warm_done_sq = any_i32(r) ** 2
@@ -464,6 +479,13 @@ def firmware_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.A
     st.used_neighbours = uni(r, 0, n)
     st.leader_active = uni(r, 0, 1)
     st.saturated = uni(r, 0, 1)
+    st.q_start = box_q(r, cfg)
+    st.plan_count = r.choice((0, uni(r, 0, cfg.plan_steps), cfg.plan_steps - 1,
+                              cfg.plan_steps, cfg.plan_steps + 1))
+    st.plan_tip = [fm.sat32(v + uni(r, -Q24 // 20, Q24 // 20)) for v in st.tip]
+    st.plan_tip_fresh = 1 if r.random() < 0.85 else 0
+    st.bias = [uni(r, -Q24 // 20, Q24 // 20) for _ in range(3)]
+    st.bias_rate = [uni(r, -Q24 // 10, Q24 // 10) for _ in range(3)]
     return st
 
 
@@ -581,7 +603,7 @@ def edge_case(r: random.Random, wide: bool) -> dict:
 GROUPS = {
     "any": ("collaborative_velocity", "default_rates", "limit_rates", "integrate",
             "paper_rates", "agent_step"),
-    "leader": ("leader_rates", "leader_phase1"),
+    "leader": ("leader_rates", "leader_phase1", "update_tip_bias"),
     "formation_follower": ("formation_follower_rates",),
 }
 
@@ -938,7 +960,7 @@ def test_the_family_model_at_int32_min_is_the_python_with_saturated_arguments(
 
 #: what the node writes into the agent before each step (firmware/node.py _gather)
 INPUTS = ("strategy", "graph", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh", "tip",
-          "tip_rot", "tip_fresh", "target", "target_fresh")
+          "tip_rot", "tip_fresh", "target", "target_fresh", "plan_tip", "plan_tip_fresh")
 
 
 def chain(qs: list[list[int]]) -> tuple[list[int], list[int]]:
@@ -966,14 +988,15 @@ class Arm:
     states are compared after every step."""
 
     def __init__(self, twin: Twin, n: int, strategy: int, graph: int, law: str, plan: bool,
-                 seed: str, leader_gain: float = 1.0) -> None:
+                 seed: str, leader_gain: float = 1.0, long_arm: bool = False) -> None:
         self.twin = twin
         self.n = n
         self.strategy = strategy
         self.graph = graph
         self.r = random.Random(seed)
         self.cfgs = [ag.AgentConfig(modules=n, index=i, law=law, plan=plan,
-                                    leader_gain=leader_gain) for i in range(1, n + 1)]
+                                    leader_gain=leader_gain, **(LONG_ARM if long_arm else {}))
+                     for i in range(1, n + 1)]
         self.c_cfgs = [twin.config(cfg) for cfg in self.cfgs]
         self.inputs = [(name, length) for name, length in twin.st_fields if name in INPUTS]
         self.py = [ag.AgentState(n) for _ in range(n)]
@@ -1042,6 +1065,9 @@ class Arm:
             if cfg.is_leader:
                 st.tip = list(world)
                 st.tip_rot = list(rot)
+                # the plans' chain as the node would give it: the tracker 3 mm off it
+                st.plan_tip = [world[0] - Q24 // 333, world[1], world[2] + Q24 // 500]
+                st.plan_tip_fresh = 1
                 st.tip_fresh = 0 if t in self.stale_tracker else 1
                 st.target = list(self.targets[target])
                 st.target_fresh = 0 if t in self.stale_target else 1
@@ -1101,15 +1127,19 @@ PLANNED = [(10, STRATEGY_CONSENSUS, GRAPH_LEADER_STAR), (12, STRATEGY_BIPARTITE,
            (12, STRATEGY_CONSENSUS, GRAPH_PATH)]
 
 
+@pytest.mark.parametrize("long_arm", [False, True], ids=["K", "min-jerk+bias"])
 @pytest.mark.parametrize(("n", "strategy", "graph"), PLANNED)
 def test_planned_trajectories_are_bit_exact(twin: Twin, n: int, strategy: int, graph: int,
-                                            monkeypatch):
+                                            long_arm: bool, monkeypatch):
     """The planned leader (K = 5): planned when armed (at the start and for the second
-    target), phase 1 runs and ends, then the law."""
+    target), phase 1 runs and ends, then the law; with the long-arm options phase 1 is the
+    min-jerk path (0.1 s per module here) and the law runs on the model's tip and the bias."""
     plans = []
     plan = ag.plan_leader
     monkeypatch.setattr(ag, "plan_leader", lambda cfg, st: plans.append(st.warm) or plan(cfg, st))
-    arm_ = Arm(twin, n, strategy, graph, "default", True, f"planned/{n}", leader_gain=5.0)
+    monkeypatch.setitem(LONG_ARM, "plan_s_per_module", 0.1)
+    arm_ = Arm(twin, n, strategy, graph, "default", True, f"planned/{n}", leader_gain=5.0,
+               long_arm=long_arm)
     bad = arm_.run(500)
     assert bad == [], f"{len(bad)} module steps differ, e.g. {bad[:3]}"
     assert phases(arm_.warm) >= {"running", "done", "re-armed"}, arm_.warm
@@ -1263,6 +1293,7 @@ PATCHES = {
     "formation_follower_rates": ("cc_ik_position_q24", 0),
     "plan_leader": ("dls3_solve_q24", 0),
     "leader_phase1": ("wrap_angle_q24", None),
+    "update_tip_bias": ("sat32", None),
     "agent_step": ("cc_tip_q24", 2),
 }
 
@@ -1326,6 +1357,10 @@ class Stream(c_checks.Stream):
         cfg.plan_k0_q24 = self.value()
         cfg.plan_step_q24 = self.positive()
         cfg.module_len_q24 = self.value()
+        cfg.plan_steps = self.u64() % 300
+        cfg.plan_inv_t_q24 = self.value()
+        cfg.bias_w_q24 = 0 if self.u64() % 2 == 0 else self.value()
+        cfg.bias_w2_q24 = self.value()
         return cfg
 
     def draw_state(self, cfg: ag.AgentConfig) -> ag.AgentState:
@@ -1362,6 +1397,12 @@ class Stream(c_checks.Stream):
         st.used_neighbours = self.value()
         st.leader_active = self.value()
         st.saturated = self.value()
+        st.q_start = self.values(3)
+        st.plan_count = self.value()
+        st.plan_tip = self.values(3)
+        st.plan_tip_fresh = self.flag()
+        st.bias = self.values(3)
+        st.bias_rate = self.values(3)
         return st
 
 

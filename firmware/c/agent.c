@@ -220,7 +220,9 @@ static AGENT_NOINLINE void leader_inputs(const struct agent_config *cfg, struct 
             int64_t m = st->free[col] != 0 ? st->jfam[3 * row + col] : 0;
             st->jn[3 * row + col] = sat32((m * cfg->leader_col_q24[col] + R24) >> 24);
         }
-        st->err[row] = (int64_t)st->tip[row] - st->target[row];
+        st->err[row] = cfg->bias_w_q24 != 0
+            ? (int64_t)st->tip_model[row] + st->bias[row] - st->target[row]
+            : (int64_t)st->tip[row] - st->target[row];
         st->w[row] = sat32(mul_shr(st->err[row], cfg->leader_inv_len_q24, 24));
     }
 }
@@ -598,6 +600,60 @@ static int wide_at_most(wide_t x, int64_t limit)
     return uwide_le(x, bound);
 }
 
+/* agent.py, update_tip_bias: b <- the critically damped low pass of tip - plan_tip (Q24 m),
+ * held while either is stale; mul_shr keeps every product exact */
+void update_tip_bias(const struct agent_config *cfg, struct agent_state *st)
+{
+    int c;
+    if (st->tip_fresh == 0 || st->plan_tip_fresh == 0) {
+        return;
+    }
+    for (c = 0; c < 3; c++) {
+        int64_t miss = (int64_t)st->tip[c] - st->plan_tip[c];
+        int64_t acc = mul_shr(cfg->bias_w2_q24, miss - st->bias[c], 24)
+                      - mul_shr(2 * (int64_t)cfg->bias_w_q24, st->bias_rate[c], 24);
+        st->bias_rate[c] = sat32((int64_t)st->bias_rate[c] + mul_shr(cfg->dt_q24, acc, 24));
+        st->bias[c] = sat32((int64_t)st->bias[c] + mul_shr(cfg->dt_q24, st->bias_rate[c], 24));
+    }
+}
+
+/* agent.py, _min_jerk_rates: st->q_dot along the min-jerk path q_ref(u) = q_0 + (q* - q_0)
+ * s(u), u = plan_count / plan_steps: its rate plus K (q_ref - q_N); K (q* - q_N) once the path
+ * is done; advances plan_count. mul_shr keeps every product exact (wide differences). */
+static void min_jerk_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *q = st->q_meas;
+    int32_t n = st->plan_count;
+    int64_t u;
+    int64_t v;
+    int64_t u2;
+    int64_t speed;
+    int64_t frac;
+    int c;
+    if (n < 0 || n >= cfg->plan_steps) {
+        toward_q_star(st, cfg->leader_gain_q24);
+        return;
+    }
+    u = div_q(n, cfg->plan_steps, 24);
+    v = (u * (Q24_ONE - u) + R24) >> 24;
+    speed = mul_shr(30 * ((v * v + R24) >> 24), cfg->plan_inv_t_q24, 24);
+    u2 = (u * u + R24) >> 24;
+    frac = ((((u2 * u + R24) >> 24) * (10 * Q24_ONE - 15 * u + 6 * u2)) + R24) >> 24;
+    for (c = 0; c < 3; c++) {
+        int64_t dq = (int64_t)st->q_star[c] - st->q_start[c];
+        int64_t off;
+        if (c == 1) {
+            dq = wrap_angle_i64(dq);
+        }
+        off = (int64_t)st->q_start[c] + mul_shr(dq, frac, 24) - q[c];
+        if (c == 1) {
+            off = wrap_angle_i64(off);
+        }
+        st->q_dot[c] = sat32(mul_shr(speed, dq, 24) + mul_shr(cfg->leader_gain_q24, off, 24));
+    }
+    st->plan_count = n + 1;
+}
+
 /* leader_phase1's end test and rates once the family model is at q_N (agent.py,
  * leader_phase1: from nk to the return 1): 1 while phase 1 runs */
 static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, struct agent_state *st)
@@ -607,6 +663,10 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     int32_t nphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
     int64_t ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
     int near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
+    if (cfg->plan_steps != 0 && st->strategy != STRATEGY_FORMATION && st->plan_count >= 0
+        && st->plan_count < cfg->plan_steps) {
+        near = 0; /* the min-jerk path runs to its end */
+    }
     int settled = wide_at_most(sum_sq3((int64_t)st->tip[0] - st->tip_model[0],
                                        (int64_t)st->tip[1] - st->tip_model[1],
                                        (int64_t)st->tip[2] - st->tip_model[2]),
@@ -620,6 +680,8 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     st->warm_count = near ? st->warm_count + 1 : 0;
     if (st->strategy == STRATEGY_FORMATION) {
         toward_q_star(st, cfg->coupling_q24);
+    } else if (cfg->plan_steps != 0) {
+        min_jerk_rates(cfg, st);
     } else {
         toward_q_star(st, cfg->leader_gain_q24);
     }
@@ -646,6 +708,10 @@ int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
         return 0;
     } else if (st->warm == 2) {
         plan_leader(cfg, st);
+        st->q_start[0] = q[0];
+        st->q_start[1] = q[1];
+        st->q_start[2] = q[2];
+        st->plan_count = 0;
     }
     st->warm = 1;
     family_model(cfg, st, q[0], q[1], q[2]);
@@ -672,6 +738,9 @@ void agent_step(const struct agent_config *cfg, struct agent_state *st)
     } else {
         if (cfg->is_leader != 0) {
             rearm_warm_start(cfg, st);
+            if (cfg->bias_w_q24 != 0) {
+                update_tip_bias(cfg, st);
+            }
         }
         if (!(leader != 0 && leader_phase1(cfg, st) != 0)) {
             default_rates(cfg, st, leader);

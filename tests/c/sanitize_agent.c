@@ -78,6 +78,10 @@ static void draw_config(struct agent_config *cfg)
     cfg->plan_k0_q24 = next_value();
     cfg->plan_step_q24 = next_positive();
     cfg->module_len_q24 = next_value();
+    cfg->plan_steps = (int32_t)(next_u64() % 300u);
+    cfg->plan_inv_t_q24 = next_value();
+    cfg->bias_w_q24 = next_u64() % 2u == 0u ? 0 : next_value();
+    cfg->bias_w2_q24 = next_value();
 }
 
 static void draw_state(const struct agent_config *cfg, struct agent_state *st)
@@ -140,6 +144,12 @@ static void draw_state(const struct agent_config *cfg, struct agent_state *st)
     st->used_neighbours = next_value();
     st->leader_active = next_value();
     st->saturated = next_value();
+    fill(st->q_start, 3);
+    st->plan_count = next_value();
+    fill(st->plan_tip, 3);
+    st->plan_tip_fresh = next_flag();
+    fill(st->bias, 3);
+    fill(st->bias_rate, 3);
 }
 
 static uint64_t state_sum(const struct agent_state *st)
@@ -162,7 +172,9 @@ static uint64_t state_sum(const struct agent_state *st)
     sum += sum_of(st->q_iter, 3) + sum_of(st->q_rem, 3);
     sum += (uint64_t)st->warm + (uint64_t)st->warm_count + sum_of(st->seen, 7);
     sum += (uint64_t)st->used_neighbours + (uint64_t)st->leader_active;
-    sum += (uint64_t)st->saturated;
+    sum += (uint64_t)st->saturated + sum_of(st->q_start, 3) + (uint64_t)st->plan_count;
+    sum += sum_of(st->plan_tip, 3) + (uint64_t)st->plan_tip_fresh;
+    sum += sum_of(st->bias, 3) + sum_of(st->bias_rate, 3);
     return sum;
 }
 

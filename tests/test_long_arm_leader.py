@@ -1,0 +1,194 @@
+"""The leader's long-arm options (issue 18): AgentConfig plan_s_per_module (the planned
+leader's minimum-jerk phase 1) and tip_bias_tau_s (the leader's loop on its model's tip plus
+the low-passed miss of the tracker against the chain of the broadcast plans), and the node's
+plan_chain_tip. docs/dynamic_control.md, "Long arms: the leader's loop", derives them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware import agent as ag
+from firmware.commands import STRATEGY_CONSENSUS
+from firmware.fixmath import Q24_ONE
+from firmware.gravity_load import GravityLoadState, plan_chain_tip
+from firmware.node import GRAVITY_AGENT_DEFAULTS, NodeConfig
+from host.reference.kinematics import chain_frames, kinematics, position, rot_z
+from host.reference.laws import family_jacobian_flange
+
+Q24 = float(Q24_ONE)
+
+
+def _q24(values) -> list[int]:
+    return [round(float(v) * Q24) for v in np.ravel(values)]
+
+
+def _flange_chain_tip(qs: np.ndarray) -> np.ndarray:
+    """The float chain of modules qs (N, 3) at their flanges (each tip frame R(q) Rz(-phi))."""
+    p, r, _ = kinematics(qs)
+    return chain_frames(p, r @ rot_z(-qs[:, 1]))[0][-1]
+
+
+@pytest.mark.parametrize("n", [1, 8, 16])
+@pytest.mark.parametrize("strategy", ["consensus", "bipartite"])
+def test_plan_chain_tip_is_the_float_flange_family_tip(n: int, strategy: str):
+    """The tips of the family's modules, chained: family_jacobian_flange's tip within 10 um
+    (a twelfth of the tracker's 122 um LSB; Q24 tips, Q30 rotations: 4.7 um at 16)."""
+    q = np.array([0.45, -0.7, 0.21])
+    sig = np.where((strategy == "bipartite") & ((n - 1 - np.arange(n)) % 2 == 1), -1.0, 1.0)
+    qs = np.stack([sig * q[0], sig * q[1], np.full(n, q[2])], axis=-1)
+    out = [0, 0, 0]
+    plan_chain_tip(_q24(position(qs)), n, GravityLoadState(), out)
+    _, tip = family_jacobian_flange(q, n, strategy)
+    assert np.max(np.abs(np.array(out) / Q24 - tip)) < 1e-5
+
+
+def test_plan_chain_tip_of_any_shape_is_the_float_chain():
+    """Twelve different modules (bends up to 1 1/m, any plane, 0.9-1.1 L): within 10 um."""
+    rng = np.random.default_rng(18)
+    qs = np.stack([rng.uniform(0.0, 1.0, 12), rng.uniform(-np.pi, np.pi, 12),
+                   rng.uniform(0.185, 0.225, 12)], axis=-1)
+    out = [0, 0, 0]
+    plan_chain_tip(_q24(position(qs)), 12, GravityLoadState(), out)
+    assert np.max(np.abs(np.array(out) / Q24 - _flange_chain_tip(qs))) < 1e-5
+
+
+def _planned_leader(n: int, **options) -> tuple[ag.AgentConfig, ag.AgentState]:
+    """A planned Consensus leader of n flange-chained modules, straight, a target ahead,
+    its tracker on the model's tip (the arm follows the family exactly)."""
+    cfg = ag.FlangeAgentConfig(modules=n, index=n, plan=True, **options)
+    st = ag.AgentState(n)
+    st.strategy = STRATEGY_CONSENSUS
+    st.q_cmd = [_q24([1e-4])[0], 0, _q24([0.205])[0]]
+    _, target = family_jacobian_flange(np.array([0.3, 0.4, 0.205]), n, "consensus")
+    st.target = _q24(target)
+    st.target_fresh = 1
+    st.tip_fresh = 1
+    return cfg, st
+
+
+def _phase1_path(cfg: ag.AgentConfig, st: ag.AgentState, periods: int,
+                 push_at: int = -1) -> tuple[list[list[int]], list[list[int]]]:
+    """(q_N, q_dot) after each of ``periods`` leader steps (planned feedback: q_meas = q_cmd;
+    the tracker on the model's tip at q_N); at period push_at q_N is pushed 0.05 rad in phi."""
+    qs, rates = [], []
+    tip = [0, 0, 0]
+    for t in range(periods):
+        if t == push_at:
+            st.q_cmd[1] += _q24([0.05])[0]
+        st.q_meas = list(st.q_cmd)
+        ag.flange_family_jacobian_q24(*st.q_meas, cfg.modules, 0, st.family, [0] * 9, tip)
+        st.tip = list(tip)
+        ag.agent_step(cfg, st)
+        qs.append(list(st.q_cmd))
+        rates.append(list(st.q_dot))
+    return qs, rates
+
+
+def test_the_min_jerk_phase_1_starts_at_rest_and_follows_the_path():
+    """Twelve modules, 0.75 s per module (T = 9 s): the first rate is 0 (no step), q_N stays
+    on q_0 + (q* - q_0) s(u) within 2.5e-4 rad in phi (the rate is the path's at the period's
+    start: half a period's motion, 4e-4 rad here, minus what the feedback takes), the top
+    rate is 30/16 (q* - q_0) / T, and phase 1 ends at q* after the path; without the option
+    the first rate is K (q* - q_0)."""
+    cfg, st = _planned_leader(12, plan_s_per_module=0.75)
+    assert cfg.plan_steps == 900
+    qs, rates = _phase1_path(cfg, st, 1000)
+    q0 = np.array(st.q_start) / Q24
+    dq = np.array(st.q_star) / Q24 - q0
+    assert abs(dq[1]) > 0.3
+    assert max(abs(v) for v in rates[0]) <= 1
+    u = (np.arange(1, 901)) / 900.0
+    path = q0[1] + dq[1] * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    phi = np.array([q[1] for q in qs[:900]]) / Q24
+    assert np.max(np.abs(phi - path)) < 2.5e-4
+    top = max(abs(r[1]) for r in rates) / Q24
+    assert top == pytest.approx(30 / 16 * abs(dq[1]) / 9.0, rel=2e-3)
+    assert st.warm == 0
+    assert np.max(np.abs(np.array(qs[-1]) / Q24 - np.array(st.q_star) / Q24)) < 1e-3
+    old_cfg, old = _planned_leader(12)
+    _, old_rates = _phase1_path(old_cfg, old, 1)
+    assert abs(old_rates[0][1] / Q24 - (old.q_star[1] - old.q_start[1]) / Q24) < 1e-3
+
+
+def test_a_leader_pushed_off_the_min_jerk_path_comes_back_to_it():
+    """q_N pushed 0.05 rad off the path half way: the feedback K (q_ref - q_N) (K = 1/s)
+    brings it back within 1 % of the push in 5 s, before the path ends."""
+    cfg, st = _planned_leader(12, plan_s_per_module=0.75)
+    qs, _ = _phase1_path(cfg, st, 950, push_at=400)
+    q0 = st.q_start[1] / Q24
+    dq = (st.q_star[1] - st.q_start[1]) / Q24
+    u = 900 / 900.0
+    at_900 = qs[899][1] / Q24
+    assert abs(at_900 - (q0 + dq * (10 * u**3 - 15 * u**4 + 6 * u**5))) < 5e-4
+    u = 420 / 900.0
+    off_early = abs(qs[419][1] / Q24 - (q0 + dq * (10 * u**3 - 15 * u**4 + 6 * u**5)))
+    assert off_early > 0.03  # the push is there at first
+
+
+def test_the_tip_bias_is_a_critically_damped_low_pass_held_while_stale():
+    """A constant 10 mm miss: b rises monotonically (no overshoot) to within 1 % of it in 7 tau
+    (critically damped: 1 - (1 + t/tau) e^(-t/tau)); a stale tracker holds it."""
+    cfg = ag.AgentConfig(modules=4, index=4, tip_bias_tau_s=0.5)
+    st = ag.AgentState(4)
+    st.tip = [_q24([0.01])[0], 0, 0]
+    st.plan_tip = [0, 0, 0]
+    st.tip_fresh = st.plan_tip_fresh = 1
+    history = []
+    for _ in range(350):
+        ag.update_tip_bias(cfg, st)
+        history.append(st.bias[0] / Q24)
+    lsb = 1.0 / Q24
+    assert all(b1 >= b0 - 2 * lsb for b0, b1 in zip(history, history[1:], strict=False))
+    assert max(history) <= 0.01 + 4 * lsb
+    t = 0.5  # one tau = 50 periods
+    assert history[49] == pytest.approx(0.01 * (1 - (1 + t / 0.5) * np.exp(-t / 0.5)), rel=0.03)
+    assert history[-1] == pytest.approx(0.01, rel=0.01)
+    held = list(st.bias)
+    st.tip_fresh = 0
+    ag.update_tip_bias(cfg, st)
+    assert st.bias == held
+
+
+def test_the_biased_leader_ignores_the_tracker_and_uses_its_model():
+    """With tip_bias_tau_s the leader's E is tip_model + bias - target: a tracker 0.3 m off
+    changes nothing, a bias equal to it gives the unbiased leader's rates."""
+    cfg = ag.FlangeAgentConfig(modules=6, index=6, tip_bias_tau_s=2.0)
+    plain = ag.FlangeAgentConfig(modules=6, index=6)
+    st = ag.AgentState(6)
+    st.q_meas = _q24([0.4, 0.3, 0.205])
+    st.target = _q24([0.2, -0.1, 1.1])
+    st.tip = _q24([0.5, 0.1, 0.9])
+    ag.leader_rates(cfg, st)
+    biased = list(st.q_dot_lead)
+    st.tip = _q24([0.0, 0.0, 0.0])
+    ag.leader_rates(cfg, st)
+    assert st.q_dot_lead == biased
+    st.bias = [_q24([0.01])[0], 0, -_q24([0.004])[0]]
+    ag.leader_rates(cfg, st)
+    with_bias = list(st.q_dot_lead)
+    st.tip = [st.tip_model[c] + st.bias[c] for c in range(3)]
+    ag.leader_rates(plain, st)
+    assert with_bias == st.q_dot_lead
+
+
+def test_the_gravity_law_brings_the_long_arm_options():
+    cfg = NodeConfig(modules=12, index=12, dynamic_law="gravity")
+    assert cfg.agent.plan_steps == round(GRAVITY_AGENT_DEFAULTS["plan_s_per_module"] * 12 * 100)
+    assert cfg.agent.bias_w_q24 == round(Q24 / GRAVITY_AGENT_DEFAULTS["tip_bias_tau_s"])
+    eq14 = NodeConfig(modules=12, index=12)
+    assert eq14.agent.plan_steps == 0 and eq14.agent.bias_w_q24 == 0
+
+
+@pytest.mark.parametrize(("options", "named"), [
+    ({"agent": {"tip_bias_tau_s": 2.0}}, "tip_bias_tau_s: needs dynamic_law 'gravity'"),
+    ({"dynamic_law": "gravity", "agent": {"tip_bias_tau_s": 0.05}}, "tip_bias_tau_s: must be 0"),
+    ({"dynamic_law": "gravity", "agent": {"tip_bias_tau_s": -1.0}}, "tip_bias_tau_s"),
+    ({"dynamic_law": "gravity", "agent": {"plan_s_per_module": float("nan")}},
+     "plan_s_per_module"),
+    ({"agent": {"plan_s_per_module": True}}, "plan_s_per_module"),
+])
+def test_bad_long_arm_options_are_named(options: dict, named: str):
+    with pytest.raises(ValueError, match=named):
+        NodeConfig(modules=12, index=12, **options)
