@@ -774,10 +774,11 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
         return 0
     elif st.warm == 2:
         plan_leader(cfg, st)
-        st.q_start[0] = st.q_meas[0]
-        st.q_start[1] = st.q_meas[1]
-        st.q_start[2] = st.q_meas[2]
-        st.plan_count = 0
+        if cfg.plan_steps:  # the min-jerk path starts here
+            st.q_start[0] = st.q_meas[0]
+            st.q_start[1] = st.q_meas[1]
+            st.q_start[2] = st.q_meas[2]
+            st.plan_count = 0
     st.warm = 1
     q = st.q_meas
     _family_model(cfg, st, q[0], q[1], q[2])

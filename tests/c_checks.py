@@ -140,7 +140,8 @@ def compiler() -> str:
 
 
 #: the sanitizer build's compile flags (every object and driver; linked with the same)
-SANITIZE: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+SANITIZE: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-DSOFTARM_GRAVITY_LAW=1",
+                             "-fsanitize=address,undefined",
                              "-fno-sanitize-recover=all")
 #: the sanitized objects of the C sources, one file per content (see sanitized_objects)
 OBJECT_CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / \

@@ -376,3 +376,51 @@ def test_the_stream_runs_clean_under_the_sanitizers_with_the_python_checksum(tmp
     rounds = max(500, SAMPLES // 10)
     out = run_driver("sanitize_gravity_load", tmp_path, str(rounds))
     assert int(out) == stream_checksum(rounds)
+
+
+# --- plan_chain_tip (the leader's chain of the broadcast plans) -------------------------------
+
+def chain_both(side: CSide, tips: list[int]) -> tuple[int, list[int], list[int]]:
+    """(the C's code, its tip, the Python's tip) of plan_chain_tip over the 3N tips."""
+    out = side.ffi.new("int32_t[3]")
+    rc = side.lib.plan_chain_tip(side.array(tips), len(tips) // 3, side.state(), out)
+    ref = [0, 0, 0]
+    gl.plan_chain_tip(list(tips), len(tips) // 3, GravityLoadState(), ref)
+    return rc, list(out), ref
+
+
+def test_plan_chain_tip_is_bit_exact_on_the_firmware_domain(side):
+    """Random arms of 1..64 modules of the firmware's tips: the C's chain tip is the
+    Python's, every one (and some are far from the base: the chain was summed)."""
+    r = random.Random("chain domain/18")
+    bad = []
+    far = 0
+    for _ in range(FF_SAMPLES):
+        modules, _ = arm(r)
+        tips = [v for _ in range(modules) for v in tip_of(cc_q(r))]
+        rc, got, ref = chain_both(side, tips)
+        far += abs(ref[2]) > 8 * q24(LENGTH)
+        if rc != OK or got != ref:
+            bad.append((modules, rc, got, ref))
+    assert bad == []
+    assert far > 0
+
+
+def test_plan_chain_tip_on_any_int32_tip_is_exact_or_refused_as_tip_geometry(side):
+    """Any int32 tips: where every module's bend is >= 0 (tip_geometry's domain) the C is the
+    Python bit for bit (saturated sums included); otherwise GRAV_LOAD_BAD_TIP."""
+    r = random.Random("chain wide/18")
+    bad = []
+    refused = 0
+    for _ in range(FF_SAMPLES):
+        modules = r.randint(1, 8)
+        tips = [any_i32(r) for _ in range(3 * modules)]
+        if r.random() < 0.2:
+            tips[0:3] = FAR_TIP
+        rc, got, ref = chain_both(side, tips)
+        expect = BAD_TIP if any(bend_is_negative(tips, j) for j in range(modules)) else OK
+        refused += rc == BAD_TIP
+        if rc != expect or (rc == OK and got != ref):
+            bad.append((modules, rc, expect))
+    assert bad == []
+    assert 0 < refused < FF_SAMPLES

@@ -227,9 +227,13 @@ static AGENT_NOINLINE void leader_inputs(const struct agent_config *cfg, struct 
             int64_t m = st->free[col] != 0 ? st->jfam[3 * row + col] : 0;
             st->jn[3 * row + col] = sat32((m * cfg->leader_col_q24[col] + R24) >> 24);
         }
+#if SOFTARM_GRAVITY_LAW
         st->err[row] = cfg->bias_w_q24 != 0
             ? (int64_t)st->tip_model[row] + st->bias[row] - st->target[row]
             : (int64_t)st->tip[row] - st->target[row];
+#else
+        st->err[row] = (int64_t)st->tip[row] - st->target[row];
+#endif
         st->w[row] = sat32(mul_shr(st->err[row], cfg->leader_inv_len_q24, 24));
     }
 }
@@ -607,6 +611,7 @@ static int wide_at_most(wide_t x, int64_t limit)
     return uwide_le(x, bound);
 }
 
+#if SOFTARM_GRAVITY_LAW
 /* agent.py, update_tip_bias: b <- the critically damped low pass of tip - plan_tip (Q24 m),
  * held while either is stale; mul_shr keeps every product exact */
 void update_tip_bias(const struct agent_config *cfg, struct agent_state *st)
@@ -660,6 +665,7 @@ static void min_jerk_rates(const struct agent_config *cfg, struct agent_state *s
     }
     st->plan_count = n + 1;
 }
+#endif
 
 /* leader_phase1's end test and rates once the family model is at q_N (agent.py,
  * leader_phase1: from nk to the return 1): 1 while phase 1 runs */
@@ -670,10 +676,12 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     int32_t nphi = wrap_angle_i64((int64_t)st->q_star[1] - q[1]);
     int64_t ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
     int near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
+#if SOFTARM_GRAVITY_LAW
     if (cfg->plan_steps != 0 && st->strategy != STRATEGY_FORMATION && st->plan_count >= 0
         && st->plan_count < cfg->plan_steps) {
         near = 0; /* the min-jerk path runs to its end */
     }
+#endif
     int settled = wide_at_most(sum_sq3((int64_t)st->tip[0] - st->tip_model[0],
                                        (int64_t)st->tip[1] - st->tip_model[1],
                                        (int64_t)st->tip[2] - st->tip_model[2]),
@@ -687,8 +695,10 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     st->warm_count = near ? st->warm_count + 1 : 0;
     if (st->strategy == STRATEGY_FORMATION) {
         toward_q_star(st, cfg->coupling_q24);
+#if SOFTARM_GRAVITY_LAW
     } else if (cfg->plan_steps != 0) {
         min_jerk_rates(cfg, st);
+#endif
     } else {
         toward_q_star(st, cfg->leader_gain_q24);
     }
@@ -715,10 +725,14 @@ int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
         return 0;
     } else if (st->warm == 2) {
         plan_leader(cfg, st);
-        st->q_start[0] = q[0];
-        st->q_start[1] = q[1];
-        st->q_start[2] = q[2];
-        st->plan_count = 0;
+#if SOFTARM_GRAVITY_LAW
+        if (cfg->plan_steps != 0) { /* the min-jerk path starts here */
+            st->q_start[0] = q[0];
+            st->q_start[1] = q[1];
+            st->q_start[2] = q[2];
+            st->plan_count = 0;
+        }
+#endif
     }
     st->warm = 1;
     family_model(cfg, st, q[0], q[1], q[2]);
@@ -745,9 +759,11 @@ void agent_step(const struct agent_config *cfg, struct agent_state *st)
     } else {
         if (cfg->is_leader != 0) {
             rearm_warm_start(cfg, st);
+#if SOFTARM_GRAVITY_LAW
             if (cfg->bias_w_q24 != 0) {
                 update_tip_bias(cfg, st);
             }
+#endif
         }
         if (!(leader != 0 && leader_phase1(cfg, st) != 0)) {
             default_rates(cfg, st, leader);

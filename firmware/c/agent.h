@@ -96,6 +96,8 @@ struct agent_config {
     int32_t plan_k0_q24;
     int32_t plan_step_q24;
     int32_t module_len_q24;
+    /* the long-arm options of the leader (agent.py; SOFTARM_GRAVITY_LAW builds only: the
+     * other builds act as with 0, and hil_sim/cnode.py refuses them there) */
     int32_t plan_steps; /* the min-jerk phase 1's periods; 0: K (q* - q_N) */
     int32_t plan_inv_t_q24; /* 1 / T [1/s] */
     int32_t bias_w_q24; /* 1 / tip_bias_tau_s [1/s]; 0: E = tip - target */
@@ -153,12 +155,14 @@ struct agent_state {
     int32_t used_neighbours;
     int32_t leader_active;
     int32_t saturated;
+#if SOFTARM_GRAVITY_LAW /* the leader's long-arm options' state (agent.py) */
     int32_t q_start[3];
     int32_t plan_count;
     int32_t plan_tip[3]; /* input: the chain of the broadcast plans' tip (Q24 m) */
     int32_t plan_tip_fresh;
     int32_t bias[3]; /* Q24 m */
     int32_t bias_rate[3]; /* Q24 m/s */
+#endif
     union agent_scratch scratch; /* C only: the family model's work space (not state) */
 };
 
@@ -174,7 +178,9 @@ void paper_rates(const struct agent_config *cfg, struct agent_state *st, int32_t
 void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st);
 void plan_leader(const struct agent_config *cfg, struct agent_state *st);
 int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st);
+#if SOFTARM_GRAVITY_LAW
 void update_tip_bias(const struct agent_config *cfg, struct agent_state *st);
+#endif
 void agent_step(const struct agent_config *cfg, struct agent_state *st);
 
 #endif

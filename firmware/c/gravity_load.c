@@ -388,3 +388,30 @@ int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravit
     own_rows(cfg, st, s, ox, oy, mass_d);
     return GRAV_LOAD_OK;
 }
+
+/* gravity_load.py, plan_chain_tip: out_q24 = the tip (Q24 m, in {S_0}) of the chain of every
+ * module's broadcast local tip at its flange, P <- p_j + R_j P from module N down to 1;
+ * GRAV_LOAD_BAD_TIP (out_q24 partial) where tip_geometry refuses a tip (gravity_load.h) */
+int32_t plan_chain_tip(const int32_t *tips_q24, int32_t modules, struct gravity_load_state *st, int32_t out_q24[3])
+{
+    int64_t *tmp = st->tmp_q24;
+    int32_t j;
+    int k;
+    out_q24[0] = 0;
+    out_q24[1] = 0;
+    out_q24[2] = 0;
+    for (j = modules - 1; j >= 0; j--) {
+        const int64_t *r;
+        if (tip_geometry(tips_q24, j, st) != GRAV_LOAD_OK) {
+            return GRAV_LOAD_BAD_TIP;
+        }
+        r = st->rot_q30;
+        for (k = 0; k < 3; k++) {
+            tmp[k] = dot4_q30(r[3 * k], out_q24[0], r[3 * k + 1], out_q24[1], r[3 * k + 2], out_q24[2], 0, 0);
+        }
+        for (k = 0; k < 3; k++) {
+            out_q24[k] = sat32(tmp[k] + tips_q24[3 * j + k]);
+        }
+    }
+    return GRAV_LOAD_OK;
+}

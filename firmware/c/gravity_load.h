@@ -74,5 +74,6 @@ struct gravity_load_state {
 void arc_functions_q30(int32_t theta_q24, struct gravity_load_state *st);
 int32_t tip_geometry(const int32_t *tips_q24, int32_t j, struct gravity_load_state *st);
 int32_t gravity_feedforward(const struct gravity_load_config *cfg, struct gravity_load_state *st, const int32_t *tips_q24, const int32_t u_own_q24[3], const int32_t g0_q24[3]);
+int32_t plan_chain_tip(const int32_t *tips_q24, int32_t modules, struct gravity_load_state *st, int32_t out_q24[3]);
 
 #endif

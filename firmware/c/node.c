@@ -502,6 +502,18 @@ static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
 #if SOFTARM_GRAVITY_LAW
     if (gravity_law(node)) {
         gather_all_tips(node, now_us);
+        if (cfg->agent.is_leader && cfg->agent.bias_w_q24 != 0) {
+            /* the arm its plans describe, the own plan's tip included (agent: the bias); a
+             * tip tip_geometry refuses (unreachable: the receive check bounds every tip by
+             * s_max) leaves the bias held */
+            int32_t *own = node->grav.tips_q24 + 3 * (cfg->modules - 1);
+            cc_tip_q24(st->q_cmd[0], st->q_cmd[1], st->q_cmd[2], node->tip_p);
+            own[0] = node->tip_p[0];
+            own[1] = node->tip_p[1];
+            own[2] = node->tip_p[2];
+            st->plan_tip_fresh = plan_chain_tip(node->grav.tips_q24, cfg->modules,
+                                                &node->grav.load, st->plan_tip) == GRAV_LOAD_OK;
+        }
     }
 #endif
     node->stale_neighbours = stale;
