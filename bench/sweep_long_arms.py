@@ -9,8 +9,9 @@ every pressure 0.5 MPa inside the limits (host/plant/feasibility.py: total bend 
 0.3-1.2 rad, bending plane uniform, arc length 0.9-1.1 of rest; the drawn shapes it drops
 are counted), their tips as targets (a Formation's shape as its references), and for
 8-module Consensus also the issue's target 0.2475,-0.5854,1.4623. Each run: hanging, from
-straight, the default rates (100 Hz / 1 kHz, plant 1 ms, 1 Mbit/s), the Python firmware
-(the gravity law is the Python node's), the C plant kernel, 30 s (45 s from 12 modules on).
+straight, the default rates (100 Hz / 1 kHz, plant 1 ms, 1 Mbit/s), the C firmware
+(``--firmware python``: the same logs, slower), the C plant kernel, 30 s (45 s from 12
+modules on).
 Bounds: final tip error and shape residual below 1 mm, 1 mm reached within 30 s (up to 8
 modules) or 45 s. Every run is printed, the failures listed at the end, not hidden.
 """
@@ -28,6 +29,7 @@ import numpy as np  # noqa: E402
 
 from firmware.node import DYNAMIC_LAWS  # noqa: E402
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
+from hil_sim.firmwares import FIRMWARES  # noqa: E402
 from hil_sim.summary import shape_residual  # noqa: E402
 from host.plant.feasibility import feasible_targets  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
@@ -48,6 +50,8 @@ def main() -> None:
                         choices=("consensus", "bipartite", "formation"))
     parser.add_argument("--targets", type=int, default=5, help="generator targets per case")
     parser.add_argument("--seed", type=int, default=18, help="the generator's seed")
+    parser.add_argument("--firmware", choices=FIRMWARES, default="c",
+                        help="the modules' firmware (default c; python: the same results, slower)")
     parser.add_argument("--law", choices=DYNAMIC_LAWS, default="gravity",
                         help="the modules' dynamic law (default gravity)")
     args = parser.parse_args()
@@ -67,7 +71,7 @@ def main() -> None:
                 cases.insert(0, (ISSUE_TARGET_8, None))
             for target, p_ref in cases:
                 cfg = LoopConfig(modules=n, strategy=strategy, target=target, p_ref=p_ref,
-                                 duration_s=duration, firmware="python", plant_kernel="c",
+                                 duration_s=duration, firmware=args.firmware, plant_kernel="c",
                                  dynamic_law=args.law)
                 where = f"{n} {strategy} {', '.join(f'{v:.4f}' for v in target)}"
                 t0 = time.perf_counter()

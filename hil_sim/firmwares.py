@@ -44,15 +44,6 @@ def fast_firmware() -> str:
     return "c"
 
 
-def python_for(dynamic_law: str) -> str:
-    """"python", with a one-line notice on stderr: the fast path's choice where the run asks
-    for a dynamic law that only the Python firmware has (the C core runs eq. (14) only). Not
-    a build failure, so not an error under CI=true either: the C node lacks the feature."""
-    print(f"firmware: the C core has no dynamic_law {dynamic_law!r} yet; running the Python "
-          "firmware", file=sys.stderr)
-    return "python"
-
-
 def make_node(name: str, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort
               ) -> ModuleNode:
     """A booted node of firmware ``name`` (checked by :func:`check_firmware`)."""

@@ -168,10 +168,6 @@ def check_run(run: Mapping[str, Any], source: Mapping[str, str]) -> None:
     if run["dynamic_period_ms"] > run["kinematic_period_ms"]:
         raise ValueError(f"{source['dynamic_period_ms']}: must be <= the kinematic period "
                          f"({run['kinematic_period_ms']} ms, {source['kinematic_period_ms']})")
-    if run["dynamic_law"] != "eq14" and run["firmware"] != "python":
-        raise ValueError(f"{source['dynamic_law']}: {run['dynamic_law']!r} needs the Python "
-                         f"firmware (the C node has no gravity-compensated law yet), but the "
-                         f"firmware is {run['firmware']!r} ({source['firmware']})")
     if run["fd"] and run.get("data_bitrate") is None:
         raise ValueError(f"{source['fd']}: a CAN FD run needs a data_bitrate")
 

@@ -242,24 +242,20 @@ def _run_args(*extra: str):
     return parser.parse_args(["--modules", "6", "--target", "0.1427,-0.3375,1.1539", *extra])
 
 
-def test_softarm_run_takes_the_python_firmware_for_the_gravity_law(capsys):
-    """--dynamic-law gravity without --firmware: the fast path's C firmware would lack the
-    law, so the Python one runs, with a one-line notice; without the flag, eq. (14)."""
+def test_softarm_run_takes_the_fast_path_for_the_gravity_law(capsys):
+    """--dynamic-law gravity without --firmware: the fast path's C firmware (it has the law),
+    no notice; --firmware python is taken as given; without the flag, eq. (14)."""
     from hil_sim.cli.run import FAST_PATH, scenario_config
+    from hil_sim.firmwares import fast_firmware
 
     _, cfg = scenario_config(_run_args("--dynamic-law", "gravity"), FAST_PATH)
-    assert cfg.dynamic_law == "gravity" and cfg.firmware == "python"
-    assert "no dynamic_law 'gravity' yet; running the Python firmware" in capsys.readouterr().err
+    assert cfg.dynamic_law == "gravity" and cfg.firmware == fast_firmware()
+    assert "running the Python firmware" not in capsys.readouterr().err
+    _, cfg = scenario_config(_run_args("--dynamic-law", "gravity", "--firmware", "python"),
+                             FAST_PATH)
+    assert cfg.firmware == "python" and cfg.dynamic_law == "gravity"
     _, cfg = scenario_config(_run_args("--firmware", "python"), FAST_PATH)
     assert cfg.dynamic_law == "eq14"
-
-
-def test_softarm_run_refuses_the_gravity_law_on_the_c_firmware_naming_both_options():
-    from hil_sim.cli.run import FAST_PATH, scenario_config
-
-    with pytest.raises(ValueError, match=r"--dynamic-law: 'gravity' needs the Python firmware.*"
-                                         r"firmware is 'c' \(--firmware\)"):
-        scenario_config(_run_args("--dynamic-law", "gravity", "--firmware", "c"), FAST_PATH)
 
 
 def test_softarm_launch_runs_the_gravity_law_in_its_nodes(monkeypatch):

@@ -11,7 +11,7 @@ from pathlib import Path
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.node import DYNAMIC_LAWS
 from hil_sim.closed_loop import ClosedLoop, LoopConfig, LoopResult, RunInterrupted
-from hil_sim.firmwares import FIRMWARES, fast_firmware, python_for
+from hil_sim.firmwares import FIRMWARES, fast_firmware
 from hil_sim.outputs import interrupted_path, staged_output
 from hil_sim.scenario import config_from_tables, read_scenario
 from hil_sim.summary import summarize, table
@@ -81,11 +81,8 @@ def scenario_config(args: argparse.Namespace, defaults: dict | None = None,
     overrides = {key: getattr(args, name, None) for key, name in names.items()} | extra
     file_run = tables.get("run")
     file_run = file_run if isinstance(file_run, dict) else {}
-    law = overrides.get("dynamic_law") or file_run.get("dynamic_law", "eq14")
     for key, value in (defaults or {}).items():
         if overrides.get(key) is None and key not in file_run:
-            if key == "firmware" and law in DYNAMIC_LAWS and law != "eq14":
-                value = python_for(law)  # the C core has only eq. (14)
             overrides[key] = value() if callable(value) else value
     options = {key: "--" + name.replace("_", "-") for key, name in names.items()}
     return path, config_from_tables(tables, path.name, overrides, options)
