@@ -36,8 +36,12 @@ rotated by pi about the tip axis, so a tip target alone does not fix the arm's s
     q_dot = c (q* - q_N)) until it is within 0.05 of it (normalised k N L, phi, s / L) and
     the tracker agrees with the model's tip within 2 mm (or it has stayed that near for 1 s);
     then steps 1-6. A new target, reference or strategy re-arms the warm start.
-Long-arm options (AgentConfig plan_s_per_module, tip_bias_tau_s; 0 = off, NodeConfig's
-gravity law turns both on: docs/dynamic_control.md, "Long arms"):
+Long-arm options (AgentConfig plan_s_per_module, tip_bias_tau_s, follower_ik; 0 = off,
+NodeConfig's gravity law turns them on: docs/dynamic_control.md, "Long arms"):
+  * a Consensus / Bipartite follower tracks in configuration space (consensus_ik_rates):
+    q_dot = c (IK_pos(p*) - q_i), p* the neighbours' (mirrored) tip, the branch nearest its
+    own phi: the fixed point of steps 1-4, at the rate c in phi too (the DLS of step 2 moves
+    phi in proportion to k^2, seconds for the small bends of a long arm);
   * the planned leader's phase 1 moves q_N from where it was armed, q_0, to q* along the
     minimum-jerk path q_0 + (q* - q_0) (10 u^3 - 15 u^4 + 6 u^5), u = t / T, T =
     plan_s_per_module N (rate (q* - q_0) 30 u^2 (1 - u)^2 / T) instead of K (q* - q_N): a
@@ -130,7 +134,7 @@ class AgentConfig:
         "leader_inv_len_q24", "rate_max_q24", "k_max_q24", "s_min_q24", "s_max_q24",
         "phi_max_q24", "arm_len_q24", "inv_len_q24", "warm_steps", "warm_done_sq",
         "warm_settle_sq", "plan", "plan_k0_q24", "plan_step_q24", "module_len_q24",
-        "plan_steps", "plan_inv_t_q24", "bias_w_q24", "bias_w2_q24",
+        "plan_steps", "plan_inv_t_q24", "bias_w_q24", "bias_w2_q24", "follower_ik",
     )
     #: 1 if the leader's family model chains the modules at their flanges (FlangeAgentConfig)
     flange: int = 0
@@ -154,6 +158,7 @@ class AgentConfig:
         plan: bool | None = None,
         plan_s_per_module: float = 0.0,
         tip_bias_tau_s: float = 0.0,
+        follower_ik: bool = False,
     ) -> None:
         if isinstance(modules, bool) or not isinstance(modules, int) or not 1 <= modules <= 64:
             raise ValueError(f"modules: must be an integer in 1..64, got {modules!r}")
@@ -238,6 +243,9 @@ class AgentConfig:
         self.bias_w_q24 = q24_from_float(1.0 / tip_bias_tau_s, "tip_bias_tau_s") \
             if tip_bias_tau_s > 0.0 else 0
         self.bias_w2_q24 = (self.bias_w_q24 * self.bias_w_q24 + _R24) >> 24
+        if not isinstance(follower_ik, bool):
+            raise ValueError(f"follower_ik: expected True or False, got {follower_ik!r}")
+        self.follower_ik = 1 if follower_ik else 0
 
 
 class FlangeAgentConfig(AgentConfig):
@@ -534,14 +542,13 @@ def _transpose_in_place(m9: list[int]) -> None:
     m9[7] = t
 
 
-def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
-    """Default-law Formation follower: st.q_dot = c (q* - q_i), q* = IK_pos(p*) (Q24).
-
-    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij over the fresh neighbours [Q24 m]; the branch of
-    q* is the one nearest the module's hint (branch_hint_q24); phi difference wrapped. No
-    fresh neighbour: q_dot = 0 (hold).
-    """
+def _consensus_point(cfg: AgentConfig, st: AgentState) -> int:
+    """st.ik_in = p*, the tip the fresh neighbours imply (Q24 m): sum_j a_ij (p_j + z_ij) /
+    sum_j a_ij for Formation, sum_j a_ij w_ij p_j / sum_j a_ij otherwise (w_ij mirrors y at
+    odd graph distance for Bipartite). Returns 0 (st.ik_in untouched) if none is fresh."""
     i = cfg.index - 1
+    formation = st.strategy == STRATEGY_FORMATION
+    mirror = st.strategy == STRATEGY_BIPARTITE
     ax = 0
     ay = 0
     az = 0
@@ -551,18 +558,22 @@ def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
         a = edge_weight_q24(cfg, st.graph, k)
         j = k - 1
         if st.nbr_fresh[j]:
-            ax += (a * (st.nbr_p[3 * j] + st.p_ref[3 * i] - st.p_ref[3 * j]) + _R24) >> 24
-            ay += (a * (st.nbr_p[3 * j + 1] + st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1])
-                   + _R24) >> 24
-            az += (a * (st.nbr_p[3 * j + 2] + st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2])
-                   + _R24) >> 24
+            px = st.nbr_p[3 * j]
+            py = st.nbr_p[3 * j + 1]
+            pz = st.nbr_p[3 * j + 2]
+            if formation:
+                px = px + st.p_ref[3 * i] - st.p_ref[3 * j]
+                py = py + st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1]
+                pz = pz + st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2]
+            elif mirror and ((i - j) & 1):
+                py = -py
+            ax += (a * px + _R24) >> 24
+            ay += (a * py + _R24) >> 24
+            az += (a * pz + _R24) >> 24
             asum += a
         k = next_neighbour(cfg, st.graph, k)
     if asum == 0:
-        st.q_dot[0] = 0
-        st.q_dot[1] = 0
-        st.q_dot[2] = 0
-        return
+        return 0
     if asum == (1 << 24):
         st.ik_in[0] = sat32(ax)
         st.ik_in[1] = sat32(ay)
@@ -571,8 +582,42 @@ def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
         st.ik_in[0] = div_q(ax, asum, 24)
         st.ik_in[1] = div_q(ay, asum, 24)
         st.ik_in[2] = div_q(az, asum, 24)
-    hint = branch_hint_q24(st.p_ref, i, st.q_star, st.ik_out)
+    return 1
+
+
+def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """Default-law Formation follower: st.q_dot = c (q* - q_i), q* = IK_pos(p*) (Q24).
+
+    p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij over the fresh neighbours [Q24 m]; the branch of
+    q* is the one nearest the module's hint (branch_hint_q24); phi difference wrapped. No
+    fresh neighbour: q_dot = 0 (hold).
+    """
+    if not _consensus_point(cfg, st):
+        st.q_dot[0] = 0
+        st.q_dot[1] = 0
+        st.q_dot[2] = 0
+        return
+    hint = branch_hint_q24(st.p_ref, cfg.index - 1, st.q_star, st.ik_out)
     cc_ik_position_q24(st.ik_in, hint, st.q_star)
+    _toward_q_star(st, cfg.coupling_q24)
+
+
+def consensus_ik_rates(cfg: AgentConfig, st: AgentState) -> None:
+    """Consensus / Bipartite follower with cfg.follower_ik: st.q_dot = c (q* - q_i), q* =
+    IK_pos(p*) on the branch nearest the own phi, p* = sum_j a_ij w_ij p_j / sum_j a_ij (Q24).
+
+    The fixed point of steps 1-2 (p_i = w_ij p_j), reached at the rate c in every coordinate:
+    the DLS of J_p moves phi at about c sigma^2 / (sigma^2 + lambda^2), sigma ~ k s^2 / (2 L),
+    seconds for the small bends of a long arm. In the flange frames (the gravity law's) the
+    two branches (k, phi), (-k, phi + pi) are one frame and one strain. No fresh neighbour:
+    q_dot = 0 (hold).
+    """
+    if not _consensus_point(cfg, st):
+        st.q_dot[0] = 0
+        st.q_dot[1] = 0
+        st.q_dot[2] = 0
+        return
+    cc_ik_position_q24(st.ik_in, st.q_meas[1], st.q_star)
     _toward_q_star(st, cfg.coupling_q24)
 
 
@@ -826,6 +871,9 @@ def agent_step(cfg: AgentConfig, st: AgentState) -> None:
         paper_rates(cfg, st, leader)
     elif formation and not cfg.is_leader:
         formation_follower_rates(cfg, st)
+        limit_rates(cfg, st)
+    elif cfg.follower_ik and not cfg.is_leader:
+        consensus_ik_rates(cfg, st)
         limit_rates(cfg, st)
     else:
         if cfg.is_leader:

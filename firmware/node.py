@@ -117,7 +117,8 @@ MOUNTINGS: dict[str, float] = {"hanging": 1.0, "upright": -1.0, "none": 0.0}
 #: the leader's family model chained at the flanges, and a consensus coupling [1/s] that does
 #: not excite the hanging arm's first mode; [agent] settings override them
 GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0,
-                                             "plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0}
+                                             "plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0,
+                                             "follower_ik": True}
 
 
 class NodeConfig:

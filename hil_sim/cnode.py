@@ -107,11 +107,12 @@ class CModuleNode:
     def __init__(self, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort,
                  core: tuple[Any, Any] | None = None) -> None:
         lib, ffi = core if core is not None else cfirmware.load()
-        if (cfg.gravity_law or cfg.agent.flange or cfg.agent.plan_steps or cfg.agent.bias_w_q24) \
+        a = cfg.agent
+        if (cfg.gravity_law or a.flange or a.plan_steps or a.bias_w_q24 or a.follower_ik) \
                 and not lib.SOFTARM_GRAVITY_LAW:
             raise ValueError("dynamic_law 'gravity' / agent.family_frames 'flange' / "
-                             "agent.plan_s_per_module / agent.tip_bias_tau_s: this C build has "
-                             "no SOFTARM_GRAVITY_LAW")
+                             "agent.plan_s_per_module / agent.tip_bias_tau_s / "
+                             "agent.follower_ik: this C build has no SOFTARM_GRAVITY_LAW")
         self._aliases = ALIASES if cfg.gravity_law else ALIASES | EQ14_ALIASES
         self._lib = lib
         self._ffi = ffi

@@ -80,7 +80,7 @@ LAWS = ("default", "paper")
 #: the public functions of firmware/agent.py that take (cfg, st, ...)
 STATE_FUNCTIONS = ("collaborative_velocity", "leader_rates", "default_rates", "limit_rates",
                    "integrate", "paper_rates", "formation_follower_rates", "plan_leader",
-                   "leader_phase1", "agent_step", "update_tip_bias")
+                   "leader_phase1", "agent_step", "update_tip_bias", "consensus_ik_rates")
 FUNCTIONS = ("edge_weight_q24", *STATE_FUNCTIONS)
 #: the graph walk, compared over its whole domain by test_c_next_neighbour_is_the_python
 WALKS = ("next_neighbour",)
@@ -239,7 +239,7 @@ def mismatches(twin: Twin, name: str, cases) -> tuple[int, list[tuple[str, list[
 
 #: the long-arm options (AgentConfig plan_s_per_module, tip_bias_tau_s) of NodeConfig's
 #: gravity law, in a third of the random configurations
-LONG_ARM = {"plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0}
+LONG_ARM = {"plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0, "follower_ik": True}
 
 
 @cache
@@ -274,8 +274,8 @@ def make_config(r: random.Random, modules: int, index: int, law: str, plan: bool
     if r.random() < 0.75:
         return default_config(modules, index, law, plan, long_arm)
     length = r.choice((LENGTH, r.uniform(0.1, 0.5)))
-    options = {"plan_s_per_module": r.uniform(0.01, 3.0),
-               "tip_bias_tau_s": r.uniform(0.1, 20.0)} if long_arm else {}
+    options = {"plan_s_per_module": r.uniform(0.01, 3.0), "tip_bias_tau_s": r.uniform(0.1, 20.0),
+               "follower_ik": r.random() < 0.7} if long_arm else {}
     return ag.AgentConfig(
         modules=modules, index=index, law=law, plan=plan, **options,
         rate_hz=r.choice((100.0, r.uniform(25.0, 1000.0))), module_length_m=length,
@@ -313,6 +313,7 @@ def wide_config(r: random.Random, cfg: ag.AgentConfig) -> ag.AgentConfig:
         out.plan_inv_t_q24 = any_i32(r)
         out.bias_w_q24 = r.choice((0, any_i32(r)))
         out.bias_w2_q24 = any_i32(r)
+        out.follower_ik = r.choice((0, 1, any_i32(r)))
     if r.random() < 0.5:
         out.warm_steps = r.choice((0, 1, r.randint(0, 1000)))
         out.warm_done_sq = any_i32(r) ** 2
@@ -605,6 +606,7 @@ GROUPS = {
             "paper_rates", "agent_step"),
     "leader": ("leader_rates", "leader_phase1", "update_tip_bias"),
     "formation_follower": ("formation_follower_rates",),
+    "follower": ("consensus_ik_rates",),
 }
 
 
@@ -1295,6 +1297,7 @@ PATCHES = {
     "plan_leader": ("dls3_solve_q24", 0),
     "leader_phase1": ("wrap_angle_q24", None),
     "update_tip_bias": ("sat32", None),
+    "consensus_ik_rates": ("cc_ik_position_q24", 0),
     "agent_step": ("cc_tip_q24", 2),
 }
 
@@ -1362,6 +1365,7 @@ class Stream(c_checks.Stream):
         cfg.plan_inv_t_q24 = self.value()
         cfg.bias_w_q24 = 0 if self.u64() % 2 == 0 else self.value()
         cfg.bias_w2_q24 = self.value()
+        cfg.follower_ik = self.u64() % 2
         return cfg
 
     def draw_state(self, cfg: ag.AgentConfig) -> ag.AgentState:

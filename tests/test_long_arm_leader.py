@@ -192,3 +192,31 @@ def test_the_gravity_law_brings_the_long_arm_options():
 def test_bad_long_arm_options_are_named(options: dict, named: str):
     with pytest.raises(ValueError, match=named):
         NodeConfig(modules=12, index=12, **options)
+
+
+def _follower(follower_ik: bool, k: float) -> tuple[ag.AgentConfig, ag.AgentState]:
+    """Follower 3 of a 6-module Consensus arm on the leader star, bent k [1/m] at phi = 0,
+    its leader's tip the same bend at phi = 0.6 rad (flange frames, coupling 2/s)."""
+    cfg = ag.FlangeAgentConfig(modules=6, index=3, coupling=2.0, follower_ik=follower_ik)
+    st = ag.AgentState(6)
+    st.strategy = STRATEGY_CONSENSUS
+    st.q_cmd = _q24([k, 0.0, 0.205])
+    st.nbr_p[15:18] = _q24(position(np.array([[k, 0.6, 0.205]]))[0])
+    st.nbr_fresh[5] = 1
+    return cfg, st
+
+
+@pytest.mark.parametrize("k", [0.05, 0.5])
+def test_the_ik_follower_turns_its_bending_plane_at_the_coupling_rate(k: float):
+    """follower_ik: phi 0 -> 0.6 rad within 15 % after 1 s (c = 2/s: e^-2 = 13.5 %) at any
+    bend; the DLS follower of step 2 is far slower at the long arm's small bend (k = 0.05)."""
+    remaining = {}
+    for ik in (True, False):
+        cfg, st = _follower(ik, k)
+        for _ in range(100):
+            st.q_meas = list(st.q_cmd)
+            ag.agent_step(cfg, st)
+        remaining[ik] = (0.6 - st.q_cmd[1] / Q24) / 0.6
+    assert 0.0 < remaining[True] < 0.15
+    if k < 0.1:
+        assert remaining[False] > 0.9

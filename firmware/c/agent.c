@@ -403,17 +403,21 @@ static void toward_q_star(struct agent_state *st, int32_t gain_q24)
     st->q_dot[2] = sat32(mul_shr(gain_q24, (int64_t)st->q_star[2] - q[2], 24));
 }
 
-/* Bounds: the sums of a (p_j + z_ij) (|.| <= 2^33 + 2^31 each, a <= 2^24) stay below 2^41;
- * their quotient by sum a goes through div_q_i64 (the shifted dividend passes 64 bits). */
-void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st)
+/* agent.py, _consensus_point: st->ik_in = the tip the fresh neighbours imply (Formation:
+ * sum a (p_j + z_ij) / sum a; otherwise sum a w_ij p_j / sum a, w_ij mirroring y at odd graph
+ * distance for Bipartite); 0 (ik_in untouched) if none is fresh. Bounds: the sums (|.| <=
+ * 2^33 + 2^31 each, a <= 2^24) stay below 2^41; their quotient by sum a goes through
+ * div_q_i64 (the shifted dividend passes 64 bits). */
+static AGENT_INLINE int32_t consensus_point(const struct agent_config *cfg, struct agent_state *st)
 {
     int32_t i = cfg->index - 1;
     const int32_t *mine = st->p_ref + 3 * i;
+    int formation = st->strategy == STRATEGY_FORMATION;
+    int mirror = st->strategy == STRATEGY_BIPARTITE;
     int64_t ax = 0;
     int64_t ay = 0;
     int64_t az = 0;
     int64_t asum = 0;
-    int32_t hint;
     int32_t k;
     for (k = next_neighbour(cfg, st->graph, 0); k <= cfg->modules;
          k = next_neighbour(cfg, st->graph, k)) {
@@ -421,18 +425,25 @@ void formation_follower_rates(const struct agent_config *cfg, struct agent_state
         int32_t j = k - 1;
         if (st->nbr_fresh[j] != 0) {
             const int32_t *p = st->nbr_p + 3 * j;
-            const int32_t *ref = st->p_ref + 3 * j;
-            ax += (a * ((int64_t)p[0] + mine[0] - ref[0]) + R24) >> 24;
-            ay += (a * ((int64_t)p[1] + mine[1] - ref[1]) + R24) >> 24;
-            az += (a * ((int64_t)p[2] + mine[2] - ref[2]) + R24) >> 24;
+            int64_t px = p[0];
+            int64_t py = p[1];
+            int64_t pz = p[2];
+            if (formation) {
+                const int32_t *ref = st->p_ref + 3 * j;
+                px += (int64_t)mine[0] - ref[0];
+                py += (int64_t)mine[1] - ref[1];
+                pz += (int64_t)mine[2] - ref[2];
+            } else if (mirror && ((i - j) & 1) != 0) {
+                py = -py;
+            }
+            ax += (a * px + R24) >> 24;
+            ay += (a * py + R24) >> 24;
+            az += (a * pz + R24) >> 24;
             asum += a;
         }
     }
     if (asum == 0) {
-        st->q_dot[0] = 0;
-        st->q_dot[1] = 0;
-        st->q_dot[2] = 0;
-        return;
+        return 0;
     }
     if (asum == Q24_ONE) {
         st->ik_in[0] = sat32(ax);
@@ -443,10 +454,38 @@ void formation_follower_rates(const struct agent_config *cfg, struct agent_state
         st->ik_in[1] = div_q_i64(ay, asum, 24);
         st->ik_in[2] = div_q_i64(az, asum, 24);
     }
-    hint = branch_hint_q24(st->p_ref, i, st->q_star, st->ik_out);
+    return 1;
+}
+
+void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t hint;
+    if (consensus_point(cfg, st) == 0) {
+        st->q_dot[0] = 0;
+        st->q_dot[1] = 0;
+        st->q_dot[2] = 0;
+        return;
+    }
+    hint = branch_hint_q24(st->p_ref, cfg->index - 1, st->q_star, st->ik_out);
     cc_ik_position_q24(st->ik_in, hint, st->q_star);
     toward_q_star(st, cfg->coupling_q24);
 }
+
+#if SOFTARM_GRAVITY_LAW
+/* agent.py, consensus_ik_rates: q_dot = c (IK_pos(p*) - q_i) on the branch nearest the own
+ * phi; hold without a fresh neighbour */
+void consensus_ik_rates(const struct agent_config *cfg, struct agent_state *st)
+{
+    if (consensus_point(cfg, st) == 0) {
+        st->q_dot[0] = 0;
+        st->q_dot[1] = 0;
+        st->q_dot[2] = 0;
+        return;
+    }
+    cc_ik_position_q24(st->ik_in, st->q_meas[1], st->q_star);
+    toward_q_star(st, cfg->coupling_q24);
+}
+#endif
 
 /* re-arm the leader's warm start when the target, its own reference or the strategy change */
 static void rearm_warm_start(const struct agent_config *cfg, struct agent_state *st)
@@ -756,6 +795,11 @@ void agent_step(const struct agent_config *cfg, struct agent_state *st)
     } else if (formation && cfg->is_leader == 0) {
         formation_follower_rates(cfg, st);
         limit_rates(cfg, st);
+#if SOFTARM_GRAVITY_LAW
+    } else if (cfg->follower_ik != 0 && cfg->is_leader == 0) {
+        consensus_ik_rates(cfg, st);
+        limit_rates(cfg, st);
+#endif
     } else {
         if (cfg->is_leader != 0) {
             rearm_warm_start(cfg, st);

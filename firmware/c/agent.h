@@ -102,6 +102,7 @@ struct agent_config {
     int32_t plan_inv_t_q24; /* 1 / T [1/s] */
     int32_t bias_w_q24; /* 1 / tip_bias_tau_s [1/s]; 0: E = tip - target */
     int32_t bias_w2_q24; /* its square */
+    int32_t follower_ik; /* 1: a Consensus / Bipartite follower tracks IK_pos of the neighbours' tip */
     int32_t flange; /* 1: the leader's family model chained at the flanges (flange_family.h;
                      * the Python's FlangeAgentConfig; SOFTARM_GRAVITY_LAW builds only),
                      * 0: DESIGN.md's chain */
@@ -176,6 +177,9 @@ void limit_rates(const struct agent_config *cfg, struct agent_state *st);
 void integrate(const struct agent_config *cfg, struct agent_state *st);
 void paper_rates(const struct agent_config *cfg, struct agent_state *st, int32_t leader);
 void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st);
+#if SOFTARM_GRAVITY_LAW
+void consensus_ik_rates(const struct agent_config *cfg, struct agent_state *st);
+#endif
 void plan_leader(const struct agent_config *cfg, struct agent_state *st);
 int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st);
 #if SOFTARM_GRAVITY_LAW

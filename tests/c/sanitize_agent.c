@@ -82,6 +82,7 @@ static void draw_config(struct agent_config *cfg)
     cfg->plan_inv_t_q24 = next_value();
     cfg->bias_w_q24 = next_u64() % 2u == 0u ? 0 : next_value();
     cfg->bias_w2_q24 = next_value();
+    cfg->follower_ik = (int32_t)(next_u64() % 2u);
 }
 
 static void draw_state(const struct agent_config *cfg, struct agent_state *st)
