@@ -888,7 +888,8 @@ class ModuleNode:
 #: carried module by module; the scratch is rebuilt)
 _AGENT_CARRIED: tuple[str, ...] = (
     "strategy", "graph", "q_cmd", "q_meas", "tip", "tip_rot", "tip_fresh", "target",
-    "target_fresh", "q_rem", "warm", "warm_count", "seen", "q_star",
+    "target_fresh", "q_rem", "warm", "warm_count", "seen", "q_star", "q_start", "plan_count",
+    "bias", "bias_rate",
 )
 _AGENT_PER_MODULE: tuple[str, ...] = ("nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh")
 

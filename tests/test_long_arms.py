@@ -1,0 +1,53 @@
+"""Long arms with the plant in the loop (issue 18): one run per module count, hanging, from
+straight, default rates (100 Hz / 1 kHz, plant 1 ms, 1 Mbit/s), the gravity law with its
+long-arm leader and followers, the C firmware (test_c_node: the Python firmware's logs byte
+for byte), the C plant kernel; targets of the feasibility generator (bench/sweep_long_arms.py
+prints them) and issue 18's 8-module arc. Bounds: final tip error and shape residual below
+1 mm, 1 mm within 30 s up to 8 modules and within 45 s beyond. And N = 12 with 20 % frame
+loss (scenarios/long_12_loss20.toml; the other fault cases are the README's commands).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from hil_sim.closed_loop import ClosedLoop, LoopConfig
+from hil_sim.scenario import load_scenario
+from hil_sim.summary import shape_residual
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = [
+    # modules, strategy, target [m] (8: issue 18's arc; 12, 16: generator seed 18), duration
+    (8, "consensus", (0.2475, -0.5854, 1.4623), 20.0),
+    (12, "bipartite", (-0.0917, 0.0844, 2.4937), 30.0),
+    (16, "consensus", (-0.0911, 0.0641, 3.4195), 45.0),
+]
+
+
+def _check(cfg: LoopConfig) -> None:
+    result = ClosedLoop(cfg).run()
+    residual = shape_residual(cfg.strategy, result.q[-1], None)
+    t1 = result.time_to(1e-3)
+    print(f"{cfg.modules} {cfg.strategy}: {result.final_error * 1e3:.3f} mm, 1 mm at "
+          f"{t1:.2f} s, shape residual {residual * 1e3:.3f} mm")
+    assert result.final_error < 1e-3
+    assert residual < 1e-3
+    assert t1 <= (30.0 if cfg.modules <= 8 else 45.0)
+
+
+@pytest.mark.parametrize(("modules", "strategy", "target", "duration"), CASES,
+                         ids=[f"{n}-{s}" for n, s, _, _ in CASES])
+def test_a_long_arm_reaches_its_target_with_its_shape(modules: int, strategy: str,
+                                                       target: tuple, duration: float):
+    _check(LoopConfig(modules=modules, strategy=strategy, target=target, duration_s=duration,
+                      firmware="c", plant_kernel="c", dynamic_law="gravity",
+                      record_period_ms=100))
+
+
+def test_twelve_modules_reach_the_target_with_20_percent_frame_loss():
+    cfg, _ = load_scenario(ROOT / "scenarios" / "long_12_loss20.toml")
+    assert cfg.loss == 0.2 and cfg.modules == 12 and cfg.dynamic_law == "gravity"
+    _check(dataclasses.replace(cfg, firmware="c", plant_kernel="c", record_period_ms=100))
