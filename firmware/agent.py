@@ -412,7 +412,8 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target,
-    or tip_model + bias - target with cfg.bias_w_q24 (module docstring)."""
+    or tip_model + bias - target with cfg.bias_w_q24 but for Formation (its family model,
+    in DESIGN.md's frames, is not the chain of the plans: the fixed point would be off)."""
     q = st.q_meas
     _family_model(cfg, st, q[0], q[1], q[2])
     row = 0
@@ -422,7 +423,7 @@ def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
             m = st.jfam[3 * row + col] * st.free[col]
             st.jn[3 * row + col] = sat32((m * cfg.leader_col_q24[col] + _R24) >> 24)
             col += 1
-        if cfg.bias_w_q24:
+        if cfg.bias_w_q24 and st.strategy != STRATEGY_FORMATION:
             st.err[row] = st.tip_model[row] + st.bias[row] - st.target[row]
         else:
             st.err[row] = st.tip[row] - st.target[row]

@@ -67,6 +67,7 @@ import math
 from firmware import commands, frames, params
 from firmware.agent import (
     FAMILY_FRAMES,
+    PLAN_AUTO_N,
     AgentConfig,
     AgentState,
     FlangeAgentConfig,
@@ -114,11 +115,16 @@ DYNAMIC_LAWS: tuple[str, ...] = ("eq14", "gravity")
 #: (until module 1's base IMU is broadcast; docs/dynamic_control.md, "Porting", item 5)
 MOUNTINGS: dict[str, float] = {"hanging": 1.0, "upright": -1.0, "none": 0.0}
 #: the kinematic options the gravity law brings (a physical long arm, docs/dynamic_control.md):
-#: the leader's family model chained at the flanges, and a consensus coupling [1/s] that does
-#: not excite the hanging arm's first mode; [agent] settings override them
+#: the leader's family model chained at the flanges, a consensus coupling [1/s] that does not
+#: excite the hanging arm's first mode, the planned leader's min-jerk phase 1 and the
+#: followers in configuration space; [agent] settings override them
 GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0,
-                                             "plan_s_per_module": 0.75, "tip_bias_tau_s": 2.0,
-                                             "follower_ik": True}
+                                             "plan_s_per_module": 0.75, "follower_ik": True}
+#: ... and from LONG_ARM_N modules on the leader's loop on its model with the tip bias (below
+#: that the tracker loop is stable and faster: docs/dynamic_control.md, "The kinematic layer
+#: on 12 and 16 modules")
+GRAVITY_LONG_ARM_DEFAULTS: dict[str, object] = {"tip_bias_tau_s": 2.0}
+LONG_ARM_N: int = PLAN_AUTO_N
 
 
 class NodeConfig:
@@ -197,7 +203,10 @@ class NodeConfig:
                             mounting=mounting)
         self.resync_after_us = int(resync_after_ms * 1000)
         self.target_step_max_q24 = round(target_step_max_m * (1 << 24))
-        agent_options = (GRAVITY_AGENT_DEFAULTS if self.gravity_law else {}) | (agent or {})
+        defaults = GRAVITY_AGENT_DEFAULTS if self.gravity_law else {}
+        if self.gravity_law and modules >= LONG_ARM_N:
+            defaults = defaults | GRAVITY_LONG_ARM_DEFAULTS
+        agent_options = defaults | (agent or {})
         family_frames = agent_options.pop("family_frames", FAMILY_FRAMES[0])
         if family_frames not in FAMILY_FRAMES:
             raise ValueError(f"agent.family_frames: must be one of {FAMILY_FRAMES}, "

@@ -13,7 +13,12 @@ from firmware import agent as ag
 from firmware.commands import STRATEGY_CONSENSUS
 from firmware.fixmath import Q24_ONE
 from firmware.gravity_load import GravityLoadState, plan_chain_tip
-from firmware.node import GRAVITY_AGENT_DEFAULTS, NodeConfig
+from firmware.node import (
+    GRAVITY_AGENT_DEFAULTS,
+    GRAVITY_LONG_ARM_DEFAULTS,
+    LONG_ARM_N,
+    NodeConfig,
+)
 from host.reference.kinematics import chain_frames, kinematics, position, rot_z
 from host.reference.laws import family_jacobian_flange
 
@@ -174,11 +179,19 @@ def test_the_biased_leader_ignores_the_tracker_and_uses_its_model():
 
 
 def test_the_gravity_law_brings_the_long_arm_options():
+    """The gravity law: the min-jerk path and the IK followers at any N, the tip bias from
+    LONG_ARM_N modules on; eq. (14): none; an [agent] setting overrides them."""
     cfg = NodeConfig(modules=12, index=12, dynamic_law="gravity")
     assert cfg.agent.plan_steps == round(GRAVITY_AGENT_DEFAULTS["plan_s_per_module"] * 12 * 100)
-    assert cfg.agent.bias_w_q24 == round(Q24 / GRAVITY_AGENT_DEFAULTS["tip_bias_tau_s"])
+    assert cfg.agent.bias_w_q24 == round(Q24 / GRAVITY_LONG_ARM_DEFAULTS["tip_bias_tau_s"])
+    assert cfg.agent.follower_ik == 1
+    short = NodeConfig(modules=LONG_ARM_N - 1, index=LONG_ARM_N - 1, dynamic_law="gravity")
+    assert short.agent.bias_w_q24 == 0 and short.agent.follower_ik == 1
+    own = NodeConfig(modules=4, index=4, dynamic_law="gravity", agent={"tip_bias_tau_s": 3.0})
+    assert own.agent.bias_w_q24 == round(Q24 / 3.0)
     eq14 = NodeConfig(modules=12, index=12)
     assert eq14.agent.plan_steps == 0 and eq14.agent.bias_w_q24 == 0
+    assert eq14.agent.follower_ik == 0
 
 
 @pytest.mark.parametrize(("options", "named"), [
@@ -220,3 +233,20 @@ def test_the_ik_follower_turns_its_bending_plane_at_the_coupling_rate(k: float):
     assert 0.0 < remaining[True] < 0.15
     if k < 0.1:
         assert remaining[False] > 0.9
+
+
+def test_the_formation_leader_keeps_the_tracker():
+    """Formation's family model is chained in DESIGN.md's frames, not as the plans: with the
+    bias its fixed point would be off, so a Formation leader's E stays tip - target."""
+    from firmware.commands import STRATEGY_FORMATION
+
+    cfg = ag.FlangeAgentConfig(modules=4, index=4, tip_bias_tau_s=2.0)
+    st = ag.AgentState(4)
+    st.strategy = STRATEGY_FORMATION
+    st.q_meas = _q24([0.4, 0.3, 0.205])
+    st.p_ref = _q24(position(np.tile([0.4, 0.3, 0.205], (4, 1))))
+    st.target = _q24([0.2, -0.1, 0.8])
+    st.bias = _q24([0.05, 0.0, 0.0])
+    st.tip = _q24([0.3, 0.0, 0.7])
+    ag.leader_rates(cfg, st)
+    assert st.err == [st.tip[c] - st.target[c] for c in range(3)]

@@ -228,7 +228,7 @@ static AGENT_NOINLINE void leader_inputs(const struct agent_config *cfg, struct 
             st->jn[3 * row + col] = sat32((m * cfg->leader_col_q24[col] + R24) >> 24);
         }
 #if SOFTARM_GRAVITY_LAW
-        st->err[row] = cfg->bias_w_q24 != 0
+        st->err[row] = cfg->bias_w_q24 != 0 && st->strategy != STRATEGY_FORMATION
             ? (int64_t)st->tip_model[row] + st->bias[row] - st->target[row]
             : (int64_t)st->tip[row] - st->target[row];
 #else
