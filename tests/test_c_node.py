@@ -169,6 +169,11 @@ RUNS = {
     "gravity_6_consensus": lambda: scenario(
         "sorosim_5_consensus.toml", modules=6, target=(0.1427, -0.3375, 1.1539),
         dynamic_law="gravity"),
+    # ... with the long arms' tip bias (on from 10 modules; here on 6: the leader chains
+    # every gathered tip, plan_chain_tip, and runs on its model) and its min-jerk planner
+    "gravity_6_consensus_long_arm": lambda: scenario(
+        "sorosim_5_consensus.toml", modules=6, target=(0.1427, -0.3375, 1.1539),
+        dynamic_law="gravity", agent={"tip_bias_tau_s": 2.0, "plan": True}),
     "gravity_6_bipartite": lambda: scenario(
         "sorosim_5_bipartite.toml", modules=6, target=(0.2204, 0.1175, 1.1955),
         dynamic_law="gravity"),
