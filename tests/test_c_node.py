@@ -244,28 +244,17 @@ def test_a_refused_gravity_feedforward_keeps_the_last_g_and_raises_fault_config(
     ints never return): module 1 of 3 running the gravity law publishes with its next plan the
     last good g_plan and G again and raises FAULT_CONFIG in its fault flags (state RUNNING
     kept); once the feed-forward succeeds again the flag clears and G is the new plan's."""
-    import numpy as np
+    from node_inputs import still_arm_inputs
 
     from firmware import frames
     from firmware.node import FAULT_CONFIG, NodeConfig
     from firmware.port import NullPort
-    from host.nodes.commander import HostCommander
-    from host.nodes.plant_io import PlantIO
-    from host.plant.sensors import SensorReadings
-    from host.reference.kinematics import position, rotation
 
     lib, _ = core
     n = 3
     node = CModuleNode(NodeConfig(modules=n, index=1, dynamic_law="gravity"), NullPort(),
                        NullPort(), core)
-    q = np.tile([0.4, 0.3, 0.205], (n, 1))
-    r = SensorReadings(0.0, rotation(q), position(q), np.tile([0.0, 0.0, 9.81], (n, 1)),
-                       np.eye(3), np.array([0.0, 0.0, 0.6]), 0.0, True, True, True,
-                       np.zeros((n, 3)), False)
-    io, host = PlantIO(n), HostCommander(n)
-    host.set(mode="start")
-    sensors = [(f.can_id, bytes(f.buf)) for f in io.pose_frames(r) + io.gravity_frames(r)
-               if f.can_id & 0xFF == 1]
+    host, sensors = still_arm_inputs(n, 1)
     c = node.c_node
 
     def period(now_us: int) -> tuple[list[int], list[int]]:

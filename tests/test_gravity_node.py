@@ -102,21 +102,11 @@ def _started(n: int, index: int, law: str = "gravity"
              ) -> tuple[ModuleNode, list[tuple[int, bytes]]]:
     """A synced node (dynamic law ``law``) of an n-module arm given START, and its sensor frames
     (pose and gravity, to be sent again before each task: they go stale within ms)."""
-    from host.nodes.commander import HostCommander
-    from host.nodes.plant_io import PlantIO
-    from host.plant.sensors import SensorReadings
-    from host.reference.kinematics import position, rotation
+    from node_inputs import still_arm_inputs
 
     node = ModuleNode(NodeConfig(modules=n, index=index, dynamic_law=law), NullPort(),
                       NullPort())
-    q = np.tile([0.4, 0.3, 0.205], (n, 1))
-    r = SensorReadings(0.0, rotation(q), position(q), np.tile([0.0, 0.0, 9.81], (n, 1)),
-                       np.eye(3), np.array([0.0, 0.0, 0.6]), 0.0, True, True, True,
-                       np.zeros((n, 3)), False)
-    io, host = PlantIO(n), HostCommander(n)
-    host.set(mode="start")
-    sensors = [(f.can_id, bytes(f.buf)) for f in io.pose_frames(r) + io.gravity_frames(r)
-               if f.can_id & 0xFF == index]
+    host, sensors = still_arm_inputs(n, index)
     _sense(node, sensors, 0)
     for _ in range(2):
         for f in host.frames():
