@@ -22,13 +22,16 @@ from hil_sim.settling import settle_time
 from host.reference.kinematics import F64, chain, chain_frames, kinematics, position, wrap_angle
 from host.reference.laws import (
     LawConfig,
+    TipBias,
     branch_hints,
     clamp_configuration,
     default_config,
     family_model,
     formation_warm_start,
     law_rates,
+    min_jerk_leader_rate,
     paper_config,
+    plan_chain_tip,
     plan_leader,
     planned_leader_rate,
     plans,
@@ -181,6 +184,20 @@ def simulate_kinematic(
 #: default is 5/s): with c = 5/s the followers' plans excite the hanging 8-module arm's
 #: first mode (0.6 Hz) and the leader's loop through the tracker does not settle in 20 s
 PLANT_COUPLING: float = 2.0
+#: the long-arm options of the firmware's gravity law (firmware/node.py
+#: GRAVITY_AGENT_DEFAULTS, GRAVITY_LONG_ARM_DEFAULTS from LONG_ARM_N modules)
+PLAN_S_PER_MODULE: float = 0.75
+TIP_BIAS_TAU_S: float = 2.0
+LONG_ARM_N: int = 10
+
+
+def plant_law_config(strategy: str, n: int) -> LawConfig:
+    """The plant loop's default kinematic layer for n modules, the firmware's with the gravity
+    law: the flange family model, coupling PLANT_COUPLING, the min-jerk planned leader, the
+    followers in configuration space and, from LONG_ARM_N modules, the leader's tip bias."""
+    return replace(default_config(strategy), family_frames="flange", coupling=PLANT_COUPLING,
+                   plan_s_per_module=PLAN_S_PER_MODULE, follower_ik=True,
+                   tip_bias_tau_s=TIP_BIAS_TAU_S if n >= LONG_ARM_N else 0.0)
 
 
 @dataclass
@@ -313,8 +330,8 @@ def simulate_plant_loop(
     plant_kernel "numpy" or "c"; gravity "hanging" or "upright"), starting at its static
     equilibrium at the bias pressure (straight). Every kinematic period (kinematic_dt [s], a
     multiple of 1 ms) the agents run ``host.reference.laws.law_rates`` on their plans q_cmd
-    (NodeConfig feedback "planned") with kin_cfg (default: the laws' defaults with the
-    leader's family model chained at the flanges and coupling PLANT_COUPLING); the tips the
+    (NodeConfig feedback "planned") with kin_cfg (default: ``plant_law_config``, the
+    firmware's with the gravity law); the tips the
     modules broadcast are p(q_cmd), the leader's its measured tip instead if
     leader_measured (as the firmware does on the leader-star graph); the leader's tracker
     is the plant's tip pose. In the same period each module computes its gravity
@@ -356,9 +373,8 @@ def simulate_plant_loop(
     cfg_law = law_cfg if law_cfg is not None else dynamics.GravityLawConfig()
     if not isinstance(cfg_law, dynamics.GravityLawConfig):
         raise ValueError(f"law_cfg must be a GravityLawConfig, got {type(cfg_law).__name__}")
-    config = replace(kin_cfg if kin_cfg is not None else replace(
-        default_config(strategy), family_frames="flange", coupling=PLANT_COUPLING),
-        strategy=strategy)
+    config = replace(kin_cfg if kin_cfg is not None else plant_law_config(strategy, n),
+                     strategy=strategy)
     tgt, pr, z, hints = _target_and_formation(target, strategy, p_ref, n)
     plant = Plant(PlantConfig(n_modules=n, rod=RodParams(gravity_m_s2=grav),
                               integrator=IntegratorParams(dt_s=plant_dt),
@@ -375,6 +391,9 @@ def simulate_plant_loop(
     elif plans(config, n):
         q_plan, _ = plan_leader(config, n, tgt, q_cmd[-1])
     near_steps = 0
+    q_start = q_cmd[-1].copy()  # where the planned leader's min-jerk path starts
+    bias = TipBias(config.tip_bias_tau_s, kinematic_dt) \
+        if config.tip_bias_tau_s > 0.0 and strategy != "formation" else None
     steps = int(round(duration / plant_dt))
     hold = int(round(2.0 / kinematic_dt))
     t_hist, e_hist, q_hist, c_hist = [], [], [], []
@@ -398,14 +417,23 @@ def simulate_plant_loop(
             if config.graph == "star" and leader_measured:
                 p_bus[-1] = r.module_pos[-1]  # the leader shares its measured tip
             p_rx = np.broadcast_to(p_bus, (n, n, 3)).copy()
-            qdot = law_rates(config, q_cmd, p_rx, tip, r.tracker_rot, tgt, z, hints)
+            _, tip_model = family_model(config, q_cmd[-1], n, None if z is None else z[-1],
+                                        hints[:-1])
+            tip_used = tip
+            if bias is not None:  # the leader's loop on its model (LawConfig.tip_bias_tau_s)
+                bias.update(tip, plan_chain_tip(q_cmd))
+                tip_used = bias.tip(tip_model)
+            qdot = law_rates(config, q_cmd, p_rx, tip_used, r.tracker_rot, tgt, z, hints)
             if q_plan is not None:
-                _, tip_model = family_model(config, q_cmd[-1], n, None if z is None else z[-1],
-                                            hints[:-1])
-                miss = float(np.linalg.norm(tip - tip_model))
-                rate, near = planned_leader_rate(config, q_cmd[-1], q_plan, n, miss,
-                                                 near_steps, kinematic_dt)
-                near_steps = near_steps + 1 if near else 0
+                rate = None
+                if config.plan_s_per_module > 0.0:
+                    rate = min_jerk_leader_rate(config, q_cmd[-1], q_start, q_plan, n,
+                                                step * plant_dt)
+                if rate is None:
+                    miss = float(np.linalg.norm(tip - tip_model))
+                    rate, near = planned_leader_rate(config, q_cmd[-1], q_plan, n, miss,
+                                                     near_steps, kinematic_dt)
+                    near_steps = near_steps + 1 if near else 0
                 if rate is None:
                     q_plan = None
                 else:

@@ -250,3 +250,44 @@ def test_the_formation_leader_keeps_the_tracker():
     st.tip = _q24([0.3, 0.0, 0.7])
     ag.leader_rates(cfg, st)
     assert st.err == [st.tip[c] - st.target[c] for c in range(3)]
+
+
+@pytest.mark.parametrize("strategy", ["consensus", "bipartite"])
+def test_the_float_reference_ik_follower_is_the_firmwares(strategy: str):
+    """host.reference.laws.ik_follower_rates against agent.consensus_ik_rates: a follower of
+    a 5-module path graph and its two neighbours' tips, within 1e-4 of the rates."""
+    from firmware.commands import GRAPH_PATH, STRATEGY_BIPARTITE
+    from host.reference.laws import LawConfig, ik_follower_rates
+
+    rng = np.random.default_rng(7)
+    q = np.stack([rng.uniform(0.05, 0.8, 5), rng.uniform(-2.0, 2.0, 5),
+                  rng.uniform(0.19, 0.22, 5)], axis=-1)
+    p = position(q)
+    ref = ik_follower_rates(LawConfig(strategy=strategy, graph="path", coupling=2.0,
+                                      follower_ik=True), q, np.broadcast_to(p, (5, 5, 3)))
+    cfg = ag.FlangeAgentConfig(modules=5, index=3, coupling=2.0, follower_ik=True)
+    st = ag.AgentState(5)
+    st.strategy = STRATEGY_BIPARTITE if strategy == "bipartite" else STRATEGY_CONSENSUS
+    st.graph = GRAPH_PATH
+    st.q_meas = _q24(q[2])
+    st.nbr_p = _q24(p)
+    st.nbr_fresh = [1] * 5
+    ag.consensus_ik_rates(cfg, st)
+    assert np.max(np.abs(np.array(st.q_dot) / Q24 - ref[2])) < 1e-4
+
+
+def test_the_float_reference_min_jerk_path_is_the_firmwares():
+    """laws.min_jerk_leader_rate along the path the firmware's leader takes: 0 at the start,
+    the same rate within 1e-4 at a quarter, half and three quarters; None after T."""
+    from host.reference.laws import LawConfig, min_jerk_leader_rate
+
+    cfg, st = _planned_leader(12, plan_s_per_module=0.75)
+    qs, rates = _phase1_path(cfg, st, 700)
+    law = LawConfig(plan_s_per_module=0.75)
+    q0 = np.array(st.q_start) / Q24
+    q_star = np.array(st.q_star) / Q24
+    for k in (0, 225, 450, 675):
+        q_n = (np.array(qs[k - 1]) if k else q0 * Q24) / Q24
+        ref = min_jerk_leader_rate(law, q_n, q0, q_star, 12, k * 0.01)
+        assert np.max(np.abs(np.array(rates[k]) / Q24 - ref)) < 1e-4
+    assert min_jerk_leader_rate(law, q_star, q0, q_star, 12, 9.0) is None

@@ -73,6 +73,13 @@ class LawConfig:
     q_N -> q* (``planned_leader_rate``) before switching to the E-feedback term; it picks the
     right basin for long arms (N >= 10). None (default): on for N >= PLAN_AUTO_N
     (``plans``); Consensus and Bipartite only (Formation has its own warm start).
+    Long-arm options (the firmware's AgentConfig; docs/dynamic_control.md, "The kinematic
+    layer on 12 and 16 modules"): plan_s_per_module [s] > 0, the planned leader's phase 1
+    along the minimum-jerk path of T = plan_s_per_module N (``min_jerk_leader_rate``);
+    tip_bias_tau_s [s] > 0, the leader's loop on its model plus the low-passed miss of the
+    tracker against the chain of the plans (the caller's ``TipBias``: law_rates takes the tip
+    it gives); follower_ik, Consensus / Bipartite followers in configuration space
+    (``ik_follower_rates``).
     """
 
     law: str = "default"
@@ -90,6 +97,9 @@ class LawConfig:
     phi_max: float = np.pi
     plan: bool | None = None
     family_frames: str = "convention"
+    plan_s_per_module: float = 0.0
+    tip_bias_tau_s: float = 0.0
+    follower_ik: bool = False
 
     def __post_init__(self) -> None:
         if self.law not in LAW_NAMES:
@@ -108,6 +118,11 @@ class LawConfig:
         if self.family_frames not in FAMILY_FRAMES:
             raise ValueError(f"family_frames must be one of {FAMILY_FRAMES}, "
                              f"got {self.family_frames!r}")
+        if not (np.isfinite(self.plan_s_per_module) and self.plan_s_per_module >= 0.0):
+            raise ValueError(f"plan_s_per_module must be finite and >= 0, "
+                             f"got {self.plan_s_per_module}")
+        if not (np.isfinite(self.tip_bias_tau_s) and self.tip_bias_tau_s >= 0.0):
+            raise ValueError(f"tip_bias_tau_s must be finite and >= 0, got {self.tip_bias_tau_s}")
         if self.plan is not None and not isinstance(self.plan, bool):
             raise ValueError(f"plan must be True, False or None, got {self.plan!r}")
         if len(self.rate_max) != 3 or any(not (np.isfinite(r) and r >= 0) for r in self.rate_max):
@@ -359,6 +374,8 @@ def law_rates(cfg: LawConfig, q: F64, p_rx: F64, tip: F64, rot_tip: F64, target:
         qdot = _masked_rates(cfg, j_own, v, j_fam, err, gain, free)
     if zz is not None:
         qdot[:-1] = formation_follower_rates(cfg, q, p_rx, zz, hint)
+    elif cfg.follower_ik:
+        qdot[:-1] = ik_follower_rates(cfg, q, p_rx)
     return saturate_rates(qdot, cfg.rate_max)
 
 
@@ -454,6 +471,68 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
         if best_r <= good_enough:
             break
     return best_q, best_r
+
+
+def ik_follower_rates(cfg: LawConfig, q: F64, p_rx: F64) -> F64:
+    """Consensus / Bipartite follower rates (N-1, 3) with cfg.follower_ik: qdot_i = c (q*_i -
+    q_i), q*_i = IK_pos(p*_i) on the branch nearest phi_i, p*_i = sum_j a_ij w_ij p_j / sum_j
+    a_ij (w_ij mirrors y at odd graph distance for Bipartite); 0 without a neighbour."""
+    n = q.shape[0]
+    a = adjacency(n, cfg.graph)[:-1]
+    w = edge_signs(n, cfg.strategy)[:-1]
+    deg = a.sum(axis=1)
+    p_star = np.einsum("ij,ijk->ik", a, w * p_rx[:-1])
+    heard = deg > 0.0
+    p_star[heard] /= deg[heard, None]
+    dq = inverse_kinematics_position(p_star, q[:-1, 1]) - q[:-1]
+    dq[:, 1] = wrap_angle(dq[:, 1])
+    return np.where(heard[:, None], cfg.coupling * dq, 0.0)
+
+
+def min_jerk_leader_rate(cfg: LawConfig, q_leader: F64, q_start: F64, q_plan: F64, n: int,
+                         t: float) -> F64 | None:
+    """The planned leader's phase-1 rate [per s] t [s] after arming with plan_s_per_module:
+    the min-jerk path q_ref = q_0 + (q* - q_0) s(u), u = t / T, T = plan_s_per_module N, its
+    rate plus K (q_ref - q_N) (phi differences wrapped); None once u >= 1 (then
+    ``planned_leader_rate``)."""
+    period = cfg.plan_s_per_module * n
+    u = t / period
+    if u >= 1.0:
+        return None
+    dq = np.asarray(q_plan, dtype=np.float64) - q_start
+    dq[1] = wrap_angle(dq[1])
+    ref = q_start + dq * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    off = ref - q_leader
+    off[1] = wrap_angle(off[1])
+    return dq * 30 * u**2 * (1 - u) ** 2 / period + cfg.leader_gain * off
+
+
+def plan_chain_tip(q: F64) -> F64:
+    """The world tip [m] of modules q (N, 3) chained at their flanges (each tip frame
+    R(q) Rz(-phi)): the arm the plans describe (the firmware's gravity_load.plan_chain_tip
+    of the broadcast tips)."""
+    p, r, _ = kinematics(q)
+    return chain_frames(p, r @ rot_z(-q[:, 1]))[0][-1]
+
+
+class TipBias:
+    """The leader's tip bias b: a critically damped second-order low pass (time constant tau
+    [s]) of tip_tracker - tip_plans, stepped every kinematic period dt [s] (the firmware's
+    agent.update_tip_bias); ``tip(model)`` = model + b, the tip law_rates then takes."""
+
+    def __init__(self, tau: float, dt: float) -> None:
+        self.w = 1.0 / tau
+        self.dt = dt
+        self.b = np.zeros(3)
+        self.rate = np.zeros(3)
+
+    def update(self, tip_tracker: F64, tip_plans: F64) -> None:
+        acc = self.w**2 * (tip_tracker - tip_plans - self.b) - 2.0 * self.w * self.rate
+        self.rate = self.rate + self.dt * acc
+        self.b = self.b + self.dt * self.rate
+
+    def tip(self, tip_model: F64) -> F64:
+        return tip_model + self.b
 
 
 def planned_leader_rate(cfg: LawConfig, q_leader: F64, q_plan: F64, n: int, miss: float,
