@@ -99,7 +99,11 @@ from firmware.fixmath import (
     sat32,
     wrap_angle_q24,
 )
-from firmware.flange_family import flange_family_jacobian_q24
+from firmware.flange_family import (
+    FlangeFormationScratch,
+    flange_family_jacobian_q24,
+    flange_formation_family_q24,
+)
 from firmware.linalg3 import dls3_solve_q24, mat3_mul_q30_qn, mat3t_vec_q30_q24
 
 _R24 = 8388608
@@ -273,7 +277,8 @@ class AgentState:
         "strategy", "graph", "q_cmd", "q_meas", "nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh",
         "tip", "tip_rot", "tip_fresh", "target", "target_fresh", "p_own", "v", "q_dot",
         "q_dot_lead", "free", "err", "w", "y", "jfam", "jn", "tip_model", "rot_own",
-        "rot_base", "family", "formation", "ik_in", "ik_out", "q_star", "q_iter", "q_rem", "warm",
+        "rot_base", "family", "formation", "flange_formation", "ik_in", "ik_out", "q_star",
+        "q_iter", "q_rem", "warm",
         "warm_count", "seen", "used_neighbours", "leader_active", "saturated", "q_start",
         "plan_count", "plan_tip", "plan_tip_fresh", "bias", "bias_rate",
     )
@@ -307,6 +312,7 @@ class AgentState:
         self.rot_base = [0] * 9
         self.family = FamilyScratch()
         self.formation = FormationScratch(modules)
+        self.flange_formation = FlangeFormationScratch(modules)
         self.ik_in = [0, 0, 0]
         self.ik_out = [0, 0, 0]
         self.q_star = [0, 0, 0]  # the leader's phase-1 goal (or a follower's IK target)
@@ -412,8 +418,9 @@ def collaborative_velocity(cfg: AgentConfig, st: AgentState) -> None:
 
 def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot_lead = J_fam^+ E (scaled DLS, masked by st.free), Q24; E = tip - target,
-    or tip_model + bias - target with cfg.bias_w_q24 but for Formation (its family model,
-    in DESIGN.md's frames, is not the chain of the plans: the fixed point would be off)."""
+    or tip_model + bias - target with cfg.bias_w_q24, but for a Formation leader chained in
+    DESIGN.md's frames (that model is not the chain of the plans: the fixed point would be
+    off; the flange Formation model is)."""
     q = st.q_meas
     _family_model(cfg, st, q[0], q[1], q[2])
     row = 0
@@ -423,7 +430,7 @@ def leader_rates(cfg: AgentConfig, st: AgentState) -> None:
             m = st.jfam[3 * row + col] * st.free[col]
             st.jn[3 * row + col] = sat32((m * cfg.leader_col_q24[col] + _R24) >> 24)
             col += 1
-        if cfg.bias_w_q24 and st.strategy != STRATEGY_FORMATION:
+        if cfg.bias_w_q24 and (cfg.flange or st.strategy != STRATEGY_FORMATION):
             st.err[row] = st.tip_model[row] + st.bias[row] - st.target[row]
         else:
             st.err[row] = st.tip[row] - st.target[row]
@@ -700,7 +707,10 @@ def _rearm_warm_start(cfg: AgentConfig, st: AgentState) -> None:
 
 def _family_model(cfg: AgentConfig, st: AgentState, k: int, phi: int, s: int) -> None:
     """The leader's family model at q = (k, phi, s): st.jfam (Q24) and st.tip_model (Q24 m)."""
-    if st.strategy == STRATEGY_FORMATION:
+    if st.strategy == STRATEGY_FORMATION and cfg.flange:
+        flange_formation_family_q24(k, phi, s, cfg.modules, st.p_ref, st.flange_formation,
+                                    st.jfam, st.tip_model)
+    elif st.strategy == STRATEGY_FORMATION:
         formation_family_jacobian_q24(k, phi, s, cfg.modules, st.p_ref, cfg.damp_own_q30,
                                       st.formation, st.jfam, st.tip_model)
     elif cfg.flange:
@@ -815,6 +825,11 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
         st.ik_in[1] = st.p_ref[own + 1]
         st.ik_in[2] = st.p_ref[own + 2]
         cc_ik_position_q24(st.ik_in, 0, st.q_star)
+        if st.warm == 2 and cfg.plan_steps:  # the min-jerk path starts here
+            st.q_start[0] = st.q_meas[0]
+            st.q_start[1] = st.q_meas[1]
+            st.q_start[2] = st.q_meas[2]
+            st.plan_count = 0
     elif not cfg.plan:
         st.warm = 0
         return 0
@@ -837,18 +852,17 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     mz = st.tip[2] - st.tip_model[2]
     miss_sq = mx * mx + my * my + mz * mz
     near = dist_sq <= cfg.warm_done_sq
-    if cfg.plan_steps and st.strategy != STRATEGY_FORMATION and \
-            0 <= st.plan_count < cfg.plan_steps:
+    if cfg.plan_steps and 0 <= st.plan_count < cfg.plan_steps:
         near = False  # the min-jerk path runs to its end
     settled = miss_sq <= cfg.warm_settle_sq or st.warm_count >= cfg.warm_steps
     if near and settled:
         st.warm = 0
         return 0
     st.warm_count = st.warm_count + 1 if near else 0
-    if st.strategy == STRATEGY_FORMATION:
-        _toward_q_star(st, cfg.coupling_q24)
-    elif cfg.plan_steps:
+    if cfg.plan_steps:
         _min_jerk_rates(cfg, st)
+    elif st.strategy == STRATEGY_FORMATION:
+        _toward_q_star(st, cfg.coupling_q24)
     else:
         _toward_q_star(st, cfg.leader_gain_q24)
     return 1

@@ -18,9 +18,13 @@ host.reference.laws' ``family_jacobian_flange``:
   (R_f t = R t', dR_f/dphi t = z cross (R_f t) - R_f (z cross t), and Rz commutes with
   z cross), O(N) 3 x 3 products in family_jacobian.FamilyScratch's space.
 
-The Python firmware's only, so far: the C agent (firmware/c/agent.c) chains DESIGN.md's
-frames (agent.FlangeAgentConfig selects this model; the C node refuses it). Formats: q, t,
-D, p, J_p Q24; R Q30.
+- Formation: module j's local tip is the followers' fixed point p(q) - (p_ref_N - p_ref_j);
+  the tip their flange chain (gravity_load.plan_chain_tip: every flange frame from its local
+  tip alone, so no branch hint enters), J by central differences in steps of 2^-10 (1/m,
+  rad) and 2^-12 m (the quotient a shift), O(N) with seven chains.
+
+agent.FlangeAgentConfig selects this model (the gravity law's); the C twin is
+firmware/c/flange_family.c. Formats: q, t, D, p, J_p Q24; R Q30.
 """
 
 from __future__ import annotations
@@ -33,7 +37,13 @@ from firmware.family_jacobian import (
     _family_result,
 )
 from firmware.fixmath import sat32
+from firmware.gravity_load import GravityLoadState, plan_chain_tip
 from firmware.linalg3 import mat3_mul_q30_qn, mat3_vec_q30_q24
+
+#: the Formation model's central-difference half steps (Q24: 2^-10 1/m, rad; 2^-12 m) and the
+#: shifts that divide by twice them into Q24
+_FORMATION_STEPS = (1 << 14, 1 << 14, 1 << 12)
+_FORMATION_SHIFTS = (9, 9, 11)
 
 _R30 = 536870912
 
@@ -91,3 +101,53 @@ def flange_family_jacobian_q24(
         _family_module_rows(sc, member, s, -k if member else k, t)  # w = R_f (z cross t)
         dist += 1
     _family_result(sc, out9, tip3)
+
+
+class FlangeFormationScratch:
+    """Preallocated work space of flange_formation_family_q24 (sized for N modules): the
+    family's local tips (3 N, Q24 m), the leader's own tip, the two chain tips of a
+    difference, and plan_chain_tip's scratch."""
+
+    __slots__ = ("tips", "own", "plus", "minus", "load")
+
+    def __init__(self, modules: int) -> None:
+        self.tips = [0] * (3 * modules)
+        self.own = [0, 0, 0]
+        self.plus = [0, 0, 0]
+        self.minus = [0, 0, 0]
+        self.load = GravityLoadState()
+
+
+def _formation_chain_tip(k: int, phi: int, s: int, modules: int, p_ref: list[int],
+                         sc: FlangeFormationScratch, tip3: list[int]) -> None:
+    """tip3 = the flange chain's tip of the Formation family at the leader's q (Q24)."""
+    cc_tip_q24(k, phi, s, sc.own)
+    lead = 3 * (modules - 1)
+    j = 0
+    while j < 3 * modules:
+        c = j % 3
+        sc.tips[j] = sat32(sc.own[c] - (p_ref[lead + c] - p_ref[j]))
+        j += 1
+    plan_chain_tip(sc.tips, modules, sc.load, tip3)
+
+
+def flange_formation_family_q24(k: int, phi: int, s: int, modules: int, p_ref: list[int],
+                                sc: FlangeFormationScratch, out9: list[int],
+                                tip3: list[int]) -> None:
+    """World tip of the Formation family chained at the flanges -> tip3 and its Jacobian
+    d tip / d q_N -> out9 (row-major), Q24 (module docstring; the float reference is
+    host.reference.laws.formation_family_jacobian_flange). p_ref: 3 N Q24 references."""
+    _formation_chain_tip(k, phi, s, modules, p_ref, sc, tip3)
+    col = 0
+    while col < 3:
+        step = _FORMATION_STEPS[col]
+        shift = _FORMATION_SHIFTS[col]
+        _formation_chain_tip(sat32(k + step * (col == 0)), sat32(phi + step * (col == 1)),
+                             sat32(s + step * (col == 2)), modules, p_ref, sc, sc.plus)
+        _formation_chain_tip(sat32(k - step * (col == 0)), sat32(phi - step * (col == 1)),
+                             sat32(s - step * (col == 2)), modules, p_ref, sc, sc.minus)
+        row = 0
+        while row < 3:
+            out9[3 * row + col] = sat32((sc.plus[row] - sc.minus[row]) << shift)
+            row += 1
+        col += 1

@@ -116,14 +116,16 @@ DYNAMIC_LAWS: tuple[str, ...] = ("eq14", "gravity")
 MOUNTINGS: dict[str, float] = {"hanging": 1.0, "upright": -1.0, "none": 0.0}
 #: the kinematic options the gravity law brings (a physical long arm, docs/dynamic_control.md):
 #: the leader's family model chained at the flanges, a consensus coupling [1/s] that does not
-#: excite the hanging arm's first mode, the planned leader's min-jerk phase 1 and the
-#: followers in configuration space; [agent] settings override them
+#: excite the hanging arm's first mode and the followers in configuration space; [agent]
+#: settings override them
 GRAVITY_AGENT_DEFAULTS: dict[str, object] = {"family_frames": "flange", "coupling": 2.0,
-                                             "plan_s_per_module": 0.75, "follower_ik": True}
-#: ... and from LONG_ARM_N modules on the leader's loop on its model with the tip bias (below
-#: that the tracker loop is stable and faster: docs/dynamic_control.md, "The kinematic layer
-#: on 12 and 16 modules")
-GRAVITY_LONG_ARM_DEFAULTS: dict[str, object] = {"tip_bias_tau_s": 2.0}
+                                             "follower_ik": True}
+#: ... and from LONG_ARM_N modules on the leader's phase 1 (plan or Formation warm start)
+#: along the min-jerk path, and its loop on its model with the tip bias (below that the
+#: tracker loop is stable and faster: docs/dynamic_control.md, "The kinematic layer on 12 and
+#: 16 modules")
+GRAVITY_LONG_ARM_DEFAULTS: dict[str, object] = {"plan_s_per_module": 0.75,
+                                                "tip_bias_tau_s": 2.0}
 LONG_ARM_N: int = PLAN_AUTO_N
 
 

@@ -37,6 +37,7 @@ ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_
                                   "rx_store": None, "ref_adopted": None, "ref_pending": None,
                                   "ref_pending_flag": None, "pose_measured_valid": None,
                                   "pose_measured_us": None, "scratch": None,
+                                  "flange_formation": None,
                                   "raw_rx": None, "guard_rx": None, "raw_ref_rx": None,
                                   "dyn": None, "grav_refused": None}
 #: more C fields without a Python value under eq. (14), where NodeConfig's grav and grav_load

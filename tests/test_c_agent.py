@@ -90,8 +90,9 @@ WITH_LEADER_FLAG = ("default_rates", "paper_rates")
 # --- the two sides --------------------------------------------------------------------------
 
 #: struct agent_state's C-only fields (copy_to_c's aliases: left as they are): the family
-#: model's work space, the Python's scratch objects family and formation
-C_ONLY: dict[str, str | None] = {"scratch": None}
+#: model's work space, the Python's scratch objects family and formation, and the flange
+#: Formation model's (SOFTARM_GRAVITY_LAW builds), the Python's flange_formation
+C_ONLY: dict[str, str | None] = {"scratch": None, "flange_formation": None}
 
 
 class Twin:
@@ -104,7 +105,7 @@ class Twin:
         self.cfg_fields = self._fields("struct agent_config")
         self.st_fields = self._fields("struct agent_state")
         #: the bytes of a state but its C-only tail (the scratch: intermediates, not state)
-        self.st_bytes = self.ffi.offsetof("struct agent_state", *C_ONLY)
+        self.st_bytes = self.ffi.offsetof("struct agent_state", "scratch")
 
     def _fields(self, name: str) -> list[tuple[str, int]]:
         """(field, array length or 0) in declaration order, the C-only fields left out."""
@@ -527,7 +528,7 @@ def wide_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.Agent
 
 def vars_of(st: ag.AgentState) -> dict:
     return {name: getattr(st, name) for name in ag.AgentState.__slots__
-            if name not in ("family", "formation")}
+            if name not in ("family", "formation", "flange_formation")}
 
 
 class PlannerBudget:
@@ -755,8 +756,9 @@ def test_the_structs_hold_the_python_fields(twin: Twin):
     both scratch objects); arrays sized for 64 modules."""
     assert [name for name, _ in twin.cfg_fields] == [*ag.AgentConfig.__slots__, "flange"]
     assert [name for name, _ in twin.st_fields] == [
-        name for name in ag.AgentState.__slots__ if name not in ("family", "formation")]
-    assert [name for name, _ in twin.ffi.typeof("struct agent_state").fields][-1:] == list(C_ONLY)
+        name for name in ag.AgentState.__slots__
+        if name not in ("family", "formation", "flange_formation")]
+    assert [name for name, _ in twin.ffi.typeof("struct agent_state").fields][-2:] == list(C_ONLY)
     cfg = ag.AgentConfig(modules=N_MAX, index=N_MAX)
     st = ag.AgentState(N_MAX)
     lengths = dict(twin.cfg_fields) | dict(twin.st_fields)

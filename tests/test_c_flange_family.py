@@ -172,3 +172,101 @@ def test_a_flange_leader_steps_as_the_python(core, modules: int):
             # the flag is what selects the model: DESIGN.md's chain plans other rates
             _, st, st_c = agent_pair(core, strategy, modules, seed, flange=0)
             assert cfirmware.differences(ffi, st_c, st, {"scratch": None}), (strategy, seed)
+
+
+# --- the Formation family chained at the flanges ---------------------------------------------
+
+def formation_case(r: random.Random) -> tuple:
+    """A leader's q and N references from the firmware's domain: modules of 1..16 bent up to
+    1.5 1/m at any plane, 0.9-1.1 L long, the leader's q near its own reference."""
+    from firmware.cc_kinematics import cc_tip_q24
+
+    n = r.randint(1, 16)
+    refs = []
+    for _ in range(n):
+        p = [0, 0, 0]
+        cc_tip_q24(fm.q24_from_float(r.uniform(-1.5, 1.5), "k"),
+                   fm.q24_from_float(r.uniform(-3.1, 3.1), "phi"),
+                   fm.q24_from_float(r.uniform(0.185, 0.225), "s"), p)
+        refs += p
+    q = (fm.q24_from_float(r.uniform(-1.5, 1.5), "k"), fm.q24_from_float(r.uniform(-3.1, 3.1),
+         "phi"), fm.q24_from_float(r.uniform(0.185, 0.225), "s"))
+    return (*q, n, refs)
+
+
+def formation_both(core, case: tuple) -> tuple[int, tuple, tuple]:
+    lib, ffi = core
+    k, phi, s, n, refs = case
+    out9 = ffi.new("int32_t[9]", [SENTINEL] * 9)
+    tip3 = ffi.new("int32_t[3]", [SENTINEL] * 3)
+    code = lib.flange_formation_family_q24(k, phi, s, n, ffi.new("int32_t[]", refs),
+                                           ffi.new("struct flange_formation_scratch *"),
+                                           out9, tip3)
+    py9, py3 = [SENTINEL] * 9, [SENTINEL] * 3
+    ff.flange_formation_family_q24(k, phi, s, n, list(refs), ff.FlangeFormationScratch(n),
+                                   py9, py3)
+    return code, (list(out9), list(tip3)), (py9, py3)
+
+
+def test_the_flange_formation_model_is_bit_exact_on_the_firmware_domain(core):
+    """flange_formation_family_q24: tip and Jacobian of the C equal the Python's, every
+    element, on random references and leader configurations (SAMPLES // 10 arms)."""
+    r = random.Random("flange formation/18")
+    bad = []
+    for _ in range(max(200, SAMPLES // 10)):
+        case = formation_case(r)
+        code, got, ref = formation_both(core, case)
+        if code != 0 or got != ref:
+            bad.append((case[3], code))
+    assert bad == []
+
+
+def test_the_flange_formation_model_is_the_float_reference():
+    """Against host.reference.laws.formation_family_jacobian_flange on random references of
+    1..16 modules: tip within 10 um (Q24 tips, Q30 rotations along the chain: 3.5 um seen), J
+    within 0.5 % of its largest entry (the steps' truncation and the chain's rounding, about
+    1 um over twice the 0.24 mm s step: 0.15 % seen)."""
+    import numpy as np
+
+    from host.reference.laws import formation_family_jacobian_flange
+
+    r = random.Random("flange formation float/18")
+    for _ in range(5):
+        k, phi, s, n, refs = formation_case(r)
+        pr = np.array(refs, dtype=float).reshape(-1, 3) / (1 << 24)
+        q = np.array([k, phi, s], dtype=float) / (1 << 24)
+        jac, tip = formation_family_jacobian_flange(q, pr[-1] - pr)
+        out9, tip3 = [0] * 9, [0] * 3
+        ff.flange_formation_family_q24(k, phi, s, n, refs, ff.FlangeFormationScratch(n), out9,
+                                       tip3)
+        assert np.max(np.abs(np.array(tip3) / (1 << 24) - tip)) < 1e-5
+        assert np.max(np.abs(np.array(out9).reshape(3, 3) / (1 << 24) - jac)) \
+            < 5e-3 * np.max(np.abs(jac))
+
+
+def test_a_flange_formation_leader_steps_as_the_python(core):
+    """A FlangeAgentConfig Formation leader's C agent_step (its family model the flange
+    chain of its references) leaves the Python's state, every field."""
+    from firmware import commands
+    lib, ffi = core
+    r = random.Random("flange formation leader/18")
+    for _ in range(4):
+        k, phi, s, n, refs = formation_case(r)
+        cfg = FlangeAgentConfig(modules=n, index=n)
+        st = AgentState(n)
+        st.strategy = commands.STRATEGY_FORMATION
+        st.q_cmd[:] = [k, phi, s]
+        st.q_meas[:] = st.q_cmd
+        st.p_ref[:] = refs
+        st.p_ref_fresh[:] = [1] * n
+        st.target[:] = [fm.q24_from_float(0.1, "x"), 0, fm.q24_from_float(0.2 * n, "z")]
+        st.tip[:] = [0, 0, fm.q24_from_float(0.2 * n, "z")]
+        st.target_fresh = st.tip_fresh = 1
+        st.warm = 0  # past the warm start: the law's E feedback with the family model
+        cfg_c = ffi.new("struct agent_config *")
+        cfirmware.copy_to_c(ffi, cfg_c, cfg)
+        st_c = ffi.new("struct agent_state *")
+        cfirmware.copy_to_c(ffi, st_c, st, {"scratch": None})
+        agent_step(cfg, st)
+        lib.agent_step(cfg_c, st_c)
+        assert cfirmware.differences(ffi, st_c, st, {"scratch": None}) == []

@@ -179,14 +179,15 @@ def test_the_biased_leader_ignores_the_tracker_and_uses_its_model():
 
 
 def test_the_gravity_law_brings_the_long_arm_options():
-    """The gravity law: the min-jerk path and the IK followers at any N, the tip bias from
+    """The gravity law: the IK followers at any N, the min-jerk path and the tip bias from
     LONG_ARM_N modules on; eq. (14): none; an [agent] setting overrides them."""
     cfg = NodeConfig(modules=12, index=12, dynamic_law="gravity")
-    assert cfg.agent.plan_steps == round(GRAVITY_AGENT_DEFAULTS["plan_s_per_module"] * 12 * 100)
+    assert cfg.agent.plan_steps == round(GRAVITY_LONG_ARM_DEFAULTS["plan_s_per_module"] * 12 * 100)
     assert cfg.agent.bias_w_q24 == round(Q24 / GRAVITY_LONG_ARM_DEFAULTS["tip_bias_tau_s"])
     assert cfg.agent.follower_ik == 1
     short = NodeConfig(modules=LONG_ARM_N - 1, index=LONG_ARM_N - 1, dynamic_law="gravity")
-    assert short.agent.bias_w_q24 == 0 and short.agent.follower_ik == 1
+    assert short.agent.bias_w_q24 == 0 and short.agent.plan_steps == 0
+    assert short.agent.follower_ik == GRAVITY_AGENT_DEFAULTS["follower_ik"] == 1
     own = NodeConfig(modules=4, index=4, dynamic_law="gravity", agent={"tip_bias_tau_s": 3.0})
     assert own.agent.bias_w_q24 == round(Q24 / 3.0)
     eq14 = NodeConfig(modules=12, index=12)
@@ -235,12 +236,15 @@ def test_the_ik_follower_turns_its_bending_plane_at_the_coupling_rate(k: float):
         assert remaining[False] > 0.9
 
 
-def test_the_formation_leader_keeps_the_tracker():
-    """Formation's family model is chained in DESIGN.md's frames, not as the plans: with the
-    bias its fixed point would be off, so a Formation leader's E stays tip - target."""
+@pytest.mark.parametrize("flange", [False, True])
+def test_the_formation_leader_takes_the_bias_only_with_the_flange_model(flange: bool):
+    """A Formation family chained in DESIGN.md's frames is not the chain of the plans: with the
+    bias its fixed point would be off, so that leader's E stays tip - target; the flange
+    Formation model is that chain, and its leader runs on it with the bias."""
     from firmware.commands import STRATEGY_FORMATION
 
-    cfg = ag.FlangeAgentConfig(modules=4, index=4, tip_bias_tau_s=2.0)
+    cfg = (ag.FlangeAgentConfig if flange else ag.AgentConfig)(modules=4, index=4,
+                                                              tip_bias_tau_s=2.0)
     st = ag.AgentState(4)
     st.strategy = STRATEGY_FORMATION
     st.q_meas = _q24([0.4, 0.3, 0.205])
@@ -249,7 +253,10 @@ def test_the_formation_leader_keeps_the_tracker():
     st.bias = _q24([0.05, 0.0, 0.0])
     st.tip = _q24([0.3, 0.0, 0.7])
     ag.leader_rates(cfg, st)
-    assert st.err == [st.tip[c] - st.target[c] for c in range(3)]
+    if flange:
+        assert st.err == [st.tip_model[c] + st.bias[c] - st.target[c] for c in range(3)]
+    else:
+        assert st.err == [st.tip[c] - st.target[c] for c in range(3)]
 
 
 @pytest.mark.parametrize("strategy", ["consensus", "bipartite"])

@@ -201,6 +201,16 @@ void collaborative_velocity(const struct agent_config *cfg, struct agent_state *
  * inlined into its small callers (its stacked arguments in their frames, no frame between) */
 static AGENT_INLINE void family_model(const struct agent_config *cfg, struct agent_state *st, int32_t k, int32_t phi, int32_t s)
 {
+#if SOFTARM_GRAVITY_LAW
+    if (st->strategy == STRATEGY_FORMATION && cfg->flange) {
+        /* a refused member tip (unreachable: the references' receive check bounds them)
+         * leaves tip_model / jfam as far as they got */
+        (void)flange_formation_family_q24(k, phi, s, cfg->modules, st->p_ref,
+                                          &st->flange_formation, st->jfam,
+                                          st->tip_model);
+        return;
+    }
+#endif
     if (st->strategy == STRATEGY_FORMATION) {
         formation_family_jacobian_q24(k, phi, s, cfg->modules, st->p_ref, cfg->damp_own_q30,
                                       &st->scratch.formation, st->jfam, st->tip_model);
@@ -228,7 +238,7 @@ static AGENT_NOINLINE void leader_inputs(const struct agent_config *cfg, struct 
             st->jn[3 * row + col] = sat32((m * cfg->leader_col_q24[col] + R24) >> 24);
         }
 #if SOFTARM_GRAVITY_LAW
-        st->err[row] = cfg->bias_w_q24 != 0 && st->strategy != STRATEGY_FORMATION
+        st->err[row] = cfg->bias_w_q24 != 0 && (cfg->flange != 0 || st->strategy != STRATEGY_FORMATION)
             ? (int64_t)st->tip_model[row] + st->bias[row] - st->target[row]
             : (int64_t)st->tip[row] - st->target[row];
 #else
@@ -716,8 +726,7 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     int64_t ns = mul_shr(cfg->inv_len_q24, (int64_t)st->q_star[2] - q[2], 24);
     int near = wide_at_most(sum_sq3(nk, nphi, ns), cfg->warm_done_sq);
 #if SOFTARM_GRAVITY_LAW
-    if (cfg->plan_steps != 0 && st->strategy != STRATEGY_FORMATION && st->plan_count >= 0
-        && st->plan_count < cfg->plan_steps) {
+    if (cfg->plan_steps != 0 && st->plan_count >= 0 && st->plan_count < cfg->plan_steps) {
         near = 0; /* the min-jerk path runs to its end */
     }
 #endif
@@ -732,12 +741,13 @@ static AGENT_NOINLINE int32_t phase1_progress(const struct agent_config *cfg, st
     }
     /* near and not settled: warm_count < warm_steps, so the increment stays int32 */
     st->warm_count = near ? st->warm_count + 1 : 0;
+#if SOFTARM_GRAVITY_LAW
+    if (cfg->plan_steps != 0) {
+        min_jerk_rates(cfg, st);
+    } else
+#endif
     if (st->strategy == STRATEGY_FORMATION) {
         toward_q_star(st, cfg->coupling_q24);
-#if SOFTARM_GRAVITY_LAW
-    } else if (cfg->plan_steps != 0) {
-        min_jerk_rates(cfg, st);
-#endif
     } else {
         toward_q_star(st, cfg->leader_gain_q24);
     }
@@ -759,6 +769,14 @@ int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
         st->ik_in[1] = own[1];
         st->ik_in[2] = own[2];
         cc_ik_position_q24(st->ik_in, 0, st->q_star);
+#if SOFTARM_GRAVITY_LAW
+        if (st->warm == 2 && cfg->plan_steps != 0) { /* the min-jerk path starts here */
+            st->q_start[0] = q[0];
+            st->q_start[1] = q[1];
+            st->q_start[2] = q[2];
+            st->plan_count = 0;
+        }
+#endif
     } else if (cfg->plan == 0) {
         st->warm = 0;
         return 0;

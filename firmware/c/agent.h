@@ -52,6 +52,7 @@
 #include <stdint.h>
 
 #include "family_jacobian.h"
+#include "flange_family.h"
 
 /* The build option of the gravity-compensated law (issue 18): 1 builds the node's gravity
  * law (node.c: gravity_load.c's feed-forward, gravity_control.c's step) and the leader's
@@ -165,6 +166,11 @@ struct agent_state {
     int32_t bias_rate[3]; /* Q24 m/s */
 #endif
     union agent_scratch scratch; /* C only: the family model's work space (not state) */
+#if SOFTARM_GRAVITY_LAW
+    /* C only: the flange Formation model's (the Python's AgentState.flange_formation), apart
+     * from the union so that the builds without the law keep its size and layout */
+    struct flange_formation_scratch flange_formation;
+#endif
 };
 
 void agent_state_init(struct agent_state *st, int32_t modules);

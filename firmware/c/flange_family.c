@@ -75,3 +75,40 @@ void flange_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modul
     }
     family_result(sc, out9, tip3);
 }
+
+/* flange_family.py, _formation_chain_tip: tip3 = the Formation family's flange chain tip */
+static int32_t formation_chain_tip(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, struct flange_formation_scratch *sc, int32_t tip3[3])
+{
+    const int32_t *lead = p_ref + 3 * (modules - 1);
+    int32_t j;
+    cc_tip_q24(k, phi, s, sc->own);
+    for (j = 0; j < 3 * modules; j++) {
+        int32_t c = j % 3;
+        sc->tips[j] = sat32((int64_t)sc->own[c] - ((int64_t)lead[c] - p_ref[j]));
+    }
+    return plan_chain_tip(sc->tips, modules, &sc->load, tip3);
+}
+
+int32_t flange_formation_family_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, struct flange_formation_scratch *sc, int32_t out9[9], int32_t tip3[3])
+{
+    static const int32_t steps[3] = {INT32_C(1) << 14, INT32_C(1) << 14, INT32_C(1) << 12};
+    static const int shifts[3] = {9, 9, 11};
+    int32_t code = formation_chain_tip(k, phi, s, modules, p_ref, sc, tip3);
+    int col;
+    for (col = 0; col < 3; col++) {
+        int32_t d = steps[col];
+        int row;
+        code |= formation_chain_tip(sat32((int64_t)k + (col == 0 ? d : 0)),
+                                    sat32((int64_t)phi + (col == 1 ? d : 0)),
+                                    sat32((int64_t)s + (col == 2 ? d : 0)), modules, p_ref, sc,
+                                    sc->plus);
+        code |= formation_chain_tip(sat32((int64_t)k - (col == 0 ? d : 0)),
+                                    sat32((int64_t)phi - (col == 1 ? d : 0)),
+                                    sat32((int64_t)s - (col == 2 ? d : 0)), modules, p_ref, sc,
+                                    sc->minus);
+        for (row = 0; row < 3; row++) {
+            out9[3 * row + col] = sat32(((int64_t)sc->plus[row] - sc->minus[row]) * (INT64_C(1) << shifts[col]));
+        }
+    }
+    return code != GRAV_LOAD_OK ? GRAV_LOAD_BAD_TIP : GRAV_LOAD_OK;
+}

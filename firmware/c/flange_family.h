@@ -21,7 +21,25 @@
 #include <stdint.h>
 
 #include "family_jacobian.h"
+#include "gravity_load.h"
 
 void flange_family_jacobian_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, int32_t alternating, struct family_scratch *sc, int32_t out9[9], int32_t tip3[3]);
+
+/* FlangeFormationScratch: the Formation family's local tips (3 N, Q24 m), the leader's own
+ * tip, the two chain tips of a difference, plan_chain_tip's scratch. */
+struct flange_formation_scratch {
+    int32_t tips[3 * GRAV_LOAD_MAX_MODULES];
+    int32_t own[3];
+    int32_t plus[3];
+    int32_t minus[3];
+    struct gravity_load_state load;
+};
+
+/* flange_family.py, flange_formation_family_q24: the Formation family chained at the flanges
+ * (module j's local tip p(q) - (p_ref_N - p_ref_j), the tip their plan_chain_tip, J by
+ * central differences of 2^-10 1/m, 2^-10 rad, 2^-12 m); 1 <= modules <= 64. Returns
+ * plan_chain_tip's code: GRAV_LOAD_BAD_TIP where a member's local tip is one tip_geometry
+ * refuses (gravity_load.h; the Python goes on there), else GRAV_LOAD_OK and bit-exact. */
+int32_t flange_formation_family_q24(int32_t k, int32_t phi, int32_t s, int32_t modules, const int32_t *p_ref, struct flange_formation_scratch *sc, int32_t out9[9], int32_t tip3[3]);
 
 #endif

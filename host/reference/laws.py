@@ -32,6 +32,7 @@ from host.reference.kinematics import (
     dls_pinv,
     inverse_kinematics_position,
     kinematics,
+    position,
     rot_z,
     wrap_angle,
 )
@@ -245,6 +246,27 @@ def family_jacobian_flange(q_leader: NDArray[np.float64], n: int, strategy: str,
     return jac, tip(q0)
 
 
+def formation_family_jacobian_flange(q_leader: F64, z_leader: F64, step: float = 1e-7
+                                     ) -> tuple[F64, F64]:
+    """(J, tip) of the Formation family chained at the modules' flanges: module j's local tip
+    is the leader's p(q_N) - z_Nj (z_leader (N, 3), z_Nj = p_ref_N - p_ref_j, the followers'
+    fixed point), the tip their flange chain (``plan_chain_tip``, every module's flange frame
+    from its local tip alone, so no branch hint enters), J by central differences."""
+    z = np.asarray(z_leader, dtype=np.float64)
+
+    def tip(q: F64) -> F64:
+        local = position(q[None])[0] - z
+        return plan_chain_tip(inverse_kinematics_position(local, np.zeros(len(z))))
+
+    q0 = np.asarray(q_leader, dtype=np.float64)
+    jac = np.empty((3, 3))
+    for col in range(3):
+        dq = np.zeros(3)
+        dq[col] = step * (q0[2] if col == 2 else 1.0)
+        jac[:, col] = (tip(q0 + dq) - tip(q0 - dq)) / (2.0 * dq[col])
+    return jac, tip(q0)
+
+
 def branch_hints(p_ref: F64) -> F64:
     """Branch hint phi_h,i [rad] (N,) of each module's formation reference p_ref (N, 3) [m].
 
@@ -433,6 +455,8 @@ def family_model(cfg: LawConfig, q_leader: F64, n: int, z_leader: F64 | None,
     Consensus/bipartite: ``family_jacobian``; formation: ``formation_family_jacobian`` with
     the leader's z_Nj (z_leader) and the followers' branch hints phi_hint (N-1,).
     """
+    if cfg.strategy == "formation" and cfg.family_frames == "flange":
+        return formation_family_jacobian_flange(q_leader, z_leader)
     if cfg.strategy == "formation":
         return formation_family_jacobian(q_leader, z_leader, cfg.module_length, cfg.damping,
                                          phi_hint)
