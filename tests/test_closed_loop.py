@@ -28,8 +28,8 @@ from host.reference.kinematics import position
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
-PAPER = sorted(p.name for p in SCENARIOS.glob("*.toml")
-               if not p.name.startswith(("fault_", "hotplug_")))  # hotplug: test_hotplug.py
+PAPER = sorted(p.name for p in SCENARIOS.glob("*.toml")  # hotplug: test_hotplug.py, long
+               if not p.name.startswith(("fault_", "hotplug_", "long_")))  # test_long_arms.py
 #: the scenario that also runs on the reference path (Python firmware, numpy plant)
 REFERENCE_SCENARIO = "paper_3_consensus.toml"
 
