@@ -19,10 +19,11 @@ leader; the leader hears nobody).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from firmware.commands import GRAPH_NAMES, LAW_NAMES, STRATEGY_NAMES
 from firmware.params import K_MAX_PER_M, MODULE_LENGTH_M, S_MAX_FACTOR, S_MIN_FACTOR
@@ -221,6 +222,19 @@ def family_jacobian(q_leader: NDArray[np.float64], n: int, strategy: str) -> tup
     return d, t
 
 
+def _central_jacobian(tip: Callable[[F64], F64], q_leader: ArrayLike, step: float
+                      ) -> tuple[F64, F64]:
+    """(d tip / d q by central differences of ``step`` per coordinate (s relative: times s),
+    tip(q)) at the leader's q."""
+    q0 = np.asarray(q_leader, dtype=np.float64)
+    jac = np.empty((3, 3))
+    for col in range(3):
+        dq = np.zeros(3)
+        dq[col] = step * (q0[2] if col == 2 else 1.0)
+        jac[:, col] = (tip(q0 + dq) - tip(q0 - dq)) / (2.0 * dq[col])
+    return jac, tip(q0)
+
+
 def family_jacobian_flange(q_leader: NDArray[np.float64], n: int, strategy: str,
                            step: float = 1e-7) -> tuple[F64, F64]:
     """``family_jacobian`` for a physical arm whose modules are chained at their flanges
@@ -237,13 +251,7 @@ def family_jacobian_flange(q_leader: NDArray[np.float64], n: int, strategy: str,
         r = r @ rot_z(-qs[:, 1])
         return chain_frames(p, r)[0][-1]
 
-    q0 = np.asarray(q_leader, dtype=np.float64)
-    jac = np.empty((3, 3))
-    for col in range(3):
-        dq = np.zeros(3)
-        dq[col] = step * (q0[2] if col == 2 else 1.0)
-        jac[:, col] = (tip(q0 + dq) - tip(q0 - dq)) / (2.0 * dq[col])
-    return jac, tip(q0)
+    return _central_jacobian(tip, q_leader, step)
 
 
 def formation_family_jacobian_flange(q_leader: F64, z_leader: F64, step: float = 1e-7
@@ -258,13 +266,7 @@ def formation_family_jacobian_flange(q_leader: F64, z_leader: F64, step: float =
         local = position(q[None])[0] - z
         return plan_chain_tip(inverse_kinematics_position(local, np.zeros(len(z))))
 
-    q0 = np.asarray(q_leader, dtype=np.float64)
-    jac = np.empty((3, 3))
-    for col in range(3):
-        dq = np.zeros(3)
-        dq[col] = step * (q0[2] if col == 2 else 1.0)
-        jac[:, col] = (tip(q0 + dq) - tip(q0 - dq)) / (2.0 * dq[col])
-    return jac, tip(q0)
+    return _central_jacobian(tip, q_leader, step)
 
 
 def branch_hints(p_ref: F64) -> F64:
