@@ -77,10 +77,10 @@ def summarize(result: LoopResult) -> dict[str, Any]:
                     "back_below_1mm_s": _finite_or_none(back)}
                    for (t, kind, n), back in zip(result.events, result.settles_after_events(),
                                                  strict=True)],
-        # one per event where the run measured them (the wall-clock launch does not)
-        "event_pressure_step_kpa": (list(result.event_pressure_step_kpa)
-                                    if len(result.event_pressure_step_kpa) == len(result.events)
-                                    else None),
+        # one per event (softarm run: every dynamic period of the window; softarm launch: per
+        # plant record, hil_sim/pressure_steps.py; null where no record fell in the window)
+        "event_pressure_step_kpa": [_finite_or_none(step)
+                                    for step in result.event_pressure_step_kpa],
         "bus_load": result.arm_stats["load"],
         "bus_frames": result.arm_stats["frames"],
         "bus_error_frames": result.arm_stats["error_frames"],
@@ -119,7 +119,7 @@ def table(summary: dict[str, Any]) -> str:
     steps = summary["event_pressure_step_kpa"]
     for k, ev in enumerate(summary["events"]):
         back = ev["back_below_1mm_s"]
-        step = "" if steps is None else f", largest pressure step {steps[k]:.1f} kPa"
+        step = "" if steps[k] is None else f", largest pressure step {steps[k]:.1f} kPa"
         lines.append(f"  {ev['type']} at {ev['t_s']:.2f} s ({ev['modules']} modules): back below "
                      f"1 mm {'never' if back is None else f'after {back:.2f} s'}{step}")
     lines.append("  final q_i = [k 1/m, phi rad, s m]:")

@@ -96,6 +96,28 @@ def test_the_history_pads_the_records_of_a_smaller_arm(plant, tmp_path: Path) ->
     assert np.isfinite(h["q"][1]).all()
 
 
+def test_each_record_holds_the_largest_command_step_since_the_one_before(plant,
+                                                                        tmp_path: Path) -> None:
+    runtime, _ = plant
+    cmd = runtime.io.pressure_cmd_pa
+    runtime._step(0)
+    cmd[2, 1] += 120e3  # a step of 120 kPa, then one of 40 kPa, before the first record
+    runtime._step(0)
+    cmd[0, 0] -= 40e3
+    runtime._step_quiet(0)  # a catch-up step sees the commands as well
+    runtime._record(0)
+    runtime._step(0)
+    runtime._record(20_000_000)
+    runtime.request_modules(4)  # the grown arm's first period is not a step
+    runtime._step(0)
+    runtime.io.pressure_cmd_pa[3, 2] += 15e3
+    runtime._step(0)
+    runtime._record(40_000_000)
+    runtime.write(tmp_path)
+    h = np.load(tmp_path / "plant_history.npz")
+    np.testing.assert_allclose(h["command_step_kpa"], [120.0, 0.0, 15.0])
+
+
 def test_topology_lines_are_read_and_bad_ones_reported(plant, capsys) -> None:
     runtime, _ = plant
     follow_stdin(runtime, io.StringIO("modules 4\n\nmodules\nmodules 9\ngrow 1\n")).join(5)

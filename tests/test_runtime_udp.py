@@ -59,6 +59,7 @@ from runtime_checks import (
 from firmware import frames
 from firmware.codec import FrameCodec
 from firmware.node import FAULT_NEIGHBOUR_STALE
+from hil_sim.hotplug_metrics import STEP_KPA
 from host.bus.dbcgen import dbc_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -202,7 +203,16 @@ def test_a_module_process_added_at_run_time_joins_and_the_arm_reaches_its_target
     assert runtime["processes"] and runtime["interface"] == "udp_multicast"
     assert [e[1] for e in runtime["events"]] == ["add MODULE_04", "announce 4 modules"]
     assert [(e["type"], e["modules"]) for e in summary["events"]] == [("add_module", 4)]
-    assert summary["event_pressure_step_kpa"] is None  # not recorded per dynamic period here
+    # measured from the plant's records (every 20 ms: the largest command step from one plant
+    # step to the next since the record before). The join comes 2 s into the approach, while
+    # the plan still moves fast: at these rates the kinematic reference steps the commands by
+    # about 500 kPa a kinematic period, here and in the simulated loop alike (docs/runtime.md),
+    # so the issue's 200 kPa bound, which the converged hot-plug scenarios meet, is not
+    # asserted here; that the launch measures it, from the arm's moving commands, is
+    step = summary["event_pressure_step_kpa"]
+    print(f"largest commanded pressure step in the 2 s after the join: {step[0]} kPa "
+          f"(the converged scenarios' bound: {STEP_KPA:g} kPa)")
+    assert len(step) == 1 and step[0] is not None and step[0] > 0.0
     assert summary["final_modules"] == 4
     assert_kept_its_rates(summary)
     plant = json.loads((out / "plant.json").read_text())

@@ -59,7 +59,8 @@ import numpy as np
 
 from firmware import frames
 from firmware.codec import FrameCodec
-from hil_sim.closed_loop import LoopConfig, LoopResult
+from hil_sim.closed_loop import EVENT_WINDOW_S, LoopConfig, LoopResult
+from hil_sim.pressure_steps import steps_after_events
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS, Calibration, calibrate
 from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.deadline import reached
@@ -738,7 +739,10 @@ def collect(launch: Launch, logger: BusLogger, wall_s: float) -> LoopResult:
                         rx_counts=rx_counts, wall_s=wall_s, start_time_s=cfg.start_delay_s,
                         plant_kernel=plant_stats["kernel"],
                         modules=plant["modules"][keep] if cfg.events else None,
-                        events=list(launch.topology))
+                        events=list(launch.topology),
+                        event_pressure_step_kpa=steps_after_events(
+                            t, plant["command_step_kpa"][keep], [ev[0] for ev in launch.topology],
+                            EVENT_WINDOW_S, plant_options(cfg, launch.opts).record_ms / 1e3))
     node_stats["PLANT"] = {"loops": plant_stats["loops"]}
     result.loop_stats = node_stats  # type: ignore[attr-defined]
     return result

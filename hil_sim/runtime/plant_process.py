@@ -8,7 +8,9 @@ the modules' material frames, as ``LoopConfig`` has them), :class:`host.nodes.pl
 plant every ``plant_dt_ms`` of wall clock; when it is late it catches up with several steps
 (at most ``catch_up`` in a row, counted as late steps; deadlines beyond that are skipped and
 counted), so plant time keeps up with wall time. The ground truth is recorded every
-``record_ms`` and written to ``plant_history.npz`` at exit.
+``record_ms`` and written to ``plant_history.npz`` at exit, each record with the largest
+step of the commanded chamber pressures from one plant step to the next since the record
+before it (hil_sim/pressure_steps.py: the launch's per-event pressure steps).
 
 Modules bolted on or taken off at run time (``softarm launch``'s topology events): the plant
 opens its I/O for ``max_modules`` from the start; :meth:`PlantRuntime.request_modules` (any
@@ -33,6 +35,7 @@ import numpy as np
 
 from firmware import frames
 from hil_sim.closed_loop import frame_message
+from hil_sim.pressure_steps import CommandSteps
 from hil_sim.runtime.deadline import NS_PER_S, Periodic
 from hil_sim.runtime.part import Part
 from hil_sim.runtime.pump import RxSource, SafeTxPort
@@ -134,6 +137,7 @@ class PlantRuntime(Part):
             "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
         }
         self.history: list[tuple] = []
+        self.command_steps = CommandSteps()  #: the commands' steps since the last record
         self.hil_errors = 0
         self.gravity_step = -10
 
@@ -170,6 +174,7 @@ class PlantRuntime(Part):
 
     def _step(self, _now_ns: int) -> None:
         self._follow_topology()
+        self.command_steps.observe(self.io.pressure_cmd_pa)
         self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
         for k, frame in enumerate(self.io.pose_frames(r)):  # position, orientation per module
             self._send_hil(k // 2 + 1, frame)
@@ -181,6 +186,7 @@ class PlantRuntime(Part):
     def _step_quiet(self, _now_ns: int) -> None:
         """A catch-up step: integrate only (its sensor sample would be stale on arrival)."""
         self._follow_topology()
+        self.command_steps.observe(self.io.pressure_cmd_pa)
         self.readings = self.plant.step(self.io.pressure_cmd_pa)
 
     def _track(self, _now_ns: int) -> None:
@@ -192,7 +198,7 @@ class PlantRuntime(Part):
         gt = self.plant.ground_truth()
         err = float(np.linalg.norm(gt.frame_pos[-1] - self.target))
         self.history.append((now_ns / NS_PER_S, err, gt.cc.copy(),
-                             self.plant.pressures_Pa / 1e3))
+                             self.plant.pressures_Pa / 1e3, self.command_steps.take()))
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (late and skipped plant steps), steps, the kernel that ran, send
@@ -205,7 +211,9 @@ class PlantRuntime(Part):
 
     def write(self, out_dir: Path) -> None:
         """DIR/plant_history.npz (t [s, monotonic], tip_error [m], q (T, N, 3) CC fit,
-        pressures_kpa (T, N, 3), modules (T,) of the arm at each record, final backbone,
+        pressures_kpa (T, N, 3), command_step_kpa (T,) the largest step of a commanded
+        pressure from one plant step to the next since the record before, modules (T,) of the
+        arm at each record, final backbone,
         frame_pos, tip) and plant.json. N is the most modules of the run; the rows of the
         modules an arm did not have at a record are NaN."""
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -219,6 +227,7 @@ class PlantRuntime(Part):
             p[k, :len(r[3])] = r[3]
         np.savez(out_dir / "plant_history.npz", t=np.array([r[0] for r in h]),
                  tip_error=np.array([r[1] for r in h]), q=q, pressures_kpa=p,
+                 command_step_kpa=np.array([r[4] for r in h]),
                  modules=np.array([len(r[2]) for r in h], dtype=int),
                  backbone=gt.backbone, frame_pos=gt.frame_pos, tip=gt.frame_pos[-1])
         (out_dir / "plant.json").write_text(json.dumps(self.stats(), indent=2) + "\n")
