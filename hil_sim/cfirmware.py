@@ -30,7 +30,8 @@ MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
 #: (SOFTARM_GRAVITY_LAW=1: the gravity-compensated law and the flange family model are built
 #: in, firmware/c/agent.h; a product build may leave them out)
-CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-DSOFTARM_GRAVITY_LAW=1")
+#: (-O3: integer code, the same results at any level; tests/test_c_*.py check them bit for bit)
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O3", "-DSOFTARM_GRAVITY_LAW=1")
 #: SOFTARM_C_SANITIZE=1 builds the extension under AddressSanitizer and UBSan instead (its own
 #: cache entry; the process must preload the ASan runtime: tests/test_c_node.py does)
 SANITIZE_FLAGS: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-DSOFTARM_GRAVITY_LAW=1",

@@ -232,7 +232,7 @@ def test_sources_are_clean_under_the_strict_warning_set(tmp_path: Path) -> None:
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     assert compiler is not None
     for source in build.SOURCES:
-        for opt in ("-O0", "-O2"):
+        for opt in ("-O0", "-O2", "-O3"):
             done = subprocess.run([compiler, *build.STRICT, opt, "-c", str(source), "-o",
                                    str(tmp_path / "kernel.o")], capture_output=True, text=True)
             assert done.returncode == 0, (source.name, done.stderr)

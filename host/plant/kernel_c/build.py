@@ -28,8 +28,10 @@ HEADER: Path = KERNEL_DIR / "plant_kernel.h"
 CACHE: Path = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "softarm-plant"
 MODULE_NAME = "_softarm_plant_kernel"
 #: the extension's flags: strict ISO C99 floating point (no fast-math, no FMA contraction), so
-#: the kernel rounds like the numpy plant up to the order of operations
-CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-ffp-contract=off")
+#: the kernel rounds like the numpy plant up to the order of operations; -O3 (inlining and
+#: unrolling of the 3- and 6-vector helpers) rounds as -O2 does: IEEE semantics are kept
+#: without -ffast-math (bench/bench_closed_loop.py's "same frames" column checks it)
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O3", "-ffp-contract=off")
 #: the warning set the kernel's source is held to (tests/test_plant_kernel.py compiles it so;
 #: cffi's generated wrapper is not written for it)
 STRICT: tuple[str, ...] = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic",
