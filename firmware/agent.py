@@ -779,8 +779,10 @@ def plan_leader(cfg: AgentConfig, st: AgentState) -> None:
 
     Multi-start: from the own measured q and from PLAN_SEEDS bends [1/(N L), pi m / 4 - pi, L]
     (m = 0 .. 7), each descended by _plan_descend; keeps the q of least model residual (the
-    first one on a tie). Runs once when phase 1 is armed: PLAN_ITERS (PLAN_SEEDS + 1) family
-    evaluations in one period (docs/control_laws.md, "planned leader").
+    first one on a tie); a Bipartite plan chained at the flanges then takes the branch
+    nearest the own phi (_nearest_branch). Runs once when phase 1 is armed: PLAN_ITERS
+    (PLAN_SEEDS + 1) family evaluations in one period (docs/control_laws.md, "planned
+    leader").
     """
     best = -1
     m = -1
@@ -800,6 +802,25 @@ def plan_leader(cfg: AgentConfig, st: AgentState) -> None:
             st.q_star[1] = st.q_iter[1]
             st.q_star[2] = st.q_iter[2]
         m += 1
+    if cfg.flange and st.strategy == STRATEGY_BIPARTITE:
+        _nearest_branch(st)
+
+
+def _nearest_branch(st: AgentState) -> None:
+    """A Bipartite plan chained at the flanges on the branch nearest the leader's own phi.
+
+    In the flange frames (k, phi) and (-k, phi + pi) are one module shape, and the family
+    (k, phi), (-k, -phi) maps onto itself under that change, so both q* reach the target with
+    the same arm. They differ on the way there: phase 1 sweeps phi from q_0 to q*, and at
+    phi = +-pi/2 the family is a planar arc whose bends add up at the base, at 0 and pi an
+    S whose bends cancel. With d = wrap(phi* - phi_N), |wrap(d + pi)| = pi - |d|: q* flips
+    when 2 |d| > pi, so the sweep is at most pi/2 (docs/dynamic_control.md, "Bipartite
+    plans on the nearest branch"). Q24 rad, Q24 1/m; phi* stays in (-pi, pi].
+    """
+    d = wrap_angle_q24(st.q_star[1] - st.q_meas[1])
+    if 2 * abs_sat(d) > PI_Q24:
+        st.q_star[0] = sat32(-st.q_star[0])
+        st.q_star[1] = wrap_angle_q24(st.q_star[1] + PI_Q24)
 
 
 def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from firmware import agent as ag
-from firmware.commands import STRATEGY_CONSENSUS
+from firmware.commands import STRATEGY_BIPARTITE, STRATEGY_CONSENSUS
 from firmware.fixmath import Q24_ONE
 from firmware.gravity_load import GravityLoadState, plan_chain_tip
 from firmware.node import (
@@ -298,3 +298,40 @@ def test_the_float_reference_min_jerk_path_is_the_firmwares():
         ref = min_jerk_leader_rate(law, q_n, q0, q_star, 12, k * 0.01)
         assert np.max(np.abs(np.array(rates[k]) / Q24 - ref)) < 1e-4
     assert min_jerk_leader_rate(law, q_star, q0, q_star, 12, 9.0) is None
+
+
+#: the sweep's 12-module Bipartite target that missed before the branch choice (generator
+#: seed 18): its plan q* = (1.113 1/m, -3.019 rad, 0.214 m) swept phi through pi/2
+BIPARTITE_12_TARGET = (-0.4427, -0.2959, 2.4918)
+
+
+@pytest.mark.parametrize("phi_start", [0.0, 3.0])
+def test_a_bipartite_plan_takes_the_branch_nearest_the_own_phi(phi_start: float):
+    """The flange-chained Bipartite planner from a straight leader at phi_start: q* within
+    pi/2 of phi_start, its model tip on the target (0.1 mm), the other branch (-k, phi + pi)
+    the same tip (2 um: one shape), and the float reference's plan the same q* (1e-3)."""
+    from hil_sim.reference_loop import plant_law_config
+    from host.reference.kinematics import wrap_angle
+    from host.reference.laws import plan_leader
+
+    n = 12
+    cfg = ag.FlangeAgentConfig(modules=n, index=n, plan=True)
+    st = ag.AgentState(n)
+    st.strategy = STRATEGY_BIPARTITE
+    start = np.array([1e-4, phi_start, 0.205])
+    st.q_meas = _q24(start)
+    st.target = _q24(BIPARTITE_12_TARGET)
+    ag.plan_leader(cfg, st)
+    q_star = np.array(st.q_star) / Q24
+    assert abs(wrap_angle(q_star[1] - phi_start)) <= np.pi / 2
+    tip = [0, 0, 0]
+    ag.flange_family_jacobian_q24(*st.q_star, n, 1, st.family, [0] * 9, tip)
+    assert np.linalg.norm(np.array(tip) / Q24 - BIPARTITE_12_TARGET) < 1e-4
+    other = np.array([-q_star[0], q_star[1] + np.pi, q_star[2]])
+    assert np.linalg.norm(family_jacobian_flange(other, n, "bipartite")[1]
+                          - family_jacobian_flange(q_star, n, "bipartite")[1]) < 2e-6
+    q_float, _ = plan_leader(plant_law_config("bipartite", n), n,
+                             np.array(BIPARTITE_12_TARGET), start)
+    diff = q_float - q_star
+    diff[1] = wrap_angle(diff[1])
+    assert np.max(np.abs(diff)) < 1e-3

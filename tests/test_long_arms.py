@@ -51,3 +51,24 @@ def test_twelve_modules_reach_the_target_with_20_percent_frame_loss():
     cfg, _ = load_scenario(ROOT / "scenarios" / "long_12_loss20.toml")
     assert cfg.loss == 0.2 and cfg.modules == 12 and cfg.dynamic_law == "gravity"
     _check(dataclasses.replace(cfg, firmware="c", plant_kernel="c", record_period_ms=100))
+
+
+def test_a_bipartite_plan_keeps_the_chambers_inside_the_generators_margin_on_its_way():
+    """The sweep's 12-module Bipartite target whose plan swept phi through pi/2 (a planar
+    arc of 12 modules half way: modules 1-4 at 8,000 kPa at 6 s, 1.77 m off, 2.7 mm after
+    45 s): on the branch nearest the start, 10 s, every recorded pressure stays inside
+    [P_MIN + 0.5 MPa, P_MAX - 0.5 MPa], the band the feasibility generator holds the final
+    shape in, and the tip is within 15 mm at the end of the path (before: 82 mm at 10.5 s)."""
+    from firmware.params import P_MAX_PA, P_MIN_PA
+    from host.plant.feasibility import MARGIN_PA
+
+    cfg = LoopConfig(modules=12, strategy="bipartite", target=(-0.4427, -0.2959, 2.4918),
+                     duration_s=10.0, firmware="c", plant_kernel="c", dynamic_law="gravity",
+                     record_period_ms=100)
+    result = ClosedLoop(cfg).run()
+    p = result.pressures_kpa * 1e3
+    print(f"12 bipartite: {p.min() / 1e3:.0f}..{p.max() / 1e3:.0f} kPa, "
+          f"{result.final_error * 1e3:.3f} mm at 10 s")
+    assert p.min() > P_MIN_PA + MARGIN_PA
+    assert p.max() < P_MAX_PA - MARGIN_PA
+    assert result.final_error < 15e-3

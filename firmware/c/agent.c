@@ -633,6 +633,20 @@ static AGENT_NOINLINE int plan_keep(struct agent_state *st, int have_best, wide_
     return 1;
 }
 
+#if SOFTARM_GRAVITY_LAW
+/* agent.py, _nearest_branch: a Bipartite plan chained at the flanges on the branch nearest
+ * the leader's own phi ((k, phi) and (-k, phi + pi) are one module shape there); q_star[1]
+ * is clipped to [-pi, pi] by plan_update, q_meas[1] any int32: the difference in int64 */
+static AGENT_NOINLINE void nearest_branch(struct agent_state *st)
+{
+    int32_t d = wrap_angle_i64((int64_t)st->q_star[1] - st->q_meas[1]);
+    if (2 * (int64_t)abs_sat(d) > PI_Q24) {
+        st->q_star[0] = sat32(-(int64_t)st->q_star[0]);
+        st->q_star[1] = wrap_angle_i64((int64_t)st->q_star[1] + PI_Q24);
+    }
+}
+#endif
+
 void plan_leader(const struct agent_config *cfg, struct agent_state *st)
 {
     wide_t best;
@@ -646,6 +660,11 @@ void plan_leader(const struct agent_config *cfg, struct agent_state *st)
         plan_descend(cfg, st, &res);
         have_best = plan_keep(st, have_best, &best, &res);
     }
+#if SOFTARM_GRAVITY_LAW
+    if (cfg->flange && st->strategy == STRATEGY_BIPARTITE) {
+        nearest_branch(st);
+    }
+#endif
 }
 
 /* 1 if x <= limit for an unsigned 128-bit x and an int64 limit */

@@ -475,7 +475,8 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
     Multi-start damped Gauss-Newton in the leader's own family model (no motion): from q_start
     and from ``starts`` bends k = 1/(N L) at phi = 2 pi m / starts, each iterated
     q <- clamp(q - Jn^+ (tip - target)) (scaled DLS, step <= 0.2 normalised). A start whose
-    residual is at most ``good_enough`` [m] ends the search (0: try every start).
+    residual is at most ``good_enough`` [m] ends the search (0: try every start). A Bipartite
+    plan chained at the flanges takes the branch nearest q_start's phi (``nearest_branch``).
     """
     lo, hi = bounds(cfg)
     seeds = [np.array(q_start, dtype=np.float64)]
@@ -496,7 +497,22 @@ def plan_leader(cfg: LawConfig, n: int, target: F64, q_start: F64, z_leader: F64
             best_q, best_r = q, res
         if best_r <= good_enough:
             break
+    if cfg.family_frames == "flange" and cfg.strategy == "bipartite":
+        best_q = nearest_branch(best_q, float(np.asarray(q_start)[1]))
     return best_q, best_r
+
+
+def nearest_branch(q_plan: F64, phi_start: float) -> F64:
+    """A Bipartite plan [k 1/m, phi rad, s m] chained at the flanges on the branch nearest
+    ``phi_start`` [rad] (the firmware's agent._nearest_branch): (k, phi) and (-k, phi + pi)
+    are one module shape in the flange frames and the family maps onto itself, but phase 1
+    sweeps phi from the start, and at phi = +-pi/2 the family is a planar arc (its bends add
+    up at the base), at 0 and pi an S; so q* flips when |wrap(phi* - phi_start)| > pi/2."""
+    q = np.array(q_plan, dtype=np.float64)
+    if 2.0 * abs(wrap_angle(q[1] - phi_start)) > np.pi:
+        q[0] = -q[0]
+        q[1] = wrap_angle(q[1] + np.pi)
+    return q
 
 
 def ik_follower_rates(cfg: LawConfig, q: F64, p_rx: F64) -> F64:
