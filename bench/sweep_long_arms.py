@@ -3,11 +3,14 @@ of the feasibility generator, per module count and strategy, against the issue's
 
     python3 bench/sweep_long_arms.py [--modules 6 8 12 16] [--strategy consensus bipartite
                                      formation] [--targets 5] [--seed 18] [--law gravity]
+                                     [--frames convention]
 
 Per N and strategy: ``--targets`` shapes of the strategy's family that the plant holds with
 every pressure 0.5 MPa inside the limits (host/plant/feasibility.py: total bend uniform in
 0.3-1.2 rad, bending plane uniform, arc length 0.9-1.1 of rest; the drawn shapes it drops
-are counted), their tips as targets (a Formation's shape as its references), and for
+are counted; ``--frames flange``: Consensus and Bipartite shapes of the family in the
+arm's flange frames, as its shape residual measures them, instead of DESIGN.md's
+convention chain), their tips as targets (a Formation's shape as its references), and for
 8-module Consensus also the issue's target 0.2475,-0.5854,1.4623. Each run: hanging, from
 straight, the default rates (100 Hz / 1 kHz, plant 1 ms, 1 Mbit/s), the C firmware
 (``--firmware python``: the same logs, slower), the C plant kernel, 30 s (45 s from 12
@@ -31,7 +34,7 @@ from firmware.node import DYNAMIC_LAWS  # noqa: E402
 from hil_sim.closed_loop import ClosedLoop, LoopConfig  # noqa: E402
 from hil_sim.firmwares import FIRMWARES  # noqa: E402
 from hil_sim.summary import shape_residual  # noqa: E402
-from host.plant.feasibility import feasible_targets  # noqa: E402
+from host.plant.feasibility import SHAPE_FRAMES, feasible_targets  # noqa: E402
 from host.plant.integrator import DivergenceError  # noqa: E402
 
 #: issue 18's 8-module Consensus target (a planar arc, k = 0.5 1/m, phi = 0.4 rad)
@@ -54,6 +57,9 @@ def main() -> None:
                         help="the modules' firmware (default c; python: the same results, slower)")
     parser.add_argument("--law", choices=DYNAMIC_LAWS, default="gravity",
                         help="the modules' dynamic law (default gravity)")
+    parser.add_argument("--frames", choices=SHAPE_FRAMES, default="convention",
+                        help="frames the generator's Consensus / Bipartite shapes are of the "
+                             "family in (default convention; flange: the arm's)")
     args = parser.parse_args()
     print("| N | strategy | target [m] | final error | time to 1 mm | shape residual | "
           "pressures [kPa] | wall s | bounds |")
@@ -62,7 +68,9 @@ def main() -> None:
     for n in args.modules:
         duration, bound = bounds_s(n)
         for strategy in args.strategy:
-            shapes, dropped = feasible_targets(n, strategy, args.targets, seed=args.seed)
+            shapes, dropped = feasible_targets(
+                n, strategy, args.targets, seed=args.seed,
+                frames="convention" if strategy == "formation" else args.frames)
             print(f"<!-- {n} modules, {strategy}: {len(shapes)} targets, {dropped} drawn "
                   "shapes dropped -->", flush=True)
             cases = [(tuple(s.target), s.p_ref if strategy == "formation" else None)

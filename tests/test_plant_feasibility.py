@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from firmware.params import P_MAX_PA, P_MIN_PA
+from hil_sim.summary import shape_residual
 from host.plant.feasibility import (
     MARGIN_PA,
     feasible_formations,
@@ -61,11 +62,35 @@ def test_the_family_shapes_are_the_strategys(strategy: str) -> None:
     assert 0.3 <= bend <= 1.2
 
 
+def test_flange_frame_bipartite_targets_are_bipartite_shapes_of_the_arm() -> None:
+    """frames="flange": the same draws, each a Bipartite shape in the modules' flange frames
+    (shape residual 0 there, where the convention-frame draw's is tens of mm), the target its
+    flange chain's tip, held within the margin."""
+    (t,), _ = feasible_targets(6, "bipartite", 1, seed=18, frames="flange")
+    (c,), _ = feasible_targets(6, "bipartite", 1, seed=18)
+    flange = t.cc.copy()
+    flange[:, 1] = np.cumsum(t.cc[:, 1])  # convention_from_flange inverted
+    signs = np.array([-1, 1, -1, 1, -1, 1.0])
+    np.testing.assert_allclose(flange[:, :2], signs[..., None] * flange[-1, :2], atol=1e-12)
+    np.testing.assert_allclose(abs(flange[-1]), abs(c.cc[-1]), atol=1e-12)  # the same draw
+    np.testing.assert_allclose(t.target, flange_tip_position(flange), atol=1e-12)
+    conv = c.cc.copy()
+    conv[:, 1] = np.cumsum(c.cc[:, 1])
+    assert shape_residual("bipartite", flange, None) < 1e-12
+    assert shape_residual("bipartite", conv, None) > 0.01
+    assert P_MIN_PA + MARGIN_PA <= t.pressures_pa.min()
+    assert t.pressures_pa.max() <= P_MAX_PA - MARGIN_PA
+
+
 def test_impossible_requests_are_named() -> None:
     with pytest.raises(ValueError, match="0 of 1 feasible consensus shapes of 3 modules in 20"):
         feasible_targets(3, "consensus", 1, seed=1, margin_pa=3.99e6, max_draws=20)
     with pytest.raises(ValueError, match="strategy: must be consensus, bipartite or formation"):
         feasible_targets(3, "helix", 1, seed=1)
+    with pytest.raises(ValueError, match="frames: must be one of"):
+        feasible_targets(3, "bipartite", 1, seed=1, frames="world")
+    with pytest.raises(ValueError, match="frames: 'flange' draws Consensus and Bipartite"):
+        feasible_targets(3, "formation", 1, seed=1, frames="flange")
 
 
 #: a target 4 modules reach with a margin of about 2.5 MPa (feasible_formations, seed 2)

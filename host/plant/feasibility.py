@@ -100,12 +100,21 @@ class FeasibleTarget:
     pressures_pa: F64
 
 
-def draw_shape(n: int, strategy: str, rng: np.random.Generator) -> F64:
-    """A shape (N, 3) of the strategy's family: the arm's total bend uniform in
-    TOTAL_BEND_RAD; the bending plane phi uniform in [-pi, pi); each s uniform in
+#: the frames a drawn family shape is the strategy's in: DESIGN.md's convention chain, or the
+#: physical arm's flange frames (what its pose sensors, the gravity law's family model and
+#: the sweeps' shape residual use)
+SHAPE_FRAMES: tuple[str, ...] = ("convention", "flange")
+
+
+def draw_shape(n: int, strategy: str, rng: np.random.Generator,
+               frames: str = "convention") -> F64:
+    """A shape (N, 3) in the convention frames of the strategy's family: the arm's total bend
+    uniform in TOTAL_BEND_RAD; the bending plane phi uniform in [-pi, pi); each s uniform in
     ARC_FRACTION of the rest length. Consensus: every module the same [k, phi, s].
     Bipartite: the alternating family of such a module. Formation: each module its own
-    phi and s, the total bend split by uniform random weights (Dirichlet(1))."""
+    phi and s, the total bend split by uniform random weights (Dirichlet(1)).
+    ``frames="flange"`` (Consensus, Bipartite): the family in the modules' flange frames
+    (the same draws), returned in the convention frames (``convention_from_flange``)."""
     bend = rng.uniform(*TOTAL_BEND_RAD)
     if strategy == "formation":
         weights = rng.dirichlet(np.ones(n))
@@ -114,7 +123,8 @@ def draw_shape(n: int, strategy: str, rng: np.random.Generator) -> F64:
         return np.stack([bend * weights / s, phi, s], axis=-1)
     s = rng.uniform(*ARC_FRACTION) * MODULE_LENGTH_M
     phi = rng.uniform(-np.pi, np.pi)
-    return family_shape(np.array([bend / (n * s), phi, s]), n, strategy)
+    shape = family_shape(np.array([bend / (n * s), phi, s]), n, strategy)
+    return convention_from_flange(shape) if frames == "flange" else shape
 
 
 def held_within(plant: Plant, cc: F64, margin_pa: float) -> F64 | None:
@@ -132,13 +142,21 @@ def held_within(plant: Plant, cc: F64, margin_pa: float) -> F64 | None:
 
 def feasible_targets(n: int, strategy: str, count: int, seed: int,
                      config: PlantConfig | None = None, margin_pa: float = MARGIN_PA,
-                     max_draws: int = 1000) -> tuple[list[FeasibleTarget], int]:
+                     max_draws: int = 1000, frames: str = "convention"
+                     ) -> tuple[list[FeasibleTarget], int]:
     """(``count`` shapes of the family that ``config``'s plant (default: hanging, N
     modules) holds with every pressure within [P_MIN + margin, P_MAX - margin], the number
     of drawn shapes dropped). Seeded: the same arguments give the same targets. ValueError
-    if ``max_draws`` draws do not give ``count``."""
+    if ``max_draws`` draws do not give ``count``. ``frames``: the frames the shapes are of
+    the family in (``draw_shape``; "flange" for Consensus and Bipartite only); cc is in
+    the convention frames either way."""
     if strategy not in ("consensus", "bipartite", "formation"):
         raise ValueError(f"strategy: must be consensus, bipartite or formation, got {strategy!r}")
+    if frames not in SHAPE_FRAMES:
+        raise ValueError(f"frames: must be one of {SHAPE_FRAMES}, got {frames!r}")
+    if frames == "flange" and strategy == "formation":
+        raise ValueError("frames: 'flange' draws Consensus and Bipartite shapes, not formation "
+                         "(feasible_formations draws flange-frame references)")
     plant = Plant(config if config is not None else PlantConfig(n_modules=n))
     if plant.n_modules != n:
         raise ValueError(f"config: has {plant.n_modules} modules, the targets {n}")
@@ -148,7 +166,7 @@ def feasible_targets(n: int, strategy: str, count: int, seed: int,
     for _ in range(max_draws):
         if len(kept) == count:
             return kept, dropped
-        cc = draw_shape(n, strategy, rng)
+        cc = draw_shape(n, strategy, rng, frames)
         pressures = held_within(plant, cc, margin_pa)
         if pressures is None:
             dropped += 1
