@@ -4,7 +4,7 @@ element, on edge cases, on 10^4 random inputs from the domain the leader's _fami
 calls it with (FlangeAgentConfig: its own q in either law's box, arms of 1..64 modules,
 Consensus and Bipartite) and 10^4 from the whole int32 range (``SOFTARM_C_SAMPLES``
 overrides), and the agent's flange flag: a FlangeAgentConfig leader's C agent_step is the
-Python's.
+Python's, and a planned Bipartite one's plan_leader (its nearest-branch choice) too.
 
 As family_jacobian.c, the C takes its scratch as a struct family_scratch (fresh for each call:
 nothing in it is read before it is written) and saturates the mirrored member (-k, -phi, s) at
@@ -270,3 +270,47 @@ def test_a_flange_formation_leader_steps_as_the_python(core):
         agent_step(cfg, st)
         lib.agent_step(cfg_c, st_c)
         assert cfirmware.differences(ffi, st_c, st, {"scratch": None}) == []
+
+
+
+@pytest.mark.parametrize("modules", [10, 12])
+def test_a_planned_flange_bipartite_leader_plans_as_the_python(core, modules: int, monkeypatch):
+    """plan_leader of a planned (from 10 modules) Bipartite FlangeAgentConfig leader: the C
+    state is the Python's, every field, with the own phi in [-pi, pi] and beyond (20 rad:
+    int32 values three turns off), on both sides of the nearest-branch choice
+    (agent._nearest_branch flips q* in some of the cases and not in others)."""
+    import numpy as np
+
+    from firmware import agent as ag
+    from firmware import commands
+    from host.reference.laws import family_jacobian_flange
+    lib, ffi = core
+    flips: list[bool] = []
+    nearest = ag._nearest_branch
+
+    def spy(st: AgentState) -> None:
+        before = list(st.q_star)
+        nearest(st)
+        flips.append(before != st.q_star)
+
+    monkeypatch.setattr(ag, "_nearest_branch", spy)
+    cfg = FlangeAgentConfig(modules=modules, index=modules, rate_hz=100.0, plan=True)
+    cfg_c = ffi.new("struct agent_config *")
+    cfirmware.copy_to_c(ffi, cfg_c, cfg)
+    assert cfg_c.flange == 1 and cfg_c.plan == 1
+    # targets: tips of the flange Bipartite family at these leader q [1/m, rad, m]
+    shapes = ((0.8, 3.0, 0.205), (0.8, 0.3, 0.21), (-0.6, 2.5, 0.2), (0.5, -2.8, 0.205))
+    for (k, phi_t, s), phi in zip(shapes, (0.0, 0.0, 20.0, -2.0), strict=True):
+        _, target = family_jacobian_flange(np.array([k, phi_t, s]), modules, "bipartite")
+        st = AgentState(modules)
+        st.strategy = commands.STRATEGY_BIPARTITE
+        st.q_meas[:] = [fm.q24_from_float(1e-4, "k"), fm.q24_from_float(phi, "phi"),
+                        fm.q24_from_float(0.205, "s")]
+        st.target[:] = [fm.q24_from_float(float(v), "target") for v in target]
+        st_c = ffi.new("struct agent_state *")
+        cfirmware.copy_to_c(ffi, st_c, st, {"scratch": None})
+        ag.plan_leader(cfg, st)
+        lib.plan_leader(cfg_c, st_c)
+        diffs = cfirmware.differences(ffi, st_c, st, {"scratch": None})
+        assert diffs == [], (phi, diffs[:5])
+    assert len(flips) == 4 and any(flips) and not all(flips), flips
