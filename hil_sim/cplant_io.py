@@ -31,6 +31,11 @@ class CFrame:
     can_id: int
     buf: Any
 
+    @property
+    def length(self) -> int:
+        """The frame's length [bytes] (its buffer's)."""
+        return len(self.buf)
+
 
 class CPlantIO:
     """PlantIO's pressure decoding and sensor-frame packing in C (see the module docstring)."""

@@ -5,6 +5,7 @@ process on the same core seen by the measurement, and ``softarm calibrate``."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -16,14 +17,18 @@ import pytest
 from firmware import frames
 from hil_sim.closed_loop import LoopConfig
 from hil_sim.runtime.calibrate import (
+    LATE_MARGIN,
+    LATE_MIN_STARTS,
     SteppedTimeBase,
     choose_scale,
     frame_cost_s,
+    latency_scale,
     measure_parts,
     parallel_capacity,
     part_frames,
     spin_rate,
 )
+from hil_sim.runtime.deadline import LoopStats
 from hil_sim.runtime.launch import LaunchOptions, node_options, plant_options
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,3 +155,21 @@ def test_calibrate_prints_a_scale_launch_accepts() -> None:
     scale = float(first.split()[3])
     assert scale >= 1.0
     assert f"--time-scale {scale:g}" in proc.stdout
+
+
+def test_the_latency_scale_puts_the_late_wake_ups_within_the_period() -> None:
+    fast = LoopStats(1_000_000)  # a 1 ms loop, measured at scale 2
+    for k in range(200):  # 99 % of the starts 0.1 ms late on the arm clock, 1 % 0.9 ms
+        fast.record(k * 1_000_000 + (900_000 if k % 100 == 0 else 100_000), k * 1_000_000)
+    slow = LoopStats(10_000_000)
+    for k in range(50):
+        slow.record(k * 10_000_000 + 2_000_000, k * 10_000_000)
+    few = LoopStats(1_000_000)  # too few starts to count
+    for k in range(LATE_MIN_STARTS - 1):
+        few.record(k * 1_000_000 + 5_000_000, k * 1_000_000)
+    # the 99th percentile of the fast loop (0.9 ms arm = 1.8 ms wall at scale 2) asks for
+    # 1.5 x 1.8 = 2.7; the slow loop for 1.5 x 4 ms / 10 ms = 0.6
+    assert latency_scale([fast, slow, few], 2.0) == pytest.approx(
+        math.ceil(LATE_MARGIN * 1.8 * 10 - 1e-9) / 10)
+    assert latency_scale([slow, few], 2.0) == 1.0  # never below real time
+    assert latency_scale([], 3.0) == 1.0

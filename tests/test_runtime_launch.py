@@ -1,8 +1,12 @@
-"""``softarm launch`` on python-can's ``virtual`` interface: 3 modules in wall-clock time, every
-part in one thread (the cooperative executor).
+"""``softarm launch`` in one process: 3 modules in wall-clock time, every part in one thread
+(the cooperative executor), on python-can's ``virtual`` interface (the reference path: Python
+firmware, numpy plant) and on this project's ``local`` bus (the fast path: C firmware, C plant
+kernel; hil_sim/runtime/localbus.py).
 
 Rates: the plant steps every 2 ms and the nodes' dynamic task runs on each sensor sample
-(500 Hz), kinematic loop and tracker 50 Hz. The arm runs at ``--time-scale auto``: the launch
+(500 Hz), kinematic loop and tracker 50 Hz (a 1 ms deadline is at the mercy of the scheduler
+on a machine whose cores other work holds, whatever the CPU time: the default rates are
+bench/bench_runtime.py's). The arm runs at ``--time-scale auto``: the launch
 measures what one arm second costs on this machine now and dilates time so that the parts use
 at most half of the wall time they get (hil_sim/runtime/calibrate.py); the test prints the
 scale and the margin. Checked at that scale: no part missed more than 5 % of any loop's
@@ -34,23 +38,26 @@ from hil_sim.runtime.launch import MIN_REACHED_FRACTION
 
 ROOT = Path(__file__).resolve().parents[1]
 RATES = ["--kinematic-hz", "50", "--dynamic-hz", "500", "--plant-dt-ms", "2"]
+KINEMATIC_HZ = 50.0
 DURATION_S = 10.0
 
 
-#: (firmware, plant kernel): the reference path, and the fast path (the C nodes: issue 15;
-#: the C plant kernel and period: issue 17)
-PATHS = [("python", "numpy"), ("c", "c")]
+#: (firmware, plant kernel, interface): the reference path, and the fast path (the C nodes:
+#: issue 15; the C plant kernel and period, the local bus: issue 17)
+PATHS = [("python", "numpy", "virtual"), ("c", "c", "local")]
 
 
-@pytest.fixture(scope="module", params=PATHS, ids=[firmware for firmware, _ in PATHS])
+@pytest.fixture(scope="module", params=PATHS, ids=[path[0] for path in PATHS])
 def launched(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-             ) -> tuple[subprocess.CompletedProcess, Path, tuple[str, str]]:
-    """The launch on each path, its output folder and the path's (firmware, kernel)."""
+             ) -> tuple[subprocess.CompletedProcess, Path, tuple[str, str, str]]:
+    """The launch on each path, its output folder and the path's (firmware, kernel,
+    interface)."""
+    firmware, kernel, interface = request.param
 
     def start(margin: float, out: Path) -> subprocess.CompletedProcess:
         proc = subprocess.run(
-            [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", "virtual",
-             "--firmware", request.param[0], "--plant-kernel", request.param[1],
+            [sys.executable, "-m", "hil_sim.cli", "launch", "--interface", interface,
+             "--firmware", firmware, "--plant-kernel", kernel,
              "--modules", "3", "--duration", str(DURATION_S), *RATES, "--time-scale", "auto",
              "--margin", f"{margin:g}", "--tolerance-mm", "5", "--out", str(out)], cwd=ROOT,
             capture_output=True, text=True, timeout=launch_timeout(DURATION_S, margin),
@@ -58,7 +65,8 @@ def launched(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
         print(proc.stdout, proc.stderr)
         return proc
 
-    proc, out = launch_until_it_holds(start, lambda: tmp_path_factory.mktemp("launch-virtual"))
+    proc, out = launch_until_it_holds(start,
+                                      lambda: tmp_path_factory.mktemp(f"launch-{interface}"))
     print(timing_report(load_summary(out, proc)))
     return proc, out, request.param
 
@@ -98,18 +106,18 @@ def test_virtual_launch_converges(launched) -> None:
 
 def test_virtual_launch_writes_what_run_writes(launched) -> None:
     """summary.json (the same fields as softarm run, plus runtime), bus logs, figures."""
-    proc, out, (firmware, kernel) = launched
+    proc, out, (firmware, kernel, interface) = launched
     summary = json.loads((out / "summary.json").read_text())
     for key in ("final_tip_error_m", "time_to_1mm_s", "final_q", "shape_residual", "bus_load",
                 "nodes", "realtime_factor", "runtime"):
         assert key in summary
-    assert summary["runtime"]["interface"] == "virtual" and not summary["runtime"]["processes"]
+    assert summary["runtime"]["interface"] == interface and not summary["runtime"]["processes"]
     assert (summary["firmware"], summary["plant_kernel"]) == (firmware, kernel)
     for name in ("arm.log", "arm.blf", "arm.asc", "q_components.png", "tip_error.png",
                  "shape_3d.png"):
         assert (out / name).stat().st_size > 0, name
     # every module's tip frames on the logged arm bus, at about 50 Hz
-    assert all(summary["nodes"][f"MODULE_0{i}"]["sent"] > 0.8 * 50 * DURATION_S * 1.1
+    assert all(summary["nodes"][f"MODULE_0{i}"]["sent"] > 0.8 * KINEMATIC_HZ * DURATION_S * 1.1
                for i in (1, 2, 3))
     loops = summary["runtime"]["loops"]
     assert set(loops) == {"MODULE_01", "MODULE_02", "MODULE_03", "PLANT"}

@@ -7,20 +7,26 @@ whole arm costs, and picks S so that the parts use at most ``1 / margin`` of wha
 
 1. **The parts on a stepped clock.** The real parts of the run (the plant with the tracker,
    the N firmware nodes, the host commander and the bus logger, writing real log files into a
-   temporary folder) run in one cooperative executor on private python-can ``virtual``
-   buses, on a clock that jumps to the next deadline instead of sleeping, so they run flat
-   out: the executor's per-part wall time (``Cooperative.busy_ns``) over the arm seconds run
-   is each part's **load**, wall seconds per arm second at scale 1. A CPU-bound process on the
-   same core takes its share of that wall time, so it raises every load, and so the scale.
-   The host sends START and the run's target from the start, so the nodes run their laws;
-   the first ``warmup_s`` are not counted. Live faults are left out (their delays need a
-   real clock).
+   temporary folder) run in one cooperative executor on private in-process buses (the
+   launch's own kind for an in-process launch, ``virtual`` or ``local``; python-can's
+   ``virtual`` for a process layout, whose interface is step 3's), on a clock that jumps to
+   the next deadline instead of sleeping, so they run flat out: the executor's per-part wall
+   time (``Cooperative.busy_ns``) over the arm seconds run is each part's **load**, wall
+   seconds per arm second at scale 1. A CPU-bound process on the same core takes its share
+   of that wall time, so it raises every load, and so the scale. The host sends START and
+   the run's target from the start, so the nodes run their laws; the first ``warmup_s`` are
+   not counted. Live faults are left out (their delays need a real clock).
 2. **The real clock.** A stepped clock never sleeps, but a real run wakes up for every
    deadline and reads the clock for every frame: the same parts run once more, in one
    executor on the real clock at the one-thread scale of step 1, for 0.6 x the measured arm
    seconds; this thread's CPU time per arm second over the stepped run's is the
    **real-clock factor** (measured: about 1.3 on the host, more under emulation), which
-   multiplies every load.
+   multiplies every load. The same trial measures each task's **wake-up lateness** (start
+   minus deadline, in wall time): where other work holds the cores, a thread that sleeps
+   until a 1 ms deadline waits for the scheduler whatever CPU time it needs, so the scale
+   must also put LATE_MARGIN x its 99th percentile within the shortest period
+   (:func:`latency_scale`; 6-10 % of the deadlines of a 2 ms loop missed at the CPU's scale
+   1.0-1.2 on the local bus beside two CPU-bound processes before this bound).
 3. **The interface's cost per frame** (``processes`` only: udp_multicast, socketcan, ...): a
    burst of frames sent and received on the run's HIL I/O channel (a simulator-only bus; no
    part runs yet), through the same receive thread and queue as a part process. Each
@@ -36,7 +42,8 @@ whole arm costs, and picks S so that the parts use at most ``1 / margin`` of wha
    thread under the same GIL): demand = the sum of the loads (wall time: it already holds
    whatever other processes took of this thread's CPU). One process per part: demand =
    max(the busiest process, the sum of the loads / the capacity). The scale is
-   ``margin x demand``, rounded up to 0.1, at least 1 (real time).
+   ``margin x demand``, rounded up to 0.1, at least 1 (real time) and at least the latency
+   scale of step 2.
 
 ``softarm calibrate`` prints it; ``softarm launch --time-scale auto`` runs at it and records
 the calibration in summary.json (``runtime.calibration``).
@@ -64,8 +71,8 @@ import numpy as np
 from firmware import frames
 from hil_sim.closed_loop import LoopConfig
 from hil_sim.runtime.cooperative import Cooperative
-from hil_sim.runtime.deadline import NS_PER_S, Periodic
-from hil_sim.runtime.interfaces import io_options, open_bus
+from hil_sim.runtime.deadline import NS_PER_S, LoopStats, Periodic
+from hil_sim.runtime.interfaces import IN_PROCESS_INTERFACES, io_options, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime
 from hil_sim.runtime.options import node_io_ids, open_pair, plant_io_ids
 from hil_sim.runtime.part import Part
@@ -99,6 +106,11 @@ MIN_CAPACITY: float = 0.25
 TRIAL_SHARE: float = 0.6
 TRIAL_MIN_S: float = 0.1
 MAX_REAL_CLOCK_FACTOR: float = 4.0
+#: the wake-up lateness the scale must absorb: its quantile over the trial's task starts, the
+#: headroom on it, and the fewest starts of a task that count
+LATE_QUANTILE: float = 0.99
+LATE_MARGIN: float = 1.5
+LATE_MIN_STARTS: int = 20
 
 
 class SteppedTimeBase(TimeBase):
@@ -171,6 +183,9 @@ class Calibration:
     capacity: float
     cpu_share: float
     real_clock_factor: float
+    #: the smallest scale at which the trial's wake-up lateness (LATE_QUANTILE of every
+    #: task's starts, x LATE_MARGIN) stays within the task's period (1: no lower bound)
+    latency_scale: float
     loads: dict[str, float]
     demand: float
     margin: float
@@ -182,7 +197,7 @@ class Calibration:
         for key in ("part_load", "part_frames_per_s", "loads"):
             out[key] = {k: round(v, 4) for k, v in out[key].items()}
         for key in ("measured_s", "wall_s", "frame_cost_us", "demand", "capacity",
-                    "cpu_share", "real_clock_factor"):
+                    "cpu_share", "real_clock_factor", "latency_scale"):
             out[key] = round(out[key], 4)
         return out
 
@@ -195,7 +210,9 @@ class Calibration:
                 + (f", capacity {self.capacity:.2f}" if self.processes else "")
                 + f"; busiest {busiest} "
                 f"{self.loads[busiest]:.3f} wall s per arm s; {self.measured_s:g} arm s "
-                f"measured in {self.wall_s:.2f} wall s)")
+                f"measured in {self.wall_s:.2f} wall s"
+                + (f"; wake-up lateness asks for {self.latency_scale:g}"
+                   if self.latency_scale > 1.0 else "") + ")")
 
 
 def choose_scale(loads: dict[str, float], processes: bool, capacity: float,
@@ -259,21 +276,22 @@ class PartsMeasurement:
 
 
 def build_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
-                clock: TimeBase, log_dir: Path) -> tuple[dict[str, Part], BusLogger,
-                                                         list[can.BusABC]]:
-    """The run's parts on private virtual buses, on ``clock``: (parts by name, the logger
-    writing into ``log_dir``, a listener bus on the arm channel and one on the I/O channel).
-    The host sends START and the target from the start."""
+                clock: TimeBase, log_dir: Path, bus: str = "virtual"
+                ) -> tuple[dict[str, Part], BusLogger, list[can.BusABC]]:
+    """The run's parts on private in-process buses (``bus``: "virtual" or "local"), on
+    ``clock``: (parts by name, the logger writing into ``log_dir``, a listener bus on the arm
+    channel and one on the I/O channel). The host sends START and the target from the
+    start."""
     n = cfg.modules
     tag = uuid.uuid4().hex[:12]
     arm_ch, io_ch = f"calibrate-{tag}", f"calibrate-{tag}-io"
-    listeners = [can.Bus(interface="virtual", channel=ch) for ch in (arm_ch, io_ch)]
+    listeners = [can.Bus(interface=bus, channel=ch) for ch in (arm_ch, io_ch)]
     parts: dict[str, Part] = {}
-    arm, hil = open_pair("virtual", arm_ch, io_ch, {}, io_ids=plant_io_ids(n),
+    arm, hil = open_pair(bus, arm_ch, io_ch, {}, io_ids=plant_io_ids(n),
                          modules=list(range(1, n + 1)))
     parts["PLANT"] = PlantRuntime(plant_opts, arm, hil, clock)
     for opts in node_opts:
-        arm, (hil_bus,) = open_pair("virtual", arm_ch, io_ch, {},
+        arm, (hil_bus,) = open_pair(bus, arm_ch, io_ch, {},
                                     io_ids=node_io_ids(opts.index), modules=[opts.index])
         parts[frames.module_node(opts.index)] = NodeRuntime(opts, arm, hil_bus, clock)
     host = HostCommander(n, fd=cfg.fd)
@@ -281,11 +299,11 @@ def build_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Plant
     host.set_target(np.asarray(cfg.target, dtype=float))
     if cfg.p_ref is not None:
         host.set_references(np.asarray(cfg.p_ref, dtype=float))
-    parts[frames.HOST] = HostPart(host, can.Bus(interface="virtual", channel=arm_ch),
+    parts[frames.HOST] = HostPart(host, can.Bus(interface=bus, channel=arm_ch),
                                   cfg.host_period_ms, cfg.fd)
     logs = [log_dir / f"arm{s}" for s in (".log", ".blf", ".asc")]
     logger = BusLogger(None, logs, quiet=True, bitrate=cfg.bitrate)
-    parts[LOGGER] = LoggerPart(logger, can.Bus(interface="virtual", channel=arm_ch))
+    parts[LOGGER] = LoggerPart(logger, can.Bus(interface=bus, channel=arm_ch))
     return parts, logger, listeners
 
 
@@ -301,13 +319,15 @@ def _close(parts: dict[str, Part], logger: BusLogger | None,
 
 @contextmanager
 def executor_with_parts(cfg: LoopConfig, node_opts: list[NodeOptions],
-                        plant_opts: PlantOptions, clock: TimeBase
+                        plant_opts: PlantOptions, clock: TimeBase, bus: str = "virtual"
                         ) -> Iterator[tuple[Cooperative, dict[str, Part], list[can.BusABC]]]:
-    """An executor on ``clock`` with the run's parts added (build_parts, logs in a temporary
-    folder), and the listeners; every part, the logger and the listeners closed at exit."""
+    """An executor on ``clock`` with the run's parts added (build_parts on ``bus``, logs in a
+    temporary folder), and the listeners; every part, the logger and the listeners closed at
+    exit."""
     executor = Cooperative(clock)
     with tempfile.TemporaryDirectory(prefix="softarm-calibrate-") as tmp:
-        parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp))
+        parts, logger, listeners = build_parts(cfg, node_opts, plant_opts, clock, Path(tmp),
+                                               bus)
         try:
             for name, part in parts.items():
                 executor.add(name, part)
@@ -317,9 +337,9 @@ def executor_with_parts(cfg: LoopConfig, node_opts: list[NodeOptions],
 
 
 def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
-                  seconds: float, warmup_s: float) -> PartsMeasurement:
-    """Run the parts on a stepped clock (module doc, step 1)."""
-    with executor_with_parts(cfg, node_opts, plant_opts, SteppedTimeBase()) as (
+                  seconds: float, warmup_s: float, bus: str = "virtual") -> PartsMeasurement:
+    """Run the parts on a stepped clock on ``bus`` buses (module doc, step 1)."""
+    with executor_with_parts(cfg, node_opts, plant_opts, SteppedTimeBase(), bus) as (
             executor, parts, listeners):
         stop = threading.Event()
         executor.run(stop, round(warmup_s * NS_PER_S))
@@ -344,18 +364,39 @@ def measure_parts(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: Pla
 
 
 def real_clock_factor(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOptions,
-                      m: PartsMeasurement, scale: float, seconds: float) -> float:
+                      m: PartsMeasurement, scale: float, seconds: float,
+                      bus: str = "virtual") -> tuple[float, float]:
     """How much more CPU the parts take per arm second on the real clock than on the stepped
     one (module doc, step 2): the same parts in one executor at ``scale`` for ``seconds`` of
-    arm time; this thread's CPU time per arm second over the stepped run's. In [1, 4]."""
+    arm time; this thread's CPU time per arm second over the stepped run's, in [1, 4]; and
+    the latency scale of that trial's task starts (:func:`latency_scale`)."""
     clock = TimeBase(scale)
-    with executor_with_parts(cfg, node_opts, plant_opts, clock) as (executor, _, listeners):
+    with executor_with_parts(cfg, node_opts, plant_opts, clock, bus) as (executor, _,
+                                                                        listeners):
         cpu0 = time.thread_time()
         executor.run(threading.Event(), clock.now_ns() + round(seconds * NS_PER_S))
         cpu = time.thread_time() - cpu0
         _drain(listeners)
+        late = latency_scale([task.stats for task in executor.tasks], scale)
     stepped = sum(m.load.values()) * m.cpu_share
-    return min(MAX_REAL_CLOCK_FACTOR, max(1.0, cpu / seconds / max(stepped, 1e-9)))
+    return min(MAX_REAL_CLOCK_FACTOR, max(1.0, cpu / seconds / max(stepped, 1e-9))), late
+
+
+def latency_scale(stats: list[LoopStats], scale: float) -> float:
+    """The smallest time scale at which the tasks' wake-up lateness, as measured at ``scale``
+    (their LoopStats on the arm clock: lateness x scale is wall time), stays within their
+    periods: max over the tasks with LATE_MIN_STARTS starts or more of LATE_MARGIN x the
+    LATE_QUANTILE of the wall lateness / the period, rounded up to 0.1 (at least 1). CPU time
+    is not all a run needs: where other work holds the cores, a thread that wakes for a 1 ms
+    deadline waits for the scheduler, whatever it would have used."""
+    needed = 1.0
+    for st in stats:
+        if len(st.lateness) < LATE_MIN_STARTS:
+            continue
+        late = sorted(st.lateness)
+        q = late[min(len(late) - 1, int(LATE_QUANTILE * len(late)))] * scale
+        needed = max(needed, LATE_MARGIN * q / st.period_ns)
+    return math.ceil(needed * 10 - 1e-9) / 10
 
 
 def _received(part: Part) -> int:
@@ -453,10 +494,13 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
         raise ValueError(f"calibrate_s: must be in [0.05, 60] arm seconds, got {seconds!r}")
     quiet = [NodeOptions(**{**asdict(o), "loss": 0.0, "latency_ms": 0.0, "jitter_ms": 0.0})
              for o in node_opts]
-    m = measure_parts(cfg, quiet, plant_opts, seconds, warmup_s)
+    # an in-process launch is measured on its own kind of bus; the parts of a process layout
+    # on virtual buses, their interface's frame cost added below (step 3)
+    bus = interface if interface in IN_PROCESS_INTERFACES else "virtual"
+    m = measure_parts(cfg, quiet, plant_opts, seconds, warmup_s, bus)
     _, trial_scale = choose_scale(m.load, False, 1.0, margin)
-    factor = real_clock_factor(cfg, quiet, plant_opts, m, trial_scale,
-                               max(TRIAL_MIN_S, seconds * TRIAL_SHARE))
+    factor, late_scale = real_clock_factor(cfg, quiet, plant_opts, m, trial_scale,
+                                           max(TRIAL_MIN_S, seconds * TRIAL_SHARE), bus)
     m.load = {name: v * factor for name, v in m.load.items()}
     cpus = len(os.sched_getaffinity(0))
     per_s = part_frames(m, interface)
@@ -469,6 +513,7 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
         loads = {"executor": sum(m.load.values())}
         capacity = 1.0
     demand, scale = choose_scale(loads, processes, capacity, margin)
+    scale = max(scale, late_scale)
     if scale > 1000.0:
         raise ValueError(f"time_scale: this machine needs {scale:g} (demand {demand:.1f} wall "
                          f"s per arm s x margin {margin:g}), more than the largest, 1000")
@@ -480,5 +525,5 @@ def calibrate(cfg: LoopConfig, node_opts: list[NodeOptions], plant_opts: PlantOp
                        rates=rates, measured_s=seconds, wall_s=m.wall_s, part_load=m.load,
                        part_frames_per_s=per_s, frame_cost_us=cost * 1e6, cpus=cpus,
                        capacity=capacity, cpu_share=m.cpu_share,
-                       real_clock_factor=factor, loads=loads,
+                       real_clock_factor=factor, latency_scale=late_scale, loads=loads,
                        demand=demand, margin=float(margin), scale=scale)

@@ -1,7 +1,8 @@
 """Open a python-can bus by interface name, channel and options, with one-line errors.
 
 Any python-can interface works (``virtual``, ``socketcan``, ``udp_multicast``, ``pcan``,
-``kvaser``, ...): extra options are passed through to ``can.Bus`` as keyword arguments
+``kvaser``, ..., and this project's in-process ``local``, hil_sim/runtime/localbus.py): extra
+options are passed through to ``can.Bus`` as keyword arguments
 (``key=value`` strings from the command line, values read as int, float, bool or str).
 Problems found before opening are reported as ``ValueError`` naming the field: an unknown
 interface, a SocketCAN channel that does not exist or is down, a udp_multicast channel that is
@@ -21,6 +22,8 @@ IFF_UP = 0x1
 ARPHRD_CAN = 280  # /sys/class/net/<if>/type of a CAN interface
 SYSFS_NET = Path("/sys/class/net")
 UDP_DEFAULT_PORT = 43113  # python-can's udp_multicast default port
+#: the interfaces whose channels live inside one process (every part then runs in one thread)
+IN_PROCESS_INTERFACES: tuple[str, ...] = ("local", "virtual")
 
 
 def parse_options(items: list[str] | None) -> dict[str, Any]:
@@ -117,7 +120,8 @@ def open_bus(interface: str, channel: str, *, options: dict[str, Any] | None = N
     """Open one bus; ValueError (one line, naming ``field``) if it cannot be opened."""
     check_channel(interface, channel, field)
     kwargs = dict(options or {})
-    if bitrate is not None and interface not in ("virtual", "socketcan", "udp_multicast"):
+    if bitrate is not None and interface not in (*IN_PROCESS_INTERFACES, "socketcan",
+                                                 "udp_multicast"):
         kwargs.setdefault("bitrate", bitrate)
     if interface == "udp_multicast":
         kwargs.setdefault("fd", fd)

@@ -64,7 +64,7 @@ from hil_sim.pressure_steps import steps_after_events
 from hil_sim.runtime.calibrate import DEFAULT_MARGIN, DEFAULT_SECONDS, Calibration, calibrate
 from hil_sim.runtime.cooperative import Cooperative
 from hil_sim.runtime.deadline import reached
-from hil_sim.runtime.interfaces import check_channel, open_bus
+from hil_sim.runtime.interfaces import IN_PROCESS_INTERFACES, check_channel, open_bus
 from hil_sim.runtime.node_process import NodeOptions, NodeRuntime, power_on_count
 from hil_sim.runtime.options import (
     SWITCH_INTERVAL_S,
@@ -116,10 +116,10 @@ class LaunchOptions:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0 < value < 1e5):
                 raise ValueError(f"{name}: must be positive (seconds), got {value!r}")
-        if self.processes and self.interface == "virtual":
-            raise ValueError("processes: python-can's virtual bus does not cross processes; "
-                             "use --processes with socketcan or udp_multicast, or leave it "
-                             "out (virtual runs every part in one thread)")
+        if self.processes and self.interface in IN_PROCESS_INTERFACES:
+            raise ValueError(f"processes: the {self.interface} bus does not cross processes; "
+                             f"use --processes with socketcan or udp_multicast, or leave it "
+                             f"out ({self.interface} runs every part in one thread)")
         events = [(t, "kill", m) for m, t in self.kill] + \
             [(t, "restart", m) for m, t in self.restart]
         for t, what, module in events:
@@ -144,8 +144,9 @@ class LaunchOptions:
 
 
 def uses_processes(opts: LaunchOptions) -> bool:
-    """True if the parts run as OS processes (every interface but ``virtual``, or asked)."""
-    return opts.processes or opts.interface != "virtual"
+    """True if the parts run as OS processes (every interface but the in-process ``virtual``
+    and ``local``, or asked)."""
+    return opts.processes or opts.interface not in IN_PROCESS_INTERFACES
 
 
 def module_counts(cfg: LoopConfig) -> list[int]:

@@ -36,11 +36,13 @@ SWITCH_INTERVAL_S = 2e-4
 def add_bus_arguments(parser: argparse.ArgumentParser, io_required: bool = False) -> None:
     """--interface, --channel, --io-channel, --bitrate, --bus-option KEY=VALUE (repeatable)."""
     parser.add_argument("--interface", default="virtual",
-                        help="python-can interface: virtual, socketcan, udp_multicast, or any "
-                             "other python-can interface name (default virtual)")
+                        help="python-can interface: virtual, local (this project's in-process "
+                             "bus without virtual's per-frame copies, hil_sim/runtime/localbus.py"
+                             "), socketcan, udp_multicast, or any other python-can interface "
+                             "name (default virtual)")
     parser.add_argument("--channel", default=None,
                         help="arm bus channel (default: vcan0 for socketcan, 239.74.163.2 for "
-                             "udp_multicast, softarm for virtual)")
+                             "udp_multicast, softarm for virtual and local)")
     parser.add_argument("--io-channel", required=io_required, default=None,
                         help="HIL I/O channel (default: the next one: vcan0 -> vcan1, "
                              "239.74.163.2 -> 239.74.163.3, softarm -> softarm_io)")
@@ -93,7 +95,8 @@ def time_scale_value(text: str) -> float | str:
                                          ) from None
 
 
-DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virtual": "softarm"}
+DEFAULT_CHANNELS = {"socketcan": "vcan0", "udp_multicast": "239.74.163.2", "virtual": "softarm",
+                    "local": "softarm"}
 
 
 def bus_spec(args: argparse.Namespace) -> tuple[str, str, str, dict[str, Any]]:

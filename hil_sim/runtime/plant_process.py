@@ -24,6 +24,7 @@ tip's pose and velocity, its chambers at the bias) and the channel end with it
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 from dataclasses import dataclass
@@ -34,7 +35,9 @@ import can
 import numpy as np
 
 from firmware import frames
+from hil_sim import cfirmware
 from hil_sim.closed_loop import frame_message
+from hil_sim.cplant_io import CPlantIO
 from hil_sim.pressure_steps import CommandSteps
 from hil_sim.runtime.deadline import NS_PER_S, Periodic
 from hil_sim.runtime.part import Part
@@ -94,6 +97,22 @@ class PlantOptions:
         check_kernel(self.kernel)
 
 
+def channel_end(opts: PlantOptions, kernel: str) -> PlantIO | CPlantIO:
+    """The plant's end of the HIL channel: in C (hil_sim/cplant_io.py, bit for bit PlantIO)
+    where the C plant kernel runs (``kernel``: the plant's) on an arm of one size, else
+    PlantIO, which also resizes; PlantIO too, with a one-line notice, where the C core cannot
+    be built (under CI=true that fails the run, as cfirmware.load does)."""
+    if kernel != "c" or opts.most_modules != opts.modules:
+        return PlantIO(opts.modules)
+    try:
+        return CPlantIO(opts.modules)
+    except cfirmware.CBuildError as exc:
+        if os.environ.get("CI") == "true":
+            raise
+        print(f"softarm plant: the HIL channel in Python ({exc})", file=sys.stderr)
+        return PlantIO(opts.modules)
+
+
 class PlantRuntime(Part):
     """Plant + PlantIO on ``hil`` (one shared I/O bus, or one per module in module order),
     tracker on ``arm``, in arm time ``timebase`` (see module doc)."""
@@ -116,7 +135,7 @@ class PlantRuntime(Part):
             integrator=IntegratorParams(dt_s=opts.plant_dt_ms / 1e3),
             sensors=SensorConfig(frames="material"), seed=opts.seed, kernel=opts.kernel))
         self.readings = self.plant.reset(equilibrium=opts.gravity != "none")
-        self.io = PlantIO(n)
+        self.io = channel_end(opts, self.plant.kernel)
         self.tracker = TipTracker(n, fd=opts.fd)
         self.tracker_port = SafeTxPort(arm, opts.fd)
         own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
