@@ -38,7 +38,7 @@ def _softarm(*args: str) -> subprocess.CompletedProcess[str]:
     (["launch", "--time-scale", "auto", "--margin", "11", "--duration", "1"],
      "margin: must be in [1, 10]"),
     (["launch", "--interface", "virtual", "--processes", "--duration", "1"],
-     "processes: python-can's virtual bus does not cross processes"),
+     "processes: the virtual bus does not cross processes"),
     (["launch", "--restart", "2@1", "--duration", "3"],
      "restart: 2@1 without an earlier --kill 2@T0 (T0 < 1)"),
     (["launch", "--kill", "2@1", "--restart", "2@1", "--duration", "3"],
