@@ -30,10 +30,12 @@ MODULE_NAME = "_softarm_cfirmware"
 #: the extension's compile flags (the strict warning set is tests/test_c_firmware.py's job)
 #: (SOFTARM_GRAVITY_LAW=1: the gravity-compensated law and the flange family model are built
 #: in, firmware/c/agent.h; a product build may leave them out)
-CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-DSOFTARM_GRAVITY_LAW=1")
+#: (SOFTARM_TOPOLOGY=1: the run-time topology change, firmware/c/node.h)
+CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-DSOFTARM_GRAVITY_LAW=1", "-DSOFTARM_TOPOLOGY=1")
 #: SOFTARM_C_SANITIZE=1 builds the extension under AddressSanitizer and UBSan instead (its own
 #: cache entry; the process must preload the ASan runtime: tests/test_c_node.py does)
 SANITIZE_FLAGS: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-DSOFTARM_GRAVITY_LAW=1",
+                                   "-DSOFTARM_TOPOLOGY=1",
                                    "-fsanitize=address,undefined",
                                    "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 
@@ -51,9 +53,11 @@ _TYPEDEF = re.compile(r"^typedef struct \w+ \w+;$", re.MULTILINE)
 _INCLUDE = re.compile(r'^#include "([^"]+)"', re.MULTILINE)
 _COMMENT = re.compile(r"/\*.*?\*/", re.DOTALL)
 _ARRAY_LENGTH = re.compile(r"\[[^\]]*[A-Za-z_][^\]]*\]")
-#: a build option's lines inside a struct (``#if SOFTARM_GRAVITY_LAW`` .. ``#endif``): this
-#: binding builds the option in (CFLAGS), so its cdef keeps the members and drops the lines
-_OPTION_LINE = re.compile(r"^#(?:if SOFTARM_GRAVITY_LAW|endif)\b.*\n", re.MULTILINE)
+#: a build option's lines inside a struct (``#if SOFTARM_GRAVITY_LAW`` or ``#if
+#: SOFTARM_TOPOLOGY`` .. ``#endif``): this binding builds the options in (CFLAGS), so its cdef
+#: keeps the members and drops the lines
+_OPTION_LINE = re.compile(r"^#(?:if SOFTARM_GRAVITY_LAW|if SOFTARM_TOPOLOGY|endif)\b.*\n",
+                          re.MULTILINE)
 
 
 #: field kinds that are wiring, not values: a pointer to a const table or codec, a port's

@@ -71,6 +71,19 @@ def frame_bytes(fc: FrameCodec, raw: Sequence[int], length: int) -> bytes:
     return word.to_bytes(length, "little")
 
 
+class SlotLayout:
+    """One struct rx_slot_tables of an :class:`Image` being filled: the checkers' slots laid
+    out one after the other (store indices and frame bytes), and the codec and timeout
+    indices its slots use."""
+
+    def __init__(self, tables: Any) -> None:
+        self.tables = tables
+        self.codecs: list[tuple] = []
+        self.timeouts: list[int] = []
+        self.slots = 0
+        self.bytes = 0
+
+
 class Image:
     """The const structs of one C image (and the receive store its checkers share), each
     allocated once and kept alive here; :attr:`objects` lists them as (C identifier, cdata
@@ -83,18 +96,20 @@ class Image:
         self.objects: list[tuple[str, Any, bool]] = []
         self.store = store if store is not None else self.new("rx_store", "struct rx_store *",
                                                               const=False)
-        self.slot_tables = self.new("rx_slot_tables", "struct rx_slot_tables *")
+        self.layout = self.new_layout("rx_slot_tables")
+        self.slot_tables = self.layout.tables
         self._codecs: dict[tuple, Any] = {}
-        self._rx_codecs: list[tuple] = []
-        self._timeouts: list[int] = []
-        self._slots = 0
-        self._bytes = 0
 
     def new(self, name: str, ctype: str, const: bool = True) -> Any:
         """A zeroed struct ``ctype`` (a pointer type) listed as ``name``."""
         obj = self.ffi.new(ctype)
         self.objects.append((name, obj, const))
         return obj
+
+    def new_layout(self, name: str) -> SlotLayout:
+        """Another struct rx_slot_tables, listed as ``name``, for a set of checkers' slots
+        laid out from store index 0 (a topology's: hil_sim/cnode.py)."""
+        return SlotLayout(self.new(name, "struct rx_slot_tables *"))
 
     def codec(self, fc: FrameCodec) -> Any:
         """The const struct frame_codec of ``fc``'s layout (one per layout)."""
@@ -113,27 +128,16 @@ class Image:
             table.append(value)
         return table.index(value)
 
-    def checker(self, name: str, rx: RxChecker, c_rx: Any) -> CheckerImage:
-        """Build ``name``_tables for the Python checker ``rx`` (its slots next in the shared
-        slot tables and store), point the struct rx_checker ``c_rx`` at them and copy the
-        Python's state into ``c_rx`` and the store."""
+    def lay_out(self, name: str, rx: RxChecker, slots: SlotLayout) -> int:
+        """The Python checker ``rx``'s slot constants next in ``slots`` (``name`` for the
+        errors); returns the store index of its slot 0."""
         lib = self.lib
-        tables = self.new(f"{name}_tables", "struct rx_tables *")
-        ranges = id_ranges(rx.id_action)
-        first = self._slots
-        if len(ranges) > lib.RX_RANGES_MAX or first + rx.n_slots > lib.RX_STORE_SLOTS:
-            raise ValueError(f"{name}: {len(ranges)} ID ranges, slots {first} + {rx.n_slots}: "
-                             "beyond the C's RX_RANGES_MAX or RX_STORE_SLOTS")
-        tables.slots = self.slot_tables
-        tables.n_modules = rx.n_modules
-        tables.max_delta = rx.max_delta
-        tables.n_slots = rx.n_slots
-        tables.first = first
-        tables.n_ranges = len(ranges)
-        for k, (first_id, last_id, action) in enumerate(ranges):
-            tables.ranges[k] = {"first_id": first_id, "last_id": last_id, "action": action}
-        st = self.slot_tables
-        at = self._bytes
+        first = slots.slots
+        if first + rx.n_slots > lib.RX_STORE_SLOTS:
+            raise ValueError(f"{name}: slots {first} + {rx.n_slots}: beyond the C's "
+                             "RX_STORE_SLOTS")
+        st = slots.tables
+        at = slots.bytes
         for slot in range(rx.n_slots):
             s = first + slot
             fc = rx.codecs[slot]
@@ -141,10 +145,10 @@ class Image:
             st.slot_id[s] = rx.slot_id[slot]
             st.slot_kind[s] = rx.slot_kind[slot]
             st.slot_module[s] = rx.slot_module[slot]
-            code = self._index(self._rx_codecs, layout(fc), lib.RX_CODECS_MAX, "codecs")
+            code = self._index(slots.codecs, layout(fc), lib.RX_CODECS_MAX, "codecs")
             st.codecs[code] = self._codecs[layout(fc)]
             st.slot_codec[s] = code
-            timeout = self._index(self._timeouts, rx.slot_timeout_us[slot],
+            timeout = self._index(slots.timeouts, rx.slot_timeout_us[slot],
                                   lib.RX_TIMEOUTS_MAX, "timeouts")
             st.timeouts_us[timeout] = rx.slot_timeout_us[slot]
             st.slot_timeout[s] = timeout
@@ -153,8 +157,33 @@ class Image:
         if at > lib.RX_STORE_BYTES:
             raise ValueError(f"{name}: {at} bytes of frames beyond the C's RX_STORE_BYTES")
         st.slot_data[first + rx.n_slots] = at
-        self._slots += rx.n_slots
-        self._bytes = at
+        slots.slots += rx.n_slots
+        slots.bytes = at
+        return first
+
+    def tables(self, name: str, rx: RxChecker, slots: SlotLayout | None = None) -> Any:
+        """``name``_tables, the struct rx_tables of the Python checker ``rx``, its slots laid
+        out next in ``slots`` (by default the image's first rx_slot_tables)."""
+        slots = slots or self.layout
+        ranges = id_ranges(rx.id_action)
+        if len(ranges) > self.lib.RX_RANGES_MAX:
+            raise ValueError(f"{name}: {len(ranges)} ID ranges: beyond the C's RX_RANGES_MAX")
+        tables = self.new(f"{name}_tables", "struct rx_tables *")
+        tables.slots = slots.tables
+        tables.n_modules = rx.n_modules
+        tables.max_delta = rx.max_delta
+        tables.n_slots = rx.n_slots
+        tables.first = self.lay_out(name, rx, slots)
+        tables.n_ranges = len(ranges)
+        for k, (first_id, last_id, action) in enumerate(ranges):
+            tables.ranges[k] = {"first_id": first_id, "last_id": last_id, "action": action}
+        return tables
+
+    def checker(self, name: str, rx: RxChecker, c_rx: Any) -> CheckerImage:
+        """Build ``name``_tables for the Python checker ``rx`` (its slots next in the image's
+        slot tables and store), point the struct rx_checker ``c_rx`` at them and copy the
+        Python's state into ``c_rx`` and the store."""
+        tables = self.tables(name, rx)
         c_rx.tables = tables
         checker = CheckerImage(self, tables, c_rx, rx.codecs)
         checker.load(rx)
@@ -173,7 +202,8 @@ class CheckerImage:
         self.codecs = list(codecs)
         self.first = int(tables.first)
         self.n_slots = int(tables.n_slots)
-        st = image.slot_tables
+        #: the slot tables of these tables (the image's first, or a topology's)
+        self.slot_tables = st = tables.slots
         self.at = [int(st.slot_data[self.first + slot]) for slot in range(self.n_slots + 1)]
         self._memo: dict[tuple[int, bytes], list[int]] = {}
 
@@ -266,7 +296,7 @@ class CheckerImage:
                 out.append(f"{where}{name}: C {getattr(t, name)} != {getattr(rx, name)}")
         for slot in range(min(self.n_slots, rx.n_slots)):
             got = (lib.rx_checker_slot_id(c, slot), lib.rx_checker_slot_module(c, slot),
-                   self.image.slot_tables.slot_kind[self.first + slot],
+                   self.slot_tables.slot_kind[self.first + slot],
                    lib.rx_checker_timeout_us(c, slot))
             want = (rx.slot_id[slot], rx.slot_module[slot], rx.slot_kind[slot],
                     rx.slot_timeout_us[slot])

@@ -10,7 +10,7 @@ nodes on the arm bus; faults from one seeded plan (hil_sim/faults.py); a tap tha
 arm bus. Everything is driven by one Scheduler (hil_sim/scheduler.py), so a run is a pure
 function of its configuration and seed.
 
-Topology events (``LoopConfig.events``, Python firmware): ``add_module`` bolts a new module
+Topology events (``LoopConfig.events``, either firmware): ``add_module`` bolts a new module
 (a new serial) onto the tip (the plant by Plant.resized, the new node, its ports and tasks,
 the plant's channel end), ``remove_module`` takes the tip module off (its node powered off
 for good, the plant shrunk), ``replace_module`` swaps module ``module`` for a new one (a new
@@ -122,7 +122,8 @@ class LoopConfig:
     #: what steps the plant's physics: "numpy" (the reference) or "c" (host/plant/kernel_c/;
     #: where it cannot be built the plant falls back to numpy with a notice, CI=true fails)
     plant_kernel: str = "numpy"
-    #: topology events in time order (TopologyEvent; Python firmware only)
+    #: topology events in time order (TopologyEvent; the C firmware's images hold every N
+    #: they reach: arm_sizes)
     events: list[TopologyEvent] = field(default_factory=list)
     #: the modules' dynamic law (NodeConfig.dynamic_law): "eq14", the paper's, or "gravity",
     #: the gravity-compensated law for long arms (g0 = ``gravity``)
@@ -178,12 +179,26 @@ class LoopConfig:
                              f"got {self.dynamic_law!r}")
         self._check_events()
 
+    def arm_sizes(self) -> list[int]:
+        """Every N the arm has in this run, sorted: the start's and each add_module's or
+        remove_module's (the topologies a C node's image holds: hil_sim/cnode.py)."""
+        sizes = {self.modules}
+        n = self.modules
+        for ev in self.events:
+            n += {"add_module": 1, "remove_module": -1}.get(ev.kind, 0)
+            sizes.add(n)
+        return sorted(sizes)
+
     def _check_events(self) -> None:
         """ValueError naming the first bad event (events[k].field)."""
-        if self.events and self.firmware != "python":
-            raise ValueError(f"firmware: topology events need the Python firmware (the C "
-                             f"node has no run-time topology change yet), got "
-                             f"{self.firmware!r}")
+        if self.events and self.firmware == "c":
+            from hil_sim import cfirmware
+
+            most = cfirmware.load()[0].NODE_TOPOLOGIES_MAX
+            if len(self.arm_sizes()) > most:
+                raise ValueError(f"events: the C firmware's image holds at most {most} arm "
+                                 f"sizes (NODE_TOPOLOGIES_MAX), the events reach "
+                                 f"{len(self.arm_sizes())}: {self.arm_sizes()}")
         n = self.modules
         last = 0.0
         for k, ev in enumerate(self.events):
@@ -319,7 +334,8 @@ class ModuleSlot:
                               boot_count=boots[self.serial],
                               hot_join=self.joins_running, dynamic_law=cfg.dynamic_law,
                               mounting=cfg.gravity)
-        return make_node(cfg.firmware, node_cfg, self.arm, self.hil)
+        return make_node(cfg.firmware, node_cfg, self.arm, self.hil,
+                         topologies=cfg.arm_sizes())
 
     def on_arm(self, msg: can.Message) -> None:
         self.firmware.on_arm_frame(msg.arbitration_id, msg.dlc, msg.data,
@@ -391,7 +407,9 @@ class ClosedLoop:
             self.slots.append(self._new_slot(i, SERIAL_BASE + i))
         # with the C firmware, the plant's end of the HIL channel runs in C too (the same
         # frames bit for bit: tests/test_cplant_io.py)
-        self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" else PlantIO(n)
+        # (the fixed set of C nodes: not with topology events, whose modules come and go)
+        self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" and \
+            not cfg.events else PlantIO(n)
         plant_node = self.sched.add_node(frames.PLANT)
         # modules added at run time send on IDs above N's (PlantIO checks the arm's N)
         top = frames.MAX_MODULES if cfg.events else n
@@ -415,7 +433,8 @@ class ClosedLoop:
                                           [slot.hil_port for slot in self.slots],
                                           self.plant_io.ffi)
         if self._direct_hil and cfg.firmware == "c":
-            self.arm_fanout = ArmFanOut(self.sched, self.slots)
+            if not cfg.events:  # a fixed receive group
+                self.arm_fanout = ArmFanOut(self.sched, self.slots)
             self.arm.use_c_timing(cfirmware.load())
 
     def _new_slot(self, i: int, serial: int) -> ModuleSlot:

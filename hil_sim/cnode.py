@@ -17,13 +17,14 @@ The clock: ``now_us`` is handed to the C modulo 2^32 (its free-running 32-bit co
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 from firmware.codec import FrameCodec
 from firmware.node import ModuleNode, NodeConfig
 from firmware.port import NullPort, TxPort
 from hil_sim import cfirmware
-from hil_sim.cimage import Image, frame_bytes
+from hil_sim.cimage import CheckerImage, Image, frame_bytes
 
 U32 = 0xFFFFFFFF
 #: C fields without a Python attribute of the same form (set and compared by hand below:
@@ -45,7 +46,8 @@ ALIASES: dict[str, str | None] = {"is_signed": "signed", "arm_port": None, "hil_
 EQ14_ALIASES: dict[str, str | None] = {"grav": None, "grav_load": None}
 #: ModuleNode's attributes without a C field of the same name, and where the C holds them
 ELSEWHERE: dict[str, str] = {
-    "cfg": "const node_config", "arm_port": "the port", "hil_port": "the port",
+    "cfg": "const node_config (the current topology's)", "arm_port": "the port",
+    "hil_port": "the port",
     "slot_command": "const node_slots", "slot_target": "const node_slots",
     "slot_tracker_pos": "const node_slots", "slot_tracker_rot": "const node_slots",
     "slot_tip": "const node_slots", "slot_ref": "const node_slots",
@@ -53,15 +55,6 @@ ELSEWHERE: dict[str, str] = {
     "slot_gravity": "const node_slots", "ref_guard": "ref_adopted, ref_pending, ref_valid, "
     "ref_pending_flag", "ref_q24": "ref_adopted",
     "pose_measured_us": "pose_measured_valid, pose_measured_us (0 while the Python's is -1)",
-    # the run-time topology change (ModuleNode._change_topology) is the Python firmware's
-    # only, so far: the C node keeps the N it was built for and ignores TopologyVersion
-    "topo_version": "nowhere yet (Python-only topology change)",
-    "topo_pending": "nowhere yet (Python-only topology change)",
-    "topo_pending_n": "nowhere yet (Python-only topology change)",
-    "topo_pending_version": "nowhere yet (Python-only topology change)",
-    "topo_request": "nowhere yet (Python-only topology change)",
-    "topo_changes": "nowhere yet (Python-only topology change)",
-    "has_run": "nowhere yet (NodeConfig.hot_join is Python-only)",
     # the dynamic state: a union of eq. (14)'s and the gravity law's, the member by the law
     "dyn": "dyn.eq14 or dyn.grav (union node_dyn, the member cfg->gravity_law selects)"}
 #: the transmitted frames (their lengths are their const codecs')
@@ -106,7 +99,13 @@ class CModuleNode:
     """Module ``cfg.index``'s firmware in C (see the module docstring)."""
 
     def __init__(self, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort,
-                 core: tuple[Any, Any] | None = None) -> None:
+                 core: tuple[Any, Any] | None = None, topologies: Iterable[int] = ()
+                 ) -> None:
+        """``topologies``: the other arm sizes N the node may be re-formed to at run time
+        (HostCommand's ModuleCount and TopologyVersion); its image holds an entry for each
+        with N >= its index (the others are not arms it is part of), besides the boot N.
+        The C node refuses any other announced N with FAULT_CONFIG (the Python node would
+        re-form: give every N the run reaches)."""
         lib, ffi = core if core is not None else cfirmware.load()
         a = cfg.agent
         if (cfg.gravity_law or a.flange or a.plan_steps or a.bias_w_q24 or a.follower_ik) \
@@ -133,10 +132,14 @@ class CModuleNode:
         node.slots = slots
         cfirmware.copy_to_c(ffi, node, image, aliases)
         cfirmware.copy_to_c(ffi, self._dyn(), image.dyn, aliases)
-        self._arm_image = self._image.checker("arm_rx", image.arm_rx,
-                                              ffi.addressof(node, "arm_rx"))
+        # the sensor slots first in the store: a topology change re-lays out the arm
+        # bus's slots behind them (rx_checker_retable)
         self._hil_image = self._image.checker("hil_rx", image.hil_rx,
                                               ffi.addressof(node, "hil_rx"))
+        arm = self._image.checker("arm_rx", image.arm_rx, ffi.addressof(node, "arm_rx"))
+        #: the arm checker's image per topology N (its tables and slot layout)
+        self._arm_images = {cfg.modules: arm}
+        self._topologies(image, topologies)
         for name in TX_FRAMES:
             getattr(node, name).codec = self._image.codec(getattr(image, name).codec)
         self._load_references(image)
@@ -153,6 +156,55 @@ class CModuleNode:
         self.arm_rx = _RxCounters(ffi.addressof(node.arm_rx), lib)
         self.hil_rx = _RxCounters(ffi.addressof(node.hil_rx), lib)
         self._const = self._const_bytes()
+
+    def _topologies(self, boot: ModuleNode, sizes: Iterable[int]) -> None:
+        """The const struct node_topologies, if ``sizes`` holds another size the module is
+        part of: the boot topology's entry and one per such size (each from a Python node of
+        ``cfg.for_modules(N)``: its configuration, receive slots, and arm-bus tables whose
+        slot tables lay out the same sensor slots first)."""
+        lib, ffi, image = self._lib, self._ffi, self._image
+        cfg = self.cfg
+        others = sorted({n for n in sizes if n != cfg.modules and n >= cfg.index})
+        if not others:
+            return  # no table: the node stays at its N (config.topologies NULL)
+        if not lib.SOFTARM_TOPOLOGY:
+            raise ValueError(f"topologies: {others}: this C build has no SOFTARM_TOPOLOGY")
+        if len(others) + 1 > lib.NODE_TOPOLOGIES_MAX:
+            raise ValueError(f"topologies: {len(others) + 1} arm sizes, beyond the C's "
+                             f"NODE_TOPOLOGIES_MAX ({lib.NODE_TOPOLOGIES_MAX})")
+        table = image.new("topologies", "struct node_topologies *")
+        node = self._node
+        entries = [(cfg.modules, node.cfg, node.slots, self._arm_images[cfg.modules].tables)]
+        orders = {cfg.modules: list(boot.arm_rx.slot_id)}
+        for n in others:
+            py = ModuleNode(cfg.for_modules(n), NullPort(), NullPort())
+            config = image.new(f"topology_{n}_node_config", "struct node_config *")
+            cfirmware.copy_to_c(ffi, config, py.cfg, self._aliases)
+            slots = image.new(f"topology_{n}_node_slots", "struct node_slots *")
+            cfirmware.copy_to_c(ffi, slots, py, self._aliases)
+            layout = image.new_layout(f"topology_{n}_rx_slot_tables")
+            image.lay_out("hil_rx", py.hil_rx, layout)
+            tables = image.tables(f"topology_{n}_arm_rx", py.arm_rx, layout)
+            self._arm_images[n] = CheckerImage(image, tables, ffi.addressof(node, "arm_rx"),
+                                               py.arm_rx.codecs)
+            orders[n] = list(py.arm_rx.slot_id)
+            entries.append((n, config, slots, tables))
+        for a, ids_a in orders.items():  # rx_checker_retable's precondition
+            for b, ids_b in orders.items():
+                both = set(ids_a) & set(ids_b)
+                if [i for i in ids_a if i in both] != [i for i in ids_b if i in both]:
+                    raise ValueError(f"topologies: the arm slots of N = {a} and N = {b} "
+                                     "come in different orders")
+        table.count = len(entries)
+        for k, (_, config, slots, tables) in enumerate(entries):
+            table.entry[k].cfg = config
+            table.entry[k].slots = slots
+            table.entry[k].arm_tables = tables
+            config.topologies = table
+
+    def _arm_image(self) -> CheckerImage:
+        """The arm checker's image of the node's current topology."""
+        return self._arm_images[int(self._node.cfg.modules)]
 
     def _dyn(self) -> Any:
         """The member of the C's union node_dyn that the node's law uses (cdata)."""
@@ -298,7 +350,7 @@ class CModuleNode:
                                        "dyn.")
         if node.grav_refused != 0:
             diffs.append(f"grav_refused: C {node.grav_refused} (the Python never refuses)")
-        diffs += self._arm_image.differences(reference.arm_rx, "arm_rx.")
+        diffs += self._arm_image().differences(reference.arm_rx, "arm_rx.")
         diffs += self._hil_image.differences(reference.hil_rx, "hil_rx.")
         for j, (guard, ref) in enumerate(self._references(reference)):
             if guard != reference.ref_guard[j]:
@@ -326,5 +378,5 @@ class CModuleNode:
         ffi, node = self._ffi, self._node
         return (cfirmware.differences(ffi, node.cfg, reference.cfg, self._aliases, "cfg.")
                 + cfirmware.differences(ffi, node.slots, reference, self._aliases)
-                + self._arm_image.table_differences(reference.arm_rx, "arm_rx.")
+                + self._arm_image().table_differences(reference.arm_rx, "arm_rx.")
                 + self._hil_image.table_differences(reference.hil_rx, "hil_rx."))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterable
 
 from firmware.node import ModuleNode, NodeConfig
 from firmware.port import TxPort
@@ -44,12 +45,14 @@ def fast_firmware() -> str:
     return "c"
 
 
-def make_node(name: str, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort
-              ) -> ModuleNode:
-    """A booted node of firmware ``name`` (checked by :func:`check_firmware`)."""
+def make_node(name: str, cfg: NodeConfig, arm_port: TxPort, hil_port: TxPort,
+              topologies: Iterable[int] = ()) -> ModuleNode:
+    """A booted node of firmware ``name`` (checked by :func:`check_firmware`); the C node's
+    image holds the arm sizes ``topologies`` too (the Python node re-forms to any N)."""
     check_firmware(name)
     if name == "c":
         from hil_sim.cnode import CModuleNode
 
-        return CModuleNode(cfg, arm_port, hil_port)  # type: ignore[return-value]
+        return CModuleNode(cfg, arm_port, hil_port,  # type: ignore[return-value]
+                           topologies=topologies)
     return ModuleNode(cfg, arm_port, hil_port)

@@ -54,7 +54,7 @@ class CapturePort:
 class TwinNode:
     """The Python node on the real ports, its C twin on capture ports; every call to both."""
 
-    def __init__(self, cfg, arm_port, hil_port, core) -> None:
+    def __init__(self, cfg, arm_port, hil_port, core, topologies=()) -> None:
         self.py_arm = CapturePort()
         self.py_hil = CapturePort()
         self.c_arm = CapturePort()
@@ -62,7 +62,7 @@ class TwinNode:
         self.arm_port = arm_port
         self.hil_port = hil_port
         self.py = ModuleNode(cfg, self.py_arm, self.py_hil)
-        self.c = CModuleNode(cfg, self.c_arm, self.c_hil, core)
+        self.c = CModuleNode(cfg, self.c_arm, self.c_hil, core, topologies)
         self.calls = 0
         self.periods = 0
 
@@ -131,8 +131,8 @@ def run_twins(cfg: closed_loop.LoopConfig, core, monkeypatch, log: Path | None =
     after their final state check."""
     twins: list[TwinNode] = []
 
-    def boot(name, node_cfg, arm, hil):
-        twin = TwinNode(node_cfg, arm, hil, core)
+    def boot(name, node_cfg, arm, hil, topologies=()):
+        twin = TwinNode(node_cfg, arm, hil, core, topologies)
         twins.append(twin)
         return twin
 

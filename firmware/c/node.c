@@ -1,6 +1,7 @@
 /* One module's firmware: the C twin of firmware/node.py (see node.h). */
 #include "node.h"
 
+#include <stddef.h>
 #include <string.h>
 
 #include "cc_kinematics.h"
@@ -52,7 +53,27 @@ static NODE_NOINLINE void on_command(struct module_node *node, const int32_t *ra
     node->cmd_strategy = raw[3];
     node->cmd_graph = raw[4];
     node->cmd_seq += 1u;
+#if SOFTARM_TOPOLOGY
+    if (raw[6] == node->topo_version) {
+        node->topo_pending = 0u;
+        node->flags_rx = raw[5] != node->cfg->modules ? FAULT_CONFIG : 0;
+        return;
+    }
+    /* a new topology: carried out once two consecutive commands announce the same pair (the
+     * version is outside CommandCheck; the confirmation guards it instead) */
+    node->flags_rx = 0;
+    if (node->topo_pending && node->topo_pending_n == raw[5] &&
+        node->topo_pending_version == raw[6]) {
+        node->topo_pending = 0u;
+        node->topo_request = 1u;
+        return;
+    }
+    node->topo_pending_n = (uint8_t)raw[5];
+    node->topo_pending_version = (uint8_t)raw[6];
+    node->topo_pending = 1u;
+#else
     node->flags_rx = raw[5] != node->cfg->modules ? FAULT_CONFIG : 0;
+#endif
 }
 
 static NODE_NOINLINE void on_target(struct module_node *node, const int32_t *raw)
@@ -563,6 +584,112 @@ static NODE_NOINLINE void gather(struct module_node *node, uint32_t now_us)
     }
 }
 
+#if SOFTARM_TOPOLOGY
+/* int(e) dt per axis scaled by Gamma K_I old / new, rounded half away from zero and clamped
+ * to the new bound, so that the integral load Gamma_i K_I int(e) dt carries across a change
+ * of Gamma_i; a module that becomes the leader (Gamma K_I = 0) drops it (node.py,
+ * _rescale_integrals; the configs' gamma_ki_q8 are >= 0, as DynamicConfig makes them) */
+static void rescale_integrals(struct dynamic_state *st, const struct dynamic_config *old,
+                              const struct dynamic_config *cfg)
+{
+    int32_t c;
+    for (c = 0; c < DYN_AXES; c++) {
+        int64_t num = mul_i32(st->integral_q30[c], old->gamma_ki_q8[c]);
+        uint32_t den = (uint32_t)cfg->gamma_ki_q8[c];
+        int32_t q = 0;
+        if (den != 0u) {
+            uint64_t mag = num < 0 ? 0u - (uint64_t)num : (uint64_t)num; /* < 2^62 */
+            q = clamp(div_sat_u64_u32(mag + den / 2u, den, num < 0),
+                      -cfg->integral_limit_q30[c], cfg->integral_limit_q30[c]);
+        }
+        st->integral_q30[c] = q;
+    }
+}
+
+/* Carry out the announced topology (node.py, _change_topology: between two periods, with the
+ * receive interrupts and the dynamic task masked): the node takes the image's entry for the
+ * announced N (its configuration, slots and arm receive tables: Gamma_i = N - i, the role),
+ * the receive store is re-laid out slot by slot (rx_checker_retable), the agent keeps what
+ * the Python's _agent_for carries (the per-module data of the modules both arms have; the
+ * step's intermediates start as at boot), the references of added modules start empty, and
+ * the integrals are rescaled (eq. (14)) or, with the gravity law, its feed's tips of the
+ * modules both arms have are kept (an added one straight) and its chain state restarts. A
+ * module whose index is beyond N is not part of that arm: FAULT_CONFIG, topology kept; and
+ * so is one whose image holds no entry for N (the binding builds an entry for every N the
+ * run reaches, where the Python would re-form: docs/porting.md, "Topologies"). The table
+ * holds the node's own N too (then the boot entry: a change back to it finds its tables). */
+static NODE_NOINLINE void change_topology(struct module_node *node)
+{
+    const struct node_topologies *table = node->cfg->topologies;
+    const struct node_config *old = node->cfg;
+    const struct node_topology *to = NULL;
+    struct agent_state *st = &node->agent;
+    int32_t n = node->topo_pending_n;
+    int32_t keep;
+    int32_t k;
+    node->topo_request = 0u;
+    for (k = 0; table != NULL && k < table->count; k++) {
+        if (table->entry[k].cfg->modules == n) {
+            to = &table->entry[k];
+        }
+    }
+    if (old->index > n || (to == NULL && n != old->modules)) {
+        node->flags_rx = FAULT_CONFIG;
+        return;
+    }
+    node->topo_version = node->topo_pending_version;
+    if (to == NULL || n == old->modules) {
+        return;
+    }
+    NODE_MASK_ALL();
+    rx_checker_retable(&node->arm_rx, &node->rx_store, to->arm_tables);
+    node->cfg = to->cfg;
+    node->slots = to->slots;
+    keep = n < old->modules ? n : old->modules;
+    memset(st->p_own, 0, offsetof(struct agent_state, free) - offsetof(struct agent_state, p_own));
+    st->free[0] = 1;
+    st->free[1] = 1;
+    st->free[2] = 1;
+    memset(st->err, 0, offsetof(struct agent_state, q_star) - offsetof(struct agent_state, err));
+    memset(st->q_iter, 0, sizeof st->q_iter);
+    st->used_neighbours = 0;
+    st->leader_active = 0;
+    st->saturated = 0;
+#if SOFTARM_GRAVITY_LAW
+    memset(st->plan_tip, 0, sizeof st->plan_tip);
+    st->plan_tip_fresh = 0;
+#endif
+    for (k = keep; k < n; k++) { /* the added modules: no data yet */
+        memset(&st->nbr_p[3 * k], 0, 3 * sizeof st->nbr_p[0]);
+        memset(&st->p_ref[3 * k], 0, 3 * sizeof st->p_ref[0]);
+        st->nbr_fresh[k] = 0u;
+        st->p_ref_fresh[k] = 0u;
+        memset(node->ref_adopted[k], 0, NODE_REF_BYTES);
+        memset(node->ref_pending[k], 0, NODE_REF_BYTES);
+        node->ref_valid[k] = 0u;
+        node->ref_pending_flag[k] = 0u;
+        node->ref_seq[k] = 0u;
+    }
+#if SOFTARM_GRAVITY_LAW
+    if (gravity_law(node)) {
+        /* no Gamma_i: its integrals carry over as they are */
+        for (k = keep; k < n; k++) {
+            node->grav.tips_q24[3 * k] = 0;
+            node->grav.tips_q24[3 * k + 1] = 0;
+            node->grav.tips_q24[3 * k + 2] = node->cfg->agent.module_len_q24;
+        }
+        memset(&node->grav.load, 0, sizeof node->grav.load);
+    } else
+#endif
+    {
+        rescale_integrals(&node->dyn.eq14, &old->dynamic, &node->cfg->dynamic);
+    }
+    node->flags_rx = 0;
+    node->topo_changes += 1u;
+    NODE_UNMASK_ALL();
+}
+#endif
+
 static void send(const struct node_port *port, const struct tx_frame *tx)
 {
     (void)port->can_send(port->ctx, (uint32_t)tx->can_id, tx->buf, tx->codec->length);
@@ -572,10 +699,17 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
 {
     struct agent_state *st = &node->agent;
     const struct node_config *cfg = node->cfg;
-    int32_t mode = take_command(node);
+    int32_t mode;
     int32_t measured;
     int32_t command_fresh;
     int32_t j;
+#if SOFTARM_TOPOLOGY
+    if (node->topo_request) {
+        change_topology(node);
+        cfg = node->cfg;
+    }
+#endif
+    mode = take_command(node);
     NODE_MASK_DYNAMIC();
     measured = measure(node, now_us, node->fx_kin, node->raw_kin);
     for (j = 0; j < 3; j++) {
@@ -644,6 +778,7 @@ void node_kinematic_task(struct module_node *node, uint32_t now_us)
         }
     } else if (mode == MODE_START) {
         node->state = STATE_RUNNING;
+        node->has_run = 1u;
         agent_step(&cfg->agent, st);
         update_reference(node);
     } else if (mode == MODE_HOLD) {
@@ -674,6 +809,10 @@ void node_dynamic_task(struct module_node *node, uint32_t now_us)
     }
     if (!node->synced) {
         return;
+    }
+    if (node->cfg->hot_join && !node->has_run) {
+        dyn_reset(node);
+        return; /* joining a running arm: the valves keep what they hold */
     }
     if (node->state == STATE_STOPPED || node->state == STATE_INIT) {
         int32_t bias = node->cfg->dynamic.p_bias_q16;

@@ -68,11 +68,24 @@
 #include "port.h"
 #include "rx_check.h"
 
+/* The build option of the run-time topology change (issue 19): 1 builds it in (the host
+ * binding does, hil_sim/cfirmware.py): HostCommand's TopologyVersion is confirmed and the node
+ * re-forms to the announced N from its image's struct node_topologies (node.c,
+ * change_topology); 0 leaves it out (the Python before issue 19: an announced N other than the
+ * node's raises FAULT_CONFIG) and the image must hold no topologies (the binding refuses
+ * them). The 64-module leader's Cortex-M0+ image with it does not fit issue 16's 32 KiB of
+ * flash (docs/porting.md, "Topologies"); the hot join (NodeConfig.hot_join) is built either
+ * way. */
+#ifndef SOFTARM_TOPOLOGY
+#define SOFTARM_TOPOLOGY 0
+#endif
+
 #define NODE_N_MAX 64 /* modules of an arm */
 #define NODE_FX_MAX 9 /* signals of the longest frame (ModuleStatus) */
 #define NODE_GUARD_VALUES 3 /* values of a guarded frame (target, reference tip) */
 #define NODE_GUARD_STATE 8 /* 2 * NODE_GUARD_VALUES + 2 (firmware/command_guard.py) */
 #define NODE_REF_BYTES 8 /* a FormationRef frame (classic on either bus profile) */
+#define NODE_TOPOLOGIES_MAX 8 /* arm sizes one image holds (struct node_topologies) */
 
 #define FAULT_NEIGHBOUR_STALE 0x01
 #define FAULT_TRACKER_STALE 0x02
@@ -82,6 +95,8 @@
 #define FAULT_TIP_SATURATED 0x20
 #define FAULT_SENSOR 0x40
 #define FAULT_CONFIG 0x80
+
+struct node_topologies;
 
 /* const: NodeConfig's fields */
 struct node_config {
@@ -100,6 +115,10 @@ struct node_config {
     struct gravity_config grav;           /* its 1 kHz step (gravity_law 1; zero otherwise) */
     struct gravity_load_config grav_load; /* its kinematic-period feed-forward */
     int32_t g0_q24[3]; /* the mounting's gravity in {S_0} [Q24 m/s^2] the law chains */
+    int32_t hot_join; /* 1: powered on into a running arm, no pressure command before it runs */
+#if SOFTARM_TOPOLOGY
+    const struct node_topologies *topologies; /* the other arm sizes it may re-form to, or NULL */
+#endif
 };
 
 /* const: the node's receive slots (ModuleNode's slot_* attributes; -1: not received) */
@@ -113,6 +132,21 @@ struct node_slots {
     int16_t slot_pose_pos;               /* HIL bus */
     int16_t slot_pose_rot;
     int16_t slot_gravity;
+};
+
+/* const: one arm size the module may take part in (a run-time topology change switches the
+ * node to it): its configuration (NodeConfig.for_modules(N)), receive slots and arm-bus
+ * receive tables (whose slot tables hold the sensor slots as every entry's: first) */
+struct node_topology {
+    const struct node_config *cfg;
+    const struct node_slots *slots;
+    const struct rx_tables *arm_tables;
+};
+
+/* const: the topologies of a node's image, the boot one among them */
+struct node_topologies {
+    int32_t count;
+    struct node_topology entry[NODE_TOPOLOGIES_MAX];
 };
 
 /* The gravity law's kinematic-period data (the Python's GravityFeed): every module's local
@@ -204,6 +238,17 @@ struct module_node {
     uint8_t ref_pending_flag[NODE_N_MAX];            /* 1 while one is pending */
     uint32_t ref_seq[NODE_N_MAX];                    /* odd while receive adopts one */
     uint32_t command_rejected;
+#if SOFTARM_TOPOLOGY
+    /* the topology (HostCommand ModuleCount, TopologyVersion): the adopted version, the
+     * pair seen once (receive), the request the kinematic task carries out */
+    uint32_t topo_changes;               /* topology changes carried out since boot */
+    uint8_t topo_version;                /* the signals' raw values (7 and 8 bits) */
+    uint8_t topo_pending_n;
+    uint8_t topo_pending_version;
+    uint8_t topo_pending;
+    uint8_t topo_request;
+#endif
+    uint8_t has_run;                     /* 1 once a kinematic period ran the laws (hot_join) */
 #if SOFTARM_GRAVITY_LAW
     struct gravity_feed grav;            /* the gravity law's (zero with eq. (14)) */
     int32_t grav_refused;                /* gravity_feedforward's last code (GRAV_LOAD_OK: none) */

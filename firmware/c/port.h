@@ -17,7 +17,10 @@
  * header included before this one) to mask and unmask that timer's interrupt only (NVIC
  * disable/enable of the timer IRQ on Cortex-M0+, BASEPRI at the timer's priority on M4), so
  * the receive interrupt still runs. Without a definition they do nothing (one thread drives
- * every context, as in the simulator).
+ * every context, as in the simulator). A run-time topology change (node.c, change_topology)
+ * re-lays out the receive store and switches the node's const tables: it runs with both
+ * receive interrupts and the dynamic task masked, NODE_MASK_ALL() / NODE_UNMASK_ALL() (e.g.
+ * __disable_irq() / __enable_irq(); likewise nothing without a definition).
  */
 #ifndef SOFTARM_PORT_H
 #define SOFTARM_PORT_H
@@ -29,6 +32,12 @@
 #endif
 #ifndef NODE_UNMASK_DYNAMIC
 #define NODE_UNMASK_DYNAMIC() ((void)0)
+#endif
+#ifndef NODE_MASK_ALL
+#define NODE_MASK_ALL() ((void)0)
+#endif
+#ifndef NODE_UNMASK_ALL
+#define NODE_UNMASK_ALL() ((void)0)
 #endif
 
 struct node_port {

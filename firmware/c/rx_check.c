@@ -1,6 +1,8 @@
 /* Receive checks: see rx_check.h and firmware/rx_check.py (the reference). */
 #include "rx_check.h"
 
+#include <string.h>
+
 #include "e2e.h"
 
 int32_t rx_checker_slot_of(const struct rx_checker *rx, int32_t kind, int32_t module)
@@ -16,9 +18,8 @@ int32_t rx_checker_slot_of(const struct rx_checker *rx, int32_t kind, int32_t mo
     return -1;
 }
 
-int32_t rx_checker_action(const struct rx_checker *rx, uint32_t can_id)
+static int32_t table_action(const struct rx_tables *t, uint32_t can_id)
 {
-    const struct rx_tables *t = rx->tables;
     int32_t lo = 0;
     int32_t hi = t->n_ranges - 1;
     while (lo <= hi) { /* the range holding can_id, if any: they are sorted and disjoint */
@@ -35,6 +36,11 @@ int32_t rx_checker_action(const struct rx_checker *rx, uint32_t can_id)
         }
     }
     return RX_ACT_UNKNOWN;
+}
+
+int32_t rx_checker_action(const struct rx_checker *rx, uint32_t can_id)
+{
+    return table_action(rx->tables, can_id);
 }
 
 static int32_t reject(struct rx_checker *rx, int32_t code)
@@ -195,4 +201,48 @@ uint32_t rx_checker_timeout_us(const struct rx_checker *rx, int32_t slot)
 {
     const struct rx_slot_tables *st = rx->tables->slots;
     return st->timeouts_us[st->slot_timeout[rx->tables->first + slot]];
+}
+
+void rx_checker_retable(struct rx_checker *rx, struct rx_store *store, const struct rx_tables *tables)
+{
+    const struct rx_tables *old = rx->tables;
+    const struct rx_slot_tables *os = old->slots;
+    const struct rx_slot_tables *ns = tables->slots;
+    int32_t up;
+    int32_t k;
+    /* ascending: the slots (their words, their bytes) that go down; descending: those that
+     * go up, and the new slots cleared (every slot above is in place by then, none below
+     * reads from there) */
+    for (up = 0; up < 2; up++) {
+        for (k = 0; k < tables->n_slots; k++) {
+            int32_t b = tables->first + (up ? tables->n_slots - 1 - k : k);
+            int32_t src = table_action(old, ns->slot_id[b]);
+            int32_t a = old->first + src;
+            uint8_t *dst = store->data + ns->slot_data[b];
+            const uint8_t *from = src < 0 ? dst : store->data + os->slot_data[a];
+            int32_t len = ns->slot_data[b + 1] - ns->slot_data[b];
+            int32_t i;
+            if (src < 0 && up) {
+                store->slot_time_us[b] = 0u;
+                store->slot_seq[b] = 0u;
+                store->slot_lost[b] = 0u;
+                store->slot_valid[b] = 0u;
+                memset(dst, 0, (size_t)len);
+            }
+            if (src >= 0 && (up ? b > a : b < a)) {
+                store->slot_time_us[b] = store->slot_time_us[a];
+                store->slot_seq[b] = store->slot_seq[a];
+                store->slot_lost[b] = store->slot_lost[a];
+                store->slot_valid[b] = store->slot_valid[a];
+            }
+            if (up ? dst > from : dst < from) {
+                for (i = 0; i < len; i++) { /* each byte read before it is written */
+                    int32_t at = up ? len - 1 - i : i;
+                    dst[at] = from[at];
+                }
+            }
+        }
+    }
+    rx->tables = tables;
+    rx->last_slot = -1;
 }

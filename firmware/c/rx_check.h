@@ -185,5 +185,16 @@ const struct frame_codec *rx_checker_codec(const struct rx_checker *rx, int32_t 
 int32_t rx_checker_slot_id(const struct rx_checker *rx, int32_t slot);
 int32_t rx_checker_slot_module(const struct rx_checker *rx, int32_t slot);
 uint32_t rx_checker_timeout_us(const struct rx_checker *rx, int32_t slot);
+/* The checker re-laid out by ``tables`` (a run-time topology change, node.c; the Python's
+ * RxChecker.carry_from into the checker of the new arm): every slot of ``tables`` whose ID
+ * the current tables also receive takes that slot's time, sequence, losses, validity and
+ * frame bytes, the others start empty; the counters carry on and last_slot is -1. In place,
+ * in the one store, with nothing allocated: the slots both tables hold come in the same
+ * order in both and have the same byte counts (the binding checks it when it builds the
+ * tables), so moving those that go down in ascending order and those that go up in
+ * descending order never overwrites one not yet moved. Neither tables' slots overlap another
+ * checker's in the store (a node's arm slots follow its 3 sensor slots in every topology:
+ * hil_sim/cnode.py). Not reentrant with this checker's receive: the caller masks it. */
+void rx_checker_retable(struct rx_checker *rx, struct rx_store *store, const struct rx_tables *tables);
 
 #endif

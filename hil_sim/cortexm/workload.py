@@ -184,8 +184,9 @@ def record(arm: Arm) -> Period:
     recorders: list[_Recorder] = []
     make_node = closed_loop.make_node
 
-    def boot(firmware: str, node_cfg: Any, arm_port: Any, hil_port: Any) -> Any:
-        node = make_node(firmware, node_cfg, arm_port, hil_port)
+    def boot(firmware: str, node_cfg: Any, arm_port: Any, hil_port: Any,
+             topologies: Any = ()) -> Any:
+        node = make_node(firmware, node_cfg, arm_port, hil_port, topologies)
         if node_cfg.index != arm.index:
             return node
         recorder = _Recorder(node, round(arm.record_at_s * 1e6))

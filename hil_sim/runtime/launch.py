@@ -235,6 +235,11 @@ class Launch:
 
     def __init__(self, cfg: LoopConfig, opts: LaunchOptions) -> None:
         cfg.check()
+        if cfg.events and cfg.firmware != "python":
+            raise ValueError(f"firmware: topology events in a launch need the Python firmware "
+                             f"(a C node process's image holds its boot arm size only; the "
+                             f"simulated run gives the C nodes every size the events reach), "
+                             f"got {cfg.firmware!r}")
         if cfg.faults:
             raise ValueError("faults: scenario [[faults]] are not run by launch; use --loss, "
                              "--latency-ms and --jitter-ms (live arm-bus faults)")
