@@ -36,8 +36,8 @@ def main() -> None:
     parser.add_argument("--plant-kernel", choices=KERNELS, default="c",
                         help="plant kernel (default c, as softarm run)")
     args = parser.parse_args()
-    # the hotplug scenarios need the Python firmware and have their own table
-    # (docs/closed_loop.md, tests/test_hotplug.py)
+    # the hotplug scenarios have their own table (bench/hotplug_table.py, docs/closed_loop.md,
+    # tests/test_hotplug.py)
     names = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("hotplug_"))
     if args.only:
         names = [n for n in names if n in args.only]

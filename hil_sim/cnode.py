@@ -7,7 +7,10 @@ counters). At boot a Python node is built from the same configuration and its im
 as a generator would write an MCU's: the const structs (configuration, receive slots and
 tables, one codec per frame layout; hil_sim/cimage.py) each allocated once, the state (one
 ``struct module_node``, its receive store included) filled from the Python's initial state
-and pointed at them. ``c_objects()`` lists every one. From then on the C runs alone. Every
+and pointed at them; for a node that may be re-formed at run time (``topologies``: the other
+arm sizes a run reaches) also a const entry per size, each from a Python node of that
+size's configuration (``struct node_topologies``, firmware/c/node.h). ``c_objects()`` lists
+every one. From then on the C runs alone. Every
 frame the C sends lands in an outbox (hil_sim/c/sim_port.c) that is drained, in order, into
 the Python port right after the call that sent it, so the buses see what the Python node
 would send.

@@ -8,7 +8,7 @@ target; with held = true one the hanging plant holds within the chamber limits),
 [agent] and [dynamic] tables (firmware gains, passed to firmware.agent.AgentConfig /
 firmware.dynamic_control.DynamicConfig), and [[faults]] entries (hil_sim.faults vocabulary,
 e.g. {type = "NodeDropout", node = "MODULE_02", start_s = 5.0, end_s = 6.0}), and [[events]]
-entries, the arm's topology events in time order (hil_sim.closed_loop.TopologyEvent; Python
+entries, the arm's topology events in time order (hil_sim.closed_loop.TopologyEvent; either
 firmware): {type = "add_module", t_s = 20.0}, {type = "remove_module", t_s = 40.0},
 {type = "replace_module", t_s = 30.0, module = 2, swap_s = 0.5}; a Formation's add or remove
 also gives the references of the arm after it, p_ref = [[x, y, z], ...] or seed = K (drawn
@@ -112,7 +112,7 @@ def config_from_tables(data: dict[str, Any], name: str = "scenario",
     try:
         cfg.check()
     except ValueError as exc:
-        if str(exc).startswith("events[") or str(exc).startswith("firmware: topology"):
+        if str(exc).startswith(("events[", "events:")):
             raise ValueError(f"{name}:{exc}") from None
         raise
     _check_firmware_options(cfg, name)

@@ -1,17 +1,22 @@
 """Modules added, removed and replaced at run time with the plant (issue 19), in simulated time
-with the Python firmware: scenarios/hotplug_*.toml run 5 -> 6 -> 5 modules (each strategy) and
-a middle module swapped. After each event the arm's tip (the arm as it is then) is back below
+on the fast path (tests/loop_paths.py: the C firmware, bit for bit the Python's through these
+scenarios' events, tests/test_c_topology.py, and the C plant kernel; no direct HIL link with
+events): scenarios/hotplug_*.toml run 5 -> 6 -> 5 modules (each strategy) and a middle module
+swapped. After each event the arm's tip (the arm as it is then) is back below
 1 mm within 20 s and stays there until the next event or the end; no module restarts (every
 ModuleStatus frame on the bus carries BootCount 1: each serial's first power-on); no commanded
 chamber pressure steps by more than 200 kPa from one dynamic period to the next within 2 s of
-an event. Bad [[events]] entries fail before anything runs, naming the field."""
+an event. Bad [[events]] entries fail before anything runs, naming the field, and so do
+events that reach more arm sizes than the C firmware's image holds."""
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
 import pytest
+from loop_paths import fast
 
 from firmware.params import MODULE_LENGTH_M
 from hil_sim.hotplug_metrics import SETTLE_S, STEP_KPA, run_hotplug
@@ -29,6 +34,7 @@ MEETING = ["hotplug_5_consensus.toml", "hotplug_5_bipartite.toml", "hotplug_5_re
 @pytest.mark.parametrize("name", MEETING)
 def test_hotplug_scenarios_reconverge_without_restarts_or_pressure_steps(name: str):
     cfg, _ = load_scenario(SCENARIOS / name)
+    cfg = dataclasses.replace(cfg, **fast())
     run = run_hotplug(cfg)
     result = run.result
     assert [ev[1] for ev in result.events] == [ev.kind for ev in cfg.events]
@@ -47,6 +53,8 @@ def test_hotplug_scenarios_reconverge_without_restarts_or_pressure_steps(name: s
     assert table(summary).count("back below 1 mm after") == len(cfg.events)
 
 
+#: arm sizes one C image holds (firmware/c/node.h NODE_TOPOLOGIES_MAX)
+TOPOLOGIES_MAX = 8
 BASE = {"run": {"modules": 5, "strategy": "consensus", "target": [0.011, -0.370, 1.008],
                 "duration_s": 30.0, "firmware": "python"}}
 
@@ -61,8 +69,8 @@ BASE = {"run": {"modules": 5, "strategy": "consensus", "target": [0.011, -0.370,
      "t.toml:events[0].module: must be a module 1..4"),
     ({}, [{"type": "remove_module", "t_s": 5.0, "module": 2}],
      "t.toml:events[0].module: only replace_module names a module"),
-    ({"firmware": "c"}, [{"type": "add_module", "t_s": 5.0}],
-     "t.toml:firmware: topology events need the Python firmware"),
+    ({"firmware": "c"}, [{"type": "add_module", "t_s": 1.0 + k} for k in range(TOPOLOGIES_MAX)],
+     f"t.toml:events: the C firmware's image holds at most {TOPOLOGIES_MAX} arm sizes"),
     ({}, [{"type": "add_module", "t_s": 5.0, "seed": 3}],
      "t.toml:events[0]: p_ref, seed and held belong to a Formation's"),
 ])

@@ -44,6 +44,12 @@
  * what it changed, the kinematic task takes ref_adopted[j] under ref_seq[j] and converts it
  * (node.c on_reference, take_reference).
  *
+ * With SOFTARM_TOPOLOGY (below) the configuration may be one of several: cfg->topologies
+ * lists a const entry (node_config, node_slots, the arm bus's rx_tables) per arm size N the
+ * module may take part in, and a confirmed HostCommand announcing another N switches the
+ * node's pointers to its entry and carries the state (node.c, change_topology; the Python's
+ * _change_topology; docs/porting.md, "Topologies").
+ *
  * The dynamic law is NodeConfig's (cfg->gravity_law): eq. (14) (dynamic_control.h) or the
  * gravity-compensated law (SOFTARM_GRAVITY_LAW builds: every module's tip gathered into
  * grav.tips_q24, gravity_load.h's feed-forward with each new plan, gravity_control.h's step
