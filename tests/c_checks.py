@@ -141,6 +141,7 @@ def compiler() -> str:
 
 #: the sanitizer build's compile flags (every object and driver; linked with the same)
 SANITIZE: tuple[str, ...] = ("-std=c99", "-O1", "-g", "-DSOFTARM_GRAVITY_LAW=1",
+                             "-DSOFTARM_TOPOLOGY=1",
                              "-fsanitize=address,undefined",
                              "-fno-sanitize-recover=all")
 #: the sanitized objects of the C sources, one file per content (see sanitized_objects)

@@ -2,8 +2,9 @@
 makes of them: no float or double anywhere in firmware/c/, no header beyond <stdint.h>,
 <stddef.h> and <string.h>, and no library call but memcpy and memset (every undefined symbol
 of every object file is another firmware function, or one of those two: no malloc, no printf,
-no libm, no soft-float helper); with the build option SOFTARM_GRAVITY_LAW on (the gravity
-law's code, which the default cross builds leave out) every source compiles warning-free
+no libm, no soft-float helper); with the build options SOFTARM_GRAVITY_LAW and
+SOFTARM_TOPOLOGY on (the gravity law's and the run-time topology change's code, which the
+default cross builds leave out), each alone and both, every source compiles warning-free
 with the strict set on the host and both Cortex-M targets."""
 
 from __future__ import annotations
@@ -64,10 +65,18 @@ def test_no_library_call_but_memcpy_and_memset(tmp_path: Path) -> None:
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wshadow")
 
 
+#: the build options' sets checked (each option alone, and both)
+OPTIONS = (("-DSOFTARM_GRAVITY_LAW=1",), ("-DSOFTARM_TOPOLOGY=1",),
+           ("-DSOFTARM_GRAVITY_LAW=1", "-DSOFTARM_TOPOLOGY=1"))
+
+
+@pytest.mark.parametrize("options", OPTIONS)
 @pytest.mark.parametrize("target", ["host", "m0plus", "m4f"])
-def test_the_gravity_law_build_is_strict_warning_free(target: str, tmp_path: Path) -> None:
-    """Every firmware source with -DSOFTARM_GRAVITY_LAW=1 (node.c's gravity law, agent.c's
-    flange model) under -Werror and the strict set, at -O2 on the host, -Os for each core."""
+def test_the_option_builds_are_strict_warning_free(target: str, options: tuple[str, ...],
+                                                   tmp_path: Path) -> None:
+    """Every firmware source with the build options ``options`` (node.c's gravity law,
+    agent.c's flange model; node.c's topology change) under -Werror and the strict set, at
+    -O2 on the host, -Os for each core."""
     if target == "host":
         gcc, flags = compiler(), ("-O2",)
     else:
@@ -76,7 +85,7 @@ def test_the_gravity_law_build_is_strict_warning_free(target: str, tmp_path: Pat
             unavailable(str(toolchain.available()))
         gcc, flags = toolchain.GCC, (*toolchain.TARGETS[target].flags, *toolchain.COMMON)
     for source in FIRMWARE_C:
-        proc = subprocess.run([gcc, *STRICT, *flags, "-DSOFTARM_GRAVITY_LAW=1",
+        proc = subprocess.run([gcc, *STRICT, *flags, *options,
                                f"-I{cfirmware.C_DIR}", "-c", str(source), "-o",
                                str(tmp_path / f"{source.stem}.o")],
                               capture_output=True, text=True, check=False)
