@@ -407,9 +407,7 @@ class ClosedLoop:
             self.slots.append(self._new_slot(i, SERIAL_BASE + i))
         # with the C firmware, the plant's end of the HIL channel runs in C too (the same
         # frames bit for bit: tests/test_cplant_io.py)
-        # (the fixed set of C nodes: not with topology events, whose modules come and go)
-        self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" and \
-            not cfg.events else PlantIO(n)
+        self.plant_io: PlantIO | CPlantIO = CPlantIO(n) if cfg.firmware == "c" else PlantIO(n)
         plant_node = self.sched.add_node(frames.PLANT)
         # modules added at run time send on IDs above N's (PlantIO checks the arm's N)
         top = frames.MAX_MODULES if cfg.events else n
@@ -428,12 +426,14 @@ class ClosedLoop:
         self.readings = self.plant.reset(equilibrium=cfg.gravity != "none")
         self.sensor_filter = self.plan.sensor_filter()
         self._records: list[tuple] = []
-        if self._direct_hil and isinstance(self.plant_io, CPlantIO) and not self.plan.faults:
+        # (the link and the fan-out join a fixed set of modules: not with topology events)
+        if self._direct_hil and isinstance(self.plant_io, CPlantIO) and not self.plan.faults \
+                and not cfg.events:
             self.hil_link = HilLink.build(self.hil, self.plant_hil, self.plant_io, self.slots,
                                           [slot.hil_port for slot in self.slots],
                                           self.plant_io.ffi)
         if self._direct_hil and cfg.firmware == "c":
-            if not cfg.events:  # a fixed receive group
+            if not cfg.events:
                 self.arm_fanout = ArmFanOut(self.sched, self.slots)
             self.arm.use_c_timing(cfirmware.load())
 

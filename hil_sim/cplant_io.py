@@ -11,6 +11,7 @@ of the C's buffers (``can_id``, ``buf``), valid until the next call.
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,14 +36,18 @@ class CFrame:
 class CPlantIO:
     """PlantIO's pressure decoding and sensor-frame packing in C (see the module docstring)."""
 
-    def __init__(self, modules: int, core: tuple[Any, Any] | None = None) -> None:
+    def __init__(self, modules: int, core: tuple[Any, Any] | None = None,
+                 python: PlantIO | None = None) -> None:
+        """``python``: the PlantIO whose state the C starts from (default a fresh one)."""
         lib, ffi = core if core is not None else cfirmware.load()
         if not 1 <= modules <= lib.PLANT_IO_MODULES_MAX:
             raise ValueError(f"modules: must be in 1..{lib.PLANT_IO_MODULES_MAX}, got {modules!r}")
         self._lib = lib
         self._ffi = ffi
         self.modules = modules
-        python = PlantIO(modules)
+        python = python if python is not None else PlantIO(modules)
+        if python.modules != modules:
+            raise ValueError(f"python: a PlantIO of {python.modules} modules, not {modules}")
         io = ffi.new("struct plant_io *")
         self._io = io
         io.modules = modules
@@ -65,6 +70,24 @@ class CPlantIO:
         self.pressure_cmd_pa = np.frombuffer(ffi.buffer(io.pressure_cmd_pa),
                                              dtype=np.float64).reshape(-1, 3)[:modules]
         self.pressure_cmd_pa[:] = python.pressure_cmd_pa
+
+    def as_python(self) -> PlantIO:
+        """A PlantIO holding this channel end's state: the pressure commands' receive
+        checker, the last commands, the sensor frames' alive counters."""
+        python = PlantIO(self.modules)
+        for name, value in self.rx.state().items():
+            setattr(python.rx, name, array("L", value) if name == "slot_seq" else value)
+        python.pressure_cmd_pa[:] = self.pressure_cmd_pa
+        for name in ("pos", "rot", "grav"):
+            for i, tx in enumerate(getattr(python, name)):
+                tx.counter = int(getattr(self._io, name)[i].counter)
+        return python
+
+    def resized(self, modules: int) -> CPlantIO:
+        """This channel end for an arm of ``modules`` modules (PlantIO.resized: the kept
+        modules' commands, received data and frame counters carry on; added ones start at
+        the bias pressure), a new C object."""
+        return CPlantIO(modules, (self._lib, self._ffi), self.as_python().resized(modules))
 
     def on_frame(self, can_id: int, dlc: int, data: bytes | bytearray, now_us: int) -> int:
         """A frame from a module (PlantIO.on_frame); its receive check code."""

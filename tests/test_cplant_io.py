@@ -147,3 +147,37 @@ def test_pressure_commands_are_checked_and_decoded_as_plant_io(core) -> None:
         assert np.array_equal(c.pressure_cmd_pa, python.pressure_cmd_pa), step
     assert not c.rx.differences(python.rx)
     assert {frames.KIND_HIL_PRESSURE_CMD, -1, -3, -4, -6} <= codes, codes
+
+
+def test_a_resized_channel_end_carries_on_as_plant_io(core) -> None:
+    """4 -> 5 -> 3 modules, pressure commands and sensor frames before and after each resize:
+    CPlantIO.resized keeps what PlantIO.resized keeps (the kept modules' commands, received
+    data and alive counters; an added module at the bias), the same frames, codes and state."""
+    from hil_sim.cplant_io import CPlantIO
+
+    rng = np.random.default_rng(9)
+    rnd = random.Random(9)
+    python, c = PlantIO(4), CPlantIO(4, core)
+    now_us = 0
+    for modules in (4, 5, 3):
+        if modules != python.modules:
+            python, c = python.resized(modules), c.resized(modules)
+            assert np.array_equal(c.pressure_cmd_pa, python.pressure_cmd_pa)
+            assert not c.rx.differences(python.rx)
+            assert c.counters()["rot"] == [f.counter for f in python.rot]
+        tx = [frame_by_name(frames.hil_bus(modules), f"HilPressureCmd_{i:02d}")
+              for i in range(1, modules + 1)]
+        for step in range(200):
+            now_us += 1000
+            frame = tx[rnd.randrange(modules)]
+            frame.encode([0, 0, *(rnd.randrange(0, 1 << 26) for _ in range(3))])
+            data = bytes(frame.buf)
+            want = python.on_frame(frame.can_id, frame.length, data, now_us)
+            assert c.on_frame(frame.can_id, frame.length, data, now_us) == want
+            if step % 7 == 0:
+                r = _readings(rng, modules)
+                want_frames = [(f.can_id, bytes(f.buf)) for f in python.pose_frames(r)]
+                assert [(f.can_id, bytes(f.buf)) for f in c.pose_frames(r)] == want_frames
+        assert np.array_equal(c.pressure_cmd_pa, python.pressure_cmd_pa)
+        assert not c.rx.differences(python.rx) and python.rx.accepted > 0
+    assert c.modules == 3 and len(c.pose_frames(_readings(rng, 3))) == 6
