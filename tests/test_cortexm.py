@@ -66,6 +66,34 @@ def test_the_m0plus_image_of_the_64_module_leader_fits_32_kib_flash_and_8_kib_st
     assert flash["m4f"] < flash["m0plus"] <= FLASH_MAX, flash
 
 
+#: what SOFTARM_TOPOLOGY (the run-time topology change, docs/porting.md "Topologies") may add
+#: to the 64-module leader's flash on either core [bytes]
+TOPOLOGY_FLASH_MAX = 1536
+
+
+def test_the_topology_build_adds_at_most_1_5_kib_and_the_m4f_image_still_fits(tmp_path):
+    """The 64-module leader's image built with -DSOFTARM_TOPOLOGY=1 against the default one:
+    its flash grows on both cores, by at most TOPOLOGY_FLASH_MAX (the change's code: the
+    table of other sizes is a run's, not in this image), the M4F's stays within 32 KiB (the
+    M0+'s does not: why the option is off by default), and its state by a few bytes."""
+    from hil_sim.cortexm import elf as elf_reader
+    from hil_sim.cortexm import replay
+    grown = {}
+    for key in CORES:
+        sizes, states = [], []
+        for options in ((), ("-DSOFTARM_TOPOLOGY=1",)):
+            elf = replay.leader_image(64, key, tmp_path, options)
+            section = toolchain.section_sizes(elf)
+            sizes.append(section[".text"] + section[".rodata"])
+            states.append(elf_reader.read(elf).symbols["node"].size)
+        grown[key] = sizes[1] - sizes[0]
+        assert 0 < grown[key] <= TOPOLOGY_FLASH_MAX, (key, sizes)
+        assert 0 < states[1] - states[0] <= 16, (key, states)
+        if key == "m4f":
+            assert sizes[1] <= FLASH_MAX, sizes
+    print(f"SOFTARM_TOPOLOGY adds {grown} bytes of flash")
+
+
 @pytest.mark.parametrize("key", CORES)
 @pytest.mark.parametrize("modules, index, strategy", [(3, 3, "consensus"), (3, 1, "bipartite"),
                                                       (5, 5, "formation"), (5, 2, "formation")])

@@ -1,13 +1,14 @@
 """Modules added, removed and replaced at run time with the plant (issue 19), in simulated time
 on the fast path (tests/loop_paths.py: the C firmware, bit for bit the Python's through these
 scenarios' events, tests/test_c_topology.py, the C plant kernel and the C plant I/O, resized
-at each event; the direct HIL link and the arm-bus fan-out are left out with events): scenarios/hotplug_*.toml run 5 -> 6 -> 5 modules (each strategy) and a middle module
-swapped. After each event the arm's tip (the arm as it is then) is back below
-1 mm within 20 s and stays there until the next event or the end; no module restarts (every
-ModuleStatus frame on the bus carries BootCount 1: each serial's first power-on); no commanded
-chamber pressure steps by more than 200 kPa from one dynamic period to the next within 2 s of
-an event. Bad [[events]] entries fail before anything runs, naming the field, and so do
-events that reach more arm sizes than the C firmware's image holds."""
+at each event; the direct HIL link and the arm-bus fan-out are left out with events):
+scenarios/hotplug_*.toml run 5 -> 6 -> 5 modules (each strategy) and a middle module swapped.
+After each event the arm's tip (the arm as it is then) is back below 1 mm within 20 s and
+stays there until the next event or the end; no module restarts (every ModuleStatus frame on
+the bus carries BootCount 1: each serial's first power-on); no commanded chamber pressure
+steps by more than 200 kPa from one dynamic period to the next within 2 s of an event. Bad
+[[events]] entries fail before anything runs, naming the field, and so do events that reach
+more arm sizes than the C firmware's image holds."""
 
 from __future__ import annotations
 

@@ -127,18 +127,21 @@ def build(period: Period, key: str, folder: Path, name: str) -> Path:
     return toolchain.link(key, write_image(period.node, folder / f"{name}.c"), ENTRY_POINTS)
 
 
-def leader_image(modules: int, key: str, folder: Path) -> Path:
+def leader_image(modules: int, key: str, folder: Path, options: tuple[str, ...] = ()) -> Path:
     """The ELF of a freshly booted leader (module N) of a ``modules``-module arm on the
     classic bus, for TARGETS[key]: the image whose flash (.text + .rodata) and module state
     (``node``) bench/cortexm_table.py reports. Its code is what the entry points reach and its
     const data the configuration's layout (the leader has the most receive slots), neither
     its state's values: a recorded period's image has the same sizes, without a closed-loop
-    run to record it."""
+    run to record it. ``options``: the firmware's build options (toolchain.firmware_library);
+    the image holds the boot topology only."""
     from firmware.node import NodeConfig
     from firmware.port import NullPort
     from hil_sim.cnode import CModuleNode
     node = CModuleNode(NodeConfig(modules=modules, index=modules), NullPort(), NullPort())
-    return toolchain.link(key, write_image(node, folder / f"leader_{modules}.c"), ENTRY_POINTS)
+    suffix = "".join(f"_{o.lstrip('-D').split('=')[0].lower()}" for o in options)
+    return toolchain.link(key, write_image(node, folder / f"leader_{modules}{suffix}.c"),
+                          ENTRY_POINTS, options=options)
 
 
 def replay(period: Period, key: str, folder: Path, name: str) -> Replay:

@@ -95,14 +95,15 @@ def _digest(flags: list[str], sources: list[Path]) -> str:
     return digest.hexdigest()[:16]
 
 
-def firmware_library(key: str) -> Path:
-    """The static library of the firmware for TARGETS[key] (built now if not cached)."""
+def firmware_library(key: str, options: tuple[str, ...] = ()) -> Path:
+    """The static library of the firmware for TARGETS[key] (built now if not cached), with
+    the build options ``options`` (``-DSOFTARM_TOPOLOGY=1``: firmware/c/node.h)."""
     reason = available()
     if reason:
         raise CrossBuildError(reason)
     target = TARGETS[key]
     sources = firmware_sources()
-    flags = [*target.flags, *COMMON, *STRICT]
+    flags = [*target.flags, *COMMON, *STRICT, *options]
     out = CACHE / f"{key}-{_digest(flags, sources)}"
     library = out / "libsoftarm.a"
     if library.exists():
@@ -136,17 +137,18 @@ def extra_object(key: str, source: Path) -> Path:
     return obj
 
 
-def link(key: str, image_c: Path, keep: tuple[str, ...], extra: tuple[Path, ...] = ()) -> Path:
+def link(key: str, image_c: Path, keep: tuple[str, ...], extra: tuple[Path, ...] = (),
+         options: tuple[str, ...] = ()) -> Path:
     """Compile ``image_c`` for TARGETS[key] and link it with ``extra`` C files (each
-    :func:`extra_object`) and the firmware into ``image_c``'s folder as
-    ``<stem>.<key>.elf``; the functions and objects named in ``keep`` (and what they reach)
-    stay, the rest is garbage-collected."""
+    :func:`extra_object`) and the firmware (built with ``options``: :func:`firmware_library`)
+    into ``image_c``'s folder as ``<stem>.<key>.elf``; the functions and objects named in
+    ``keep`` (and what they reach) stay, the rest is garbage-collected."""
     target = TARGETS[key]
-    library = firmware_library(key)
+    library = firmware_library(key, options)
     extras = [str(extra_object(key, source)) for source in extra]
     obj = image_c.with_suffix(f".{key}.o")
     elf = image_c.with_suffix(f".{key}.elf")
-    _run([GCC, *target.flags, *COMMON, "-std=c99", "-Wall", "-Wextra", "-Werror",
+    _run([GCC, *target.flags, *COMMON, *options, "-std=c99", "-Wall", "-Wextra", "-Werror",
           *_include_flags(), "-c", str(image_c), "-o", str(obj)])
     _run([GCC, *target.flags, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
           f"-T{EMU_C / 'image.ld'}", *[f"-Wl,--undefined={name}" for name in keep],
