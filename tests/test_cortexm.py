@@ -319,3 +319,28 @@ def test_softarm_image_writes_a_boot_image_a_port_compiles(tmp_path: Path):
     bad = tmp_path / "bad.c"
     assert main(["image", "--modules", "5", "--index", "6", "--out", str(bad)]) == 2
     assert not bad.exists()
+
+
+def test_softarm_image_writes_the_topology_table_for_a_topology_build(tmp_path: Path):
+    """`softarm image --topologies 6`: module 5 of 5 with the const entry of the 6-module arm
+    (its config, slots and receive tables) compiles for the M0+ with -DSOFTARM_TOPOLOGY=1 and
+    holds about 2 KB more const data than the boot image; a bad size stops with exit 2."""
+    import subprocess
+
+    from hil_sim.cli import main
+    rodata = {}
+    for name, extra in (("boot", []), ("grows", ["--topologies", "6"])):
+        out = tmp_path / f"{name}.c"
+        assert main(["image", "--modules", "5", "--index", "5", *extra, "--out", str(out)]) == 0
+        obj = tmp_path / f"{name}.o"
+        subprocess.run([toolchain.GCC, *toolchain.TARGETS["m0plus"].flags, "-Os",
+                        *toolchain.STRICT, "-DSOFTARM_TOPOLOGY=1",
+                        f"-I{toolchain.cfirmware.C_DIR}", "-c", str(out), "-o", str(obj)],
+                       check=True, capture_output=True)
+        rodata[name] = toolchain.section_sizes(obj)[".rodata"]
+    assert "topology_6_arm_rx_tables" in (tmp_path / "grows.c").read_text()
+    assert 2000 < rodata["grows"] - rodata["boot"] < 2300, rodata
+    bad = tmp_path / "bad.c"
+    assert main(["image", "--modules", "5", "--index", "5", "--topologies", "6,x",
+                 "--out", str(bad)]) == 2
+    assert not bad.exists()

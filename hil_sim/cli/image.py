@@ -9,7 +9,9 @@ it with firmware/c/*.c and supplies the two transmit functions the image names,
     int32_t port_hil_send(void *ctx, uint32_t can_id, const uint8_t *data, int32_t length);
 
 (ctx is NULL: a port that needs one sets node.arm_port.ctx at boot), then calls the handlers
-and tasks of firmware/c/node.h with ``&node`` (docs/porting.md). Exit codes: 0 written,
+and tasks of firmware/c/node.h with ``&node`` (docs/porting.md). ``--topologies 6,7`` adds
+the const entries of the other arm sizes the module may be re-formed to (firmware built with
+-DSOFTARM_TOPOLOGY=1; docs/porting.md, "Topologies"). Exit codes: 0 written,
 2 bad options or no C build here.
 """
 
@@ -42,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="kinematic task rate [Hz]; default 100")
     parser.add_argument("--dynamic-hz", type=float, default=1000.0,
                         help="dynamic task rate [Hz]; default 1000")
+    parser.add_argument("--topologies", default="", metavar="N,N,...",
+                        help="other arm sizes the module may be re-formed to at run time "
+                             "(issue 19; compile the firmware with -DSOFTARM_TOPOLOGY=1)")
     parser.add_argument("--out", type=Path, required=True, help="the C file to write")
 
 
@@ -55,9 +60,20 @@ def source(args: argparse.Namespace) -> str:
                      kinematic_hz=args.kinematic_hz, agent={"law": args.law},
                      dynamic={"rate_hz": args.dynamic_hz})
     from hil_sim.cnode import CModuleNode
-    node = CModuleNode(cfg, NullPort(), NullPort())
+    node = CModuleNode(cfg, NullPort(), NullPort(), topologies=topologies(args.topologies))
     lib, ffi = cfirmware.load()
     return image.c_source(ffi, node.c_objects(), PORT_OVERRIDES, preamble=PORT_PROTOTYPES)
+
+
+def topologies(text: str) -> list[int]:
+    """``--topologies``' arm sizes (ValueError naming the option and the bad entry)."""
+    sizes = []
+    for entry in filter(None, (e.strip() for e in text.split(","))):
+        if not entry.isdigit() or not 1 <= int(entry) <= frames.MAX_MODULES:
+            raise ValueError(f"--topologies: each entry must be an arm size in "
+                             f"1..{frames.MAX_MODULES}, got {entry!r}")
+        sizes.append(int(entry))
+    return sizes
 
 
 def run(args: argparse.Namespace) -> int:
