@@ -646,6 +646,9 @@ static NODE_NOINLINE void change_topology(struct module_node *node)
     node->cfg = to->cfg;
     node->slots = to->slots;
     keep = n < old->modules ? n : old->modules;
+    /* the step's intermediates as AgentState(N) has them, by agent.h's field order: p_own,
+     * v, q_dot, q_dot_lead before free (1); err .. ik_out before q_star; q_iter; the step's
+     * counts (tests/test_c_topology.py compares every field after each change) */
     memset(st->p_own, 0, offsetof(struct agent_state, free) - offsetof(struct agent_state, p_own));
     st->free[0] = 1;
     st->free[1] = 1;

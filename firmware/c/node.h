@@ -181,7 +181,7 @@ struct module_node {
     struct node_port hil_port;
     struct rx_checker arm_rx;            /* -> const rx_tables */
     struct rx_checker hil_rx;
-    struct rx_store rx_store;            /* both checkers' slots, the arm bus's first */
+    struct rx_store rx_store;            /* both checkers' slots, the sensors' 3 first */
     struct tx_frame tx_tip;              /* -> const frame_codec */
     struct tx_frame tx_status;
     struct tx_frame tx_pressure;

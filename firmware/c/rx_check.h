@@ -26,8 +26,9 @@
  *   slot_valid, slot_lost, slot_seq) and the last accepted frame's bytes, the signals' part of
  *   it (8 bytes of a classic frame, 14 of the FD tip frame's 16), from which the raw values
  *   (RxChecker.raw[slot]) are unpacked on copy and the alive counter (RxChecker.slot_counter,
- *   raw[1]) is read. The arm and the sensor checkers of a module share one store (the arm
- *   bus's slots first), so that neither is sized for the other: RX_STORE_SLOTS slots and
+ *   raw[1]) is read. The arm and the sensor checkers of a module share one store (the 3
+ *   sensor slots first, so that a topology change re-lays out the arm bus's behind them:
+ *   rx_checker_retable), so that neither is sized for the other: RX_STORE_SLOTS slots and
  *   RX_STORE_BYTES bytes hold the largest node of a 64-module arm on either bus profile.
  *   Every function that reads or writes slot state takes the store as an argument.
  *
