@@ -8,7 +8,9 @@ the modules' material frames, as ``LoopConfig`` has them), :class:`host.nodes.pl
 plant every ``plant_dt_ms`` of wall clock; when it is late it catches up with several steps
 (at most ``catch_up`` in a row, counted as late steps; deadlines beyond that are skipped and
 counted), so plant time keeps up with wall time. The ground truth is recorded every
-``record_ms`` and written to ``plant_history.npz`` at exit.
+``record_ms`` and written to ``plant_history.npz`` at exit, each record with the largest
+step of the commanded chamber pressures from one plant step to the next since the record
+before it (hil_sim/pressure_steps.py: the launch's per-event pressure steps).
 
 Modules bolted on or taken off at run time (``softarm launch``'s topology events): the plant
 opens its I/O for ``max_modules`` from the start; :meth:`PlantRuntime.request_modules` (any
@@ -22,6 +24,7 @@ tip's pose and velocity, its chambers at the bias) and the channel end with it
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 from dataclasses import dataclass
@@ -32,7 +35,10 @@ import can
 import numpy as np
 
 from firmware import frames
+from hil_sim import cfirmware
 from hil_sim.closed_loop import frame_message
+from hil_sim.cplant_io import CPlantIO
+from hil_sim.pressure_steps import CommandSteps
 from hil_sim.runtime.deadline import NS_PER_S, Periodic
 from hil_sim.runtime.part import Part
 from hil_sim.runtime.pump import RxSource, SafeTxPort
@@ -91,6 +97,22 @@ class PlantOptions:
         check_kernel(self.kernel)
 
 
+def channel_end(opts: PlantOptions, kernel: str) -> PlantIO | CPlantIO:
+    """The plant's end of the HIL channel: in C (hil_sim/cplant_io.py, bit for bit PlantIO)
+    where the C plant kernel runs (``kernel``: the plant's) on an arm of one size, else
+    PlantIO, which also resizes; PlantIO too, with a one-line notice, where the C core cannot
+    be built (under CI=true that fails the run, as cfirmware.load does)."""
+    if kernel != "c" or opts.most_modules != opts.modules:
+        return PlantIO(opts.modules)
+    try:
+        return CPlantIO(opts.modules)
+    except cfirmware.CBuildError as exc:
+        if os.environ.get("CI") == "true":
+            raise
+        print(f"softarm plant: the HIL channel in Python ({exc})", file=sys.stderr)
+        return PlantIO(opts.modules)
+
+
 class PlantRuntime(Part):
     """Plant + PlantIO on ``hil`` (one shared I/O bus, or one per module in module order),
     tracker on ``arm``, in arm time ``timebase`` (see module doc)."""
@@ -113,7 +135,7 @@ class PlantRuntime(Part):
             integrator=IntegratorParams(dt_s=opts.plant_dt_ms / 1e3),
             sensors=SensorConfig(frames="material"), seed=opts.seed, kernel=opts.kernel))
         self.readings = self.plant.reset(equilibrium=opts.gravity != "none")
-        self.io = PlantIO(n)
+        self.io = channel_end(opts, self.plant.kernel)
         self.tracker = TipTracker(n, fd=opts.fd)
         self.tracker_port = SafeTxPort(arm, opts.fd)
         own_hil = frozenset(b + i for b in (frames.ID_BASE_HIL_TIP_POSITION,
@@ -134,6 +156,7 @@ class PlantRuntime(Part):
             "record": Periodic("record", round(opts.record_ms * 1e6), self._record),
         }
         self.history: list[tuple] = []
+        self.command_steps = CommandSteps()  #: the commands' steps since the last record
         self.hil_errors = 0
         self.gravity_step = -10
 
@@ -170,6 +193,7 @@ class PlantRuntime(Part):
 
     def _step(self, _now_ns: int) -> None:
         self._follow_topology()
+        self.command_steps.observe(self.io.pressure_cmd_pa)
         self.readings = r = self.plant.step(self.io.pressure_cmd_pa)
         for k, frame in enumerate(self.io.pose_frames(r)):  # position, orientation per module
             self._send_hil(k // 2 + 1, frame)
@@ -181,6 +205,7 @@ class PlantRuntime(Part):
     def _step_quiet(self, _now_ns: int) -> None:
         """A catch-up step: integrate only (its sensor sample would be stale on arrival)."""
         self._follow_topology()
+        self.command_steps.observe(self.io.pressure_cmd_pa)
         self.readings = self.plant.step(self.io.pressure_cmd_pa)
 
     def _track(self, _now_ns: int) -> None:
@@ -192,7 +217,7 @@ class PlantRuntime(Part):
         gt = self.plant.ground_truth()
         err = float(np.linalg.norm(gt.frame_pos[-1] - self.target))
         self.history.append((now_ns / NS_PER_S, err, gt.cc.copy(),
-                             self.plant.pressures_Pa / 1e3))
+                             self.plant.pressures_Pa / 1e3, self.command_steps.take()))
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics (late and skipped plant steps), steps, the kernel that ran, send
@@ -205,7 +230,9 @@ class PlantRuntime(Part):
 
     def write(self, out_dir: Path) -> None:
         """DIR/plant_history.npz (t [s, monotonic], tip_error [m], q (T, N, 3) CC fit,
-        pressures_kpa (T, N, 3), modules (T,) of the arm at each record, final backbone,
+        pressures_kpa (T, N, 3), command_step_kpa (T,) the largest step of a commanded
+        pressure from one plant step to the next since the record before, modules (T,) of the
+        arm at each record, final backbone,
         frame_pos, tip) and plant.json. N is the most modules of the run; the rows of the
         modules an arm did not have at a record are NaN."""
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -219,6 +246,7 @@ class PlantRuntime(Part):
             p[k, :len(r[3])] = r[3]
         np.savez(out_dir / "plant_history.npz", t=np.array([r[0] for r in h]),
                  tip_error=np.array([r[1] for r in h]), q=q, pressures_kpa=p,
+                 command_step_kpa=np.array([r[4] for r in h]),
                  modules=np.array([len(r[2]) for r in h], dtype=int),
                  backbone=gt.backbone, frame_pos=gt.frame_pos, tip=gt.frame_pos[-1])
         (out_dir / "plant.json").write_text(json.dumps(self.stats(), indent=2) + "\n")
