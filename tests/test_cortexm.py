@@ -66,6 +66,34 @@ def test_the_m0plus_image_of_the_64_module_leader_fits_32_kib_flash_and_8_kib_st
     assert flash["m4f"] < flash["m0plus"] <= FLASH_MAX, flash
 
 
+#: what SOFTARM_TOPOLOGY (the run-time topology change, docs/porting.md "Topologies") may add
+#: to the 64-module leader's flash on either core [bytes]
+TOPOLOGY_FLASH_MAX = 1536
+
+
+def test_the_topology_build_adds_at_most_1_5_kib_and_the_m4f_image_still_fits(tmp_path):
+    """The 64-module leader's image built with -DSOFTARM_TOPOLOGY=1 against the default one:
+    its flash grows on both cores, by at most TOPOLOGY_FLASH_MAX (the change's code: the
+    table of other sizes is a run's, not in this image), the M4F's stays within 32 KiB (the
+    M0+'s does not: why the option is off by default), and its state by a few bytes."""
+    from hil_sim.cortexm import elf as elf_reader
+    from hil_sim.cortexm import replay
+    grown = {}
+    for key in CORES:
+        sizes, states = [], []
+        for options in ((), ("-DSOFTARM_TOPOLOGY=1",)):
+            elf = replay.leader_image(64, key, tmp_path, options)
+            section = toolchain.section_sizes(elf)
+            sizes.append(section[".text"] + section[".rodata"])
+            states.append(elf_reader.read(elf).symbols["node"].size)
+        grown[key] = sizes[1] - sizes[0]
+        assert 0 < grown[key] <= TOPOLOGY_FLASH_MAX, (key, sizes)
+        assert 0 < states[1] - states[0] <= 16, (key, states)
+        if key == "m4f":
+            assert sizes[1] <= FLASH_MAX, sizes
+    print(f"SOFTARM_TOPOLOGY adds {grown} bytes of flash")
+
+
 @pytest.mark.parametrize("key", CORES)
 @pytest.mark.parametrize("modules, index, strategy", [(3, 3, "consensus"), (3, 1, "bipartite"),
                                                       (5, 5, "formation"), (5, 2, "formation")])
@@ -290,4 +318,29 @@ def test_softarm_image_writes_a_boot_image_a_port_compiles(tmp_path: Path):
     assert 0 < sizes[".rodata"] <= 4096
     bad = tmp_path / "bad.c"
     assert main(["image", "--modules", "5", "--index", "6", "--out", str(bad)]) == 2
+    assert not bad.exists()
+
+
+def test_softarm_image_writes_the_topology_table_for_a_topology_build(tmp_path: Path):
+    """`softarm image --topologies 6`: module 5 of 5 with the const entry of the 6-module arm
+    (its config, slots and receive tables) compiles for the M0+ with -DSOFTARM_TOPOLOGY=1 and
+    holds about 2 KB more const data than the boot image; a bad size stops with exit 2."""
+    import subprocess
+
+    from hil_sim.cli import main
+    rodata = {}
+    for name, extra in (("boot", []), ("grows", ["--topologies", "6"])):
+        out = tmp_path / f"{name}.c"
+        assert main(["image", "--modules", "5", "--index", "5", *extra, "--out", str(out)]) == 0
+        obj = tmp_path / f"{name}.o"
+        subprocess.run([toolchain.GCC, *toolchain.TARGETS["m0plus"].flags, "-Os",
+                        *toolchain.STRICT, "-DSOFTARM_TOPOLOGY=1",
+                        f"-I{toolchain.cfirmware.C_DIR}", "-c", str(out), "-o", str(obj)],
+                       check=True, capture_output=True)
+        rodata[name] = toolchain.section_sizes(obj)[".rodata"]
+    assert "topology_6_arm_rx_tables" in (tmp_path / "grows.c").read_text()
+    assert 2000 < rodata["grows"] - rodata["boot"] < 2300, rodata
+    bad = tmp_path / "bad.c"
+    assert main(["image", "--modules", "5", "--index", "5", "--topologies", "6,x",
+                 "--out", str(bad)]) == 2
     assert not bad.exists()
