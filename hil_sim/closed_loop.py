@@ -44,6 +44,7 @@ from hil_sim.cplant_io import CPlantIO
 from hil_sim.faults import FaultPlan, Scope, loss_and_latency
 from hil_sim.firmwares import check_firmware, make_node
 from hil_sim.hil_link import HilLink
+from hil_sim.pressure_steps import CommandSteps
 from hil_sim.scheduler import NS_PER_S, Scheduler
 from hil_sim.settling import settle_time
 from hil_sim.simbus import DataTxPort, SimBus, SimNodeBus
@@ -383,7 +384,7 @@ class ClosedLoop:
         self._events: list[tuple[float, str, int]] = []
         self._event_steps: list[float] = []
         self._event_until_s = -1.0  # the current event's pressure-step window ends then
-        self._last_cmd_pa: np.ndarray | None = None
+        self._command_steps = CommandSteps()  # the commands' steps in that window
         cfg = config
         self.sched = Scheduler()
         fault_list = [*cfg.faults, *loss_and_latency(cfg.loss, cfg.latency_ms, cfg.jitter_ms)]
@@ -510,23 +511,21 @@ class ClosedLoop:
         """The plant and its channel end for n modules, state carried (Plant.resized)."""
         self.plant, self.readings = self.plant.resized(n)
         self.plant_io = self.plant_io.resized(n)
-        self._last_cmd_pa = None  # another arm: the step is measured from the next period on
 
     def _note_event(self, kind: str) -> None:
+        """Record the event and open its pressure-step window: the commands it finds are the
+        first period's baseline (an arm that changed size starts a new one, CommandSteps)."""
         self._events.append((self.sched.now_s, kind, self.modules))
+        self._command_steps.observe(self.plant_io.pressure_cmd_pa)
+        self._command_steps.take()
         self._event_steps.append(0.0)
         self._event_until_s = self.sched.now_s + EVENT_WINDOW_S
 
     def _track_pressure_step(self) -> None:
-        """The largest step of the commanded pressures of the modules of both the arm before
-        and after, within EVENT_WINDOW_S of the last event."""
-        cmd = self.plant_io.pressure_cmd_pa
-        prev = self._last_cmd_pa
-        if prev is not None:
-            rows = min(len(prev), len(cmd))
-            step = float(np.max(np.abs(cmd[:rows] - prev[:rows]))) / 1e3
-            self._event_steps[-1] = max(self._event_steps[-1], step)
-        self._last_cmd_pa = cmd.copy()
+        """The largest commanded pressure step between two consecutive periods so far in the
+        window of the last event (EVENT_WINDOW_S)."""
+        self._command_steps.observe(self.plant_io.pressure_cmd_pa)
+        self._event_steps[-1] = self._command_steps.largest_kpa
 
     def _plant_config(self) -> PlantConfig:
         from host.plant.rod import HANGING, UPRIGHT, RodParams

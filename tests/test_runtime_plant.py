@@ -38,12 +38,12 @@ def test_an_unknown_kernel_is_named() -> None:
         PlantOptions(modules=3, kernel="rust").check()
 
 
-def test_the_c_kernel_takes_the_c_channel_end_unless_the_arm_changes_size() -> None:
+def test_the_c_kernel_takes_the_c_channel_end() -> None:
     fixed = PlantOptions(modules=3, kernel="c")
     assert isinstance(channel_end(fixed, "c"), CPlantIO)
     assert isinstance(channel_end(fixed, "numpy"), PlantIO)  # the kernel that runs decides
     growing = PlantOptions(modules=3, max_modules=4, kernel="c")
-    assert isinstance(channel_end(growing, "c"), PlantIO)  # PlantIO resizes, CPlantIO not
+    assert isinstance(channel_end(growing, "c"), CPlantIO)  # it resizes as PlantIO does
 
 
 def test_the_c_channel_end_sends_what_plantio_sends(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -98,11 +98,11 @@ class PlantOptions:
 
 
 def channel_end(opts: PlantOptions, kernel: str) -> PlantIO | CPlantIO:
-    """The plant's end of the HIL channel: in C (hil_sim/cplant_io.py, bit for bit PlantIO)
-    where the C plant kernel runs (``kernel``: the plant's) on an arm of one size, else
-    PlantIO, which also resizes; PlantIO too, with a one-line notice, where the C core cannot
-    be built (under CI=true that fails the run, as cfirmware.load does)."""
-    if kernel != "c" or opts.most_modules != opts.modules:
+    """The plant's end of the HIL channel: in C (hil_sim/cplant_io.py, bit for bit PlantIO,
+    resized as PlantIO is) where the C plant kernel runs (``kernel``: the plant's), else
+    PlantIO; PlantIO too, with a one-line notice, where the C core cannot be built (under
+    CI=true that fails the run, as cfirmware.load does)."""
+    if kernel != "c":
         return PlantIO(opts.modules)
     try:
         return CPlantIO(opts.modules)
