@@ -280,7 +280,8 @@ class AgentState:
         "rot_base", "family", "formation", "flange_formation", "ik_in", "ik_out", "q_star",
         "q_iter", "q_rem", "warm",
         "warm_count", "seen", "used_neighbours", "leader_active", "saturated", "q_start",
-        "plan_count", "plan_tip", "plan_tip_fresh", "bias", "bias_rate",
+        "plan_count", "plan_tip", "plan_tip_fresh", "bias", "bias_rate", "ramp_from",
+        "ramp_d", "ramp_count",
     )
 
     def __init__(self, modules: int) -> None:
@@ -328,6 +329,12 @@ class AgentState:
         self.plan_count = 0  # periods of the min-jerk path done
         self.plan_tip = [0, 0, 0]  # input: tip of the chain of the broadcast plans (Q24 m)
         self.plan_tip_fresh = 0  # input: 1 if plan_tip is this period's
+        # a Formation follower's reference ramp (formation_follower_rates), Q24 m: the offset
+        # d = p_ref_i - mean_a p_ref_j it started from (0: the straight arm's), the one it
+        # applied last, and its periods done (-1: none running)
+        self.ramp_from = [0, 0, 0]
+        self.ramp_d = [0, 0, 0]
+        self.ramp_count = -1
         self.bias = [0, 0, 0]  # the low-passed miss tip - plan_tip (Q24 m) ...
         self.bias_rate = [0, 0, 0]  # ... and its rate (Q24 m/s)
 
@@ -598,16 +605,92 @@ def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
 
     p* = sum_j a_ij (p_j + z_ij) / sum_j a_ij over the fresh neighbours [Q24 m]; the branch of
     q* is the one nearest the module's hint (branch_hint_q24); phi difference wrapped. No
-    fresh neighbour: q_dot = 0 (hold).
+    fresh neighbour: q_dot = 0 (hold). With the leader's min-jerk path (cfg.plan_steps) the
+    formation offset in p* is ramped along the same path (_formation_ramp).
     """
+    if cfg.plan_steps:
+        _rearm_formation_ramp(cfg, st)
     if not _consensus_point(cfg, st):
         st.q_dot[0] = 0
         st.q_dot[1] = 0
         st.q_dot[2] = 0
         return
+    if cfg.plan_steps:
+        _formation_ramp(cfg, st)
     hint = branch_hint_q24(st.p_ref, cfg.index - 1, st.q_star, st.ik_out)
     cc_ik_position_q24(st.ik_in, hint, st.q_star)
     _toward_q_star(st, cfg.coupling_q24)
+
+
+def _rearm_formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
+    """A Formation follower's ramp restarts when its own reference or the strategy changes:
+    from the offset it applied last (a new reference), or from 0 (the strategy was another:
+    its arm is a consensus shape, every offset 0). st.seen[3..6] as the leader's."""
+    own = 3 * (cfg.index - 1)
+    changed = 0
+    c = 0
+    while c < 3:
+        if st.seen[3 + c] != st.p_ref[own + c]:
+            changed = 1
+        st.seen[3 + c] = st.p_ref[own + c]
+        c += 1
+    other = st.seen[6] != st.strategy
+    st.seen[6] = st.strategy
+    if changed or other:
+        c = 0
+        while c < 3:
+            st.ramp_from[c] = 0 if other else st.ramp_d[c]
+            c += 1
+        st.ramp_count = 0
+
+
+def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
+    """st.ik_in = p* with its formation offset ramped along the leader's min-jerk path (Q24 m).
+
+    p* = P + d, P = sum_j a_ij p_j / sum_j a_ij, d = p_ref_i - sum_j a_ij p_ref_j / sum_j a_ij
+    (the fresh neighbours'). At a straight leader the fixed point P + d is not the straight
+    arm (every module's local tip p_N - (p_ref_N - p_ref_j)), so without the ramp each
+    follower's plan steps at the start, and its first-order approach at c rings a long
+    arm's first mode. Now d(u) = d_0 + (d - d_0) s(u), s(u) = 10 u^3 - 15 u^4 + 6 u^5,
+    u = ramp_count / plan_steps (the leader's path's T, armed at the same command), d_0 =
+    st.ramp_from; afterwards d. st.ramp_d keeps the offset applied (scratch: st.w = d).
+    """
+    i = cfg.index - 1
+    ox = 0
+    oy = 0
+    oz = 0
+    asum = 0
+    k = next_neighbour(cfg, st.graph, 0)
+    while k <= cfg.modules:
+        j = k - 1
+        if st.nbr_fresh[j]:
+            a = edge_weight_q24(cfg, st.graph, k)
+            ox += (a * (st.p_ref[3 * i] - st.p_ref[3 * j]) + _R24) >> 24
+            oy += (a * (st.p_ref[3 * i + 1] - st.p_ref[3 * j + 1]) + _R24) >> 24
+            oz += (a * (st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2]) + _R24) >> 24
+            asum += a
+        k = next_neighbour(cfg, st.graph, k)
+    if asum == (1 << 24):
+        st.w[0] = sat32(ox)
+        st.w[1] = sat32(oy)
+        st.w[2] = sat32(oz)
+    else:
+        st.w[0] = div_q(ox, asum, 24)
+        st.w[1] = div_q(oy, asum, 24)
+        st.w[2] = div_q(oz, asum, 24)
+    n = st.ramp_count
+    running = 0 <= n < cfg.plan_steps
+    frac = _min_jerk_frac(div_q(n, cfg.plan_steps, 24)) if running else 0
+    c = 0
+    while c < 3:
+        d = st.w[c]
+        if running:
+            d = st.ramp_from[c] + ((frac * (d - st.ramp_from[c]) + _R24) >> 24)
+            st.ik_in[c] = sat32(st.ik_in[c] - st.w[c] + d)
+        st.ramp_d[c] = sat32(d)
+        c += 1
+    if running:
+        st.ramp_count = n + 1 if n + 1 < cfg.plan_steps else -1
 
 
 def consensus_ik_rates(cfg: AgentConfig, st: AgentState) -> None:
@@ -656,6 +739,13 @@ def update_tip_bias(cfg: AgentConfig, st: AgentState) -> None:
         c += 1
 
 
+def _min_jerk_frac(u: int) -> int:
+    """s(u) = 10 u^3 - 15 u^4 + 6 u^5 of the min-jerk path, u in [0, 1] (Q24 both)."""
+    u2 = (u * u + _R24) >> 24
+    u3 = (u2 * u + _R24) >> 24
+    return (u3 * ((10 << 24) - 15 * u + 6 * u2) + _R24) >> 24
+
+
 def _min_jerk_rates(cfg: AgentConfig, st: AgentState) -> None:
     """st.q_dot along the min-jerk path q_ref(u) = q_0 + (q* - q_0) s(u), s = 10 u^3 - 15 u^4
     + 6 u^5, u = plan_count / plan_steps: its rate (q* - q_0) 30 u^2 (1 - u)^2 / T plus
@@ -668,9 +758,7 @@ def _min_jerk_rates(cfg: AgentConfig, st: AgentState) -> None:
     u = div_q(n, cfg.plan_steps, 24)
     v = (u * ((1 << 24) - u) + _R24) >> 24  # u (1 - u)
     speed = (30 * ((v * v + _R24) >> 24) * cfg.plan_inv_t_q24 + _R24) >> 24  # s' / T, Q24 1/s
-    u2 = (u * u + _R24) >> 24
-    u3 = (u2 * u + _R24) >> 24
-    frac = (u3 * ((10 << 24) - 15 * u + 6 * u2) + _R24) >> 24  # s(u), Q24
+    frac = _min_jerk_frac(u)
     gain = cfg.leader_gain_q24
     q = st.q_meas
     c = 0
@@ -830,7 +918,11 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     depend on the path, so the leader may move as fast as they follow).
 
     q*: for Formation the leader's own reference configuration IK_pos(p_ref_N) nearest
-    phi = 0 (warm start, default law, needs its reference); for Consensus/Bipartite with
+    phi = 0 (warm start, default law, needs its reference), and for a flange Formation
+    leader with the min-jerk path the solution of the flange chain's model from there
+    (_plan_descend once, when armed: the references' configuration puts that chain's tip
+    0.2-0.5 m off the target on a long arm, and phase 2 would start with that error, a jump
+    in the leader's rate); for Consensus/Bipartite with
     cfg.plan the planner's solution (plan_leader, solved when armed); otherwise no phase 1.
     It ends (for good, until re-armed) once |(q* - q_N) (N L, 1, 1/L)| <= WARM_DONE and the
     tracker is within WARM_SETTLE_M of the family model's tip at q_N or q_N has stayed
@@ -842,10 +934,20 @@ def leader_phase1(cfg: AgentConfig, st: AgentState) -> int:
     if st.strategy == STRATEGY_FORMATION:
         if not st.p_ref_fresh[cfg.modules - 1]:
             return 0
-        st.ik_in[0] = st.p_ref[own]
-        st.ik_in[1] = st.p_ref[own + 1]
-        st.ik_in[2] = st.p_ref[own + 2]
-        cc_ik_position_q24(st.ik_in, 0, st.q_star)
+        planned = cfg.flange and cfg.plan_steps
+        if st.warm == 2 or not planned:
+            st.ik_in[0] = st.p_ref[own]
+            st.ik_in[1] = st.p_ref[own + 1]
+            st.ik_in[2] = st.p_ref[own + 2]
+            cc_ik_position_q24(st.ik_in, 0, st.q_star)
+        if st.warm == 2 and planned:  # the flange chain's q*, from the reference's
+            st.q_iter[0] = st.q_star[0]
+            st.q_iter[1] = st.q_star[1]
+            st.q_iter[2] = st.q_star[2]
+            _plan_descend(cfg, st)
+            st.q_star[0] = st.q_iter[0]
+            st.q_star[1] = st.q_iter[1]
+            st.q_star[2] = st.q_iter[2]
         if st.warm == 2 and cfg.plan_steps:  # the min-jerk path starts here
             st.q_start[0] = st.q_meas[0]
             st.q_start[1] = st.q_meas[1]

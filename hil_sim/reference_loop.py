@@ -27,6 +27,7 @@ from host.reference.laws import (
     clamp_configuration,
     default_config,
     family_model,
+    formation_ramp_fraction,
     formation_warm_start,
     law_rates,
     min_jerk_leader_rate,
@@ -423,7 +424,13 @@ def simulate_plant_loop(
             if bias is not None:  # the leader's loop on its model (LawConfig.tip_bias_tau_s)
                 bias.update(tip, plan_chain_tip(q_cmd))
                 tip_used = bias.tip(tip_model)
-            qdot = law_rates(config, q_cmd, p_rx, tip_used, r.tracker_rot, tgt, z, hints)
+            z_used = z
+            if z is not None and config.plan_s_per_module > 0.0:
+                # the followers ramp their offsets along the leader's path (the leader's
+                # family model keeps the references' own)
+                z_used = z.copy()
+                z_used[:-1] *= formation_ramp_fraction(config, n, step * plant_dt)
+            qdot = law_rates(config, q_cmd, p_rx, tip_used, r.tracker_rot, tgt, z_used, hints)
             if q_plan is not None:
                 rate = None
                 if config.plan_s_per_module > 0.0:

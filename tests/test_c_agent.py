@@ -488,6 +488,10 @@ def firmware_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.A
     st.plan_tip_fresh = 1 if r.random() < 0.85 else 0
     st.bias = [uni(r, -Q24 // 20, Q24 // 20) for _ in range(3)]
     st.bias_rate = [uni(r, -Q24 // 10, Q24 // 10) for _ in range(3)]
+    st.ramp_from = [uni(r, -Q24 // 5, Q24 // 5) for _ in range(3)]
+    st.ramp_d = [uni(r, -Q24 // 5, Q24 // 5) for _ in range(3)]
+    st.ramp_count = r.choice((-1, 0, uni(r, 0, cfg.plan_steps), cfg.plan_steps - 1,
+                              cfg.plan_steps))
     return st
 
 
@@ -1410,6 +1414,9 @@ class Stream(c_checks.Stream):
         st.plan_tip_fresh = self.flag()
         st.bias = self.values(3)
         st.bias_rate = self.values(3)
+        st.ramp_from = self.values(3)
+        st.ramp_d = self.values(3)
+        st.ramp_count = self.value()
         return st
 
 

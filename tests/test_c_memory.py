@@ -41,14 +41,15 @@ def largest_node(core, fd: bool = True) -> tuple[CModuleNode, ModuleNode]:
 
 #: what SOFTARM_GRAVITY_LAW adds to struct module_node (the binding's build has it): the 3 N
 #: gathered tips, the feed-forward's state, the published g_plan and G, the refusal code, and
-#: the agent's long-arm state (q_start, plan_count, plan_tip, plan_tip_fresh, bias, bias_rate)
-GRAVITY_RAM = ("struct gravity_feed", "int32_t", "int32_t[14]",
+#: the agent's long-arm state (q_start, plan_count, plan_tip, plan_tip_fresh, bias, bias_rate,
+#: and a Formation follower's ramp_from, ramp_d, ramp_count)
+GRAVITY_RAM = ("struct gravity_feed", "int32_t", "int32_t[21]",
                "struct flange_formation_scratch")
 
 
 def test_a_modules_ram_is_at_most_8_kb_at_64_modules(core):
     """struct module_node at N_MAX = 64 is at most 8 KB but the gravity law's members (built
-    here, SOFTARM_GRAVITY_LAW: 1,108 bytes more on a 64-bit host, beyond the 8 KB of issue
+    here, SOFTARM_GRAVITY_LAW: 1,136 bytes more on a 64-bit host, beyond the 8 KB of issue
     16's target; a product build without the law has none of them, as the M0+ probe below
     checks)."""
     lib, ffi = core

@@ -335,3 +335,110 @@ def test_a_bipartite_plan_takes_the_branch_nearest_the_own_phi(phi_start: float)
     diff = q_float - q_star
     diff[1] = wrap_angle(diff[1])
     assert np.max(np.abs(diff)) < 1e-3
+
+
+def _formation_refs(n: int) -> np.ndarray:
+    """Formation references (n, 3) [m] of n modules bent 0.3-1.1 1/m in turning planes."""
+    i = np.arange(n)
+    qs = np.stack([0.3 + 0.8 * (i % 3) / 2, 0.9 * np.sin(i), np.full(n, 0.205)], axis=-1)
+    return position(qs)
+
+
+def _ramped_follower(plan_s_per_module: float) -> tuple[ag.AgentConfig, ag.AgentState]:
+    """Follower 5 of a 12-module Formation arm on the leader star (the gravity law's flange
+    agent), straight, its straight leader's tip received, the references of _formation_refs."""
+    from firmware.commands import STRATEGY_FORMATION
+
+    cfg = ag.FlangeAgentConfig(modules=12, index=5, coupling=2.0,
+                               plan_s_per_module=plan_s_per_module)
+    st = ag.AgentState(12)
+    st.strategy = STRATEGY_FORMATION
+    st.p_ref = _q24(_formation_refs(12))
+    st.p_ref_fresh = [1] * 12
+    st.nbr_p[33:36] = _q24([0.0, 0.0, 0.205])
+    st.nbr_fresh[11] = 1
+    return cfg, st
+
+
+def test_a_formation_follower_ramps_its_offset_along_the_leaders_path():
+    """With the min-jerk path (12 modules: T = 9 s) the follower's point p* = p_N + d(u) starts
+    at its straight leader's tip (d = 0: no step), is half way at u = 1/2 (s(1/2) = 1/2) and
+    has the whole offset d = p_ref_5 - p_ref_12 from T on; a new reference half way ramps on
+    from the offset applied, not from 0. Without the path p* jumps to p_N + d at once."""
+    refs = _formation_refs(12)
+    d = refs[4] - refs[11]
+    cfg, st = _ramped_follower(0.75)
+    assert cfg.plan_steps == 900
+    seen = []
+    for _ in range(cfg.plan_steps + 1):
+        st.q_meas = list(st.q_cmd)
+        ag.agent_step(cfg, st)
+        seen.append(np.array(st.ik_in) / Q24 - [0.0, 0.0, 0.205])
+    assert np.max(np.abs(seen[0])) < 1e-6
+    assert np.max(np.abs(seen[450] - 0.5 * d)) < 2e-6
+    assert np.max(np.abs(seen[-1] - d)) < 1e-6
+    assert st.ramp_count == -1
+    cfg, st = _ramped_follower(0.75)
+    for _ in range(450):
+        st.q_meas = list(st.q_cmd)
+        ag.agent_step(cfg, st)
+    before = np.array(st.ramp_d) / Q24
+    st.p_ref[12:15] = _q24(refs[4] + [0.01, -0.02, 0.0])
+    st.q_meas = list(st.q_cmd)
+    ag.agent_step(cfg, st)
+    assert st.ramp_count == 1
+    assert np.max(np.abs(np.array(st.ramp_d) / Q24 - before)) < 1e-6
+    cfg, st = _ramped_follower(0.0)
+    st.q_meas = list(st.q_cmd)
+    ag.agent_step(cfg, st)
+    assert np.max(np.abs(np.array(st.ik_in) / Q24 - [0.0, 0.0, 0.205] - d)) < 1e-6
+
+
+def test_the_float_reference_ramp_is_the_firmwares():
+    """laws.formation_ramp_fraction is agent._min_jerk_frac within 1e-6, 0 at the start, 1
+    from T = plan_s_per_module N on and without a path."""
+    from host.reference.laws import LawConfig, formation_ramp_fraction
+
+    law = LawConfig(plan_s_per_module=0.75)
+    for k in (0, 90, 450, 800, 899):
+        u = ag.div_q(k, 900, 24)
+        assert abs(formation_ramp_fraction(law, 12, k * 0.01) - ag._min_jerk_frac(u) / Q24) < 1e-6
+    assert formation_ramp_fraction(law, 12, 9.0) == 1.0
+    assert formation_ramp_fraction(LawConfig(plan_s_per_module=0.0), 12, 0.0) == 1.0
+
+
+def test_the_flange_formation_leader_plans_its_warm_start_on_the_chain():
+    """A flange Formation leader with the min-jerk path solves its model for q* from its own
+    reference's configuration: the chain at q* ends within 0.1 mm of the target, while at
+    IK_pos(p_ref_N) (the warm start of the other Formation leaders) it ends 30 mm or more
+    off; q* is solved once, when armed, and kept along the path."""
+    from firmware.commands import STRATEGY_FORMATION
+
+    n = 12
+    cfg = ag.FlangeAgentConfig(modules=n, index=n, plan_s_per_module=0.75)
+    st = ag.AgentState(n)
+    st.strategy = STRATEGY_FORMATION
+    st.p_ref = _q24(_formation_refs(n))
+    st.p_ref_fresh = [1] * n
+    own = [0, 0, 0]
+    ag.cc_ik_position_q24(st.p_ref[3 * n - 3:], 0, own)
+    jac = [0] * 9
+    tip = [0, 0, 0]
+    ag.flange_formation_family_q24(*own, n, st.p_ref, st.flange_formation, jac, tip)
+    goal = [own[0] + _q24([0.05])[0], own[1] + _q24([0.1])[0], own[2] + _q24([0.003])[0]]
+    ag.flange_formation_family_q24(*goal, n, st.p_ref, st.flange_formation, jac, st.target)
+    assert np.linalg.norm(np.subtract(tip, st.target) / Q24) > 0.03
+    st.target_fresh = 1
+    st.tip_fresh = 1
+    st.tip = list(tip)
+    st.q_cmd = [_q24([1e-4])[0], 0, _q24([0.205])[0]]
+    st.q_meas = list(st.q_cmd)
+    ag.agent_step(cfg, st)
+    planned = list(st.q_star)
+    assert planned != own
+    ag.flange_formation_family_q24(*planned, n, st.p_ref, st.flange_formation, jac, tip)
+    assert np.linalg.norm(np.subtract(tip, st.target) / Q24) < 1e-4
+    for _ in range(5):
+        st.q_meas = list(st.q_cmd)
+        ag.agent_step(cfg, st)
+    assert st.q_star == planned

@@ -97,6 +97,9 @@ void agent_state_init(struct agent_state *st, int32_t modules)
     st->free[1] = 1;
     st->free[2] = 1;
     st->warm = 1;
+#if SOFTARM_GRAVITY_LAW
+    st->ramp_count = -1;
+#endif
 }
 
 int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j)
@@ -467,15 +470,100 @@ static AGENT_INLINE int32_t consensus_point(const struct agent_config *cfg, stru
     return 1;
 }
 
+#if SOFTARM_GRAVITY_LAW
+/* agent.py, _min_jerk_frac: s(u) = 10 u^3 - 15 u^4 + 6 u^5, u in [0, 1] (Q24 both) */
+static int64_t min_jerk_frac(int64_t u)
+{
+    int64_t u2 = (u * u + R24) >> 24;
+    return ((((u2 * u + R24) >> 24) * (10 * Q24_ONE - 15 * u + 6 * u2)) + R24) >> 24;
+}
+
+/* agent.py, _rearm_formation_ramp: a Formation follower's ramp restarts from the offset it
+ * applied last when its own reference changes, from 0 when the strategy does */
+static void rearm_formation_ramp(const struct agent_config *cfg, struct agent_state *st)
+{
+    const int32_t *own = st->p_ref + 3 * (cfg->index - 1);
+    int changed = 0;
+    int other;
+    int c;
+    for (c = 0; c < 3; c++) {
+        if (st->seen[3 + c] != own[c]) {
+            changed = 1;
+        }
+        st->seen[3 + c] = own[c];
+    }
+    other = st->seen[6] != st->strategy;
+    st->seen[6] = st->strategy;
+    if (changed || other) {
+        for (c = 0; c < 3; c++) {
+            st->ramp_from[c] = other ? 0 : st->ramp_d[c];
+        }
+        st->ramp_count = 0;
+    }
+}
+
+/* agent.py, _formation_ramp: st->ik_in = p* with its formation offset d = p_ref_i -
+ * sum a p_ref_j / sum a (st->w) ramped as d_0 + (d - d_0) s(u) along the leader's min-jerk
+ * path, u = ramp_count / plan_steps; st->ramp_d the offset applied. Bounds as
+ * consensus_point's: the sums below 2^41, frac (d - d_0) below 2^57. */
+static void formation_ramp(const struct agent_config *cfg, struct agent_state *st)
+{
+    int32_t i = cfg->index - 1;
+    const int32_t *mine = st->p_ref + 3 * i;
+    int64_t o[3] = {0, 0, 0};
+    int64_t asum = 0;
+    int32_t n = st->ramp_count;
+    int running = n >= 0 && n < cfg->plan_steps;
+    int64_t frac = running ? min_jerk_frac(div_q(n, cfg->plan_steps, 24)) : 0;
+    int32_t k;
+    int c;
+    for (k = next_neighbour(cfg, st->graph, 0); k <= cfg->modules;
+         k = next_neighbour(cfg, st->graph, k)) {
+        int32_t j = k - 1;
+        if (st->nbr_fresh[j] != 0) {
+            int64_t a = edge_weight_q24(cfg, st->graph, k);
+            const int32_t *ref = st->p_ref + 3 * j;
+            for (c = 0; c < 3; c++) {
+                o[c] += (a * ((int64_t)mine[c] - ref[c]) + R24) >> 24;
+            }
+            asum += a;
+        }
+    }
+    for (c = 0; c < 3; c++) {
+        int64_t d;
+        st->w[c] = asum == Q24_ONE ? sat32(o[c]) : div_q_i64(o[c], asum, 24);
+        d = st->w[c];
+        if (running) {
+            d = (int64_t)st->ramp_from[c] + ((frac * (d - st->ramp_from[c]) + R24) >> 24);
+            st->ik_in[c] = sat32((int64_t)st->ik_in[c] - st->w[c] + d);
+        }
+        st->ramp_d[c] = sat32(d);
+    }
+    if (running) {
+        st->ramp_count = n + 1 < cfg->plan_steps ? n + 1 : -1;
+    }
+}
+#endif
+
 void formation_follower_rates(const struct agent_config *cfg, struct agent_state *st)
 {
     int32_t hint;
+#if SOFTARM_GRAVITY_LAW
+    if (cfg->plan_steps != 0) {
+        rearm_formation_ramp(cfg, st);
+    }
+#endif
     if (consensus_point(cfg, st) == 0) {
         st->q_dot[0] = 0;
         st->q_dot[1] = 0;
         st->q_dot[2] = 0;
         return;
     }
+#if SOFTARM_GRAVITY_LAW
+    if (cfg->plan_steps != 0) {
+        formation_ramp(cfg, st);
+    }
+#endif
     hint = branch_hint_q24(st->p_ref, cfg->index - 1, st->q_star, st->ik_out);
     cc_ik_position_q24(st->ik_in, hint, st->q_star);
     toward_q_star(st, cfg->coupling_q24);
@@ -706,7 +794,6 @@ static void min_jerk_rates(const struct agent_config *cfg, struct agent_state *s
     int32_t n = st->plan_count;
     int64_t u;
     int64_t v;
-    int64_t u2;
     int64_t speed;
     int64_t frac;
     int c;
@@ -717,8 +804,7 @@ static void min_jerk_rates(const struct agent_config *cfg, struct agent_state *s
     u = div_q(n, cfg->plan_steps, 24);
     v = (u * (Q24_ONE - u) + R24) >> 24;
     speed = mul_shr(30 * ((v * v + R24) >> 24), cfg->plan_inv_t_q24, 24);
-    u2 = (u * u + R24) >> 24;
-    frac = ((((u2 * u + R24) >> 24) * (10 * Q24_ONE - 15 * u + 6 * u2)) + R24) >> 24;
+    frac = min_jerk_frac(u);
     for (c = 0; c < 3; c++) {
         int64_t dq = (int64_t)st->q_star[c] - st->q_start[c];
         int64_t off;
@@ -781,14 +867,31 @@ int32_t leader_phase1(const struct agent_config *cfg, struct agent_state *st)
     }
     if (st->strategy == STRATEGY_FORMATION) {
         const int32_t *own = st->p_ref + 3 * (cfg->modules - 1);
+#if SOFTARM_GRAVITY_LAW
+        int planned = cfg->flange != 0 && cfg->plan_steps != 0;
+#endif
         if (st->p_ref_fresh[cfg->modules - 1] == 0) {
             return 0;
         }
-        st->ik_in[0] = own[0];
-        st->ik_in[1] = own[1];
-        st->ik_in[2] = own[2];
-        cc_ik_position_q24(st->ik_in, 0, st->q_star);
 #if SOFTARM_GRAVITY_LAW
+        if (st->warm == 2 || !planned) {
+#endif
+            st->ik_in[0] = own[0];
+            st->ik_in[1] = own[1];
+            st->ik_in[2] = own[2];
+            cc_ik_position_q24(st->ik_in, 0, st->q_star);
+#if SOFTARM_GRAVITY_LAW
+        }
+        if (st->warm == 2 && planned) { /* the flange chain's q* from the reference's */
+            wide_t res;
+            st->q_iter[0] = st->q_star[0];
+            st->q_iter[1] = st->q_star[1];
+            st->q_iter[2] = st->q_star[2];
+            plan_descend(cfg, st, &res);
+            st->q_star[0] = st->q_iter[0];
+            st->q_star[1] = st->q_iter[1];
+            st->q_star[2] = st->q_iter[2];
+        }
         if (st->warm == 2 && cfg->plan_steps != 0) { /* the min-jerk path starts here */
             st->q_start[0] = q[0];
             st->q_start[1] = q[1];

@@ -549,6 +549,18 @@ def min_jerk_leader_rate(cfg: LawConfig, q_leader: F64, q_start: F64, q_plan: F6
     return dq * 30 * u**2 * (1 - u) ** 2 / period + cfg.leader_gain * off
 
 
+def formation_ramp_fraction(cfg: LawConfig, n: int, t: float) -> float:
+    """s(u) = 10 u^3 - 15 u^4 + 6 u^5, u = t / T, T = plan_s_per_module n [s], by which the
+    Formation followers scale their offsets z_ij t [s] after the leader's min-jerk path was
+    armed (the firmware's agent._formation_ramp from the straight arm's d_0 = 0); 1 once the
+    path is done or without one (plan_s_per_module = 0)."""
+    period = cfg.plan_s_per_module * n
+    if period <= 0.0 or t >= period:
+        return 1.0
+    u = max(t, 0.0) / period
+    return 10 * u**3 - 15 * u**4 + 6 * u**5
+
+
 def plan_chain_tip(q: F64) -> F64:
     """The world tip [m] of modules q (N, 3) chained at their flanges (each tip frame
     R(q) Rz(-phi)): the arm the plans describe (the firmware's gravity_load.plan_chain_tip
