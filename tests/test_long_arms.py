@@ -12,11 +12,13 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hil_sim.closed_loop import ClosedLoop, LoopConfig
 from hil_sim.scenario import load_scenario
 from hil_sim.summary import shape_residual
+from host.plant.feasibility import feasible_targets
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [
@@ -29,7 +31,7 @@ CASES = [
 
 def _check(cfg: LoopConfig) -> None:
     result = ClosedLoop(cfg).run()
-    residual = shape_residual(cfg.strategy, result.q[-1], None)
+    residual = shape_residual(cfg.strategy, result.q[-1], cfg.p_ref)
     t1 = result.time_to(1e-3)
     print(f"{cfg.modules} {cfg.strategy}: {result.final_error * 1e3:.3f} mm, 1 mm at "
           f"{t1:.2f} s, shape residual {residual * 1e3:.3f} mm")
@@ -44,6 +46,20 @@ def test_a_long_arm_reaches_its_target_with_its_shape(modules: int, strategy: st
                                                        target: tuple, duration: float):
     _check(LoopConfig(modules=modules, strategy=strategy, target=target, duration_s=duration,
                       firmware="c", plant_kernel="c", dynamic_law="gravity",
+                      record_period_ms=100))
+
+
+def test_a_twelve_module_formation_reaches_the_target_with_its_shape():
+    """The sweep's 12-module Formation target -0.1376,-0.5639,2.3640 (the generator's fifth,
+    seed 18): 1.256 mm after 45 s before its followers ramped their offsets along the
+    leader's path and the flange Formation leader planned its warm start (the arm rang its
+    first mode from the followers' step at the start and from phase 2 starting 0.2-0.5 m
+    off); now 1 mm at 33.40 s (sweep), so 40 s."""
+    shapes, _ = feasible_targets(12, "formation", 5, seed=18)
+    target = tuple(float(v) for v in shapes[4].target)
+    assert np.max(np.abs(np.subtract(target, (-0.1376, -0.5639, 2.3640)))) < 1e-4
+    _check(LoopConfig(modules=12, strategy="formation", target=target, p_ref=shapes[4].p_ref,
+                      duration_s=40.0, firmware="c", plant_kernel="c", dynamic_law="gravity",
                       record_period_ms=100))
 
 
