@@ -46,6 +46,9 @@ NodeConfig's gravity law turns them on: docs/dynamic_control.md, "Long arms"):
     minimum-jerk path q_0 + (q* - q_0) (10 u^3 - 15 u^4 + 6 u^5), u = t / T, T =
     plan_s_per_module N (rate (q* - q_0) 30 u^2 (1 - u)^2 / T) instead of K (q* - q_N): a
     step in the leader's rate rings the hanging arm's first mode, this path barely does;
+  * with that path a flange Formation leader's q* is its chain model's solution from
+    IK_pos(p_ref_N) (leader_phase1), and a Formation follower ramps its offset in p* along
+    the same s(u) (_formation_ramp), so that no follower's point steps at the start;
   * the leader's E is tip_model(q_N) + b - target instead of tip - target, with b the
     tracker's miss against the arm its plans describe (the chain of every module's
     broadcast tip at its flange, ``plan_tip`` from the node), low-passed by a critically
