@@ -108,3 +108,19 @@ def test_a_follower_that_becomes_the_leader_drops_its_integral():
     node.kinematic_task(0)
     assert node.cfg.agent.is_leader and node.cfg.dynamic.gamma == 0
     assert node.dyn.integral_q30 == [0, 0, 0]
+
+
+def test_a_formation_followers_reference_ramp_carries_across_a_change():
+    """The ramp of a long arm's Formation follower (agent.py _formation_ramp) goes on where it
+    was, as the C node keeps it (firmware/c/node.c change_topology resets only the step's
+    intermediates)."""
+    node, _, tx = node_of(11, 4)
+    node.agent.ramp_from[:] = [1000, -2000, 3000]
+    node.agent.ramp_d[:] = [40_000, 50_000, -60_000]
+    node.agent.ramp_count = 17
+    command(node, tx, 12, 1)
+    command(node, tx, 12, 1)
+    node._change_topology()
+    assert node.cfg.modules == 12 and node.topo_changes == 1
+    assert node.agent.ramp_from == [1000, -2000, 3000]
+    assert node.agent.ramp_d == [40_000, 50_000, -60_000] and node.agent.ramp_count == 17
