@@ -284,7 +284,7 @@ class AgentState:
         "q_iter", "q_rem", "warm",
         "warm_count", "seen", "used_neighbours", "leader_active", "saturated", "q_start",
         "plan_count", "plan_tip", "plan_tip_fresh", "bias", "bias_rate", "ramp_from",
-        "ramp_d", "ramp_count",
+        "ramp_d", "ramp_next",
     )
 
     def __init__(self, modules: int) -> None:
@@ -334,10 +334,10 @@ class AgentState:
         self.plan_tip_fresh = 0  # input: 1 if plan_tip is this period's
         # a Formation follower's reference ramp (formation_follower_rates), Q24 m: the offset
         # d = p_ref_i - mean_a p_ref_j it started from (0: the straight arm's), the one it
-        # applied last, and its periods done (-1: none running)
+        # applied last, and the 1-based number of its next period (0: none running)
         self.ramp_from = [0, 0, 0]
         self.ramp_d = [0, 0, 0]
-        self.ramp_count = -1
+        self.ramp_next = 0
         self.bias = [0, 0, 0]  # the low-passed miss tip - plan_tip (Q24 m) ...
         self.bias_rate = [0, 0, 0]  # ... and its rate (Q24 m/s)
 
@@ -644,7 +644,7 @@ def _rearm_formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
         while c < 3:
             st.ramp_from[c] = 0 if other else st.ramp_d[c]
             c += 1
-        st.ramp_count = 0
+        st.ramp_next = 1
 
 
 def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
@@ -655,7 +655,7 @@ def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
     arm (every module's local tip p_N - (p_ref_N - p_ref_j)), so without the ramp each
     follower's plan steps at the start, and its first-order approach at c rings a long
     arm's first mode. Now d(u) = d_0 + (d - d_0) s(u), s(u) = 10 u^3 - 15 u^4 + 6 u^5,
-    u = ramp_count / plan_steps (the leader's path's T, armed at the same command), d_0 =
+    u = (ramp_next - 1) / plan_steps (the leader's path's T, armed at the same command), d_0 =
     st.ramp_from; afterwards d. st.ramp_d keeps the offset applied (scratch: st.w = d).
     """
     i = cfg.index - 1
@@ -681,9 +681,9 @@ def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
         st.w[0] = div_q(ox, asum, 24)
         st.w[1] = div_q(oy, asum, 24)
         st.w[2] = div_q(oz, asum, 24)
-    n = st.ramp_count
-    running = 0 <= n < cfg.plan_steps
-    frac = _min_jerk_frac(div_q(n, cfg.plan_steps, 24)) if running else 0
+    n = st.ramp_next
+    running = 1 <= n <= cfg.plan_steps
+    frac = _min_jerk_frac(div_q(n - 1, cfg.plan_steps, 24)) if running else 0
     c = 0
     while c < 3:
         d = st.w[c]
@@ -693,7 +693,7 @@ def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
         st.ramp_d[c] = sat32(d)
         c += 1
     if running:
-        st.ramp_count = n + 1 if n + 1 < cfg.plan_steps else -1
+        st.ramp_next = n + 1 if n < cfg.plan_steps else 0
 
 
 def consensus_ik_rates(cfg: AgentConfig, st: AgentState) -> None:

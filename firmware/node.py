@@ -900,7 +900,7 @@ class ModuleNode:
 _AGENT_CARRIED: tuple[str, ...] = (
     "strategy", "graph", "q_cmd", "q_meas", "tip", "tip_rot", "tip_fresh", "target",
     "target_fresh", "q_rem", "warm", "warm_count", "seen", "q_star", "q_start", "plan_count",
-    "bias", "bias_rate", "ramp_from", "ramp_d", "ramp_count",
+    "bias", "bias_rate", "ramp_from", "ramp_d", "ramp_next",
 )
 _AGENT_PER_MODULE: tuple[str, ...] = ("nbr_p", "nbr_fresh", "p_ref", "p_ref_fresh")
 

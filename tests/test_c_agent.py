@@ -490,8 +490,8 @@ def firmware_state(r: random.Random, cfg: ag.AgentConfig, strategy: int) -> ag.A
     st.bias_rate = [uni(r, -Q24 // 10, Q24 // 10) for _ in range(3)]
     st.ramp_from = [uni(r, -Q24 // 5, Q24 // 5) for _ in range(3)]
     st.ramp_d = [uni(r, -Q24 // 5, Q24 // 5) for _ in range(3)]
-    st.ramp_count = r.choice((-1, 0, uni(r, 0, cfg.plan_steps), cfg.plan_steps - 1,
-                              cfg.plan_steps))
+    st.ramp_next = r.choice((-1, 0, 1, uni(r, 0, cfg.plan_steps + 1), cfg.plan_steps,
+                             cfg.plan_steps + 1))
     return st
 
 
@@ -1416,7 +1416,7 @@ class Stream(c_checks.Stream):
         st.bias_rate = self.values(3)
         st.ramp_from = self.values(3)
         st.ramp_d = self.values(3)
-        st.ramp_count = self.value()
+        st.ramp_next = self.value()
         return st
 
 

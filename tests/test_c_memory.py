@@ -42,7 +42,7 @@ def largest_node(core, fd: bool = True) -> tuple[CModuleNode, ModuleNode]:
 #: what SOFTARM_GRAVITY_LAW adds to struct module_node (the binding's build has it): the 3 N
 #: gathered tips, the feed-forward's state, the published g_plan and G, the refusal code, and
 #: the agent's long-arm state (q_start, plan_count, plan_tip, plan_tip_fresh, bias, bias_rate,
-#: and a Formation follower's ramp_from, ramp_d, ramp_count)
+#: and a Formation follower's ramp_from, ramp_d, ramp_next)
 GRAVITY_RAM = ("struct gravity_feed", "int32_t", "int32_t[21]",
                "struct flange_formation_scratch")
 

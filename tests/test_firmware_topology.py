@@ -117,10 +117,10 @@ def test_a_formation_followers_reference_ramp_carries_across_a_change():
     node, _, tx = node_of(11, 4)
     node.agent.ramp_from[:] = [1000, -2000, 3000]
     node.agent.ramp_d[:] = [40_000, 50_000, -60_000]
-    node.agent.ramp_count = 17
+    node.agent.ramp_next = 17
     command(node, tx, 12, 1)
     command(node, tx, 12, 1)
     node._change_topology()
     assert node.cfg.modules == 12 and node.topo_changes == 1
     assert node.agent.ramp_from == [1000, -2000, 3000]
-    assert node.agent.ramp_d == [40_000, 50_000, -60_000] and node.agent.ramp_count == 17
+    assert node.agent.ramp_d == [40_000, 50_000, -60_000] and node.agent.ramp_next == 17

@@ -377,7 +377,7 @@ def test_a_formation_follower_ramps_its_offset_along_the_leaders_path():
     assert np.max(np.abs(seen[0])) < 1e-6
     assert np.max(np.abs(seen[450] - 0.5 * d)) < 2e-6
     assert np.max(np.abs(seen[-1] - d)) < 1e-6
-    assert st.ramp_count == -1
+    assert st.ramp_next == 0
     cfg, st = _ramped_follower(0.75)
     for _ in range(450):
         st.q_meas = list(st.q_cmd)
@@ -386,7 +386,7 @@ def test_a_formation_follower_ramps_its_offset_along_the_leaders_path():
     st.p_ref[12:15] = _q24(refs[4] + [0.01, -0.02, 0.0])
     st.q_meas = list(st.q_cmd)
     ag.agent_step(cfg, st)
-    assert st.ramp_count == 1
+    assert st.ramp_next == 2
     assert np.max(np.abs(np.array(st.ramp_d) / Q24 - before)) < 1e-6
     cfg, st = _ramped_follower(0.0)
     st.q_meas = list(st.q_cmd)

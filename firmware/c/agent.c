@@ -97,9 +97,6 @@ void agent_state_init(struct agent_state *st, int32_t modules)
     st->free[1] = 1;
     st->free[2] = 1;
     st->warm = 1;
-#if SOFTARM_GRAVITY_LAW
-    st->ramp_count = -1;
-#endif
 }
 
 int32_t edge_weight_q24(const struct agent_config *cfg, int32_t graph, int32_t j)
@@ -498,13 +495,13 @@ static void rearm_formation_ramp(const struct agent_config *cfg, struct agent_st
         for (c = 0; c < 3; c++) {
             st->ramp_from[c] = other ? 0 : st->ramp_d[c];
         }
-        st->ramp_count = 0;
+        st->ramp_next = 1;
     }
 }
 
 /* agent.py, _formation_ramp: st->ik_in = p* with its formation offset d = p_ref_i -
  * sum a p_ref_j / sum a (st->w) ramped as d_0 + (d - d_0) s(u) along the leader's min-jerk
- * path, u = ramp_count / plan_steps; st->ramp_d the offset applied. Bounds as
+ * path, u = (ramp_next - 1) / plan_steps; st->ramp_d the offset applied. Bounds as
  * consensus_point's: the sums below 2^41, frac (d - d_0) below 2^57. */
 static void formation_ramp(const struct agent_config *cfg, struct agent_state *st)
 {
@@ -512,9 +509,9 @@ static void formation_ramp(const struct agent_config *cfg, struct agent_state *s
     const int32_t *mine = st->p_ref + 3 * i;
     int64_t o[3] = {0, 0, 0};
     int64_t asum = 0;
-    int32_t n = st->ramp_count;
-    int running = n >= 0 && n < cfg->plan_steps;
-    int64_t frac = running ? min_jerk_frac(div_q(n, cfg->plan_steps, 24)) : 0;
+    int32_t n = st->ramp_next;
+    int running = n >= 1 && n <= cfg->plan_steps;
+    int64_t frac = running ? min_jerk_frac(div_q(n - 1, cfg->plan_steps, 24)) : 0;
     int32_t k;
     int c;
     for (k = next_neighbour(cfg, st->graph, 0); k <= cfg->modules;
@@ -540,7 +537,7 @@ static void formation_ramp(const struct agent_config *cfg, struct agent_state *s
         st->ramp_d[c] = sat32(d);
     }
     if (running) {
-        st->ramp_count = n + 1 < cfg->plan_steps ? n + 1 : -1;
+        st->ramp_next = n < cfg->plan_steps ? n + 1 : 0;
     }
 }
 #endif

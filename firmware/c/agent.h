@@ -165,10 +165,12 @@ struct agent_state {
     int32_t bias[3]; /* Q24 m */
     int32_t bias_rate[3]; /* Q24 m/s */
     /* a Formation follower's reference ramp (agent.py, _formation_ramp): the offset it
-     * started from and the one applied last (Q24 m), its periods done (-1: none running) */
+     * started from and the one applied last (Q24 m), the 1-based number of its next period
+     * (0: none running, the boot state: zero, so a boot image of a build without the law
+     * writes no field of it) */
     int32_t ramp_from[3];
     int32_t ramp_d[3];
-    int32_t ramp_count;
+    int32_t ramp_next;
 #endif
     union agent_scratch scratch; /* C only: the family model's work space (not state) */
 #if SOFTARM_GRAVITY_LAW

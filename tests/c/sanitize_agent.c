@@ -153,7 +153,7 @@ static void draw_state(const struct agent_config *cfg, struct agent_state *st)
     fill(st->bias_rate, 3);
     fill(st->ramp_from, 3);
     fill(st->ramp_d, 3);
-    st->ramp_count = next_value();
+    st->ramp_next = next_value();
 }
 
 static uint64_t state_sum(const struct agent_state *st)
@@ -179,7 +179,7 @@ static uint64_t state_sum(const struct agent_state *st)
     sum += (uint64_t)st->saturated + sum_of(st->q_start, 3) + (uint64_t)st->plan_count;
     sum += sum_of(st->plan_tip, 3) + (uint64_t)st->plan_tip_fresh;
     sum += sum_of(st->bias, 3) + sum_of(st->bias_rate, 3);
-    sum += sum_of(st->ramp_from, 3) + sum_of(st->ramp_d, 3) + (uint64_t)st->ramp_count;
+    sum += sum_of(st->ramp_from, 3) + sum_of(st->ramp_d, 3) + (uint64_t)st->ramp_next;
     return sum;
 }
 
