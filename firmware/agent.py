@@ -592,15 +592,22 @@ def _consensus_point(cfg: AgentConfig, st: AgentState) -> int:
         k = next_neighbour(cfg, st.graph, k)
     if asum == 0:
         return 0
-    if asum == (1 << 24):
-        st.ik_in[0] = sat32(ax)
-        st.ik_in[1] = sat32(ay)
-        st.ik_in[2] = sat32(az)
-    else:
-        st.ik_in[0] = div_q(ax, asum, 24)
-        st.ik_in[1] = div_q(ay, asum, 24)
-        st.ik_in[2] = div_q(az, asum, 24)
+    _weighted_mean_q24(ax, ay, az, asum, st.ik_in)
     return 1
+
+
+def _weighted_mean_q24(sx: int, sy: int, sz: int, asum: int, out: list[int]) -> None:
+    """out[0:3] = (sx, sy, sz) / asum: sums of Q24 weight x Q24 value (already shifted to
+    Q24) over the sum of the Q24 weights asum; where the weights sum to 1 (asum = 2^24) the
+    sums themselves, saturated (asum = 0: div_q's limits, 0 for a zero sum)."""
+    if asum == (1 << 24):
+        out[0] = sat32(sx)
+        out[1] = sat32(sy)
+        out[2] = sat32(sz)
+    else:
+        out[0] = div_q(sx, asum, 24)
+        out[1] = div_q(sy, asum, 24)
+        out[2] = div_q(sz, asum, 24)
 
 
 def formation_follower_rates(cfg: AgentConfig, st: AgentState) -> None:
@@ -673,14 +680,7 @@ def _formation_ramp(cfg: AgentConfig, st: AgentState) -> None:
             oz += (a * (st.p_ref[3 * i + 2] - st.p_ref[3 * j + 2]) + _R24) >> 24
             asum += a
         k = next_neighbour(cfg, st.graph, k)
-    if asum == (1 << 24):
-        st.w[0] = sat32(ox)
-        st.w[1] = sat32(oy)
-        st.w[2] = sat32(oz)
-    else:
-        st.w[0] = div_q(ox, asum, 24)
-        st.w[1] = div_q(oy, asum, 24)
-        st.w[2] = div_q(oz, asum, 24)
+    _weighted_mean_q24(ox, oy, oz, asum, st.w)
     n = st.ramp_next
     running = 1 <= n <= cfg.plan_steps
     frac = _min_jerk_frac(div_q(n - 1, cfg.plan_steps, 24)) if running else 0

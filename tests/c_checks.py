@@ -10,6 +10,7 @@ import os
 import random
 import shutil
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,6 +29,22 @@ def unavailable(reason: str) -> None:
     if os.environ.get("CI") == "true":
         pytest.fail(f"C firmware required under CI: {reason}")
     pytest.skip(reason)
+
+
+def pytest_under_sanitizers(test_file: Path, selection: str) -> subprocess.CompletedProcess:
+    """``pytest -k selection`` on ``test_file`` in a child process whose C firmware is built
+    with -fsanitize=address,undefined (SOFTARM_C_SANITIZE=1, the ASan runtime preloaded);
+    unavailable where gcc has no ASan runtime."""
+    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
+                             text=True, check=False).stdout.strip()
+    if not Path(runtime).is_file():
+        unavailable(f"no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {runtime!r})")
+    env = dict(os.environ, SOFTARM_C_SANITIZE="1", LD_PRELOAD=runtime,
+               ASAN_OPTIONS="detect_leaks=0")
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                           "no:cacheprovider", str(test_file), "-k", selection],
+                          cwd=test_file.resolve().parents[1], env=env, capture_output=True,
+                          text=True, timeout=900, check=False)
 
 
 @pytest.fixture(scope="module")

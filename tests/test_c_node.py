@@ -18,14 +18,11 @@ modules, Consensus and Bipartite.
 from __future__ import annotations
 
 import dataclasses
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from c_checks import unavailable
+from c_checks import pytest_under_sanitizers
 
 from firmware.node import ModuleNode
 from hil_sim import closed_loop
@@ -224,18 +221,8 @@ def test_the_lockstep_runs_clean_under_address_and_undefined_sanitizers(core):
     -fsanitize=address,undefined (SOFTARM_C_SANITIZE=1) and driven by real closed-loop traffic:
     the Formation run, the corrupting, babbling bus and the gravity law's Bipartite run (its
     feed-forward, step and flange family model) end in lockstep and without a report."""
-    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
-                             text=True, check=False).stdout.strip()
-    if not Path(runtime).is_file():
-        unavailable(f"no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {runtime!r})")
-    env = dict(os.environ, SOFTARM_C_SANITIZE="1", LD_PRELOAD=runtime,
-               ASAN_OPTIONS="detect_leaks=0")
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
-                           "no:cacheprovider", str(Path(__file__)), "-k",
-                           "whole_run and (paper_3_formation or babbler_corruption or "
-                           "gravity_6_bipartite)"],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
-                          check=False)
+    proc = pytest_under_sanitizers(Path(__file__), "whole_run and (paper_3_formation or "
+                                   "babbler_corruption or gravity_6_bipartite)")
     assert proc.returncode == 0 and "3 passed" in proc.stdout, proc.stdout + proc.stderr
 
 

@@ -15,15 +15,12 @@ index, and what the C refuses where the Python re-forms (an N its image has no e
 from __future__ import annotations
 
 import dataclasses
-import os
-import subprocess
-import sys
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pytest
-from c_checks import unavailable
+from c_checks import pytest_under_sanitizers
 from node_inputs import still_arm_inputs
 from test_c_node import TwinNode, run_logged, run_twins
 
@@ -270,15 +267,5 @@ def test_the_topology_changes_run_clean_under_address_and_undefined_sanitizers(c
     """The C firmware built with -fsanitize=address,undefined (SOFTARM_C_SANITIZE=1) through
     the still arm's 5 -> 6 -> 5, the rescale cases and the Formation hotplug run (the receive
     store re-laid out both ways): in lockstep and without a report."""
-    runtime = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
-                             text=True, check=False).stdout.strip()
-    if not Path(runtime).is_file():
-        unavailable(f"no AddressSanitizer runtime (gcc -print-file-name=libasan.so: {runtime!r})")
-    env = dict(os.environ, SOFTARM_C_SANITIZE="1", LD_PRELOAD=runtime,
-               ASAN_OPTIONS="detect_leaks=0")
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
-                           "no:cacheprovider", str(Path(__file__)), "-k",
-                           "5_6_5 or rounding or hotplug_run and formation"],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
-                          check=False)
+    proc = pytest_under_sanitizers(Path(__file__), "5_6_5 or rounding or hotplug_run and formation")
     assert proc.returncode == 0 and "3 passed" in proc.stdout, proc.stdout + proc.stderr
